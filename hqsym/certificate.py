@@ -1,0 +1,66 @@
+"""The checkable certificate of notes section 6: the flow identity of the closed-loop Lyapunov function.
+
+Along the true closed loop (plant (2) with the true constant disturbance ``b``, the reference moving
+as Assumption 1 says, ``h`` constant), at every flow point
+
+    dV/dt = -kV0 kz W0(p0, v0) - k kq |eps1|^2        (exactly),
+
+and every jump lowers ``V`` by ``4 k |eta1|``. A sign or factor error anywhere in ``omega01``,
+``omega1*``, ``b1'`` or ``D_v0 R(q0)`` breaks the identity, so checking it on random states is the
+strongest single test of the derivation, and a user who plugs in a new position law runs it before
+flying (``certificate_function(spec)``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import casadi as ca
+
+from hqsym import so3
+from hqsym.controller import IN_NAMES, ControllerSpec, _inputs, build_controller, law_expressions
+from hqsym.params import SymbolicParams
+
+__all__ = ["LawOverride", "certificate_function"]
+
+LawOverride = Callable[[dict[str, ca.SX]], tuple[ca.SX, ca.SX]]
+"""Maps the law's expressions to the ``(omega, b1dot)`` actually applied (for negative tests)."""
+
+
+def certificate_function(
+    spec: ControllerSpec | None = None, override: LawOverride | None = None
+) -> ca.Function:
+    """``(ref, meas, state, params, b) -> (Vdot, rhs, V)``.
+
+    ``Vdot`` is the forward-AD time derivative of ``V`` along the closed loop; ``rhs`` is
+    ``-kV0 kz W0 - k kq |eps1|^2``. ``override`` replaces the applied ``(omega, b1dot)``, to show that
+    a wrong law breaks the identity.
+    """
+    spec = spec if spec is not None else ControllerSpec()
+    F = build_controller(spec)
+    ref, meas, state, params = _inputs()
+    b = ca.SX.sym("b", 3)
+    P = SymbolicParams(params)
+    e = law_expressions(spec, ref, meas, state, params)
+    omega, b1dot = (e["omega"], e["b1dot"]) if override is None else override(e)
+    V = F.lyapunov(ref, meas, state, params, b)
+
+    vd, ad, jd, qd, wd = ref[3:6], ref[6:9], ref[9:12], ref[12:16], ref[16:19]
+    v, q = meas[3:6], meas[6:10]
+    e3 = ca.DM([0, 0, 1])
+    ref_dot = ca.vertcat(vd, ad, jd, ca.DM.zeros(3), so3.quat_mul(qd, so3.nu(wd)) / 2, ca.DM.zeros(3))
+    # the true plant (2): v' = -R(q) e3 T/m + g e3 + b, q' = q nu(omega)/2
+    vdot = -so3.quat_rot(q)[:, 2] * e["T"] / P.m + P.g * e3 + b
+    meas_dot = ca.vertcat(v, vdot, so3.quat_mul(q, so3.nu(omega)) / 2)
+    state_dot = ca.vertcat(e["zdot"], 0, b1dot)
+    X = ca.vertcat(ref, meas, state)
+    Xdot = ca.vertcat(ref_dot, meas_dot, state_dot)
+    Vdot = ca.jtimes(V, X, Xdot)
+    rhs = -P.kV0 * P.kz * e["W0"] - P.k * P.kq * ca.dot(e["eps1"], e["eps1"])
+    return ca.Function(
+        "hqsym_certificate",
+        [ref, meas, state, params, b],
+        [Vdot, rhs, V],
+        [*IN_NAMES, "b"],
+        ["Vdot", "rhs", "V"],
+    )

@@ -1,0 +1,314 @@
+"""The hybrid tracking controller of Sections IV-V as CasADi functions.
+
+Every function takes the same four vector inputs (layouts below; units in brackets):
+
+* ``ref[19]``    = ``[pd, vd, ad, jd, qd, wd]``  (:data:`hqsym.reference.REF_LAYOUT`)
+* ``meas[10]``   = ``[p, v, q]``                 (:data:`MEAS_LAYOUT`)
+* ``state[7]``   = ``[z, h, b1]``                (:data:`STATE_LAYOUT`)
+* ``params[12]`` = :data:`hqsym.params.PARAM_NAMES`
+
+Quaternions are scalar first and assumed unit (the runtimes normalise them first); ``h`` is +-1.
+The control law is evaluated at the given ``h``; jumps and integration are the caller's.
+
+The two hard parts are exact derivatives by forward-mode AD, four directions in total:
+
+* ``omega01`` (the paper's ``omega_{0,1}``, Section V): the total time derivative of ``q0`` along
+  ``qd' = qd nu(wd)/2, pd' = vd, vd' = ad, ad' = jd, p' = v, v' = -R(q) e3 T/m + g e3 + b1,
+  z' = kz grad_v0 Vbar0`` (notes section 5: measured ``q``, estimate ``b1``);
+* ``D_v0 R(q0)`` (9x3): the derivative of ``vec R(q0)`` along the three unit directions of ``v0``.
+
+In the default ``"quaternion"`` form the four directions are taken of the 4-vector ``q0`` and turned
+into angular quantities with ``omega01 = 2 vec(q0^-1 dq0/dt)`` and
+``Gamma(R0)^T D_v0 R(q0) = -2 R0 J``, ``J = 2 vec(q0^-1 dq0/dv0)``; the ``"rotation"`` form follows
+the paper literally on the 9-vector ``vec R(q0)``. Both are exact; the tests prove them equal.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Literal
+
+import casadi as ca
+
+from hqsym import so3
+from hqsym.params import PARAM_NAMES, SymbolicParams
+from hqsym.position_law import TANH, PositionLaw, SaturatedPD, Saturation
+from hqsym.reference import REF_LAYOUT
+
+__all__ = [
+    "DIAGNOSTIC_OUTPUTS",
+    "LAW_OUTPUTS",
+    "MEAS_LAYOUT",
+    "STATE_LAYOUT",
+    "ControllerFunctions",
+    "ControllerSpec",
+    "build_controller",
+    "law_expressions",
+]
+
+MEAS_LAYOUT: tuple[tuple[str, int, str], ...] = (("p", 3, "m"), ("v", 3, "m/s"), ("q", 4, "-"))
+"""Layout of the 10-entry measurement vector ``[p, v, q]`` (name, size, unit)."""
+
+STATE_LAYOUT: tuple[tuple[str, int, str], ...] = (
+    ("z", 3, "m/s^2"),
+    ("h", 1, "-"),
+    ("b1", 3, "m/s^2"),
+)
+"""Layout of the 7-entry controller state ``[z, h, b1]`` (name, size, unit)."""
+
+LAW_OUTPUTS: tuple[tuple[str, int, str], ...] = (
+    ("T", 1, "N"),
+    ("omega", 3, "rad/s"),
+    ("zdot", 3, "m/s^3"),
+    ("b1dot", 3, "m/s^3"),
+    ("eta1", 1, "-"),
+)
+"""Outputs of the control law: thrust, body-rate command, flows of ``z`` and ``b1``, ``eta1``."""
+
+DIAGNOSTIC_OUTPUTS: tuple[tuple[str, tuple[int, int], str], ...] = (
+    ("q0", (4, 1), "-"),
+    ("mu", (3, 1), "m/s^2"),
+    ("omega01", (3, 1), "rad/s"),
+    ("DvR", (9, 3), "s/m"),
+    ("omega1_star", (3, 1), "rad/s"),
+    ("mu_norm", (1, 1), "m/s^2"),
+    ("one_plus_c", (1, 1), "-"),
+)
+"""Diagnostics: ``q0``, ``mu``, ``omega01``, ``D_v0 R(q0)`` (9x3, column-major ``vec R``),
+``omega1*``, ``|mu|`` and ``1 + c`` with ``c = (R(qd) e3) . (-mu/|mu|)`` (the law is undefined at
+``|mu| = 0`` and ``1 + c = 0``, notes section 4)."""
+
+Form = Literal["quaternion", "rotation"]
+
+
+def _sizes(layout: tuple[tuple[str, int, str], ...]) -> int:
+    return sum(n for _, n, _ in layout)
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerSpec:
+    """What defines the symbolic controller (everything but the runtime parameters).
+
+    ``law``: the position law ``(ubar0, Vbar0)``; ``integral_saturation``: ``Sat_K`` of eq. (6);
+    ``form``: how the four derivative directions are taken (see the module docstring).
+    """
+
+    law: PositionLaw = field(default_factory=SaturatedPD)
+    integral_saturation: Saturation = TANH
+    form: Form = "quaternion"
+
+    def describe(self) -> str:
+        """Canonical text of the specification (what the code-generation hash covers)."""
+        return (
+            f"law={self.law.spec()};integral_saturation={self.integral_saturation.name};"
+            f"form={self.form};params={','.join(PARAM_NAMES)}"
+        )
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, ControllerSpec) and other.describe() == self.describe()
+
+    def __hash__(self) -> int:
+        return hash(self.describe())
+
+    def digest(self) -> str:
+        """Short SHA-256 of :meth:`describe`."""
+        return hashlib.sha256(self.describe().encode()).hexdigest()[:16]
+
+
+def _split(x: ca.SX, layout: tuple[tuple[str, int, str], ...]) -> dict[str, ca.SX]:
+    out, i = {}, 0
+    for name, n, _ in layout:
+        out[name] = x[i : i + n]
+        i += n
+    return out
+
+
+def law_expressions(
+    spec: ControllerSpec, ref: ca.SX, meas: ca.SX, state: ca.SX, params: ca.SX
+) -> dict[str, ca.SX]:
+    """All quantities of the control law as SX expressions of the four (symbolic) inputs.
+
+    ``ref``, ``meas``, ``state``, ``params`` must be purely symbolic SX vectors of sizes 19, 10,
+    7 and 12. Returns a dict with the :data:`LAW_OUTPUTS` and :data:`DIAGNOSTIC_OUTPUTS` names and
+    the intermediate ``eps1``, ``R0``, ``Vbar0``, ``W0``, ``grad_v0_Vbar0``.
+    """
+    r = _split(ref, REF_LAYOUT)
+    m_ = _split(meas, MEAS_LAYOUT)
+    s_ = _split(state, STATE_LAYOUT)
+    P = SymbolicParams(params)
+    pd, vd, ad, jd, qd, wd = r["pd"], r["vd"], r["ad"], r["jd"], r["qd"], r["wd"]
+    p, v, q = m_["p"], m_["v"], m_["q"]
+    z, h, b1 = s_["z"], s_["h"], s_["b1"]
+    e3 = ca.DM([0, 0, 1])
+
+    # errors (Section III)
+    p0 = p - pd
+    v0 = v - vd
+
+    def attitude(qd: ca.SX, p0: ca.SX, v0: ca.SX, z: ca.SX, ad: ca.SX) -> tuple[ca.SX, ...]:
+        # position law and eq. (6): u0 = ubar0 - Sat_K(z)
+        ubar0, Vbar0, grad_v0, W0 = spec.law.function()(p0, v0, params)
+        u0 = ubar0 - spec.integral_saturation.sat(z, P.K)
+        # eq. (7): mu = u0 - g e3 + ad, T = m |mu|
+        mu = u0 - P.g * e3 + ad
+        mu_norm = ca.norm_2(mu)
+        # eq. (8) in the smooth quaternion form of notes section 4: q0 = q_t qd, where q_t is the
+        # smallest rotation taking a = R(qd) e3 to b = -mu/|mu|
+        a = so3.quat_rot(qd)[:, 2]
+        b = -mu / mu_norm
+        c = ca.dot(a, b)
+        q_t = ca.vertcat(ca.sqrt((1 + c) / 2), ca.cross(a, b) / ca.sqrt(2 * (1 + c)))
+        q0 = so3.quat_mul(q_t, qd)
+        return q0, mu, mu_norm, c, Vbar0, grad_v0, W0
+
+    q0, mu, mu_norm, c, Vbar0, grad_v0, W0 = attitude(qd, p0, v0, z, ad)
+    R0 = so3.quat_rot(q0)
+    T = P.m * mu_norm  # (11a)
+    zdot = P.kz * grad_v0  # Lemma 1
+
+    # the vector field along which q0 is differentiated (notes section 5)
+    vdot = -so3.quat_rot(q)[:, 2] * T / P.m + P.g * e3 + b1
+    qd_dot = so3.quat_mul(qd, so3.nu(wd)) / 2
+    x = ca.vertcat(qd, pd, vd, ad, p, v, z)
+    xdot = ca.vertcat(qd_dot, vd, ad, jd, v, vdot, zdot)
+    iv = 4 + 3 + 3 + 3 + 3  # offset of v inside x
+    seeds = ca.SX.zeros(x.numel(), 4)
+    seeds[:, 0] = xdot
+    for j in range(3):
+        seeds[iv + j, 1 + j] = 1
+    # D_v0 R(q0) in both forms: d/dv0 = d/dv at fixed vd
+    DvR = ca.jtimes(so3.vec(R0), x, seeds[:, 1:])  # 9x3, three forward directions
+    if spec.form == "rotation":
+        dR = ca.jtimes(so3.vec(R0), x, seeds[:, 0])  # D_t vec R(q0), one forward direction
+        G0 = so3.Gamma(R0)
+        omega01 = -0.5 * R0.T @ G0.T @ dR  # Section V, below (9)
+        # b1' = 1/2 kb1 k h D_v0(R(q0))^T Gamma(R(q0)) eps1  (10a, notes section 5)
+        b1dot_core = 0.5 * DvR.T @ G0
+    else:
+        dq0 = ca.jtimes(q0, x, seeds)  # 4x4: [d/dt, d/dv0_x, d/dv0_y, d/dv0_z]
+        q0inv = so3.quat_inv(q0)
+        omega01 = 2 * so3.quat_mul(q0inv, dq0[:, 0])[1:]
+        J = ca.horzcat(*[2 * so3.quat_mul(q0inv, dq0[:, 1 + j])[1:] for j in range(3)])
+        # Gamma(R0)^T D_v0 R(q0) = -2 R0 J, hence 1/2 D_v0R^T Gamma(R0) = -J^T R0^T
+        b1dot_core = -J.T @ R0.T
+
+    # q1 = q q0^-1 = [eta1, eps1]
+    q1 = so3.quat_mul(q, so3.quat_inv(q0))
+    eta1, eps1 = q1[0], q1[1:]
+    # omega1* = (2 kz kV0 / (k h)) (eta1 S(mu) - S(mu) S(eps1)) grad_v0 Vbar0, with 1/h = h
+    Smu = so3.S(mu)
+    omega1_star = (2 * P.kz * P.kV0 * h / P.k) * (eta1 * Smu - Smu @ so3.S(eps1)) @ grad_v0
+    # (11b): omega = omega01 + R(q0)^T (-omega1* - kq h eps1)
+    omega = omega01 + R0.T @ (-omega1_star - P.kq * h * eps1)
+    b1dot = P.kb1 * P.k * h * (b1dot_core @ eps1)
+
+    return {
+        "T": T,
+        "omega": omega,
+        "zdot": zdot,
+        "b1dot": b1dot,
+        "eta1": eta1,
+        "q0": q0,
+        "mu": mu,
+        "omega01": omega01,
+        "DvR": DvR,
+        "omega1_star": omega1_star,
+        "mu_norm": mu_norm,
+        "one_plus_c": 1 + c,
+        "eps1": eps1,
+        "R0": R0,
+        "Vbar0": Vbar0,
+        "W0": W0,
+        "grad_v0_Vbar0": grad_v0,
+    }
+
+
+@dataclass(frozen=True)
+class ControllerFunctions:
+    """The named CasADi functions of one :class:`ControllerSpec` (all SX, all four inputs).
+
+    * ``law``: ``(ref, meas, state, params) -> (T, omega, zdot, b1dot, eta1)`` (the control path)
+    * ``diagnostics``: ``-> (q0, mu, omega01, DvR, omega1_star, mu_norm, one_plus_c)``
+    * ``full``: both output lists, in that order
+    * ``jump_test``: ``-> h_eta1`` and ``jump`` (1 when ``h eta1 <= -delta``, (10d))
+    * ``flow_set`` / ``jump_set``: indicator of (10b) / (10d)
+    * ``jump_map``: ``(state) -> state`` with ``h <- -h`` (10c)
+    * ``lyapunov``: ``(ref, meas, state, params, b) -> V`` of notes section 6 (``b``: true bias)
+    """
+
+    spec: ControllerSpec
+    law: ca.Function
+    diagnostics: ca.Function
+    full: ca.Function
+    jump_test: ca.Function
+    flow_set: ca.Function
+    jump_set: ca.Function
+    jump_map: ca.Function
+    lyapunov: ca.Function
+
+
+def _inputs() -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+    return (
+        ca.SX.sym("ref", _sizes(REF_LAYOUT)),
+        ca.SX.sym("meas", _sizes(MEAS_LAYOUT)),
+        ca.SX.sym("state", _sizes(STATE_LAYOUT)),
+        ca.SX.sym("params", len(PARAM_NAMES)),
+    )
+
+
+IN_NAMES = ["ref", "meas", "state", "params"]
+
+
+@lru_cache(maxsize=16)
+def build_controller(spec: ControllerSpec | None = None) -> ControllerFunctions:
+    """Build (and cache) every CasADi function of the controller for ``spec``."""
+    spec = spec if spec is not None else ControllerSpec()
+    ref, meas, state, params = _inputs()
+    ins = [ref, meas, state, params]
+    e = law_expressions(spec, ref, meas, state, params)
+    law_names = [n for n, _, _ in LAW_OUTPUTS]
+    diag_names = [n for n, _, _ in DIAGNOSTIC_OUTPUTS]
+    law = ca.Function("hqsym_law", ins, [e[n] for n in law_names], IN_NAMES, law_names)
+    diagnostics = ca.Function(
+        "hqsym_diagnostics", ins, [e[n] for n in diag_names], IN_NAMES, diag_names
+    )
+    full = ca.Function(
+        "hqsym_law_full",
+        ins,
+        [e[n] for n in law_names + diag_names],
+        IN_NAMES,
+        law_names + diag_names,
+    )
+    P = SymbolicParams(params)
+    h = state[3]
+    h_eta1 = h * e["eta1"]
+    jump_test = ca.Function(
+        "hqsym_jump_test",
+        ins,
+        [h_eta1, h_eta1 <= -P.delta],
+        IN_NAMES,
+        ["h_eta1", "jump"],
+    )
+    flow_set = ca.Function("hqsym_flow_set", ins, [h_eta1 >= -P.delta], IN_NAMES, ["in_C"])
+    jump_set = ca.Function("hqsym_jump_set", ins, [h_eta1 <= -P.delta], IN_NAMES, ["in_D"])
+    jumped = ca.vertcat(state[0:3], -state[3], state[4:7])
+    jump_map = ca.Function("hqsym_jump_map", [state], [jumped], ["state"], ["state_plus"])
+
+    # closed-loop Lyapunov function (notes section 6), b the true constant disturbance
+    b = ca.SX.sym("b", 3)
+    sat = spec.integral_saturation
+    z, b1 = state[0:3], state[4:7]
+    zb = sat.inverse(b, P.K)
+    integral = ca.sum1(sat.integral(z, P.K) - sat.integral(zb, P.K) - b * (z - zb))
+    b_err = b1 - b
+    V = (
+        P.kV0 * (P.kz * e["Vbar0"] + integral)
+        + 2 * P.k * (1 - h_eta1)
+        + ca.dot(b_err, b_err) / (2 * P.kb1)
+    )
+    lyapunov = ca.Function("hqsym_lyapunov", [*ins, b], [V], [*IN_NAMES, "b"], ["V"])
+    return ControllerFunctions(
+        spec, law, diagnostics, full, jump_test, flow_set, jump_set, jump_map, lyapunov
+    )

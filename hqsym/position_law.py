@@ -1,0 +1,157 @@
+"""Position laws (Section IV): the pluggable pair ``(ubar0, Vbar0)`` and K-saturations.
+
+A position law gives a globally stabilising ``ubar0(p0, v0)`` for the double integrator
+(Assumption 2) and a Lyapunov function ``Vbar0`` for it. Everything else the controller needs,
+``grad_v0 Vbar0`` and ``W0 = -<grad Vbar0, [v0; ubar0]>``, is computed by algorithmic
+differentiation in :meth:`PositionLaw.function`, so adding a law is one small class::
+
+    class MyLaw(PositionLaw):
+        name = "my_law"
+        def ubar0(self, p0, v0, P): ...
+        def Vbar0(self, p0, v0, P): ...
+        def ubar0_sup(self, params): ...
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+
+from hqsym.params import PARAM_NAMES, Params, SymbolicParams
+
+__all__ = [
+    "ALGEBRAIC",
+    "SATURATIONS",
+    "TANH",
+    "PositionLaw",
+    "SaturatedPD",
+    "Saturation",
+    "log_cosh",
+]
+
+
+def log_cosh(x: Any) -> Any:
+    """Overflow-free ``log(cosh(x)) = |x| + log1p(exp(-2|x|)) - log 2`` (derivative ``tanh x``).
+
+    The naive form overflows for ``|x| > 710`` in double (``> 89`` in float32) and its AD
+    derivative ``sinh/cosh`` becomes ``inf/inf = NaN`` (notes section 3).
+    """
+    ax = ca.fabs(x)
+    return ax + ca.log1p(ca.exp(-2 * ax)) - math.log(2.0)
+
+
+@dataclass(frozen=True)
+class Saturation:
+    """A K-saturation (Definition 1), applied per component with level ``K``.
+
+    ``sat(x, K) = K s(x/K)``; ``integral(x, K) = int_0^x sat(t, K) dt``; ``inverse`` solves
+    ``sat(x, K) = y`` for ``|y| < K``.
+    """
+
+    name: str
+
+    def sat(self, x: Any, K: Any) -> Any:
+        """``Sat_K(x)`` per component."""
+        if self.name == "tanh":
+            return K * ca.tanh(x / K)
+        if self.name == "algebraic":
+            return x / ca.sqrt(1 + (x / K) ** 2)
+        raise ValueError(f"unknown saturation {self.name!r}")
+
+    def integral(self, x: Any, K: Any) -> Any:
+        """``int_0^x Sat_K(t) dt`` per component (overflow-free)."""
+        if self.name == "tanh":
+            return K**2 * log_cosh(x / K)
+        if self.name == "algebraic":
+            return K**2 * (ca.sqrt(1 + (x / K) ** 2) - 1)
+        raise ValueError(f"unknown saturation {self.name!r}")
+
+    def inverse(self, y: Any, K: Any) -> Any:
+        """``Sat_K^-1(y)`` per component, for ``|y_i| < K``."""
+        if self.name == "tanh":
+            return K * ca.atanh(y / K)
+        if self.name == "algebraic":
+            return y / ca.sqrt(1 - (y / K) ** 2)
+        raise ValueError(f"unknown saturation {self.name!r}")
+
+
+TANH = Saturation("tanh")
+"""``K tanh(x / K)``: the default (smooth, the paper's example)."""
+ALGEBRAIC = Saturation("algebraic")
+"""``x / sqrt(1 + (x/K)^2)``: cheaper on a microcontroller (no transcendental call)."""
+SATURATIONS: dict[str, Saturation] = {s.name: s for s in (TANH, ALGEBRAIC)}
+
+
+class PositionLaw(ABC):
+    """A pair ``(ubar0, Vbar0)`` satisfying Assumption 2; subclasses implement three methods."""
+
+    name: str = "position_law"
+
+    @abstractmethod
+    def ubar0(self, p0: Any, v0: Any, P: SymbolicParams) -> Any:
+        """Nominal acceleration command ``ubar0(p0, v0)`` [m/s^2] (3x1 SX)."""
+
+    @abstractmethod
+    def Vbar0(self, p0: Any, v0: Any, P: SymbolicParams) -> Any:
+        """Its Lyapunov function ``Vbar0(p0, v0)`` (scalar SX, smooth, radially unbounded)."""
+
+    @abstractmethod
+    def ubar0_sup(self, params: Params) -> float:
+        """``sup |ubar0|`` over all ``(p0, v0)`` [m/s^2], for the Assumption 4 check."""
+
+    def spec(self) -> str:
+        """A string identifying the law and its options (enters the code-generation hash)."""
+        return self.name
+
+    def function(self) -> ca.Function:
+        """``position_law(p0, v0, params) -> (ubar0, Vbar0, grad_v0_Vbar0, W0)`` with AD derivatives."""
+        p0 = ca.SX.sym("p0", 3)
+        v0 = ca.SX.sym("v0", 3)
+        p = ca.SX.sym("params", len(PARAM_NAMES))
+        P = SymbolicParams(p)
+        u = self.ubar0(p0, v0, P)
+        V = self.Vbar0(p0, v0, P)
+        grad_p0 = ca.gradient(V, p0)
+        grad_v0 = ca.gradient(V, v0)
+        W0 = -(ca.dot(grad_p0, v0) + ca.dot(grad_v0, u))
+        return ca.Function(
+            "position_law",
+            [p0, v0, p],
+            [u, V, grad_v0, W0],
+            ["p0", "v0", "params"],
+            ["ubar0", "Vbar0", "grad_v0_Vbar0", "W0"],
+        )
+
+
+class SaturatedPD(PositionLaw):
+    """The default law of notes section 3.
+
+    ``s = kp p0 + kv v0``, ``ubar0 = -Sat_L(s)``,
+    ``Vbar0 = sum_i int_0^{s_i} Sat_L + (kp/2)|v0|^2`` (``= sum L^2 log cosh(s_i/L) + ...`` for tanh),
+    so ``grad_v0 Vbar0 = kv Sat_L(s) + kp v0`` and ``W0 = kv |Sat_L(s)|^2 >= 0``.
+    """
+
+    name = "saturated_pd"
+
+    def __init__(self, saturation: Saturation = TANH) -> None:
+        self.saturation = saturation
+
+    def spec(self) -> str:
+        return f"{self.name}(saturation={self.saturation.name})"
+
+    def _s(self, p0: Any, v0: Any, P: SymbolicParams) -> Any:
+        return P.kp * p0 + P.kv * v0
+
+    def ubar0(self, p0: Any, v0: Any, P: SymbolicParams) -> Any:
+        return -self.saturation.sat(self._s(p0, v0, P), P.L)
+
+    def Vbar0(self, p0: Any, v0: Any, P: SymbolicParams) -> Any:
+        s = self._s(p0, v0, P)
+        return ca.sum1(self.saturation.integral(s, P.L)) + P.kp / 2 * ca.dot(v0, v0)
+
+    def ubar0_sup(self, params: Params) -> float:
+        return math.sqrt(3.0) * params.L
