@@ -1,0 +1,78 @@
+"""The ``hqsym`` command line.
+
+``hqsym eval [--backend symbolic] [--config FILE] INPUT.csv`` evaluates the control law row by row
+and writes CSV to stdout. Errors in the user's input exit with status 2 and a one-line message
+naming the row and column (or configuration key), never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from hqsym import __version__
+from hqsym.config import ConfigError, load_config
+
+__all__ = ["UsageError", "main"]
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """A user error the CLI reports in one line with exit status 2."""
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from hqsym import evaluate
+
+    cfg = load_config(args.config)
+    try:
+        with open(args.input, encoding="utf-8", newline="") as fh:
+            text = fh.read()
+    except OSError as exc:
+        raise UsageError(f"{args.input}: {exc.strerror}") from None
+    batch = evaluate.parse_csv(text)
+    res = evaluate.evaluate_batch(batch, cfg.params, backend=args.backend)
+    sys.stdout.write(evaluate.format_csv(res, batch.n, diagnostics=not args.no_diagnostics))
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    from hqsym.evaluate import BACKENDS
+
+    parser = argparse.ArgumentParser(
+        prog="hqsym",
+        description="Hybrid quaternion tracking controller: symbolic model, C code, verification.",
+    )
+    parser.add_argument("--version", action="version", version=f"hqsym {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    ev = sub.add_parser("eval", help="evaluate the control law on the rows of a CSV file")
+    ev.add_argument("input", metavar="INPUT.csv")
+    ev.add_argument("--backend", default="symbolic", choices=sorted(BACKENDS))
+    ev.add_argument("--config", metavar="FILE", default=None, help="TOML configuration")
+    ev.add_argument(
+        "--no-diagnostics", action="store_true", help="write only the leading output columns"
+    )
+    ev.set_defaults(func=_cmd_eval)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit status (0 success, 2 user error)."""
+    from hqsym.evaluate import InputError
+
+    parser = _parser()
+    args = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        return func(args)
+    except (ConfigError, InputError, UsageError) as exc:
+        print(f"hqsym {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except BrokenPipeError:  # pragma: no cover - e.g. `hqsym eval x.csv | head`
+        return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

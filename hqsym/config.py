@@ -1,0 +1,187 @@
+"""The one configuration schema (TOML) shared by every command.
+
+Flat, case-sensitive top-level keys: the parameter names of :data:`hqsym.params.PARAM_NAMES` and the
+optional ``b_max`` (a declared bound on ``|b_i|``, must be ``< K``); an optional ``[reference]`` table
+with ``kind = "circle" | "hover" | "figure8"`` and that kind's fields. A partial file overrides the
+defaults; integers are accepted for floats, booleans and strings are not (except the documented
+string values ``kind`` and ``yaw = "phase"``). Unknown keys and malformed TOML are errors naming the
+key. Example::
+
+    kp = 3
+    kv = 5.0
+    b_max = 0.5
+
+    [reference]
+    kind = "circle"
+    radius = 1.0
+    rate = 0.349    # rad/s
+    yaw = "phase"
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hqsym.params import PARAM_NAMES, Params, check_assumption4, check_disturbance_bound
+from hqsym.position_law import PositionLaw, SaturatedPD
+from hqsym.reference import Circle, Figure8, Hover, ReferenceSource
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+__all__ = ["REFERENCE_FIELDS", "Config", "ConfigError", "load_config", "parse_config"]
+
+
+class ConfigError(ValueError):
+    """An invalid configuration; the message names the key, the value and the rule."""
+
+
+_NUMBER = "number"
+_VEC3 = "vec3"
+_YAW = "yaw"
+
+REFERENCE_FIELDS: dict[str, dict[str, str]] = {
+    "circle": {
+        "radius": _NUMBER,
+        "rate": _NUMBER,
+        "center": _VEC3,
+        "phase0": _NUMBER,
+        "yaw": _YAW,
+        "yaw_rate": _NUMBER,
+    },
+    "hover": {"position": _VEC3, "yaw": _NUMBER, "yaw_rate": _NUMBER},
+    "figure8": {
+        "ax": _NUMBER,
+        "ay": _NUMBER,
+        "az": _NUMBER,
+        "rate": _NUMBER,
+        "center": _VEC3,
+        "yaw": _YAW,
+        "yaw_rate": _NUMBER,
+    },
+}
+"""Fields of each ``[reference]`` kind and their types (see :mod:`hqsym.reference`)."""
+
+_REFERENCE_CLASSES: dict[str, type[ReferenceSource]] = {
+    "circle": Circle,
+    "hover": Hover,
+    "figure8": Figure8,
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated configuration: parameters, the optional disturbance bound and reference."""
+
+    params: Params = field(default_factory=Params)
+    b_max: float | None = None
+    reference: ReferenceSource | None = None
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(
+            f"config key {key!r}: {value!r} is a {type(value).__name__}, expected a number"
+        )
+    if not math.isfinite(value):
+        raise ConfigError(f"config key {key!r}: {value!r} must be finite")
+    return float(value)
+
+
+def _typed(key: str, kind: str, value: Any) -> Any:
+    if kind == _VEC3:
+        if not isinstance(value, list) or len(value) != 3:
+            raise ConfigError(f"config key {key!r}: {value!r} must be an array of 3 numbers")
+        return [_number(f"{key}[{i}]", v) for i, v in enumerate(value)]
+    if kind == _YAW and isinstance(value, str):
+        if value != "phase":
+            raise ConfigError(f"config key {key!r}: {value!r} must be a number [rad] or 'phase'")
+        return value
+    return _number(key, value)
+
+
+def _reference(table: Any) -> ReferenceSource:
+    if not isinstance(table, dict):
+        raise ConfigError(f"config key 'reference': must be a table, got {table!r}")
+    if "kind" not in table:
+        raise ConfigError(
+            f"config key 'reference.kind': missing; one of {sorted(REFERENCE_FIELDS)}"
+        )
+    kind = table["kind"]
+    if not isinstance(kind, str) or kind not in REFERENCE_FIELDS:
+        raise ConfigError(
+            f"config key 'reference.kind': {kind!r} must be one of {sorted(REFERENCE_FIELDS)}"
+        )
+    schema = REFERENCE_FIELDS[kind]
+    kwargs: dict[str, Any] = {}
+    for key, value in table.items():
+        if key == "kind":
+            continue
+        if key not in schema:
+            raise ConfigError(
+                f"config key 'reference.{key}': unknown for kind {kind!r}; "
+                f"known: {sorted(schema)}"
+            )
+        kwargs[key] = _typed(f"reference.{key}", schema[key], value)
+    try:
+        return _REFERENCE_CLASSES[kind](**kwargs)
+    except ValueError as exc:
+        raise ConfigError(f"config key 'reference': {exc}") from None
+
+
+def parse_config(data: Mapping[str, Any], law: PositionLaw | None = None) -> Config:
+    """Validate a parsed TOML mapping into a :class:`Config` (raises :class:`ConfigError`).
+
+    Checks every parameter rule, ``b_max < K`` and Assumption 4 for ``law`` (default
+    :class:`~hqsym.position_law.SaturatedPD`), with ``max|ad|`` of the reference when one is given.
+    """
+    law = law if law is not None else SaturatedPD()
+    values: dict[str, float] = {}
+    b_max: float | None = None
+    reference: ReferenceSource | None = None
+    for key, value in data.items():
+        if key in PARAM_NAMES:
+            values[key] = _number(key, value)
+        elif key == "b_max":
+            b_max = _number(key, value)
+        elif key == "reference":
+            reference = _reference(value)
+        else:
+            raise ConfigError(
+                f"config key {key!r}: unknown; known keys are {', '.join(PARAM_NAMES)}, "
+                "b_max and [reference]"
+            )
+    try:
+        params = Params.from_mapping(values)
+        check_assumption4(params, law)
+        if reference is not None:
+            check_assumption4(params, law, reference)
+        if b_max is not None:
+            check_disturbance_bound(params, b_max)
+    except ConfigError:
+        raise
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    return Config(params, b_max, reference)
+
+
+def load_config(path: str | Path | None, law: PositionLaw | None = None) -> Config:
+    """Read and validate a TOML file; ``None`` gives the defaults (still validated)."""
+    if path is None:
+        return parse_config({}, law)
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"config file {str(path)!r}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"config file {str(path)!r}: malformed TOML: {exc}") from None
+    return parse_config(data, law)

@@ -1,0 +1,86 @@
+"""omega01 and D_v0 R(q0) against central finite differences (issue 2, test 4)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hqsym import so3
+from hqsym.controller import ControllerSpec
+from hqsym.params import Params
+from tests.conftest import random_law_inputs
+from tests.helpers import law_one, law_rows
+
+H = 1e-5  # central differences: truncation ~ H^2 |f'''| ~ 1e-10, rounding ~ eps/H ~ 1e-11
+TOL = 1e-6
+
+
+def _R0(ref: np.ndarray, meas: np.ndarray, state: np.ndarray, params: Params) -> np.ndarray:
+    return so3.quat_rot(law_one(ref, meas, state, params)["q0"])
+
+
+def _closed_loop_field(ref, meas, state, params, b):
+    """Time derivative of (ref, meas, state) along the continuous closed loop, true bias b."""
+    out = law_one(ref, meas, state, params)
+    vd, ad, jd, qd, wd = ref[3:6], ref[6:9], ref[9:12], ref[12:16], ref[16:19]
+    v, q = meas[3:6], meas[6:10]
+    e3 = np.array([0.0, 0.0, 1.0])
+    ref_dot = np.r_[vd, ad, jd, np.zeros(3), 0.5 * so3.quat_mul(qd, so3.nu(wd)), np.zeros(3)]
+    vdot = -so3.quat_rot(q)[:, 2] * out["T"][0] / params.m + params.g * e3 + b
+    meas_dot = np.r_[v, vdot, 0.5 * so3.quat_mul(q, so3.nu(out["omega"]))]
+    state_dot = np.r_[out["zdot"], 0.0, out["b1dot"]]
+    return ref_dot, meas_dot, state_dot, out
+
+
+def _moved(x: np.ndarray, dx: np.ndarray, t: float, quats: list[int]) -> np.ndarray:
+    y = x + t * dx
+    for i in quats:
+        y[i : i + 4] /= np.linalg.norm(y[i : i + 4])
+    return y
+
+
+def test_omega01_is_the_rate_of_R_q0_along_the_closed_loop(rng: np.random.Generator,
+                                                           params: Params) -> None:
+    refs, meas, states = random_law_inputs(rng, 150, b_scale=0.9)
+    worst = 0.0
+    for r, m, s in zip(refs, meas, states, strict=True):
+        b = s[4:7].copy()  # b1 = b, so omega01 = omega0
+        dr, dm, ds, out = _closed_loop_field(r, m, s, params, b)
+        Rp = _R0(_moved(r, dr, H, [12]), _moved(m, dm, H, [6]), s + H * ds, params)
+        Rm = _R0(_moved(r, dr, -H, [12]), _moved(m, dm, -H, [6]), s - H * ds, params)
+        dR0 = (Rp - Rm) / (2 * H)
+        R0 = so3.quat_rot(out["q0"])
+        omega0_fd = so3.vee(R0.T @ dR0)
+        err = np.linalg.norm(out["omega01"] - omega0_fd) / (1 + np.linalg.norm(omega0_fd))
+        worst = max(worst, err)
+    assert worst <= TOL
+
+
+def test_DvR_equals_central_differences_in_v0(rng: np.random.Generator, params: Params) -> None:
+    refs, meas, states = random_law_inputs(rng, 150)
+    for spec in (ControllerSpec(), ControllerSpec(form="rotation")):
+        worst = 0.0
+        for r, m, s in zip(refs, meas, states, strict=True):
+            DvR = law_one(r, m, s, params, spec)["DvR"]
+            fd = np.zeros((9, 3))
+            for j in range(3):
+                dm = np.zeros(10)
+                dm[3 + j] = 1.0  # v0 = v - vd: moving v moves v0
+                fd[:, j] = so3.vec(_R0(r, m + H * dm, s, params) - _R0(r, m - H * dm, s, params))
+            fd /= 2 * H
+            worst = max(worst, np.linalg.norm(DvR - fd) / (1 + np.linalg.norm(fd)))
+        assert worst <= TOL, spec.form
+
+
+def test_quaternion_form_identity_and_forms_agree(rng: np.random.Generator,
+                                                  params: Params) -> None:
+    """Gamma(R)^T vec(dR) = -2 R dtheta for dR = R S(dtheta), and both forms give one law."""
+    for q, dth in zip(rng.normal(size=(100, 4)), rng.normal(size=(100, 3)), strict=True):
+        R = so3.quat_rot(q / np.linalg.norm(q))
+        np.testing.assert_allclose(so3.Gamma(R).T @ so3.vec(R @ so3.S(dth)), -2 * R @ dth,
+                                   atol=1e-14 * (1 + np.linalg.norm(dth)))
+    refs, meas, states = random_law_inputs(rng, 500)
+    a = law_rows(refs, meas, states, params, ControllerSpec(form="quaternion"))
+    b = law_rows(refs, meas, states, params, ControllerSpec(form="rotation"))
+    for name in ("T", "omega", "zdot", "b1dot", "eta1", "omega01", "DvR"):
+        scale = 1 + np.linalg.norm(b[name], axis=1)
+        assert np.max(np.linalg.norm(a[name] - b[name], axis=1) / scale) <= 1e-13, name
