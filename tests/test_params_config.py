@@ -1,0 +1,127 @@
+"""Parameter validation and the TOML configuration schema (issue 2, test 7)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from hqsym.cli import main
+from hqsym.config import ConfigError, load_config, parse_config
+from hqsym.params import PARAM_NAMES, Params, check_assumption4
+from hqsym.position_law import SaturatedPD
+from hqsym.reference import Circle
+
+
+def test_defaults_are_exactly_the_papers() -> None:
+    p = Params()
+    assert p.as_dict() == dict(m=0.080, g=9.81, kp=3.0, kv=5.0, L=1.0, kV0=0.01, kz=0.3, kq=3.0,
+                               kb1=1.0, k=1.0, K=1.0, delta=0.5)
+    assert list(p.to_vector()) == [p.as_dict()[n] for n in PARAM_NAMES]
+    assert Params.from_vector(p.to_vector()) == p
+    # Assumption 4 margin with the default law: 9.81 - 2 sqrt(3) = 6.35; with the paper's circle
+    assert check_assumption4(p, SaturatedPD()) == pytest.approx(9.81 - 2 * math.sqrt(3))
+    assert check_assumption4(p, SaturatedPD(), Circle()) == pytest.approx(
+        9.81 - 2 * math.sqrt(3) - math.radians(20) ** 2)
+
+
+@pytest.mark.parametrize("name", PARAM_NAMES)
+@pytest.mark.parametrize(
+    ("value", "rule"),
+    [(0.0, "must be > 0"), (-1.0, "must be > 0"), (math.nan, "must be finite"),
+     (math.inf, "must be finite"), (True, "must be a real number"),
+     ("3", "must be a real number")],
+)
+def test_each_invalid_parameter_is_named(name: str, value: object, rule: str) -> None:
+    with pytest.raises(ValueError) as exc:
+        Params(**{name: value})
+    assert f"parameter {name} = {value!r}: {rule}" in str(exc.value)
+
+
+@pytest.mark.parametrize("delta", [1.0, 1.5])
+def test_delta_must_lie_in_open_unit_interval(delta: float) -> None:
+    with pytest.raises(ValueError, match=rf"parameter delta = {delta!r}: must lie in \(0, 1\)"):
+        Params(delta=delta)
+
+
+def test_assumption4_reference_free_and_with_reference() -> None:
+    with pytest.raises(ValueError, match="Assumption 4 violated: sup|ubar0|"):
+        check_assumption4(Params(L=5.0), SaturatedPD())
+    fast = Circle(radius=4.0, rate=1.3)  # |ad| = 6.76, 6.76 + 3.46 > 9.81
+    check_assumption4(Params(), SaturatedPD())
+    with pytest.raises(ValueError, match=r"max\|ad\|"):
+        check_assumption4(Params(), SaturatedPD(), fast)
+
+
+def _cfg(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "hqsym.toml"
+    path.write_text(text)
+    return path
+
+
+def test_partial_file_overrides_defaults_and_ints_are_floats(tmp_path: Path) -> None:
+    cfg = load_config(_cfg(tmp_path, 'kp = 2\nkv = 4.5\nb_max = 0.5\n[reference]\n'
+                                     'kind = "circle"\nradius = 2\nyaw = "phase"\n'))
+    assert cfg.params == Params(kp=2.0, kv=4.5)
+    assert isinstance(cfg.params.kp, float)
+    assert cfg.b_max == 0.5
+    assert isinstance(cfg.reference, Circle) and cfg.reference.radius == 2.0
+    assert load_config(None).params == Params()
+    fig = load_config(_cfg(tmp_path, '[reference]\nkind = "figure8"\nax = 1\ncenter = [0, 1, -1]'
+                                     '\nyaw = 0.5\n')).reference
+    assert fig is not None and fig.kind == "figure8" and list(fig.center) == [0, 1, -1]
+    hov = load_config(_cfg(tmp_path, '[reference]\nkind = "hover"\nposition = [1, 2, 3]\n'))
+    assert hov.reference is not None and hov.reference.kind == "hover"
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("kp = true", "config key 'kp': True is a bool, expected a number"),
+        ('kp = "3"', "config key 'kp': '3' is a str, expected a number"),
+        ("kp = nan", "config key 'kp': nan must be finite"),
+        ("kp = -3", "parameter kp = -3.0: must be > 0"),
+        ("delta = 1", "parameter delta = 1.0: must lie in (0, 1)"),
+        ("Kp = 3", "config key 'Kp': unknown"),
+        ("gain = 3", "config key 'gain': unknown"),
+        ("L = 5", "Assumption 4 violated"),
+        ("b_max = 1.0", "b_max = 1.0: must be < K = 1.0 (Assumption 3"),
+        ("b_max = 0.5\nK = 0.4", "b_max = 0.5: must be < K = 0.4"),
+        ("b_max = false", "config key 'b_max': False is a bool"),
+        ("kp = [", "malformed TOML"),
+        ("kp = 3\nkp = 4", "malformed TOML"),
+        ('[reference]\nkind = "spiral"', "config key 'reference.kind': 'spiral' must be one of"),
+        ('[reference]\nradius = 1', "config key 'reference.kind': missing"),
+        ('[reference]\nkind = "circle"\nwidth = 1', "config key 'reference.width': unknown"),
+        ('[reference]\nkind = "circle"\nradius = "big"', "config key 'reference.radius': 'big'"),
+        ('[reference]\nkind = "circle"\nradius = -1', "radius = -1.0: must be > 0"),
+        ('[reference]\nkind = "circle"\nyaw = "north"', "config key 'reference.yaw': 'north'"),
+        ('[reference]\nkind = "hover"\nposition = [1, 2]', "config key 'reference.position'"),
+        ('[reference]\nkind = "circle"\nradius = 4\nrate = 1.3', "max|ad|"),
+        ("reference = 3", "config key 'reference': must be a table"),
+    ],
+)
+def test_each_config_error(tmp_path: Path, capsys, text: str, message: str) -> None:
+    path = _cfg(tmp_path, text)
+    with pytest.raises(ConfigError) as exc:
+        load_config(path)
+    assert message in str(exc.value)
+    # the CLI reports it in one line with status 2, no traceback
+    inp = tmp_path / "in.csv"
+    inp.write_text("x\n")
+    assert main(["eval", "--config", str(path), str(inp)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and err.count("\n") == 1
+
+
+def test_missing_config_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="No such file"):
+        load_config(tmp_path / "absent.toml")
+
+
+def test_parse_config_rejects_unknown_parameter_names_via_mapping() -> None:
+    with pytest.raises(ValueError, match="unknown parameter 'foo'"):
+        Params.from_mapping({"foo": 1.0})
+    with pytest.raises(ConfigError):
+        parse_config({"m": "heavy"})
