@@ -1,4 +1,4 @@
-"""The checkable certificate of notes section 6: the flow identity of the closed-loop Lyapunov function.
+"""The checkable certificate of notes section 6: the flow identity of the Lyapunov function.
 
 Along the true closed loop (plant (2) with the true constant disturbance ``b``, the reference moving
 as Assumption 1 says, ``h`` constant), at every flow point
@@ -33,8 +33,8 @@ def certificate_function(
     """``(ref, meas, state, params, b) -> (Vdot, rhs, V)``.
 
     ``Vdot`` is the forward-AD time derivative of ``V`` along the closed loop; ``rhs`` is
-    ``-kV0 kz W0 - k kq |eps1|^2``. ``override`` replaces the applied ``(omega, b1dot)``, to show that
-    a wrong law breaks the identity.
+    ``-kV0 kz W0 - k kq |eps1|^2``. ``override`` replaces the applied ``(omega, b1dot)``, to show
+    that a wrong law breaks the identity.
     """
     spec = spec if spec is not None else ControllerSpec()
     F = build_controller(spec)
@@ -48,7 +48,9 @@ def certificate_function(
     vd, ad, jd, qd, wd = ref[3:6], ref[6:9], ref[9:12], ref[12:16], ref[16:19]
     v, q = meas[3:6], meas[6:10]
     e3 = ca.DM([0, 0, 1])
-    ref_dot = ca.vertcat(vd, ad, jd, ca.DM.zeros(3), so3.quat_mul(qd, so3.nu(wd)) / 2, ca.DM.zeros(3))
+    ref_dot = ca.vertcat(
+        vd, ad, jd, ca.DM.zeros(3), so3.quat_mul(qd, so3.nu(wd)) / 2, ca.DM.zeros(3)
+    )
     # the true plant (2): v' = -R(q) e3 T/m + g e3 + b, q' = q nu(omega)/2
     vdot = -so3.quat_rot(q)[:, 2] * e["T"] / P.m + P.g * e3 + b
     meas_dot = ca.vertcat(v, vdot, so3.quat_mul(q, so3.nu(omega)) / 2)

@@ -1,11 +1,11 @@
 """The one configuration schema (TOML) shared by every command.
 
 Flat, case-sensitive top-level keys: the parameter names of :data:`hqsym.params.PARAM_NAMES` and the
-optional ``b_max`` (a declared bound on ``|b_i|``, must be ``< K``); an optional ``[reference]`` table
-with ``kind = "circle" | "hover" | "figure8"`` and that kind's fields. A partial file overrides the
-defaults; integers are accepted for floats, booleans and strings are not (except the documented
-string values ``kind`` and ``yaw = "phase"``). Unknown keys and malformed TOML are errors naming the
-key. Example::
+optional ``b_max`` (a declared bound on ``|b_i|``, must be ``< K``); an optional ``[reference]``
+table with ``kind = "circle" | "hover" | "figure8"`` and that kind's fields. A partial file
+overrides the defaults; integers are accepted for floats, booleans and strings are not (except the
+documented string values ``kind`` and ``yaw = "phase"``). Unknown keys and malformed TOML are
+errors naming the key. Example::
 
     kp = 3
     kv = 5.0
@@ -34,7 +34,7 @@ from hqsym.reference import Circle, Figure8, Hover, ReferenceSource
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
+    import tomli as tomllib  # type: ignore[import-not-found,unused-ignore]
 
 __all__ = ["REFERENCE_FIELDS", "Config", "ConfigError", "load_config", "parse_config"]
 
@@ -126,8 +126,7 @@ def _reference(table: Any) -> ReferenceSource:
             continue
         if key not in schema:
             raise ConfigError(
-                f"config key 'reference.{key}': unknown for kind {kind!r}; "
-                f"known: {sorted(schema)}"
+                f"config key 'reference.{key}': unknown for kind {kind!r}; known: {sorted(schema)}"
             )
         kwargs[key] = _typed(f"reference.{key}", schema[key], value)
     try:

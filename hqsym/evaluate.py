@@ -98,7 +98,7 @@ class InputError(ValueError):
 
 @dataclass(frozen=True)
 class LawBatch:
-    """Inputs of ``N`` independent evaluations: ``ref (N, 19)``, ``meas (N, 10)``, ``state (N, 7)``."""
+    """Inputs of ``N`` independent rows: ``ref (N, 19)``, ``meas (N, 10)``, ``state (N, 7)``."""
 
     ref: np.ndarray
     meas: np.ndarray
@@ -161,8 +161,12 @@ def evaluate_mapped(F: ca.Function, *inputs: np.ndarray) -> dict[str, np.ndarray
     """Evaluate ``F`` on ``N`` rows at once (``F.map``); each input is ``(N, size)`` or 1-D
     (broadcast to every row). Returns output name -> ``(N, rows*cols)`` in column-major order."""
     n = max(np.atleast_2d(x).shape[0] if np.ndim(x) == 2 else 1 for x in inputs)
-    cols_in = [np.tile(np.asarray(x, float)[:, None], (1, n)) if np.ndim(x) == 1
-               else np.asarray(x, float).T for x in inputs]
+    cols_in = [
+        np.tile(np.asarray(x, float)[:, None], (1, n))
+        if np.ndim(x) == 1
+        else np.asarray(x, float).T
+        for x in inputs
+    ]
     out = F.map(n)(*cols_in)
     out = out if isinstance(out, (list, tuple)) else [out]
     res: dict[str, np.ndarray] = {}

@@ -91,7 +91,9 @@ class Params:
         """Inverse of :meth:`to_vector` (validates)."""
         arr = np.asarray(p, dtype=float).reshape(-1)
         if arr.size != len(PARAM_NAMES):
-            raise ValueError(f"parameter vector has {arr.size} entries, expected {len(PARAM_NAMES)}")
+            raise ValueError(
+                f"parameter vector has {arr.size} entries, expected {len(PARAM_NAMES)}"
+            )
         return cls(**{n: float(v) for n, v in zip(PARAM_NAMES, arr, strict=True)})
 
     @classmethod
@@ -153,9 +155,7 @@ def check_disturbance_bound(params: Params, b_max: float) -> None:
     if not math.isfinite(b_max) or b_max < 0:
         raise ValueError(f"b_max = {b_max!r}: must be finite and >= 0")
     if not b_max < params.K:
-        raise ValueError(
-            f"b_max = {b_max!r}: must be < K = {params.K!r} (Assumption 3, |b_i| < K)"
-        )
+        raise ValueError(f"b_max = {b_max!r}: must be < K = {params.K!r} (Assumption 3, |b_i| < K)")
 
 
 class SymbolicParams:
@@ -163,7 +163,9 @@ class SymbolicParams:
 
     def __init__(self, p: Any) -> None:
         if p.numel() != len(PARAM_NAMES):
-            raise ValueError(f"parameter vector has {p.numel()} entries, expected {len(PARAM_NAMES)}")
+            raise ValueError(
+                f"parameter vector has {p.numel()} entries, expected {len(PARAM_NAMES)}"
+            )
         self.vector = p
         for i, name in enumerate(PARAM_NAMES):
             setattr(self, name, p[i])

@@ -108,7 +108,7 @@ class PositionLaw(ABC):
         return self.name
 
     def function(self) -> ca.Function:
-        """``position_law(p0, v0, params) -> (ubar0, Vbar0, grad_v0_Vbar0, W0)`` with AD derivatives."""
+        """``position_law(p0, v0, params) -> (ubar0, Vbar0, grad_v0_Vbar0, W0)``, by AD."""
         p0 = ca.SX.sym("p0", 3)
         v0 = ca.SX.sym("v0", 3)
         p = ca.SX.sym("params", len(PARAM_NAMES))
@@ -131,7 +131,7 @@ class SaturatedPD(PositionLaw):
     """The default law of notes section 3.
 
     ``s = kp p0 + kv v0``, ``ubar0 = -Sat_L(s)``,
-    ``Vbar0 = sum_i int_0^{s_i} Sat_L + (kp/2)|v0|^2`` (``= sum L^2 log cosh(s_i/L) + ...`` for tanh),
+    ``Vbar0 = sum_i int_0^{s_i} Sat_L + (kp/2)|v0|^2`` (tanh: ``sum L^2 log cosh(s_i/L) + ...``),
     so ``grad_v0 Vbar0 = kv Sat_L(s) + kp v0`` and ``W0 = kv |Sat_L(s)|^2 >= 0``.
     """
 

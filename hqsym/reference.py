@@ -50,7 +50,7 @@ def yaw_attitude(psi: float, psi_dot: float) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class ReferenceSample:
-    """The reference at one instant (``snap`` is ``pd''''``, needed only for Assumption 1 checks)."""
+    """The reference at one instant (``snap = pd''''`` serves only the Assumption 1 checks)."""
 
     t: float
     pd: np.ndarray
@@ -102,7 +102,7 @@ class ReferenceSource(ABC):
 
     @abstractmethod
     def phase(self, t: float) -> tuple[float, float, float]:
-        """The trajectory's own phase angle and its first two derivatives (for ``yaw = 'phase'``)."""
+        """The trajectory's phase angle and its first two derivatives (for ``yaw = 'phase'``)."""
 
     @abstractmethod
     def position_bounds(self) -> tuple[float, float]:

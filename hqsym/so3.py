@@ -156,7 +156,7 @@ def quat_normalize(q: Array) -> Array:
 
 
 def lift(q_raw: Array, q_prev: Array) -> Array:
-    """Sign-consistent lifting (notes section 7): ``q_raw`` if ``q_prev . q_raw >= 0`` else ``-q_raw``.
+    """Lifting (notes section 7): ``q_raw`` if ``q_prev . q_raw >= 0``, else ``-q_raw``.
 
     A tie (``q_prev . q_raw == 0``) keeps ``q_raw``; the sign is never zero.
     """

@@ -67,8 +67,9 @@ def edge_law_inputs() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     circ = Circle().at(3.0).vector()
     for sgn in (1.0, -1.0):
         refs.append(circ)
-        meas.append(np.r_[circ[0:3] + sgn * np.array([300.0, -200.0, 100.0]), 20 * np.ones(3),
-                          ident])
+        meas.append(
+            np.r_[circ[0:3] + sgn * np.array([300.0, -200.0, 100.0]), 20 * np.ones(3), ident]
+        )
         states.append(np.r_[5 * np.ones(3), -1.0, 0.5 * np.ones(3)])
     # upside down: rotations by pi about horizontal axes, and 180 deg yaw errors
     for axis in ([1.0, 0, 0], [0, 1.0, 0], [1.0, 1.0, 0], [0, 0, 1.0]):

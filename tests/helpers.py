@@ -10,17 +10,24 @@ from hqsym.params import Params
 
 
 def law_rows(
-    ref: np.ndarray, meas: np.ndarray, state: np.ndarray, params: Params,
+    ref: np.ndarray,
+    meas: np.ndarray,
+    state: np.ndarray,
+    params: Params,
     spec: ControllerSpec | None = None,
 ) -> dict[str, np.ndarray]:
     """Evaluate the full law (outputs and diagnostics) on rows, without the eval-time checks."""
     F = build_controller(spec).full
-    return evaluate_mapped(F, np.atleast_2d(ref), np.atleast_2d(meas), np.atleast_2d(state),
-                           params.to_vector())
+    return evaluate_mapped(
+        F, np.atleast_2d(ref), np.atleast_2d(meas), np.atleast_2d(state), params.to_vector()
+    )
 
 
 def law_one(
-    ref: np.ndarray, meas: np.ndarray, state: np.ndarray, params: Params,
+    ref: np.ndarray,
+    meas: np.ndarray,
+    state: np.ndarray,
+    params: Params,
     spec: ControllerSpec | None = None,
 ) -> dict[str, np.ndarray]:
     """Evaluate the full law on one input; values as flat arrays (DvR as a 9x3 matrix)."""

@@ -35,8 +35,11 @@ def _identity_error(C, refs, meas, states, b, params) -> np.ndarray:
 
 @pytest.mark.parametrize(
     "spec",
-    [ControllerSpec(), ControllerSpec(form="rotation"),
-     ControllerSpec(law=SaturatedPD(ALGEBRAIC), integral_saturation=ALGEBRAIC)],
+    [
+        ControllerSpec(),
+        ControllerSpec(form="rotation"),
+        ControllerSpec(law=SaturatedPD(ALGEBRAIC), integral_saturation=ALGEBRAIC),
+    ],
     ids=["quaternion", "rotation", "algebraic-saturations"],
 )
 def test_flow_identity_holds(rng: np.random.Generator, params: Params, spec) -> None:
@@ -49,8 +52,9 @@ def test_flow_identity_holds(rng: np.random.Generator, params: Params, spec) -> 
 
 
 def test_identity_holds_for_other_gains(rng: np.random.Generator) -> None:
-    params = Params(m=1.2, kp=1.5, kv=2.5, L=2.0, kV0=0.3, kz=1.1, kq=0.7, kb1=4.0, k=2.5,
-                    K=1.5, delta=0.2)
+    params = Params(
+        m=1.2, kp=1.5, kv=2.5, L=2.0, kV0=0.3, kz=1.1, kq=0.7, kb1=4.0, k=2.5, K=1.5, delta=0.2
+    )
     refs, meas, states, b = _flow_states(rng, params, 300)
     assert _identity_error(certificate_function(), refs, meas, states, b, params).max() <= TOL
 
@@ -66,10 +70,11 @@ def test_wrong_law_breaks_the_identity(rng: np.random.Generator, params: Params)
     assert np.median(err) > 1e3 * TOL
     assert np.mean(err > TOL) > 0.95
     # each mutation alone is caught too
-    for mutate in (lambda e: (e["omega"] + 2 * e["R0"].T @ e["omega1_star"], e["b1dot"]),
-                   lambda e: (e["omega"], e["b1dot"] / 2)):
-        err = _identity_error(certificate_function(override=mutate), refs, meas, states, b,
-                              params)
+    for mutate in (
+        lambda e: (e["omega"] + 2 * e["R0"].T @ e["omega1_star"], e["b1dot"]),
+        lambda e: (e["omega"], e["b1dot"] / 2),
+    ):
+        err = _identity_error(certificate_function(override=mutate), refs, meas, states, b, params)
         assert np.median(err) > 1e3 * TOL
 
 

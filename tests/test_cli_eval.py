@@ -24,8 +24,9 @@ def _write(path: Path, header: list[str], rows: list[list[str]]) -> Path:
 
 
 def _rows(refs, meas, states) -> list[list[str]]:
-    return [[repr(float(x)) for x in np.r_[r, m, s]] for r, m, s in zip(refs, meas, states,
-                                                                          strict=True)]
+    return [
+        [repr(float(x)) for x in np.r_[r, m, s]] for r, m, s in zip(refs, meas, states, strict=True)
+    ]
 
 
 def _run(capsys, *argv: str) -> tuple[int, str, str]:
@@ -74,8 +75,20 @@ def test_console_script_and_config(tmp_path: Path, rng) -> None:
     path = _write(tmp_path / "in.csv", list(INPUT_COLUMNS), _rows(refs, meas, states))
     cfg = tmp_path / "c.toml"
     cfg.write_text("kq = 6\nm = 1\n")
-    proc = subprocess.run([sys.executable, "-m", "hqsym.cli", "eval", "--config", str(cfg),
-                           "--no-diagnostics", str(path)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "hqsym.cli",
+            "eval",
+            "--config",
+            str(cfg),
+            "--no-diagnostics",
+            str(path),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     table = list(csv.reader(io.StringIO(proc.stdout)))
     assert tuple(table[0]) == OUTPUT_COLUMNS
@@ -156,7 +169,10 @@ def test_law_undefined_free_fall_and_reversal(tmp_path: Path, capsys) -> None:
 def test_error_row_numbers_count_data_rows(tmp_path: Path, capsys, rng) -> None:
     good = _base_row(rng)
     bad = dict(good, v_x="oops")
-    path = _write(tmp_path / "x.csv", list(INPUT_COLUMNS),
-                  [[good[c] for c in INPUT_COLUMNS]] * 2 + [[bad[c] for c in INPUT_COLUMNS]])
+    path = _write(
+        tmp_path / "x.csv",
+        list(INPUT_COLUMNS),
+        [[good[c] for c in INPUT_COLUMNS]] * 2 + [[bad[c] for c in INPUT_COLUMNS]],
+    )
     rc, _, err = _run(capsys, "eval", str(path))
     assert rc == 2 and "row 3, column v_x" in err

@@ -38,8 +38,9 @@ def _moved(x: np.ndarray, dx: np.ndarray, t: float, quats: list[int]) -> np.ndar
     return y
 
 
-def test_omega01_is_the_rate_of_R_q0_along_the_closed_loop(rng: np.random.Generator,
-                                                           params: Params) -> None:
+def test_omega01_is_the_rate_of_R_q0_along_the_closed_loop(
+    rng: np.random.Generator, params: Params
+) -> None:
     refs, meas, states = random_law_inputs(rng, 150, b_scale=0.9)
     worst = 0.0
     for r, m, s in zip(refs, meas, states, strict=True):
@@ -71,13 +72,15 @@ def test_DvR_equals_central_differences_in_v0(rng: np.random.Generator, params: 
         assert worst <= TOL, spec.form
 
 
-def test_quaternion_form_identity_and_forms_agree(rng: np.random.Generator,
-                                                  params: Params) -> None:
+def test_quaternion_form_identity_and_forms_agree(rng: np.random.Generator, params: Params) -> None:
     """Gamma(R)^T vec(dR) = -2 R dtheta for dR = R S(dtheta), and both forms give one law."""
     for q, dth in zip(rng.normal(size=(100, 4)), rng.normal(size=(100, 3)), strict=True):
         R = so3.quat_rot(q / np.linalg.norm(q))
-        np.testing.assert_allclose(so3.Gamma(R).T @ so3.vec(R @ so3.S(dth)), -2 * R @ dth,
-                                   atol=1e-14 * (1 + np.linalg.norm(dth)))
+        np.testing.assert_allclose(
+            so3.Gamma(R).T @ so3.vec(R @ so3.S(dth)),
+            -2 * R @ dth,
+            atol=1e-14 * (1 + np.linalg.norm(dth)),
+        )
     refs, meas, states = random_law_inputs(rng, 500)
     a = law_rows(refs, meas, states, params, ControllerSpec(form="quaternion"))
     b = law_rows(refs, meas, states, params, ControllerSpec(form="rotation"))

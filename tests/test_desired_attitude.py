@@ -14,14 +14,18 @@ def _cost(R: np.ndarray, Rd: np.ndarray) -> float:
     return 0.5 * float(np.trace(np.eye(3) - R @ Rd.T))
 
 
+def _cost_phi(phi, t0: float, t1: float, t2: float):
+    """(3 - tr(Rot(b, phi) M)) / 2 by Rodrigues, with t0 = tr M, t1 = tr S(b)M, t2 = tr S(b)^2 M."""
+    return 0.5 * (3 - (t0 + np.sin(phi) * t1 + (1 - np.cos(phi)) * t2))
+
+
 def test_q0_satisfies_thrust_constraint(rng: np.random.Generator, params: Params) -> None:
     refs, meas, states = random_law_inputs(rng, 300)
     for r, m, s in zip(refs, meas, states, strict=True):
         out = law_one(r, m, s, params)
         R0 = so3.quat_rot(out["q0"])
         mu = out["mu"]
-        np.testing.assert_allclose(R0 @ np.array([0, 0, 1.0]), -mu / np.linalg.norm(mu),
-                                   atol=2e-15)
+        np.testing.assert_allclose(R0 @ np.array([0, 0, 1.0]), -mu / np.linalg.norm(mu), atol=2e-15)
         assert abs(np.linalg.norm(out["q0"]) - 1) < 1e-15
         assert out["T"][0] == np.linalg.norm(mu) * params.m
 
@@ -42,21 +46,17 @@ def test_q0_is_the_brute_force_optimum(rng: np.random.Generator, params: Params)
         M = R_base @ Rd.T
         Sb = so3.S(b)
         t0, t1, t2 = np.trace(M), np.trace(Sb @ M), np.trace(Sb @ Sb @ M)
-        def f_vec(phi: np.ndarray) -> np.ndarray:
-            return 0.5 * (3 - (t0 + np.sin(phi) * t1 + (1 - np.cos(phi)) * t2))
-        costs = f_vec(phis)
+        costs = _cost_phi(phis, t0, t1, t2)
         k = int(np.argmin(costs))
         # golden-section refinement around the best grid point
         lo, hi = phis[max(k - 1, 0)], phis[min(k + 1, len(phis) - 1)]
-        def f(phi: float) -> float:
-            return float(f_vec(np.array(phi)))
         for _ in range(80):
             a1, a2 = hi - 0.618 * (hi - lo), lo + 0.618 * (hi - lo)
-            if f(a1) < f(a2):
+            if _cost_phi(a1, t0, t1, t2) < _cost_phi(a2, t0, t1, t2):
                 hi = a2
             else:
                 lo = a1
-        best = f(0.5 * (lo + hi))
+        best = float(_cost_phi(0.5 * (lo + hi), t0, t1, t2))
         R0 = so3.quat_rot(out["q0"])
         assert _cost(R0, Rd) <= best + 1e-12
         assert _cost(R0, Rd) <= min(costs) + 1e-12
@@ -65,8 +65,9 @@ def test_q0_is_the_brute_force_optimum(rng: np.random.Generator, params: Params)
         assert np.max(np.abs(Rbest - R0)) < 1e-6
 
 
-def test_paper_printed_form_agrees_away_from_alignment(rng: np.random.Generator,
-                                                       params: Params) -> None:
+def test_paper_printed_form_agrees_away_from_alignment(
+    rng: np.random.Generator, params: Params
+) -> None:
     """The printed R(q0) (0/0 at alignment) equals the smooth form wherever it is defined."""
     refs, meas, states = random_law_inputs(rng, 100)
     for r, m, s in zip(refs, meas, states, strict=True):

@@ -21,8 +21,9 @@ def _near_jump_threshold(rng: np.random.Generator, params: Params):
     refs, meas, states = random_law_inputs(rng, 40)
     for i in range(len(refs)):
         r, m, s = refs[i], meas[i], states[i]
-        q0, _ = npref.q0_of(r[12:16], m[0:3] - r[0:3], m[3:6] - r[3:6], s[0:3], r[6:9],
-                            params.as_dict())
+        q0, _ = npref.q0_of(
+            r[12:16], m[0:3] - r[0:3], m[3:6] - r[3:6], s[0:3], r[6:9], params.as_dict()
+        )
         target = -params.delta + [-1e-9, 0.0, 1e-9, -0.1, 0.1][i % 5]
         eta1 = s[3] * target  # h eta1 = target
         axis = rng.normal(size=3)

@@ -16,22 +16,40 @@ from hqsym.reference import Circle
 
 def test_defaults_are_exactly_the_papers() -> None:
     p = Params()
-    assert p.as_dict() == dict(m=0.080, g=9.81, kp=3.0, kv=5.0, L=1.0, kV0=0.01, kz=0.3, kq=3.0,
-                               kb1=1.0, k=1.0, K=1.0, delta=0.5)
+    assert p.as_dict() == dict(
+        m=0.080,
+        g=9.81,
+        kp=3.0,
+        kv=5.0,
+        L=1.0,
+        kV0=0.01,
+        kz=0.3,
+        kq=3.0,
+        kb1=1.0,
+        k=1.0,
+        K=1.0,
+        delta=0.5,
+    )
     assert list(p.to_vector()) == [p.as_dict()[n] for n in PARAM_NAMES]
     assert Params.from_vector(p.to_vector()) == p
     # Assumption 4 margin with the default law: 9.81 - 2 sqrt(3) = 6.35; with the paper's circle
     assert check_assumption4(p, SaturatedPD()) == pytest.approx(9.81 - 2 * math.sqrt(3))
     assert check_assumption4(p, SaturatedPD(), Circle()) == pytest.approx(
-        9.81 - 2 * math.sqrt(3) - math.radians(20) ** 2)
+        9.81 - 2 * math.sqrt(3) - math.radians(20) ** 2
+    )
 
 
 @pytest.mark.parametrize("name", PARAM_NAMES)
 @pytest.mark.parametrize(
     ("value", "rule"),
-    [(0.0, "must be > 0"), (-1.0, "must be > 0"), (math.nan, "must be finite"),
-     (math.inf, "must be finite"), (True, "must be a real number"),
-     ("3", "must be a real number")],
+    [
+        (0.0, "must be > 0"),
+        (-1.0, "must be > 0"),
+        (math.nan, "must be finite"),
+        (math.inf, "must be finite"),
+        (True, "must be a real number"),
+        ("3", "must be a real number"),
+    ],
 )
 def test_each_invalid_parameter_is_named(name: str, value: object, rule: str) -> None:
     with pytest.raises(ValueError) as exc:
@@ -61,15 +79,21 @@ def _cfg(tmp_path: Path, text: str) -> Path:
 
 
 def test_partial_file_overrides_defaults_and_ints_are_floats(tmp_path: Path) -> None:
-    cfg = load_config(_cfg(tmp_path, 'kp = 2\nkv = 4.5\nb_max = 0.5\n[reference]\n'
-                                     'kind = "circle"\nradius = 2\nyaw = "phase"\n'))
+    cfg = load_config(
+        _cfg(
+            tmp_path,
+            "kp = 2\nkv = 4.5\nb_max = 0.5\n[reference]\n"
+            'kind = "circle"\nradius = 2\nyaw = "phase"\n',
+        )
+    )
     assert cfg.params == Params(kp=2.0, kv=4.5)
     assert isinstance(cfg.params.kp, float)
     assert cfg.b_max == 0.5
     assert isinstance(cfg.reference, Circle) and cfg.reference.radius == 2.0
     assert load_config(None).params == Params()
-    fig = load_config(_cfg(tmp_path, '[reference]\nkind = "figure8"\nax = 1\ncenter = [0, 1, -1]'
-                                     '\nyaw = 0.5\n')).reference
+    fig = load_config(
+        _cfg(tmp_path, '[reference]\nkind = "figure8"\nax = 1\ncenter = [0, 1, -1]\nyaw = 0.5\n')
+    ).reference
     assert fig is not None and fig.kind == "figure8" and list(fig.center) == [0, 1, -1]
     hov = load_config(_cfg(tmp_path, '[reference]\nkind = "hover"\nposition = [1, 2, 3]\n'))
     assert hov.reference is not None and hov.reference.kind == "hover"
@@ -92,7 +116,7 @@ def test_partial_file_overrides_defaults_and_ints_are_floats(tmp_path: Path) -> 
         ("kp = [", "malformed TOML"),
         ("kp = 3\nkp = 4", "malformed TOML"),
         ('[reference]\nkind = "spiral"', "config key 'reference.kind': 'spiral' must be one of"),
-        ('[reference]\nradius = 1', "config key 'reference.kind': missing"),
+        ("[reference]\nradius = 1", "config key 'reference.kind': missing"),
         ('[reference]\nkind = "circle"\nwidth = 1', "config key 'reference.width': unknown"),
         ('[reference]\nkind = "circle"\nradius = "big"', "config key 'reference.radius': 'big'"),
         ('[reference]\nkind = "circle"\nradius = -1', "radius = -1.0: must be > 0"),

@@ -54,8 +54,9 @@ def test_hover_and_figure8_values() -> None:
     np.testing.assert_allclose(s.pd, [1, 2, 3])
     assert np.all(s.vd == 0) and np.all(s.ad == 0)
     f = Figure8(ax=1.0, ay=0.5, rate=0.5)
-    np.testing.assert_allclose(f.at(np.pi).pd, [np.sin(0.5 * np.pi), 0.5 * np.sin(np.pi), 0],
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        f.at(np.pi).pd, [np.sin(0.5 * np.pi), 0.5 * np.sin(np.pi), 0], atol=1e-15
+    )
     assert len(f.at(1.0).vector()) == 19
 
 

@@ -12,8 +12,9 @@ from tests.helpers import law_rows
 OUT = ("T", "omega", "zdot", "b1dot", "eta1")
 
 
-def test_flipping_q_and_qd_together_changes_nothing(rng: np.random.Generator,
-                                                    params: Params) -> None:
+def test_flipping_q_and_qd_together_changes_nothing(
+    rng: np.random.Generator, params: Params
+) -> None:
     refs, meas, states = random_law_inputs(rng, 500)
     base = law_rows(refs, meas, states, params)
     r2, m2 = refs.copy(), meas.copy()
