@@ -38,6 +38,25 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from hqsym import codegen
+
+    if args.check:
+        diff = codegen.check(args.out)
+        if diff:
+            sys.stdout.write(diff)
+            print(
+                f"hqsym generate: {args.out} is stale; run `hqsym generate --out {args.out}`",
+                file=sys.stderr,
+            )
+            return 1
+        print(f"hqsym generate: {args.out} is up to date", file=sys.stderr)
+        return 0
+    for path in codegen.generate(args.out):
+        print(path)
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     from hqsym.evaluate import BACKENDS
 
@@ -55,6 +74,12 @@ def _parser() -> argparse.ArgumentParser:
         "--no-diagnostics", action="store_true", help="write only the leading output columns"
     )
     ev.set_defaults(func=_cmd_eval)
+    gen = sub.add_parser("generate", help="write (or check) the generated C code")
+    gen.add_argument("--out", default="generated", metavar="DIR", help="default: generated/")
+    gen.add_argument(
+        "--check", action="store_true", help="exit 1 with a unified diff when DIR is stale"
+    )
+    gen.set_defaults(func=_cmd_generate)
     return parser
 
 

@@ -39,6 +39,7 @@ from hqsym.reference import REF_LAYOUT
 
 __all__ = [
     "DIAGNOSTIC_OUTPUTS",
+    "GUARD_OUTPUTS",
     "LAW_OUTPUTS",
     "MEAS_LAYOUT",
     "STATE_LAYOUT",
@@ -80,6 +81,9 @@ DIAGNOSTIC_OUTPUTS: tuple[tuple[str, tuple[int, int], str], ...] = (
 ``omega1*``, ``|mu|`` and ``1 + c`` with ``c = (R(qd) e3) . (-mu/|mu|)`` (the law is undefined at
 ``|mu| = 0`` and ``1 + c = 0``, notes section 4)."""
 
+GUARD_OUTPUTS: tuple[str, ...] = ("mu_norm", "one_plus_c")
+"""Outputs that tell whether the law was evaluated inside its domain (``|mu| > 0``, ``c > -1``)."""
+
 Form = Literal["quaternion", "rotation"]
 
 
@@ -102,8 +106,8 @@ class ControllerSpec:
     def describe(self) -> str:
         """Canonical text of the specification (what the code-generation hash covers)."""
         return (
-            f"law={self.law.spec()};integral_saturation={self.integral_saturation.name};"
-            f"form={self.form};params={','.join(PARAM_NAMES)}"
+            f"law={self.law.spec()}; integral_saturation={self.integral_saturation.name}; "
+            f"form={self.form}; params={', '.join(PARAM_NAMES)}"
         )
 
     def __eq__(self, other: object) -> bool:
@@ -232,6 +236,8 @@ class ControllerFunctions:
     * ``law``: ``(ref, meas, state, params) -> (T, omega, zdot, b1dot, eta1)`` (the control path)
     * ``diagnostics``: ``-> (q0, mu, omega01, DvR, omega1_star, mu_norm, one_plus_c)``
     * ``full``: both output lists, in that order
+    * ``control_law``: the law outputs plus the guards ``mu_norm`` and ``one_plus_c`` (what the C
+      runtime evaluates: it rejects a step whose guards show the singular set)
     * ``jump_test``: ``-> h_eta1`` and ``jump`` (1 when ``h eta1 <= -delta``, (10d))
     * ``flow_set`` / ``jump_set``: indicator of (10b) / (10d)
     * ``jump_map``: ``(state) -> state`` with ``h <- -h`` (10c)
@@ -242,6 +248,7 @@ class ControllerFunctions:
     law: ca.Function
     diagnostics: ca.Function
     full: ca.Function
+    control_law: ca.Function
     jump_test: ca.Function
     flow_set: ca.Function
     jump_set: ca.Function
@@ -281,6 +288,8 @@ def build_controller(spec: ControllerSpec | None = None) -> ControllerFunctions:
         IN_NAMES,
         law_names + diag_names,
     )
+    guarded = law_names + list(GUARD_OUTPUTS)
+    control_law = ca.Function("hqsym_control_law", ins, [e[n] for n in guarded], IN_NAMES, guarded)
     P = SymbolicParams(params)
     h = state[3]
     h_eta1 = h * e["eta1"]
@@ -310,5 +319,5 @@ def build_controller(spec: ControllerSpec | None = None) -> ControllerFunctions:
     )
     lyapunov = ca.Function("hqsym_lyapunov", [*ins, b], [V], [*IN_NAMES, "b"], ["V"])
     return ControllerFunctions(
-        spec, law, diagnostics, full, jump_test, flow_set, jump_set, jump_map, lyapunov
+        spec, law, diagnostics, full, control_law, jump_test, flow_set, jump_set, jump_map, lyapunov
     )

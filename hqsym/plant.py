@@ -1,0 +1,49 @@
+"""The vehicle model (2) with body rates as input, and its RK4 step (used by the simulators and
+code-generated for software-in-the-loop C builds).
+
+State ``x[10] = [p, v, q]`` (m, m/s, unit quaternion), input ``u[4] = [T, omega]`` (N, rad/s),
+constant disturbance ``b[3]`` [m/s^2]; the model reads ``m`` and ``g`` from the parameter vector.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from hqsym import so3
+from hqsym.params import PARAM_NAMES, SymbolicParams
+
+__all__ = ["PLANT_LAYOUT", "plant_rhs", "plant_step_function"]
+
+PLANT_LAYOUT: tuple[tuple[str, int, str], ...] = (("p", 3, "m"), ("v", 3, "m/s"), ("q", 4, "-"))
+"""Layout of the plant state (identical to the controller's measurement vector)."""
+
+
+def plant_rhs(x: ca.SX, u: ca.SX, b: ca.SX, P: SymbolicParams) -> ca.SX:
+    """Right-hand side of (2): ``p' = v``, ``v' = -R(q) e3 T/m + g e3 + b``, ``q' = q nu(omega)/2``."""
+    v, q = x[3:6], x[6:10]
+    T, omega = u[0], u[1:4]
+    e3 = ca.DM([0, 0, 1])
+    vdot = -so3.quat_rot(q)[:, 2] * T / P.m + P.g * e3 + b
+    qdot = so3.quat_mul(q, so3.nu(omega)) / 2
+    return ca.vertcat(v, vdot, qdot)
+
+
+def plant_step_function() -> ca.Function:
+    """``hqsym_plant_step(x, u, b, params, dt) -> x_next``: one classical RK4 step of (2) with ``u`` and
+    ``b`` held constant over ``dt`` [s], then the quaternion renormalised."""
+    x = ca.SX.sym("x", 10)
+    u = ca.SX.sym("u", 4)
+    b = ca.SX.sym("b", 3)
+    p = ca.SX.sym("params", len(PARAM_NAMES))
+    dt = ca.SX.sym("dt")
+    P = SymbolicParams(p)
+    k1 = plant_rhs(x, u, b, P)
+    k2 = plant_rhs(x + dt / 2 * k1, u, b, P)
+    k3 = plant_rhs(x + dt / 2 * k2, u, b, P)
+    k4 = plant_rhs(x + dt * k3, u, b, P)
+    xn = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    q = xn[6:10]
+    xn = ca.vertcat(xn[0:6], q / ca.norm_2(q))
+    return ca.Function(
+        "hqsym_plant_step", [x, u, b, p, dt], [xn], ["x", "u", "b", "params", "dt"], ["x_next"]
+    )
