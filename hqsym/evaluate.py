@@ -182,8 +182,22 @@ def _symbolic(batch: LawBatch, params: Params) -> dict[str, np.ndarray]:
     return evaluate_mapped(F, batch.ref, batch.meas, batch.state, params.to_vector())
 
 
-BACKENDS: dict[str, Backend] = {"symbolic": _symbolic}
-"""Evaluation backends by name (the C backends register themselves in :mod:`hqsym.runtime`)."""
+def _c_backend(variant: str) -> Backend:
+    def run(batch: LawBatch, params: Params) -> dict[str, np.ndarray]:
+        from hqsym.runtime import law_eval
+
+        return law_eval(batch.ref, batch.meas, batch.state, params, variant)  # type: ignore[arg-type]
+
+    return run
+
+
+BACKENDS: dict[str, Backend] = {
+    "symbolic": _symbolic,
+    "c": _c_backend("double"),
+    "c-f32": _c_backend("float32"),
+}
+"""Evaluation backends: the CasADi model, and the generated C law entry (double, float32), built
+on first use. The C backends evaluate the law entry statelessly (no lifting, jump, integration)."""
 
 
 def evaluate_batch(

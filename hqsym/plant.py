@@ -19,7 +19,7 @@ PLANT_LAYOUT: tuple[tuple[str, int, str], ...] = (("p", 3, "m"), ("v", 3, "m/s")
 
 
 def plant_rhs(x: ca.SX, u: ca.SX, b: ca.SX, P: SymbolicParams) -> ca.SX:
-    """Right-hand side of (2): ``p' = v``, ``v' = -R(q) e3 T/m + g e3 + b``, ``q' = q nu(omega)/2``."""
+    """Right-hand side of (2): ``p' = v``, ``v' = -R(q) e3 T/m + g e3 + b``, ``q' = q nu(w)/2``."""
     v, q = x[3:6], x[6:10]
     T, omega = u[0], u[1:4]
     e3 = ca.DM([0, 0, 1])
@@ -29,8 +29,8 @@ def plant_rhs(x: ca.SX, u: ca.SX, b: ca.SX, P: SymbolicParams) -> ca.SX:
 
 
 def plant_step_function() -> ca.Function:
-    """``hqsym_plant_step(x, u, b, params, dt) -> x_next``: one classical RK4 step of (2) with ``u`` and
-    ``b`` held constant over ``dt`` [s], then the quaternion renormalised."""
+    """``hqsym_plant_step(x, u, b, params, dt) -> x_next``: one classical RK4 step of (2) with
+    ``u`` and ``b`` held constant over ``dt`` [s], then the quaternion renormalised."""
     x = ca.SX.sym("x", 10)
     u = ca.SX.sym("u", 4)
     b = ca.SX.sym("b", 3)

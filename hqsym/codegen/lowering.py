@@ -48,9 +48,7 @@ LIBM_FUNCTIONS: tuple[str, ...] = (
 _CALL = re.compile(r"\b(" + "|".join(LIBM_FUNCTIONS) + r")\(")
 # a decimal floating literal not already suffixed and not part of an identifier: 2.  0.5  1.e-3
 # 5.0000000000000000e-01  1e10 (exponent without a dot is floating too)
-_LITERAL = re.compile(
-    r"(?<![\w.])((?:\d+\.\d*|\.\d+)(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])"
-)
+_LITERAL = re.compile(r"(?<![\w.])((?:\d+\.\d*|\.\d+)(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])")
 
 HELPERS: dict[str, dict[str, str]] = {
     real: {

@@ -1,0 +1,382 @@
+"""Build, load and drive the C runtime from Python.
+
+:func:`build_library` compiles ``c_runtime/src`` with the committed ``generated/`` code into a
+shared library (double or float32), cached by a hash of every source, the flags and the compiler,
+so an up-to-date build is reused. It works from a source checkout and from an installed wheel,
+which carries the C sources (``hqsym/_csrc``). :class:`CController` wraps ``hqsym_init /
+hqsym_update`` with numpy in and out, mirroring :class:`hqsym.step.ReferenceController`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from hqsym.params import PARAM_NAMES, Params
+from hqsym.step import Fallback, RuntimeOptions, Status, StepOutput
+
+__all__ = [
+    "GENERATED_NAMES",
+    "CController",
+    "Variant",
+    "build_library",
+    "compiler",
+    "law_eval",
+    "load_library",
+    "source_dirs",
+]
+
+Variant = Literal["double", "float32"]
+GENERATED_NAMES = ("hqsym_control_law", "hqsym_jump_test", "hqsym_diagnostics", "hqsym_plant_step")
+_SUFFIX: dict[str, str] = {"double": "", "float32": "_f32"}
+_CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+
+
+def source_dirs() -> tuple[Path, Path]:
+    """``(generated, c_runtime)`` folders: the checkout's, else the installed package's copy."""
+    here = Path(__file__).resolve().parent
+    for base in (here.parent, here / "_csrc"):
+        gen, rt = base / "generated", base / "c_runtime"
+        if (gen / "hqsym_generated.h").is_file() and (rt / "src" / "hqsym.c").is_file():
+            return gen, rt
+    raise FileNotFoundError(
+        "hqsym: C sources not found (neither a checkout's generated/ and c_runtime/ nor the "
+        "installed hqsym/_csrc); reinstall hqsym"
+    )
+
+
+def compiler() -> str:
+    """The C compiler: ``$CC``, else ``cc``, ``gcc`` or ``clang`` on PATH."""
+    for cand in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if cand and shutil.which(cand):
+            return cand
+    raise RuntimeError("hqsym: no C compiler found (set CC or install gcc)")
+
+
+def _cache_dir() -> Path:
+    env = os.environ.get("HQSYM_BUILD_DIR")
+    if env:
+        return Path(env)
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "hqsym"
+
+
+def build_library(variant: Variant = "double", extra_flags: tuple[str, ...] = ()) -> Path:
+    """Compile (or reuse) the runtime shared library for ``variant``; returns its path."""
+    if variant not in _SUFFIX:
+        raise ValueError(f"unknown variant {variant!r}; expected 'double' or 'float32'")
+    gen, rt = source_dirs()
+    sfx = _SUFFIX[variant]
+    sources = [rt / "src" / "hqsym.c"] + [gen / f"{n}{sfx}.c" for n in GENERATED_NAMES]
+    headers = sorted((rt / "include" / "hqsym").glob("*.h")) + sorted(gen.glob("*.h"))
+    cc = compiler()
+    flags = [*_CFLAGS, f"-I{rt / 'include'}", f"-I{gen}", *extra_flags]
+    if variant == "float32":
+        flags.append("-DHQSYM_FLOAT32")
+    key = hashlib.sha256()
+    for path in sources + headers:
+        key.update(path.name.encode() + b"\0" + path.read_bytes())
+    version = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False)
+    key.update(" ".join([cc, *flags[: -3 if variant == "float32" else -2]]).encode())
+    key.update(" ".join(extra_flags).encode() + version.stdout.encode())
+    out_dir = _cache_dir()
+    out = out_dir / f"libhqsym{sfx}-{key.hexdigest()[:16]}.so"
+    if out.is_file():
+        return out
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile(dir=out_dir, suffix=".so", delete=False) as tmp:
+        tmp_path = Path(tmp.name)
+    cmd = [cc, *flags, *map(str, sources), "-o", str(tmp_path), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        tmp_path.unlink(missing_ok=True)
+        raise RuntimeError(f"hqsym: building the C runtime failed:\n{' '.join(cmd)}\n{proc.stderr}")
+    os.replace(tmp_path, out)  # atomic: concurrent builders never see a partial library
+    return out
+
+
+# ---- ctypes mirrors of the public structs (sizes checked against the library at load) ----
+
+
+def _structs(real: Any) -> dict[str, type[ctypes.Structure]]:
+    u32, i32 = ctypes.c_uint32, ctypes.c_int32
+    n_status = len(Status) + 0
+
+    class ParamsT(ctypes.Structure):
+        _fields_ = [(n, real) for n in PARAM_NAMES] + [
+            (n, real)
+            for n in (
+                "thrust_max",
+                "rate_max",
+                "z_max",
+                "b1_max",
+                "hold_time",
+                "fallback_thrust_ratio",
+            )
+        ]
+
+    class SetpointT(ctypes.Structure):
+        _fields_ = [("pd", real * 3), ("vd", real * 3), ("ad", real * 3), ("jd", real * 3),
+                    ("qd", real * 4), ("wd", real * 3)]  # fmt: skip
+
+    class MeasurementT(ctypes.Structure):
+        _fields_ = [("p", real * 3), ("v", real * 3), ("q", real * 4)]
+
+    class StateT(ctypes.Structure):
+        _fields_ = [("z", real * 3), ("h", real), ("b1", real * 3), ("q_prev", real * 4),
+                    ("qd_prev", real * 4), ("has_prev", i32)]  # fmt: skip
+
+    class MonitorT(ctypes.Structure):
+        _fields_ = [("n_updates", u32), ("n_accepted", u32), ("n_rejected", u32),
+                    ("n_jumps", u32), ("rejection_streak", u32), ("n_status", u32 * n_status),
+                    ("last_status", ctypes.c_int), ("hold_timer", real), ("last_T", real),
+                    ("last_omega", real * 3), ("last_dt", real)]  # fmt: skip
+
+    class ControllerT(ctypes.Structure):
+        _fields_ = [("magic", u32), ("params", ParamsT), ("law_params", real * 12),
+                    ("state", StateT), ("monitor", MonitorT)]  # fmt: skip
+
+    class OutputT(ctypes.Structure):
+        _fields_ = [("T", real), ("omega", real * 3), ("eta1", real), ("h", real),
+                    ("zdot", real * 3), ("b1dot", real * 3), ("jumped", u32),
+                    ("jump_count", u32), ("limited", u32), ("fallback", ctypes.c_int),
+                    ("status", ctypes.c_int)]  # fmt: skip
+
+    return {
+        "params": ParamsT,
+        "setpoint": SetpointT,
+        "measurement": MeasurementT,
+        "state": StateT,
+        "monitor": MonitorT,
+        "controller": ControllerT,
+        "output": OutputT,
+    }
+
+
+class _Lib:
+    def __init__(self, variant: Variant) -> None:
+        self.variant = variant
+        self.real: Any = ctypes.c_float if variant == "float32" else ctypes.c_double
+        self.np_real = np.float32 if variant == "float32" else np.float64
+        self.path = build_library(variant)
+        self.dll = ctypes.CDLL(str(self.path))
+        self.s = _structs(self.real)
+        self.suffix = _SUFFIX[variant]
+        if self.dll.hqsym_real_size() != ctypes.sizeof(self.real):
+            raise RuntimeError(f"hqsym: {self.path} has the wrong real type")
+        sizes = (ctypes.c_uint32 * 7)()
+        self.dll.hqsym_struct_sizes(sizes)
+        for i, name in enumerate(
+            ("params", "setpoint", "measurement", "state", "monitor", "controller", "output")
+        ):
+            if sizes[i] != ctypes.sizeof(self.s[name]):
+                raise RuntimeError(
+                    f"hqsym: struct {name} is {sizes[i]} bytes in C and "
+                    f"{ctypes.sizeof(self.s[name])} in the bindings (ABI mismatch)"
+                )
+        P = ctypes.POINTER
+        self.dll.hqsym_init.argtypes = [P(self.s["controller"]), P(self.s["params"])]
+        self.dll.hqsym_update.argtypes = [
+            P(self.s["controller"]),
+            P(self.s["setpoint"]),
+            P(self.s["measurement"]),
+            self.real,
+            P(self.s["output"]),
+        ]
+        self.dll.hqsym_reset.argtypes = [P(self.s["controller"])]
+        self.dll.hqsym_set_logic.argtypes = [P(self.s["controller"]), self.real]
+        self.dll.hqsym_params_default.argtypes = [P(self.s["params"])]
+        self.dll.hqsym_status_str.restype = ctypes.c_char_p
+        for name in GENERATED_NAMES:
+            fn = getattr(self.dll, name + self.suffix)
+            fn.argtypes = [P(P(self.real)), P(P(self.real))]
+            fn.restype = ctypes.c_int
+
+    def call_generated(self, name: str, inputs: list[np.ndarray], sizes: list[int]) -> list[Any]:
+        """Call generated function ``name`` with dense inputs; returns its outputs."""
+        real = self.real
+        ins = [np.ascontiguousarray(x, dtype=self.np_real) for x in inputs]
+        arg = (ctypes.POINTER(real) * len(ins))(
+            *[x.ctypes.data_as(ctypes.POINTER(real)) for x in ins]
+        )
+        outs = [np.zeros(n, dtype=self.np_real) for n in sizes]
+        res = (ctypes.POINTER(real) * len(outs))(
+            *[o.ctypes.data_as(ctypes.POINTER(real)) for o in outs]
+        )
+        getattr(self.dll, name + self.suffix)(arg, res)
+        return outs
+
+
+@lru_cache(maxsize=2)
+def load_library(variant: Variant = "double") -> _Lib:
+    """Build if needed and load the runtime library for ``variant`` (cached per process)."""
+    return _Lib(variant)
+
+
+_LAW_SIZES = [1, 3, 3, 3, 1, 1, 1]
+_DIAG_SIZES = [4, 3, 3, 27, 3, 1, 1]
+
+
+def law_eval(
+    ref: np.ndarray, meas: np.ndarray, state: np.ndarray, params: Params, variant: Variant
+) -> dict[str, np.ndarray]:
+    """Stateless batch evaluation of the generated law and diagnostics entries (``(N, k)`` arrays,
+    float64, same names as :data:`hqsym.evaluate`'s symbolic backend)."""
+    lib = load_library(variant)
+    pvec = params.to_vector()
+    names = ["T", "omega", "zdot", "b1dot", "eta1", "mu_norm", "one_plus_c"]
+    dnames = ["q0", "mu", "omega01", "DvR", "omega1_star"]
+    n = ref.shape[0]
+    res: dict[str, np.ndarray] = {
+        k: np.zeros((n, s)) for k, s in zip(names, _LAW_SIZES, strict=True)
+    }
+    res.update({k: np.zeros((n, s)) for k, s in zip(dnames, _DIAG_SIZES, strict=True)})
+    for i in range(n):
+        args = [ref[i], meas[i], state[i], pvec]
+        law = lib.call_generated("hqsym_control_law", args, _LAW_SIZES)
+        diag = lib.call_generated("hqsym_diagnostics", args, _DIAG_SIZES)
+        for k, v in zip(names + dnames, law + diag[:5], strict=True):
+            res[k][i] = v
+    return res
+
+
+class CController:
+    """The compiled ``hqsym_update`` (double or float32) with numpy in and out.
+
+    Same contract as :class:`hqsym.step.ReferenceController`: ``update(setpoint[19],
+    measurement[10], dt) -> StepOutput``. Raises :class:`ValueError` when ``hqsym_init`` rejects
+    the parameters.
+    """
+
+    def __init__(
+        self,
+        params: Params | None = None,
+        options: RuntimeOptions | None = None,
+        variant: Variant = "double",
+    ) -> None:
+        self.params = params if params is not None else Params()
+        self.options = options if options is not None else RuntimeOptions()
+        self._lib = load_library(variant)
+        s = self._lib.s
+        self._ctl = s["controller"]()
+        self._prm = s["params"]()
+        self._sp = s["setpoint"]()
+        self._ms = s["measurement"]()
+        self._out = s["output"]()
+        for name in PARAM_NAMES:
+            setattr(self._prm, name, getattr(self.params, name))
+        for name in (
+            "thrust_max",
+            "rate_max",
+            "z_max",
+            "b1_max",
+            "hold_time",
+            "fallback_thrust_ratio",
+        ):
+            setattr(self._prm, name, getattr(self.options, name))
+        st = Status(self._lib.dll.hqsym_init(ctypes.byref(self._ctl), ctypes.byref(self._prm)))
+        if st != Status.OK:
+            raise ValueError(f"hqsym_init rejected the parameters ({st.name})")
+
+    @property
+    def variant(self) -> Variant:
+        """``"double"`` or ``"float32"``."""
+        return self._lib.variant
+
+    def reset(self) -> None:
+        """z = b1 = 0, h = +1, lifting memory and fault monitor cleared."""
+        self._lib.dll.hqsym_reset(ctypes.byref(self._ctl))
+
+    def set_logic(self, h: float) -> Status:
+        """Set the logic variable (+1 or -1)."""
+        return Status(self._lib.dll.hqsym_set_logic(ctypes.byref(self._ctl), h))
+
+    def update(self, setpoint: np.ndarray, measurement: np.ndarray, dt: float) -> StepOutput:
+        """One ``hqsym_update``: ``setpoint[19] = [pd, vd, ad, jd, qd, wd]``,
+        ``measurement[10] = [p, v, q]``, ``dt`` [s]."""
+        sp = np.asarray(setpoint, dtype=float)
+        ms = np.asarray(measurement, dtype=float)
+        ctypes.memmove(ctypes.byref(self._sp), sp.astype(self._lib.np_real).tobytes(), sp.size
+                       * ctypes.sizeof(self._lib.real))  # fmt: skip
+        ctypes.memmove(ctypes.byref(self._ms), ms.astype(self._lib.np_real).tobytes(), ms.size
+                       * ctypes.sizeof(self._lib.real))  # fmt: skip
+        status = self._lib.dll.hqsym_update(
+            ctypes.byref(self._ctl),
+            ctypes.byref(self._sp),
+            ctypes.byref(self._ms),
+            self._lib.real(dt),
+            ctypes.byref(self._out),
+        )
+        o = self._out
+        return StepOutput(
+            Status(status),
+            float(o.T),
+            np.array(o.omega[:], dtype=float),
+            float(o.eta1),
+            float(o.h),
+            np.array(o.zdot[:], dtype=float),
+            np.array(o.b1dot[:], dtype=float),
+            int(o.jumped),
+            int(o.jump_count),
+            int(o.limited),
+            Fallback(o.fallback),
+        )
+
+    @property
+    def state(self) -> dict[str, np.ndarray | float | int]:
+        """The controller state (copies): z, h, b1, q_prev, qd_prev, has_prev."""
+        st = self._ctl.state
+        return {
+            "z": np.array(st.z[:], dtype=float),
+            "h": float(st.h),
+            "b1": np.array(st.b1[:], dtype=float),
+            "q_prev": np.array(st.q_prev[:], dtype=float),
+            "qd_prev": np.array(st.qd_prev[:], dtype=float),
+            "has_prev": int(st.has_prev),
+        }
+
+    def state_bytes(self) -> bytes:
+        """The raw bytes of the state struct (for bit-for-bit comparisons)."""
+        return bytes(self._ctl.state)
+
+    def set_state_field(self, name: str, value: Any) -> None:
+        """Overwrite one state field (tests use it to corrupt the state deliberately)."""
+        field = getattr(self._ctl.state, name)
+        if isinstance(field, ctypes.Array):
+            for i, v in enumerate(np.asarray(value, dtype=float).ravel()):
+                field[i] = v
+        else:
+            setattr(self._ctl.state, name, value)
+
+    @property
+    def monitor(self) -> dict[str, Any]:
+        """The fault monitor: counters, streak, per-status counts, hold timer."""
+        m = self._ctl.monitor
+        return {
+            "n_updates": int(m.n_updates),
+            "n_accepted": int(m.n_accepted),
+            "n_rejected": int(m.n_rejected),
+            "n_jumps": int(m.n_jumps),
+            "rejection_streak": int(m.rejection_streak),
+            "n_status": [int(x) for x in m.n_status],
+            "last_status": Status(m.last_status),
+            "hold_timer": float(m.hold_timer),
+        }
+
+    @property
+    def law_params(self) -> np.ndarray:
+        """The params vector as the generated functions see it."""
+        return np.array(self._ctl.law_params[:], dtype=float)
+
+    def status_text(self, status: Status) -> str:
+        """The C library's text for a status."""
+        text: bytes = self._lib.dll.hqsym_status_str(int(status))
+        return text.decode()

@@ -1,0 +1,347 @@
+"""The Python reference of the C runtime's discrete step (``c_runtime/src/hqsym.c``, line for line).
+
+:class:`ReferenceController` runs the symbolic law (CasADi, double) inside exactly the validation,
+lifting, jump, Euler and fault-monitor logic of ``hqsym_update``, so tests can hold the whole C step
+to it, not just the law. :class:`Status`, :class:`Fallback`, the bounds and :class:`StepOutput`
+mirror ``c_runtime/include/hqsym/hqsym.h`` (a test parses the header to keep them in sync).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hqsym.controller import ControllerSpec, build_controller
+from hqsym.fastcall import FastFunction
+from hqsym.params import Params
+
+__all__ = [
+    "DT_MAX",
+    "LIMITED_B1",
+    "LIMITED_RATE",
+    "LIMITED_THRUST",
+    "LIMITED_Z",
+    "MAX_ACCELERATION",
+    "MAX_JERK",
+    "MAX_POSITION",
+    "MAX_RATE",
+    "MAX_STATE",
+    "MAX_VELOCITY",
+    "MU_MIN",
+    "ONE_PLUS_C_MIN",
+    "QUAT_NORM_TOL",
+    "Fallback",
+    "ReferenceController",
+    "RuntimeOptions",
+    "Status",
+    "StepOutput",
+]
+
+QUAT_NORM_TOL = 0.01
+DT_MAX = 1.0
+MAX_POSITION = 1.0e5
+MAX_VELOCITY = 1.0e3
+MAX_ACCELERATION = 1.0e3
+MAX_JERK = 1.0e4
+MAX_RATE = 1.0e3
+MAX_STATE = 1.0e6
+MU_MIN = 1.0e-3
+ONE_PLUS_C_MIN = 1.0e-4
+LIMITED_THRUST = 1
+LIMITED_RATE = 2
+LIMITED_Z = 4
+LIMITED_B1 = 8
+
+
+class Status(enum.IntEnum):
+    """Status of a runtime call (``hqsym_status_t``); 0 is success."""
+
+    OK = 0
+    ERR_NULL = 1
+    ERR_PARAM = 2
+    ERR_NOT_INITIALIZED = 3
+    ERR_DT = 4
+    ERR_SETPOINT = 5
+    ERR_SETPOINT_QUAT = 6
+    ERR_MEASUREMENT = 7
+    ERR_MEASUREMENT_QUAT = 8
+    ERR_STATE = 9
+    ERR_SINGULAR = 10
+    ERR_NUMERIC = 11
+
+
+class Fallback(enum.IntEnum):
+    """What a rejected call outputs (``hqsym_fallback_t``)."""
+
+    NONE = 0
+    HOLD = 1
+    LEVEL = 2
+
+
+@dataclass(frozen=True)
+class RuntimeOptions:
+    """Runtime options beyond the law's gains (``hqsym_params_t`` tail); 0 disables a limit."""
+
+    thrust_max: float = 0.0
+    """thrust limit [N] (voids the certificate when active)"""
+    rate_max: float = 0.0
+    """per-axis body-rate limit [rad/s] (voids the certificate when active)"""
+    z_max: float = 0.0
+    """integrator clamp [m/s^2]"""
+    b1_max: float = 0.0
+    """estimator clamp [m/s^2]"""
+    hold_time: float = 0.1
+    """time a rejected call holds the last accepted command [s]"""
+    fallback_thrust_ratio: float = 0.9
+    """level-fallback thrust / (m g) [-]"""
+
+    def __post_init__(self) -> None:
+        for name in ("thrust_max", "rate_max", "z_max", "b1_max", "hold_time"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"runtime option {name} = {v!r}: must be finite and >= 0")
+        r = self.fallback_thrust_ratio
+        if not (isinstance(r, (int, float)) and math.isfinite(r) and 0 <= r <= 2):
+            raise ValueError(f"runtime option fallback_thrust_ratio = {r!r}: must lie in [0, 2]")
+
+
+@dataclass
+class StepOutput:
+    """What one update writes (``hqsym_output_t``); arrays are float64 copies."""
+
+    status: Status
+    T: float
+    omega: np.ndarray
+    eta1: float
+    h: float
+    zdot: np.ndarray
+    b1dot: np.ndarray
+    jumped: int
+    jump_count: int
+    limited: int
+    fallback: Fallback
+
+
+@dataclass
+class _State:
+    z: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    h: float = 1.0
+    b1: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    q_prev: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    qd_prev: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    has_prev: int = 0
+
+
+@dataclass
+class _Monitor:
+    n_updates: int = 0
+    n_accepted: int = 0
+    n_rejected: int = 0
+    n_jumps: int = 0
+    rejection_streak: int = 0
+    last_status: Status = Status.OK
+    hold_timer: float = 0.0
+    last_T: float = 0.0
+    last_omega: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    last_dt: float = 0.0
+
+
+def _bounded(x: np.ndarray, bound: float) -> bool:
+    return all(math.isfinite(v) and abs(v) <= bound for v in x.tolist())
+
+
+def _unit(q: np.ndarray) -> np.ndarray | None:
+    if not all(math.isfinite(v) for v in q.tolist()):
+        return None
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if not abs(n - 1.0) <= QUAT_NORM_TOL:
+        return None
+    return np.asarray(q / n)
+
+
+def _lift(q: np.ndarray, q_prev: np.ndarray) -> np.ndarray:
+    d = q_prev[0] * q[0] + q_prev[1] * q[1] + q_prev[2] * q[2] + q_prev[3] * q[3]
+    return -q if d < 0 else q
+
+
+def _clamp(x: float, lim: float) -> tuple[float, bool]:
+    if lim > 0:
+        if x > lim:
+            return lim, True
+        if x < -lim:
+            return -lim, True
+    return x, False
+
+
+class ReferenceController:
+    """The C ``hqsym_update`` in Python, on the symbolic (double) law.
+
+    Same constructor and ``update`` contract as :class:`hqsym.runtime.CController`.
+    """
+
+    def __init__(
+        self,
+        params: Params | None = None,
+        options: RuntimeOptions | None = None,
+        spec: ControllerSpec | None = None,
+    ) -> None:
+        self.params = params if params is not None else Params()
+        self.options = options if options is not None else RuntimeOptions()
+        self._law = FastFunction(build_controller(spec).control_law)
+        self._pvec = self.params.to_vector()
+        self.reset()
+
+    def reset(self) -> None:
+        """z = b1 = 0, h = +1, lifting memory and fault monitor cleared."""
+        self.state = _State()
+        self.monitor = _Monitor()
+
+    def set_logic(self, h: float) -> Status:
+        """Set the logic variable; anything but +-1 is ``ERR_STATE``."""
+        if h not in (1.0, -1.0):
+            return Status.ERR_STATE
+        self.state.h = float(h)
+        return Status.OK
+
+    def _eval(self, ref: np.ndarray, meas: np.ndarray, state: np.ndarray) -> np.ndarray:
+        return np.concatenate(self._law(ref, meas, state, self._pvec))
+
+    def _validate(
+        self, sp: np.ndarray, ms: np.ndarray, dt: float
+    ) -> tuple[Status, np.ndarray, np.ndarray]:
+        st = self.state
+        ref, meas = np.array(sp, dtype=float), np.array(ms, dtype=float)
+        if not (math.isfinite(dt) and dt > 0 and dt <= DT_MAX):
+            return Status.ERR_DT, ref, meas
+        if not (
+            _bounded(ref[0:3], MAX_POSITION)
+            and _bounded(ref[3:6], MAX_VELOCITY)
+            and _bounded(ref[6:9], MAX_ACCELERATION)
+            and _bounded(ref[9:12], MAX_JERK)
+            and _bounded(ref[16:19], MAX_RATE)
+        ):
+            return Status.ERR_SETPOINT, ref, meas
+        qd = _unit(ref[12:16])
+        if qd is None:
+            return Status.ERR_SETPOINT_QUAT, ref, meas
+        if not (_bounded(meas[0:3], MAX_POSITION) and _bounded(meas[3:6], MAX_VELOCITY)):
+            return Status.ERR_MEASUREMENT, ref, meas
+        q = _unit(meas[6:10])
+        if q is None:
+            return Status.ERR_MEASUREMENT_QUAT, ref, meas
+        if (
+            st.h not in (1.0, -1.0)
+            or not _bounded(st.z, MAX_STATE)
+            or not _bounded(st.b1, MAX_STATE)
+            or st.has_prev not in (0, 1)
+            or (
+                st.has_prev == 1
+                and not (np.all(np.isfinite(st.q_prev)) and np.all(np.isfinite(st.qd_prev)))
+            )
+        ):
+            return Status.ERR_STATE, ref, meas
+        if st.has_prev:
+            qd = _lift(qd, st.qd_prev)
+            q = _lift(q, st.q_prev)
+        ref[12:16], meas[6:10] = qd, q
+        return Status.OK, ref, meas
+
+    @staticmethod
+    def _guards(law: np.ndarray) -> Status:
+        if not (law[11] > MU_MIN) or not (law[12] > ONE_PLUS_C_MIN):
+            return Status.ERR_SINGULAR
+        if not np.all(np.isfinite(law)):
+            return Status.ERR_NUMERIC
+        return Status.OK
+
+    def _safe_output(self, ms: np.ndarray | None, dt: float, status: Status) -> StepOutput:
+        mon, P, opt = self.monitor, self.params, self.options
+        omega = np.zeros(3)
+        if mon.n_accepted > 0 and mon.hold_timer < opt.hold_time:
+            fallback, T = Fallback.HOLD, mon.last_T
+            omega = mon.last_omega.copy()
+        else:
+            fallback = Fallback.LEVEL
+            T = opt.fallback_thrust_ratio * P.m * P.g
+            q = _unit(np.asarray(ms[6:10], dtype=float)) if ms is not None else None
+            if q is not None:
+                bx = 2.0 * (q[1] * q[3] - q[0] * q[2])
+                by = 2.0 * (q[2] * q[3] + q[0] * q[1])
+                omega = np.array([-P.kq * by, P.kq * bx, 0.0])
+        ok_dt = math.isfinite(dt) and dt > 0 and dt <= DT_MAX
+        mon.hold_timer += dt if ok_dt else mon.last_dt
+        z3 = np.zeros(3)
+        return StepOutput(
+            status, T, omega, 0.0, self.state.h, z3, z3.copy(), 0, mon.n_jumps, 0, fallback
+        )
+
+    def _reject(self, ms: np.ndarray | None, dt: float, status: Status) -> StepOutput:
+        mon = self.monitor
+        mon.n_rejected += 1
+        mon.rejection_streak += 1
+        mon.last_status = status
+        return self._safe_output(ms, dt, status)
+
+    def update(self, setpoint: np.ndarray, measurement: np.ndarray, dt: float) -> StepOutput:
+        """One control step: ``setpoint[19] = [pd, vd, ad, jd, qd, wd]``, ``measurement[10] =
+        [p, v, q]``, ``dt`` [s] the period until the next call."""
+        self.monitor.n_updates += 1
+        st, opt = self.state, self.options
+        dt = float(dt)
+        status, ref, meas = self._validate(np.asarray(setpoint), np.asarray(measurement), dt)
+        if status != Status.OK:
+            return self._reject(np.asarray(measurement), dt, status)
+        state = np.r_[st.z, st.h, st.b1]
+        law = self._eval(ref, meas, state)
+        status = self._guards(law)
+        if status != Status.OK:
+            return self._reject(meas, dt, status)
+        jumped = 0
+        if state[3] * law[10] <= -self.params.delta:
+            state[3] = -state[3]  # (10c)
+            jumped = 1
+            law = self._eval(ref, meas, state)
+            status = self._guards(law)
+            if status != Status.OK:
+                return self._reject(meas, dt, status)
+        limited = 0
+        z_next, b1_next = np.zeros(3), np.zeros(3)
+        for i in range(3):
+            z_next[i], hz = _clamp(st.z[i] + dt * law[4 + i], opt.z_max)
+            b1_next[i], hb = _clamp(st.b1[i] + dt * law[7 + i], opt.b1_max)
+            limited |= (LIMITED_Z if hz else 0) | (LIMITED_B1 if hb else 0)
+        if not (np.all(np.isfinite(z_next)) and np.all(np.isfinite(b1_next))):
+            return self._reject(meas, dt, Status.ERR_NUMERIC)
+        st.z, st.b1, st.h = z_next, b1_next, float(state[3])
+        st.q_prev, st.qd_prev, st.has_prev = meas[6:10].copy(), ref[12:16].copy(), 1
+        T = float(law[0])
+        if opt.thrust_max > 0 and T > opt.thrust_max:
+            T = opt.thrust_max
+            limited |= LIMITED_THRUST
+        omega = np.zeros(3)
+        for i in range(3):
+            omega[i], hr = _clamp(float(law[1 + i]), opt.rate_max)
+            limited |= LIMITED_RATE if hr else 0
+        mon = self.monitor
+        mon.n_accepted += 1
+        mon.n_jumps += jumped
+        mon.rejection_streak = 0
+        mon.last_status = Status.OK
+        mon.hold_timer = 0.0
+        mon.last_T, mon.last_omega, mon.last_dt = T, omega.copy(), dt
+        return StepOutput(
+            Status.OK,
+            T,
+            omega,
+            float(law[10]),
+            st.h,
+            law[4:7].copy(),
+            law[7:10].copy(),
+            jumped,
+            mon.n_jumps,
+            limited,
+            Fallback.NONE,
+        )

@@ -1,0 +1,32 @@
+"""Build hook: the wheel carries the C sources (generated/ and c_runtime/) as hqsym/_csrc, so an
+installed hqsym can build its C runtime on first use (hqsym.runtime.build_library)."""
+
+import shutil
+from pathlib import Path
+
+from setuptools import setup
+from setuptools.command.build_py import build_py
+
+HERE = Path(__file__).resolve().parent
+C_TREES = {
+    "generated": ("*.c", "*.h"),
+    "c_runtime": ("*.c", "*.h", "CMakeLists.txt", "*.cmake", "*.ld", "*.s", "*.S"),
+}
+
+
+class BuildPyWithCSources(build_py):
+    def run(self) -> None:
+        super().run()
+        dest = Path(self.build_lib) / "hqsym" / "_csrc"
+        for tree, patterns in C_TREES.items():
+            src = HERE / tree
+            if not src.is_dir():
+                continue
+            for pattern in patterns:
+                for path in src.rglob(pattern):
+                    target = dest / tree / path.relative_to(src)
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    shutil.copy2(path, target)
+
+
+setup(cmdclass={"build_py": BuildPyWithCSources})
