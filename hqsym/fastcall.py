@@ -23,9 +23,10 @@ class FastFunction:
         self._in = [np.zeros(F.numel_in(i)) for i in range(F.n_in())]
         self._out = [np.zeros(F.numel_out(i)) for i in range(F.n_out())]
         for i, a in enumerate(self._in):
-            self._buf.set_arg(i, a.data, a.nbytes)
+            # the SWIG wrapper takes the buffer's size from the buffer (its .pyi says otherwise)
+            self._buf.set_arg(i, a.data)  # type: ignore[call-arg]
         for i, o in enumerate(self._out):
-            self._buf.set_res(i, o.data, o.nbytes)
+            self._buf.set_res(i, o.data)  # type: ignore[call-arg]
 
     def __call__(self, *inputs: np.ndarray | float) -> list[np.ndarray]:
         if len(inputs) != len(self._in):
