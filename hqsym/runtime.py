@@ -235,10 +235,8 @@ def law_eval(
     names = ["T", "omega", "zdot", "b1dot", "eta1", "mu_norm", "one_plus_c"]
     dnames = ["q0", "mu", "omega01", "DvR", "omega1_star"]
     n = ref.shape[0]
-    res: dict[str, np.ndarray] = {
-        k: np.zeros((n, s)) for k, s in zip(names, _LAW_SIZES, strict=True)
-    }
-    res.update({k: np.zeros((n, s)) for k, s in zip(dnames, _DIAG_SIZES, strict=True)})
+    sizes = dict(zip(names + dnames, _LAW_SIZES + _DIAG_SIZES[:5], strict=True))
+    res: dict[str, np.ndarray] = {k: np.zeros((n, s)) for k, s in sizes.items()}
     for i in range(n):
         args = [ref[i], meas[i], state[i], pvec]
         law = lib.call_generated("hqsym_control_law", args, _LAW_SIZES)

@@ -196,14 +196,46 @@ class ReferenceController:
 
     def reset(self) -> None:
         """z = b1 = 0, h = +1, lifting memory and fault monitor cleared."""
-        self.state = _State()
-        self.monitor = _Monitor()
+        self._st = _State()
+        self._mon = _Monitor()
+
+    @property
+    def state(self) -> dict[str, np.ndarray | float | int]:
+        """The controller state (copies): z, h, b1, q_prev, qd_prev, has_prev."""
+        st = self._st
+        return {
+            "z": st.z.copy(),
+            "h": st.h,
+            "b1": st.b1.copy(),
+            "q_prev": st.q_prev.copy(),
+            "qd_prev": st.qd_prev.copy(),
+            "has_prev": st.has_prev,
+        }
+
+    def state_bytes(self) -> bytes:
+        """The state as raw float64 bytes (z, h, b1, q_prev, qd_prev, has_prev)."""
+        st = self._st
+        return np.r_[st.z, st.h, st.b1, st.q_prev, st.qd_prev, st.has_prev].tobytes()
+
+    @property
+    def monitor(self) -> dict[str, object]:
+        """The fault monitor: counters, streak, hold timer (as :class:`CController.monitor`)."""
+        m = self._mon
+        return {
+            "n_updates": m.n_updates,
+            "n_accepted": m.n_accepted,
+            "n_rejected": m.n_rejected,
+            "n_jumps": m.n_jumps,
+            "rejection_streak": m.rejection_streak,
+            "last_status": m.last_status,
+            "hold_timer": m.hold_timer,
+        }
 
     def set_logic(self, h: float) -> Status:
         """Set the logic variable; anything but +-1 is ``ERR_STATE``."""
         if h not in (1.0, -1.0):
             return Status.ERR_STATE
-        self.state.h = float(h)
+        self._st.h = float(h)
         return Status.OK
 
     def _eval(self, ref: np.ndarray, meas: np.ndarray, state: np.ndarray) -> np.ndarray:
@@ -212,7 +244,7 @@ class ReferenceController:
     def _validate(
         self, sp: np.ndarray, ms: np.ndarray, dt: float
     ) -> tuple[Status, np.ndarray, np.ndarray]:
-        st = self.state
+        st = self._st
         ref, meas = np.array(sp, dtype=float), np.array(ms, dtype=float)
         if not (math.isfinite(dt) and dt > 0 and dt <= DT_MAX):
             return Status.ERR_DT, ref, meas
@@ -258,7 +290,7 @@ class ReferenceController:
         return Status.OK
 
     def _safe_output(self, ms: np.ndarray | None, dt: float, status: Status) -> StepOutput:
-        mon, P, opt = self.monitor, self.params, self.options
+        mon, P, opt = self._mon, self.params, self.options
         omega = np.zeros(3)
         if mon.n_accepted > 0 and mon.hold_timer < opt.hold_time:
             fallback, T = Fallback.HOLD, mon.last_T
@@ -275,11 +307,11 @@ class ReferenceController:
         mon.hold_timer += dt if ok_dt else mon.last_dt
         z3 = np.zeros(3)
         return StepOutput(
-            status, T, omega, 0.0, self.state.h, z3, z3.copy(), 0, mon.n_jumps, 0, fallback
+            status, T, omega, 0.0, self._st.h, z3, z3.copy(), 0, mon.n_jumps, 0, fallback
         )
 
     def _reject(self, ms: np.ndarray | None, dt: float, status: Status) -> StepOutput:
-        mon = self.monitor
+        mon = self._mon
         mon.n_rejected += 1
         mon.rejection_streak += 1
         mon.last_status = status
@@ -288,8 +320,8 @@ class ReferenceController:
     def update(self, setpoint: np.ndarray, measurement: np.ndarray, dt: float) -> StepOutput:
         """One control step: ``setpoint[19] = [pd, vd, ad, jd, qd, wd]``, ``measurement[10] =
         [p, v, q]``, ``dt`` [s] the period until the next call."""
-        self.monitor.n_updates += 1
-        st, opt = self.state, self.options
+        self._mon.n_updates += 1
+        st, opt = self._st, self.options
         dt = float(dt)
         status, ref, meas = self._validate(np.asarray(setpoint), np.asarray(measurement), dt)
         if status != Status.OK:
@@ -325,7 +357,7 @@ class ReferenceController:
         for i in range(3):
             omega[i], hr = _clamp(float(law[1 + i]), opt.rate_max)
             limited |= LIMITED_RATE if hr else 0
-        mon = self.monitor
+        mon = self._mon
         mon.n_accepted += 1
         mon.n_jumps += jumped
         mon.rejection_streak = 0

@@ -1,0 +1,119 @@
+"""Generated C: stamps, reproducibility, --check, single precision, entry points (issue 3)."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hqsym import codegen
+from hqsym.codegen.lowering import LIBM_FUNCTIONS, lower_to_float32
+from hqsym.controller import ControllerSpec, build_controller
+
+ROOT = Path(__file__).resolve().parents[1]
+GEN = ROOT / "generated"
+CC = shutil.which("cc") or shutil.which("gcc")
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler on PATH")
+
+
+def test_committed_files_are_fresh_and_check_detects_staleness(tmp_path: Path) -> None:
+    assert codegen.check(GEN) == ""
+    proc = subprocess.run([sys.executable, "-m", "hqsym.cli", "generate", "--check", "--out",
+                           str(GEN)], capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    stale = tmp_path / "generated"
+    shutil.copytree(GEN, stale)
+    law = stale / "hqsym_control_law.c"
+    law.write_text(law.read_text().replace("a05=tanh(a05);", "a05=tanh(2*a05);"))
+    (stale / "hqsym_old_leftover.c").write_text("/* not generated */\n")
+    proc = subprocess.run([sys.executable, "-m", "hqsym.cli", "generate", "--check", "--out",
+                           str(stale)], capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 1
+    assert "-  a05=tanh(2*a05);" in proc.stdout and "+  a05=tanh(a05);" in proc.stdout
+    assert "hqsym_old_leftover.c (committed)" in proc.stdout
+    assert "is stale" in proc.stderr
+
+
+def test_output_is_byte_for_byte_reproducible(tmp_path: Path) -> None:
+    """A fresh interpreter writes exactly the committed bytes (no dates, paths or hash seeds)."""
+    out = tmp_path / "g"
+    subprocess.run([sys.executable, "-m", "hqsym.cli", "generate", "--out", str(out)],
+                   check=True, capture_output=True, env={"PYTHONHASHSEED": "123",
+                                                         "PATH": "/usr/bin:/bin"})  # fmt: skip
+    names = sorted(p.name for p in GEN.iterdir())
+    assert names == sorted(p.name for p in out.iterdir())
+    for name in names:
+        assert (out / name).read_bytes() == (GEN / name).read_bytes(), name
+
+
+def test_stamps_name_versions_hash_layout_and_operation_counts() -> None:
+    spec = ControllerSpec()
+    import casadi as ca
+
+    import hqsym
+
+    for fs in codegen.function_specs():
+        F = fs.build(spec)
+        ops = sum(codegen.operation_counts(F).values())
+        for suffix in ("", "_f32"):
+            text = (GEN / f"{fs.name}{suffix}.c").read_text()
+            head = text[: text.index("*/")]
+            assert "DO NOT EDIT" in head
+            assert f"hqsym {hqsym.__version__} with CasADi {ca.CasadiMeta.version()}" in head
+            assert f"spec hash: {spec.digest()}" in head
+            assert f"operations: {ops} (" in head
+            assert "arg[0]" in head and "res[0]" in head
+            assert ("[11] delta -" in head) == any(n == "params" for n, _ in fs.inputs)
+    # all files carry the stamp, headers included
+    for path in GEN.iterdir():
+        assert "DO NOT EDIT" in path.read_text()[:400], path.name
+
+
+def test_quaternion_form_is_cheaper_than_the_rotation_form() -> None:
+    q = sum(codegen.operation_counts(build_controller().control_law).values())
+    r = sum(codegen.operation_counts(
+        build_controller(ControllerSpec(form="rotation")).control_law).values())  # fmt: skip
+    assert q < 0.85 * r  # measured: 930 vs 1263 operations (-26 %)
+
+
+_DOUBLE_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*|\.\d+|\d+[eE][+-]?\d+)([eE][+-]?\d+)?(?![\w.f])")
+
+
+def test_float32_variant_has_no_double_literal_or_libm_call() -> None:
+    for path in GEN.glob("*_f32.c"):
+        code = path.read_text()
+        code = code[code.index("*/") + 2 :]  # the stamp may mention anything
+        assert "double" not in code, path.name
+        assert not _DOUBLE_LITERAL.findall(code), (path.name, _DOUBLE_LITERAL.findall(code)[:3])
+        calls = set(re.findall(r"\b([a-z0-9_]+)\(", code))
+        assert not calls & set(LIBM_FUNCTIONS), (path.name, calls & set(LIBM_FUNCTIONS))
+    # and the lowering itself, on CasADi's spellings
+    src = "a=sqrt(a); b=2.*tanh(b); c=5.0000000000000000e-01; d=1e10; e=a01; f=x[2]; g=1.f;"
+    assert lower_to_float32(src) == (
+        "a=sqrtf(a); b=2.f*tanhf(b); c=5.0000000000000000e-01f; d=1e10f; e=a01; f=x[2]; g=1.f;"
+    )
+
+
+@needs_cc
+def test_generated_c_compiles_strictly_and_has_one_entry_point(tmp_path: Path) -> None:
+    for path in sorted(GEN.glob("*.c")):
+        obj = tmp_path / (path.stem + ".o")
+        flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow",
+                 "-Wdouble-promotion", "-Wconversion"]  # fmt: skip
+        if path.stem.endswith("_f32"):
+            flags.append("-Wfloat-conversion")
+        proc = subprocess.run([CC, *flags, "-c", str(path), "-o", str(obj)],
+                              capture_output=True, text=True)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        nm = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
+        defined = [ln.split()[-1] for ln in nm.splitlines() if re.search(r" [TDRB] ", ln)]
+        assert defined == [path.stem], (path.name, defined)  # exactly one global symbol
+        undefined = {ln.split()[-1] for ln in nm.splitlines() if " U " in ln}
+        if path.stem.endswith("_f32"):
+            assert undefined <= {f + "f" for f in LIBM_FUNCTIONS}, (path.name, undefined)
+        else:
+            assert undefined <= set(LIBM_FUNCTIONS), (path.name, undefined)
