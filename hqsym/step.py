@@ -215,7 +215,8 @@ class ReferenceController:
     def state_bytes(self) -> bytes:
         """The state as raw float64 bytes (z, h, b1, q_prev, qd_prev, has_prev)."""
         st = self._st
-        return np.r_[st.z, st.h, st.b1, st.q_prev, st.qd_prev, st.has_prev].tobytes()
+        raw: bytes = np.r_[st.z, st.h, st.b1, st.q_prev, st.qd_prev, st.has_prev].tobytes()
+        return raw
 
     @property
     def monitor(self) -> dict[str, object]:

@@ -103,13 +103,14 @@ def test_wheel_carries_sources_and_builds_the_c_backend(tmp_path: Path) -> None:
         assert "hqsym/_csrc/generated/hqsym_control_law_f32.c" in names
         assert "hqsym/_csrc/c_runtime/src/hqsym.c" in names
         zf.extractall(site)
+    csv_path = str(ROOT / "examples" / "paper_circle.csv")
     code = (
         "import hqsym, hqsym.runtime as r, numpy as np\n"
-        "assert hqsym.__file__.startswith(%r), hqsym.__file__\n"
+        f"assert hqsym.__file__.startswith({str(site)!r}), hqsym.__file__\n"
         "gen, rt = r.source_dirs(); assert '_csrc' in str(gen), gen\n"
         "from hqsym.cli import main\n"
-        "raise SystemExit(main(['eval', '--backend', 'c-f32', '--no-diagnostics', %r]))\n"
-    ) % (str(site), str(ROOT / "examples" / "paper_circle.csv"))
+        f"raise SystemExit(main(['eval', '--backend', 'c-f32', '--no-diagnostics', {csv_path!r}]))\n"
+    )
     env = dict(os.environ, PYTHONPATH=str(site), HQSYM_BUILD_DIR=str(tmp_path / "cache"))
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env=env, cwd=tmp_path)  # fmt: skip
