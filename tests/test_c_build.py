@@ -109,7 +109,8 @@ def test_wheel_carries_sources_and_builds_the_c_backend(tmp_path: Path) -> None:
         f"assert hqsym.__file__.startswith({str(site)!r}), hqsym.__file__\n"
         "gen, rt = r.source_dirs(); assert '_csrc' in str(gen), gen\n"
         "from hqsym.cli import main\n"
-        f"raise SystemExit(main(['eval', '--backend', 'c-f32', '--no-diagnostics', {csv_path!r}]))\n"
+        "args = ['eval', '--backend', 'c-f32', '--no-diagnostics']\n"
+        f"raise SystemExit(main(args + [{csv_path!r}]))\n"
     )
     env = dict(os.environ, PYTHONPATH=str(site), HQSYM_BUILD_DIR=str(tmp_path / "cache"))
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
