@@ -176,3 +176,32 @@ def test_error_row_numbers_count_data_rows(tmp_path: Path, capsys, rng) -> None:
     )
     rc, _, err = _run(capsys, "eval", str(path))
     assert rc == 2 and "row 3, column v_x" in err
+
+
+@pytest.mark.parametrize("backend", ["c", "c-f32"])
+def test_c_backends_same_columns_values_and_errors(tmp_path: Path, capsys, rng,
+                                                   backend: str) -> None:  # fmt: skip
+    refs, meas, states = random_law_inputs(rng, 20)
+    path = _write(tmp_path / "in.csv", list(INPUT_COLUMNS), _rows(refs, meas, states))
+    outs = {}
+    for b in ("symbolic", backend):
+        rc, out, err = _run(capsys, "eval", "--backend", b, str(path))
+        assert rc == 0, err
+        outs[b] = list(csv.reader(io.StringIO(out)))
+    assert outs["symbolic"][0] == outs[backend][0]  # same columns, diagnostics included
+    sym = np.array([[float(x) for x in r] for r in outs["symbolic"][1:]])
+    got = np.array([[float(x) for x in r] for r in outs[backend][1:]])
+    if backend == "c":
+        np.testing.assert_array_equal(got, sym)  # the generated C is bit-identical here
+    else:
+        rel = np.linalg.norm(got[:, :11] - sym[:, :11], axis=1) / np.linalg.norm(
+            sym[:, :11], axis=1
+        )
+        assert rel.max() < 1e-5
+    row = _hover_row()
+    row["ad_z"] = repr(2 * 9.81)
+    rc, _, err = _run(capsys, "eval", "--backend", backend, str(_one(tmp_path, row)))
+    assert rc == 2 and "row 1" in err and "c = -1" in err
+    row["q_w"] = "0"
+    rc, _, err = _run(capsys, "eval", "--backend", backend, str(_one(tmp_path, row)))
+    assert rc == 2 and "zero quaternion" in err
