@@ -22,7 +22,7 @@ from typing import Any, Literal
 import numpy as np
 
 from hqsym.params import PARAM_NAMES, Params
-from hqsym.step import Fallback, RuntimeOptions, Status, StepOutput
+from hqsym.step import OPTION_NAMES, Fallback, RuntimeOptions, Status, StepOutput
 
 __all__ = [
     "GENERATED_NAMES",
@@ -111,17 +111,7 @@ def _structs(real: Any) -> dict[str, type[ctypes.Structure]]:
     n_status = len(Status) + 0
 
     class ParamsT(ctypes.Structure):
-        _fields_ = [(n, real) for n in PARAM_NAMES] + [
-            (n, real)
-            for n in (
-                "thrust_max",
-                "rate_max",
-                "z_max",
-                "b1_max",
-                "hold_time",
-                "fallback_thrust_ratio",
-            )
-        ]
+        _fields_ = [(n, real) for n in PARAM_NAMES + OPTION_NAMES]
 
     class SetpointT(ctypes.Structure):
         _fields_ = [("pd", real * 3), ("vd", real * 3), ("ad", real * 3), ("jd", real * 3),
@@ -271,14 +261,7 @@ class CController:
         self._out = s["output"]()
         for name in PARAM_NAMES:
             setattr(self._prm, name, getattr(self.params, name))
-        for name in (
-            "thrust_max",
-            "rate_max",
-            "z_max",
-            "b1_max",
-            "hold_time",
-            "fallback_thrust_ratio",
-        ):
+        for name in OPTION_NAMES:
             setattr(self._prm, name, getattr(self.options, name))
         st = Status(self._lib.dll.hqsym_init(ctypes.byref(self._ctl), ctypes.byref(self._prm)))
         if st != Status.OK:

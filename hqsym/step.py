@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -31,6 +31,7 @@ __all__ = [
     "MAX_STATE",
     "MAX_VELOCITY",
     "MU_MIN",
+    "OPTION_NAMES",
     "ONE_PLUS_C_MIN",
     "QUAT_NORM_TOL",
     "Fallback",
@@ -106,6 +107,10 @@ class RuntimeOptions:
         r = self.fallback_thrust_ratio
         if not (isinstance(r, (int, float)) and math.isfinite(r) and 0 <= r <= 2):
             raise ValueError(f"runtime option fallback_thrust_ratio = {r!r}: must lie in [0, 2]")
+
+
+OPTION_NAMES: tuple[str, ...] = tuple(f.name for f in fields(RuntimeOptions))
+"""Runtime options in ``hqsym_params_t`` order (after the law's parameters)."""
 
 
 @dataclass

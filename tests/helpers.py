@@ -31,10 +31,9 @@ def law_one(
     spec: ControllerSpec | None = None,
 ) -> dict[str, np.ndarray]:
     """Evaluate the full law on one input; values as flat arrays (DvR as a 9x3 matrix)."""
-    F = build_controller(spec).full
-    out = F(ref, meas, state, params.to_vector())
-    res = {n: np.array(o) for n, o in zip(F.name_out(), out, strict=True)}
-    return {n: (v if n == "DvR" else v.ravel()) for n, v in res.items()}
+    res = {n: v[0] for n, v in law_rows(ref, meas, state, params, spec).items()}
+    res["DvR"] = res["DvR"].reshape(3, 9).T
+    return res
 
 
 def normwise_rel(a: np.ndarray, b: np.ndarray) -> float:
