@@ -1,6 +1,7 @@
 """The one configuration schema (TOML) shared by every command.
 
-Flat, case-sensitive top-level keys: the parameter names of :data:`hqsym.params.PARAM_NAMES` and the
+Flat, case-sensitive top-level keys: the parameter names of :data:`hqsym.params.PARAM_NAMES`, the
+runtime options of :class:`hqsym.step.RuntimeOptions` (limits, clamps, fallback) and the
 optional ``b_max`` (a declared bound on ``|b_i|``, must be ``< K``); an optional ``[reference]``
 table with ``kind = "circle" | "hover" | "figure8"`` and that kind's fields. A partial file
 overrides the defaults; integers are accepted for floats, booleans and strings are not (except the
@@ -30,6 +31,7 @@ from typing import Any
 from hqsym.params import PARAM_NAMES, Params, check_assumption4, check_disturbance_bound
 from hqsym.position_law import PositionLaw, SaturatedPD
 from hqsym.reference import Circle, Figure8, Hover, ReferenceSource
+from hqsym.step import OPTION_NAMES, RuntimeOptions
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -83,6 +85,7 @@ class Config:
     params: Params = field(default_factory=Params)
     b_max: float | None = None
     reference: ReferenceSource | None = None
+    options: RuntimeOptions = field(default_factory=RuntimeOptions)
 
 
 def _number(key: str, value: Any) -> float:
@@ -143,11 +146,14 @@ def parse_config(data: Mapping[str, Any], law: PositionLaw | None = None) -> Con
     """
     law = law if law is not None else SaturatedPD()
     values: dict[str, float] = {}
+    options: dict[str, float] = {}
     b_max: float | None = None
     reference: ReferenceSource | None = None
     for key, value in data.items():
         if key in PARAM_NAMES:
             values[key] = _number(key, value)
+        elif key in OPTION_NAMES:
+            options[key] = _number(key, value)
         elif key == "b_max":
             b_max = _number(key, value)
         elif key == "reference":
@@ -155,7 +161,7 @@ def parse_config(data: Mapping[str, Any], law: PositionLaw | None = None) -> Con
         else:
             raise ConfigError(
                 f"config key {key!r}: unknown; known keys are {', '.join(PARAM_NAMES)}, "
-                "b_max and [reference]"
+                f"{', '.join(OPTION_NAMES)}, b_max and [reference]"
             )
     try:
         params = Params.from_mapping(values)
@@ -164,11 +170,13 @@ def parse_config(data: Mapping[str, Any], law: PositionLaw | None = None) -> Con
             check_assumption4(params, law, reference)
         if b_max is not None:
             check_disturbance_bound(params, b_max)
+        runtime_options = RuntimeOptions(**options)
+        runtime_options.check(params)
     except ConfigError:
         raise
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    return Config(params, b_max, reference)
+    return Config(params, b_max, reference, runtime_options)
 
 
 def load_config(path: str | Path | None, law: PositionLaw | None = None) -> Config:

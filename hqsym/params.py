@@ -27,13 +27,20 @@ __all__ = [
 ]
 
 
+MIN_PARAM = 1.0e-6
+"""Lower bound on every parameter (``HQSYM_MIN_PARAM`` of the C runtime)."""
+MAX_PARAM = 1.0e4
+"""Upper bound on every parameter (``HQSYM_MAX_PARAM`` of the C runtime)."""
+
+
 @dataclass(frozen=True)
 class Params:
     """Model and gains of the hybrid controller (SI units; defaults of notes section 8).
 
-    Construction validates every field: all must be finite and positive and ``delta`` must lie in
-    ``(0, 1)``; a violation raises :class:`ValueError` naming the parameter, the value and the rule.
-    The position-law part of Assumption 4 is checked by :func:`check_assumption4`.
+    Construction validates every field: all must be finite, positive and within
+    ``[MIN_PARAM, MAX_PARAM]``, and ``delta`` must lie in ``(0, 1)``; a violation raises
+    :class:`ValueError` naming the parameter, the value and the rule. The position-law part
+    of Assumption 4 is checked by :func:`check_assumption4`.
     """
 
     m: float = 0.080
@@ -75,6 +82,11 @@ class Params:
                 raise ValueError(f"parameter {f.name} = {value!r}: must be finite")
             if value <= 0.0:
                 raise ValueError(f"parameter {f.name} = {value!r}: must be > 0")
+            if not MIN_PARAM <= value <= MAX_PARAM:
+                raise ValueError(
+                    f"parameter {f.name} = {value!r}: must lie in [{MIN_PARAM:g}, {MAX_PARAM:g}] "
+                    "(the runtime's bounds that keep every intermediate finite in float32)"
+                )
         if not self.delta < 1.0:
             raise ValueError(f"parameter delta = {self.delta!r}: must lie in (0, 1)")
 

@@ -252,6 +252,7 @@ class CController:
     ) -> None:
         self.params = params if params is not None else Params()
         self.options = options if options is not None else RuntimeOptions()
+        self.options.check(self.params)
         self._lib = load_library(variant)
         s = self._lib.s
         self._ctl = s["controller"]()

@@ -26,6 +26,9 @@ __all__ = [
     "LIMITED_Z",
     "MAX_ACCELERATION",
     "MAX_JERK",
+    "MAX_HOLD_TIME",
+    "MIN_PARAM",
+    "MAX_PARAM",
     "MAX_POSITION",
     "MAX_RATE",
     "MAX_STATE",
@@ -49,6 +52,9 @@ MAX_ACCELERATION = 1.0e3
 MAX_JERK = 1.0e4
 MAX_RATE = 1.0e3
 MAX_STATE = 1.0e6
+MIN_PARAM = 1.0e-6
+MAX_PARAM = 1.0e4
+MAX_HOLD_TIME = 10.0
 MU_MIN = 1.0e-3
 ONE_PLUS_C_MIN = 1.0e-4
 LIMITED_THRUST = 1
@@ -90,23 +96,31 @@ class RuntimeOptions:
     """thrust limit [N] (voids the certificate when active)"""
     rate_max: float = 0.0
     """per-axis body-rate limit [rad/s] (voids the certificate when active)"""
-    z_max: float = 0.0
-    """integrator clamp [m/s^2]"""
-    b1_max: float = 0.0
-    """estimator clamp [m/s^2]"""
+    z_max: float = 20.0
+    """anti-windup clamp of the integrator, ``|z_i| <= z_max`` [m/s^2]; 0 or >= K (0 = off). With
+    ``|b_i| >= K`` the paper's ``z`` grows without bound; at 20 K, ``K tanh(z/K)`` is already ``K``
+    to double precision, so the law is the paper's wherever the clamp is inactive."""
+    b1_max: float = 10.0
+    """clamp of the bias estimate, ``|b1_i| <= b1_max`` [m/s^2] (0 = off)"""
     hold_time: float = 0.1
     """time a rejected call holds the last accepted command [s]"""
     fallback_thrust_ratio: float = 0.9
     """level-fallback thrust / (m g) [-]"""
 
     def __post_init__(self) -> None:
-        for name in ("thrust_max", "rate_max", "z_max", "b1_max", "hold_time"):
+        for name, hi in (("thrust_max", MAX_PARAM), ("rate_max", MAX_PARAM),
+                         ("z_max", MAX_STATE), ("b1_max", MAX_STATE),
+                         ("hold_time", MAX_HOLD_TIME), ("fallback_thrust_ratio", 2.0)):  # fmt: skip
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"runtime option {name} = {v!r}: must be finite and >= 0")
-        r = self.fallback_thrust_ratio
-        if not (isinstance(r, (int, float)) and math.isfinite(r) and 0 <= r <= 2):
-            raise ValueError(f"runtime option fallback_thrust_ratio = {r!r}: must lie in [0, 2]")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= hi:
+                raise ValueError(f"runtime option {name} = {v!r}: must lie in [0, {hi:g}]")
+
+    def check(self, params: Params) -> None:
+        """The rule that needs the gains: ``z_max`` is 0 (off) or ``>= K``."""
+        if self.z_max != 0 and self.z_max < params.K:
+            raise ValueError(
+                f"runtime option z_max = {self.z_max!r}: must be 0 (off) or >= K = {params.K!r}"
+            )
 
 
 OPTION_NAMES: tuple[str, ...] = tuple(f.name for f in fields(RuntimeOptions))
@@ -195,6 +209,7 @@ class ReferenceController:
     ) -> None:
         self.params = params if params is not None else Params()
         self.options = options if options is not None else RuntimeOptions()
+        self.options.check(self.params)
         self._law = FastFunction(build_controller(spec).control_law)
         self._pvec = self.params.to_vector()
         self.reset()
@@ -312,9 +327,8 @@ class ReferenceController:
         ok_dt = math.isfinite(dt) and dt > 0 and dt <= DT_MAX
         mon.hold_timer += dt if ok_dt else mon.last_dt
         z3 = np.zeros(3)
-        return StepOutput(
-            status, T, omega, 0.0, self._st.h, z3, z3.copy(), 0, mon.n_jumps, 0, fallback
-        )
+        h = self._st.h if self._st.h in (1.0, -1.0) else 0.0  # a corrupted h is not repeated
+        return StepOutput(status, T, omega, 0.0, h, z3, z3.copy(), 0, mon.n_jumps, 0, fallback)
 
     def _reject(self, ms: np.ndarray | None, dt: float, status: Status) -> StepOutput:
         mon = self._mon

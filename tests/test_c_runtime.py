@@ -241,7 +241,8 @@ def test_python_mirror_matches_the_c_header() -> None:
               "MAX_POSITION": step.MAX_POSITION, "MAX_VELOCITY": step.MAX_VELOCITY,
               "MAX_ACCELERATION": step.MAX_ACCELERATION, "MAX_JERK": step.MAX_JERK,
               "MAX_RATE": step.MAX_RATE, "MAX_STATE": step.MAX_STATE, "MU_MIN": step.MU_MIN,
-              "ONE_PLUS_C_MIN": step.ONE_PLUS_C_MIN}  # fmt: skip
+              "ONE_PLUS_C_MIN": step.ONE_PLUS_C_MIN, "MIN_PARAM": step.MIN_PARAM,
+              "MAX_PARAM": step.MAX_PARAM, "MAX_HOLD_TIME": step.MAX_HOLD_TIME}  # fmt: skip
     for name, value in consts.items():
         m = re.search(rf"#define HQSYM_{name} (\S+)", text)
         assert m and float(m.group(1)) == value, name

@@ -57,6 +57,15 @@ def test_each_invalid_parameter_is_named(name: str, value: object, rule: str) ->
     assert f"parameter {name} = {value!r}: {rule}" in str(exc.value)
 
 
+@pytest.mark.parametrize("name", PARAM_NAMES)
+@pytest.mark.parametrize("value", [1e-7, 2e4])
+def test_parameters_are_bounded(name: str, value: float) -> None:
+    with pytest.raises(
+        ValueError, match=rf"parameter {name} = {value!r}: must lie in \[1e-06, 10000\]"
+    ):
+        Params(**{name: value})
+
+
 @pytest.mark.parametrize("delta", [1.0, 1.5])
 def test_delta_must_lie_in_open_unit_interval(delta: float) -> None:
     with pytest.raises(ValueError, match=rf"parameter delta = {delta!r}: must lie in \(0, 1\)"):
@@ -149,3 +158,18 @@ def test_parse_config_rejects_unknown_parameter_names_via_mapping() -> None:
         Params.from_mapping({"foo": 1.0})
     with pytest.raises(ConfigError):
         parse_config({"m": "heavy"})
+
+
+def test_runtime_options_in_the_config(tmp_path: Path, capsys) -> None:
+    cfg = load_config(_cfg(tmp_path, "z_max = 5\nthrust_max = 1.5\nhold_time = 0.2\n"))
+    assert cfg.options.z_max == 5.0 and cfg.options.thrust_max == 1.5
+    assert cfg.options.hold_time == 0.2 and cfg.options.b1_max == 10.0
+    for text, message in (
+        ("z_max = 0.5", "runtime option z_max = 0.5: must be 0 (off) or >= K = 1.0"),
+        ("hold_time = 11", "runtime option hold_time = 11.0: must lie in [0, 10]"),
+        ("fallback_thrust_ratio = -1", "fallback_thrust_ratio = -1.0: must lie in [0, 2]"),
+        ("rate_max = true", "config key 'rate_max': True is a bool"),
+    ):
+        with pytest.raises(ConfigError) as exc:
+            load_config(_cfg(tmp_path, text))
+        assert message in str(exc.value), str(exc.value)

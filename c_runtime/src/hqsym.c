@@ -113,27 +113,33 @@ void hqsym_params_default(hqsym_params_t *params) {
     params->k = HQ_R(1.0);
     params->K = HQ_R(1.0);
     params->delta = HQ_R(0.5);
+    params->z_max = HQ_R(20.0);
+    params->b1_max = HQ_R(10.0);
     params->hold_time = HQ_R(0.1);
     params->fallback_thrust_ratio = HQ_R(0.9);
 }
 
+/* lo <= x <= hi, false for NaN */
+static int in_range(real x, real lo, real hi) { return x >= lo && x <= hi; }
+
 static int params_valid(const hqsym_params_t *p) {
     const real gains[HQSYM_N_LAW_PARAMS] = {p->m,  p->g,   p->kp,  p->kv, p->L, p->kV0,
                                             p->kz, p->kq,  p->kb1, p->k,  p->K, p->delta};
-    const real options[6] = {p->thrust_max, p->rate_max,  p->z_max,
-                             p->b1_max,     p->hold_time, p->fallback_thrust_ratio};
     int i;
     for (i = 0; i < HQSYM_N_LAW_PARAMS; ++i) {
-        if (!isfinite(gains[i]) || !(gains[i] > 0)) {
+        if (!in_range(gains[i], (real)HQSYM_MIN_PARAM, (real)HQSYM_MAX_PARAM)) {
             return 0;
         }
     }
-    for (i = 0; i < 6; ++i) {
-        if (!isfinite(options[i]) || options[i] < 0) {
-            return 0;
-        }
+    if (!(p->delta < 1)) {
+        return 0;
     }
-    if (!(p->delta < 1) || !(p->fallback_thrust_ratio <= 2)) {
+    if (!in_range(p->thrust_max, 0, (real)HQSYM_MAX_PARAM) ||
+        !in_range(p->rate_max, 0, (real)HQSYM_MAX_PARAM) ||
+        !in_range(p->b1_max, 0, (real)HQSYM_MAX_STATE) ||
+        !in_range(p->hold_time, 0, (real)HQSYM_MAX_HOLD_TIME) ||
+        !in_range(p->fallback_thrust_ratio, 0, 2) ||
+        !(p->z_max == 0 || in_range(p->z_max, p->K, (real)HQSYM_MAX_STATE))) {
         return 0;
     }
     /* Assumption 4, reference-free part for the default law: sqrt(3) L + sqrt(3) K < g */
@@ -304,7 +310,8 @@ static void safe_output(hqsym_controller_t *self, const hqsym_measurement_t *ms,
     }
     /* time advances while holding; an invalid dt counts as the last accepted period */
     mon->hold_timer += (isfinite(dt) && dt > 0 && dt <= (real)HQSYM_DT_MAX) ? dt : mon->last_dt;
-    out->h = self->state.h;
+    /* a corrupted h is not repeated: the output reports 0 (no valid logic value) */
+    out->h = (self->state.h == HQ_R(1.0) || self->state.h == HQ_R(-1.0)) ? self->state.h : 0;
     out->jump_count = mon->n_jumps;
 }
 

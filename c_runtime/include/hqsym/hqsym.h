@@ -59,6 +59,13 @@ typedef double hqsym_real;
 #define HQSYM_MAX_RATE 1.0e3
 /** Bound on |z_i| and |b1_i| in the stored state [m/s^2]: beyond it the state is corrupt. */
 #define HQSYM_MAX_STATE 1.0e6
+/** Bounds on every law parameter (m [kg], g [m/s^2], the gains): [HQSYM_MIN_PARAM,
+ * HQSYM_MAX_PARAM]; the upper one also bounds thrust_max [N] and rate_max [rad/s]. With the input
+ * bounds above they keep every intermediate finite in float32 (1/k, 1/m, 1/L stay <= 1e6). */
+#define HQSYM_MIN_PARAM 1.0e-6
+#define HQSYM_MAX_PARAM 1.0e4
+/** Upper bound on hold_time [s]. */
+#define HQSYM_MAX_HOLD_TIME 10.0
 /** The law is undefined at |mu| = 0 (free fall) and c = -1 (thrust reversal); steps closer than
  * these [m/s^2] and [-] are rejected with HQSYM_ERR_SINGULAR. Near c = -1 the derivatives grow
  * like 1/(1 + c): 1e-4 bounds that amplification at 1e4 (about 0.8 deg from reversal), which
@@ -111,8 +118,12 @@ typedef struct {
     /* runtime options (not part of the paper's law) */
     hqsym_real thrust_max; /**< thrust limit [N]; 0 = off (default). Voids the certificate. */
     hqsym_real rate_max;   /**< per-axis body-rate limit [rad/s]; 0 = off (default). Voids it. */
-    hqsym_real z_max;      /**< integrator clamp |z_i| <= z_max [m/s^2]; 0 = off (default) */
-    hqsym_real b1_max;     /**< estimator clamp |b1_i| <= b1_max [m/s^2]; 0 = off (default) */
+    hqsym_real z_max;      /**< anti-windup clamp |z_i| <= z_max [m/s^2] of the integrator (20;
+                                0 = off). With |b_i| >= K (Assumption 3 violated) the paper's z
+                                grows without bound; 20 K leaves Sat_K(z) = K tanh(z/K) unchanged
+                                to double precision, so the law is the paper's wherever the clamp
+                                is inactive. Must be 0 or >= K. */
+    hqsym_real b1_max;     /**< clamp |b1_i| <= b1_max [m/s^2] of the estimate (10; 0 = off) */
     hqsym_real hold_time;  /**< how long a rejected call holds the last command [s] (0.1) */
     hqsym_real fallback_thrust_ratio; /**< level fallback thrust / (m g) [-] (0.9) */
 } hqsym_params_t;
@@ -182,7 +193,7 @@ typedef struct {
     hqsym_real T;        /**< thrust command [N] */
     hqsym_real omega[3]; /**< body-rate command [rad/s] */
     hqsym_real eta1;     /**< scalar part of q1 = q q0^-1 after lifting [-] (0 when rejected) */
-    hqsym_real h;        /**< logic variable after this call [-] */
+    hqsym_real h;        /**< logic variable after this call [-] (0 when the state is corrupt) */
     hqsym_real zdot[3];  /**< integrator flow used for the Euler step [m/s^3] (0 when rejected) */
     hqsym_real b1dot[3]; /**< estimator flow used for the Euler step [m/s^3] (0 when rejected) */
     uint32_t jumped;     /**< 1 when this call jumped h */
@@ -193,12 +204,16 @@ typedef struct {
 } hqsym_output_t;
 
 /** The paper's gains (m = 0.080 kg, g = 9.81, kp = 3, kv = 5, L = 1, kV0 = 0.01, kz = 0.3, kq = 3,
- * kb1 = 1, k = 1, K = 1, delta = 0.5), limits off, hold_time 0.1 s, fallback ratio 0.9. */
+ * kb1 = 1, k = 1, K = 1, delta = 0.5), limits off, z_max 20, b1_max 10, hold_time 0.1 s,
+ * fallback ratio 0.9. */
 void hqsym_params_default(hqsym_params_t *params);
 
-/** Validate params (same rules as Python: finite; every gain > 0; delta in (0, 1);
- * sqrt(3) L + sqrt(3) K < g; limits, clamps, hold_time >= 0; fallback ratio in [0, 2]) and reset.
- * On error the controller is left uninitialised. */
+/** Validate params (same rules as Python: finite; every law parameter in
+ * [HQSYM_MIN_PARAM, HQSYM_MAX_PARAM];
+ * delta in (0, 1); sqrt(3) L + sqrt(3) K < g; thrust_max, rate_max in [0, HQSYM_MAX_PARAM];
+ * z_max 0 or in [K, HQSYM_MAX_STATE]; b1_max in [0, HQSYM_MAX_STATE]; hold_time in
+ * [0, HQSYM_MAX_HOLD_TIME]; fallback ratio in [0, 2]) and reset. On error the controller is left
+ * uninitialised. */
 hqsym_status_t hqsym_init(hqsym_controller_t *self, const hqsym_params_t *params);
 
 /** z = b1 = 0, h = +1, lifting memory and fault monitor cleared. Parameters are kept. */
