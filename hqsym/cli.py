@@ -57,6 +57,30 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_embedded(args: argparse.Namespace) -> int:
+    import tempfile
+    from pathlib import Path
+
+    from hqsym import embedded
+
+    missing = embedded.missing_tools()
+    if missing:
+        raise UsageError(
+            f"missing {', '.join(missing)}; on Debian: apt-get install gcc-arm-none-eabi "
+            "libnewlib-arm-none-eabi qemu-system-arm"
+        )
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(args.work) if args.work else Path(tmp)
+        report = embedded.measure(work)
+    text = embedded.format_report(report)
+    sys.stdout.write(text)
+    if args.json:
+        Path(args.json).write_text(report.to_json() + "\n")
+    if args.docs:
+        embedded.update_benchmarks_doc(Path(args.docs), text)
+    return 0 if report.exit_code == 0 and report.statuses_match_host else 1
+
+
 def _parser() -> argparse.ArgumentParser:
     from hqsym.evaluate import BACKENDS
 
@@ -80,6 +104,13 @@ def _parser() -> argparse.ArgumentParser:
         "--check", action="store_true", help="exit 1 with a unified diff when DIR is stale"
     )
     gen.set_defaults(func=_cmd_generate)
+    emb = sub.add_parser("embedded", help="build, run and measure the float32 controller on an "
+                         "emulated Cortex-M4F (QEMU mps2-an386)")  # fmt: skip
+    emb.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    emb.add_argument("--docs", metavar="FILE", help="update the embedded section of this "
+                     "markdown file (e.g. docs/benchmarks.md)")  # fmt: skip
+    emb.add_argument("--work", metavar="DIR", help="keep the build in DIR")
+    emb.set_defaults(func=_cmd_embedded)
     return parser
 
 
