@@ -76,8 +76,9 @@ def test_toolchain_file_one_line_build(tmp_path: Path) -> None:
 
     root = Path(__file__).resolve().parents[1]
     tc = root / "c_runtime" / "embedded" / "arm-none-eabi.cmake"
-    cfg = subprocess.run(["cmake", "-S", str(root / "c_runtime"), "-B", str(tmp_path),
-                          f"-DCMAKE_TOOLCHAIN_FILE={tc}"], capture_output=True, text=True)  # fmt: skip
+    cmd = ["cmake", "-S", str(root / "c_runtime"), "-B", str(tmp_path),
+           f"-DCMAKE_TOOLCHAIN_FILE={tc}"]  # fmt: skip
+    cfg = subprocess.run(cmd, capture_output=True, text=True)
     assert cfg.returncode == 0, cfg.stderr
     bld = subprocess.run(["cmake", "--build", str(tmp_path), "--target", "hqsym_runtime_f32"],
                          capture_output=True, text=True)  # fmt: skip
