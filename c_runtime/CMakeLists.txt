@@ -42,7 +42,7 @@ function(hqsym_add_variant suffix real_define)
   endforeach()
   set_source_files_properties(${gen_sources} PROPERTIES COMPILE_OPTIONS
                               "${HQSYM_GENERATED_WARNINGS}")
-  set(sources src/hqsym.c ${gen_sources})
+  set(sources src/hqsym.c baselines/lee.c ${gen_sources})
   set(kinds static)
   if(HQSYM_BUILD_SHARED)
     list(APPEND kinds shared)
@@ -58,6 +58,7 @@ function(hqsym_add_variant suffix real_define)
     endif()
     target_include_directories(${target} PUBLIC
       $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+      $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/baselines>
       $<BUILD_INTERFACE:${HQSYM_GENERATED_DIR}>)
     target_compile_options(${target} PRIVATE $<$<COMPILE_LANGUAGE:C>:${HQSYM_WARNINGS}>)
     if(real_define)

@@ -77,8 +77,24 @@ def _cmd_embedded(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).write_text(report.to_json() + "\n")
     if args.docs:
-        embedded.update_benchmarks_doc(Path(args.docs), text)
+        embedded.update_benchmarks_doc(Path(args.docs), text, section="embedded")
     return 0 if report.exit_code == 0 and report.statuses_match_host else 1
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from hqsym import bench
+    from hqsym.embedded import update_benchmarks_doc
+
+    result = bench.run()
+    text = bench.format_table(result)
+    sys.stdout.write(text)
+    if args.json:
+        Path(args.json).write_text(result.to_json() + "\n")
+    if args.docs:
+        update_benchmarks_doc(Path(args.docs), text, section="host")
+    return 0
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -111,6 +127,11 @@ def _parser() -> argparse.ArgumentParser:
                      "markdown file (e.g. docs/benchmarks.md)")  # fmt: skip
     emb.add_argument("--work", metavar="DIR", help="keep the build in DIR")
     emb.set_defaults(func=_cmd_embedded)
+    bn = sub.add_parser("bench", help="host benchmarks: ns per update, C vs CasADi vs Python "
+                        "vs the Lee baseline, in one run")  # fmt: skip
+    bn.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    bn.add_argument("--docs", metavar="FILE", help="update the host section of this markdown file")
+    bn.set_defaults(func=_cmd_bench)
     return parser
 
 

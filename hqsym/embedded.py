@@ -442,20 +442,20 @@ def format_report(r: EmbeddedReport) -> str:
     return "\n".join(lines)
 
 
-_BEGIN = "<!-- hqsym embedded: begin -->"
-_END = "<!-- hqsym embedded: end -->"
+_TITLES = {
+    "embedded": "Cortex-M4F (QEMU mps2-an386, `hqsym embedded`)",
+    "host": "Host (x86-64, `hqsym bench`)",
+}
 
 
-def update_benchmarks_doc(path: Path, table: str) -> None:
-    """Replace (or append) the embedded section of ``path`` with ``table``."""
-    body = f"{_BEGIN}\n{table}{_END}\n"
-    text = path.read_text() if path.exists() else "# Benchmarks\n\n"
-    if _BEGIN in text and _END in text:
-        pre, rest = text.split(_BEGIN, 1)
-        post = rest.split(_END, 1)[1].lstrip("\n")
-        text = pre + body + post
+def update_benchmarks_doc(path: Path, table: str, section: str = "embedded") -> None:
+    """Replace (or append) one generated section (``embedded`` or ``host``) of ``path``."""
+    begin, end = f"<!-- hqsym {section}: begin -->", f"<!-- hqsym {section}: end -->"
+    body = f"{begin}\n{table}{end}\n"
+    text = path.read_text() if path.exists() else "# Benchmarks\n"
+    if begin in text and end in text:
+        pre, rest = text.split(begin, 1)
+        text = pre + body + "\n" + rest.split(end, 1)[1].lstrip("\n")
     else:
-        text = (
-            text.rstrip("\n") + "\n\n## Cortex-M4F (QEMU mps2-an386, `hqsym embedded`)\n\n" + body
-        )
+        text = text.rstrip("\n") + f"\n\n## {_TITLES[section]}\n\n" + body
     path.write_text(text)

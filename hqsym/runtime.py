@@ -27,6 +27,7 @@ from hqsym.step import OPTION_NAMES, Fallback, RuntimeOptions, Status, StepOutpu
 __all__ = [
     "GENERATED_NAMES",
     "CController",
+    "CLee",
     "Variant",
     "build_library",
     "compiler",
@@ -75,10 +76,12 @@ def build_library(variant: Variant = "double", extra_flags: tuple[str, ...] = ()
         raise ValueError(f"unknown variant {variant!r}; expected 'double' or 'float32'")
     gen, rt = source_dirs()
     sfx = _SUFFIX[variant]
-    sources = [rt / "src" / "hqsym.c"] + [gen / f"{n}{sfx}.c" for n in GENERATED_NAMES]
+    sources = [rt / "src" / "hqsym.c", rt / "baselines" / "lee.c"]
+    sources += [gen / f"{n}{sfx}.c" for n in GENERATED_NAMES]
     headers = sorted((rt / "include" / "hqsym").glob("*.h")) + sorted(gen.glob("*.h"))
+    headers += [rt / "baselines" / "lee.h"]
     cc = compiler()
-    flags = [*_CFLAGS, f"-I{rt / 'include'}", f"-I{gen}", *extra_flags]
+    flags = [*_CFLAGS, f"-I{rt / 'include'}", f"-I{gen}", f"-I{rt / 'baselines'}", *extra_flags]
     if variant == "float32":
         flags.append("-DHQSYM_FLOAT32")
     key = hashlib.sha256()
@@ -185,6 +188,28 @@ class _Lib:
         self.dll.hqsym_set_logic.argtypes = [P(self.s["controller"]), self.real]
         self.dll.hqsym_params_default.argtypes = [P(self.s["params"])]
         self.dll.hqsym_status_str.restype = ctypes.c_char_p
+        self.lee_params = type(
+            "LeeParamsT",
+            (ctypes.Structure,),
+            {"_fields_": [(n, self.real) for n in ("m", "g", "kx", "kv", "kR", "kw")]
+             + [("J", self.real * 3)]},
+        )  # fmt: skip
+        self.lee_output = type(
+            "LeeOutputT",
+            (ctypes.Structure,),
+            {"_fields_": [("T", self.real), ("omega", self.real * 3), ("torque", self.real * 3),
+                          ("eR", self.real * 3)]},
+        )  # fmt: skip
+        self.dll.hqsym_lee_params_default.argtypes = [P(self.lee_params)]
+        self.dll.hqsym_lee_update_rate.argtypes = [
+            P(self.lee_params),
+            P(self.s["setpoint"]),
+            P(self.s["measurement"]),
+            P(self.lee_output),
+        ]
+        self.dll.hqsym_lee_update_torque.argtypes = [
+            P(self.lee_params), P(self.s["setpoint"]), P(self.s["measurement"]),
+            P(self.real), P(self.lee_output)]  # fmt: skip
         for name in GENERATED_NAMES:
             fn = getattr(self.dll, name + self.suffix)
             fn.argtypes = [P(P(self.real)), P(P(self.real))]
@@ -362,3 +387,57 @@ class CController:
         """The C library's text for a status."""
         text: bytes = self._lib.dll.hqsym_status_str(int(status))
         return text.decode()
+
+
+class CLee:
+    """The Lee geometric baseline (``c_runtime/baselines/lee.c``) through the same binding.
+
+    ``update(setpoint, measurement, dt)`` returns a :class:`~hqsym.step.StepOutput` with the
+    rate-command variant's ``T`` and ``omega``; :meth:`update_torque` gives the firmware's torque
+    output for a rigid-body model. ``gains`` overrides the defaults (``m g kx kv kR kw``).
+    """
+
+    def __init__(self, variant: Variant = "double", **gains: float) -> None:
+        self._lib = load_library(variant)
+        self._prm = self._lib.lee_params()
+        self._lib.dll.hqsym_lee_params_default(ctypes.byref(self._prm))
+        for name, value in gains.items():
+            if name not in ("m", "g", "kx", "kv", "kR", "kw"):
+                raise ValueError(f"unknown Lee gain {name!r}")
+            setattr(self._prm, name, value)
+        self._sp = self._lib.s["setpoint"]()
+        self._ms = self._lib.s["measurement"]()
+        self._out = self._lib.lee_output()
+
+    def set_logic(self, h: float) -> Status:
+        """Lee has no logic variable; accepted for interface compatibility."""
+        return Status.OK
+
+    def _load(self, setpoint: np.ndarray, measurement: np.ndarray) -> None:
+        for buf, arr in ((self._sp, setpoint), (self._ms, measurement)):
+            a = np.asarray(arr, dtype=self._lib.np_real)
+            ctypes.memmove(ctypes.byref(buf), a.tobytes(), a.nbytes)
+
+    def _result(self, status: int, omega: np.ndarray) -> StepOutput:
+        z3 = np.zeros(3)
+        return StepOutput(Status(status), float(self._out.T), omega, 0.0, 1.0, z3, z3.copy(), 0,
+                          0, 0, Fallback.NONE)  # fmt: skip
+
+    def update(self, setpoint: np.ndarray, measurement: np.ndarray, dt: float) -> StepOutput:
+        """Rate-command variant: ``omega = R^T Rd omega_d - kR e_R``."""
+        self._load(setpoint, measurement)
+        st = self._lib.dll.hqsym_lee_update_rate(
+            ctypes.byref(self._prm), ctypes.byref(self._sp), ctypes.byref(self._ms),
+            ctypes.byref(self._out))  # fmt: skip
+        return self._result(st, np.array(self._out.omega[:], dtype=float))
+
+    def update_torque(
+        self, setpoint: np.ndarray, measurement: np.ndarray, w_meas: np.ndarray
+    ) -> tuple[Status, float, np.ndarray]:
+        """Torque variant: ``(status, T [N], torque [N m])``."""
+        self._load(setpoint, measurement)
+        w = (self._lib.real * 3)(*[float(x) for x in w_meas])
+        st = self._lib.dll.hqsym_lee_update_torque(ctypes.byref(self._prm), ctypes.byref(self._sp),
+                                                   ctypes.byref(self._ms), w,
+                                                   ctypes.byref(self._out))  # fmt: skip
+        return Status(st), float(self._out.T), np.array(self._out.torque[:], dtype=float)

@@ -94,14 +94,20 @@ def paper_scenario(h0: float = 1.0, duration: float = 30.0, **kw: Any) -> Scenar
 
 def make_controller(kind: str, params: Params, options: RuntimeOptions) -> Any:
     """``"symbolic"`` -> :class:`~hqsym.step.ReferenceController`; ``"c"`` / ``"c-f32"`` ->
-    :class:`~hqsym.runtime.CController` (double / float32)."""
+    :class:`~hqsym.runtime.CController` (double / float32); ``"lee"`` -> the Lee geometric
+    baseline (rate variant) with the same position and attitude gains."""
     if kind == "symbolic":
         return ReferenceController(params, options)
     if kind in ("c", "c-f32"):
         from hqsym.runtime import CController
 
         return CController(params, options, "float32" if kind == "c-f32" else "double")
-    raise ValueError(f"unknown controller {kind!r}; expected 'symbolic', 'c' or 'c-f32'")
+    if kind == "lee":
+        from hqsym.runtime import CLee
+
+        return CLee(m=params.m, g=params.g, kx=params.kp * params.m, kv=params.kv * params.m,
+                    kR=params.kq)  # fmt: skip
+    raise ValueError(f"unknown controller {kind!r}; expected 'symbolic', 'c', 'c-f32' or 'lee'")
 
 
 def _initial_state(sc: Scenario) -> np.ndarray:

@@ -1,0 +1,55 @@
+"""The Lee geometric baseline and the host benchmark (issue 5; comparisons are issue 4)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hqsym import so3
+from hqsym.bench import format_table, run
+from hqsym.runtime import CLee
+from hqsym.sim import paper_scenario, position_error, simulate
+from hqsym.step import Status
+
+HOVER_SP = np.r_[np.zeros(12), 1.0, 0, 0, 0, np.zeros(3)]
+
+
+def test_lee_hover_and_attitude_error() -> None:
+    lee = CLee()
+    out = lee.update(HOVER_SP, np.r_[np.zeros(6), 1.0, 0, 0, 0], 0.002)
+    assert out.status == Status.OK and out.T == pytest.approx(0.080 * 9.81)
+    np.testing.assert_allclose(out.omega, 0, atol=1e-15)
+    # a pure yaw error psi: e_R = 1/2 vee(Rd^T R - R^T Rd) = [0, 0, sin psi]; omega = -kR e_R
+    for psi in (0.3, 1.0, 2.5):
+        q = so3.quat_from_yaw(psi)
+        out = lee.update(HOVER_SP, np.r_[np.zeros(6), q], 0.002)
+        np.testing.assert_allclose(out.omega, [0, 0, -3.0 * math.sin(psi)], atol=1e-12)
+    # at 180 deg the geometric error vanishes: the equilibrium Lee cannot leave (why hybrid)
+    out = lee.update(HOVER_SP, np.r_[np.zeros(6), so3.quat_from_yaw(math.pi)], 0.002)
+    np.testing.assert_allclose(out.omega, 0, atol=1e-12)
+
+
+def test_lee_torque_variant_has_the_gyroscopic_term() -> None:
+    lee = CLee()
+    w = np.array([1.0, -2.0, 3.0])
+    st, T, M = lee.update_torque(HOVER_SP, np.r_[np.zeros(6), 1.0, 0, 0, 0], w)
+    J = np.array([1.4e-5, 1.4e-5, 2.2e-5])
+    assert st == Status.OK and T == pytest.approx(0.080 * 9.81)
+    np.testing.assert_allclose(M, -0.0006 * w + np.cross(w, J * w), rtol=1e-12)
+
+
+def test_lee_tracks_the_paper_circle_from_a_small_error() -> None:
+    res = simulate(paper_scenario(duration=15.0, yaw_offset=0.3), "lee")
+    assert position_error(res)[-1] < 1e-3
+
+
+def test_bench_reports_every_implementation() -> None:
+    res = run()
+    for key in ("c_update_double", "c_update_float32", "c_law_double", "lee_rate_c_double",
+                "lee_torque_c_double", "casadi_function_call", "casadi_function_buffer",
+                "python_reference_step"):  # fmt: skip
+        assert res.ns[key] > 0, key
+    table = format_table(res)
+    assert "vs Lee (C)" in table and "generated C, hqsym_update, double" in table
