@@ -121,6 +121,33 @@ class ReferenceSource(ABC):
         qd, wd = yaw_attitude(psi, dpsi)
         return ReferenceSample(t, pd, vd, ad, jd, snap, qd, wd, np.array([0.0, 0.0, ddpsi]))
 
+    def vectors(self, ts: np.ndarray) -> np.ndarray:
+        """The reference vectors ``[pd, vd, ad, jd, qd, wd]`` at many times: ``(len(ts), 19)``.
+
+        Vectorised (the simulators precompute whole runs); equal to stacking :meth:`at`.
+        """
+        ts = np.asarray(ts, dtype=float)
+        pd, vd, ad, jd, _ = self.position_batch(ts)
+        if self.yaw == "phase":
+            psi, dpsi = self.phase_batch(ts)
+        else:
+            psi = float(self.yaw) + self.yaw_rate * ts
+            dpsi = np.full_like(ts, self.yaw_rate)
+        z = np.zeros_like(ts)
+        qd = np.stack([np.cos(psi / 2), z, z, np.sin(psi / 2)], axis=1)
+        wd = np.stack([z, z, dpsi], axis=1)
+        return np.hstack([pd, vd, ad, jd, qd, wd])
+
+    def position_batch(self, ts: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:meth:`position` at many times (``(n, 3)`` arrays); subclasses may vectorise it."""
+        rows = [self.position(float(t)) for t in ts]
+        return tuple(np.array([r[i] for r in rows]).reshape(len(ts), 3) for i in range(5))
+
+    def phase_batch(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The phase and its rate at many times."""
+        out = np.array([self.phase(float(t))[:2] for t in ts]).reshape(len(ts), 2)
+        return out[:, 0], out[:, 1]
+
     def bounds(self) -> ReferenceBounds:
         """The Assumption-1 constants of this reference (see :class:`ReferenceBounds`)."""
         ad_max, snap_max = self.position_bounds()
@@ -184,6 +211,20 @@ class Circle(ReferenceSource):
 
     def position_bounds(self) -> tuple[float, float]:
         return self.radius * self.rate**2, self.radius * self.rate**4
+
+    def position_batch(self, ts: np.ndarray) -> tuple[np.ndarray, ...]:
+        r, w = self.radius, self.rate
+        th = w * ts + self.phase0
+        c, s, z = np.cos(th), np.sin(th), np.zeros_like(ts)
+        pd = self.center + r * np.stack([c, s, z], axis=1)
+        vd = r * w * np.stack([-s, c, z], axis=1)
+        ad = -r * w**2 * np.stack([c, s, z], axis=1)
+        jd = r * w**3 * np.stack([s, -c, z], axis=1)
+        snap = r * w**4 * np.stack([c, s, z], axis=1)
+        return pd, vd, ad, jd, snap
+
+    def phase_batch(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.rate * ts + self.phase0, np.full_like(ts, self.rate)
 
 
 class Hover(ReferenceSource):

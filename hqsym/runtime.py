@@ -76,12 +76,13 @@ def build_library(variant: Variant = "double", extra_flags: tuple[str, ...] = ()
         raise ValueError(f"unknown variant {variant!r}; expected 'double' or 'float32'")
     gen, rt = source_dirs()
     sfx = _SUFFIX[variant]
-    sources = [rt / "src" / "hqsym.c", rt / "baselines" / "lee.c"]
+    sources = [rt / "src" / "hqsym.c", rt / "baselines" / "lee.c", rt / "sim" / "hqsym_sim.c"]
     sources += [gen / f"{n}{sfx}.c" for n in GENERATED_NAMES]
     headers = sorted((rt / "include" / "hqsym").glob("*.h")) + sorted(gen.glob("*.h"))
-    headers += [rt / "baselines" / "lee.h"]
+    headers += [rt / "baselines" / "lee.h", rt / "sim" / "hqsym_sim.h"]
     cc = compiler()
-    flags = [*_CFLAGS, f"-I{rt / 'include'}", f"-I{gen}", f"-I{rt / 'baselines'}", *extra_flags]
+    flags = [*_CFLAGS, f"-I{rt / 'include'}", f"-I{gen}", f"-I{rt / 'baselines'}",
+             f"-I{rt / 'sim'}", *extra_flags]  # fmt: skip
     if variant == "float32":
         flags.append("-DHQSYM_FLOAT32")
     key = hashlib.sha256()
@@ -201,6 +202,11 @@ class _Lib:
                           ("eR", self.real * 3)]},
         )  # fmt: skip
         self.dll.hqsym_lee_params_default.argtypes = [P(self.lee_params)]
+        R = P(self.real)
+        self.dll.hqsym_sim_run.argtypes = [
+            P(self.s["controller"]), P(self.lee_params), ctypes.c_int32, ctypes.c_int32,
+            self.real, R, R, ctypes.c_int32, R, R, R, R, R]  # fmt: skip
+        self.dll.hqsym_sim_run.restype = ctypes.c_int
         self.dll.hqsym_lee_update_rate.argtypes = [
             P(self.lee_params),
             P(self.s["setpoint"]),
@@ -441,3 +447,50 @@ class CLee:
                                                    ctypes.byref(self._ms), w,
                                                    ctypes.byref(self._out))  # fmt: skip
         return Status(st), float(self._out.T), np.array(self._out.torque[:], dtype=float)
+
+
+SIM_LOG_WIDTH = 20
+"""Columns of a batch-simulation log row (``c_runtime/sim/hqsym_sim.h``)."""
+
+
+def sim_run(
+    controller: CController | CLee,
+    setpoints: np.ndarray,
+    x0: np.ndarray,
+    b: np.ndarray,
+    n_sim: int,
+    every: int,
+    dt_sim: float,
+    meas_noise: np.ndarray | None = None,
+    sensor: int = 0,
+    q_sign: np.ndarray | None = None,
+    kicks: np.ndarray | None = None,
+    params: Params | None = None,
+) -> np.ndarray:
+    """Run the whole closed loop in C (``hqsym_sim_run``); returns the ``(n_ctrl, 20)`` log."""
+    lib = controller._lib
+    real = lib.real
+    n_ctrl = (n_sim + every - 1) // every
+
+    def arr(a: np.ndarray | None, shape: tuple[int, ...]) -> Any:
+        if a is None:
+            return None
+        out = np.ascontiguousarray(np.asarray(a, dtype=lib.np_real).reshape(shape))
+        keep.append(out)
+        return out.ctypes.data_as(ctypes.POINTER(real))
+
+    keep: list[np.ndarray] = []
+    log = np.zeros((n_ctrl, SIM_LOG_WIDTH), dtype=lib.np_real)
+    if isinstance(controller, CLee):
+        host = CController(params, variant=lib.variant)  # holds m and g for the plant
+        ctl_ptr, lee_ptr = ctypes.byref(host._ctl), ctypes.byref(controller._prm)
+    else:
+        ctl_ptr, lee_ptr = ctypes.byref(controller._ctl), None
+    rows = lib.dll.hqsym_sim_run(
+        ctl_ptr, lee_ptr, n_sim, every, real(dt_sim), arr(setpoints, (n_ctrl, 19)),
+        arr(meas_noise, (n_ctrl, 10)), sensor, arr(q_sign, (n_ctrl,)),
+        arr(kicks, (n_sim, 4)), arr(b, (3,)), arr(x0, (10,)),
+        log.ctypes.data_as(ctypes.POINTER(real)))  # fmt: skip
+    if rows != n_ctrl:
+        raise RuntimeError(f"hqsym_sim_run failed ({rows})")
+    return log.astype(float)

@@ -8,9 +8,11 @@ row per controller tick, logged before the new command is applied.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
 
@@ -28,6 +30,7 @@ __all__ = [
     "make_controller",
     "paper_scenario",
     "position_error",
+    "save_results",
     "simulate",
 ]
 
@@ -58,10 +61,17 @@ class Kick:
         return np.asarray(so3.quat_from_axis_angle(axis / np.linalg.norm(axis), step))
 
 
+Sensor = Literal["quaternion", "random_sign", "rotation_matrix"]
+_SENSOR_CODE = {"quaternion": 0, "random_sign": 1, "rotation_matrix": 2}
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything a run depends on. ``yaw_offset`` [rad] rotates the initial attitude about e3
-    away from ``qd(0)``; the vehicle starts at ``pd(0) + p_offset`` with ``v = vd(0) * 0``."""
+    away from ``qd(0)``; the vehicle starts at ``pd(0) + p_offset`` at rest. ``noise`` is the
+    standard deviation of the measurement noise on ``(p [m], v [m/s], q [-] per component)``
+    (seeded by ``seed``); the sensor renormalises the noisy quaternion and then reports it as is,
+    with a random sign, or as the quaternion of its rotation matrix (Shepperd)."""
 
     reference: ReferenceSource = field(default_factory=Circle)
     params: Params = field(default_factory=Params)
@@ -74,6 +84,12 @@ class Scenario:
     yaw_offset: float = math.radians(179.0)
     p_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     kicks: tuple[Kick, ...] = ()
+    noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    seed: int = 0
+    sensor: Sensor = "quaternion"
+    q0: tuple[float, float, float, float] | None = None
+    """initial attitude (overrides ``yaw_offset``)"""
+    v0: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         if self.sim_rate <= 0 or self.ctrl_rate <= 0 or self.sim_rate % self.ctrl_rate:
@@ -85,6 +101,23 @@ class Scenario:
             raise ValueError(f"h0 = {self.h0!r}: must be +1 or -1")
         if not (math.isfinite(self.duration) and self.duration > 0):
             raise ValueError(f"duration = {self.duration!r}: must be finite and > 0")
+        if self.sensor not in _SENSOR_CODE:
+            raise ValueError(f"sensor = {self.sensor!r}: one of {sorted(_SENSOR_CODE)}")
+        if any(not (math.isfinite(x) and x >= 0) for x in self.noise):
+            raise ValueError(f"noise = {self.noise!r}: must be finite and >= 0")
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-able description (saved beside results)."""
+        return {
+            "reference": {"kind": self.reference.kind, **{k: v for k, v in vars(
+                self.reference).items() if isinstance(v, (int, float, str))}},
+            "params": self.params.as_dict(),
+            "options": vars(self.options),
+            **{k: getattr(self, k) for k in ("h0", "duration", "sim_rate", "ctrl_rate", "b",
+                                             "yaw_offset", "p_offset", "noise", "seed",
+                                             "sensor", "q0", "v0")},
+            "kicks": [vars(k) for k in self.kicks],
+        }  # fmt: skip
 
 
 def paper_scenario(h0: float = 1.0, duration: float = 30.0, **kw: Any) -> Scenario:
@@ -112,14 +145,88 @@ def make_controller(kind: str, params: Params, options: RuntimeOptions) -> Any:
 
 def _initial_state(sc: Scenario) -> np.ndarray:
     r0 = sc.reference.at(0.0)
-    q = so3.quat_mul(so3.quat_from_yaw(sc.yaw_offset), r0.qd)
-    return np.concatenate([r0.pd + np.asarray(sc.p_offset, dtype=float), np.zeros(3), q])
+    if sc.q0 is not None:
+        q = np.asarray(sc.q0, dtype=float)
+        q = q / np.linalg.norm(q)
+    else:
+        q = so3.quat_mul(so3.quat_from_yaw(sc.yaw_offset), r0.qd)
+    p = r0.pd + np.asarray(sc.p_offset, dtype=float)
+    return np.concatenate([p, r0.vd * 0 + np.asarray(sc.v0, dtype=float), q])
+
+
+@dataclass(frozen=True)
+class _Inputs:
+    n_sim: int
+    every: int
+    setpoints: np.ndarray
+    noise: np.ndarray
+    q_sign: np.ndarray
+    kicks: np.ndarray
+
+
+def _inputs(sc: Scenario) -> _Inputs:
+    """Everything outside the loop, precomputed once so every controller sees the same inputs."""
+    every = sc.sim_rate // sc.ctrl_rate
+    n_sim = int(round(sc.duration * sc.sim_rate))
+    n_ctl = (n_sim + every - 1) // every
+    setpoints = sc.reference.vectors(np.arange(n_ctl) * every / sc.sim_rate)
+    rng = np.random.default_rng(sc.seed)
+    sig = np.repeat(np.asarray(sc.noise, dtype=float), [3, 3, 4])
+    noise = rng.normal(size=(n_ctl, 10)) * sig
+    q_sign = rng.choice([-1.0, 1.0], size=n_ctl)
+    kicks = np.tile([1.0, 0.0, 0.0, 0.0], (n_sim, 1))
+    dt = 1.0 / sc.sim_rate
+    for kick in sc.kicks:
+        first = max(0, int(math.floor(kick.t * sc.sim_rate)) - 1)
+        last = min(n_sim, int(math.ceil((kick.t + kick.duration) * sc.sim_rate)) + 2)
+        for tick in range(first, last):
+            rot = kick.rotation_at(tick / sc.sim_rate, dt)
+            if rot is not None:
+                kicks[tick] = so3.quat_mul(rot, kicks[tick])
+    return _Inputs(n_sim, every, setpoints, noise, q_sign, kicks)
+
+
+def _sense(x: np.ndarray, noise: np.ndarray, sign: float, sensor: Sensor) -> np.ndarray:
+    ms: np.ndarray = x + noise
+    ms[6:10] /= math.sqrt(float(ms[6:10] @ ms[6:10]))
+    if sensor == "rotation_matrix":
+        ms[6:10] = so3.rotmat_to_quat(so3.quat_rot(ms[6:10]))
+    elif sensor == "random_sign":
+        ms[6:10] *= sign
+    return ms
+
+
+_LOG_KEYS = ("t", "p", "v", "q", "T", "omega", "eta1", "h", "jumps", "status", "fallback")
+
+
+def _from_log(log: np.ndarray, inp: _Inputs) -> dict[str, np.ndarray]:
+    sp = inp.setpoints
+    return {
+        "t": log[:, 0], "p": log[:, 1:4], "v": log[:, 4:7], "q": log[:, 7:11], "T": log[:, 11],
+        "omega": log[:, 12:15], "eta1": log[:, 15], "h": log[:, 16], "jumps": log[:, 17],
+        "status": log[:, 18], "fallback": log[:, 19], "pd": sp[:, 0:3], "vd": sp[:, 3:6],
+        "qd": sp[:, 12:16],
+    }  # fmt: skip
 
 
 def simulate(sc: Scenario, controller: str | Any = "symbolic") -> dict[str, np.ndarray]:
-    """Run ``sc`` with ``controller`` (a name for :func:`make_controller` or an object with
-    ``update(setpoint, measurement, dt)``); returns arrays keyed ``t, p, v, q, pd, vd, qd, T,
-    omega, eta1, h, jumps, status, fallback`` (one row per controller tick)."""
+    """Run ``sc`` with ``controller``: ``"symbolic"`` (Python loop, reference step), ``"c"``,
+    ``"c-f32"`` or ``"lee"`` (the whole loop in C, ``hqsym_sim_run``), or any object with
+    ``set_logic`` and ``update(setpoint, measurement, dt)`` (Python loop). Returns arrays keyed
+    ``t, p, v, q, pd, vd, qd, T, omega, eta1, h, jumps, status, fallback``, one row per
+    controller tick, logged before the new command is applied."""
+    inp = _inputs(sc)
+    x = _initial_state(sc)
+    if isinstance(controller, str) and controller in ("c", "c-f32", "lee"):
+        from hqsym.runtime import sim_run
+
+        ctl = make_controller(controller, sc.params, sc.options)
+        if ctl.set_logic(sc.h0) != 0:
+            raise ValueError(f"h0 = {sc.h0!r} rejected by the controller")
+        log = sim_run(ctl, inp.setpoints, x, np.asarray(sc.b, dtype=float), inp.n_sim,
+                      inp.every, 1.0 / sc.sim_rate, inp.noise, _SENSOR_CODE[sc.sensor],
+                      inp.q_sign, inp.kicks, sc.params)  # fmt: skip
+        return _from_log(log, inp)
     ctl = (
         make_controller(controller, sc.params, sc.options)
         if isinstance(controller, str)
@@ -130,32 +237,41 @@ def simulate(sc: Scenario, controller: str | Any = "symbolic") -> dict[str, np.n
     plant = FastFunction(plant_step_function())
     pvec = sc.params.to_vector()
     b = np.asarray(sc.b, dtype=float)
-    x = _initial_state(sc)
     u = np.zeros(4)
-    dt_sim, dt_ctl = 1.0 / sc.sim_rate, 1.0 / sc.ctrl_rate
-    every = sc.sim_rate // sc.ctrl_rate
-    n = int(round(sc.duration * sc.sim_rate))
-    log: dict[str, list[Any]] = {k: [] for k in (
-        "t", "p", "v", "q", "pd", "vd", "qd", "T", "omega", "eta1", "h", "jumps", "status",
-        "fallback")}  # fmt: skip
-    for tick in range(n):
-        t = tick / sc.sim_rate
-        for kick in sc.kicks:
-            rot = kick.rotation_at(t, dt_sim)
-            if rot is not None:
-                x[6:10] = so3.quat_mul(rot, x[6:10])
-        if tick % every == 0:
-            r = sc.reference.at(t)
-            out = ctl.update(r.vector(), x, dt_ctl)
+    dt_sim, dt_ctl = 1.0 / sc.sim_rate, inp.every / sc.sim_rate
+    rows = []
+    for tick in range(inp.n_sim):
+        kq = inp.kicks[tick]
+        if kq[0] != 1.0:
+            x[6:10] = so3.quat_mul(kq, x[6:10])
+        if tick % inp.every == 0:
+            k = tick // inp.every
+            ms = _sense(x, inp.noise[k], float(inp.q_sign[k]), sc.sensor)
+            out = ctl.update(inp.setpoints[k], ms, dt_ctl)
             u = np.r_[out.T, out.omega]
-            for key, val in (("t", t), ("p", x[0:3]), ("v", x[3:6]), ("q", x[6:10]),
-                             ("pd", r.pd), ("vd", r.vd), ("qd", r.qd), ("T", out.T),
-                             ("omega", out.omega), ("eta1", out.eta1), ("h", out.h),
-                             ("jumps", out.jump_count), ("status", int(out.status)),
-                             ("fallback", int(out.fallback))):  # fmt: skip
-                log[key].append(np.array(val, dtype=float).copy())
+            rows.append(np.r_[tick * dt_sim, x, u, out.eta1, out.h, out.jump_count,
+                              int(out.status), int(out.fallback)])  # fmt: skip
         x = plant(x, u, b, pvec, dt_sim)[0].copy()
-    return {k: np.asarray(v, dtype=float) for k, v in log.items()}
+    return _from_log(np.array(rows), inp)
+
+
+def save_results(res: dict[str, np.ndarray], sc: Scenario, path: str | Path) -> Path:
+    """Write ``res`` as ``path.npz`` (or ``.csv``) with ``path.json`` (the scenario) beside it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix == ".csv":
+        cols, data = [], []
+        for key, arr in res.items():
+            a = np.asarray(arr, dtype=float).reshape(len(res["t"]), -1)
+            cols += [key] if a.shape[1] == 1 else [f"{key}_{i}" for i in range(a.shape[1])]
+            data.append(a)
+        np.savetxt(path, np.hstack(data), delimiter=",", header=",".join(cols), comments="",
+                   fmt="%.17g")  # fmt: skip
+    else:
+        path = path.with_suffix(".npz")
+        np.savez_compressed(path, **res)  # type: ignore[arg-type,unused-ignore]
+    path.with_suffix(".json").write_text(json.dumps(sc.describe(), indent=2, default=str))
+    return path
 
 
 def position_error(res: dict[str, np.ndarray]) -> np.ndarray:

@@ -79,7 +79,7 @@ def test_example_loop_matches_python_simulation(build: Path, h0: float) -> None:
     c = _read_csv(proc.stdout)
     py = simulate(paper_scenario(h0=h0, duration=30.0), "symbolic")
     assert len(c["t"]) == len(py["t"]) == 15000
-    np.testing.assert_array_equal(c["t"], py["t"])
+    np.testing.assert_allclose(c["t"], py["t"], rtol=0, atol=1e-12)
     for i, axis in enumerate("xyz"):
         assert np.max(np.abs(c[f"p_{axis}"] - py["p"][:, i])) <= 1e-9
         assert np.max(np.abs(c[f"omega_{axis}"] - py["omega"][:, i])) <= 1e-9
