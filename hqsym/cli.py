@@ -97,6 +97,50 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from hqsym.experiments import format_summary, run_paper
+
+    if args.scenario != "paper":
+        raise UsageError(f"unknown scenario {args.scenario!r}; available: paper")
+    rows, files = run_paper(args.out, controller=args.controller, duration=args.duration)
+    for path in files:
+        print(f"wrote {path}", file=sys.stderr)
+    sys.stdout.write(format_summary(rows))
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    import tempfile
+    import time
+    from pathlib import Path
+
+    from hqsym import codegen, runtime
+    from hqsym.experiments import format_summary, run_paper
+
+    out = Path(args.out)
+    t0 = time.perf_counter()
+
+    def step(i: int, text: str) -> None:
+        print(f"[{i}/4] {text} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
+
+    gen_dir, _ = runtime.source_dirs()
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = codegen.generate(tmp)
+        stale = codegen.check(gen_dir)
+    if stale:
+        raise UsageError(f"{gen_dir} differs from freshly generated code; run `hqsym generate`")
+    step(1, f"regenerated the C code: {len(paths)} files, identical to {gen_dir}")
+    lib = runtime.build_library("double")
+    step(2, f"built the C runtime: {lib}")
+    rows, files = run_paper(out, controller="c")
+    step(3, "simulated the paper's experiment, h(0) = +1 and -1, compiled controller in the loop")
+    for path in files:
+        print(f"      wrote {path}", file=sys.stderr)
+    step(4, "summary")
+    sys.stdout.write(format_summary(rows))
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     from hqsym.evaluate import BACKENDS
 
@@ -132,6 +176,15 @@ def _parser() -> argparse.ArgumentParser:
     bn.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     bn.add_argument("--docs", metavar="FILE", help="update the host section of this markdown file")
     bn.set_defaults(func=_cmd_bench)
+    sim = sub.add_parser("simulate", help="run a closed-loop scenario and write figures and CSV")
+    sim.add_argument("scenario", choices=["paper"], help="paper: the experiment of Section VI")
+    sim.add_argument("--out", default="out/paper", metavar="DIR")
+    sim.add_argument("--controller", default="c", choices=["c", "c-f32", "symbolic", "lee"])
+    sim.add_argument("--duration", type=float, default=30.0, metavar="S")
+    sim.set_defaults(func=_cmd_simulate)
+    demo = sub.add_parser("demo", help="regenerate, build, and reproduce the paper's experiment")
+    demo.add_argument("--out", default="out/demo", metavar="DIR")
+    demo.set_defaults(func=_cmd_demo)
     return parser
 
 

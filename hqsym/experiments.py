@@ -1,0 +1,151 @@
+"""The paper's experiment (Section VI, notes section 8): two runs, its Figures 5 and 6, a summary.
+
+``run_paper(out_dir, controller="c")`` simulates the pinned scenario once with ``h(0) = 1`` and once
+with ``h(0) = -1``, writes ``fig5_euler_angles.png``, ``fig6_position_error.png``, one CSV per run
+(with the scenario as JSON beside it) and returns the summary rows.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hqsym import so3
+from hqsym.sim import Scenario, first_time_below, paper_scenario, position_error, save_results
+from hqsym.sim import simulate as run_sim
+
+__all__ = ["PaperRun", "euler_angles", "format_summary", "run_paper", "yaw_error"]
+
+
+@dataclass(frozen=True)
+class PaperRun:
+    """Summary of one run of the paper's experiment."""
+
+    h0: float
+    time_to_1cm: float
+    """first time after which |p0| stays below 1 cm [s]"""
+    error_10s: float
+    error_final: float
+    jumps: int
+    yaw_turn_deg: float
+    """signed yaw rotation of the vehicle relative to the reference over the run [deg]"""
+
+    @property
+    def direction(self) -> str:
+        """``+e3`` or ``-e3``: the sense of the yaw turn (e3 points down)."""
+        return "+e3" if self.yaw_turn_deg > 0 else "-e3"
+
+
+def euler_angles(q: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw [deg] (z-y-x) per row of ``q``, yaw unwrapped."""
+    e = np.array([so3.quat_to_euler_zyx(row) for row in q])
+    e[:, 2] = np.unwrap(e[:, 2])
+    out: np.ndarray = np.degrees(e)
+    return out
+
+
+def yaw_error(res: dict[str, np.ndarray]) -> np.ndarray:
+    """Vehicle yaw minus reference yaw [deg], unwrapped continuously from the start."""
+    yaw = np.array([so3.quat_to_euler_zyx(q)[2] for q in res["q"]])
+    yaw_d = np.array([so3.quat_to_euler_zyx(q)[2] for q in res["qd"]])
+    out: np.ndarray = np.degrees(np.unwrap(yaw - yaw_d))
+    return out
+
+
+def _summary(res: dict[str, np.ndarray], h0: float) -> PaperRun:
+    err = position_error(res)
+    t = res["t"]
+    yerr = yaw_error(res)
+    return PaperRun(
+        h0=h0,
+        time_to_1cm=first_time_below(res, err, 0.01),
+        error_10s=float(err[np.searchsorted(t, 10.0)]) if t[-1] >= 10.0 else math.nan,
+        error_final=float(err[-1]),
+        jumps=int(res["jumps"][-1]),
+        yaw_turn_deg=float(yerr[-1] - yerr[0]),
+    )
+
+
+def _figures(runs: dict[float, dict[str, np.ndarray]], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = {1.0: "tab:blue", -1.0: "tab:red"}
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for h0, res in runs.items():
+        e = euler_angles(res["q"])
+        ed = euler_angles(res["qd"])
+        for i, name in enumerate(("roll", "pitch", "yaw")):
+            axes[i].plot(res["t"], e[:, i], color=colors[h0], label=f"h(0) = {h0:+.0f}")
+            if i == 2:
+                axes[i].plot(res["t"], ed[:, 2], "k--", lw=1, label="reference" if h0 > 0 else None)
+            axes[i].set_ylabel(f"{name} [deg]")
+    axes[0].legend(loc="upper right")
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle(
+        "Fig. 5: Euler angles, initial yaw 179 deg from the reference\n"
+        "(yaw unwrapped: the h(0) = -1 run turns the other way and ends 360 deg above)"
+    )
+    fig.tight_layout()
+    p5 = out / "fig5_euler_angles.png"
+    fig.savefig(p5, dpi=120)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for h0, res in runs.items():
+        err = res["p"] - res["pd"]
+        axes[0].semilogy(res["t"], np.linalg.norm(err, axis=1), color=colors[h0],
+                         label=f"h(0) = {h0:+.0f}")  # fmt: skip
+        for i, ls in enumerate(("-", "--", ":")):
+            axes[1].plot(res["t"], err[:, i], ls, color=colors[h0], lw=1,
+                         label=f"{'xyz'[i]}, h(0) = {h0:+.0f}")  # fmt: skip
+    axes[0].axhline(0.01, color="gray", lw=0.8, ls="--")
+    axes[0].set_ylabel("|p - pd| [m]")
+    axes[0].legend()
+    axes[1].set_ylabel("p - pd [m]")
+    axes[1].set_xlabel("time [s]")
+    axes[1].legend(ncol=2, fontsize=8)
+    fig.suptitle("Fig. 6: position error")
+    fig.tight_layout()
+    p6 = out / "fig6_position_error.png"
+    fig.savefig(p6, dpi=120)
+    plt.close(fig)
+    return [p5, p6]
+
+
+def run_paper(
+    out_dir: str | Path, controller: str = "c", duration: float = 30.0
+) -> tuple[list[PaperRun], list[Path]]:
+    """Both runs of the experiment; returns the summaries and the files written."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    runs: dict[float, dict[str, np.ndarray]] = {}
+    files: list[Path] = []
+    summaries = []
+    for h0 in (1.0, -1.0):
+        sc: Scenario = paper_scenario(h0=h0, duration=duration)
+        res = run_sim(sc, controller)
+        runs[h0] = res
+        files.append(save_results(res, sc, out / f"paper_h0_{'plus' if h0 > 0 else 'minus'}.csv"))
+        summaries.append(_summary(res, h0))
+    files += _figures(runs, out)
+    return summaries, files
+
+
+def format_summary(rows: list[PaperRun]) -> str:
+    """The printed summary table."""
+    lines = [
+        "| h(0) | time to 1 cm [s] | error at 10 s [mm] | final error [mm] | jumps | yaw turn |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r.h0:+.0f} | {r.time_to_1cm:.2f} | {1e3 * r.error_10s:.2f} | "
+            f"{1e3 * r.error_final:.3f} | {r.jumps} | {r.yaw_turn_deg:+.0f} deg ({r.direction}) |"
+        )
+    return "\n".join(lines) + "\n"
