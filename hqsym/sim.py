@@ -174,6 +174,7 @@ def _inputs(sc: Scenario) -> _Inputs:
     sig = np.repeat(np.asarray(sc.noise, dtype=float), [3, 3, 4])
     noise = rng.normal(size=(n_ctl, 10)) * sig
     q_sign = rng.choice([-1.0, 1.0], size=n_ctl)
+    q_sign[0] = 1.0  # the first sample fixes the branch h refers to; later signs are random
     kicks = np.tile([1.0, 0.0, 0.0, 0.0], (n_sim, 1))
     dt = 1.0 / sc.sim_rate
     for kick in sc.kicks:
