@@ -109,6 +109,35 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from hqsym import studies
+
+    out = Path(args.out)
+    if args.study == "noise":
+        result = studies.noise_study(out)
+    elif args.study == "global":
+
+        def bar(done: int, total: int) -> None:
+            filled = int(40 * done / total)
+            print(f"\r[{'#' * filled}{'.' * (40 - filled)}] {done}/{total}", end="",
+                  file=sys.stderr, flush=True)  # fmt: skip
+
+        result = studies.global_study(out, n=args.n, duration=args.duration,
+                                      workers=args.workers, progress=bar)  # fmt: skip
+        print(file=sys.stderr)
+    elif args.study == "disturbance":
+        result = studies.disturbance_study(out)
+    else:
+        result = studies.rate_study(out)
+    text = json.dumps(result, indent=2, default=str)
+    (out / f"{args.study}_summary.json").write_text(text + "\n")
+    sys.stdout.write(text + "\n")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     import tempfile
     import time
@@ -182,6 +211,13 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--controller", default="c", choices=["c", "c-f32", "symbolic", "lee"])
     sim.add_argument("--duration", type=float, default=30.0, metavar="S")
     sim.set_defaults(func=_cmd_simulate)
+    st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate")
+    st.add_argument("study", choices=["noise", "global", "disturbance", "rate"])
+    st.add_argument("--out", default="out/studies", metavar="DIR")
+    st.add_argument("-n", type=int, default=1000, help="global: number of random initial states")
+    st.add_argument("--duration", type=float, default=60.0, metavar="S", help="global: horizon")
+    st.add_argument("--workers", type=int, default=None, help="global: processes (all cores)")
+    st.set_defaults(func=_cmd_study)
     demo = sub.add_parser("demo", help="regenerate, build, and reproduce the paper's experiment")
     demo.add_argument("--out", default="out/demo", metavar="DIR")
     demo.set_defaults(func=_cmd_demo)

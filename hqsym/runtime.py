@@ -449,7 +449,7 @@ class CLee:
         return Status(st), float(self._out.T), np.array(self._out.torque[:], dtype=float)
 
 
-SIM_LOG_WIDTH = 20
+SIM_LOG_WIDTH = 26
 """Columns of a batch-simulation log row (``c_runtime/sim/hqsym_sim.h``)."""
 
 

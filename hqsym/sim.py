@@ -29,8 +29,10 @@ __all__ = [
     "first_time_below",
     "make_controller",
     "paper_scenario",
+    "angle_travelled",
     "position_error",
     "save_results",
+    "true_attitude_error",
     "simulate",
 ]
 
@@ -205,8 +207,8 @@ def _from_log(log: np.ndarray, inp: _Inputs) -> dict[str, np.ndarray]:
     return {
         "t": log[:, 0], "p": log[:, 1:4], "v": log[:, 4:7], "q": log[:, 7:11], "T": log[:, 11],
         "omega": log[:, 12:15], "eta1": log[:, 15], "h": log[:, 16], "jumps": log[:, 17],
-        "status": log[:, 18], "fallback": log[:, 19], "pd": sp[:, 0:3], "vd": sp[:, 3:6],
-        "qd": sp[:, 12:16],
+        "status": log[:, 18], "fallback": log[:, 19], "z": log[:, 20:23], "b1": log[:, 23:26],
+        "pd": sp[:, 0:3], "vd": sp[:, 3:6], "qd": sp[:, 12:16], "ref": sp,
     }  # fmt: skip
 
 
@@ -214,8 +216,8 @@ def simulate(sc: Scenario, controller: str | Any = "symbolic") -> dict[str, np.n
     """Run ``sc`` with ``controller``: ``"symbolic"`` (Python loop, reference step), ``"c"``,
     ``"c-f32"`` or ``"lee"`` (the whole loop in C, ``hqsym_sim_run``), or any object with
     ``set_logic`` and ``update(setpoint, measurement, dt)`` (Python loop). Returns arrays keyed
-    ``t, p, v, q, pd, vd, qd, T, omega, eta1, h, jumps, status, fallback``, one row per
-    controller tick, logged before the new command is applied."""
+    ``t, p, v, q, pd, vd, qd, ref, T, omega, eta1, h, jumps, status, fallback, z, b1``, one row
+    per controller tick (``z``, ``b1`` after the update)."""
     inp = _inputs(sc)
     x = _initial_state(sc)
     if isinstance(controller, str) and controller in ("c", "c-f32", "lee"):
@@ -250,8 +252,10 @@ def simulate(sc: Scenario, controller: str | Any = "symbolic") -> dict[str, np.n
             ms = _sense(x, inp.noise[k], float(inp.q_sign[k]), sc.sensor)
             out = ctl.update(inp.setpoints[k], ms, dt_ctl)
             u = np.r_[out.T, out.omega]
+            state = getattr(ctl, "state", None)
+            zb = np.r_[state["z"], state["b1"]] if isinstance(state, dict) else np.zeros(6)
             rows.append(np.r_[tick * dt_sim, x, u, out.eta1, out.h, out.jump_count,
-                              int(out.status), int(out.fallback)])  # fmt: skip
+                              int(out.status), int(out.fallback), zb])  # fmt: skip
         x = plant(x, u, b, pvec, dt_sim)[0].copy()
     return _from_log(np.array(rows), inp)
 
@@ -273,6 +277,35 @@ def save_results(res: dict[str, np.ndarray], sc: Scenario, path: str | Path) -> 
         np.savez_compressed(path, **res)  # type: ignore[arg-type,unused-ignore]
     path.with_suffix(".json").write_text(json.dumps(sc.describe(), indent=2, default=str))
     return path
+
+
+def true_attitude_error(res: dict[str, np.ndarray], params: Params | None = None) -> np.ndarray:
+    """Attitude error against ``q0`` [rad], ``2 acos|eta1|``, evaluated on the TRUE state (the
+    logged ``eta1`` is the controller's, from the noisy measurement)."""
+    from hqsym.controller import build_controller
+    from hqsym.evaluate import evaluate_mapped
+
+    params = params if params is not None else Params()
+    meas = np.hstack([res["p"], res["v"], res["q"]])
+    state = np.hstack([res["z"], res["h"][:, None], res["b1"]])
+    eta1 = evaluate_mapped(build_controller().law, res["ref"], meas, state,
+                           params.to_vector())["eta1"][:, 0]  # fmt: skip
+    out: np.ndarray = 2 * np.arccos(np.clip(np.abs(eta1), 0.0, 1.0))
+    return out
+
+
+def angle_travelled(res: dict[str, np.ndarray], every: float = 0.1) -> np.ndarray:
+    """Cumulative rotation angle of the vehicle [rad], sampled every ``every`` seconds: the sum of
+    the angles between consecutive samples (coarse sampling keeps noise-driven jitter out of it),
+    held between samples."""
+    t, q = res["t"], res["q"]
+    idx = np.unique(np.r_[np.searchsorted(t, np.arange(t[0], t[-1], every)), len(t) - 1])
+    qs = q[idx]
+    d = np.abs(np.sum(qs[1:] * qs[:-1], axis=1))
+    cum = np.r_[0.0, np.cumsum(2 * np.arccos(np.clip(d, 0.0, 1.0)))]
+    out: np.ndarray = cum[np.clip(np.searchsorted(idx, np.arange(len(t)), side="right") - 1, 0,
+                                  len(cum) - 1)]  # fmt: skip
+    return out
 
 
 def position_error(res: dict[str, np.ndarray]) -> np.ndarray:

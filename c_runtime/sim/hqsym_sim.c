@@ -148,6 +148,7 @@ int hqsym_sim_run(hqsym_controller_t *ctl, const hqsym_lee_params_t *lee, int32_
                 row[17] = 0;
                 row[18] = (real)st;
                 row[19] = 0;
+                memset(row + 20, 0, 6 * sizeof(real));
             } else {
                 hqsym_output_t out;
                 int st = (int)hqsym_update(ctl, &sp, &ms, dt_ctl, &out);
@@ -158,6 +159,8 @@ int hqsym_sim_run(hqsym_controller_t *ctl, const hqsym_lee_params_t *lee, int32_
                 row[17] = (real)out.jump_count;
                 row[18] = (real)st;
                 row[19] = (real)out.fallback;
+                memcpy(row + 20, ctl->state.z, 3 * sizeof(real));
+                memcpy(row + 23, ctl->state.b1, 3 * sizeof(real));
             }
             memcpy(row + 11, u, sizeof(u));
             ++k;

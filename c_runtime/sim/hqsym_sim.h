@@ -6,8 +6,9 @@
 #include "lee.h"
 
 /** Columns of a log row: t [s], x[10] = p, v, q, u[4] = T [N], omega [rad/s], eta1, h,
- * jump_count, status, fallback. One row per controller tick, logged before the new command. */
-#define HQSYM_SIM_LOG_WIDTH 20
+ * jump_count, status, fallback, z[3], b1[3] (after the update). One row per controller tick; the
+ * state x is the one the command was computed from. */
+#define HQSYM_SIM_LOG_WIDTH 26
 
 #define HQSYM_SENSOR_QUATERNION 0
 #define HQSYM_SENSOR_RANDOM_SIGN 1

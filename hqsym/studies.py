@@ -1,0 +1,325 @@
+"""Studies that show the controller's claims with numbers and figures (``hqsym study ...``).
+
+* :func:`noise_study`: hybrid (``delta = 0.5``) vs discontinuous (``delta -> 0``, i.e.
+  ``h = sign(eta1)``) vs continuous (``h`` fixed, ``delta -> 1``) feedback under attitude noise,
+  from 180 deg (chattering) and from ``h eta1 = -0.9`` (unwinding), notes section 9.
+* :func:`global_study`: many random initial states, all cores (process pool).
+* :func:`disturbance_study`: constant disturbance rejection, and windup beyond ``K``.
+* :func:`rate_study`: the slowest controller rate that still converges without spurious jumps.
+
+Every study writes PNG figures and a CSV beside its summary and returns the summary as a dict.
+Attitude errors are measured against ``q0`` on the true state (``2 acos|eta1|``).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hqsym.params import Params
+from hqsym.reference import Hover
+from hqsym.sim import (
+    Scenario,
+    angle_travelled,
+    first_time_below,
+    paper_scenario,
+    position_error,
+    simulate,
+    true_attitude_error,
+)
+from hqsym.step import RuntimeOptions
+
+__all__ = [
+    "LAWS",
+    "disturbance_study",
+    "global_study",
+    "noise_study",
+    "rate_study",
+]
+
+LAWS: dict[str, float] = {"hybrid": 0.5, "discontinuous": 1e-6, "continuous": 1.0 - 1e-6}
+"""``delta`` of each feedback: hysteresis 0.5; ``1e-6`` is ``h = sign(eta1)``; ``1 - 1e-6`` keeps
+``h`` fixed (the jump set ``h eta1 <= -delta`` is then practically empty)."""
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return path
+
+
+# ---------------------------------------------------------------------------- noise
+
+
+def _noise_case(start: str, law: str, sigma_q: float, duration: float, seed: int) -> Scenario:
+    if start == "180deg":
+        q0 = (0.0, 0.0, 0.0, 1.0)  # yaw 180 deg from the hover reference: eta1 = 0
+    else:
+        q0 = (-0.9, 0.0, 0.0, math.sqrt(1 - 0.81))  # h eta1 = -0.9 with h(0) = +1
+    return Scenario(
+        reference=Hover(),
+        params=Params(delta=LAWS[law]),
+        h0=1.0,
+        duration=duration,
+        q0=q0,
+        noise=(0.0, 0.0, sigma_q),
+        seed=seed,
+    )
+
+
+def noise_study(
+    out_dir: str | Path, sigma_q: float = 0.05, duration: float = 20.0, seed: int = 0
+) -> dict[str, Any]:
+    """Jumps, time to 10 deg and angle travelled for the three feedbacks from both starts."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict[str, Any]] = []
+    runs: dict[tuple[str, str], dict[str, np.ndarray]] = {}
+    for start in ("180deg", "unwind"):
+        for law in LAWS:
+            sc = _noise_case(start, law, sigma_q, duration, seed)
+            res = simulate(sc, "c")
+            err = true_attitude_error(res, sc.params)
+            res["att_err"] = err
+            res["travel"] = angle_travelled(res)
+            runs[(start, law)] = res
+            t10 = first_time_below(res, err, math.radians(10.0))
+            i10 = int(np.searchsorted(res["t"], t10)) if math.isfinite(t10) else -1
+            rows.append(
+                {
+                    "start": start,
+                    "law": law,
+                    "delta": LAWS[law],
+                    "jumps": int(res["jumps"][-1]),
+                    "time_to_10deg_s": t10,
+                    # the rotation it took to get within 10 deg (the maneuver), and in all
+                    "angle_travelled_deg": float(np.degrees(res["travel"][i10])),
+                    "angle_travelled_total_deg": float(np.degrees(res["travel"][-1])),
+                    "final_att_err_deg": float(np.degrees(err[-1])),
+                }
+            )
+    _write_csv(out / "noise_study.csv", rows)
+    plt = _plt()
+    colors = {"hybrid": "tab:green", "discontinuous": "tab:red", "continuous": "tab:blue"}
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6))
+    for k, law in enumerate(LAWS):
+        res = runs[("180deg", law)]
+        m = res["t"] <= 0.6
+        axes[0].step(res["t"][m], res["h"][m] + 0.04 * (k - 1), where="post", color=colors[law],
+                     label=f"{law} ({int(res['jumps'][-1])} jumps)", lw=1)  # fmt: skip
+        axes[1].plot(res["t"], np.degrees(res["att_err"]), color=colors[law], lw=1)
+    axes[0].set_ylabel("h (first 0.6 s, offset for legibility)")
+    axes[0].legend(loc="center right")
+    axes[0].set_title(f"From 180 deg with attitude noise sigma = {sigma_q}: chattering of h")
+    axes[1].set_ylabel("attitude error vs q0 [deg]")
+    axes[1].set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(out / "noise_chattering.png", dpi=120)
+    plt.close(fig)
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for law in LAWS:
+        res = runs[("unwind", law)]
+        axes[0].plot(res["t"], np.degrees(res["att_err"]), color=colors[law], label=law)
+        axes[1].plot(res["t"], np.degrees(res["travel"]), color=colors[law])
+    axes[0].set_title("From h eta1 = -0.9: unwinding under continuous feedback")
+    axes[0].set_ylabel("attitude error vs q0 [deg]")
+    axes[0].legend()
+    axes[1].set_ylabel("angle travelled [deg]")
+    axes[1].set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(out / "noise_unwinding.png", dpi=120)
+    plt.close(fig)
+    return {"rows": rows, "files": sorted(str(p) for p in out.glob("noise_*"))}
+
+
+# ---------------------------------------------------------------------------- global
+
+
+def _random_scenario(i: int, seed: int, duration: float) -> Scenario:
+    rng = np.random.default_rng([seed, i])
+    q = rng.normal(size=4)
+    d = rng.normal(size=3)
+    v = rng.normal(size=3)
+    return replace(
+        paper_scenario(duration=duration),
+        h0=float(rng.choice([-1.0, 1.0])),
+        q0=tuple(q / np.linalg.norm(q)),  # uniform on S^3: all attitudes, upside down included
+        p_offset=tuple(5.0 * rng.uniform() ** (1 / 3) * d / np.linalg.norm(d)),
+        v0=tuple(3.0 * rng.uniform() ** (1 / 3) * v / np.linalg.norm(v)),
+        b=tuple(rng.uniform(-0.5, 0.5, size=3)),  # |b_i| <= 0.5 K
+    )
+
+
+def _global_task(args: tuple[int, int, float]) -> dict[str, Any]:
+    i, seed, duration = args
+    sc = _random_scenario(i, seed, duration)
+    res = simulate(sc, "c")
+    err = position_error(res)
+    # no measurement noise here, so the controller's eta1 is the true one (against q0)
+    att = 2 * np.arccos(np.clip(np.abs(res["eta1"]), 0.0, 1.0))
+    ok = (err < 0.01) & (att < math.radians(1.0))
+    t_settle = first_time_below(res, ~ok, 0.5) if ok[-1] else math.nan
+    return {
+        "index": i,
+        "h0": sc.h0,
+        "initial_att_err_deg": float(np.degrees(att[0])),
+        "p0_norm": float(np.linalg.norm(sc.p_offset)),
+        "v0_norm": float(np.linalg.norm(sc.v0)),
+        "converged": bool(ok[-1]),
+        "settling_time_s": t_settle,
+        "final_error_m": float(err[-1]),
+        "jumps": int(res["jumps"][-1]),
+    }
+
+
+def global_study(
+    out_dir: str | Path,
+    n: int = 1000,
+    duration: float = 60.0,
+    seed: int = 0,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """``n`` random initial states through a process pool (all cores by default)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tasks = [(i, seed, duration) for i in range(n)]
+    rows: list[dict[str, Any]] = []
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
+        for k, row in enumerate(pool.map(_global_task, tasks, chunksize=max(1, n // 64))):
+            rows.append(row)
+            if progress is not None:
+                progress(k + 1, n)
+    _write_csv(out / "global_study.csv", rows)
+    settle = np.array([r["settling_time_s"] for r in rows if r["converged"]])
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    if len(settle):
+        ax.hist(settle, bins=40, color="tab:green")
+    ax.set_xlabel("settling time to |p0| < 1 cm and attitude error < 1 deg [s]")
+    ax.set_ylabel("runs")
+    ax.set_title(f"{len(settle)} of {n} random initial states converged within {duration:g} s")
+    fig.tight_layout()
+    fig.savefig(out / "global_settling_histogram.png", dpi=120)
+    plt.close(fig)
+    worst = sorted(rows, key=lambda r: -(r["settling_time_s"] if r["converged"] else math.inf))
+    return {
+        "n": n,
+        "converged": int(sum(r["converged"] for r in rows)),
+        "fraction": float(np.mean([r["converged"] for r in rows])),
+        "settling_median_s": float(np.median(settle)) if len(settle) else math.nan,
+        "settling_max_s": float(settle.max()) if len(settle) else math.nan,
+        "worst": worst[:5],
+    }
+
+
+# ---------------------------------------------------------------------------- disturbance
+
+
+def disturbance_study(
+    out_dir: str | Path, b: tuple[float, float, float] = (0.3, -0.2, 0.1), duration: float = 120.0
+) -> dict[str, Any]:
+    """The paper's circle with a constant ``b`` (``|b_i| < K``), and once beyond ``K``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sc = replace(paper_scenario(duration=duration), b=b, yaw_offset=0.0)
+    res = simulate(sc, "c")
+    K = sc.params.K
+    z_star = K * np.arctanh(np.asarray(b) / K)
+    err = position_error(res)
+    z_err = np.max(np.abs(res["z"] - z_star), axis=1)
+    # beyond K: Assumption 3 violated; the runtime's anti-windup clamp off, then on
+    beyond = (1.5, 0.0, 0.0)
+    wild = simulate(replace(sc, b=beyond, options=RuntimeOptions(z_max=0.0)), "c")
+    clamped = simulate(replace(sc, b=beyond), "c")
+    plt = _plt()
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    axes[0].semilogy(res["t"], err, label="|b_i| < K")
+    axes[0].set_ylabel("|p0| [m]")
+    for i in range(3):
+        axes[1].plot(res["t"], res["z"][:, i], label=f"z_{'xyz'[i]}")
+        axes[1].axhline(z_star[i], color="k", ls=":", lw=0.8)
+    axes[1].set_ylabel("z [m/s^2] (dotted: K atanh(b/K))")
+    axes[1].legend()
+    axes[2].plot(wild["t"], wild["z"][:, 0], label="b_x = 1.5 K, no clamp: z grows without bound")
+    axes[2].plot(clamped["t"], clamped["z"][:, 0], label="same, runtime clamp z_max = 20")
+    axes[2].set_ylabel("z_x [m/s^2]")
+    axes[2].set_xlabel("time [s]")
+    axes[2].legend()
+    fig.tight_layout()
+    fig.savefig(out / "disturbance_rejection.png", dpi=120)
+    plt.close(fig)
+    t = res["t"]
+    summary = {
+        "b": b,
+        "z_star": z_star.tolist(),
+        "p0_at_60s_m": float(err[np.searchsorted(t, 60.0)]),
+        "p0_final_m": float(err[-1]),
+        "z_err_at_60s": float(z_err[np.searchsorted(t, 60.0)]),
+        "z_err_final": float(z_err[-1]),
+        "beyond_K_z_final_unclamped": float(wild["z"][-1, 0]),
+        "beyond_K_z_final_clamped": float(clamped["z"][-1, 0]),
+        "beyond_K_p0_final_m": float(position_error(wild)[-1]),
+    }
+    _write_csv(out / "disturbance_study.csv", [{k: str(v) for k, v in summary.items()}])
+    return summary
+
+
+# ---------------------------------------------------------------------------- sample rate
+
+
+def rate_study(
+    out_dir: str | Path,
+    rates: tuple[int, ...] = (500, 250, 125, 50, 25, 20, 10, 8, 5, 4, 2),
+) -> dict[str, Any]:
+    """The paper's scenario at decreasing controller rates (simulation at 1 kHz)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    runs = {}
+    for rate in rates:
+        for h0 in (1.0, -1.0):
+            sc = replace(paper_scenario(h0=h0, duration=30.0), ctrl_rate=rate)
+            res = simulate(sc, "c")
+            err = position_error(res)
+            runs[(rate, h0)] = res
+            converged = bool(np.all(np.isfinite(err)) and err[-1] < 0.01)
+            rows.append({"rate_hz": rate, "h0": h0, "final_error_m": float(err[-1]),
+                         "jumps": int(res["jumps"][-1]), "converged": converged})  # fmt: skip
+    ok_rates = [r for r in rates if all(x["converged"] and x["jumps"] == 0 for x in rows
+                                        if x["rate_hz"] == r)]  # fmt: skip
+    slowest = min(ok_rates) if ok_rates else None
+    _write_csv(out / "rate_study.csv", rows)
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for rate in rates:
+        res = runs[(rate, 1.0)]
+        ax.semilogy(res["t"], np.maximum(position_error(res), 1e-6), label=f"{rate} Hz", lw=1)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("|p0| [m], h(0) = +1")
+    ax.set_title(f"Controller rate: slowest that converges without jumps = {slowest} Hz")
+    ax.legend(ncol=2, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "rate_study.png", dpi=120)
+    plt.close(fig)
+    return {"rows": rows, "slowest_rate_hz": slowest}

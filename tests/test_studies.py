@@ -1,0 +1,60 @@
+"""The studies (issue 4, part 2): noise ordering, global convergence, disturbance rejection."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hqsym import studies
+
+
+@pytest.fixture(scope="module")
+def noise(tmp_path_factory: pytest.TempPathFactory):
+    return studies.noise_study(tmp_path_factory.mktemp("noise"))
+
+
+def _row(result, start: str, law: str):
+    return next(r for r in result["rows"] if r["start"] == start and r["law"] == law)
+
+
+def test_noise_makes_discontinuous_feedback_chatter(noise) -> None:
+    hybrid = _row(noise, "180deg", "hybrid")["jumps"]
+    disc = _row(noise, "180deg", "discontinuous")["jumps"]
+    assert disc >= 10 * max(1, hybrid)
+
+
+def test_continuous_feedback_unwinds_and_hybrid_does_not(noise) -> None:
+    cont = _row(noise, "unwind", "continuous")
+    hyb = _row(noise, "unwind", "hybrid")
+    assert cont["angle_travelled_deg"] > 270.0
+    assert hyb["angle_travelled_deg"] < 180.0
+    assert hyb["jumps"] >= 1 and cont["jumps"] == 0
+    assert hyb["time_to_10deg_s"] < cont["time_to_10deg_s"]
+    for f in noise["files"]:
+        assert Path(f).stat().st_size > 0
+
+
+def test_fifty_random_initial_states_all_converge(tmp_path: Path) -> None:
+    result = studies.global_study(tmp_path, n=50, duration=150.0, workers=2)
+    assert result["converged"] == 50, result["worst"]
+    assert (tmp_path / "global_settling_histogram.png").stat().st_size > 10_000
+    assert (tmp_path / "global_study.csv").read_text().count("\n") == 51
+
+
+def test_disturbance_rejection(tmp_path: Path) -> None:
+    r = studies.disturbance_study(tmp_path)
+    assert r["p0_at_60s_m"] < 1e-3
+    assert r["z_err_at_60s"] < 1e-2  # about 7e-3 at 60 s, as the notes say
+    # beyond K (Assumption 3 violated) the paper's z grows without bound; the clamp holds it
+    assert r["beyond_K_z_final_unclamped"] > 100.0
+    assert r["beyond_K_z_final_clamped"] == pytest.approx(20.0)
+    assert (tmp_path / "disturbance_rejection.png").stat().st_size > 10_000
+
+
+def test_rate_study_finds_the_slowest_rate(tmp_path: Path) -> None:
+    r = studies.rate_study(tmp_path, rates=(500, 50, 4, 2))
+    assert r["slowest_rate_hz"] == 4
+    assert all(x["jumps"] == 0 for x in r["rows"] if x["rate_hz"] >= 4)
+    assert np.isfinite([x["final_error_m"] for x in r["rows"] if x["rate_hz"] == 4]).all()
