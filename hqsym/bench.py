@@ -47,7 +47,7 @@ def _c_bench(work: Path, flags: list[str], float32: bool) -> dict[str, float]:
     sfx = "_f32" if float32 else ""
     exe = work / f"bench{sfx}{len(flags)}"
     cmd = [compiler(), "-std=c99", *flags, "-Wall", "-Wextra", "-Werror", "-pedantic",
-           f"-I{rt / 'include'}", f"-I{rt / 'baselines'}", f"-I{gen}",
+           f"-I{rt / 'include'}", f"-I{rt / 'baselines'}", f"-I{rt / 'examples'}", f"-I{gen}",
            str(rt / "bench" / "bench_update.c"), str(rt / "baselines" / "lee.c"),
            str(rt / "src" / "hqsym.c"), str(gen / f"hqsym_control_law{sfx}.c"), "-lm",
            "-o", str(exe)]  # fmt: skip

@@ -15,6 +15,7 @@
 
 #include "hqsym/hqsym.h"
 #include "lee.h"
+#include "paper_circle.h"
 
 #define N_STATES 512
 #define REPS 7
@@ -43,29 +44,10 @@ static void make_inputs(void) {
     int k, i;
     for (k = 0; k < N_STATES; ++k) {
         const double t = 0.01 * k;
-        const double c = cos(w * t), s = sin(w * t);
         double q[4], n = 0, yaw = w * t + 0.5 * uniform(&seed);
         hqsym_setpoint_t *sp = &sps[k];
         hqsym_measurement_t *ms = &mss[k];
-        sp->pd[0] = (hqsym_real)c;
-        sp->pd[1] = (hqsym_real)s;
-        sp->pd[2] = 0;
-        sp->vd[0] = (hqsym_real)(-w * s);
-        sp->vd[1] = (hqsym_real)(w * c);
-        sp->vd[2] = 0;
-        sp->ad[0] = (hqsym_real)(-w * w * c);
-        sp->ad[1] = (hqsym_real)(-w * w * s);
-        sp->ad[2] = 0;
-        sp->jd[0] = (hqsym_real)(w * w * w * s);
-        sp->jd[1] = (hqsym_real)(-w * w * w * c);
-        sp->jd[2] = 0;
-        sp->qd[0] = (hqsym_real)cos(w * t / 2);
-        sp->qd[1] = 0;
-        sp->qd[2] = 0;
-        sp->qd[3] = (hqsym_real)sin(w * t / 2);
-        sp->wd[0] = 0;
-        sp->wd[1] = 0;
-        sp->wd[2] = (hqsym_real)w;
+        hqsym_paper_circle(t, sp);
         for (i = 0; i < 3; ++i) {
             ms->p[i] = (hqsym_real)(sp->pd[i] + 0.5 * uniform(&seed));
             ms->v[i] = (hqsym_real)(sp->vd[i] + 0.3 * uniform(&seed));

@@ -15,6 +15,7 @@
 #include <stdlib.h>
 
 #include "hqsym/hqsym.h"
+#include "paper_circle.h"
 
 #ifdef HQSYM_FLOAT32
 #include "hqsym_generated_f32.h"
@@ -30,32 +31,6 @@
 #define RATE_DO_EXECUTE(RATE_HZ, TICK) ((TICK) % (MAIN_RATE_HZ / (RATE_HZ)) == 0)
 
 static const double kPi = 3.14159265358979323846;
-
-/* the paper's circle: pd = [cos wt, sin wt, 0], psi = w t, w = 20 deg/s */
-static void circle(double t, hqsym_setpoint_t *sp) {
-    const double w = 20.0 * kPi / 180.0;
-    const double c = cos(w * t);
-    const double s = sin(w * t);
-    sp->pd[0] = (hqsym_real)c;
-    sp->pd[1] = (hqsym_real)s;
-    sp->pd[2] = 0;
-    sp->vd[0] = (hqsym_real)(-w * s);
-    sp->vd[1] = (hqsym_real)(w * c);
-    sp->vd[2] = 0;
-    sp->ad[0] = (hqsym_real)(-w * w * c);
-    sp->ad[1] = (hqsym_real)(-w * w * s);
-    sp->ad[2] = 0;
-    sp->jd[0] = (hqsym_real)(w * w * w * s);
-    sp->jd[1] = (hqsym_real)(-w * w * w * c);
-    sp->jd[2] = 0;
-    sp->qd[0] = (hqsym_real)cos(w * t / 2);
-    sp->qd[1] = 0;
-    sp->qd[2] = 0;
-    sp->qd[3] = (hqsym_real)sin(w * t / 2);
-    sp->wd[0] = 0;
-    sp->wd[1] = 0;
-    sp->wd[2] = (hqsym_real)w;
-}
 
 int main(int argc, char **argv) {
     const double h0 = argc > 1 ? atof(argv[1]) : 1.0;
@@ -89,7 +64,7 @@ int main(int argc, char **argv) {
         return 2;
     }
     /* initial state: p = pd(0), v = 0, level, yaw = psi_d(0) + 179 deg */
-    circle(0.0, &sp);
+    hqsym_paper_circle(0.0, &sp);
     for (i = 0; i < 3; ++i) {
         x[i] = sp.pd[i];
         x[3 + i] = 0;
@@ -106,7 +81,7 @@ int main(int argc, char **argv) {
         const double t = (double)tick / MAIN_RATE_HZ;
         if (RATE_DO_EXECUTE(RATE_500_HZ, tick)) {
             hqsym_status_t st;
-            circle(t, &sp);
+            hqsym_paper_circle(t, &sp);
             for (i = 0; i < 3; ++i) {
                 ms.p[i] = x[i];
                 ms.v[i] = x[3 + i];
