@@ -1,0 +1,1 @@
+"""Adapters to other simulators' controller contracts."""
