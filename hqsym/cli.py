@@ -126,10 +126,13 @@ def _cmd_study(args: argparse.Namespace) -> int:
                   file=sys.stderr, flush=True)  # fmt: skip
 
         result = studies.global_study(out, n=args.n, duration=args.duration,
-                                      workers=args.workers, progress=bar)  # fmt: skip
+                                      workers=args.workers, progress=bar,
+                                      dask=args.dask)  # fmt: skip
         print(file=sys.stderr)
     elif args.study == "disturbance":
         result = studies.disturbance_study(out)
+    elif args.study == "lee":
+        result = studies.lee_comparison(out)
     else:
         result = studies.rate_study(out)
     text = json.dumps(result, indent=2, default=str)
@@ -211,12 +214,14 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--controller", default="c", choices=["c", "c-f32", "symbolic", "lee"])
     sim.add_argument("--duration", type=float, default=30.0, metavar="S")
     sim.set_defaults(func=_cmd_simulate)
-    st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate")
-    st.add_argument("study", choices=["noise", "global", "disturbance", "rate"])
+    st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate, lee")
+    st.add_argument("study", choices=["noise", "global", "disturbance", "rate", "lee"])
     st.add_argument("--out", default="out/studies", metavar="DIR")
     st.add_argument("-n", type=int, default=1000, help="global: number of random initial states")
     st.add_argument("--duration", type=float, default=60.0, metavar="S", help="global: horizon")
     st.add_argument("--workers", type=int, default=None, help="global: processes (all cores)")
+    st.add_argument("--dask", metavar="ADDRESS", default=None,
+                    help="global: the Dask scheduler to run on (hqsym[cluster])")  # fmt: skip
     st.set_defaults(func=_cmd_study)
     demo = sub.add_parser("demo", help="regenerate, build, and reproduce the paper's experiment")
     demo.add_argument("--out", default="out/demo", metavar="DIR")

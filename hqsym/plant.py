@@ -12,7 +12,13 @@ import casadi as ca
 from hqsym import so3
 from hqsym.params import PARAM_NAMES, SymbolicParams
 
-__all__ = ["PLANT_LAYOUT", "plant_rhs", "plant_step_function"]
+__all__ = [
+    "PLANT_LAYOUT",
+    "RIGID_LAYOUT",
+    "plant_rhs",
+    "plant_step_function",
+    "rigid_step_function",
+]
 
 PLANT_LAYOUT: tuple[tuple[str, int, str], ...] = (("p", 3, "m"), ("v", 3, "m/s"), ("q", 4, "-"))
 """Layout of the plant state (identical to the controller's measurement vector)."""
@@ -47,3 +53,48 @@ def plant_step_function() -> ca.Function:
     return ca.Function(
         "hqsym_plant_step", [x, u, b, p, dt], [xn], ["x", "u", "b", "params", "dt"], ["x_next"]
     )
+
+
+RIGID_LAYOUT: tuple[tuple[str, int, str], ...] = (*PLANT_LAYOUT, ("w", 3, "rad/s"))
+"""State of the rigid-body model: ``[p, v, q, w]`` (13), ``w`` the body rate."""
+
+
+def rigid_step_function(mode: str = "rate") -> ca.Function:
+    """One RK4 step of the rigid-body model: (2) for ``p, v, q`` with ``q' = q nu(w)/2`` and
+    ``J w' = tau - w x J w`` for the body rate.
+
+    ``mode = "rate"``: ``u = [T, omega_cmd]`` and a body-rate loop inside the step,
+    ``tau = J k_w (omega_cmd - w) + w x J w`` (rotorpy's ``cmd_ctbr`` loop), so the rate-command
+    assumption holds only up to the loop's bandwidth ``k_w`` [1/s]; ``mode = "torque"``:
+    ``u = [T, tau]`` [N, N m]. ``hqsym_rigid_step(x, u, b, params, J, k_w, dt) -> x_next``.
+    """
+    if mode not in ("rate", "torque"):
+        raise ValueError(f"mode = {mode!r}: 'rate' or 'torque'")
+    x = ca.SX.sym("x", 13)
+    u = ca.SX.sym("u", 4)
+    b = ca.SX.sym("b", 3)
+    p = ca.SX.sym("params", len(PARAM_NAMES))
+    J = ca.SX.sym("J", 3)
+    kw = ca.SX.sym("k_w")
+    dt = ca.SX.sym("dt")
+    P = SymbolicParams(p)
+
+    def rhs(s: ca.SX) -> ca.SX:
+        w = s[10:13]
+        Jw = J * w
+        tau = J * kw * (u[1:4] - w) + ca.cross(w, Jw) if mode == "rate" else u[1:4]
+        wdot = (tau - ca.cross(w, Jw)) / J
+        kin = plant_rhs(s[0:10], ca.vertcat(u[0], w), b, P)
+        return ca.vertcat(kin, wdot)
+
+    k1 = rhs(x)
+    k2 = rhs(x + dt / 2 * k1)
+    k3 = rhs(x + dt / 2 * k2)
+    k4 = rhs(x + dt * k3)
+    xn = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    q = xn[6:10]
+    xn = ca.vertcat(xn[0:6], q / ca.norm_2(q), xn[10:13])
+    return ca.Function(
+        f"hqsym_rigid_step_{mode}", [x, u, b, p, J, kw, dt], [xn],
+        ["x", "u", "b", "params", "J", "k_w", "dt"], ["x_next"],
+    )  # fmt: skip

@@ -92,6 +92,13 @@ class Scenario:
     q0: tuple[float, float, float, float] | None = None
     """initial attitude (overrides ``yaw_offset``)"""
     v0: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    model: Literal["rate", "rigid"] = "rate"
+    """``rate``: model (2), body rates are the input; ``rigid``: rigid-body rotational dynamics
+    (inertia ``J``) behind a body-rate loop of gain ``k_w`` (or driven by torque)"""
+    J: tuple[float, float, float] = (1.4e-5, 1.4e-5, 2.2e-5)
+    """principal inertia [kg m^2] of the rigid model (Crazyflie-like)"""
+    k_w: float = 200.0
+    """body-rate loop gain [1/s] of the rigid model (rotorpy's Crazyflie value)"""
 
     def __post_init__(self) -> None:
         if self.sim_rate <= 0 or self.ctrl_rate <= 0 or self.sim_rate % self.ctrl_rate:
@@ -107,6 +114,8 @@ class Scenario:
             raise ValueError(f"sensor = {self.sensor!r}: one of {sorted(_SENSOR_CODE)}")
         if any(not (math.isfinite(x) and x >= 0) for x in self.noise):
             raise ValueError(f"noise = {self.noise!r}: must be finite and >= 0")
+        if self.model not in ("rate", "rigid"):
+            raise ValueError(f"model = {self.model!r}: 'rate' or 'rigid'")
 
     def describe(self) -> dict[str, Any]:
         """A JSON-able description (saved beside results)."""
@@ -214,12 +223,16 @@ def _from_log(log: np.ndarray, inp: _Inputs) -> dict[str, np.ndarray]:
 
 def simulate(sc: Scenario, controller: str | Any = "symbolic") -> dict[str, np.ndarray]:
     """Run ``sc`` with ``controller``: ``"symbolic"`` (Python loop, reference step), ``"c"``,
-    ``"c-f32"`` or ``"lee"`` (the whole loop in C, ``hqsym_sim_run``), or any object with
-    ``set_logic`` and ``update(setpoint, measurement, dt)`` (Python loop). Returns arrays keyed
+    ``"c-f32"`` or ``"lee"`` (the whole loop in C, ``hqsym_sim_run``, on the rate model), or any
+    object with ``set_logic`` and ``update(setpoint, measurement, dt)`` (Python loop). With
+    ``sc.model = "rigid"`` the Python loop runs the rigid-body model behind its rate loop, and
+    ``"lee-torque"`` is the Lee controller's torque output on it. Returns arrays keyed
     ``t, p, v, q, pd, vd, qd, ref, T, omega, eta1, h, jumps, status, fallback, z, b1``, one row
     per controller tick (``z``, ``b1`` after the update)."""
     inp = _inputs(sc)
     x = _initial_state(sc)
+    if sc.model == "rigid" or controller == "lee-torque":
+        return _simulate_rigid(sc, controller, inp, x)
     if isinstance(controller, str) and controller in ("c", "c-f32", "lee"):
         from hqsym.runtime import sim_run
 
@@ -257,6 +270,54 @@ def simulate(sc: Scenario, controller: str | Any = "symbolic") -> dict[str, np.n
             rows.append(np.r_[tick * dt_sim, x, u, out.eta1, out.h, out.jump_count,
                               int(out.status), int(out.fallback), zb])  # fmt: skip
         x = plant(x, u, b, pvec, dt_sim)[0].copy()
+    return _from_log(np.array(rows), inp)
+
+
+def _simulate_rigid(
+    sc: Scenario, controller: str | Any, inp: _Inputs, x10: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The Python loop on the rigid-body model; ``"lee-torque"`` drives the torque directly."""
+    from hqsym.plant import rigid_step_function
+
+    torque = controller == "lee-torque"
+    if torque:
+        from hqsym.runtime import CLee
+
+        P = sc.params
+        ctl: Any = CLee(m=P.m, g=P.g, kx=P.kp * P.m, kv=P.kv * P.m,
+                        kR=sc.J[0] * sc.k_w * P.kq, kw=sc.J[0] * sc.k_w)  # fmt: skip
+    else:
+        ctl = make_controller(controller, sc.params, sc.options) if isinstance(
+            controller, str) else controller  # fmt: skip
+        if ctl.set_logic(sc.h0) != 0:
+            raise ValueError(f"h0 = {sc.h0!r} rejected by the controller")
+    plant = FastFunction(rigid_step_function("torque" if torque else "rate"))
+    pvec, J = sc.params.to_vector(), np.asarray(sc.J, dtype=float)
+    b = np.asarray(sc.b, dtype=float)
+    x = np.r_[x10, 0.0, 0.0, 0.0]
+    u = np.zeros(4)
+    dt_sim, dt_ctl = 1.0 / sc.sim_rate, inp.every / sc.sim_rate
+    rows = []
+    for tick in range(inp.n_sim):
+        kq = inp.kicks[tick]
+        if kq[0] != 1.0:
+            x[6:10] = so3.quat_mul(kq, x[6:10])
+        if tick % inp.every == 0:
+            k = tick // inp.every
+            ms = _sense(x[:10], inp.noise[k], float(inp.q_sign[k]), sc.sensor)
+            if torque:
+                st, T, tau = ctl.update_torque(inp.setpoints[k], ms, x[10:13])
+                u = np.r_[T, tau]
+                rows.append(np.r_[tick * dt_sim, x[:10], u, 0.0, 1.0, 0, int(st), 0,
+                                  np.zeros(6)])  # fmt: skip
+            else:
+                out = ctl.update(inp.setpoints[k], ms, dt_ctl)
+                u = np.r_[out.T, out.omega]
+                state = getattr(ctl, "state", None)
+                zb = np.r_[state["z"], state["b1"]] if isinstance(state, dict) else np.zeros(6)
+                rows.append(np.r_[tick * dt_sim, x[:10], u, out.eta1, out.h, out.jump_count,
+                                  int(out.status), int(out.fallback), zb])  # fmt: skip
+        x = plant(x, u, b, pvec, J, sc.k_w, dt_sim)[0].copy()
     return _from_log(np.array(rows), inp)
 
 

@@ -6,6 +6,8 @@
 * :func:`global_study`: many random initial states, all cores (process pool).
 * :func:`disturbance_study`: constant disturbance rejection, and windup beyond ``K``.
 * :func:`rate_study`: the slowest controller rate that still converges without spurious jumps.
+* :func:`lee_comparison`: the hybrid controller against the Lee geometric baseline (C) from
+  180 deg, with and without noise, on the rate model and on the rigid-body model.
 
 Every study writes PNG figures and a CSV beside its summary and returns the summary as a dict.
 Attitude errors are measured against ``q0`` on the true state (``2 acos|eta1|``).
@@ -20,7 +22,7 @@ from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -41,6 +43,7 @@ __all__ = [
     "LAWS",
     "disturbance_study",
     "global_study",
+    "lee_comparison",
     "noise_study",
     "rate_study",
 ]
@@ -199,17 +202,33 @@ def global_study(
     seed: int = 0,
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    dask: Any = None,
 ) -> dict[str, Any]:
-    """``n`` random initial states through a process pool (all cores by default)."""
+    """``n`` random initial states through a process pool (all cores by default), or through a
+    Dask cluster: ``dask`` is a scheduler address or a ``distributed.Client`` (optional extra
+    ``hqsym[cluster]``). The tasks and results are the same either way."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tasks = [(i, seed, duration) for i in range(n)]
     rows: list[dict[str, Any]] = []
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
-        for k, row in enumerate(pool.map(_global_task, tasks, chunksize=max(1, n // 64))):
-            rows.append(row)
+    if dask is not None:
+        from distributed import Client, as_completed  # untyped optional dependency
+
+        client: Any = dask if isinstance(dask, Client) else Client(dask)  # type: ignore[no-untyped-call]
+        futures = client.map(_global_task, tasks, pure=False)
+        for k, fut in enumerate(as_completed(futures)):  # type: ignore[no-untyped-call]
+            rows.append(fut.result())
             if progress is not None:
                 progress(k + 1, n)
+        rows.sort(key=lambda r: int(r["index"]))
+        if client is not dask:
+            client.close()
+    else:
+        with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
+            for k, row in enumerate(pool.map(_global_task, tasks, chunksize=max(1, n // 64))):
+                rows.append(row)
+                if progress is not None:
+                    progress(k + 1, n)
     _write_csv(out / "global_study.csv", rows)
     settle = np.array([r["settling_time_s"] for r in rows if r["converged"]])
     plt = _plt()
@@ -323,3 +342,63 @@ def rate_study(
     fig.savefig(out / "rate_study.png", dpi=120)
     plt.close(fig)
     return {"rows": rows, "slowest_rate_hz": slowest}
+
+
+# ---------------------------------------------------------------------------- Lee baseline
+
+
+def _error_to_reference(res: dict[str, np.ndarray]) -> np.ndarray:
+    """Angle between the vehicle's attitude and the reference attitude [rad]."""
+    d = np.abs(np.sum(res["q"] * res["qd"], axis=1))
+    out: np.ndarray = 2 * np.arccos(np.clip(d, 0.0, 1.0))
+    return out
+
+
+def lee_comparison(
+    out_dir: str | Path, sigma_q: float = 0.05, duration: float = 10.0, seed: int = 0
+) -> dict[str, Any]:
+    """Hybrid vs the Lee geometric controller from a 180 deg yaw error at hover, without and with
+    attitude noise, on the rate model (rate commands) and on the rigid-body model (hybrid through
+    the rate loop, Lee's firmware torque output)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict[str, Any]] = []
+    curves: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray]] = {}
+    for case, noise in (("180deg", 0.0), ("180deg+noise", sigma_q)):
+        models: tuple[tuple[Literal["rate", "rigid"], tuple[tuple[str, str], ...]], ...] = (
+            ("rate", (("hybrid", "c"), ("lee", "lee"))),
+            ("rigid", (("hybrid", "c"), ("lee", "lee-torque"))),
+        )
+        for model, pairs in models:
+            for name, kind in pairs:
+                sc = Scenario(reference=Hover(), duration=duration, q0=(0.0, 0.0, 0.0, 1.0),
+                              noise=(0.0, 0.0, noise), seed=seed, model=model)  # fmt: skip
+                res = simulate(sc, kind)
+                err = _error_to_reference(res)
+                travel = angle_travelled(res)
+                t10 = first_time_below(res, err, math.radians(10.0))
+                curves[(case, model, name)] = (res["t"], np.degrees(err))
+                rows.append({"case": case, "model": model, "controller": name,
+                             "time_to_10deg_s": t10,
+                             "final_error_deg": float(np.degrees(err[-1])),
+                             "angle_travelled_deg": float(np.degrees(travel[-1])),
+                             "jumps": int(res["jumps"][-1])})  # fmt: skip
+    _write_csv(out / "lee_comparison.csv", rows)
+    plt = _plt()
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True, sharey=True)
+    for i, case in enumerate(("180deg", "180deg+noise")):
+        for j, model_name in enumerate(("rate", "rigid")):
+            ax = axes[i, j]
+            for name, color in (("hybrid", "tab:green"), ("lee", "tab:purple")):
+                t, e = curves[(case, model_name, name)]
+                ax.plot(t, e, color=color, label=name)
+            ax.set_title(f"{case}, {model_name} model")
+            ax.set_ylabel("attitude error vs reference [deg]")
+            ax.axhline(10.0, color="gray", ls="--", lw=0.8)
+    axes[0, 0].legend()
+    for ax in axes[1]:
+        ax.set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(out / "lee_comparison.png", dpi=120)
+    plt.close(fig)
+    return {"rows": rows}

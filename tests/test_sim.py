@@ -86,3 +86,17 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     for i in range(1, 5):
         assert f"[{i}/4]" in proc.stderr
     assert "| +1 |" in proc.stdout and (tmp_path / "fig6_position_error.png").is_file()
+
+
+def test_rigid_body_model_behind_the_rate_loop() -> None:
+    """With a fast rate loop the rigid model approaches the rate model (the rate-command
+    assumption); a slow loop degrades tracking but the hybrid law still converges."""
+    from dataclasses import replace
+
+    base = simulate(paper_scenario(duration=10.0), "c")
+    fast = simulate(replace(paper_scenario(duration=10.0), model="rigid", k_w=2000.0), "c")
+    slow = simulate(replace(paper_scenario(duration=10.0), model="rigid", k_w=50.0), "c")
+    e_fast = np.max(np.abs(fast["p"] - base["p"]))
+    e_slow = np.max(np.abs(slow["p"] - base["p"]))
+    assert e_fast < 0.01 and e_fast < e_slow
+    assert position_error(slow)[-1] < 0.02

@@ -58,3 +58,33 @@ def test_rate_study_finds_the_slowest_rate(tmp_path: Path) -> None:
     assert r["slowest_rate_hz"] == 4
     assert all(x["jumps"] == 0 for x in r["rows"] if x["rate_hz"] >= 4)
     assert np.isfinite([x["final_error_m"] for x in r["rows"] if x["rate_hz"] == 4]).all()
+
+
+def test_global_study_on_a_dask_local_cluster(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed", reason="optional extra hqsym[cluster]")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:  # fmt: skip
+        with distributed.Client(cluster) as client:
+            via_dask = studies.global_study(tmp_path / "dask", n=8, duration=20.0, dask=client)
+    via_pool = studies.global_study(tmp_path / "pool", n=8, duration=20.0, workers=2)
+    a = (tmp_path / "dask" / "global_study.csv").read_text()
+    b = (tmp_path / "pool" / "global_study.csv").read_text()
+    assert a == b  # the same tasks, the same results
+    assert via_dask["n"] == via_pool["n"] == 8
+
+
+def test_lee_comparison(tmp_path: Path) -> None:
+    rows = studies.lee_comparison(tmp_path)["rows"]
+
+    def get(case: str, model: str, ctl: str):
+        return next(r for r in rows if (r["case"], r["model"], r["controller"]) ==
+                    (case, model, ctl))  # fmt: skip
+
+    for model in ("rate", "rigid"):
+        # exactly at 180 deg the geometric controller has no error to act on and stays there
+        assert get("180deg", model, "lee")["final_error_deg"] > 179.0
+        assert get("180deg", model, "hybrid")["time_to_10deg_s"] < 3.0
+        # with noise it escapes, later than the hybrid one
+        noisy_lee = get("180deg+noise", model, "lee")["time_to_10deg_s"]
+        assert noisy_lee > get("180deg+noise", model, "hybrid")["time_to_10deg_s"]
+    assert (tmp_path / "lee_comparison.png").stat().st_size > 10_000
