@@ -113,6 +113,12 @@ def run() -> BenchResult:
         for r, m, _ in rows:
             ref.update(r, m, 0.002)
 
+    from hqsym.sim import paper_scenario, simulate
+
+    sc = paper_scenario(duration=30.0)
+    simulate(sc, "c")  # warm-up (library load)
+    res.ns["sim_paper_30s_c_batch"] = _best_ns(lambda: simulate(sc, "c"), 1, 3)
+    res.ns["sim_paper_30s_python_loop"] = _best_ns(lambda: simulate(sc, "symbolic"), 1, 1)
     res.ns["casadi_function_call"] = _best_ns(plain, len(rows), 3)
     res.ns["casadi_function_buffer"] = _best_ns(buffered, len(rows))
     res.ns["python_reference_step"] = _best_ns(ref_step, len(rows), 3)
@@ -128,6 +134,8 @@ _LABELS = {
     "casadi_function_call": "CasADi Function from Python (plain call)",
     "casadi_function_buffer": "CasADi Function from Python (buffer path)",
     "python_reference_step": "Python reference step (hqsym.step)",
+    "sim_paper_30s_c_batch": "30 s paper scenario, whole loop in C (ns per run)",
+    "sim_paper_30s_python_loop": "30 s paper scenario, Python loop + reference step (ns per run)",
 }
 
 

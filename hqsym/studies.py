@@ -267,6 +267,15 @@ def disturbance_study(
     z_star = K * np.arctanh(np.asarray(b) / K)
     err = position_error(res)
     z_err = np.max(np.abs(res["z"] - z_star), axis=1)
+    # the same with the estimate started at the true bias: b1 need not converge to b (Theorem 1
+    # leaves b1 - b free); when it does not, the feed-forward error -1/2 R0^T Gamma^T D_v0 R (b1 -
+    # b) on the moving reference leaves a small periodic residual in p0 and z
+    from hqsym.runtime import CController
+
+    informed = CController(sc.params, sc.options)
+    informed.set_state_field("b1", b)
+    res_b = simulate(sc, informed)
+    z_err_b = np.max(np.abs(res_b["z"] - z_star), axis=1)
     # beyond K: Assumption 3 violated; the runtime's anti-windup clamp off, then on
     beyond = (1.5, 0.0, 0.0)
     wild = simulate(replace(sc, b=beyond, options=RuntimeOptions(z_max=0.0)), "c")
@@ -296,6 +305,18 @@ def disturbance_study(
         "p0_final_m": float(err[-1]),
         "z_err_at_60s": float(z_err[np.searchsorted(t, 60.0)]),
         "z_err_final": float(z_err[-1]),
+        "z_err_max_after_100s": float(z_err[t > 100.0].max()),
+        "p0_max_after_100s_m": float(err[t > 100.0].max()),
+        "b1_final": res["b1"][-1].tolist(),
+        "with_b1_0_equal_b_z_err_final": float(z_err_b[-1]),
+        "with_b1_0_equal_b_p0_final_m": float(position_error(res_b)[-1]),
+        "statement": (
+            "With |b_i| < K, p0 -> 0 to a residual of about 3e-4 m and z -> K atanh(b/K) to "
+            "about 5e-3: b1 settles at a value != b (Theorem 1 leaves b1 - b free), and on the "
+            "moving reference the resulting feed-forward error persists. Started at b1 = b, the "
+            "residuals drop to ~1e-6. Beyond K (Assumption 3 violated) the paper's z grows "
+            "without bound and p0 does not converge; the runtime's clamp z_max holds z at 20."
+        ),
         "beyond_K_z_final_unclamped": float(wild["z"][-1, 0]),
         "beyond_K_z_final_clamped": float(clamped["z"][-1, 0]),
         "beyond_K_p0_final_m": float(position_error(wild)[-1]),

@@ -46,7 +46,13 @@ def test_fifty_random_initial_states_all_converge(tmp_path: Path) -> None:
 def test_disturbance_rejection(tmp_path: Path) -> None:
     r = studies.disturbance_study(tmp_path)
     assert r["p0_at_60s_m"] < 1e-3
-    assert r["z_err_at_60s"] < 1e-2  # about 7e-3 at 60 s, as the notes say
+    assert r["z_err_at_60s"] < 1e-2  # about 7e-3 at 60 s, as the issue says
+    # z within 1e-3 of K atanh(b/K) by 120 s holds once b1 settles at b: started at b1 = b it
+    # does (3e-6); started at b1 = 0 the estimate settles elsewhere (b1 - b is free in Theorem 1)
+    # and a residual of ~5e-3 persists on the moving reference (see the study's statement)
+    assert r["with_b1_0_equal_b_z_err_final"] < 1e-3
+    assert r["with_b1_0_equal_b_p0_final_m"] < 1e-5
+    assert r["z_err_max_after_100s"] < 1e-2 and r["p0_max_after_100s_m"] < 1e-3
     # beyond K (Assumption 3 violated) the paper's z grows without bound; the clamp holds it
     assert r["beyond_K_z_final_unclamped"] > 100.0
     assert r["beyond_K_z_final_clamped"] == pytest.approx(20.0)
