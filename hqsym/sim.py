@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -236,65 +237,36 @@ def simulate(sc: Scenario, controller: str | Any = "symbolic") -> dict[str, np.n
     if isinstance(controller, str) and controller in ("c", "c-f32", "lee"):
         from hqsym.runtime import sim_run
 
-        ctl = make_controller(controller, sc.params, sc.options)
-        if ctl.set_logic(sc.h0) != 0:
-            raise ValueError(f"h0 = {sc.h0!r} rejected by the controller")
+        ctl = _controller(controller, sc)
         log = sim_run(ctl, inp.setpoints, x, np.asarray(sc.b, dtype=float), inp.n_sim,
                       inp.every, 1.0 / sc.sim_rate, inp.noise, _SENSOR_CODE[sc.sensor],
                       inp.q_sign, inp.kicks, sc.params)  # fmt: skip
         return _from_log(log, inp)
-    ctl = (
-        make_controller(controller, sc.params, sc.options)
-        if isinstance(controller, str)
-        else (controller)
-    )
+    ctl = _controller(controller, sc)
+    plant = FastFunction(plant_step_function())
+    pvec, b = sc.params.to_vector(), np.asarray(sc.b, dtype=float)
+    dt_sim = 1.0 / sc.sim_rate
+    return _python_loop(sc, ctl, inp, x, lambda x, u: plant(x, u, b, pvec, dt_sim)[0].copy())
+
+
+def _controller(controller: str | Any, sc: Scenario) -> Any:
+    ctl = make_controller(controller, sc.params, sc.options) if isinstance(
+        controller, str) else controller  # fmt: skip
     if ctl.set_logic(sc.h0) != 0:
         raise ValueError(f"h0 = {sc.h0!r} rejected by the controller")
-    plant = FastFunction(plant_step_function())
-    pvec = sc.params.to_vector()
-    b = np.asarray(sc.b, dtype=float)
-    u = np.zeros(4)
-    dt_sim, dt_ctl = 1.0 / sc.sim_rate, inp.every / sc.sim_rate
-    rows = []
-    for tick in range(inp.n_sim):
-        kq = inp.kicks[tick]
-        if kq[0] != 1.0:
-            x[6:10] = so3.quat_mul(kq, x[6:10])
-        if tick % inp.every == 0:
-            k = tick // inp.every
-            ms = _sense(x, inp.noise[k], float(inp.q_sign[k]), sc.sensor)
-            out = ctl.update(inp.setpoints[k], ms, dt_ctl)
-            u = np.r_[out.T, out.omega]
-            state = getattr(ctl, "state", None)
-            zb = np.r_[state["z"], state["b1"]] if isinstance(state, dict) else np.zeros(6)
-            rows.append(np.r_[tick * dt_sim, x, u, out.eta1, out.h, out.jump_count,
-                              int(out.status), int(out.fallback), zb])  # fmt: skip
-        x = plant(x, u, b, pvec, dt_sim)[0].copy()
-    return _from_log(np.array(rows), inp)
+    return ctl
 
 
-def _simulate_rigid(
-    sc: Scenario, controller: str | Any, inp: _Inputs, x10: np.ndarray
+def _python_loop(
+    sc: Scenario,
+    ctl: Any,
+    inp: _Inputs,
+    x: np.ndarray,
+    step: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    torque: bool = False,
 ) -> dict[str, np.ndarray]:
-    """The Python loop on the rigid-body model; ``"lee-torque"`` drives the torque directly."""
-    from hqsym.plant import rigid_step_function
-
-    torque = controller == "lee-torque"
-    if torque:
-        from hqsym.runtime import CLee
-
-        P = sc.params
-        ctl: Any = CLee(m=P.m, g=P.g, kx=P.kp * P.m, kv=P.kv * P.m,
-                        kR=sc.J[0] * sc.k_w * P.kq, kw=sc.J[0] * sc.k_w)  # fmt: skip
-    else:
-        ctl = make_controller(controller, sc.params, sc.options) if isinstance(
-            controller, str) else controller  # fmt: skip
-        if ctl.set_logic(sc.h0) != 0:
-            raise ValueError(f"h0 = {sc.h0!r} rejected by the controller")
-    plant = FastFunction(rigid_step_function("torque" if torque else "rate"))
-    pvec, J = sc.params.to_vector(), np.asarray(sc.J, dtype=float)
-    b = np.asarray(sc.b, dtype=float)
-    x = np.r_[x10, 0.0, 0.0, 0.0]
+    """The simulation loop in Python: kicks, the sensor, the controller at its rate with
+    sample-and-hold, and ``step(x, u)`` of the plant at the simulation rate."""
     u = np.zeros(4)
     dt_sim, dt_ctl = 1.0 / sc.sim_rate, inp.every / sc.sim_rate
     rows = []
@@ -305,20 +277,45 @@ def _simulate_rigid(
         if tick % inp.every == 0:
             k = tick // inp.every
             ms = _sense(x[:10], inp.noise[k], float(inp.q_sign[k]), sc.sensor)
-            if torque:
+            if torque:  # the Lee baseline's torque output (rigid-body model)
                 st, T, tau = ctl.update_torque(inp.setpoints[k], ms, x[10:13])
                 u = np.r_[T, tau]
-                rows.append(np.r_[tick * dt_sim, x[:10], u, 0.0, 1.0, 0, int(st), 0,
-                                  np.zeros(6)])  # fmt: skip
+                tail = np.r_[0.0, 1.0, 0, int(st), 0, np.zeros(6)]
             else:
                 out = ctl.update(inp.setpoints[k], ms, dt_ctl)
                 u = np.r_[out.T, out.omega]
                 state = getattr(ctl, "state", None)
                 zb = np.r_[state["z"], state["b1"]] if isinstance(state, dict) else np.zeros(6)
-                rows.append(np.r_[tick * dt_sim, x[:10], u, out.eta1, out.h, out.jump_count,
-                                  int(out.status), int(out.fallback), zb])  # fmt: skip
-        x = plant(x, u, b, pvec, J, sc.k_w, dt_sim)[0].copy()
+                tail = np.r_[out.eta1, out.h, out.jump_count, int(out.status),
+                             int(out.fallback), zb]  # fmt: skip
+            rows.append(np.r_[tick * dt_sim, x[:10], u, tail])
+        x = step(x, u)
     return _from_log(np.array(rows), inp)
+
+
+def _simulate_rigid(
+    sc: Scenario, controller: str | Any, inp: _Inputs, x10: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The rigid-body model; ``"lee-torque"`` drives the torque directly."""
+    from hqsym.plant import rigid_step_function
+
+    torque = controller == "lee-torque"
+    if torque:
+        from hqsym.runtime import CLee
+
+        P = sc.params
+        ctl: Any = CLee(m=P.m, g=P.g, kx=P.kp * P.m, kv=P.kv * P.m,
+                        kR=sc.J[0] * sc.k_w * P.kq, kw=sc.J[0] * sc.k_w)  # fmt: skip
+    else:
+        ctl = _controller(controller, sc)
+    plant = FastFunction(rigid_step_function("torque" if torque else "rate"))
+    pvec, J, b = sc.params.to_vector(), np.asarray(sc.J, dtype=float), np.asarray(sc.b, float)
+    dt_sim = 1.0 / sc.sim_rate
+
+    def step(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return np.asarray(plant(x, u, b, pvec, J, sc.k_w, dt_sim)[0].copy())
+
+    return _python_loop(sc, ctl, inp, np.r_[x10, 0.0, 0.0, 0.0], step, torque)
 
 
 def save_results(res: dict[str, np.ndarray], sc: Scenario, path: str | Path) -> Path:
