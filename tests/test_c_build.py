@@ -102,12 +102,16 @@ def test_wheel_carries_sources_and_builds_the_c_backend(tmp_path: Path) -> None:
         names = zf.namelist()
         assert "hqsym/_csrc/generated/hqsym_control_law_f32.c" in names
         assert "hqsym/_csrc/c_runtime/src/hqsym.c" in names
+        for module in ("codegen/__init__.py", "codegen/lowering.py", "adapters/rotorpy.py",
+                       "studies.py", "embedded.py"):  # fmt: skip
+            assert f"hqsym/{module}" in names, module
         zf.extractall(site)
     csv_path = str(ROOT / "examples" / "paper_circle.csv")
     code = (
         "import hqsym, hqsym.runtime as r, numpy as np\n"
         f"assert hqsym.__file__.startswith({str(site)!r}), hqsym.__file__\n"
         "gen, rt = r.source_dirs(); assert '_csrc' in str(gen), gen\n"
+        "from hqsym import codegen; assert codegen.check(gen) == ''\n"
         "from hqsym.cli import main\n"
         "args = ['eval', '--backend', 'c-f32', '--no-diagnostics']\n"
         f"raise SystemExit(main(args + [{csv_path!r}]))\n"
