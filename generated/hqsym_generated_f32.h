@@ -34,8 +34,8 @@ extern "C" {
 #define HQSYM_CONTROL_LAW_F32_OUT_ETA1_SIZE 1
 #define HQSYM_CONTROL_LAW_F32_OUT_MU_NORM_SIZE 1
 #define HQSYM_CONTROL_LAW_F32_OUT_ONE_PLUS_C_SIZE 1
-#define HQSYM_CONTROL_LAW_F32_SZ_W 0 /* no work vector: the body uses 70 locals */
-#define HQSYM_CONTROL_LAW_F32_OPERATIONS 930
+#define HQSYM_CONTROL_LAW_F32_SZ_W 0 /* no work vector: the body uses 69 locals */
+#define HQSYM_CONTROL_LAW_F32_OPERATIONS 896
 int hqsym_control_law_f32(const float* const* arg, float* const* res);
 
 /*
@@ -70,8 +70,8 @@ int hqsym_jump_test_f32(const float* const* arg, float* const* res);
 #define HQSYM_DIAGNOSTICS_F32_OUT_OMEGA1_STAR_SIZE 3
 #define HQSYM_DIAGNOSTICS_F32_OUT_MU_NORM_SIZE 1
 #define HQSYM_DIAGNOSTICS_F32_OUT_ONE_PLUS_C_SIZE 1
-#define HQSYM_DIAGNOSTICS_F32_SZ_W 0 /* no work vector: the body uses 72 locals */
-#define HQSYM_DIAGNOSTICS_F32_OPERATIONS 938
+#define HQSYM_DIAGNOSTICS_F32_SZ_W 0 /* no work vector: the body uses 70 locals */
+#define HQSYM_DIAGNOSTICS_F32_OPERATIONS 830
 int hqsym_diagnostics_f32(const float* const* arg, float* const* res);
 
 /*

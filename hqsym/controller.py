@@ -96,18 +96,22 @@ class ControllerSpec:
     """What defines the symbolic controller (everything but the runtime parameters).
 
     ``law``: the position law ``(ubar0, Vbar0)``; ``integral_saturation``: ``Sat_K`` of eq. (6);
-    ``form``: how the four derivative directions are taken (see the module docstring).
+    ``form``: how the four derivative directions are taken (see the module docstring);
+    ``gradient``: ``grad Vbar0`` by AD (default) or the law's closed form (an option for embedded
+    targets: it spares the transcendental calls of the overflow-free log cosh's derivative).
     """
 
     law: PositionLaw = field(default_factory=SaturatedPD)
     integral_saturation: Saturation = TANH
     form: Form = "quaternion"
+    gradient: Literal["ad", "closed_form"] = "ad"
 
     def describe(self) -> str:
         """Canonical text of the specification (what the code-generation hash covers)."""
+        grad = "" if self.gradient == "ad" else f"gradient={self.gradient}; "
         return (
             f"law={self.law.spec()}; integral_saturation={self.integral_saturation.name}; "
-            f"form={self.form}; params={', '.join(PARAM_NAMES)}"
+            f"form={self.form}; {grad}params={', '.join(PARAM_NAMES)}"
         )
 
     def __eq__(self, other: object) -> bool:
@@ -153,7 +157,7 @@ def law_expressions(
 
     def attitude(qd: ca.SX, p0: ca.SX, v0: ca.SX, z: ca.SX, ad: ca.SX) -> tuple[ca.SX, ...]:
         # position law and eq. (6): u0 = ubar0 - Sat_K(z)
-        ubar0, Vbar0, grad_v0, W0 = spec.law.function()(p0, v0, params)
+        ubar0, Vbar0, grad_v0, W0 = spec.law.function(spec.gradient)(p0, v0, params)
         u0 = ubar0 - spec.integral_saturation.sat(z, P.K)
         # eq. (7): mu = u0 - g e3 + ad, T = m |mu|
         mu = u0 - P.g * e3 + ad
@@ -277,19 +281,16 @@ def build_controller(spec: ControllerSpec | None = None) -> ControllerFunctions:
     e = law_expressions(spec, ref, meas, state, params)
     law_names = [n for n, _, _ in LAW_OUTPUTS]
     diag_names = [n for n, _, _ in DIAGNOSTIC_OUTPUTS]
-    law = ca.Function("hqsym_law", ins, [e[n] for n in law_names], IN_NAMES, law_names)
-    diagnostics = ca.Function(
-        "hqsym_diagnostics", ins, [e[n] for n in diag_names], IN_NAMES, diag_names
-    )
-    full = ca.Function(
-        "hqsym_law_full",
-        ins,
-        [e[n] for n in law_names + diag_names],
-        IN_NAMES,
-        law_names + diag_names,
-    )
-    guarded = law_names + list(GUARD_OUTPUTS)
-    control_law = ca.Function("hqsym_control_law", ins, [e[n] for n in guarded], IN_NAMES, guarded)
+
+    def function(name: str, outs: list[str]) -> ca.Function:
+        # common-subexpression elimination merges nodes that AD and the law build twice
+        # (e.g. Sat_L(s) in ubar0 and in grad Vbar0): the same values, fewer operations
+        return ca.Function(name, ins, ca.cse([e[n] for n in outs]), IN_NAMES, outs)
+
+    law = function("hqsym_law", law_names)
+    diagnostics = function("hqsym_diagnostics", diag_names)
+    full = function("hqsym_law_full", law_names + diag_names)
+    control_law = function("hqsym_control_law", law_names + list(GUARD_OUTPUTS))
     P = SymbolicParams(params)
     h = state[3]
     h_eta1 = h * e["eta1"]

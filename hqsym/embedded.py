@@ -18,6 +18,7 @@ import struct
 import subprocess
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -270,8 +271,10 @@ class EmbeddedReport:
     sizes: dict[str, dict[str, int]] = field(default_factory=dict)
     breakdown_typical: dict[str, int] = field(default_factory=dict)
     """instructions per function in the median accepted update without a jump"""
-    algebraic_saturation: dict[str, int] = field(default_factory=dict)
-    """the same measurements with x / sqrt(1 + (x/K)^2) saturations (an option)"""
+    options: dict[str, dict[str, int]] = field(default_factory=dict)
+    """the same measurements for the code-generation options: ``closed_form_gradient``
+    (``ControllerSpec(gradient="closed_form")``) and ``algebraic_saturation`` (x / sqrt(1 +
+    (x/K)^2) saturations with the closed-form gradient)"""
 
     def to_json(self) -> str:
         """As JSON."""
@@ -353,7 +356,16 @@ def measure(work_dir: Path) -> EmbeddedReport:
     plain = [i for i, st in enumerate(run.status) if st == 0 and not jumps[i]]
     median_i = sorted(plain, key=lambda i: run.instructions[i])[len(plain) // 2]
     breakdown = dict(sorted(run.by_function[median_i].items(), key=lambda kv: -kv[1]))
-    alt = _algebraic_variant(work_dir / "algebraic", vectors)
+    from hqsym.controller import ControllerSpec
+    from hqsym.position_law import ALGEBRAIC, SaturatedPD
+
+    option_specs = {
+        "closed_form_gradient": ControllerSpec(gradient="closed_form"),
+        "algebraic_saturation": ControllerSpec(law=SaturatedPD(ALGEBRAIC),
+                                               integral_saturation=ALGEBRAIC,
+                                               gradient="closed_form"),
+    }  # fmt: skip
+    options = {k: _variant(work_dir / k, vectors, sp) for k, sp in option_specs.items()}
     return EmbeddedReport(
         flash_bytes=sum(s["text"] + s["rodata"] for s in sizes.values()),
         static_ram_bytes=sum(s["data"] + s["bss"] for s in sizes.values()),
@@ -373,18 +385,15 @@ def measure(work_dir: Path) -> EmbeddedReport:
         n_jumps=int(run.jump_count.max()),
         sizes=sizes,
         breakdown_typical=breakdown,
-        algebraic_saturation=alt,
+        options=options,
     )
 
 
-def _algebraic_variant(work_dir: Path, vectors: np.ndarray) -> dict[str, int]:
-    """Generate the law with algebraic saturations into ``work_dir`` and measure it too."""
+def _variant(work_dir: Path, vectors: np.ndarray, spec: Any) -> dict[str, int]:
+    """Generate the law for another ``ControllerSpec`` into ``work_dir`` and measure it too."""
     from hqsym import codegen
-    from hqsym.controller import ControllerSpec
-    from hqsym.position_law import ALGEBRAIC, SaturatedPD
 
     gen = work_dir / "generated"
-    spec = ControllerSpec(law=SaturatedPD(ALGEBRAIC), integral_saturation=ALGEBRAIC)
     codegen.generate(gen, spec)
     image = build_image(work_dir, vectors, gen_dir=gen)
     run = run_image(image, count_instructions=True)
@@ -400,7 +409,6 @@ def _algebraic_variant(work_dir: Path, vectors: np.ndarray) -> dict[str, int]:
 def format_report(r: EmbeddedReport) -> str:
     """A markdown table of the figures, with the targets beside them."""
     kb = 1024
-    alt = r.algebraic_saturation
     top = ", ".join(f"{k} {v}" for k, v in list(r.breakdown_typical.items())[:6])
     rows = [
         ("flash (.text + .rodata), controller + runtime, no libc/libm",
@@ -423,10 +431,15 @@ def format_report(r: EmbeddedReport) -> str:
          f"{r.bit_identical_to_host_f32} / {r.n_vectors} (max {r.ulp_max_vs_host_f32} ulp: "
          "newlib vs glibc libm)", "-"),
         ("statuses identical to the host", "yes" if r.statuses_match_host else "NO", "yes"),
-        ("algebraic K-saturation option: instructions typical / worst",
-         f"{alt.get('instructions_typical')} / {alt.get('instructions_worst')}", "<= 5,000"),
-        ("algebraic option: generated law flash", f"{alt.get('control_law_flash_bytes')} B", "-"),
     ]  # fmt: skip
+    for name, label in (("closed_form_gradient", "closed-form gradient option"),
+                        ("algebraic_saturation", "algebraic saturation option")):  # fmt: skip
+        o = r.options.get(name, {})
+        rows.append((f"{label}: instructions typical / worst",
+                     f"{o.get('instructions_typical')} / {o.get('instructions_worst')}",
+                     "<= 5,000"))  # fmt: skip
+        rows.append((f"{label}: generated law flash", f"{o.get('control_law_flash_bytes')} B",
+                     "-"))  # fmt: skip
     idle = 100.0 * (1 - r.instructions_worst * 1000 / 168e6)
     lines = [
         "| figure | measured | target |",

@@ -107,16 +107,26 @@ class PositionLaw(ABC):
         """A string identifying the law and its options (enters the code-generation hash)."""
         return self.name
 
-    def function(self) -> ca.Function:
-        """``position_law(p0, v0, params) -> (ubar0, Vbar0, grad_v0_Vbar0, W0)``, by AD."""
+    def gradients(self, p0: Any, v0: Any, P: SymbolicParams) -> tuple[Any, Any] | None:
+        """Optional closed-form ``(grad_p0 Vbar0, grad_v0 Vbar0)``; ``None`` (the default) means
+        AD only. Used only with ``ControllerSpec(gradient="closed_form")``, and a test holds it to
+        the AD gradient."""
+        return None
+
+    def function(self, gradient: str = "ad") -> ca.Function:
+        """``position_law(p0, v0, params) -> (ubar0, Vbar0, grad_v0_Vbar0, W0)``; the gradients by
+        AD (default) or, with ``gradient="closed_form"``, from :meth:`gradients`."""
         p0 = ca.SX.sym("p0", 3)
         v0 = ca.SX.sym("v0", 3)
         p = ca.SX.sym("params", len(PARAM_NAMES))
         P = SymbolicParams(p)
         u = self.ubar0(p0, v0, P)
         V = self.Vbar0(p0, v0, P)
-        grad_p0 = ca.gradient(V, p0)
-        grad_v0 = ca.gradient(V, v0)
+        closed = self.gradients(p0, v0, P) if gradient == "closed_form" else None
+        if gradient not in ("ad", "closed_form") or (gradient == "closed_form" and closed is None):
+            raise ValueError(f"gradient = {gradient!r}: 'ad', or 'closed_form' for a law with one")
+        grad_p0, grad_v0 = closed if closed is not None else (
+            ca.gradient(V, p0), ca.gradient(V, v0))  # fmt: skip
         W0 = -(ca.dot(grad_p0, v0) + ca.dot(grad_v0, u))
         return ca.Function(
             "position_law",
@@ -155,3 +165,8 @@ class SaturatedPD(PositionLaw):
 
     def ubar0_sup(self, params: Params) -> float:
         return math.sqrt(3.0) * params.L
+
+    def gradients(self, p0: Any, v0: Any, P: SymbolicParams) -> tuple[Any, Any]:
+        # d/ds int_0^s Sat_L = Sat_L(s): grad_p0 = kp Sat_L(s), grad_v0 = kv Sat_L(s) + kp v0
+        sat = self.saturation.sat(self._s(p0, v0, P), P.L)
+        return P.kp * sat, P.kv * sat + P.kp * v0

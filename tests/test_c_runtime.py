@@ -70,8 +70,8 @@ def test_float32_within_its_derived_bound(rng: np.random.Generator, params: Para
     """Bound: rel. error <= 2 beta + 32 u, beta = u || |J| |x| || / ||f||, u = 2^-24.
 
     beta is the first-order effect of rounding every input to float32, through the exact Jacobian
-    J of the law (CasADi); 32 u covers the rounding of the ~930 operations, which accumulates like
-    a random walk (sqrt(930) ~ 30). Within the flight envelope the bound is about 1e-6 to 1e-5.
+    J of the law (CasADi); 32 u covers the rounding of the ~900 operations, which accumulates like
+    a random walk (sqrt(900) = 30). Within the flight envelope the bound is about 1e-6 to 1e-5.
     """
     refs, meas, states = random_law_inputs(rng, 2000)
     r2, m2, s2 = _edge_cases(rng, params)

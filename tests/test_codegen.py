@@ -28,12 +28,17 @@ def test_committed_files_are_fresh_and_check_detects_staleness(tmp_path: Path) -
     stale = tmp_path / "generated"
     shutil.copytree(GEN, stale)
     law = stale / "hqsym_control_law.c"
-    law.write_text(law.read_text().replace("a05=tanh(a05);", "a05=tanh(2*a05);"))
+    lines = law.read_text().splitlines(keepends=True)
+    i = next(k for k, ln in enumerate(lines) if "=tanh(" in ln)
+    original = lines[i].rstrip("\n")
+    edited = original.replace("=tanh(", "=tanh(2*")
+    lines[i] = edited + "\n"
+    law.write_text("".join(lines))
     (stale / "hqsym_old_leftover.c").write_text("/* not generated */\n")
     proc = subprocess.run([sys.executable, "-m", "hqsym.cli", "generate", "--check", "--out",
                            str(stale)], capture_output=True, text=True)  # fmt: skip
     assert proc.returncode == 1
-    assert "-  a05=tanh(2*a05);" in proc.stdout and "+  a05=tanh(a05);" in proc.stdout
+    assert f"-{edited}\n" in proc.stdout and f"+{original}\n" in proc.stdout
     assert "hqsym_old_leftover.c (committed)" in proc.stdout
     assert "is stale" in proc.stderr
 
@@ -77,7 +82,7 @@ def test_quaternion_form_is_cheaper_than_the_rotation_form() -> None:
     q = sum(codegen.operation_counts(build_controller().control_law).values())
     r = sum(codegen.operation_counts(
         build_controller(ControllerSpec(form="rotation")).control_law).values())  # fmt: skip
-    assert q < 0.85 * r  # measured: 930 vs 1263 operations (-26 %)
+    assert q < 0.85 * r  # measured: 896 vs 1118 operations (-20 %)
 
 
 _DOUBLE_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*|\.\d+|\d+[eE][+-]?\d+)([eE][+-]?\d+)?(?![\w.f])")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from hqsym import so3
 from hqsym.controller import ControllerSpec
@@ -87,3 +88,27 @@ def test_quaternion_form_identity_and_forms_agree(rng: np.random.Generator, para
     for name in ("T", "omega", "zdot", "b1dot", "eta1", "omega01", "DvR"):
         scale = 1 + np.linalg.norm(b[name], axis=1)
         assert np.max(np.linalg.norm(a[name] - b[name], axis=1) / scale) <= 1e-13, name
+
+
+def test_closed_form_gradient_equals_ad(rng: np.random.Generator, params: Params) -> None:
+    """The optional closed-form grad Vbar0 of the saturated PD is the AD gradient, and the whole
+    law built on it equals the default one."""
+    from hqsym.position_law import ALGEBRAIC, SaturatedPD
+
+    for law in (SaturatedPD(), SaturatedPD(ALGEBRAIC)):
+        ad, cf = law.function("ad"), law.function("closed_form")
+        for p0, v0 in zip(300 * rng.normal(size=(200, 3)) ** 3, rng.normal(size=(200, 3)),
+                          strict=True):  # fmt: skip
+            a = [np.array(x).ravel() for x in ad(p0, v0, params.to_vector())]
+            c = [np.array(x).ravel() for x in cf(p0, v0, params.to_vector())]
+            for x, y in zip(a, c, strict=True):
+                assert np.max(np.abs(x - y)) <= 1e-13 * (1 + np.max(np.abs(x)))
+    refs, meas, states = random_law_inputs(rng, 500)
+    a = law_rows(refs, meas, states, params, ControllerSpec())
+    b = law_rows(refs, meas, states, params, ControllerSpec(gradient="closed_form"))
+    for name in ("T", "omega", "zdot", "b1dot", "eta1"):
+        scale = 1 + np.linalg.norm(a[name], axis=1)
+        assert np.max(np.linalg.norm(a[name] - b[name], axis=1) / scale) <= 1e-13, name
+    bogus = ControllerSpec(gradient="bogus")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="closed_form"):
+        law_rows(refs[:1], meas[:1], states[:1], params, bogus)
