@@ -1,6 +1,8 @@
 /* Lee geometric controller baseline; see lee.h. */
 #include "lee.h"
 
+#include "hqsym/rotation.h"
+
 #include <math.h>
 #include <string.h>
 
@@ -20,20 +22,6 @@ static void cross3(const real *a, const real *b, real *c) {
     c[0] = a[1] * b[2] - a[2] * b[1];
     c[1] = a[2] * b[0] - a[0] * b[2];
     c[2] = a[0] * b[1] - a[1] * b[0];
-}
-
-/* R[i][j] of a unit quaternion (scalar first) */
-static void quat_rot(const real *q, real R[3][3]) {
-    const real w = q[0], x = q[1], y = q[2], z = q[3];
-    R[0][0] = 1 - 2 * (y * y + z * z);
-    R[0][1] = 2 * (x * y - w * z);
-    R[0][2] = 2 * (x * z + w * y);
-    R[1][0] = 2 * (x * y + w * z);
-    R[1][1] = 1 - 2 * (x * x + z * z);
-    R[1][2] = 2 * (y * z - w * x);
-    R[2][0] = 2 * (x * z - w * y);
-    R[2][1] = 2 * (y * z + w * x);
-    R[2][2] = 1 - 2 * (x * x + y * y);
 }
 
 void hqsym_lee_params_default(hqsym_lee_params_t *p) {
@@ -69,8 +57,8 @@ static hqsym_status_t lee_core(const hqsym_lee_params_t *p, const hqsym_setpoint
     for (i = 0; i < 4; ++i) {
         qn[i] = ms->q[i] / n;
     }
-    quat_rot(qn, R);
-    quat_rot(sp->qd, Rr);
+    hqsym_quat_rot(qn, R);
+    hqsym_quat_rot(sp->qd, Rr);
     for (i = 0; i < 3; ++i) {
         ep[i] = ms->p[i] - sp->pd[i];
         ev[i] = ms->v[i] - sp->vd[i];

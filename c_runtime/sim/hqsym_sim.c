@@ -7,6 +7,8 @@
  */
 #include "hqsym_sim.h"
 
+#include "hqsym/rotation.h"
+
 #include <math.h>
 #include <string.h>
 
@@ -31,18 +33,9 @@ static void qmul(const real *a, const real *b, real *c) {
 
 /* the quaternion a rotation-matrix sensor reports: Shepperd's branch of R(q) */
 static void shepperd_of(const real *q, real *out) {
-    const real w = q[0], x = q[1], y = q[2], z = q[3];
     real R[3][3], piv[4], s, n;
     int k = 0, i;
-    R[0][0] = 1 - 2 * (y * y + z * z);
-    R[0][1] = 2 * (x * y - w * z);
-    R[0][2] = 2 * (x * z + w * y);
-    R[1][0] = 2 * (x * y + w * z);
-    R[1][1] = 1 - 2 * (x * x + z * z);
-    R[1][2] = 2 * (y * z - w * x);
-    R[2][0] = 2 * (x * z - w * y);
-    R[2][1] = 2 * (y * z + w * x);
-    R[2][2] = 1 - 2 * (x * x + y * y);
+    hqsym_quat_rot(q, R);
     piv[0] = R[0][0] + R[1][1] + R[2][2];
     piv[1] = R[0][0];
     piv[2] = R[1][1];
