@@ -39,11 +39,27 @@ void hqsym_lee_params_default(hqsym_lee_params_t *p) {
     p->J[2] = L_R(2.2e-5);
 }
 
-/* desired frame Rd (columns b1d b2d b3d), its rate omega_d (in the desired frame), the thrust, and
- * the attitude error; shared by both variants */
+/* w_r = R^T Rd omega_d */
+static void reference_rate(real R[3][3], real Rd[3][3], const real wd_body[3], real wr[3]) {
+    real tmp[3];
+    int i, k;
+    for (i = 0; i < 3; ++i) {
+        tmp[i] = Rd[i][0] * wd_body[0] + Rd[i][1] * wd_body[1] + Rd[i][2] * wd_body[2];
+    }
+    for (i = 0; i < 3; ++i) {
+        wr[i] = 0;
+        for (k = 0; k < 3; ++k) {
+            wr[i] += R[k][i] * tmp[k];
+        }
+    }
+}
+
+/* shared by both variants: the desired frame Rd (columns b1d b2d b3d) and its rate, the thrust and
+ * the attitude error into out, and the reference rate w_r = R^T Rd omega_d [rad/s] */
 static hqsym_status_t lee_core(const hqsym_lee_params_t *p, const hqsym_setpoint_t *sp,
-                               const hqsym_measurement_t *ms, real R[3][3], real Rd[3][3],
-                               real wd_body[3], hqsym_lee_output_t *out) {
+                               const hqsym_measurement_t *ms, real wr[3],
+                               hqsym_lee_output_t *out) {
+    real R[3][3], Rd[3][3], wd_body[3];
     real F[3], Fdot[3], b3[3], b3dot[3], b1c[3], b1cdot[3], c[3], cdot[3], t1[3], t2[3];
     real b2[3], b2dot[3], b1[3], b1dot[3], Rr[3][3], Rdcol[3][3], Rddot[3][3];
     real ep[3], ev[3], a[3], nF, nc, qn[4], n;
@@ -152,38 +168,23 @@ static hqsym_status_t lee_core(const hqsym_lee_params_t *p, const hqsym_setpoint
     out->eR[0] = (M[2][1] - M[1][2]) / 4;
     out->eR[1] = (M[0][2] - M[2][0]) / 4;
     out->eR[2] = (M[1][0] - M[0][1]) / 4;
+    reference_rate(R, Rd, wd_body, wr);
     return HQSYM_OK;
-}
-
-/* w_r = R^T Rd omega_d */
-static void reference_rate(real R[3][3], real Rd[3][3], const real wd_body[3], real wr[3]) {
-    real tmp[3];
-    int i, k;
-    for (i = 0; i < 3; ++i) {
-        tmp[i] = Rd[i][0] * wd_body[0] + Rd[i][1] * wd_body[1] + Rd[i][2] * wd_body[2];
-    }
-    for (i = 0; i < 3; ++i) {
-        wr[i] = 0;
-        for (k = 0; k < 3; ++k) {
-            wr[i] += R[k][i] * tmp[k];
-        }
-    }
 }
 
 hqsym_status_t hqsym_lee_update_rate(const hqsym_lee_params_t *p, const hqsym_setpoint_t *sp,
                                      const hqsym_measurement_t *ms, hqsym_lee_output_t *out) {
-    real R[3][3], Rd[3][3], wd[3], wr[3];
+    real wr[3];
     hqsym_status_t st;
     int i;
     if (p == NULL || sp == NULL || ms == NULL || out == NULL) {
         return HQSYM_ERR_NULL;
     }
     memset(out, 0, sizeof(*out));
-    st = lee_core(p, sp, ms, R, Rd, wd, out);
+    st = lee_core(p, sp, ms, wr, out);
     if (st != HQSYM_OK) {
         return st;
     }
-    reference_rate(R, Rd, wd, wr);
     for (i = 0; i < 3; ++i) {
         out->omega[i] = wr[i] - p->kR * out->eR[i];
     }
@@ -193,18 +194,17 @@ hqsym_status_t hqsym_lee_update_rate(const hqsym_lee_params_t *p, const hqsym_se
 hqsym_status_t hqsym_lee_update_torque(const hqsym_lee_params_t *p, const hqsym_setpoint_t *sp,
                                        const hqsym_measurement_t *ms, const hqsym_real w_meas[3],
                                        hqsym_lee_output_t *out) {
-    real R[3][3], Rd[3][3], wd[3], wr[3], Jw[3], wxJw[3];
+    real wr[3], Jw[3], wxJw[3];
     hqsym_status_t st;
     int i;
     if (p == NULL || sp == NULL || ms == NULL || w_meas == NULL || out == NULL) {
         return HQSYM_ERR_NULL;
     }
     memset(out, 0, sizeof(*out));
-    st = lee_core(p, sp, ms, R, Rd, wd, out);
+    st = lee_core(p, sp, ms, wr, out);
     if (st != HQSYM_OK) {
         return st;
     }
-    reference_rate(R, Rd, wd, wr);
     for (i = 0; i < 3; ++i) {
         Jw[i] = p->J[i] * w_meas[i];
     }
