@@ -38,9 +38,9 @@ def certificate_function(
     """
     spec = spec if spec is not None else ControllerSpec()
     F = build_controller(spec)
-    ref, meas, state, params = _inputs()
+    ref, meas, state, params = _inputs(len(spec.param_names))
     b = ca.SX.sym("b", 3)
-    P = SymbolicParams(params)
+    P = SymbolicParams(params, spec.param_names)
     e = law_expressions(spec, ref, meas, state, params)
     omega, b1dot = (e["omega"], e["b1dot"]) if override is None else override(e)
     V = F.lyapunov(ref, meas, state, params, b)

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import Literal
 
 import casadi as ca
@@ -106,23 +106,49 @@ class ControllerSpec:
     form: Form = "quaternion"
     gradient: Literal["ad", "closed_form"] = "ad"
 
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        """Names of the runtime parameter vector: the paper's twelve, then the law's own."""
+        return self.law.param_names
+
     def describe(self) -> str:
-        """Canonical text of the specification (what the code-generation hash covers)."""
+        """Readable text of the specification, shown in the generated stamps."""
         grad = "" if self.gradient == "ad" else f"gradient={self.gradient}; "
         return (
             f"law={self.law.spec()}; integral_saturation={self.integral_saturation.name}; "
-            f"form={self.form}; {grad}params={', '.join(PARAM_NAMES)}"
+            f"form={self.form}; {grad}params={', '.join(self.param_names)}"
         )
 
+    @cached_property
+    def identity(self) -> str:
+        """What the specification computes: :meth:`describe` plus the C code CasADi generates
+        for the position law (with its gradient option) and the integral saturation. Two laws
+        that keep the same ``name`` but compute different things differ here."""
+        law = self.law.function(self.gradient)
+        z = ca.SX.sym("z", 3)
+        K = ca.SX.sym("K")
+        sat = self.integral_saturation
+        isat = ca.Function(
+            "integral_saturation", [z, K], [sat.sat(z, K), sat.integral(z, K), sat.inverse(z, K)]
+        )
+        return "\n".join([self.describe(), _c_text(law), _c_text(isat)])
+
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, ControllerSpec) and other.describe() == self.describe()
+        return isinstance(other, ControllerSpec) and other.identity == self.identity
 
     def __hash__(self) -> int:
-        return hash(self.describe())
+        return hash(self.identity)
 
     def digest(self) -> str:
-        """Short SHA-256 of :meth:`describe`."""
-        return hashlib.sha256(self.describe().encode()).hexdigest()[:16]
+        """Short SHA-256 of :attr:`identity` (the hash of the expressions)."""
+        return hashlib.sha256(self.identity.encode()).hexdigest()[:16]
+
+
+def _c_text(F: ca.Function) -> str:
+    """The C that CasADi generates for ``F`` (deterministic: no dates, paths or addresses)."""
+    cg = ca.CodeGenerator("identity", {"with_header": False})
+    cg.add(F)
+    return str(cg.dump())
 
 
 def _split(x: ca.SX, layout: tuple[tuple[str, int, str], ...]) -> dict[str, ca.SX]:
@@ -139,13 +165,13 @@ def law_expressions(
     """All quantities of the control law as SX expressions of the four (symbolic) inputs.
 
     ``ref``, ``meas``, ``state``, ``params`` must be purely symbolic SX vectors of sizes 19, 10,
-    7 and 12. Returns a dict with the :data:`LAW_OUTPUTS` and :data:`DIAGNOSTIC_OUTPUTS` names and
+    7 and ``len(spec.param_names)``. Returns a dict with the :data:`LAW_OUTPUTS` and :data:`DIAGNOSTIC_OUTPUTS` names and
     the intermediate ``eps1``, ``R0``, ``Vbar0``, ``W0``, ``grad_v0_Vbar0``.
     """
     r = _split(ref, REF_LAYOUT)
     m_ = _split(meas, MEAS_LAYOUT)
     s_ = _split(state, STATE_LAYOUT)
-    P = SymbolicParams(params)
+    P = SymbolicParams(params, spec.param_names)
     pd, vd, ad, jd, qd, wd = r["pd"], r["vd"], r["ad"], r["jd"], r["qd"], r["wd"]
     p, v, q = m_["p"], m_["v"], m_["q"]
     z, h, b1 = s_["z"], s_["h"], s_["b1"]
@@ -260,12 +286,12 @@ class ControllerFunctions:
     lyapunov: ca.Function
 
 
-def _inputs() -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+def _inputs(n_params: int = len(PARAM_NAMES)) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
     return (
         ca.SX.sym("ref", _sizes(REF_LAYOUT)),
         ca.SX.sym("meas", _sizes(MEAS_LAYOUT)),
         ca.SX.sym("state", _sizes(STATE_LAYOUT)),
-        ca.SX.sym("params", len(PARAM_NAMES)),
+        ca.SX.sym("params", n_params),
     )
 
 
@@ -276,7 +302,7 @@ IN_NAMES = ["ref", "meas", "state", "params"]
 def build_controller(spec: ControllerSpec | None = None) -> ControllerFunctions:
     """Build (and cache) every CasADi function of the controller for ``spec``."""
     spec = spec if spec is not None else ControllerSpec()
-    ref, meas, state, params = _inputs()
+    ref, meas, state, params = _inputs(len(spec.param_names))
     ins = [ref, meas, state, params]
     e = law_expressions(spec, ref, meas, state, params)
     law_names = [n for n, _, _ in LAW_OUTPUTS]
@@ -291,7 +317,7 @@ def build_controller(spec: ControllerSpec | None = None) -> ControllerFunctions:
     diagnostics = function("hqsym_diagnostics", diag_names)
     full = function("hqsym_law_full", law_names + diag_names)
     control_law = function("hqsym_control_law", law_names + list(GUARD_OUTPUTS))
-    P = SymbolicParams(params)
+    P = SymbolicParams(params, spec.param_names)
     h = state[3]
     h_eta1 = h * e["eta1"]
     jump_test = ca.Function(

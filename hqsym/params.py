@@ -7,8 +7,9 @@ without regenerating code. Its order is :data:`PARAM_NAMES` and never changes wi
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -20,7 +21,9 @@ if TYPE_CHECKING:  # pragma: no cover - imported for annotations only
 __all__ = [
     "PARAM_NAMES",
     "PARAM_UNITS",
+    "Parameter",
     "Params",
+    "assumption4_margin",
     "check_assumption4",
     "check_disturbance_bound",
     "SymbolicParams",
@@ -67,19 +70,28 @@ class Params:
     """saturation level of the integral action per axis [m/s^2] (|b_i| < K, Assumption 3)"""
     delta: float = 0.5
     """hysteresis width of the jump set, h eta1 <= -delta, in (0, 1) [-]"""
+    extra: tuple[tuple[str, float], ...] = ()
+    """values of a design's own parameters (:class:`Parameter`), in the design's order; a mapping
+    is accepted too. Their bounds are the design's rule (``Design.check_params``)."""
 
     def __post_init__(self) -> None:
+        extra = self.extra
+        items = list(extra.items()) if isinstance(extra, Mapping) else list(extra)
+        clean: list[tuple[str, float]] = []
+        for item in items:
+            if not (isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], str)):
+                raise ValueError(f"parameter extra: {item!r} is not a (name, value) pair")
+            name, value = item
+            if name in PARAM_NAMES or any(n == name for n, _ in clean):
+                raise ValueError(f"parameter {name} given twice")
+            clean.append((name, _real(name, value)))
+        object.__setattr__(self, "extra", tuple(clean))
         for f in fields(self):
+            if f.name == "extra":
+                continue
             value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
-                raise ValueError(
-                    f"parameter {f.name} = {value!r}: must be a real number, "
-                    f"not {type(value).__name__}"
-                )
-            value = float(value)
+            value = _real(f.name, value)
             object.__setattr__(self, f.name, value)
-            if not math.isfinite(value):
-                raise ValueError(f"parameter {f.name} = {value!r}: must be finite")
             if value <= 0.0:
                 raise ValueError(f"parameter {f.name} = {value!r}: must be > 0")
             if not MIN_PARAM <= value <= MAX_PARAM:
@@ -90,35 +102,101 @@ class Params:
         if not self.delta < 1.0:
             raise ValueError(f"parameter delta = {self.delta!r}: must lie in (0, 1)")
 
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Names of the runtime vector: :data:`PARAM_NAMES`, then the extra parameters."""
+        return PARAM_NAMES + tuple(n for n, _ in self.extra)
+
     def to_vector(self) -> np.ndarray:
-        """The runtime parameter vector, in the order of :data:`PARAM_NAMES`."""
-        return np.array([getattr(self, n) for n in PARAM_NAMES], dtype=float)
+        """The runtime parameter vector: :data:`PARAM_NAMES` order, then the extra parameters."""
+        return np.array(
+            [getattr(self, n) for n in PARAM_NAMES] + [v for _, v in self.extra], dtype=float
+        )
 
     def as_dict(self) -> dict[str, float]:
-        """Field name to value."""
-        return asdict(self)
+        """Name to value, the extra parameters included."""
+        out = {n: float(getattr(self, n)) for n in PARAM_NAMES}
+        out.update(dict(self.extra))
+        return out
 
-    @classmethod
-    def from_vector(cls, p: Any) -> Params:
-        """Inverse of :meth:`to_vector` (validates)."""
-        arr = np.asarray(p, dtype=float).reshape(-1)
-        if arr.size != len(PARAM_NAMES):
-            raise ValueError(
-                f"parameter vector has {arr.size} entries, expected {len(PARAM_NAMES)}"
-            )
-        return cls(**{n: float(v) for n, v in zip(PARAM_NAMES, arr, strict=True)})
+    def __getattr__(self, name: str) -> float:
+        # only reached for names that are not fields: the extra parameters
+        for n, v in object.__getattribute__(self, "extra"):
+            if n == name:
+                return v
+        raise AttributeError(f"no parameter named {name!r}")
 
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> Params:
-        """Defaults overridden by ``values``; unknown names raise :class:`ValueError`."""
-        unknown = sorted(set(values) - set(PARAM_NAMES))
+    def replace(self, **values: Any) -> Params:
+        """A copy with some values changed (paper or extra parameters; validates)."""
+        base = self.as_dict()
+        unknown = sorted(set(values) - set(base))
         if unknown:
-            raise ValueError(f"unknown parameter {unknown[0]!r}: expected one of {PARAM_NAMES}")
-        return cls(**dict(values))
+            raise ValueError(f"unknown parameter {unknown[0]!r}: expected one of {tuple(base)}")
+        base.update(values)
+        return Params.from_mapping(base, extra_names=tuple(n for n, _ in self.extra))
+
+    @classmethod
+    def from_vector(cls, p: Any, extra_names: tuple[str, ...] = ()) -> Params:
+        """Inverse of :meth:`to_vector` (validates); ``extra_names`` name the entries after
+        ``delta``."""
+        arr = np.asarray(p, dtype=float).reshape(-1)
+        names = PARAM_NAMES + tuple(extra_names)
+        if arr.size != len(names):
+            raise ValueError(f"parameter vector has {arr.size} entries, expected {len(names)}")
+        return cls.from_mapping(dict(zip(names, arr.tolist(), strict=True)), extra_names)
+
+    @classmethod
+    def from_mapping(
+        cls, values: Mapping[str, Any], extra_names: tuple[str, ...] = ()
+    ) -> Params:
+        """Defaults overridden by ``values``; unknown names raise :class:`ValueError`. Names in
+        ``extra_names`` are the design's own parameters (each must then be given)."""
+        unknown = sorted(set(values) - set(PARAM_NAMES) - set(extra_names))
+        if unknown:
+            known = PARAM_NAMES + tuple(extra_names)
+            raise ValueError(f"unknown parameter {unknown[0]!r}: expected one of {known}")
+        missing = [n for n in extra_names if n not in values]
+        if missing:
+            raise ValueError(f"parameter {missing[0]} missing (a parameter of the design)")
+        paper = {n: v for n, v in values.items() if n in PARAM_NAMES}
+        return cls(**paper, extra=tuple((n, values[n]) for n in extra_names))
 
 
-PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Params))
+PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Params) if f.name != "extra")
 """Order of the runtime parameter vector (``params[0] = m`` ... ``params[11] = delta``)."""
+
+def _real(name: str, value: Any) -> float:
+    """``value`` as a finite float (numpy scalars accepted), else :class:`ValueError`."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.floating, np.integer)
+    ):
+        raise ValueError(
+            f"parameter {name} = {value!r}: must be a real number, not {type(value).__name__}"
+        )
+    try:
+        out = float(value)
+    except OverflowError:
+        raise ValueError(f"parameter {name} = {value!r}: must be finite") from None
+    if not math.isfinite(out):
+        raise ValueError(f"parameter {name} = {value!r}: must be finite")
+    return out
+
+
+PARAM_DOCS: dict[str, str] = {
+    "m": "vehicle mass",
+    "g": "gravity, along +e3 (down)",
+    "kp": "position gain of the saturated PD",
+    "kv": "velocity gain of the saturated PD",
+    "L": "saturation of ubar0 per axis",
+    "kV0": "weight of the position Lyapunov function",
+    "kz": "integral gain",
+    "kq": "attitude gain",
+    "kb1": "bias-estimator gain",
+    "k": "weight of the attitude term of V",
+    "K": "saturation of the integral action per axis",
+    "delta": "hysteresis of the jump set, in (0, 1)",
+}
+"""One-line description of each paper parameter (the C struct's field comments)."""
 
 PARAM_UNITS: dict[str, str] = {
     "m": "kg",
@@ -136,28 +214,97 @@ PARAM_UNITS: dict[str, str] = {
 }
 
 
+@dataclass(frozen=True)
+class Parameter:
+    """A parameter of a design's own (a position law's extra gain): it extends the runtime
+    parameter vector, the C parameter struct and the TOML schema, and is retuned at run time like
+    the paper's gains. Valid values lie in ``[lower, upper]`` (checked in Python and, by generated
+    code, in C)."""
+
+    name: str
+    """C identifier, distinct from the paper's parameters and the runtime options"""
+    default: float
+    lower: float
+    upper: float
+    unit: str = "-"
+    doc: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not _C_IDENT.fullmatch(self.name):
+            raise ValueError(f"parameter name {self.name!r}: not a C identifier")
+        if self.name in PARAM_NAMES or self.name in RESERVED_NAMES:
+            raise ValueError(f"parameter name {self.name!r}: taken by hqsym's own parameters")
+        for what in ("default", "lower", "upper"):
+            v = _real(f"{self.name}.{what}", getattr(self, what))
+            if abs(v) > MAX_PARAM:
+                raise ValueError(
+                    f"parameter {self.name}: {what} = {v!r} must lie in [-{MAX_PARAM:g}, "
+                    f"{MAX_PARAM:g}] (the runtime keeps every intermediate finite in float32)"
+                )
+            object.__setattr__(self, what, v)
+        if not self.lower <= self.default <= self.upper:
+            raise ValueError(
+                f"parameter {self.name}: default {self.default!r} must lie in "
+                f"[{self.lower!r}, {self.upper!r}]"
+            )
+        if not isinstance(self.unit, str) or "*/" in self.unit or "\n" in self.unit:
+            raise ValueError(f"parameter {self.name}: unit {self.unit!r} must be a short string")
+
+    def check(self, value: float) -> None:
+        """Raise :class:`ValueError` unless ``lower <= value <= upper``."""
+        if not self.lower <= value <= self.upper:
+            raise ValueError(
+                f"parameter {self.name} = {value!r}: must lie in [{self.lower!r}, {self.upper!r}]"
+            )
+
+
+_C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+RESERVED_NAMES: frozenset[str] = frozenset(
+    {"thrust_max", "rate_max", "z_max", "b1_max", "hold_time", "fallback_thrust_ratio", "extra",
+     "names", "replace"}
+)  # fmt: skip
+"""Names a design's own parameter may not take (runtime options, :class:`Params` attributes)."""
+
+
+def assumption4_margin(law: PositionLaw, P: Any) -> Any:
+    """``g - (sup|ubar0| + sqrt(3) K)`` for ``P`` (symbolic or numeric): Assumption 4 holds when it
+    is > 0. The one formula that Python (:func:`check_assumption4`) and C (the generated
+    ``<prefix>_params_valid``) both evaluate."""
+    return P.g - (law.ubar0_sup(P) + math.sqrt(3.0) * P.K)
+
+
 def check_assumption4(
     params: Params, law: PositionLaw, reference: ReferenceSource | None = None
 ) -> float:
     """Check the sufficient condition for Assumption 4 (thrust never zero) and return its margin.
 
-    Reference-free part: ``sup|ubar0| + sqrt(3) K < g``; with a reference, ``+ max|ad|`` too
-    (notes section 3). Returns ``g - (sup|ubar0| + sqrt(3) K [+ max|ad|])`` > 0; raises
-    :class:`ValueError` naming the terms when it fails.
+    Reference-free part: ``sup|ubar0| + sqrt(3) K < g``; with a reference, ``+ max|ad|`` too.
+    ``sup|ubar0|`` is the law's (symbolic) :meth:`~hqsym.position_law.PositionLaw.ubar0_sup`,
+    evaluated by CasADi exactly as the generated C evaluates it. Returns
+    ``g - (sup|ubar0| + sqrt(3) K [+ max|ad|])`` > 0; raises :class:`ValueError` naming the terms
+    when it fails.
     """
-    ubar_sup = law.ubar0_sup(params)
-    total = ubar_sup + math.sqrt(3.0) * params.K
+    import casadi as ca
+
+    names = params.names
+    p = ca.SX.sym("params", len(names))
+    P = SymbolicParams(p, names)
+    f = ca.Function("assumption4", [p], [law.ubar0_sup(P), assumption4_margin(law, P)])
+    sup_dm, margin_dm = f(params.to_vector())
+    ubar_sup, margin = float(sup_dm), float(margin_dm)
     what = f"sup|ubar0| + sqrt(3) K = {ubar_sup:.6g} + {math.sqrt(3.0) * params.K:.6g}"
+    total = params.g - margin
     if reference is not None:
         ad_max = reference.bounds().ad_max
+        margin -= ad_max
         total += ad_max
         what += f" + max|ad| = ... + {ad_max:.6g}"
-    if not total < params.g:
+    if not margin > 0:
         raise ValueError(
             f"Assumption 4 violated: {what} = {total:.6g} must be < g = {params.g:.6g} "
             f"(law {law.name}: lower L, K or the reference's acceleration)"
         )
-    return params.g - total
+    return margin
 
 
 def check_disturbance_bound(params: Params, b_max: float) -> None:
@@ -171,16 +318,18 @@ def check_disturbance_bound(params: Params, b_max: float) -> None:
 
 
 class SymbolicParams:
-    """Named view of a symbolic parameter vector: ``P.kp`` is ``p[PARAM_NAMES.index("kp")]``."""
+    """Named view of a parameter vector: ``P.kp`` is ``p[names.index("kp")]``.
 
-    def __init__(self, p: Any) -> None:
-        if p.numel() != len(PARAM_NAMES):
-            raise ValueError(
-                f"parameter vector has {p.numel()} entries, expected {len(PARAM_NAMES)}"
-            )
+    ``names`` defaults to :data:`PARAM_NAMES`; a design with parameters of its own passes its
+    full list. ``p`` is a CasADi SX/MX vector (or anything indexable with ``numel``)."""
+
+    def __init__(self, p: Any, names: tuple[str, ...] = PARAM_NAMES) -> None:
+        if p.numel() != len(names):
+            raise ValueError(f"parameter vector has {p.numel()} entries, expected {len(names)}")
         self.vector = p
-        for i, name in enumerate(PARAM_NAMES):
+        self.names = tuple(names)
+        for i, name in enumerate(self.names):
             setattr(self, name, p[i])
 
-    def __getattr__(self, name: str) -> Any:  # pragma: no cover - only reached on a typo
-        raise AttributeError(f"no parameter named {name!r}; names are {PARAM_NAMES}")
+    def __getattr__(self, name: str) -> Any:  # only reached for a name that is not a parameter
+        raise AttributeError(f"no parameter named {name!r}; names are {self.names}")

@@ -34,15 +34,16 @@ def plant_rhs(x: ca.SX, u: ca.SX, b: ca.SX, P: SymbolicParams) -> ca.SX:
     return ca.vertcat(v, vdot, qdot)
 
 
-def plant_step_function() -> ca.Function:
+def plant_step_function(names: tuple[str, ...] = PARAM_NAMES) -> ca.Function:
     """``hqsym_plant_step(x, u, b, params, dt) -> x_next``: one classical RK4 step of (2) with
-    ``u`` and ``b`` held constant over ``dt`` [s], then the quaternion renormalised."""
+    ``u`` and ``b`` held constant over ``dt`` [s], then the quaternion renormalised. ``params``
+    is a design's whole runtime vector (``names``); the plant reads ``m`` only."""
     x = ca.SX.sym("x", 10)
     u = ca.SX.sym("u", 4)
     b = ca.SX.sym("b", 3)
-    p = ca.SX.sym("params", len(PARAM_NAMES))
+    p = ca.SX.sym("params", len(names))
     dt = ca.SX.sym("dt")
-    P = SymbolicParams(p)
+    P = SymbolicParams(p, names)
     k1 = plant_rhs(x, u, b, P)
     k2 = plant_rhs(x + dt / 2 * k1, u, b, P)
     k3 = plant_rhs(x + dt / 2 * k2, u, b, P)
@@ -59,7 +60,7 @@ RIGID_LAYOUT: tuple[tuple[str, int, str], ...] = (*PLANT_LAYOUT, ("w", 3, "rad/s
 """State of the rigid-body model: ``[p, v, q, w]`` (13), ``w`` the body rate."""
 
 
-def rigid_step_function(mode: str = "rate") -> ca.Function:
+def rigid_step_function(mode: str = "rate", names: tuple[str, ...] = PARAM_NAMES) -> ca.Function:
     """One RK4 step of the rigid-body model: (2) for ``p, v, q`` with ``q' = q nu(w)/2`` and
     ``J w' = tau - w x J w`` for the body rate.
 
@@ -73,11 +74,11 @@ def rigid_step_function(mode: str = "rate") -> ca.Function:
     x = ca.SX.sym("x", 13)
     u = ca.SX.sym("u", 4)
     b = ca.SX.sym("b", 3)
-    p = ca.SX.sym("params", len(PARAM_NAMES))
+    p = ca.SX.sym("params", len(names))
     J = ca.SX.sym("J", 3)
     kw = ca.SX.sym("k_w")
     dt = ca.SX.sym("dt")
-    P = SymbolicParams(p)
+    P = SymbolicParams(p, names)
 
     def rhs(s: ca.SX) -> ca.SX:
         w = s[10:13]

@@ -9,7 +9,10 @@ differentiation in :meth:`PositionLaw.function`, so adding a law is one small cl
         name = "my_law"
         def ubar0(self, p0, v0, P): ...
         def Vbar0(self, p0, v0, P): ...
-        def ubar0_sup(self, params): ...
+        def ubar0_sup(self, P): ...          # symbolic in P, like ubar0
+
+A law may declare parameters of its own (``parameters = (Parameter("c", 0.5, 0.0, 1.0),)``): they
+extend the runtime parameter vector after the paper's twelve and are read as ``P.c``.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from typing import Any
 
 import casadi as ca
 
-from hqsym.params import PARAM_NAMES, Params, SymbolicParams
+from hqsym.params import PARAM_NAMES, Parameter, SymbolicParams
 
 __all__ = [
     "ALGEBRAIC",
@@ -90,6 +93,13 @@ class PositionLaw(ABC):
     """A pair ``(ubar0, Vbar0)`` satisfying Assumption 2; subclasses implement three methods."""
 
     name: str = "position_law"
+    parameters: tuple[Parameter, ...] = ()
+    """The law's own parameters (appended to the runtime vector in this order)."""
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        """Names of the runtime parameter vector this law reads."""
+        return PARAM_NAMES + tuple(p.name for p in self.parameters)
 
     @abstractmethod
     def ubar0(self, p0: Any, v0: Any, P: SymbolicParams) -> Any:
@@ -100,11 +110,14 @@ class PositionLaw(ABC):
         """Its Lyapunov function ``Vbar0(p0, v0)`` (scalar SX, smooth, radially unbounded)."""
 
     @abstractmethod
-    def ubar0_sup(self, params: Params) -> float:
-        """``sup |ubar0|`` over all ``(p0, v0)`` [m/s^2], for the Assumption 4 check."""
+    def ubar0_sup(self, P: SymbolicParams) -> Any:
+        """``sup |ubar0|`` over all ``(p0, v0)`` [m/s^2] as an expression of the parameters (SX
+        scalar, or a number): Assumption 4 needs ``ubar0_sup + sqrt(3) K < g``. It is generated
+        into C (``<prefix>_params_valid``), so Python and C apply the same rule."""
 
     def spec(self) -> str:
-        """A string identifying the law and its options (enters the code-generation hash)."""
+        """A readable label of the law and its options, shown in stamps. The identity of a design
+        is the hash of its expressions, not this label."""
         return self.name
 
     def gradients(self, p0: Any, v0: Any, P: SymbolicParams) -> tuple[Any, Any] | None:
@@ -115,11 +128,12 @@ class PositionLaw(ABC):
 
     def function(self, gradient: str = "ad") -> ca.Function:
         """``position_law(p0, v0, params) -> (ubar0, Vbar0, grad_v0_Vbar0, W0)``; the gradients by
-        AD (default) or, with ``gradient="closed_form"``, from :meth:`gradients`."""
+        AD (default) or, with ``gradient="closed_form"``, from :meth:`gradients`. ``params`` has
+        :attr:`param_names` entries."""
         p0 = ca.SX.sym("p0", 3)
         v0 = ca.SX.sym("v0", 3)
-        p = ca.SX.sym("params", len(PARAM_NAMES))
-        P = SymbolicParams(p)
+        p = ca.SX.sym("params", len(self.param_names))
+        P = SymbolicParams(p, self.param_names)
         u = self.ubar0(p0, v0, P)
         V = self.Vbar0(p0, v0, P)
         closed = self.gradients(p0, v0, P) if gradient == "closed_form" else None
@@ -163,8 +177,8 @@ class SaturatedPD(PositionLaw):
         s = self._s(p0, v0, P)
         return ca.sum1(self.saturation.integral(s, P.L)) + P.kp / 2 * ca.dot(v0, v0)
 
-    def ubar0_sup(self, params: Params) -> float:
-        return math.sqrt(3.0) * params.L
+    def ubar0_sup(self, P: SymbolicParams) -> Any:
+        return math.sqrt(3.0) * P.L
 
     def gradients(self, p0: Any, v0: Any, P: SymbolicParams) -> tuple[Any, Any]:
         # d/ds int_0^s Sat_L = Sat_L(s): grad_p0 = kp Sat_L(s), grad_v0 = kv Sat_L(s) + kp v0

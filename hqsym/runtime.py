@@ -1,10 +1,12 @@
-"""Build, load and drive the C runtime from Python.
+"""Build, load and drive the C runtime of a design from Python.
 
-:func:`build_library` compiles ``c_runtime/src`` with the committed ``generated/`` code into a
-shared library (double or float32), cached by a hash of every source, the flags and the compiler,
-so an up-to-date build is reused. It works from a source checkout and from an installed wheel,
-which carries the C sources (``hqsym/_csrc``). :class:`CController` wraps ``hqsym_init /
-hqsym_update`` with numpy in and out, mirroring :class:`hqsym.step.ReferenceController`.
+:func:`build_library` compiles a design's generated folder (the committed ``generated/`` for the
+paper's design, else a folder generated into the cache, keyed by the design hash) together with
+hqsym's batch simulator and Lee baseline, renamed to the design's prefix, into a shared library
+(double or float32). Builds are cached by a hash of every source, the flags and the compiler, so
+an up-to-date build is reused. It works from a source checkout and from an installed wheel, which
+carries the C sources (``hqsym/_csrc``). :class:`CController` wraps ``<prefix>_init /
+<prefix>_update`` with numpy in and out, mirroring :class:`hqsym.step.ReferenceController`.
 """
 
 from __future__ import annotations
@@ -15,13 +17,14 @@ import os
 import shutil
 import subprocess
 import tempfile
-from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from hqsym.params import PARAM_NAMES, Params
+from hqsym.codegen import GENERATED_FUNCTIONS, rename
+from hqsym.design import Design, default_design
+from hqsym.params import Params
 from hqsym.step import OPTION_NAMES, Fallback, RuntimeOptions, Status, StepOutput
 
 __all__ = [
@@ -31,15 +34,20 @@ __all__ = [
     "Variant",
     "build_library",
     "compiler",
+    "design_dir",
     "law_eval",
     "load_library",
     "source_dirs",
 ]
 
 Variant = Literal["double", "float32"]
-GENERATED_NAMES = ("hqsym_control_law", "hqsym_jump_test", "hqsym_diagnostics", "hqsym_plant_step")
+GENERATED_NAMES = tuple(f"hqsym_{n}" for n in GENERATED_FUNCTIONS)
+"""The paper design's generated entry points (a design's are ``<prefix>_<name>``)."""
 _SUFFIX: dict[str, str] = {"double": "", "float32": "_f32"}
 _CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+# hqsym's own C beside the runtime, compiled with the design's names
+_TOOL_SOURCES = ("baselines/lee.c", "sim/hqsym_sim.c")
+_TOOL_HEADERS = ("baselines/lee.h", "baselines/rotation.h", "sim/hqsym_sim.h")
 
 
 def source_dirs() -> tuple[Path, Path]:
@@ -47,7 +55,7 @@ def source_dirs() -> tuple[Path, Path]:
     here = Path(__file__).resolve().parent
     for base in (here.parent, here / "_csrc"):
         gen, rt = base / "generated", base / "c_runtime"
-        if (gen / "hqsym_generated.h").is_file() and (rt / "src" / "hqsym.c").is_file():
+        if (gen / "hqsym_runtime.c").is_file() and (rt / "baselines" / "lee.c").is_file():
             return gen, rt
     raise FileNotFoundError(
         "hqsym: C sources not found (neither a checkout's generated/ and c_runtime/ nor the "
@@ -70,52 +78,97 @@ def _cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "hqsym"
 
 
-def build_library(variant: Variant = "double", extra_flags: tuple[str, ...] = ()) -> Path:
-    """Compile (or reuse) the runtime shared library for ``variant``; returns its path."""
+def design_dir(design: Design | None = None) -> Path:
+    """The generated folder of ``design``: hqsym's committed ``generated/`` for the paper's
+    design, else ``<cache>/designs/<prefix>-<design hash>`` (generated on first use)."""
+    d = design if design is not None else default_design()
+    if d.is_default:
+        return source_dirs()[0]
+    from hqsym import codegen
+
+    out = _cache_dir() / "designs" / f"{d.prefix}-{d.digest()}"
+    if (out / f"{d.prefix}_sources.cmake").is_file():
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=".gen-"))
+    codegen.generate(tmp, d)
+    try:
+        os.replace(tmp, out)  # atomic: concurrent builders never see a partial folder
+    except OSError:  # another process won the race
+        shutil.rmtree(tmp, ignore_errors=True)
+    return out
+
+
+def build_library(
+    variant: Variant = "double", extra_flags: tuple[str, ...] = (), design: Design | None = None
+) -> Path:
+    """Compile (or reuse) the runtime shared library of ``design`` (default: the paper's) for
+    ``variant``; returns its path."""
     if variant not in _SUFFIX:
         raise ValueError(f"unknown variant {variant!r}; expected 'double' or 'float32'")
-    gen, rt = source_dirs()
+    d = design if design is not None else default_design()
+    if variant not in d.precisions:
+        raise ValueError(f"design {d.prefix} emits {', '.join(d.precisions)} only, not {variant}")
+    gen = design_dir(d)
+    _, rt = source_dirs()
     sfx = _SUFFIX[variant]
-    sources = [rt / "src" / "hqsym.c", rt / "baselines" / "lee.c", rt / "sim" / "hqsym_sim.c"]
-    sources += [gen / f"{n}{sfx}.c" for n in GENERATED_NAMES]
-    headers = sorted((rt / "include" / "hqsym").glob("*.h")) + sorted(gen.glob("*.h"))
-    headers += [rt / "baselines" / "lee.h", rt / "sim" / "hqsym_sim.h"]
+    p = d.prefix
+    gen_sources = [gen / f"{p}_runtime.c"] + [gen / f"{p}_{n}{sfx}.c" for n in GENERATED_FUNCTIONS]
+    headers = sorted(gen.glob(f"{p}_*.h"))
+    texts = {f.name: f.read_text(encoding="utf-8") for f in gen_sources + headers}
+    tools = {rename(Path(t).name, p): rename((rt / t).read_text(encoding="utf-8"), p)
+             for t in _TOOL_SOURCES + _TOOL_HEADERS}  # fmt: skip
     cc = compiler()
-    flags = [*_CFLAGS, f"-I{rt / 'include'}", f"-I{gen}", f"-I{rt / 'baselines'}",
-             f"-I{rt / 'sim'}", *extra_flags]  # fmt: skip
+    flags = [*_CFLAGS, *extra_flags]
     if variant == "float32":
-        flags.append("-DHQSYM_FLOAT32")
+        flags.append(f"-D{p.upper()}_FLOAT32")
     key = hashlib.sha256()
-    for path in sources + headers:
-        key.update(path.name.encode() + b"\0" + path.read_bytes())
+    for name, text in sorted({**texts, **tools}.items()):
+        key.update(name.encode() + b"\0" + text.encode())
     version = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False)
-    key.update(" ".join([cc, *flags[: -3 if variant == "float32" else -2]]).encode())
-    key.update(" ".join(extra_flags).encode() + version.stdout.encode())
+    key.update(" ".join([cc, *flags]).encode() + version.stdout.encode())
     out_dir = _cache_dir()
-    out = out_dir / f"libhqsym{sfx}-{key.hexdigest()[:16]}.so"
+    out = out_dir / f"lib{p}{sfx}-{key.hexdigest()[:16]}.so"
     if out.is_file():
         return out
     out_dir.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile(dir=out_dir, suffix=".so", delete=False) as tmp:
-        tmp_path = Path(tmp.name)
-    cmd = [cc, *flags, *map(str, sources), "-o", str(tmp_path), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        tmp_path.unlink(missing_ok=True)
-        raise RuntimeError(f"hqsym: building the C runtime failed:\n{' '.join(cmd)}\n{proc.stderr}")
-    os.replace(tmp_path, out)  # atomic: concurrent builders never see a partial library
+    with tempfile.TemporaryDirectory(dir=out_dir, prefix=".build-") as work:
+        stage = Path(work)
+        for name, text in tools.items():
+            (stage / name).write_text(text, encoding="utf-8")
+        tmp_path = stage / "lib.so"
+        srcs = [*map(str, gen_sources)]
+        srcs += [str(stage / rename(Path(t).name, p)) for t in _TOOL_SOURCES]
+        cmd = [cc, *flags, f"-I{gen}", f"-I{stage}", *srcs, "-o", str(tmp_path), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            raise RuntimeError(
+                f"hqsym: building the C runtime failed:\n{' '.join(cmd)}\n{proc.stderr}"
+            )
+        os.replace(tmp_path, out)  # atomic: concurrent builders never see a partial library
     return out
 
 
 # ---- ctypes mirrors of the public structs (sizes checked against the library at load) ----
 
 
-def _structs(real: Any) -> dict[str, type[ctypes.Structure]]:
+class _Prefixed:
+    """``c.update`` is the library's ``<prefix>_update`` (ctypes caches each function)."""
+
+    def __init__(self, dll: ctypes.CDLL, prefix: str) -> None:
+        self._dll = dll
+        self._prefix = prefix
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._dll, f"{self._prefix}_{name}")
+
+
+def _structs(real: Any, param_names: tuple[str, ...]) -> dict[str, type[ctypes.Structure]]:
     u32, i32 = ctypes.c_uint32, ctypes.c_int32
     n_status = len(Status) + 0
 
     class ParamsT(ctypes.Structure):
-        _fields_ = [(n, real) for n in PARAM_NAMES + OPTION_NAMES]
+        _fields_ = [(n, real) for n in param_names + OPTION_NAMES]
 
     class SetpointT(ctypes.Structure):
         _fields_ = [("pd", real * 3), ("vd", real * 3), ("ad", real * 3), ("jd", real * 3),
@@ -135,7 +188,7 @@ def _structs(real: Any) -> dict[str, type[ctypes.Structure]]:
                     ("last_omega", real * 3), ("last_dt", real)]  # fmt: skip
 
     class ControllerT(ctypes.Structure):
-        _fields_ = [("magic", u32), ("params", ParamsT), ("law_params", real * 12),
+        _fields_ = [("magic", u32), ("params", ParamsT), ("law_params", real * len(param_names)),
                     ("state", StateT), ("monitor", MonitorT)]  # fmt: skip
 
     class OutputT(ctypes.Structure):
@@ -156,18 +209,20 @@ def _structs(real: Any) -> dict[str, type[ctypes.Structure]]:
 
 
 class _Lib:
-    def __init__(self, variant: Variant) -> None:
+    def __init__(self, variant: Variant, design: Design) -> None:
         self.variant = variant
+        self.design = design
         self.real: Any = ctypes.c_float if variant == "float32" else ctypes.c_double
         self.np_real = np.float32 if variant == "float32" else np.float64
-        self.path = build_library(variant)
+        self.path = build_library(variant, design=design)
         self.dll = ctypes.CDLL(str(self.path))
-        self.s = _structs(self.real)
+        self.c = _Prefixed(self.dll, design.prefix)
+        self.s = _structs(self.real, design.param_names)
         self.suffix = _SUFFIX[variant]
-        if self.dll.hqsym_real_size() != ctypes.sizeof(self.real):
+        if self.c.real_size() != ctypes.sizeof(self.real):
             raise RuntimeError(f"hqsym: {self.path} has the wrong real type")
         sizes = (ctypes.c_uint32 * 7)()
-        self.dll.hqsym_struct_sizes(sizes)
+        self.c.struct_sizes(sizes)
         for i, name in enumerate(
             ("params", "setpoint", "measurement", "state", "monitor", "controller", "output")
         ):
@@ -177,18 +232,18 @@ class _Lib:
                     f"{ctypes.sizeof(self.s[name])} in the bindings (ABI mismatch)"
                 )
         P = ctypes.POINTER
-        self.dll.hqsym_init.argtypes = [P(self.s["controller"]), P(self.s["params"])]
-        self.dll.hqsym_update.argtypes = [
+        self.c.init.argtypes = [P(self.s["controller"]), P(self.s["params"])]
+        self.c.update.argtypes = [
             P(self.s["controller"]),
             P(self.s["setpoint"]),
             P(self.s["measurement"]),
             self.real,
             P(self.s["output"]),
         ]
-        self.dll.hqsym_reset.argtypes = [P(self.s["controller"])]
-        self.dll.hqsym_set_logic.argtypes = [P(self.s["controller"]), self.real]
-        self.dll.hqsym_params_default.argtypes = [P(self.s["params"])]
-        self.dll.hqsym_status_str.restype = ctypes.c_char_p
+        self.c.reset.argtypes = [P(self.s["controller"])]
+        self.c.set_logic.argtypes = [P(self.s["controller"]), self.real]
+        self.c.params_default.argtypes = [P(self.s["params"])]
+        self.c.status_str.restype = ctypes.c_char_p
         self.lee_params = type(
             "LeeParamsT",
             (ctypes.Structure,),
@@ -201,23 +256,23 @@ class _Lib:
             {"_fields_": [("T", self.real), ("omega", self.real * 3), ("torque", self.real * 3),
                           ("eR", self.real * 3)]},
         )  # fmt: skip
-        self.dll.hqsym_lee_params_default.argtypes = [P(self.lee_params)]
+        self.c.lee_params_default.argtypes = [P(self.lee_params)]
         R = P(self.real)
-        self.dll.hqsym_sim_run.argtypes = [
+        self.c.sim_run.argtypes = [
             P(self.s["controller"]), P(self.lee_params), ctypes.c_int32, ctypes.c_int32,
             self.real, R, R, ctypes.c_int32, R, R, R, R, R]  # fmt: skip
-        self.dll.hqsym_sim_run.restype = ctypes.c_int
-        self.dll.hqsym_lee_update_rate.argtypes = [
+        self.c.sim_run.restype = ctypes.c_int
+        self.c.lee_update_rate.argtypes = [
             P(self.lee_params),
             P(self.s["setpoint"]),
             P(self.s["measurement"]),
             P(self.lee_output),
         ]
-        self.dll.hqsym_lee_update_torque.argtypes = [
+        self.c.lee_update_torque.argtypes = [
             P(self.lee_params), P(self.s["setpoint"]), P(self.s["measurement"]),
             P(self.real), P(self.lee_output)]  # fmt: skip
-        for name in GENERATED_NAMES:
-            fn = getattr(self.dll, name + self.suffix)
+        for name in GENERATED_FUNCTIONS:
+            fn = getattr(self.c, name + self.suffix)
             fn.argtypes = [P(P(self.real)), P(P(self.real))]
             fn.restype = ctypes.c_int
 
@@ -232,14 +287,21 @@ class _Lib:
         res = (ctypes.POINTER(real) * len(outs))(
             *[o.ctypes.data_as(ctypes.POINTER(real)) for o in outs]
         )
-        getattr(self.dll, name + self.suffix)(arg, res)
+        getattr(self.c, name + self.suffix)(arg, res)
         return outs
 
 
-@lru_cache(maxsize=2)
-def load_library(variant: Variant = "double") -> _Lib:
-    """Build if needed and load the runtime library for ``variant`` (cached per process)."""
-    return _Lib(variant)
+_LOADED: dict[tuple[str, str], _Lib] = {}
+
+
+def load_library(variant: Variant = "double", design: Design | None = None) -> _Lib:
+    """Build if needed and load the runtime library of ``design`` for ``variant`` (cached per
+    process by the design hash)."""
+    d = design if design is not None else default_design()
+    key = (variant, d.digest())
+    if key not in _LOADED:
+        _LOADED[key] = _Lib(variant, d)
+    return _LOADED[key]
 
 
 _LAW_SIZES = [1, 3, 3, 3, 1, 1, 1]
@@ -247,12 +309,17 @@ _DIAG_SIZES = [4, 3, 3, 27, 3, 1, 1]
 
 
 def law_eval(
-    ref: np.ndarray, meas: np.ndarray, state: np.ndarray, params: Params, variant: Variant
+    ref: np.ndarray,
+    meas: np.ndarray,
+    state: np.ndarray,
+    params: Params,
+    variant: Variant,
+    design: Design | None = None,
 ) -> dict[str, np.ndarray]:
     """Stateless batch evaluation of the generated law and diagnostics entries (``(N, k)`` arrays,
     float64, same names as :data:`hqsym.evaluate`'s symbolic backend)."""
-    lib = load_library(variant)
-    pvec = params.to_vector()
+    lib = load_library(variant, design)
+    pvec = lib.design.vector(params)
     names = ["T", "omega", "zdot", "b1dot", "eta1", "mu_norm", "one_plus_c"]
     dnames = ["q0", "mu", "omega01", "DvR", "omega1_star"]
     n = ref.shape[0]
@@ -260,8 +327,8 @@ def law_eval(
     res: dict[str, np.ndarray] = {k: np.zeros((n, s)) for k, s in sizes.items()}
     for i in range(n):
         args = [ref[i], meas[i], state[i], pvec]
-        law = lib.call_generated("hqsym_control_law", args, _LAW_SIZES)
-        diag = lib.call_generated("hqsym_diagnostics", args, _DIAG_SIZES)
+        law = lib.call_generated("control_law", args, _LAW_SIZES)
+        diag = lib.call_generated("diagnostics", args, _DIAG_SIZES)
         for k, v in zip(names + dnames, law + diag[:5], strict=True):
             res[k][i] = v
     return res
@@ -271,8 +338,9 @@ class CController:
     """The compiled ``hqsym_update`` (double or float32) with numpy in and out.
 
     Same contract as :class:`hqsym.step.ReferenceController`: ``update(setpoint[19],
-    measurement[10], dt) -> StepOutput``. Raises :class:`ValueError` when ``hqsym_init`` rejects
-    the parameters.
+    measurement[10], dt) -> StepOutput``. ``design`` (default: the paper's) selects the compiled
+    design; ``params`` default to its defaults. Raises :class:`ValueError` when ``<prefix>_init``
+    rejects the parameters.
     """
 
     def __init__(
@@ -280,24 +348,28 @@ class CController:
         params: Params | None = None,
         options: RuntimeOptions | None = None,
         variant: Variant = "double",
+        design: Design | None = None,
     ) -> None:
-        self.params = params if params is not None else Params()
+        d = design if design is not None else default_design()
+        self.design = d
+        self.params = params if params is not None else d.default_params()
+        d.vector(self.params)  # the parameters carry the design's names
         self.options = options if options is not None else RuntimeOptions()
         self.options.check(self.params)
-        self._lib = load_library(variant)
+        self._lib = load_library(variant, d)
         s = self._lib.s
         self._ctl = s["controller"]()
         self._prm = s["params"]()
         self._sp = s["setpoint"]()
         self._ms = s["measurement"]()
         self._out = s["output"]()
-        for name in PARAM_NAMES:
+        for name in d.param_names:
             setattr(self._prm, name, getattr(self.params, name))
         for name in OPTION_NAMES:
             setattr(self._prm, name, getattr(self.options, name))
-        st = Status(self._lib.dll.hqsym_init(ctypes.byref(self._ctl), ctypes.byref(self._prm)))
+        st = Status(self._lib.c.init(ctypes.byref(self._ctl), ctypes.byref(self._prm)))
         if st != Status.OK:
-            raise ValueError(f"hqsym_init rejected the parameters ({st.name})")
+            raise ValueError(f"{d.prefix}_init rejected the parameters ({st.name})")
 
     @property
     def variant(self) -> Variant:
@@ -306,11 +378,11 @@ class CController:
 
     def reset(self) -> None:
         """z = b1 = 0, h = +1, lifting memory and fault monitor cleared."""
-        self._lib.dll.hqsym_reset(ctypes.byref(self._ctl))
+        self._lib.c.reset(ctypes.byref(self._ctl))
 
     def set_logic(self, h: float) -> Status:
         """Set the logic variable (+1 or -1)."""
-        return Status(self._lib.dll.hqsym_set_logic(ctypes.byref(self._ctl), h))
+        return Status(self._lib.c.set_logic(ctypes.byref(self._ctl), h))
 
     def update(self, setpoint: np.ndarray, measurement: np.ndarray, dt: float) -> StepOutput:
         """One ``hqsym_update``: ``setpoint[19] = [pd, vd, ad, jd, qd, wd]``,
@@ -321,7 +393,7 @@ class CController:
                        * ctypes.sizeof(self._lib.real))  # fmt: skip
         ctypes.memmove(ctypes.byref(self._ms), ms.astype(self._lib.np_real).tobytes(), ms.size
                        * ctypes.sizeof(self._lib.real))  # fmt: skip
-        status = self._lib.dll.hqsym_update(
+        status = self._lib.c.update(
             ctypes.byref(self._ctl),
             ctypes.byref(self._sp),
             ctypes.byref(self._ms),
@@ -391,7 +463,7 @@ class CController:
 
     def status_text(self, status: Status) -> str:
         """The C library's text for a status."""
-        text: bytes = self._lib.dll.hqsym_status_str(int(status))
+        text: bytes = self._lib.c.status_str(int(status))
         return text.decode()
 
 
@@ -403,10 +475,11 @@ class CLee:
     output for a rigid-body model. ``gains`` overrides the defaults (``m g kx kv kR kw``).
     """
 
-    def __init__(self, variant: Variant = "double", **gains: float) -> None:
-        self._lib = load_library(variant)
+    def __init__(self, variant: Variant = "double", design: Design | None = None,
+                 **gains: float) -> None:  # fmt: skip
+        self._lib = load_library(variant, design)
         self._prm = self._lib.lee_params()
-        self._lib.dll.hqsym_lee_params_default(ctypes.byref(self._prm))
+        self._lib.c.lee_params_default(ctypes.byref(self._prm))
         for name, value in gains.items():
             if name not in ("m", "g", "kx", "kv", "kR", "kw"):
                 raise ValueError(f"unknown Lee gain {name!r}")
@@ -432,7 +505,7 @@ class CLee:
     def update(self, setpoint: np.ndarray, measurement: np.ndarray, dt: float) -> StepOutput:
         """Rate-command variant: ``omega = R^T Rd omega_d - kR e_R``."""
         self._load(setpoint, measurement)
-        st = self._lib.dll.hqsym_lee_update_rate(
+        st = self._lib.c.lee_update_rate(
             ctypes.byref(self._prm), ctypes.byref(self._sp), ctypes.byref(self._ms),
             ctypes.byref(self._out))  # fmt: skip
         return self._result(st, np.array(self._out.omega[:], dtype=float))
@@ -443,7 +516,7 @@ class CLee:
         """Torque variant: ``(status, T [N], torque [N m])``."""
         self._load(setpoint, measurement)
         w = (self._lib.real * 3)(*[float(x) for x in w_meas])
-        st = self._lib.dll.hqsym_lee_update_torque(ctypes.byref(self._prm), ctypes.byref(self._sp),
+        st = self._lib.c.lee_update_torque(ctypes.byref(self._prm), ctypes.byref(self._sp),
                                                    ctypes.byref(self._ms), w,
                                                    ctypes.byref(self._out))  # fmt: skip
         return Status(st), float(self._out.T), np.array(self._out.torque[:], dtype=float)
@@ -482,11 +555,11 @@ def sim_run(
     keep: list[np.ndarray] = []
     log = np.zeros((n_ctrl, SIM_LOG_WIDTH), dtype=lib.np_real)
     if isinstance(controller, CLee):
-        host = CController(params, variant=lib.variant)  # holds m and g for the plant
+        host = CController(params, variant=lib.variant, design=lib.design)  # m and g of the plant
         ctl_ptr, lee_ptr = ctypes.byref(host._ctl), ctypes.byref(controller._prm)
     else:
         ctl_ptr, lee_ptr = ctypes.byref(controller._ctl), None
-    rows = lib.dll.hqsym_sim_run(
+    rows = lib.c.sim_run(
         ctl_ptr, lee_ptr, n_sim, every, real(dt_sim), arr(setpoints, (n_ctrl, 19)),
         arr(meas_noise, (n_ctrl, 10)), sensor, arr(q_sign, (n_ctrl,)),
         arr(kicks, (n_sim, 4)), arr(b, (3,)), arr(x0, (10,)),

@@ -1,7 +1,7 @@
 /* Lee geometric controller baseline; see lee.h. */
 #include "lee.h"
 
-#include "hqsym/rotation.h"
+#include "rotation.h"
 
 #include <math.h>
 #include <string.h>

@@ -11,7 +11,7 @@
 #ifndef HQSYM_LEE_H
 #define HQSYM_LEE_H
 
-#include "hqsym/hqsym.h"
+#include "hqsym_runtime.h"
 
 #ifdef __cplusplus
 extern "C" {

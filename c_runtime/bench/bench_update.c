@@ -13,7 +13,7 @@
 #include <stdlib.h>
 #include <time.h>
 
-#include "hqsym/hqsym.h"
+#include "hqsym_runtime.h"
 #include "lee.h"
 #include "paper_circle.h"
 

@@ -14,7 +14,7 @@
 #include <stdint.h>
 #include <string.h>
 
-#include "hqsym/hqsym.h"
+#include "hqsym_runtime.h"
 #include "hqsym_vectors.h"
 #include "semihost.h"
 

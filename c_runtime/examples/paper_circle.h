@@ -5,7 +5,7 @@
 
 #include <math.h>
 
-#include "hqsym/hqsym.h"
+#include "hqsym_runtime.h"
 
 static void hqsym_paper_circle(double t, hqsym_setpoint_t *sp) {
     const double w = 20.0 * 3.14159265358979323846 / 180.0;

@@ -14,7 +14,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 
-#include "hqsym/hqsym.h"
+#include "hqsym_runtime.h"
 #include "paper_circle.h"
 
 #ifdef HQSYM_FLOAT32

@@ -21,7 +21,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "hqsym/hqsym.h"
+#include "hqsym_runtime.h"
 
 #define REQUIRE(cond)                                                                      \
     do {                                                                                   \

@@ -7,7 +7,7 @@
  */
 #include "hqsym_sim.h"
 
-#include "hqsym/rotation.h"
+#include "rotation.h"
 
 #include <math.h>
 #include <string.h>

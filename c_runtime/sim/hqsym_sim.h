@@ -2,7 +2,7 @@
 #ifndef HQSYM_SIM_H
 #define HQSYM_SIM_H
 
-#include "hqsym/hqsym.h"
+#include "hqsym_runtime.h"
 #include "lee.h"
 
 /** Columns of a log row: t [s], x[10] = p, v, q, u[4] = T [N], omega [rad/s], eta1, h,

@@ -7,7 +7,7 @@
 #include <stdio.h>
 #include <string.h>
 
-#include "hqsym/hqsym.h"
+#include "hqsym_runtime.h"
 
 static int n_pass = 0;
 static int n_fail = 0;

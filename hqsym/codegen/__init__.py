@@ -1,21 +1,28 @@
-"""Code generation: the CasADi controller as committed, stamped, reproducible C.
+"""Code generation: a design's controller as stamped, reproducible C in the user's folder.
 
-One :class:`FunctionSpec` per generated function (SymForce style). Each is emitted in a ``double``
-and a really-single-precision ``float`` variant (:mod:`hqsym.codegen.lowering`), with a stable
-symbol name (``hqsym_control_law`` / ``hqsym_control_law_f32``), a "do not edit" stamp carrying the
-hqsym and CasADi versions, the specification hash, the input/output and parameter layout with units
-and the operation count. CasADi's runtime boilerplate (memory management, sparsity and name
-queries, version symbols) is not emitted: each file has exactly one entry point.
+One :class:`FunctionSpec` per generated function (SymForce style). Each is emitted in the design's
+precisions, ``double`` and a really-single-precision ``float`` variant
+(:mod:`hqsym.codegen.lowering`), with the design's names (``<prefix>_control_law`` /
+``<prefix>_control_law_f32``), and a "do not edit" stamp carrying the hqsym and CasADi versions,
+the design hash, the design file (relative to the output folder, with its content hash), the
+input/output and parameter layout with units and the operation count. CasADi's runtime
+boilerplate is not emitted: each file has exactly one entry point.
 
-``generate(out_dir)`` writes the files; ``check(out_dir)`` regenerates into a temporary folder and
-returns a unified diff of anything stale (``hqsym generate --check``).
+Beside the generated functions the folder receives the runtime rendered with the design's names
+and parameters (``<prefix>_runtime.h`` / ``.c``, from :mod:`hqsym.codegen.templates`), the
+generated parameter rule ``<prefix>_params_valid`` and a CMake manifest
+(``<prefix>_sources.cmake``), so the folder builds on its own.
+
+``generate(out_dir, design)`` writes the files; ``check(out_dir, design)`` regenerates in memory
+and returns a unified diff of anything stale (``hqsym generate --check``).
 """
 
 from __future__ import annotations
 
 import difflib
+import hashlib
+import os
 import re
-import tempfile
 import textwrap
 from collections import Counter
 from collections.abc import Callable
@@ -32,19 +39,22 @@ from hqsym.controller import (
     MEAS_LAYOUT,
     STATE_LAYOUT,
     ControllerSpec,
-    build_controller,
 )
-from hqsym.params import PARAM_NAMES, PARAM_UNITS
+from hqsym.design import Design, default_design
+from hqsym.params import PARAM_DOCS, PARAM_NAMES
 from hqsym.plant import PLANT_LAYOUT, plant_step_function
 from hqsym.reference import REF_LAYOUT
 
 __all__ = [
     "FunctionSpec",
+    "GENERATED_FUNCTIONS",
     "GeneratedFile",
+    "as_design",
     "check",
     "function_specs",
     "generate",
     "operation_counts",
+    "rename",
     "render",
 ]
 
@@ -53,9 +63,26 @@ Layout = tuple[tuple[str, int, str], ...]
 CASADI_VERSION: str = str(ca.CasadiMeta.version())
 """The CasADi version the code is generated with (pinned in pyproject.toml)."""
 
-PARAMS_LAYOUT: Layout = tuple((n, 1, PARAM_UNITS[n]) for n in PARAM_NAMES)
-VARIANTS: tuple[tuple[str, str], ...] = (("double", ""), ("float", "_f32"))
-"""(C real type, symbol suffix) of the two variants."""
+VARIANTS: dict[str, tuple[str, str]] = {"double": ("double", ""), "float32": ("float", "_f32")}
+"""precision -> (C real type, symbol suffix)."""
+GENERATED_FUNCTIONS: tuple[str, ...] = (
+    "control_law", "jump_test", "diagnostics", "plant_step", "params_valid")  # fmt: skip
+"""Unprefixed names of the generated functions, in file order."""
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+
+
+def as_design(design: Design | ControllerSpec | None) -> Design:
+    """A :class:`Design` from a design, a bare spec (paper's prefix and defaults) or ``None``."""
+    if design is None:
+        return default_design()
+    if isinstance(design, ControllerSpec):
+        return Design(spec=design)
+    return design
+
+
+def _params_layout(design: Design) -> Layout:
+    units = design.units()
+    return tuple((n, 1, units[n]) for n in design.param_names)
 
 
 @dataclass(frozen=True)
@@ -64,7 +91,7 @@ class FunctionSpec:
 
     name: str
     summary: str
-    build: Callable[[ControllerSpec], ca.Function]
+    build: Callable[[Design], ca.Function]
     inputs: tuple[tuple[str, Layout], ...]
     outputs: tuple[tuple[str, Layout], ...]
 
@@ -73,42 +100,38 @@ def _scalar(name: str, unit: str) -> tuple[str, Layout]:
     return name, ((name, 1, unit),)
 
 
-_CONTROLLER_INPUTS: tuple[tuple[str, Layout], ...] = (
-    ("ref", REF_LAYOUT),
-    ("meas", MEAS_LAYOUT),
-    ("state", STATE_LAYOUT),
-    ("params", PARAMS_LAYOUT),
-)
-
-
-def function_specs() -> tuple[FunctionSpec, ...]:
-    """The generated functions, in file order."""
+def function_specs(design: Design | None = None) -> tuple[FunctionSpec, ...]:
+    """The generated functions of ``design``, in file order (names without the prefix)."""
+    d = as_design(design)
+    params = ("params", _params_layout(d))
+    ctl_in = (("ref", REF_LAYOUT), ("meas", MEAS_LAYOUT), ("state", STATE_LAYOUT), params)
     law_out = tuple((n, ((n, k, u),)) for n, k, u in LAW_OUTPUTS)
     guards = (_scalar("mu_norm", "m/s^2"), _scalar("one_plus_c", "-"))
     assert tuple(g for g, _ in guards) == GUARD_OUTPUTS
-    return (
+    rules = "; ".join(f"{r.code}: {r.text}" for r in d.rules())
+    specs = (
         FunctionSpec(
-            "hqsym_control_law",
+            "control_law",
             "the control law (11) with its guards: thrust, body-rate command, flows of z and b1, "
             "eta1; mu_norm and one_plus_c show the singular set |mu| = 0, c = -1. Derivatives: "
             "4 forward directions of q0 (omega01 and D_v0 q0).",
-            lambda s: build_controller(s).control_law,
-            _CONTROLLER_INPUTS,
+            lambda x: x.functions().control_law,
+            ctl_in,
             law_out + guards,
         ),
         FunctionSpec(
-            "hqsym_jump_test",
+            "jump_test",
             "the jump test (10b)/(10d): h eta1 and jump = (h eta1 <= -delta).",
-            lambda s: build_controller(s).jump_test,
-            _CONTROLLER_INPUTS,
+            lambda x: x.functions().jump_test,
+            ctl_in,
             (_scalar("h_eta1", "-"), _scalar("jump", "-")),
         ),
         FunctionSpec(
-            "hqsym_diagnostics",
+            "diagnostics",
             "diagnostics: q0, mu, omega01, D_v0 R(q0) (9x3, 3 forward directions of vec R(q0)), "
             "omega1*, |mu|, 1 + c.",
-            lambda s: build_controller(s).diagnostics,
-            _CONTROLLER_INPUTS,
+            lambda x: x.functions().diagnostics,
+            ctl_in,
             (
                 ("q0", (("q0", 4, "-"),)),
                 ("mu", (("mu", 3, "m/s^2"),)),
@@ -120,20 +143,30 @@ def function_specs() -> tuple[FunctionSpec, ...]:
             ),
         ),
         FunctionSpec(
-            "hqsym_plant_step",
+            "plant_step",
             "one RK4 step of the vehicle model (2) with body-rate input held over dt, quaternion "
             "renormalised (software-in-the-loop plant).",
-            lambda s: plant_step_function(),
+            lambda x: plant_step_function(x.param_names),
             (
                 ("x", PLANT_LAYOUT),
                 ("u", (("T", 1, "N"), ("omega", 3, "rad/s"))),
                 ("b", (("b", 3, "m/s^2"),)),
-                ("params", PARAMS_LAYOUT),
+                params,
                 _scalar("dt", "s"),
             ),
             (("x_next", PLANT_LAYOUT),),
         ),
+        FunctionSpec(
+            "params_valid",
+            "the design's parameter rules (the same symbolic function Python evaluates): valid = 1 "
+            f"when all hold, else 0, and rule = the code of the first broken one ({rules}).",
+            lambda x: x.rules_function(),
+            (params,),
+            (_scalar("valid", "-"), _scalar("rule", "-")),
+        ),
     )
+    assert tuple(f.name for f in specs) == GENERATED_FUNCTIONS
+    return specs
 
 
 _OP_NAMES: dict[int, str] = {
@@ -164,16 +197,52 @@ def _layout_text(layout: Layout) -> str:
     return ", ".join(f"{n}[{k}] {u}" if k > 1 else f"{n} {u}" for n, k, u in layout)
 
 
-def _stamp(fs: FunctionSpec, spec: ControllerSpec, real: str, F: ca.Function) -> str:
+@dataclass(frozen=True)
+class _Context:
+    """What every stamp of one rendering shares."""
+
+    design: Design
+    source_line: str
+    regenerate: str
+
+    @property
+    def prefix(self) -> str:
+        return self.design.prefix
+
+    def head(self) -> list[str]:
+        return [
+            f"generated by hqsym {__version__} with CasADi {CASADI_VERSION} -- DO NOT EDIT.",
+            self.regenerate,
+            f"design: {self.design.describe()}",
+            f"design hash: {self.design.digest()}",
+            self.source_line,
+        ]
+
+
+def _context(design: Design, out_dir: Path | None) -> _Context:
+    src = design.source
+    if src is None:
+        line = "source: hqsym's built-in design (hqsym.design.default_design)" + (
+            "" if design.is_default else " with changes made in Python"
+        )
+        regen = "Regenerate with `hqsym generate` (check with `hqsym generate --check`)."
+    else:
+        # a path relative to the output folder: no absolute path enters committed C
+        base = out_dir if out_dir is not None else Path.cwd()
+        rel = Path(os.path.relpath(src.path.resolve(), base.resolve())).as_posix()
+        line = f"source: {rel} (relative to this folder; sha256 {src.sha256[:16]})"
+        regen = (f"Regenerate with `hqsym generate --design {rel} --out .` from this folder "
+                 "(check with --check).")  # fmt: skip
+    return _Context(design, line, regen)
+
+
+def _stamp(fs: FunctionSpec, ctx: _Context, real: str, F: ca.Function) -> str:
     ops = operation_counts(F)
     total = sum(ops.values())
     detail = ", ".join(f"{k} {v}" for k, v in sorted(ops.items(), key=lambda kv: (-kv[1], kv[0])))
     lines = [
-        f"generated by hqsym {__version__} with CasADi {CASADI_VERSION} -- DO NOT EDIT.",
-        "Regenerate with `hqsym generate` (check with `hqsym generate --check`).",
-        f"spec: {spec.describe()}",
-        f"spec hash: {spec.digest()}",
-        f"function: {fs.name} ({real}): {fs.summary}",
+        *ctx.head(),
+        f"function: {ctx.prefix}_{fs.name} ({real}): {fs.summary}",
         f"operations: {total} ({detail})",
         "inputs:",
     ]
@@ -183,8 +252,10 @@ def _stamp(fs: FunctionSpec, spec: ControllerSpec, real: str, F: ca.Function) ->
     for i, (name, layout) in enumerate(fs.outputs):
         lines.append(f"  res[{i}] {name}[{F.numel_out(i)}]: {_layout_text(layout)}")
     if any(name == "params" for name, _ in fs.inputs):
+        units = ctx.design.units()
         lines.append(
-            "params: " + ", ".join(f"[{i}] {n} {PARAM_UNITS[n]}" for i, n in enumerate(PARAM_NAMES))
+            "params: "
+            + ", ".join(f"[{i}] {n} {units[n]}" for i, n in enumerate(ctx.design.param_names))
         )
     return _comment(lines)
 
@@ -215,11 +286,13 @@ _BODY_SIGNATURE = re.compile(
 )
 
 
-def _c_source(fs: FunctionSpec, F: ca.Function, real: str, suffix: str, stamp: str) -> str:
+def _c_source(
+    fs: FunctionSpec, F: ca.Function, real: str, suffix: str, stamp: str, prefix: str
+) -> str:
     body = _casadi_body(F)
     if re.search(r"\b(w|iw)\[", body) or F.sz_iw() > 0:
         raise RuntimeError(f"{fs.name}: generated body uses a work vector; not supported")
-    sym = fs.name + suffix
+    sym = f"{prefix}_{fs.name}{suffix}"
     body, n = _BODY_SIGNATURE.subn(
         f"static int {sym}_body(const casadi_real* const* arg, casadi_real* const* res) {{", body
     )
@@ -237,7 +310,7 @@ def _c_source(fs: FunctionSpec, F: ca.Function, real: str, suffix: str, stamp: s
     helper_src = helper_src.replace("casadi_real", real)
     return (
         stamp
-        + f'\n#include "{_header_name(suffix)}"\n\n#include <math.h>\n\n'
+        + f'\n#include "{_header_name(prefix, suffix)}"\n\n#include <math.h>\n\n'
         + helper_src
         + ("\n" if helper_src else "")
         + body
@@ -246,21 +319,18 @@ def _c_source(fs: FunctionSpec, F: ca.Function, real: str, suffix: str, stamp: s
     )
 
 
-def _header_name(suffix: str) -> str:
-    return f"hqsym_generated{suffix}.h"
+def _header_name(prefix: str, suffix: str) -> str:
+    return f"{prefix}_generated{suffix}.h"
 
 
-def _header(
-    fns: list[tuple[FunctionSpec, ca.Function]], spec: ControllerSpec, real: str, suffix: str
-) -> str:
-    guard = f"HQSYM_GENERATED{suffix.upper()}_H"
+def _header(fns: list[tuple[FunctionSpec, ca.Function]], ctx: _Context, real: str,
+            suffix: str) -> str:  # fmt: skip
+    up_prefix = ctx.prefix.upper()
+    guard = f"{up_prefix}_GENERATED{suffix.upper()}_H"
     out = [
         _comment(
             [
-                f"generated by hqsym {__version__} with CasADi {CASADI_VERSION} -- DO NOT EDIT.",
-                "Regenerate with `hqsym generate` (check with `hqsym generate --check`).",
-                f"spec: {spec.describe()}",
-                f"spec hash: {spec.digest()}",
+                *ctx.head(),
                 f"Declarations of the {real} variant; every function returns 0. Inputs and "
                 "outputs are dense column vectors; the layouts with units are in each .c file's "
                 "stamp.",
@@ -269,7 +339,7 @@ def _header(
         f"#ifndef {guard}",
         f"#define {guard}",
         "",
-        '#include "hqsym_layout.h"',
+        f'#include "{ctx.prefix}_layout.h"',
         "",
         "#ifdef __cplusplus",
         'extern "C" {',
@@ -277,8 +347,9 @@ def _header(
         "",
     ]
     for fs, F in fns:
-        up = (fs.name + suffix).upper()
-        out.append(_comment([f"{fs.name}{suffix}: {fs.summary}"]).rstrip("\n"))
+        name = f"{ctx.prefix}_{fs.name}{suffix}"
+        up = name.upper()
+        out.append(_comment([f"{name}: {fs.summary}"]).rstrip("\n"))
         out.append(f"#define {up}_N_IN {F.n_in()}")
         out.append(f"#define {up}_N_OUT {F.n_out()}")
         for i in range(F.n_in()):
@@ -287,88 +358,181 @@ def _header(
             out.append(f"#define {up}_OUT_{fs.outputs[i][0].upper()}_SIZE {F.numel_out(i)}")
         out.append(f"#define {up}_SZ_W 0 /* no work vector: the body uses {F.sz_w()} locals */")
         out.append(f"#define {up}_OPERATIONS {sum(operation_counts(F).values())}")
-        out.append(f"int {fs.name}{suffix}(const {real}* const* arg, {real}* const* res);")
+        out.append(f"int {name}(const {real}* const* arg, {real}* const* res);")
         out.append("")
     out += ["#ifdef __cplusplus", "}", "#endif", "", f"#endif /* {guard} */", ""]
     return "\n".join(out)
 
 
-def _layout_header(spec: ControllerSpec) -> str:
+def _layout_header(ctx: _Context) -> str:
+    d = ctx.design
+    up = ctx.prefix.upper()
     out = [
-        "/*",
-        f" * generated by hqsym {__version__} with CasADi {CASADI_VERSION} -- DO NOT EDIT.",
-        " * Regenerate with `hqsym generate` (check with `hqsym generate --check`).",
-        " * Offsets into the vectors every generated function takes (units in brackets).",
-        " */",
-        "#ifndef HQSYM_LAYOUT_H",
-        "#define HQSYM_LAYOUT_H",
+        _comment([*ctx.head(), "Offsets into the vectors every generated function takes (units "
+                  "in brackets)."]).rstrip("\n"),  # fmt: skip
+        f"#ifndef {up}_LAYOUT_H",
+        f"#define {up}_LAYOUT_H",
         "",
-        f'#define HQSYM_SPEC_HASH "{spec.digest()}"',
-        f'#define HQSYM_GENERATOR_VERSION "{__version__}"',
-        f'#define HQSYM_CASADI_VERSION "{CASADI_VERSION}"',
+        f'#define {up}_DESIGN_HASH "{d.digest()}"',
+        f'#define {up}_SPEC_HASH "{d.spec.digest()}"',
+        f'#define {up}_GENERATOR_VERSION "{__version__}"',
+        f'#define {up}_CASADI_VERSION "{CASADI_VERSION}"',
         "",
     ]
     groups: list[tuple[str, Layout]] = [
         ("REF", REF_LAYOUT),
         ("MEAS", MEAS_LAYOUT),
         ("STATE", STATE_LAYOUT),
-        ("P", PARAMS_LAYOUT),
+        ("P", _params_layout(d)),
     ]
-    for prefix, layout in groups:
+    for group, layout in groups:
         i = 0
         for name, k, unit in layout:
             # parameter names keep their case: k and K are different gains
-            key = name if prefix == "P" else name.upper()
-            out.append(f"#define HQSYM_{prefix}_{key} {i} /* [{unit}] x{k} */")
+            key = name if group == "P" else name.upper()
+            out.append(f"#define {up}_{group}_{key} {i} /* [{unit}] x{k} */")
             i += k
-        out.append(f"#define HQSYM_N_{prefix} {i}")
+        out.append(f"#define {up}_N_{group} {i}")
         out.append("")
-    out += ["#endif /* HQSYM_LAYOUT_H */", ""]
+    out += [f"#endif /* {up}_LAYOUT_H */", ""]
     return "\n".join(out)
 
 
-def render(spec: ControllerSpec | None = None) -> list[GeneratedFile]:
-    """All generated files for ``spec`` (default :class:`ControllerSpec`), in memory."""
-    spec = spec if spec is not None else ControllerSpec()
-    built = [(fs, fs.build(spec)) for fs in function_specs()]
-    files = [GeneratedFile("hqsym_layout.h", _layout_header(spec))]
-    for real, suffix in VARIANTS:
-        files.append(GeneratedFile(_header_name(suffix), _header(built, spec, real, suffix)))
+def rename(text: str, prefix: str) -> str:
+    """C text written with hqsym's names (``hqsym_*``, ``HQSYM_*``), with ``prefix`` instead."""
+    if prefix == "hqsym":
+        return text
+    text = re.sub(r"\bhqsym_", prefix + "_", text)
+    return re.sub(r"\bHQSYM_", prefix.upper() + "_", text)
+
+
+def _c_float(x: float) -> str:
+    """A C literal for ``x`` that reads back exactly (``HQ_R`` adds the ``f`` in float32)."""
+    text = repr(float(x))
+    return text if any(c in text for c in ".en") else text + ".0"
+
+
+def _runtime_files(ctx: _Context) -> list[GeneratedFile]:
+    from hqsym.step import OPTION_NAMES, RuntimeOptions
+
+    d = ctx.design
+    defaults = d.default_params()
+    opts = RuntimeOptions()
+    units = d.units()
+    docs = dict(PARAM_DOCS)
+    docs.update({p.name: p.doc or f"{p.name}, in [{p.lower!r}, {p.upper!r}]"
+                 for p in d.extra_parameters})  # fmt: skip
+    fields = "\n".join(
+        f"    hqsym_real {n}; /**< {docs[n]} [{units[n]}] */" for n in d.param_names
+    )
+    doc = ", ".join(f"{n} = {getattr(defaults, n)!r}" for n in d.param_names)
+    doc += "; " + ", ".join(f"{n} = {getattr(opts, n)!r}" for n in OPTION_NAMES)
+    doc = "\n * ".join(textwrap.wrap(doc, 90))
+    values = [(n, getattr(defaults, n)) for n in d.param_names]
+    values += [(n, getattr(opts, n)) for n in OPTION_NAMES]
+    assigns = "\n".join(f"    params->{n} = HQ_R({_c_float(v)});" for n, v in values)
+    copy = "\n".join(f"    vec[HQSYM_P_{n}] = params->{n};" for n in d.param_names)
+    stamp = _comment([*ctx.head(), "The runtime rendered with the design's names and parameters "
+                      "(template: hqsym/codegen/templates)."])  # fmt: skip
+    header = (TEMPLATES / "runtime.h").read_text(encoding="utf-8")
+    header = header.replace("@LAW_PARAM_FIELDS@", fields).replace("@DEFAULTS_DOC@", doc)
+    source = (TEMPLATES / "runtime.c").read_text(encoding="utf-8")
+    source = source.replace("@PARAM_DEFAULTS@", assigns).replace("@LAW_PARAMS_COPY@", copy)
+    leftover = re.findall(r"@[A-Z_]+@", header + source)
+    if leftover:
+        raise RuntimeError(f"runtime template markers left unfilled: {leftover}")
+    p = ctx.prefix
+    return [
+        GeneratedFile(f"{p}_runtime.h", stamp + rename(header, p)),
+        GeneratedFile(f"{p}_runtime.c", stamp + rename(source, p)),
+    ]
+
+
+def _cmake_manifest(ctx: _Context, names: list[str]) -> str:
+    d = ctx.design
+    lines = [f"# {ln}" for ln in ctx.head()]
+    lines += [
+        "# Read by hqsym's c_runtime/CMakeLists.txt (hqsym_add_design) to build this folder.",
+        f'set(HQSYM_DESIGN_PREFIX "{d.prefix}")',
+        f'set(HQSYM_DESIGN_HASH "{d.digest()}")',
+        f"set(HQSYM_DESIGN_PRECISIONS {' '.join(d.precisions)})",
+    ]
+    for precision in d.precisions:
+        _, suffix = VARIANTS[precision]
+        files = [f"{d.prefix}_runtime.c"] + [f"{d.prefix}_{n}{suffix}.c" for n in names]
+        lines.append(f"set(HQSYM_DESIGN_SOURCES_{precision} {' '.join(files)})")
+    return "\n".join(lines) + "\n"
+
+
+def render(
+    design: Design | ControllerSpec | None = None, out_dir: str | Path | None = None
+) -> list[GeneratedFile]:
+    """All generated files of ``design`` (default: the paper's), in memory. ``out_dir`` is where
+    they will live: the stamps name the design file relative to it."""
+    d = as_design(design)
+    ctx = _context(d, Path(out_dir) if out_dir is not None else None)
+    built = [(fs, fs.build(d)) for fs in function_specs(d)]
+    p = d.prefix
+    files = [GeneratedFile(f"{p}_layout.h", _layout_header(ctx))]
+    for precision in d.precisions:
+        real, suffix = VARIANTS[precision]
+        files.append(GeneratedFile(_header_name(p, suffix), _header(built, ctx, real, suffix)))
         for fs, F in built:
-            stamp = _stamp(fs, spec, real, F)
+            stamp = _stamp(fs, ctx, real, F)
             files.append(
-                GeneratedFile(f"{fs.name}{suffix}.c", _c_source(fs, F, real, suffix, stamp))
+                GeneratedFile(f"{p}_{fs.name}{suffix}.c",
+                              _c_source(fs, F, real, suffix, stamp, p))  # fmt: skip
             )
+    files += _runtime_files(ctx)
+    files.append(GeneratedFile(f"{p}_sources.cmake", _cmake_manifest(ctx, [f.name for f, _ in built])))
     return files
 
 
-def generate(out_dir: str | Path, spec: ControllerSpec | None = None) -> list[Path]:
-    """Write every generated file into ``out_dir``; returns the paths written."""
+def generate(out_dir: str | Path, design: Design | ControllerSpec | None = None) -> list[Path]:
+    """Write every generated file of ``design`` into ``out_dir``; returns the paths written."""
     out = Path(out_dir)
+    files = render(design, out)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for f in render(spec):
+    for f in files:
         path = out / f.name
         path.write_bytes(f.text.encode("utf-8"))
         paths.append(path)
     return paths
 
 
-def check(out_dir: str | Path, spec: ControllerSpec | None = None) -> str:
-    """Regenerate into a temporary folder; return a unified diff against ``out_dir`` ('' if fresh).
+def is_generated_file(path: Path) -> bool:
+    """A file that ``hqsym generate`` wrote (its stamp says so)."""
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(400)
+    except OSError:
+        return False
+    return b"-- DO NOT EDIT." in head and b"generated by hqsym" in head
 
-    Files in ``out_dir`` that the generator would not write are reported as stale too.
+
+def check(out_dir: str | Path, design: Design | ControllerSpec | None = None) -> str:
+    """Regenerate in memory; return a unified diff against ``out_dir`` ('' when fresh).
+
+    Files in ``out_dir`` that hqsym generated (stamped) but would not write now are reported as
+    stale too, and so are ``.c``/``.h`` files carrying the design's prefix. Raises
+    :class:`FileNotFoundError` when ``out_dir`` does not exist.
     """
     out = Path(out_dir)
-    with tempfile.TemporaryDirectory() as tmp:
-        fresh = {p.name: p.read_text(encoding="utf-8") for p in generate(tmp, spec)}
+    if not out.is_dir():
+        raise FileNotFoundError(f"{out_dir}: no such folder (nothing generated there yet)")
+    d = as_design(design)
+    fresh = {f.name: f.text for f in render(d, out)}
     names = set(fresh)
-    if out.is_dir():
-        names |= {p.name for p in out.iterdir() if p.suffix in (".c", ".h")}
+    for p in out.iterdir():
+        if p.is_file() and p.suffix in (".c", ".h", ".cmake") and (
+            p.name.startswith(d.prefix + "_") or is_generated_file(p)
+        ):
+            names.add(p.name)
     diff: list[str] = []
     for name in sorted(names):
         path = out / name
-        old = path.read_text(encoding="utf-8") if path.exists() else ""
+        old = path.read_text(encoding="utf-8", errors="replace") if path.exists() else ""
         new = fresh.get(name, "")
         if old != new:
             diff += difflib.unified_diff(

@@ -3,7 +3,7 @@
 #ifndef HQSYM_ROTATION_H
 #define HQSYM_ROTATION_H
 
-#include "hqsym/hqsym.h"
+#include "hqsym_runtime.h"
 
 /** R[i][j] of the unit quaternion q = [w, x, y, z] (maps body to world). */
 static inline void hqsym_quat_rot(const hqsym_real q[4], hqsym_real R[3][3]) {
