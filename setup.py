@@ -9,7 +9,7 @@ from setuptools.command.build_py import build_py
 
 HERE = Path(__file__).resolve().parent
 C_TREES = {
-    "generated": ("*.c", "*.h"),
+    "generated": ("*.c", "*.h", "*.cmake"),
     "c_runtime": ("*.c", "*.h", "CMakeLists.txt", "*.cmake", "*.ld", "*.s", "*.S"),
 }
 

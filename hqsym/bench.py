@@ -49,7 +49,8 @@ def _c_bench(work: Path, flags: list[str], float32: bool) -> dict[str, float]:
     cmd = [compiler(), "-std=c99", *flags, "-Wall", "-Wextra", "-Werror", "-pedantic",
            f"-I{rt / 'include'}", f"-I{rt / 'baselines'}", f"-I{rt / 'examples'}", f"-I{gen}",
            str(rt / "bench" / "bench_update.c"), str(rt / "baselines" / "lee.c"),
-           str(rt / "src" / "hqsym.c"), str(gen / f"hqsym_control_law{sfx}.c"), "-lm",
+           str(gen / "hqsym_runtime.c"), str(gen / f"hqsym_control_law{sfx}.c"),
+           str(gen / f"hqsym_params_valid{sfx}.c"), "-lm",
            "-o", str(exe)]  # fmt: skip
     if float32:
         cmd.insert(1, "-DHQSYM_FLOAT32")

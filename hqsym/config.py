@@ -26,12 +26,16 @@ import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from hqsym.controller import ControllerSpec
 from hqsym.params import PARAM_NAMES, Params, check_assumption4, check_disturbance_bound
-from hqsym.position_law import PositionLaw, SaturatedPD
+from hqsym.position_law import PositionLaw
 from hqsym.reference import Circle, Figure8, Hover, ReferenceSource
 from hqsym.step import OPTION_NAMES, RuntimeOptions
+
+if TYPE_CHECKING:  # pragma: no cover
+    from hqsym.design import Design
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -138,19 +142,30 @@ def _reference(table: Any) -> ReferenceSource:
         raise ConfigError(f"config key 'reference': {exc}") from None
 
 
-def parse_config(data: Mapping[str, Any], law: PositionLaw | None = None) -> Config:
+def parse_config(
+    data: Mapping[str, Any], law: PositionLaw | None = None, design: Design | None = None
+) -> Config:
     """Validate a parsed TOML mapping into a :class:`Config` (raises :class:`ConfigError`).
 
-    Checks every parameter rule, ``b_max < K`` and Assumption 4 for ``law`` (default
-    :class:`~hqsym.position_law.SaturatedPD`), with ``max|ad|`` of the reference when one is given.
+    The parameter keys are ``design``'s (default: the paper's design; the law's own parameters
+    are keys too) and start from its defaults. Checks every rule of the design, ``b_max < K`` and
+    Assumption 4 for the design's law (or ``law``), with ``max|ad|`` of the reference when one is
+    given. A ``[design]`` table is the design file's and is ignored here.
     """
-    law = law if law is not None else SaturatedPD()
+    from hqsym.design import Design, default_design
+
+    if design is None:
+        design = Design(spec=ControllerSpec(law=law)) if law is not None else default_design()
+    law = design.law
+    names = design.param_names
     values: dict[str, float] = {}
     options: dict[str, float] = {}
     b_max: float | None = None
     reference: ReferenceSource | None = None
     for key, value in data.items():
-        if key in PARAM_NAMES:
+        if key == "design":
+            continue
+        if key in names:
             values[key] = _number(key, value)
         elif key in OPTION_NAMES:
             options[key] = _number(key, value)
@@ -160,11 +175,11 @@ def parse_config(data: Mapping[str, Any], law: PositionLaw | None = None) -> Con
             reference = _reference(value)
         else:
             raise ConfigError(
-                f"config key {key!r}: unknown; known keys are {', '.join(PARAM_NAMES)}, "
+                f"config key {key!r}: unknown; known keys are {', '.join(names)}, "
                 f"{', '.join(OPTION_NAMES)}, b_max and [reference]"
             )
     try:
-        params = Params.from_mapping(values)
+        params = design.params(**values)
         check_assumption4(params, law)
         if reference is not None:
             check_assumption4(params, law, reference)
@@ -179,10 +194,12 @@ def parse_config(data: Mapping[str, Any], law: PositionLaw | None = None) -> Con
     return Config(params, b_max, reference, runtime_options)
 
 
-def load_config(path: str | Path | None, law: PositionLaw | None = None) -> Config:
-    """Read and validate a TOML file; ``None`` gives the defaults (still validated)."""
+def load_config(
+    path: str | Path | None, law: PositionLaw | None = None, design: Design | None = None
+) -> Config:
+    """Read and validate a TOML file; ``None`` gives the design's defaults (still validated)."""
     if path is None:
-        return parse_config({}, law)
+        return parse_config({}, law, design)
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
@@ -191,4 +208,4 @@ def load_config(path: str | Path | None, law: PositionLaw | None = None) -> Conf
         data = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"config file {str(path)!r}: malformed TOML: {exc}") from None
-    return parse_config(data, law)
+    return parse_config(data, law, design)

@@ -134,8 +134,9 @@ def build_image(out_dir: Path, vectors: np.ndarray, gen_dir: Path | None = None)
     _write_vectors(out_dir / "hqsym_vectors.h", vectors)
     inc = [f"-I{rt / 'include'}", f"-I{gen}", f"-I{emb}", f"-I{out_dir}"]
     sources = {
-        "runtime": rt / "src" / "hqsym.c",
+        "runtime": gen / "hqsym_runtime.c",
         "control_law": gen / "hqsym_control_law_f32.c",
+        "params_valid": gen / "hqsym_params_valid_f32.c",
         "startup": emb / "startup.c",
         "test_image": emb / "test_image.c",
     }

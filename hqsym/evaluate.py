@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from hqsym.controller import DIAGNOSTIC_OUTPUTS, ControllerSpec, build_controller
+from hqsym.controller import DIAGNOSTIC_OUTPUTS
+from hqsym.design import Design, default_design
 from hqsym.params import Params
 
 __all__ = [
@@ -154,7 +155,7 @@ def parse_csv(text: str) -> LawBatch:
     return LawBatch(data[:, :19], data[:, 19:29], data[:, 29:36])
 
 
-Backend = Callable[[LawBatch, Params], dict[str, np.ndarray]]
+Backend = Callable[[LawBatch, Params, Design], dict[str, np.ndarray]]
 
 
 def evaluate_mapped(F: ca.Function, *inputs: np.ndarray) -> dict[str, np.ndarray]:
@@ -177,16 +178,16 @@ def evaluate_mapped(F: ca.Function, *inputs: np.ndarray) -> dict[str, np.ndarray
     return res
 
 
-def _symbolic(batch: LawBatch, params: Params) -> dict[str, np.ndarray]:
-    F = build_controller(ControllerSpec()).full
-    return evaluate_mapped(F, batch.ref, batch.meas, batch.state, params.to_vector())
+def _symbolic(batch: LawBatch, params: Params, design: Design) -> dict[str, np.ndarray]:
+    F = design.functions().full
+    return evaluate_mapped(F, batch.ref, batch.meas, batch.state, design.vector(params))
 
 
 def _c_backend(variant: str) -> Backend:
-    def run(batch: LawBatch, params: Params) -> dict[str, np.ndarray]:
+    def run(batch: LawBatch, params: Params, design: Design) -> dict[str, np.ndarray]:
         from hqsym.runtime import law_eval
 
-        return law_eval(batch.ref, batch.meas, batch.state, params, variant)  # type: ignore[arg-type]
+        return law_eval(batch.ref, batch.meas, batch.state, params, variant, design)  # type: ignore[arg-type]
 
     return run
 
@@ -201,16 +202,18 @@ on first use. The C backends evaluate the law entry statelessly (no lifting, jum
 
 
 def evaluate_batch(
-    batch: LawBatch, params: Params, backend: str = "symbolic"
+    batch: LawBatch, params: Params, backend: str = "symbolic", design: Design | None = None
 ) -> dict[str, np.ndarray]:
-    """Evaluate every row; returns output name -> ``(N, size)`` array (incl. ``jump``).
+    """Evaluate every row with ``design`` (default: the paper's); returns output name ->
+    ``(N, size)`` array (incl. ``jump``).
 
     Raises :class:`InputError` for a row where the law is undefined (``|mu| <= MU_MIN`` or
     ``1 + c <= ONE_PLUS_C_MIN``) or any output is not finite.
     """
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; available: {sorted(BACKENDS)}")
-    res = BACKENDS[backend](batch, params) if batch.n else {}
+    d = design if design is not None else default_design()
+    res = BACKENDS[backend](batch, params, d) if batch.n else {}
     for r in range(batch.n):
         if res["mu_norm"][r, 0] <= MU_MIN:
             raise InputError(

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from hqsym import so3
+from hqsym.design import Design, default_design
+from hqsym.params import Params
 from hqsym.sim import Scenario, first_time_below, paper_scenario, position_error, save_results
 from hqsym.sim import simulate as run_sim
 
@@ -119,16 +121,23 @@ def _figures(runs: dict[float, dict[str, np.ndarray]], out: Path) -> list[Path]:
 
 
 def run_paper(
-    out_dir: str | Path, controller: str = "c", duration: float = 30.0
+    out_dir: str | Path,
+    controller: str = "c",
+    duration: float = 30.0,
+    design: Design | None = None,
+    params: Params | None = None,
 ) -> tuple[list[PaperRun], list[Path]]:
-    """Both runs of the experiment; returns the summaries and the files written."""
+    """Both runs of the experiment with ``design`` (default: the paper's) at ``params`` (default:
+    the design's defaults); returns the summaries and the files written."""
+    d = design if design is not None else default_design()
+    prm = params if params is not None else d.default_params()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     runs: dict[float, dict[str, np.ndarray]] = {}
     files: list[Path] = []
     summaries = []
     for h0 in (1.0, -1.0):
-        sc: Scenario = paper_scenario(h0=h0, duration=duration)
+        sc: Scenario = paper_scenario(h0=h0, duration=duration, design=d, params=prm)
         res = run_sim(sc, controller)
         runs[h0] = res
         files.append(save_results(res, sc, out / f"paper_h0_{'plus' if h0 > 0 else 'minus'}.csv"))

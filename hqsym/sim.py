@@ -19,6 +19,7 @@ import numpy as np
 
 from hqsym import so3
 from hqsym.fastcall import FastFunction
+from hqsym.design import Design, default_design
 from hqsym.params import Params
 from hqsym.plant import plant_step_function
 from hqsym.reference import Circle, ReferenceSource
@@ -100,6 +101,8 @@ class Scenario:
     """principal inertia [kg m^2] of the rigid model (Crazyflie-like)"""
     k_w: float = 200.0
     """body-rate loop gain [1/s] of the rigid model (rotorpy's Crazyflie value)"""
+    design: Design | None = None
+    """the controller design (default: the paper's); ``params`` must carry its names"""
 
     def __post_init__(self) -> None:
         if self.sim_rate <= 0 or self.ctrl_rate <= 0 or self.sim_rate % self.ctrl_rate:
@@ -124,6 +127,8 @@ class Scenario:
             "reference": {"kind": self.reference.kind, **{k: v for k, v in vars(
                 self.reference).items() if isinstance(v, (int, float, str))}},
             "params": self.params.as_dict(),
+            "design": (self.design or default_design()).describe(),
+            "design_hash": (self.design or default_design()).digest(),
             "options": vars(self.options),
             **{k: getattr(self, k) for k in ("h0", "duration", "sim_rate", "ctrl_rate", "b",
                                              "yaw_offset", "p_offset", "noise", "seed",
@@ -137,21 +142,23 @@ def paper_scenario(h0: float = 1.0, duration: float = 30.0, **kw: Any) -> Scenar
     return Scenario(reference=Circle(), h0=h0, duration=duration, **kw)
 
 
-def make_controller(kind: str, params: Params, options: RuntimeOptions) -> Any:
+def make_controller(
+    kind: str, params: Params, options: RuntimeOptions, design: Design | None = None
+) -> Any:
     """``"symbolic"`` -> :class:`~hqsym.step.ReferenceController`; ``"c"`` / ``"c-f32"`` ->
     :class:`~hqsym.runtime.CController` (double / float32); ``"lee"`` -> the Lee geometric
     baseline (rate variant) with the same position and attitude gains."""
     if kind == "symbolic":
-        return ReferenceController(params, options)
+        return ReferenceController(params, options, spec=(design or default_design()).spec)
     if kind in ("c", "c-f32"):
         from hqsym.runtime import CController
 
-        return CController(params, options, "float32" if kind == "c-f32" else "double")
+        return CController(params, options, "float32" if kind == "c-f32" else "double", design)
     if kind == "lee":
         from hqsym.runtime import CLee
 
-        return CLee(m=params.m, g=params.g, kx=params.kp * params.m, kv=params.kv * params.m,
-                    kR=params.kq)  # fmt: skip
+        return CLee(design=design, m=params.m, g=params.g, kx=params.kp * params.m,
+                    kv=params.kv * params.m, kR=params.kq)  # fmt: skip
     raise ValueError(f"unknown controller {kind!r}; expected 'symbolic', 'c', 'c-f32' or 'lee'")
 
 
@@ -243,14 +250,15 @@ def simulate(sc: Scenario, controller: str | Any = "symbolic") -> dict[str, np.n
                       inp.q_sign, inp.kicks, sc.params)  # fmt: skip
         return _from_log(log, inp)
     ctl = _controller(controller, sc)
-    plant = FastFunction(plant_step_function())
-    pvec, b = sc.params.to_vector(), np.asarray(sc.b, dtype=float)
+    d = sc.design or default_design()
+    plant = FastFunction(plant_step_function(d.param_names))
+    pvec, b = d.vector(sc.params), np.asarray(sc.b, dtype=float)
     dt_sim = 1.0 / sc.sim_rate
     return _python_loop(sc, ctl, inp, x, lambda x, u: plant(x, u, b, pvec, dt_sim)[0].copy())
 
 
 def _controller(controller: str | Any, sc: Scenario) -> Any:
-    ctl = make_controller(controller, sc.params, sc.options) if isinstance(
+    ctl = make_controller(controller, sc.params, sc.options, sc.design) if isinstance(
         controller, str) else controller  # fmt: skip
     if ctl.set_logic(sc.h0) != 0:
         raise ValueError(f"h0 = {sc.h0!r} rejected by the controller")
@@ -308,8 +316,9 @@ def _simulate_rigid(
                         kR=sc.J[0] * sc.k_w * P.kq, kw=sc.J[0] * sc.k_w)  # fmt: skip
     else:
         ctl = _controller(controller, sc)
-    plant = FastFunction(rigid_step_function("torque" if torque else "rate"))
-    pvec, J, b = sc.params.to_vector(), np.asarray(sc.J, dtype=float), np.asarray(sc.b, float)
+    d = sc.design or default_design()
+    plant = FastFunction(rigid_step_function("torque" if torque else "rate", d.param_names))
+    pvec, J, b = d.vector(sc.params), np.asarray(sc.J, dtype=float), np.asarray(sc.b, float)
     dt_sim = 1.0 / sc.sim_rate
 
     def step(x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -337,17 +346,19 @@ def save_results(res: dict[str, np.ndarray], sc: Scenario, path: str | Path) -> 
     return path
 
 
-def true_attitude_error(res: dict[str, np.ndarray], params: Params | None = None) -> np.ndarray:
+def true_attitude_error(
+    res: dict[str, np.ndarray], params: Params | None = None, design: Design | None = None
+) -> np.ndarray:
     """Attitude error against ``q0`` [rad], ``2 acos|eta1|``, evaluated on the TRUE state (the
     logged ``eta1`` is the controller's, from the noisy measurement)."""
-    from hqsym.controller import build_controller
     from hqsym.evaluate import evaluate_mapped
 
-    params = params if params is not None else Params()
+    d = design if design is not None else default_design()
+    params = params if params is not None else d.default_params()
     meas = np.hstack([res["p"], res["v"], res["q"]])
     state = np.hstack([res["z"], res["h"][:, None], res["b1"]])
-    eta1 = evaluate_mapped(build_controller().law, res["ref"], meas, state,
-                           params.to_vector())["eta1"][:, 0]  # fmt: skip
+    eta1 = evaluate_mapped(d.functions().law, res["ref"], meas, state,
+                           d.vector(params))["eta1"][:, 0]  # fmt: skip
     out: np.ndarray = 2 * np.arccos(np.clip(np.abs(eta1), 0.0, 1.0))
     return out
 

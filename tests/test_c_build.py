@@ -101,7 +101,7 @@ def test_wheel_carries_sources_and_builds_the_c_backend(tmp_path: Path) -> None:
     with zipfile.ZipFile(wheel) as zf:
         names = zf.namelist()
         assert "hqsym/_csrc/generated/hqsym_control_law_f32.c" in names
-        assert "hqsym/_csrc/c_runtime/src/hqsym.c" in names
+        assert "hqsym/_csrc/generated/hqsym_runtime.c" in names
         for module in ("codegen/__init__.py", "codegen/lowering.py", "adapters/rotorpy.py",
                        "studies.py", "embedded.py"):  # fmt: skip
             assert f"hqsym/{module}" in names, module

@@ -21,7 +21,7 @@ from tests.helpers import law_rows
 
 LAW = ("T", "omega", "zdot", "b1dot", "eta1")
 U32 = 2.0**-24  # float32 unit roundoff
-HEADER = Path(__file__).resolve().parents[1] / "c_runtime" / "include" / "hqsym" / "hqsym.h"
+HEADER = Path(__file__).resolve().parents[1] / "generated" / "hqsym_runtime.h"
 
 
 def _stack(res: dict[str, np.ndarray]) -> np.ndarray:

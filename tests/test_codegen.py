@@ -13,6 +13,7 @@ import pytest
 from hqsym import codegen
 from hqsym.codegen.lowering import LIBM_FUNCTIONS, lower_to_float32
 from hqsym.controller import ControllerSpec, build_controller
+from hqsym.design import default_design
 
 ROOT = Path(__file__).resolve().parents[1]
 GEN = ROOT / "generated"
@@ -56,20 +57,20 @@ def test_output_is_byte_for_byte_reproducible(tmp_path: Path) -> None:
 
 
 def test_stamps_name_versions_hash_layout_and_operation_counts() -> None:
-    spec = ControllerSpec()
     import casadi as ca
 
     import hqsym
 
-    for fs in codegen.function_specs():
-        F = fs.build(spec)
+    design = default_design()
+    for fs in codegen.function_specs(design):
+        F = fs.build(design)
         ops = sum(codegen.operation_counts(F).values())
         for suffix in ("", "_f32"):
-            text = (GEN / f"{fs.name}{suffix}.c").read_text()
+            text = (GEN / f"hqsym_{fs.name}{suffix}.c").read_text()
             head = text[: text.index("*/")]
             assert "DO NOT EDIT" in head
             assert f"hqsym {hqsym.__version__} with CasADi {ca.CasadiMeta.version()}" in head
-            assert f"spec hash: {spec.digest()}" in head
+            assert f"design hash: {design.digest()}" in head
             assert f"operations: {ops} (" in head
             assert "arg[0]" in head and "res[0]" in head
             assert ("[11] delta -" in head) == any(n == "params" for n, _ in fs.inputs)
@@ -106,6 +107,8 @@ def test_float32_variant_has_no_double_literal_or_libm_call() -> None:
 @needs_cc
 def test_generated_c_compiles_strictly_and_has_one_entry_point(tmp_path: Path) -> None:
     for path in sorted(GEN.glob("*.c")):
+        if path.name == "hqsym_runtime.c":
+            continue  # the rendered runtime: its API, compiled by the C and binding tests
         obj = tmp_path / (path.stem + ".o")
         flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow",
                  "-Wdouble-promotion", "-Wconversion"]  # fmt: skip

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from hqsym import so3
 from hqsym.params import Params
@@ -27,7 +28,8 @@ def test_q0_satisfies_thrust_constraint(rng: np.random.Generator, params: Params
         mu = out["mu"]
         np.testing.assert_allclose(R0 @ np.array([0, 0, 1.0]), -mu / np.linalg.norm(mu), atol=2e-15)
         assert abs(np.linalg.norm(out["q0"]) - 1) < 1e-15
-        assert out["T"][0] == np.linalg.norm(mu) * params.m
+        # T = m |mu| (11a); numpy's norm and CasADi's norm_2 may round one ulp apart
+        assert out["T"][0] == pytest.approx(np.linalg.norm(mu) * params.m, rel=4e-16)
 
 
 def test_q0_is_the_brute_force_optimum(rng: np.random.Generator, params: Params) -> None:

@@ -25,8 +25,9 @@ def _build(tmp: Path, variant: str) -> Path:
     cmd = [CLANG, "-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-Werror", "-pedantic",
            "-fsanitize=fuzzer,address,undefined", "-fno-sanitize-recover=all",
            f"-I{ROOT / 'c_runtime' / 'include'}", f"-I{ROOT / 'generated'}",
-           str(FUZZ / "fuzz_update.c"), str(ROOT / "c_runtime" / "src" / "hqsym.c"),
+           str(FUZZ / "fuzz_update.c"), str(ROOT / "generated" / "hqsym_runtime.c"),
            str(ROOT / "generated" / f"hqsym_control_law{sfx}.c"),
+           str(ROOT / "generated" / f"hqsym_params_valid{sfx}.c"),
            "-lm", "-o", str(exe)]  # fmt: skip
     if variant == "float32":
         cmd.insert(1, "-DHQSYM_FLOAT32")
