@@ -1,8 +1,10 @@
 """The ``hqsym`` command line.
 
-``hqsym eval [--backend symbolic] [--config FILE] INPUT.csv`` evaluates the control law row by row
-and writes CSV to stdout. Errors in the user's input exit with status 2 and a one-line message
-naming the row and column (or configuration key), never a traceback.
+Every command takes ``--design FILE`` (a ``.py`` with ``DESIGN = ...`` or a ``.toml`` with a
+``[design]`` table; default: the paper's design). ``hqsym eval`` evaluates the control law row by
+row, ``generate`` writes (or checks) a design's C, ``verify`` prints its derivative-correctness
+certificate. Errors in the user's input exit with status 2 and a one-line message naming the file
+and the rule (row and column, configuration key), never a traceback.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from collections.abc import Callable, Sequence
 
 from hqsym import __version__
 from hqsym.config import ConfigError, load_config
+from hqsym.design import Design, DesignError, load_design
 
 __all__ = ["UsageError", "main"]
 
@@ -23,38 +26,91 @@ class UsageError(Exception):
     """A user error the CLI reports in one line with exit status 2."""
 
 
+def _design(args: argparse.Namespace) -> Design:
+    return load_design(args.design)
+
+
 def _cmd_eval(args: argparse.Namespace) -> int:
     from hqsym import evaluate
 
-    cfg = load_config(args.config)
+    design = _design(args)
+    cfg = load_config(args.config, design=design)
     try:
         with open(args.input, encoding="utf-8", newline="") as fh:
             text = fh.read()
     except OSError as exc:
         raise UsageError(f"{args.input}: {exc.strerror}") from None
     batch = evaluate.parse_csv(text)
-    res = evaluate.evaluate_batch(batch, cfg.params, backend=args.backend)
+    res = evaluate.evaluate_batch(batch, cfg.params, backend=args.backend, design=design)
     sys.stdout.write(evaluate.format_csv(res, batch.n, diagnostics=not args.no_diagnostics))
     return 0
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from hqsym import codegen
 
+    design = _design(args)
+    out = Path(args.out)
     if args.check:
-        diff = codegen.check(args.out)
+        if not out.is_dir():
+            raise UsageError(f"--check: {args.out} does not exist; run `hqsym generate"
+                             f"{_design_flag(args)} --out {args.out}` first")  # fmt: skip
+        if not any(out.glob(f"{design.prefix}_*")):
+            raise UsageError(f"--check: {args.out} holds no files of design {design.prefix!r} "
+                             "(wrong --design or --out, or run outside a checkout?)")  # fmt: skip
+        diff = codegen.check(out, design)
         if diff:
             sys.stdout.write(diff)
             print(
-                f"hqsym generate: {args.out} is stale; run `hqsym generate --out {args.out}`",
+                f"hqsym generate: {args.out} is stale; run `hqsym generate{_design_flag(args)} "
+                f"--out {args.out}`",
                 file=sys.stderr,
             )
             return 1
         print(f"hqsym generate: {args.out} is up to date", file=sys.stderr)
         return 0
-    for path in codegen.generate(args.out):
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {args.out}: exists and is not a folder")
+    try:
+        paths = codegen.generate(out, design)
+    except OSError as exc:
+        raise UsageError(f"--out {args.out}: {exc.strerror}") from None
+    for path in paths:
         print(path)
     return 0
+
+
+def _design_flag(args: argparse.Namespace) -> str:
+    return f" --design {args.design}" if args.design else ""
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from hqsym.verify import verify
+
+    design = _design(args)
+    if args.n < 10:
+        raise UsageError(f"-n {args.n}: at least 10 states")
+    if args.json:
+        parent = Path(args.json).resolve().parent
+        if not parent.is_dir():
+            raise UsageError(f"--json {args.json}: folder {parent} does not exist")
+    tty = sys.stderr.isatty()
+
+    def progress(text: str) -> None:
+        if tty:
+            print(f"\rhqsym verify: {text:<60}", end="", file=sys.stderr, flush=True)
+
+    report = verify(design, n=args.n, seed=args.seed, progress=progress)
+    if tty:
+        print("\r" + " " * 75 + "\r", end="", file=sys.stderr, flush=True)
+    sys.stdout.write(report.format_table())
+    if args.json:
+        Path(args.json).write_text(report.to_json() + "\n")
+    return 0 if report.passed else 1
 
 
 def _cmd_embedded(args: argparse.Namespace) -> int:
@@ -102,7 +158,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     if args.scenario != "paper":
         raise UsageError(f"unknown scenario {args.scenario!r}; available: paper")
-    rows, files = run_paper(args.out, controller=args.controller, duration=args.duration)
+    design = _design(args)
+    cfg = load_config(args.config, design=design)
+    rows, files = run_paper(args.out, controller=args.controller, duration=args.duration,
+                            design=design, params=cfg.params)  # fmt: skip
     for path in files:
         print(f"wrote {path}", file=sys.stderr)
     sys.stdout.write(format_summary(rows))
@@ -155,16 +214,21 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     def step(i: int, text: str) -> None:
         print(f"[{i}/4] {text} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
 
-    gen_dir, _ = runtime.source_dirs()
-    with tempfile.TemporaryDirectory() as tmp:
-        paths = codegen.generate(tmp)
-        stale = codegen.check(gen_dir)
-    if stale:
-        raise UsageError(f"{gen_dir} differs from freshly generated code; run `hqsym generate`")
-    step(1, f"regenerated the C code: {len(paths)} files, identical to {gen_dir}")
-    lib = runtime.build_library("double")
+    design = _design(args)
+    if design.is_default:
+        gen_dir, _ = runtime.source_dirs()
+        with tempfile.TemporaryDirectory() as tmp:
+            paths = codegen.generate(tmp)
+            stale = codegen.check(gen_dir)
+        if stale:
+            raise UsageError(f"{gen_dir} differs from freshly generated code; run `hqsym generate`")
+        step(1, f"regenerated the C code: {len(paths)} files, identical to {gen_dir}")
+    else:
+        gen_dir = runtime.design_dir(design)
+        step(1, f"generated design {design.prefix} ({design.digest()}) into {gen_dir}")
+    lib = runtime.build_library("double", design=design)
     step(2, f"built the C runtime: {lib}")
-    rows, files = run_paper(out, controller="c")
+    rows, files = run_paper(out, controller="c", design=design)
     step(3, "simulated the paper's experiment, h(0) = +1 and -1, compiled controller in the loop")
     for path in files:
         print(f"      wrote {path}", file=sys.stderr)
@@ -182,8 +246,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"hqsym {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
+    design_help = ("the design: a .py file with DESIGN = ControllerSpec(...) or Design(...), or a "
+                   ".toml file with a [design] table (default: the paper's design)")  # fmt: skip
     ev = sub.add_parser("eval", help="evaluate the control law on the rows of a CSV file")
     ev.add_argument("input", metavar="INPUT.csv")
+    ev.add_argument("--design", metavar="FILE", default=None, help=design_help)
     ev.add_argument("--backend", default="symbolic", choices=sorted(BACKENDS))
     ev.add_argument("--config", metavar="FILE", default=None, help="TOML configuration")
     ev.add_argument(
@@ -191,11 +258,19 @@ def _parser() -> argparse.ArgumentParser:
     )
     ev.set_defaults(func=_cmd_eval)
     gen = sub.add_parser("generate", help="write (or check) the generated C code")
+    gen.add_argument("--design", metavar="FILE", default=None, help=design_help)
     gen.add_argument("--out", default="generated", metavar="DIR", help="default: generated/")
     gen.add_argument(
         "--check", action="store_true", help="exit 1 with a unified diff when DIR is stale"
     )
     gen.set_defaults(func=_cmd_generate)
+    ver = sub.add_parser("verify", help="the derivative-correctness certificate of a design: one "
+                         "row per check, exit 0 only when every row passes")  # fmt: skip
+    ver.add_argument("--design", metavar="FILE", default=None, help=design_help)
+    ver.add_argument("-n", type=int, default=2000, help="random states (default: 2000)")
+    ver.add_argument("--seed", type=int, default=20261213, help="sampling seed")
+    ver.add_argument("--json", metavar="FILE", help="also write the report as JSON")
+    ver.set_defaults(func=_cmd_verify)
     emb = sub.add_parser("embedded", help="build, run and measure the float32 controller on an "
                          "emulated Cortex-M4F (QEMU mps2-an386)")  # fmt: skip
     emb.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
@@ -210,6 +285,9 @@ def _parser() -> argparse.ArgumentParser:
     bn.set_defaults(func=_cmd_bench)
     sim = sub.add_parser("simulate", help="run a closed-loop scenario and write figures and CSV")
     sim.add_argument("scenario", choices=["paper"], help="paper: the experiment of Section VI")
+    sim.add_argument("--design", metavar="FILE", default=None, help=design_help)
+    sim.add_argument("--config", metavar="FILE", default=None,
+                     help="TOML configuration (parameters; default: the design's defaults)")
     sim.add_argument("--out", default="out/paper", metavar="DIR")
     sim.add_argument("--controller", default="c", choices=["c", "c-f32", "symbolic", "lee"])
     sim.add_argument("--duration", type=float, default=30.0, metavar="S")
@@ -224,6 +302,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="global: the Dask scheduler to run on (hqsym[cluster])")  # fmt: skip
     st.set_defaults(func=_cmd_study)
     demo = sub.add_parser("demo", help="regenerate, build, and reproduce the paper's experiment")
+    demo.add_argument("--design", metavar="FILE", default=None, help=design_help)
     demo.add_argument("--out", default="out/demo", metavar="DIR")
     demo.set_defaults(func=_cmd_demo)
     return parser
@@ -238,7 +317,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         return func(args)
-    except (ConfigError, InputError, UsageError) as exc:
+    except (ConfigError, InputError, UsageError, DesignError) as exc:
         print(f"hqsym {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # pragma: no cover - e.g. `hqsym eval x.csv | head`

@@ -402,8 +402,8 @@ def rename(text: str, prefix: str) -> str:
     """C text written with hqsym's names (``hqsym_*``, ``HQSYM_*``), with ``prefix`` instead."""
     if prefix == "hqsym":
         return text
-    text = re.sub(r"\bhqsym_", prefix + "_", text)
-    return re.sub(r"\bHQSYM_", prefix.upper() + "_", text)
+    text = re.sub(r"(\b|(?<=-D))hqsym_", prefix + "_", text)
+    return re.sub(r"(\b|(?<=-D))HQSYM_", prefix.upper() + "_", text)
 
 
 def _c_float(x: float) -> str:
