@@ -286,8 +286,12 @@ def _parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="run a closed-loop scenario and write figures and CSV")
     sim.add_argument("scenario", choices=["paper"], help="paper: the experiment of Section VI")
     sim.add_argument("--design", metavar="FILE", default=None, help=design_help)
-    sim.add_argument("--config", metavar="FILE", default=None,
-                     help="TOML configuration (parameters; default: the design's defaults)")
+    sim.add_argument(
+        "--config",
+        metavar="FILE",
+        default=None,
+        help="TOML configuration (parameters; default: the design's defaults)",
+    )
     sim.add_argument("--out", default="out/paper", metavar="DIR")
     sim.add_argument("--controller", default="c", choices=["c", "c-f32", "symbolic", "lee"])
     sim.add_argument("--duration", type=float, default=30.0, metavar="S")

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hqsym.controller import ControllerSpec
-from hqsym.params import PARAM_NAMES, Params, check_assumption4, check_disturbance_bound
+from hqsym.params import Params, check_assumption4, check_disturbance_bound
 from hqsym.position_law import PositionLaw
 from hqsym.reference import Circle, Figure8, Hover, ReferenceSource
 from hqsym.step import OPTION_NAMES, RuntimeOptions

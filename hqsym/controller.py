@@ -165,8 +165,9 @@ def law_expressions(
     """All quantities of the control law as SX expressions of the four (symbolic) inputs.
 
     ``ref``, ``meas``, ``state``, ``params`` must be purely symbolic SX vectors of sizes 19, 10,
-    7 and ``len(spec.param_names)``. Returns a dict with the :data:`LAW_OUTPUTS` and :data:`DIAGNOSTIC_OUTPUTS` names and
-    the intermediate ``eps1``, ``R0``, ``Vbar0``, ``W0``, ``grad_v0_Vbar0``.
+    7 and ``len(spec.param_names)``. Returns a dict with the :data:`LAW_OUTPUTS` and
+    :data:`DIAGNOSTIC_OUTPUTS` names and the intermediate ``eps1``, ``R0``, ``Vbar0``, ``W0``,
+    ``grad_v0_Vbar0``.
     """
     r = _split(ref, REF_LAYOUT)
     m_ = _split(meas, MEAS_LAYOUT)

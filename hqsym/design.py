@@ -295,7 +295,9 @@ class Design:
 
     def describe(self) -> str:
         """One line for stamps and reports."""
-        return f"prefix={self.prefix}; precisions={','.join(self.precisions)}; {self.spec.describe()}"
+        return (
+            f"prefix={self.prefix}; precisions={','.join(self.precisions)}; {self.spec.describe()}"
+        )
 
 
 def _c_text(F: ca.Function) -> str:
@@ -337,9 +339,9 @@ def check_law(spec: ControllerSpec, where: str) -> None:
     law = spec.law
     if not isinstance(law, PositionLaw):
         raise DesignError(f"{where}: law {law!r} is not a hqsym.position_law.PositionLaw subclass")
-    for p in law.parameters:
-        if not isinstance(p, Parameter):
-            raise DesignError(f"{where}: {_kind(law)}.parameters: {p!r} is not a Parameter")
+    for prm in law.parameters:
+        if not isinstance(prm, Parameter):
+            raise DesignError(f"{where}: {_kind(law)}.parameters: {prm!r} is not a Parameter")
     names = law.param_names
     if len(set(names)) != len(names):
         raise DesignError(f"{where}: {_kind(law)}.parameters: a name is used twice in {names}")
@@ -503,8 +505,10 @@ def _load_toml(path: Path) -> Design:
     precision = table.get("precision", list(PRECISIONS))
     if isinstance(precision, str):
         precision = [precision]
-    if not isinstance(precision, list) or not precision or any(
-        p not in PRECISIONS for p in precision
+    if (
+        not isinstance(precision, list)
+        or not precision
+        or any(p not in PRECISIONS for p in precision)
     ):
         raise DesignError(f"{where}: [design] precision = {table.get('precision')!r}: "
                           "'double', 'float32' or a list of them")  # fmt: skip
@@ -549,7 +553,7 @@ def _user_law(toml_path: Path, ref: str, where: str) -> PositionLaw:
         raise DesignError(f"{where}: [design] law = {ref!r}: {cls_name} does not implement "
                           f"{', '.join(missing)}")  # fmt: skip
     try:
-        return cls()  # type: ignore[no-any-return]
+        return cls()
     except Exception as exc:
         raise DesignError(f"{where}: [design] law = {ref!r}: {cls_name}() raised "
                           f"{_kind(exc)}: {exc}".splitlines()[0]) from None  # fmt: skip

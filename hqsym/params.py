@@ -123,7 +123,7 @@ class Params:
         # only reached for names that are not fields: the extra parameters
         for n, v in object.__getattribute__(self, "extra"):
             if n == name:
-                return v
+                return float(v)
         raise AttributeError(f"no parameter named {name!r}")
 
     def replace(self, **values: Any) -> Params:
@@ -146,9 +146,7 @@ class Params:
         return cls.from_mapping(dict(zip(names, arr.tolist(), strict=True)), extra_names)
 
     @classmethod
-    def from_mapping(
-        cls, values: Mapping[str, Any], extra_names: tuple[str, ...] = ()
-    ) -> Params:
+    def from_mapping(cls, values: Mapping[str, Any], extra_names: tuple[str, ...] = ()) -> Params:
         """Defaults overridden by ``values``; unknown names raise :class:`ValueError`. Names in
         ``extra_names`` are the design's own parameters (each must then be given)."""
         unknown = sorted(set(values) - set(PARAM_NAMES) - set(extra_names))
@@ -164,6 +162,7 @@ class Params:
 
 PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Params) if f.name != "extra")
 """Order of the runtime parameter vector (``params[0] = m`` ... ``params[11] = delta``)."""
+
 
 def _real(name: str, value: Any) -> float:
     """``value`` as a finite float (numpy scalars accepted), else :class:`ValueError`."""

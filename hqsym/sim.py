@@ -18,8 +18,8 @@ from typing import Any, Literal
 import numpy as np
 
 from hqsym import so3
-from hqsym.fastcall import FastFunction
 from hqsym.design import Design, default_design
+from hqsym.fastcall import FastFunction
 from hqsym.params import Params
 from hqsym.plant import plant_step_function
 from hqsym.reference import Circle, ReferenceSource

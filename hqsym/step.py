@@ -1,9 +1,9 @@
-"""The Python reference of the C runtime's discrete step (``c_runtime/src/hqsym.c``, line for line).
+"""The Python reference of the C runtime's discrete step (``hqsym/codegen/templates/runtime.c``, line for line).
 
 :class:`ReferenceController` runs the symbolic law (CasADi, double) inside exactly the validation,
 lifting, jump, Euler and fault-monitor logic of ``hqsym_update``, so tests can hold the whole C step
 to it, not just the law. :class:`Status`, :class:`Fallback`, the bounds and :class:`StepOutput`
-mirror ``c_runtime/include/hqsym/hqsym.h`` (a test parses the header to keep them in sync).
+mirror the runtime header ``generated/hqsym_runtime.h`` (a test parses it to keep them in sync).
 """
 
 from __future__ import annotations

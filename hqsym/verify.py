@@ -145,7 +145,7 @@ def sample_law_inputs(
 def _unit_rows(x: np.ndarray, cols: slice) -> np.ndarray:
     y = x.copy()
     y[:, cols] /= np.linalg.norm(y[:, cols], axis=1, keepdims=True)
-    return y
+    return np.asarray(y, dtype=float)
 
 
 def _moved(X: np.ndarray, dX: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -164,7 +164,7 @@ def _richardson(f: Callable[[np.ndarray], np.ndarray], s: np.ndarray) -> np.ndar
     """Central difference at step ``s`` and ``s/2``, Richardson-extrapolated (error O(s^4))."""
     d1 = (f(s) - f(-s)) / (2 * s[:, None])
     d2 = (f(s / 2) - f(-s / 2)) / s[:, None]
-    return (4 * d2 - d1) / 3
+    return np.asarray((4 * d2 - d1) / 3, dtype=float)
 
 
 def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -175,7 +175,7 @@ def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _conj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1, -1, -1])
+    return np.asarray(q * np.array([1.0, -1, -1, -1]), dtype=float)
 
 
 class _Checker:
@@ -227,7 +227,8 @@ class _Checker:
         # the row passes when the broken copy FAILS the identity row
         return Row("self_test", "lyapunov_identity on a copy with omega1* sign-flipped must FAIL",
                    "max(1, |rhs|)", 1e-9, broken_row.worst, not broken_row.passed,
-                   broken_row.samples, "worst is the broken copy's; PASS means it was caught")  # fmt: skip
+                   broken_row.samples,
+                   "worst is the broken copy's; PASS means it was caught")  # fmt: skip
 
     def lyapunov_fd(self, m: int = 60) -> Row:
         # central differences of V along the exact closed-loop field, Richardson-extrapolated:
@@ -345,11 +346,23 @@ class _Checker:
             fd[:, :, j] = _richardson(vecR, h)
         err_d = np.linalg.norm(DvR - fd, axis=(1, 2)) / (1 + np.linalg.norm(fd, axis=(1, 2)))
         rows = [
-            self._row("omega01_fd", "|omega01 - 2 vec(q0^-1 dq0/dt)|, dq0/dt by central "
-                      "differences along the vector field", "1 + |fd|", 1e-6, err_w,
-                      "Richardson, s = 1e-3/(1+|xdot|)"),  # fmt: skip
-            self._row("dvr_fd", "|D_v0 R(q0) - central differences of vec R(q0) in v0|",
-                      "1 + |fd|", 1e-6, err_d, "Richardson, s = 1e-4"),  # fmt: skip
+            self._row(
+                "omega01_fd",
+                "|omega01 - 2 vec(q0^-1 dq0/dt)|, dq0/dt by central "
+                "differences along the vector field",
+                "1 + |fd|",
+                1e-6,
+                err_w,
+                "Richardson, s = 1e-3/(1+|xdot|)",
+            ),  # fmt: skip
+            self._row(
+                "dvr_fd",
+                "|D_v0 R(q0) - central differences of vec R(q0) in v0|",
+                "1 + |fd|",
+                1e-6,
+                err_d,
+                "Richardson, s = 1e-4",
+            ),  # fmt: skip
         ]
         rows.append(self._q0_optimal(ref, full))
         return rows

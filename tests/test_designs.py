@@ -30,7 +30,7 @@ needs_cmake = pytest.mark.skipif(CMAKE is None or CC is None, reason="cmake or c
 # A law that is not one of hqsym's, with one parameter of its own: an algebraic-saturation PD
 # with an extra weight "c" on the velocity inside s. (A first draft scaled the kp/2 |v0|^2 term
 # by c too; verify's w0_nonnegative row caught it: W0 = (c - 1) kp sigma.v0 + ... has no sign.)
-USER_LAW = '''
+USER_LAW = """
 import math
 import casadi as ca
 from hqsym.controller import ControllerSpec
@@ -59,7 +59,7 @@ class DampedPD(PositionLaw):
         return math.sqrt(3.0) * P.L
 {extra}
 DESIGN = {design}
-'''
+"""
 
 
 def _write_design(folder: Path, extra: str = "", design: str = "") -> Path:
@@ -92,8 +92,8 @@ def test_user_design_goes_through_the_whole_chain(tmp_path: Path) -> None:
     assert "hqsym_" not in header and "HQSYM_" not in header
     # 2. CMake builds the runtime against it: one library per precision, the design's names
     build = tmp_path / "build"
-    cfg = subprocess.run([CMAKE, "-S", str(ROOT / "c_runtime"), "-B", str(build),
-                          f"-DHQSYM_GENERATED_DIR={out}"], capture_output=True, text=True)  # fmt: skip
+    cmd = [CMAKE, "-S", str(ROOT / "c_runtime"), "-B", str(build), f"-DHQSYM_GENERATED_DIR={out}"]
+    cfg = subprocess.run(cmd, capture_output=True, text=True)
     assert cfg.returncode == 0, cfg.stderr
     bld = subprocess.run([CMAKE, "--build", str(build)], capture_output=True, text=True)
     assert bld.returncode == 0, bld.stdout + bld.stderr
@@ -116,7 +116,7 @@ def test_user_design_goes_through_the_whole_chain(tmp_path: Path) -> None:
     # 4. verify passes
     proc = _cli("verify", "--design", str(src), "-n", "400")
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert " FAIL " not in proc.stdout and "PASS: 13 of 13 checks passed" in proc.stdout
+    assert "PASS: 13 of 13 checks passed" in proc.stdout, proc.stdout
 
 
 BROKEN = {

@@ -11,7 +11,8 @@ it extends the runtime parameter vector, the C struct (``blend_params_t.blend``)
 schema, and is retuned at run time like the paper's gains.
 
     hqsym generate --design examples/designs/blended_pd.py --out my_controller
-    cmake -S c_runtime -B build-blend -DHQSYM_GENERATED_DIR=my_controller && cmake --build build-blend
+    cmake -S c_runtime -B build-blend -DHQSYM_GENERATED_DIR=my_controller
+    cmake --build build-blend
     hqsym verify --design examples/designs/blended_pd.py
 """
 

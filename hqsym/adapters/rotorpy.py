@@ -55,7 +55,7 @@ class HybridCTBR:
         dt_default: float = 0.002,
     ) -> None:
         base = params if params is not None else Params()
-        self.params = Params(**{**base.as_dict(), "m": float(quad_params["mass"])})
+        self.params = base.replace(m=float(quad_params["mass"]))
         self.controller = CController(self.params, options, variant)
         if self.controller.set_logic(h0) != Status.OK:
             raise ValueError(f"h0 = {h0!r}: must be +1 or -1")

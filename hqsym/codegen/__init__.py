@@ -20,7 +20,6 @@ and returns a unified diff of anything stale (``hqsym generate --check``).
 from __future__ import annotations
 
 import difflib
-import hashlib
 import os
 import re
 import textwrap
@@ -41,7 +40,7 @@ from hqsym.controller import (
     ControllerSpec,
 )
 from hqsym.design import Design, default_design
-from hqsym.params import PARAM_DOCS, PARAM_NAMES
+from hqsym.params import PARAM_DOCS
 from hqsym.plant import PLANT_LAYOUT, plant_step_function
 from hqsym.reference import REF_LAYOUT
 
@@ -368,8 +367,12 @@ def _layout_header(ctx: _Context) -> str:
     d = ctx.design
     up = ctx.prefix.upper()
     out = [
-        _comment([*ctx.head(), "Offsets into the vectors every generated function takes (units "
-                  "in brackets)."]).rstrip("\n"),  # fmt: skip
+        _comment(
+            [
+                *ctx.head(),
+                "Offsets into the vectors every generated function takes (units in brackets).",
+            ]
+        ).rstrip("\n"),  # fmt: skip
         f"#ifndef {up}_LAYOUT_H",
         f"#define {up}_LAYOUT_H",
         "",
@@ -422,9 +425,7 @@ def _runtime_files(ctx: _Context) -> list[GeneratedFile]:
     docs = dict(PARAM_DOCS)
     docs.update({p.name: p.doc or f"{p.name}, in [{p.lower!r}, {p.upper!r}]"
                  for p in d.extra_parameters})  # fmt: skip
-    fields = "\n".join(
-        f"    hqsym_real {n}; /**< {docs[n]} [{units[n]}] */" for n in d.param_names
-    )
+    fields = "\n".join(f"    hqsym_real {n}; /**< {docs[n]} [{units[n]}] */" for n in d.param_names)
     doc = ", ".join(f"{n} = {getattr(defaults, n)!r}" for n in d.param_names)
     doc += "; " + ", ".join(f"{n} = {getattr(opts, n)!r}" for n in OPTION_NAMES)
     doc = "\n * ".join(textwrap.wrap(doc, 90))
@@ -480,11 +481,14 @@ def render(
         for fs, F in built:
             stamp = _stamp(fs, ctx, real, F)
             files.append(
-                GeneratedFile(f"{p}_{fs.name}{suffix}.c",
-                              _c_source(fs, F, real, suffix, stamp, p))  # fmt: skip
+                GeneratedFile(
+                    f"{p}_{fs.name}{suffix}.c", _c_source(fs, F, real, suffix, stamp, p)
+                )  # fmt: skip
             )
     files += _runtime_files(ctx)
-    files.append(GeneratedFile(f"{p}_sources.cmake", _cmake_manifest(ctx, [f.name for f, _ in built])))
+    files.append(
+        GeneratedFile(f"{p}_sources.cmake", _cmake_manifest(ctx, [f.name for f, _ in built]))
+    )
     return files
 
 
@@ -525,8 +529,10 @@ def check(out_dir: str | Path, design: Design | ControllerSpec | None = None) ->
     fresh = {f.name: f.text for f in render(d, out)}
     names = set(fresh)
     for p in out.iterdir():
-        if p.is_file() and p.suffix in (".c", ".h", ".cmake") and (
-            p.name.startswith(d.prefix + "_") or is_generated_file(p)
+        if (
+            p.is_file()
+            and p.suffix in (".c", ".h", ".cmake")
+            and (p.name.startswith(d.prefix + "_") or is_generated_file(p))
         ):
             names.add(p.name)
     diff: list[str] = []
