@@ -1,4 +1,4 @@
-"""The Python reference of the C runtime's discrete step (``hqsym/codegen/templates/runtime.c``, line for line).
+"""The Python reference of the C runtime (``hqsym/codegen/templates/runtime.c``, line for line).
 
 :class:`ReferenceController` runs the symbolic law (CasADi, double) inside exactly the validation,
 lifting, jump, Euler and fault-monitor logic of ``hqsym_update``, so tests can hold the whole C step
