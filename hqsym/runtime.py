@@ -23,7 +23,7 @@ from typing import Any, Literal
 import numpy as np
 
 from hqsym.codegen import GENERATED_FUNCTIONS, rename
-from hqsym.design import Design, default_design
+from hqsym.design import Design, DesignError, default_design
 from hqsym.params import Params
 from hqsym.step import OPTION_NAMES, Fallback, RuntimeOptions, Status, StepOutput
 
@@ -108,7 +108,9 @@ def build_library(
         raise ValueError(f"unknown variant {variant!r}; expected 'double' or 'float32'")
     d = design if design is not None else default_design()
     if variant not in d.precisions:
-        raise ValueError(f"design {d.prefix} emits {', '.join(d.precisions)} only, not {variant}")
+        where = str(d.source.path) if d.source is not None else f"design {d.prefix}"
+        raise DesignError(f"{where}: emits {', '.join(d.precisions)} only, not {variant} (use "
+                          f"the {'c-f32' if variant == 'double' else 'c'} backend or controller)")
     gen = design_dir(d)
     _, rt = source_dirs()
     sfx = _SUFFIX[variant]

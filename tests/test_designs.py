@@ -386,6 +386,18 @@ def test_missing_design_file_and_wrong_suffix(tmp_path: Path) -> None:
         load_design(tmp_path / "nope.py")
 
 
+def test_precision_the_design_does_not_emit_is_one_line() -> None:
+    toml = str(ROOT / "examples" / "designs" / "lean_embedded.toml")
+    csv = str(ROOT / "examples" / "paper_circle.csv")
+    for args in (["simulate", "paper", "--design", toml, "--duration", "1"],
+                 ["eval", "--design", toml, "--backend", "c", csv]):  # fmt: skip
+        proc = _cli(*args)
+        assert proc.returncode == 2, proc.stderr
+        assert proc.stderr.count("\n") == 1 and "emits float32 only, not double" in proc.stderr
+    proc = _cli("eval", "--design", toml, "--backend", "c-f32", "--no-diagnostics", csv)
+    assert proc.returncode == 0, proc.stderr
+
+
 def test_design_parameters_reach_the_config(tmp_path: Path) -> None:
     """An extra parameter is a TOML key like the paper's gains, with its bounds applied."""
     from hqsym.config import ConfigError, load_config
