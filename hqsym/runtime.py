@@ -109,8 +109,10 @@ def build_library(
     d = design if design is not None else default_design()
     if variant not in d.precisions:
         where = str(d.source.path) if d.source is not None else f"design {d.prefix}"
-        raise DesignError(f"{where}: emits {', '.join(d.precisions)} only, not {variant} (use "
-                          f"the {'c-f32' if variant == 'double' else 'c'} backend or controller)")
+        raise DesignError(
+            f"{where}: emits {', '.join(d.precisions)} only, not {variant} (use "
+            f"the {'c-f32' if variant == 'double' else 'c'} backend or controller)"
+        )
     gen = design_dir(d)
     _, rt = source_dirs()
     sfx = _SUFFIX[variant]

@@ -37,7 +37,7 @@ from hqsym.evaluate import evaluate_mapped
 from hqsym.params import Params, SymbolicParams, assumption4_margin
 from hqsym.reference import Circle, Figure8, Hover, ReferenceSource
 
-__all__ = ["Report", "Row", "sample_law_inputs", "verify"]
+__all__ = ["SAMPLE_REFERENCES", "Report", "Row", "sample_law_inputs", "verify"]
 
 U32 = 2.0**-24
 """float32 unit roundoff."""
@@ -114,7 +114,7 @@ class Report:
         return "\n".join(lines) + "\n"
 
 
-_REFERENCES: tuple[ReferenceSource, ...] = (
+SAMPLE_REFERENCES: tuple[ReferenceSource, ...] = (  # circles, figure eights and a hover
     Circle(),
     Circle(radius=2.0, rate=0.8, yaw=0.4),
     Figure8(yaw="phase"),
@@ -129,7 +129,7 @@ def sample_law_inputs(
     """``n`` random ``(ref, meas, state, b)`` rows: five references at random times, uniform
     attitudes, both ``h``, position errors from 1 cm to 300 m, velocity errors from 1 cm/s to
     10 m/s, ``z`` of a few ``K``, and ``b1``, ``b`` within ``0.9 K`` (Assumption 3)."""
-    refs = np.array([_REFERENCES[i % 5].at(float(t)).vector()
+    refs = np.array([SAMPLE_REFERENCES[i % 5].at(float(t)).vector()
                      for i, t in enumerate(rng.uniform(0, 60, n))])  # fmt: skip
     q = rng.normal(size=(n, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from hqsym.params import Params
-from hqsym.reference import Circle, Figure8, Hover, ReferenceSource
+from hqsym.reference import Circle, Hover, ReferenceSource
+from hqsym.verify import SAMPLE_REFERENCES
 
 
 def random_unit_quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -15,13 +16,7 @@ def random_unit_quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
-REFERENCES: list[ReferenceSource] = [
-    Circle(),
-    Circle(radius=2.0, rate=0.8, yaw=0.4),
-    Figure8(yaw="phase"),
-    Figure8(ax=2.0, ay=1.0, az=0.3, rate=0.7, yaw=-1.0, yaw_rate=0.3),
-    Hover(position=(1.0, -2.0, -1.5), yaw=2.0, yaw_rate=-0.5),
-]
+REFERENCES: list[ReferenceSource] = list(SAMPLE_REFERENCES)  # the ones hqsym verify samples
 
 
 def random_law_inputs(
