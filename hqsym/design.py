@@ -21,6 +21,7 @@ table.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib.util
 import inspect
@@ -37,7 +38,7 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
-from hqsym.controller import ControllerFunctions, ControllerSpec, build_controller
+from hqsym.controller import ControllerFunctions, ControllerSpec, _c_text, build_controller
 from hqsym.params import (
     MAX_PARAM,
     MIN_PARAM,
@@ -168,7 +169,7 @@ class Design:
     def params(self, **values: Any) -> Params:
         """The design's defaults overridden by ``values``, validated by every rule of the design
         (:class:`ValueError` names the parameter and the rule)."""
-        base = {n: float(getattr(Params(), n)) for n in PARAM_NAMES}
+        base = Params().as_dict()
         base.update({p.name: p.default for p in self.extra_parameters})
         base.update(self.defaults)
         unknown = sorted(set(values) - set(base))
@@ -266,10 +267,8 @@ class Design:
         """Canonical text of everything that changes the generated code."""
         from hqsym.step import RuntimeOptions
 
-        table = [
-            f"{n} default={getattr(self.default_params(), n)!r} unit={self.units()[n]}"
-            for n in self.param_names
-        ]
+        defaults, units = self.default_params(), self.units()
+        table = [f"{n} default={getattr(defaults, n)!r} unit={units[n]}" for n in self.param_names]
         table += [f"{p.name} bounds=[{p.lower!r}, {p.upper!r}]" for p in self.extra_parameters]
         opts = RuntimeOptions()
         table += [f"option {k}={getattr(opts, k)!r}" for k in opts.__dataclass_fields__]
@@ -298,12 +297,6 @@ class Design:
         return (
             f"prefix={self.prefix}; precisions={','.join(self.precisions)}; {self.spec.describe()}"
         )
-
-
-def _c_text(F: ca.Function) -> str:
-    cg = ca.CodeGenerator("identity", {"with_header": False})
-    cg.add(F)
-    return str(cg.dump())
 
 
 _DEFAULT: list[Design] = []
@@ -452,7 +445,7 @@ def _load_python(path: Path) -> Design:
     if isinstance(obj, ControllerSpec):
         return Design(spec=obj, source=src)
     if isinstance(obj, Design):
-        return Design(obj.spec, obj.prefix, obj.precisions, obj.defaults, src)
+        return dataclasses.replace(obj, source=src)
     raise DesignError(
         f"{where}: DESIGN is a {_kind(obj)}; expected a hqsym.controller.ControllerSpec or a "
         "hqsym.design.Design"

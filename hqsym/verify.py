@@ -193,6 +193,8 @@ class _Checker:
         flip = state[:, 3] * eta1 < -params.delta
         state[flip, 3] *= -1
         self.ref, self.meas, self.state, self.b = ref, meas, state, b
+        self.cert = certificate_function(self.spec)
+        self.field = closed_loop_field(self.spec)
 
     def _row(self, name: str, formula: str, scale: str, tol: float, err: np.ndarray,
              note: str = "") -> Row:  # fmt: skip
@@ -213,7 +215,7 @@ class _Checker:
     def lyapunov_identity(self) -> Row:
         # AD of V and the law's own rounding: ~1e-15 relative is measured for the paper's law;
         # 1e-9 leaves six decades for other laws and still fails a sign error (percents)
-        err = self._identity_errors(certificate_function(self.spec))
+        err = self._identity_errors(self.cert)
         return self._row("lyapunov_identity", "|Vdot - rhs|, rhs = -kV0 kz W0 - k kq |eps1|^2",
                          "max(1, |rhs|)", 1e-9, err, "Vdot by forward AD")  # fmt: skip
 
@@ -236,7 +238,7 @@ class _Checker:
         # ~1e-8 relative, so 1e-6 is a safe tolerance that still fails any wrong term
         idx = np.arange(min(m, self.n))
         ref, meas, state, b = self.ref[idx], self.meas[idx], self.state[idx], self.b[idx]
-        field_ = evaluate_mapped(closed_loop_field(self.spec), ref, meas, state, self.pvec, b)
+        field_ = evaluate_mapped(self.field, ref, meas, state, self.pvec, b)
         X = np.hstack([ref, meas, state])
         dX = np.hstack([field_["ref_dot"], field_["meas_dot"], field_["state_dot"]])
         s = 1e-3 / (1 + np.linalg.norm(dX, axis=1))
@@ -247,7 +249,7 @@ class _Checker:
             return evaluate_mapped(lyap, r_, m_, s_, self.pvec, b)["V"]
 
         vdot_fd = _richardson(V, s)[:, 0]
-        cert = evaluate_mapped(certificate_function(self.spec), ref, meas, state, self.pvec, b)
+        cert = evaluate_mapped(self.cert, ref, meas, state, self.pvec, b)
         rhs = cert["rhs"][:, 0]
         err = np.abs(vdot_fd - rhs) / np.maximum(1.0, np.abs(rhs))
         return self._row("lyapunov_fd", "|dV/dt by central differences along the flow - rhs|",
@@ -318,7 +320,7 @@ class _Checker:
         full = evaluate_mapped(self.F.full, ref, meas, state, self.pvec)
         diag = self.F.diagnostics
         # along the controller's vector field (true bias = the estimate b1: omega01's field)
-        fld = evaluate_mapped(closed_loop_field(self.spec), ref, meas, state, self.pvec, b1)
+        fld = evaluate_mapped(self.field, ref, meas, state, self.pvec, b1)
         X = np.hstack([ref, meas, state])
         dX = np.hstack([fld["ref_dot"], fld["meas_dot"], fld["state_dot"]])
         s = 1e-3 / (1 + np.linalg.norm(dX, axis=1))
