@@ -18,11 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
+from hqsym.codegen import rename
 from hqsym.controller import build_controller
+from hqsym.design import Design, DesignError, default_design
 from hqsym.fastcall import FastFunction
-from hqsym.params import Params
 from hqsym.reference import Circle
-from hqsym.runtime import compiler, source_dirs
+from hqsym.runtime import compiler, design_dir, source_dirs
 from hqsym.step import ReferenceController
 
 __all__ = ["BenchResult", "format_table", "run"]
@@ -36,24 +37,36 @@ class BenchResult:
 
     ns: dict[str, float] = field(default_factory=dict)
     flags: dict[str, str] = field(default_factory=dict)
+    design: str = "hqsym"
+    """the design measured: its prefix and hash"""
 
     def to_json(self) -> str:
         """As JSON."""
-        return json.dumps({"ns_per_call": self.ns, "flags": self.flags}, indent=2)
+        return json.dumps({"ns_per_call": self.ns, "flags": self.flags, "design": self.design},
+                          indent=2)  # fmt: skip
 
 
-def _c_bench(work: Path, flags: list[str], float32: bool) -> dict[str, float]:
-    gen, rt = source_dirs()
+_BENCH_SOURCES = ("bench/bench_update.c", "baselines/lee.c")
+_BENCH_HEADERS = ("baselines/lee.h", "baselines/rotation.h", "examples/paper_circle.h")
+
+
+def _c_bench(work: Path, flags: list[str], float32: bool, design: Design) -> dict[str, float]:
+    _, rt = source_dirs()
+    gen, p = design_dir(design), design.prefix
     sfx = "_f32" if float32 else ""
+    stage = work / "src"
+    stage.mkdir(exist_ok=True)
+    for name in _BENCH_SOURCES + _BENCH_HEADERS:  # the harness and Lee, renamed to the design
+        (stage / Path(name).name).write_text(rename((rt / name).read_text(encoding="utf-8"), p))
     exe = work / f"bench{sfx}{len(flags)}"
     cmd = [compiler(), "-std=c99", *flags, "-Wall", "-Wextra", "-Werror", "-pedantic",
-           f"-I{rt / 'include'}", f"-I{rt / 'baselines'}", f"-I{rt / 'examples'}", f"-I{gen}",
-           str(rt / "bench" / "bench_update.c"), str(rt / "baselines" / "lee.c"),
-           str(gen / "hqsym_runtime.c"), str(gen / f"hqsym_control_law{sfx}.c"),
-           str(gen / f"hqsym_params_valid{sfx}.c"), "-lm",
+           f"-I{stage}", f"-I{gen}",
+           *(str(stage / Path(n).name) for n in _BENCH_SOURCES),
+           str(gen / f"{p}_runtime.c"), str(gen / f"{p}_control_law{sfx}.c"),
+           str(gen / f"{p}_params_valid{sfx}.c"), "-lm",
            "-o", str(exe)]  # fmt: skip
     if float32:
-        cmd.insert(1, "-DHQSYM_FLOAT32")
+        cmd.insert(1, f"-D{p.upper()}_FLOAT32")
     subprocess.run(cmd, check=True, capture_output=True, text=True)
     out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout
     return {ln.split()[0]: float(ln.split()[1]) for ln in out.splitlines() if ln.strip()}
@@ -80,24 +93,30 @@ def _best_ns(fn: object, calls: int, reps: int = 5) -> float:
     return best
 
 
-def run() -> BenchResult:
-    """Build and run every benchmark once; returns the figures."""
-    res = BenchResult()
+def run(design: Design | None = None) -> BenchResult:
+    """Build and run every benchmark once for ``design`` (default: the paper's; it must emit
+    both precisions); returns the figures."""
+    des = design if design is not None else default_design()
+    if set(des.precisions) != {"double", "float32"}:
+        where = str(des.source.path) if des.source is not None else f"design {des.prefix}"
+        raise DesignError(f"{where}: emits {', '.join(des.precisions)} only; the benchmark "
+                          "compares double and float32 (emit both)")  # fmt: skip
+    res = BenchResult(design=f"{des.prefix} ({des.digest()})")
     with tempfile.TemporaryDirectory() as tmp:
         for label, flags in FLAG_SETS.items():
             key = "" if label == "-O2" else "_O3native"
-            d = _c_bench(Path(tmp), flags, float32=False)
-            f = _c_bench(Path(tmp), flags, float32=True)
-            res.ns[f"c_update_double{key}"] = d["hqsym_update"]
-            res.ns[f"c_update_float32{key}"] = f["hqsym_update"]
+            d = _c_bench(Path(tmp), flags, float32=False, design=des)
+            f = _c_bench(Path(tmp), flags, float32=True, design=des)
+            res.ns[f"c_update_double{key}"] = d[f"{des.prefix}_update"]
+            res.ns[f"c_update_float32{key}"] = f[f"{des.prefix}_update"]
             res.ns[f"c_law_double{key}"] = d["control_law"]
             res.ns[f"lee_rate_c_double{key}"] = d["lee_rate"]
             res.ns[f"lee_torque_c_double{key}"] = d["lee_torque"]
             res.flags[key or "_O2"] = label
     rows = _inputs(200)
-    P = Params()
-    pv = P.to_vector()
-    law = build_controller().control_law
+    P = des.default_params()
+    pv = des.vector(P)
+    law = build_controller(des.spec).control_law
     fast = FastFunction(law)
 
     def plain() -> None:
@@ -108,7 +127,7 @@ def run() -> BenchResult:
         for r, m, s in rows:
             fast(r, m, s, pv)
 
-    ref = ReferenceController(P)
+    ref = ReferenceController(P, spec=des.spec)
 
     def ref_step() -> None:
         for r, m, _ in rows:
@@ -116,7 +135,7 @@ def run() -> BenchResult:
 
     from hqsym.sim import paper_scenario, simulate
 
-    sc = paper_scenario(duration=30.0)
+    sc = paper_scenario(duration=30.0, design=des, params=P)
     simulate(sc, "c")  # warm-up (library load)
     res.ns["sim_paper_30s_c_batch"] = _best_ns(lambda: simulate(sc, "c"), 1, 3)
     res.ns["sim_paper_30s_python_loop"] = _best_ns(lambda: simulate(sc, "symbolic"), 1, 1)
@@ -145,6 +164,8 @@ def format_table(r: BenchResult) -> str:
     base = r.ns["c_update_double"]
     lee = r.ns["lee_rate_c_double"]
     lines = [
+        f"Design {r.design}.",
+        "",
         "| implementation | flags | ns / call | vs C update (double) | vs Lee (C) |",
         "|---|---|---|---|---|",
     ]

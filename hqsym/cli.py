@@ -119,6 +119,7 @@ def _cmd_embedded(args: argparse.Namespace) -> int:
 
     from hqsym import embedded
 
+    design = _design(args)
     missing = embedded.missing_tools()
     if missing:
         raise UsageError(
@@ -127,7 +128,7 @@ def _cmd_embedded(args: argparse.Namespace) -> int:
         )
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.work) if args.work else Path(tmp)
-        report = embedded.measure(work)
+        report = embedded.measure(work, design)
     text = embedded.format_report(report)
     sys.stdout.write(text)
     if args.json:
@@ -143,7 +144,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from hqsym import bench
     from hqsym.embedded import update_benchmarks_doc
 
-    result = bench.run()
+    result = bench.run(_design(args))
     text = bench.format_table(result)
     sys.stdout.write(text)
     if args.json:
@@ -174,9 +175,10 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
     from hqsym import studies
 
+    design = _design(args)
     out = Path(args.out)
     if args.study == "noise":
-        result = studies.noise_study(out)
+        result = studies.noise_study(out, design=design)
     elif args.study == "global":
 
         def bar(done: int, total: int) -> None:
@@ -186,14 +188,14 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
         result = studies.global_study(out, n=args.n, duration=args.duration,
                                       workers=args.workers, progress=bar,
-                                      dask=args.dask)  # fmt: skip
+                                      dask=args.dask, design=design)  # fmt: skip
         print(file=sys.stderr)
     elif args.study == "disturbance":
-        result = studies.disturbance_study(out)
+        result = studies.disturbance_study(out, design=design)
     elif args.study == "lee":
-        result = studies.lee_comparison(out)
+        result = studies.lee_comparison(out, design=design)
     else:
-        result = studies.rate_study(out)
+        result = studies.rate_study(out, design=design)
     text = json.dumps(result, indent=2, default=str)
     (out / f"{args.study}_summary.json").write_text(text + "\n")
     sys.stdout.write(text + "\n")
@@ -273,6 +275,7 @@ def _parser() -> argparse.ArgumentParser:
     ver.set_defaults(func=_cmd_verify)
     emb = sub.add_parser("embedded", help="build, run and measure the float32 controller on an "
                          "emulated Cortex-M4F (QEMU mps2-an386)")  # fmt: skip
+    emb.add_argument("--design", metavar="FILE", default=None, help=design_help)
     emb.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     emb.add_argument("--docs", metavar="FILE", help="update the embedded section of this "
                      "markdown file (e.g. docs/benchmarks.md)")  # fmt: skip
@@ -280,6 +283,7 @@ def _parser() -> argparse.ArgumentParser:
     emb.set_defaults(func=_cmd_embedded)
     bn = sub.add_parser("bench", help="host benchmarks: ns per update, C vs CasADi vs Python "
                         "vs the Lee baseline, in one run")  # fmt: skip
+    bn.add_argument("--design", metavar="FILE", default=None, help=design_help)
     bn.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     bn.add_argument("--docs", metavar="FILE", help="update the host section of this markdown file")
     bn.set_defaults(func=_cmd_bench)
@@ -298,6 +302,7 @@ def _parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=_cmd_simulate)
     st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate, lee")
     st.add_argument("study", choices=["noise", "global", "disturbance", "rate", "lee"])
+    st.add_argument("--design", metavar="FILE", default=None, help=design_help)
     st.add_argument("--out", default="out/studies", metavar="DIR")
     st.add_argument("-n", type=int, default=1000, help="global: number of random initial states")
     st.add_argument("--duration", type=float, default=60.0, metavar="S", help="global: horizon")

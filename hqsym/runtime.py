@@ -477,10 +477,14 @@ class CLee:
     ``update(setpoint, measurement, dt)`` returns a :class:`~hqsym.step.StepOutput` with the
     rate-command variant's ``T`` and ``omega``; :meth:`update_torque` gives the firmware's torque
     output for a rigid-body model. ``gains`` overrides the defaults (``m g kx kv kR kw``).
+    ``variant`` defaults to double, or to float32 for a design that emits float32 only.
     """
 
-    def __init__(self, variant: Variant = "double", design: Design | None = None,
+    def __init__(self, variant: Variant | None = None, design: Design | None = None,
                  **gains: float) -> None:  # fmt: skip
+        if variant is None:  # the design's library: double when it emits double
+            d = design if design is not None else default_design()
+            variant = "double" if "double" in d.precisions else "float32"
         self._lib = load_library(variant, design)
         self._prm = self._lib.lee_params()
         self._lib.c.lee_params_default(ctypes.byref(self._prm))

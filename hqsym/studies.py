@@ -10,7 +10,8 @@
   180 deg, with and without noise, on the rate model and on the rigid-body model.
 
 Every study writes PNG figures and a CSV beside its summary and returns the summary as a dict.
-Attitude errors are measured against ``q0`` on the true state (``2 acos|eta1|``).
+Attitude errors are measured against ``q0`` on the true state (``2 acos|eta1|``). Every study takes
+``design`` (default: the paper's) and flies it at its default parameters.
 """
 
 from __future__ import annotations
@@ -21,12 +22,13 @@ import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from hqsym.params import Params
+from hqsym.design import Design, default_design, load_design
 from hqsym.reference import Hover
 from hqsym.sim import (
     Scenario,
@@ -62,6 +64,37 @@ def _plt() -> Any:
     return plt
 
 
+def _designed(sc: Scenario, design: Design | None, **params: float) -> Scenario:
+    """``sc`` flown by ``design`` (default: the paper's) at its defaults overridden by
+    ``params``."""
+    d = design if design is not None else default_design()
+    return replace(sc, design=d, params=d.params(**params))
+
+
+def _c(sc: Scenario) -> str:
+    """The compiled controller of ``sc``'s design: double when it emits double, else float32."""
+    return "c" if sc.design is None or "double" in sc.design.precisions else "c-f32"
+
+
+@lru_cache(maxsize=8)
+def _load(path: str | None) -> Design:
+    """The design of a worker process: loaded once per process from its file."""
+    return default_design() if path is None else load_design(path)
+
+
+def _design_path(design: Design | None) -> str | None:
+    """How a worker finds ``design``: ``None`` for the paper's, else the file it was loaded
+    from."""
+    if design is None or design.is_default:
+        return None
+    if design.source is None:
+        raise ValueError(
+            f"design {design.prefix!r} was not loaded from a file; the worker processes load "
+            "a design by its path (use hqsym.design.load_design)"
+        )
+    return str(design.source.path)
+
+
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as fh:
@@ -74,24 +107,25 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
 # ---------------------------------------------------------------------------- noise
 
 
-def _noise_case(start: str, law: str, sigma_q: float, duration: float, seed: int) -> Scenario:
+def _noise_case(
+    start: str, law: str, sigma_q: float, duration: float, seed: int, design: Design | None
+) -> Scenario:
     if start == "180deg":
         q0 = (0.0, 0.0, 0.0, 1.0)  # yaw 180 deg from the hover reference: eta1 = 0
     else:
         q0 = (-0.9, 0.0, 0.0, math.sqrt(1 - 0.81))  # h eta1 = -0.9 with h(0) = +1
-    return Scenario(
-        reference=Hover(),
-        params=Params(delta=LAWS[law]),
-        h0=1.0,
-        duration=duration,
-        q0=q0,
-        noise=(0.0, 0.0, sigma_q),
-        seed=seed,
+    sc = Scenario(
+        reference=Hover(), h0=1.0, duration=duration, q0=q0, noise=(0.0, 0.0, sigma_q), seed=seed
     )
+    return _designed(sc, design, delta=LAWS[law])
 
 
 def noise_study(
-    out_dir: str | Path, sigma_q: float = 0.05, duration: float = 20.0, seed: int = 0
+    out_dir: str | Path,
+    sigma_q: float = 0.05,
+    duration: float = 20.0,
+    seed: int = 0,
+    design: Design | None = None,
 ) -> dict[str, Any]:
     """Jumps, time to 10 deg and angle travelled for the three feedbacks from both starts."""
     out = Path(out_dir)
@@ -100,9 +134,9 @@ def noise_study(
     runs: dict[tuple[str, str], dict[str, np.ndarray]] = {}
     for start in ("180deg", "unwind"):
         for law in LAWS:
-            sc = _noise_case(start, law, sigma_q, duration, seed)
-            res = simulate(sc, "c")
-            err = true_attitude_error(res, sc.params)
+            sc = _noise_case(start, law, sigma_q, duration, seed, design)
+            res = simulate(sc, _c(sc))
+            err = true_attitude_error(res, sc.params, sc.design)
             res["att_err"] = err
             res["travel"] = angle_travelled(res)
             runs[(start, law)] = res
@@ -158,13 +192,13 @@ def noise_study(
 # ---------------------------------------------------------------------------- global
 
 
-def _random_scenario(i: int, seed: int, duration: float) -> Scenario:
+def _random_scenario(i: int, seed: int, duration: float, design: Design | None = None) -> Scenario:
     rng = np.random.default_rng([seed, i])
     q = rng.normal(size=4)
     d = rng.normal(size=3)
     v = rng.normal(size=3)
     return replace(
-        paper_scenario(duration=duration),
+        _designed(paper_scenario(duration=duration), design),
         h0=float(rng.choice([-1.0, 1.0])),
         q0=tuple(q / np.linalg.norm(q)),  # uniform on S^3: all attitudes, upside down included
         p_offset=tuple(5.0 * rng.uniform() ** (1 / 3) * d / np.linalg.norm(d)),
@@ -173,10 +207,10 @@ def _random_scenario(i: int, seed: int, duration: float) -> Scenario:
     )
 
 
-def _global_task(args: tuple[int, int, float]) -> dict[str, Any]:
-    i, seed, duration = args
-    sc = _random_scenario(i, seed, duration)
-    res = simulate(sc, "c")
+def _global_task(args: tuple[int, int, float, str | None]) -> dict[str, Any]:
+    i, seed, duration, design_path = args
+    sc = _random_scenario(i, seed, duration, _load(design_path))
+    res = simulate(sc, _c(sc))
     err = position_error(res)
     # no measurement noise here, so the controller's eta1 is the true one (against q0)
     att = 2 * np.arccos(np.clip(np.abs(res["eta1"]), 0.0, 1.0))
@@ -203,13 +237,16 @@ def global_study(
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     dask: Any = None,
+    design: Design | None = None,
 ) -> dict[str, Any]:
     """``n`` random initial states through a process pool (all cores by default), or through a
     Dask cluster: ``dask`` is a scheduler address or a ``distributed.Client`` (optional extra
-    ``hqsym[cluster]``). The tasks and results are the same either way."""
+    ``hqsym[cluster]``). The tasks and results are the same either way. A user's ``design`` must
+    come from :func:`~hqsym.design.load_design`: each worker loads it from its file."""
+    path = _design_path(design)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    tasks = [(i, seed, duration) for i in range(n)]
+    tasks = [(i, seed, duration, path) for i in range(n)]
     rows: list[dict[str, Any]] = []
     if dask is not None:
         from distributed import Client, as_completed  # untyped optional dependency
@@ -256,13 +293,16 @@ def global_study(
 
 
 def disturbance_study(
-    out_dir: str | Path, b: tuple[float, float, float] = (0.3, -0.2, 0.1), duration: float = 120.0
+    out_dir: str | Path,
+    b: tuple[float, float, float] = (0.3, -0.2, 0.1),
+    duration: float = 120.0,
+    design: Design | None = None,
 ) -> dict[str, Any]:
     """The paper's circle with a constant ``b`` (``|b_i| < K``), and once beyond ``K``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    sc = replace(paper_scenario(duration=duration), b=b, yaw_offset=0.0)
-    res = simulate(sc, "c")
+    sc = replace(_designed(paper_scenario(duration=duration), design), b=b, yaw_offset=0.0)
+    res = simulate(sc, _c(sc))
     K = sc.params.K
     z_star = K * np.arctanh(np.asarray(b) / K)
     err = position_error(res)
@@ -272,14 +312,15 @@ def disturbance_study(
     # b) on the moving reference leaves a small periodic residual in p0 and z
     from hqsym.runtime import CController
 
-    informed = CController(sc.params, sc.options)
+    informed = CController(sc.params, sc.options, "double" if _c(sc) == "c" else "float32",
+                           design=sc.design)  # fmt: skip
     informed.set_state_field("b1", b)
     res_b = simulate(sc, informed)
     z_err_b = np.max(np.abs(res_b["z"] - z_star), axis=1)
     # beyond K: Assumption 3 violated; the runtime's anti-windup clamp off, then on
     beyond = (1.5, 0.0, 0.0)
-    wild = simulate(replace(sc, b=beyond, options=RuntimeOptions(z_max=0.0)), "c")
-    clamped = simulate(replace(sc, b=beyond), "c")
+    wild = simulate(replace(sc, b=beyond, options=RuntimeOptions(z_max=0.0)), _c(sc))
+    clamped = simulate(replace(sc, b=beyond), _c(sc))
     plt = _plt()
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     axes[0].semilogy(res["t"], err, label="|b_i| < K")
@@ -331,6 +372,7 @@ def disturbance_study(
 def rate_study(
     out_dir: str | Path,
     rates: tuple[int, ...] = (500, 250, 125, 50, 25, 20, 10, 8, 5, 4, 2),
+    design: Design | None = None,
 ) -> dict[str, Any]:
     """The paper's scenario at decreasing controller rates (simulation at 1 kHz)."""
     out = Path(out_dir)
@@ -339,8 +381,8 @@ def rate_study(
     runs = {}
     for rate in rates:
         for h0 in (1.0, -1.0):
-            sc = replace(paper_scenario(h0=h0, duration=30.0), ctrl_rate=rate)
-            res = simulate(sc, "c")
+            sc = replace(_designed(paper_scenario(h0=h0, duration=30.0), design), ctrl_rate=rate)
+            res = simulate(sc, _c(sc))
             err = position_error(res)
             runs[(rate, h0)] = res
             converged = bool(np.all(np.isfinite(err)) and err[-1] < 0.01)
@@ -376,7 +418,11 @@ def _error_to_reference(res: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def lee_comparison(
-    out_dir: str | Path, sigma_q: float = 0.05, duration: float = 10.0, seed: int = 0
+    out_dir: str | Path,
+    sigma_q: float = 0.05,
+    duration: float = 10.0,
+    seed: int = 0,
+    design: Design | None = None,
 ) -> dict[str, Any]:
     """Hybrid vs the Lee geometric controller from a 180 deg yaw error at hover, without and with
     attitude noise, on the rate model (rate commands) and on the rigid-body model (hybrid through
@@ -387,14 +433,15 @@ def lee_comparison(
     curves: dict[tuple[str, str, str], tuple[np.ndarray, np.ndarray]] = {}
     for case, noise in (("180deg", 0.0), ("180deg+noise", sigma_q)):
         models: tuple[tuple[Literal["rate", "rigid"], tuple[tuple[str, str], ...]], ...] = (
-            ("rate", (("hybrid", "c"), ("lee", "lee"))),
-            ("rigid", (("hybrid", "c"), ("lee", "lee-torque"))),
+            ("rate", (("hybrid", "hybrid"), ("lee", "lee"))),
+            ("rigid", (("hybrid", "hybrid"), ("lee", "lee-torque"))),
         )
         for model, pairs in models:
             for name, kind in pairs:
-                sc = Scenario(reference=Hover(), duration=duration, q0=(0.0, 0.0, 0.0, 1.0),
-                              noise=(0.0, 0.0, noise), seed=seed, model=model)  # fmt: skip
-                res = simulate(sc, kind)
+                sc = _designed(Scenario(reference=Hover(), duration=duration,
+                                        q0=(0.0, 0.0, 0.0, 1.0), noise=(0.0, 0.0, noise),
+                                        seed=seed, model=model), design)  # fmt: skip
+                res = simulate(sc, _c(sc) if kind == "hybrid" else kind)
                 err = _error_to_reference(res)
                 travel = angle_travelled(res)
                 t10 = first_time_below(res, err, math.radians(10.0))

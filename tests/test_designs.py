@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import ctypes
+import json
 import math
 import shutil
 import subprocess
@@ -366,7 +368,8 @@ def test_bad_designs_exit_2_with_one_line(tmp_path: Path, suffix: str, key: str)
     text, message = (BAD_PY if suffix == ".py" else BAD_TOML)[key]
     path = tmp_path / f"design{suffix}"
     path.write_text(text)
-    for cmd in (["generate", "--out", str(tmp_path / "g")], ["verify"], ["eval", "x.csv"]):
+    for cmd in (["generate", "--out", str(tmp_path / "g")], ["verify"], ["eval", "x.csv"],
+                ["bench"], ["embedded"], ["study", "rate", "--out", str(tmp_path / "s")]):  # fmt: skip
         proc = _cli(*cmd[:1], "--design", str(path), *cmd[1:])
         assert proc.returncode == 2, (cmd, proc.stderr)
         lines = proc.stderr.strip().splitlines()
@@ -414,3 +417,68 @@ def test_design_parameters_reach_the_config(tmp_path: Path) -> None:
     cfg.write_text("blend = 0.5\n")
     with pytest.raises(ConfigError, match="unknown"):
         load_config(cfg)  # not a key of the paper's design
+
+
+def test_every_command_takes_a_design() -> None:
+    from hqsym.cli import _parser
+
+    sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
+    for name, parser in sub.choices.items():
+        flags = {f for a in parser._actions for f in a.option_strings}
+        assert "--design" in flags, name
+
+
+def test_bench_measures_a_user_design(tmp_path: Path) -> None:
+    """`hqsym bench --design`: the C harness and Lee are renamed to the design's prefix, and the
+    Python rows run the design's law."""
+    design = str(ROOT / "examples" / "designs" / "blended_pd.py")
+    out = tmp_path / "bench.json"
+    proc = _cli("bench", "--design", design, "--json", str(out))
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(out.read_text())
+    assert data["design"].startswith("blend (") and load_design(design).digest() in data["design"]
+    ns = data["ns_per_call"]
+    for key in ("c_update_double", "c_update_float32", "c_law_double", "lee_rate_c_double",
+                "casadi_function_call", "sim_paper_30s_c_batch"):  # fmt: skip
+        assert math.isfinite(ns[key]) and ns[key] > 0, key
+
+
+@pytest.mark.skipif(bool(shutil.which("qemu-system-arm") is None
+                         or shutil.which("arm-none-eabi-gcc") is None),
+                    reason="missing arm-none-eabi-gcc or qemu-system-arm")  # fmt: skip
+def test_embedded_measures_a_user_design(tmp_path: Path) -> None:
+    """The float32-only lean design on the emulated M4F: same statuses as its host build, within
+    the float32 bound of its own symbolic model."""
+    from hqsym import embedded
+
+    design = load_design(ROOT / "examples" / "designs" / "lean_embedded.toml")
+    r = embedded.measure(tmp_path, design)
+    assert r.design == f"lean ({design.digest()})" and r.options == {}
+    assert r.exit_code == 0 and r.statuses_match_host
+    assert r.max_rel_error_vs_double < 1e-4  # docs/designs.md: float32 bound ~1e-5
+    assert r.double_symbols == [] and r.heap_symbols == []
+    assert any(k.startswith("lean_control_law_f32") for k in r.breakdown_typical)
+    with pytest.raises(DesignError, match="emits double only"):
+        embedded.measure(tmp_path, Design(default_design().spec, prefix="dbl",
+                                          precisions=("double",)))  # fmt: skip
+
+
+def test_studies_fly_the_user_design_in_the_workers(tmp_path: Path) -> None:
+    """The global study's worker processes load the design from its file: each row equals the
+    same scenario flown in this process with that design, and differs from the paper's."""
+    from hqsym import studies
+    from hqsym.sim import position_error, simulate
+
+    design = load_design(ROOT / "examples" / "designs" / "blended_pd.py")
+    got = studies.global_study(tmp_path, n=3, duration=2.0, workers=2, design=design)
+    rows = (tmp_path / "global_study.csv").read_text().splitlines()[1:]
+    assert got["n"] == 3 and len(rows) == 3
+    for i, line in enumerate(rows):
+        final = float(line.split(",")[7])
+        mine = position_error(simulate(studies._random_scenario(i, 0, 2.0, design), "c"))[-1]
+        paper = position_error(simulate(studies._random_scenario(i, 0, 2.0, None), "c"))[-1]
+        assert final == pytest.approx(mine, rel=1e-12, abs=1e-15)
+        assert abs(mine - paper) > 1e-6
+    api_only = Design(design.spec, prefix="apionly")
+    with pytest.raises(ValueError, match="not loaded from a file"):
+        studies.global_study(tmp_path, n=1, design=api_only)
