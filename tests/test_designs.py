@@ -369,7 +369,7 @@ def test_bad_designs_exit_2_with_one_line(tmp_path: Path, suffix: str, key: str)
     path = tmp_path / f"design{suffix}"
     path.write_text(text)
     commands = (["generate", "--out", str(tmp_path / "g")], ["verify"], ["eval", "x.csv"],
-                ["bench"], ["embedded"], ["study", "rate", "--out", str(tmp_path / "s")])  # fmt: skip
+                ["bench"], ["embedded"], ["study", "rate", "--out", str(tmp_path)])  # fmt: skip
     for cmd in commands:
         proc = _cli(*cmd[:1], "--design", str(path), *cmd[1:])
         assert proc.returncode == 2, (cmd, proc.stderr)
