@@ -3,8 +3,8 @@
  * Regenerate with `hqsym generate` (check with `hqsym generate --check`).
  * design: prefix=hqsym; precisions=double,float32; law=saturated_pd(saturation=tanh);
  *   integral_saturation=tanh; form=quaternion; params=m, g, kp, kv, L, kV0, kz, kq, kb1, k, K,
- *   delta
- * design hash: 016725d0a50d8c9e
+ *   delta, z_max, b1_max, b_max
+ * design hash: 573f915dccd6b016
  * source: hqsym's built-in design (hqsym.design.default_design)
  * Declarations of the double variant; every function returns 0. Inputs and outputs are dense
  *   column vectors; the layouts with units are in each .c file's stamp.
@@ -28,7 +28,7 @@ extern "C" {
 #define HQSYM_CONTROL_LAW_IN_REF_SIZE 19
 #define HQSYM_CONTROL_LAW_IN_MEAS_SIZE 10
 #define HQSYM_CONTROL_LAW_IN_STATE_SIZE 7
-#define HQSYM_CONTROL_LAW_IN_PARAMS_SIZE 12
+#define HQSYM_CONTROL_LAW_IN_PARAMS_SIZE 15
 #define HQSYM_CONTROL_LAW_OUT_T_SIZE 1
 #define HQSYM_CONTROL_LAW_OUT_OMEGA_SIZE 3
 #define HQSYM_CONTROL_LAW_OUT_ZDOT_SIZE 3
@@ -36,8 +36,8 @@ extern "C" {
 #define HQSYM_CONTROL_LAW_OUT_ETA1_SIZE 1
 #define HQSYM_CONTROL_LAW_OUT_MU_NORM_SIZE 1
 #define HQSYM_CONTROL_LAW_OUT_ONE_PLUS_C_SIZE 1
-#define HQSYM_CONTROL_LAW_SZ_W 0 /* no work vector: the body uses 69 locals */
-#define HQSYM_CONTROL_LAW_OPERATIONS 896
+#define HQSYM_CONTROL_LAW_SZ_W 0 /* no work vector: the body uses 76 locals */
+#define HQSYM_CONTROL_LAW_OPERATIONS 952
 int hqsym_control_law(const double* const* arg, double* const* res);
 
 /*
@@ -48,7 +48,7 @@ int hqsym_control_law(const double* const* arg, double* const* res);
 #define HQSYM_JUMP_TEST_IN_REF_SIZE 19
 #define HQSYM_JUMP_TEST_IN_MEAS_SIZE 10
 #define HQSYM_JUMP_TEST_IN_STATE_SIZE 7
-#define HQSYM_JUMP_TEST_IN_PARAMS_SIZE 12
+#define HQSYM_JUMP_TEST_IN_PARAMS_SIZE 15
 #define HQSYM_JUMP_TEST_OUT_H_ETA1_SIZE 1
 #define HQSYM_JUMP_TEST_OUT_JUMP_SIZE 1
 #define HQSYM_JUMP_TEST_SZ_W 0 /* no work vector: the body uses 18 locals */
@@ -64,7 +64,7 @@ int hqsym_jump_test(const double* const* arg, double* const* res);
 #define HQSYM_DIAGNOSTICS_IN_REF_SIZE 19
 #define HQSYM_DIAGNOSTICS_IN_MEAS_SIZE 10
 #define HQSYM_DIAGNOSTICS_IN_STATE_SIZE 7
-#define HQSYM_DIAGNOSTICS_IN_PARAMS_SIZE 12
+#define HQSYM_DIAGNOSTICS_IN_PARAMS_SIZE 15
 #define HQSYM_DIAGNOSTICS_OUT_Q0_SIZE 4
 #define HQSYM_DIAGNOSTICS_OUT_MU_SIZE 3
 #define HQSYM_DIAGNOSTICS_OUT_OMEGA01_SIZE 3
@@ -72,8 +72,8 @@ int hqsym_jump_test(const double* const* arg, double* const* res);
 #define HQSYM_DIAGNOSTICS_OUT_OMEGA1_STAR_SIZE 3
 #define HQSYM_DIAGNOSTICS_OUT_MU_NORM_SIZE 1
 #define HQSYM_DIAGNOSTICS_OUT_ONE_PLUS_C_SIZE 1
-#define HQSYM_DIAGNOSTICS_SZ_W 0 /* no work vector: the body uses 70 locals */
-#define HQSYM_DIAGNOSTICS_OPERATIONS 830
+#define HQSYM_DIAGNOSTICS_SZ_W 0 /* no work vector: the body uses 75 locals */
+#define HQSYM_DIAGNOSTICS_OPERATIONS 855
 int hqsym_diagnostics(const double* const* arg, double* const* res);
 
 /*
@@ -85,7 +85,7 @@ int hqsym_diagnostics(const double* const* arg, double* const* res);
 #define HQSYM_PLANT_STEP_IN_X_SIZE 10
 #define HQSYM_PLANT_STEP_IN_U_SIZE 4
 #define HQSYM_PLANT_STEP_IN_B_SIZE 3
-#define HQSYM_PLANT_STEP_IN_PARAMS_SIZE 12
+#define HQSYM_PLANT_STEP_IN_PARAMS_SIZE 15
 #define HQSYM_PLANT_STEP_IN_DT_SIZE 1
 #define HQSYM_PLANT_STEP_OUT_X_NEXT_SIZE 10
 #define HQSYM_PLANT_STEP_SZ_W 0 /* no work vector: the body uses 45 locals */
@@ -98,15 +98,18 @@ int hqsym_plant_step(const double* const* arg, double* const* res);
  *   (1: m in [1e-06, 10000]; 2: g in [1e-06, 10000]; 3: kp in [1e-06, 10000]; 4: kv in [1e-06,
  *   10000]; 5: L in [1e-06, 10000]; 6: kV0 in [1e-06, 10000]; 7: kz in [1e-06, 10000]; 8: kq in
  *   [1e-06, 10000]; 9: kb1 in [1e-06, 10000]; 10: k in [1e-06, 10000]; 11: K in [1e-06, 10000];
- *   12: delta in [1e-06, 10000]; 13: delta < 1; 14: Assumption 4: ubar0_sup + sqrt(3) K < g).
+ *   12: delta in [1e-06, 10000]; 13: z_max in [0, 1e+06]; 14: b1_max in [0, 1e+06]; 15: b_max
+ *   in [0, 10000]; 16: delta < 1; 17: b_max < K (Assumption 3: |b_i| <= b_max < K); 18: z_max =
+ *   0 or (Sat_K(z_max) > b_max and z_max <= 1e+06); 19: b1_max = 0 or (b1_max > b_max and
+ *   b1_max <= 1e+06); 20: Assumption 4: ubar0_sup + sqrt(3) K < g).
  */
 #define HQSYM_PARAMS_VALID_N_IN 1
 #define HQSYM_PARAMS_VALID_N_OUT 2
-#define HQSYM_PARAMS_VALID_IN_PARAMS_SIZE 12
+#define HQSYM_PARAMS_VALID_IN_PARAMS_SIZE 15
 #define HQSYM_PARAMS_VALID_OUT_VALID_SIZE 1
 #define HQSYM_PARAMS_VALID_OUT_RULE_SIZE 1
-#define HQSYM_PARAMS_VALID_SZ_W 0 /* no work vector: the body uses 19 locals */
-#define HQSYM_PARAMS_VALID_OPERATIONS 97
+#define HQSYM_PARAMS_VALID_SZ_W 0 /* no work vector: the body uses 28 locals */
+#define HQSYM_PARAMS_VALID_OPERATIONS 144
 int hqsym_params_valid(const double* const* arg, double* const* res);
 
 #ifdef __cplusplus

@@ -3,8 +3,8 @@
  * Regenerate with `hqsym generate` (check with `hqsym generate --check`).
  * design: prefix=hqsym; precisions=double,float32; law=saturated_pd(saturation=tanh);
  *   integral_saturation=tanh; form=quaternion; params=m, g, kp, kv, L, kV0, kz, kq, kb1, k, K,
- *   delta
- * design hash: 016725d0a50d8c9e
+ *   delta, z_max, b1_max, b_max
+ * design hash: 573f915dccd6b016
  * source: hqsym's built-in design (hqsym.design.default_design)
  * function: hqsym_jump_test (float): the jump test (10b)/(10d): h eta1 and jump = (h eta1 <=
  *   -delta).
@@ -13,13 +13,14 @@
  *   arg[0] ref[19]: pd[3] m, vd[3] m/s, ad[3] m/s^2, jd[3] m/s^3, qd[4] -, wd[3] rad/s
  *   arg[1] meas[10]: p[3] m, v[3] m/s, q[4] -
  *   arg[2] state[7]: z[3] m/s^2, h -, b1[3] m/s^2
- *   arg[3] params[12]: m kg, g m/s^2, kp 1/s^2, kv 1/s, L m/s^2, kV0 -, kz 1/s, kq 1/s, kb1 -,
- *     k -, K m/s^2, delta -
+ *   arg[3] params[15]: m kg, g m/s^2, kp 1/s^2, kv 1/s, L m/s^2, kV0 -, kz 1/s, kq 1/s, kb1 -,
+ *     k -, K m/s^2, delta -, z_max m/s^2, b1_max m/s^2, b_max m/s^2
  * outputs (any res[i] may be NULL to skip it):
  *   res[0] h_eta1[1]: h_eta1 -
  *   res[1] jump[1]: jump -
  * params: [0] m kg, [1] g m/s^2, [2] kp 1/s^2, [3] kv 1/s, [4] L m/s^2, [5] kV0 -, [6] kz 1/s,
- *   [7] kq 1/s, [8] kb1 -, [9] k -, [10] K m/s^2, [11] delta -
+ *   [7] kq 1/s, [8] kb1 -, [9] k -, [10] K m/s^2, [11] delta -, [12] z_max m/s^2, [13] b1_max
+ *   m/s^2, [14] b_max m/s^2
  */
 
 #include "hqsym_generated_f32.h"

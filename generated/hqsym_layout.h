@@ -3,16 +3,16 @@
  * Regenerate with `hqsym generate` (check with `hqsym generate --check`).
  * design: prefix=hqsym; precisions=double,float32; law=saturated_pd(saturation=tanh);
  *   integral_saturation=tanh; form=quaternion; params=m, g, kp, kv, L, kV0, kz, kq, kb1, k, K,
- *   delta
- * design hash: 016725d0a50d8c9e
+ *   delta, z_max, b1_max, b_max
+ * design hash: 573f915dccd6b016
  * source: hqsym's built-in design (hqsym.design.default_design)
  * Offsets into the vectors every generated function takes (units in brackets).
  */
 #ifndef HQSYM_LAYOUT_H
 #define HQSYM_LAYOUT_H
 
-#define HQSYM_DESIGN_HASH "016725d0a50d8c9e"
-#define HQSYM_SPEC_HASH "45a474303dbe4efa"
+#define HQSYM_DESIGN_HASH "573f915dccd6b016"
+#define HQSYM_SPEC_HASH "8d7b606a89ce64dd"
 #define HQSYM_GENERATOR_VERSION "0.1.0"
 #define HQSYM_CASADI_VERSION "3.8.2"
 
@@ -46,6 +46,9 @@
 #define HQSYM_P_k 9 /* [-] x1 */
 #define HQSYM_P_K 10 /* [m/s^2] x1 */
 #define HQSYM_P_delta 11 /* [-] x1 */
-#define HQSYM_N_P 12
+#define HQSYM_P_z_max 12 /* [m/s^2] x1 */
+#define HQSYM_P_b1_max 13 /* [m/s^2] x1 */
+#define HQSYM_P_b_max 14 /* [m/s^2] x1 */
+#define HQSYM_N_P 15
 
 #endif /* HQSYM_LAYOUT_H */

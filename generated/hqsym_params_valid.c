@@ -3,25 +3,29 @@
  * Regenerate with `hqsym generate` (check with `hqsym generate --check`).
  * design: prefix=hqsym; precisions=double,float32; law=saturated_pd(saturation=tanh);
  *   integral_saturation=tanh; form=quaternion; params=m, g, kp, kv, L, kV0, kz, kq, kb1, k, K,
- *   delta
- * design hash: 016725d0a50d8c9e
+ *   delta, z_max, b1_max, b_max
+ * design hash: 573f915dccd6b016
  * source: hqsym's built-in design (hqsym.design.default_design)
  * function: hqsym_params_valid (double): the design's parameter rules (the same symbolic
  *   function Python evaluates): valid = 1 when all hold, else 0, and rule = the code of the
  *   first broken one (1: m in [1e-06, 10000]; 2: g in [1e-06, 10000]; 3: kp in [1e-06, 10000];
  *   4: kv in [1e-06, 10000]; 5: L in [1e-06, 10000]; 6: kV0 in [1e-06, 10000]; 7: kz in [1e-06,
  *   10000]; 8: kq in [1e-06, 10000]; 9: kb1 in [1e-06, 10000]; 10: k in [1e-06, 10000]; 11: K
- *   in [1e-06, 10000]; 12: delta in [1e-06, 10000]; 13: delta < 1; 14: Assumption 4: ubar0_sup
- *   + sqrt(3) K < g).
- * operations: 97 (if_else_zero 27, le 24, add 14, not 14, and 12, lt 2, mul 2, eq 1, sub 1)
+ *   in [1e-06, 10000]; 12: delta in [1e-06, 10000]; 13: z_max in [0, 1e+06]; 14: b1_max in [0,
+ *   1e+06]; 15: b_max in [0, 10000]; 16: delta < 1; 17: b_max < K (Assumption 3: |b_i| <= b_max
+ *   < K); 18: z_max = 0 or (Sat_K(z_max) > b_max and z_max <= 1e+06); 19: b1_max = 0 or (b1_max
+ *   > b_max and b1_max <= 1e+06); 20: Assumption 4: ubar0_sup + sqrt(3) K < g).
+ * operations: 144 (if_else_zero 39, le 32, add 20, not 20, and 17, lt 5, eq 3, mul 3, or 2, div
+ *   1, sub 1, tanh 1)
  * inputs:
- *   arg[0] params[12]: m kg, g m/s^2, kp 1/s^2, kv 1/s, L m/s^2, kV0 -, kz 1/s, kq 1/s, kb1 -,
- *     k -, K m/s^2, delta -
+ *   arg[0] params[15]: m kg, g m/s^2, kp 1/s^2, kv 1/s, L m/s^2, kV0 -, kz 1/s, kq 1/s, kb1 -,
+ *     k -, K m/s^2, delta -, z_max m/s^2, b1_max m/s^2, b_max m/s^2
  * outputs (any res[i] may be NULL to skip it):
  *   res[0] valid[1]: valid -
  *   res[1] rule[1]: rule -
  * params: [0] m kg, [1] g m/s^2, [2] kp 1/s^2, [3] kv 1/s, [4] L m/s^2, [5] kV0 -, [6] kz 1/s,
- *   [7] kq 1/s, [8] kb1 -, [9] k -, [10] K m/s^2, [11] delta -
+ *   [7] kq 1/s, [8] kb1 -, [9] k -, [10] K m/s^2, [11] delta -, [12] z_max m/s^2, [13] b1_max
+ *   m/s^2, [14] b_max m/s^2
  */
 
 #include "hqsym_generated.h"
@@ -30,7 +34,8 @@
 
 static int hqsym_params_valid_body(const double* const* arg, double* const* res) {
   double a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  double a12, a13, a14, a15, a16, a17, a18;
+  double a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  double a24, a25, a26, a27;
   a00=9.9999999999999995e-07;
   a01=arg[0]? arg[0][0] : 0;
   a02=(a00<=a01);
@@ -79,29 +84,86 @@ static int hqsym_params_valid_body(const double* const* arg, double* const* res)
   a15=(a15&&a16);
   a16=arg[0]? arg[0][11] : 0;
   a00=(a00<=a16);
-  a03=(a16<=a03);
-  a00=(a00&&a03);
+  a17=(a16<=a03);
+  a00=(a00&&a17);
+  a17=0.;
+  a18=arg[0]? arg[0][12] : 0;
+  a19=(a17<=a18);
+  a20=1000000.;
+  a21=(a18<=a20);
+  a19=(a19&&a21);
+  a21=arg[0]? arg[0][13] : 0;
+  a22=(a17<=a21);
+  a23=(a21<=a20);
+  a22=(a22&&a23);
+  a23=arg[0]? arg[0][14] : 0;
+  a24=(a17<=a23);
+  a03=(a23<=a03);
+  a24=(a24&&a03);
   a03=1.;
   a16=(a16<a03);
-  a17=0.;
-  a18=1.7320508075688772e+00;
-  a05=(a18*a05);
-  a18=(a18*a09);
-  a05=(a05+a18);
+  a25=(a23<a09);
+  a26=(a18==a17);
+  a27=(a18/a09);
+  a27=tanh(a27);
+  a27=(a09*a27);
+  a27=(a23<a27);
+  a18=(a18<=a20);
+  a27=(a27&&a18);
+  a26=(a26||a27);
+  a27=(a21==a17);
+  a23=(a23<a21);
+  a21=(a21<=a20);
+  a23=(a23&&a21);
+  a27=(a27||a23);
+  a23=1.7320508075688772e+00;
+  a05=(a23*a05);
+  a23=(a23*a09);
+  a05=(a05+a23);
   a01=(a01-a05);
   a01=(a17<a01);
   a01=(!a01);
-  a05=14.;
+  a05=20.;
   a01=(a01?a05:0);
+  a01=(a27?a01:0);
+  a27=(!a27);
+  a05=19.;
+  a27=(a27?a05:0);
+  a01=(a01+a27);
+  a01=(a26?a01:0);
+  a26=(!a26);
+  a27=18.;
+  a26=(a26?a27:0);
+  a01=(a01+a26);
+  a01=(a25?a01:0);
+  a25=(!a25);
+  a26=17.;
+  a25=(a25?a26:0);
+  a01=(a01+a25);
   a01=(a16?a01:0);
   a16=(!a16);
-  a05=13.;
-  a16=(a16?a05:0);
+  a25=16.;
+  a16=(a16?a25:0);
   a01=(a01+a16);
+  a01=(a24?a01:0);
+  a24=(!a24);
+  a16=15.;
+  a24=(a24?a16:0);
+  a01=(a01+a24);
+  a01=(a22?a01:0);
+  a22=(!a22);
+  a24=14.;
+  a22=(a22?a24:0);
+  a01=(a01+a22);
+  a01=(a19?a01:0);
+  a19=(!a19);
+  a22=13.;
+  a19=(a19?a22:0);
+  a01=(a01+a19);
   a01=(a00?a01:0);
   a00=(!a00);
-  a16=12.;
-  a00=(a00?a16:0);
+  a19=12.;
+  a00=(a00?a19:0);
   a01=(a01+a00);
   a01=(a15?a01:0);
   a15=(!a15);

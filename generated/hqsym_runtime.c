@@ -3,8 +3,8 @@
  * Regenerate with `hqsym generate` (check with `hqsym generate --check`).
  * design: prefix=hqsym; precisions=double,float32; law=saturated_pd(saturation=tanh);
  *   integral_saturation=tanh; form=quaternion; params=m, g, kp, kv, L, kV0, kz, kq, kb1, k, K,
- *   delta
- * design hash: 016725d0a50d8c9e
+ *   delta, z_max, b1_max, b_max
+ * design hash: 573f915dccd6b016
  * source: hqsym's built-in design (hqsym.design.default_design)
  * The runtime rendered with the design's names and parameters (template:
  *   hqsym/codegen/templates).
@@ -43,20 +43,37 @@
 
 typedef hqsym_real real;
 
+/* 1 when x is finite, by its IEEE-754 bit pattern (exponent not all ones): unlike isfinite() and
+ * NaN comparisons, -ffast-math / -ffinite-math-only cannot fold this away. */
+#ifdef HQSYM_FLOAT32
+static int finite1(real x) {
+    uint32_t u;
+    memcpy(&u, &x, sizeof(u));
+    return (u & 0x7f800000u) != 0x7f800000u;
+}
+#else
+static int finite1(real x) {
+    uint64_t u;
+    memcpy(&u, &x, sizeof(u));
+    return (u & 0x7ff0000000000000u) != 0x7ff0000000000000u;
+}
+#endif
+
 static int finite_all(const real *x, int n) {
     int i;
     for (i = 0; i < n; ++i) {
-        if (!isfinite(x[i])) {
+        if (!finite1(x[i])) {
             return 0;
         }
     }
     return 1;
 }
 
+/* finite and |x_i| <= bound (the comparison runs on finite values only) */
 static int bounded_all(const real *x, int n, real bound) {
     int i;
     for (i = 0; i < n; ++i) {
-        if (!isfinite(x[i]) || HQ_FABS(x[i]) > bound) {
+        if (!finite1(x[i]) || HQ_FABS(x[i]) > bound) {
             return 0;
         }
     }
@@ -95,6 +112,7 @@ static void lift(real *q, const real *q_prev) {
     }
 }
 
+/* |x| <= lim when lim > 0 (x finite) */
 static real clamp(real x, real lim, uint32_t *hit, uint32_t bit) {
     if (lim > 0) {
         if (x > lim) {
@@ -127,10 +145,11 @@ void hqsym_params_default(hqsym_params_t *params) {
     params->k = HQ_R(1.0);
     params->K = HQ_R(1.0);
     params->delta = HQ_R(0.5);
+    params->z_max = HQ_R(3.0);
+    params->b1_max = HQ_R(10.0);
+    params->b_max = HQ_R(0.5);
     params->thrust_max = HQ_R(0.0);
     params->rate_max = HQ_R(0.0);
-    params->z_max = HQ_R(20.0);
-    params->b1_max = HQ_R(10.0);
     params->hold_time = HQ_R(0.1);
     params->fallback_thrust_ratio = HQ_R(0.9);
 }
@@ -149,10 +168,13 @@ static void law_vector(const hqsym_params_t *params, real *vec) {
     vec[HQSYM_P_k] = params->k;
     vec[HQSYM_P_K] = params->K;
     vec[HQSYM_P_delta] = params->delta;
+    vec[HQSYM_P_z_max] = params->z_max;
+    vec[HQSYM_P_b1_max] = params->b1_max;
+    vec[HQSYM_P_b_max] = params->b_max;
 }
 
-/* lo <= x <= hi, false for NaN */
-static int in_range(real x, real lo, real hi) { return x >= lo && x <= hi; }
+/* lo <= x <= hi and x finite (by its bits) */
+static int in_range(real x, real lo, real hi) { return finite1(x) && x >= lo && x <= hi; }
 
 static int params_valid(const hqsym_params_t *p) {
     real vec[HQSYM_N_LAW_PARAMS];
@@ -161,6 +183,9 @@ static int params_valid(const hqsym_params_t *p) {
     const real *arg[1];
     real *res[2];
     law_vector(p, vec);
+    if (!finite_all(vec, HQSYM_N_LAW_PARAMS)) { /* before the generated comparisons */
+        return 0;
+    }
     arg[0] = vec;
     res[0] = &valid;
     res[1] = &rule;
@@ -172,10 +197,8 @@ static int params_valid(const hqsym_params_t *p) {
     /* runtime options */
     if (!in_range(p->thrust_max, 0, (real)HQSYM_MAX_PARAM) ||
         !in_range(p->rate_max, 0, (real)HQSYM_MAX_PARAM) ||
-        !in_range(p->b1_max, 0, (real)HQSYM_MAX_STATE) ||
         !in_range(p->hold_time, 0, (real)HQSYM_MAX_HOLD_TIME) ||
-        !in_range(p->fallback_thrust_ratio, 0, 2) ||
-        !(p->z_max == 0 || in_range(p->z_max, p->K, (real)HQSYM_MAX_STATE))) {
+        !in_range(p->fallback_thrust_ratio, 0, 2)) {
         return 0;
     }
     return 1;
@@ -215,7 +238,7 @@ hqsym_status_t hqsym_set_logic(hqsym_controller_t *self, hqsym_real h) {
     if (self->magic != HQ_MAGIC) {
         return HQSYM_ERR_NOT_INITIALIZED;
     }
-    if (!(h == HQ_R(1.0) || h == HQ_R(-1.0))) {
+    if (!finite1(h) || !(h == HQ_R(1.0) || h == HQ_R(-1.0))) {
         return HQSYM_ERR_STATE;
     }
     self->state.h = h;
@@ -254,7 +277,7 @@ hqsym_status_t hqsym_law_eval(const hqsym_real ref[19], const hqsym_real meas[10
 static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpoint_t *sp,
                                const hqsym_measurement_t *ms, real dt, real *ref, real *meas) {
     const hqsym_state_t *st = &self->state;
-    if (!isfinite(dt) || !(dt > 0) || dt > (real)HQSYM_DT_MAX) {
+    if (!finite1(dt) || !(dt > 0) || dt > (real)HQSYM_DT_MAX) {
         return HQSYM_ERR_DT;
     }
     if (!bounded_all(sp->pd, 3, (real)HQSYM_MAX_POSITION) ||
@@ -274,7 +297,7 @@ static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpo
     if (!unit_quaternion(ms->q, meas + HQSYM_MEAS_Q)) {
         return HQSYM_ERR_MEASUREMENT_QUAT;
     }
-    if (!(st->h == HQ_R(1.0) || st->h == HQ_R(-1.0)) ||
+    if (!finite1(st->h) || !(st->h == HQ_R(1.0) || st->h == HQ_R(-1.0)) ||
         !bounded_all(st->z, 3, (real)HQSYM_MAX_STATE) ||
         !bounded_all(st->b1, 3, (real)HQSYM_MAX_STATE) ||
         (st->has_prev != 0 && st->has_prev != 1) ||
@@ -295,9 +318,19 @@ static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpo
     return HQSYM_OK;
 }
 
-/* the singular set first (its outputs are NaN there), then any other non-finite output */
+/* the singular set first (the other outputs are NaN there), then any other non-finite output;
+ * each comparison runs on a value already known finite by its bits */
 static hqsym_status_t law_guards(const real *out13) {
-    if (!(out13[11] > (real)HQSYM_MU_MIN) || !(out13[12] > (real)HQSYM_ONE_PLUS_C_MIN)) {
+    if (!finite1(out13[11])) {
+        return HQSYM_ERR_NUMERIC;
+    }
+    if (!(out13[11] > (real)HQSYM_MU_MIN)) {
+        return HQSYM_ERR_SINGULAR;
+    }
+    if (!finite1(out13[12])) {
+        return HQSYM_ERR_NUMERIC;
+    }
+    if (!(out13[12] > (real)HQSYM_ONE_PLUS_C_MIN)) {
         return HQSYM_ERR_SINGULAR;
     }
     if (!finite_all(out13, 13)) {
@@ -330,9 +363,11 @@ static void safe_output(hqsym_controller_t *self, const hqsym_measurement_t *ms,
         }
     }
     /* time advances while holding; an invalid dt counts as the last accepted period */
-    mon->hold_timer += (isfinite(dt) && dt > 0 && dt <= (real)HQSYM_DT_MAX) ? dt : mon->last_dt;
+    mon->hold_timer += (finite1(dt) && dt > 0 && dt <= (real)HQSYM_DT_MAX) ? dt : mon->last_dt;
     /* a corrupted h is not repeated: the output reports 0 (no valid logic value) */
-    out->h = (self->state.h == HQ_R(1.0) || self->state.h == HQ_R(-1.0)) ? self->state.h : 0;
+    out->h = (finite1(self->state.h) && (self->state.h == HQ_R(1.0) || self->state.h == HQ_R(-1.0)))
+                 ? self->state.h
+                 : 0;
     out->jump_count = mon->n_jumps;
 }
 
@@ -357,6 +392,8 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
     real law[13];
     real z_next[3];
     real b1_next[3];
+    real z_box;
+    real b1_box;
     hqsym_state_t *st;
     hqsym_status_t status;
     uint32_t limited = 0;
@@ -399,15 +436,21 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
             return reject(self, measurement, dt, out, status);
         }
     }
-    /* 5. forward Euler over dt (computed before committing anything) */
+    /* 5. forward Euler over dt (computed before committing anything), clipped to the boxes the
+     * law projects onto; HQSYM_MAX_STATE when a box is off, so the committed state always passes
+     * validation (no self-inflicted HQSYM_ERR_STATE) */
+    z_box = self->params.z_max > 0 ? self->params.z_max : (real)HQSYM_MAX_STATE;
+    b1_box = self->params.b1_max > 0 ? self->params.b1_max : (real)HQSYM_MAX_STATE;
     for (i = 0; i < 3; ++i) {
-        z_next[i] = clamp(st->z[i] + dt * law[4 + i], self->params.z_max, &limited,
-                          HQSYM_LIMITED_Z);
-        b1_next[i] = clamp(st->b1[i] + dt * law[7 + i], self->params.b1_max, &limited,
-                           HQSYM_LIMITED_B1);
+        z_next[i] = st->z[i] + dt * law[4 + i];
+        b1_next[i] = st->b1[i] + dt * law[7 + i];
     }
     if (!finite_all(z_next, 3) || !finite_all(b1_next, 3)) {
         return reject(self, measurement, dt, out, HQSYM_ERR_NUMERIC);
+    }
+    for (i = 0; i < 3; ++i) {
+        z_next[i] = clamp(z_next[i], z_box, &limited, HQSYM_LIMITED_Z);
+        b1_next[i] = clamp(b1_next[i], b1_box, &limited, HQSYM_LIMITED_B1);
     }
     /* accepted: commit the state */
     memcpy(st->z, z_next, sizeof(z_next));

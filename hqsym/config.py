@@ -1,8 +1,9 @@
 """The one configuration schema (TOML) shared by every command.
 
-Flat, case-sensitive top-level keys: the parameter names of :data:`hqsym.params.PARAM_NAMES`, the
-runtime options of :class:`hqsym.step.RuntimeOptions` (limits, clamps, fallback) and the
-optional ``b_max`` (a declared bound on ``|b_i|``, must be ``< K``); an optional ``[reference]``
+Flat, case-sensitive top-level keys: the parameter names of :data:`hqsym.params.PARAM_NAMES`
+(among them the boxes ``z_max``, ``b1_max`` and ``b_max``, the declared bound on ``|b_i|``, which
+must be ``< K``), the runtime options of :class:`hqsym.step.RuntimeOptions` (limits, fallback); an
+optional ``[reference]``
 table with ``kind = "circle" | "hover" | "figure8"`` and that kind's fields. A partial file
 overrides the defaults; integers are accepted for floats, booleans and strings are not (except the
 documented string values ``kind`` and ``yaw = "phase"``). Unknown keys and malformed TOML are
@@ -29,7 +30,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hqsym.controller import ControllerSpec
-from hqsym.params import Params, check_assumption4, check_disturbance_bound
+from hqsym.params import Params, check_assumption4
 from hqsym.position_law import PositionLaw
 from hqsym.reference import Circle, Figure8, Hover, ReferenceSource
 from hqsym.step import OPTION_NAMES, RuntimeOptions
@@ -148,7 +149,8 @@ def parse_config(
     """Validate a parsed TOML mapping into a :class:`Config` (raises :class:`ConfigError`).
 
     The parameter keys are ``design``'s (default: the paper's design; the law's own parameters
-    are keys too) and start from its defaults. Checks every rule of the design, ``b_max < K`` and
+    are keys too) and start from its defaults. Checks every rule of the design (``b_max < K``, the
+    boxes ``z_max``, ``b1_max`` against ``b_max``) and
     Assumption 4 for the design's law (or ``law``), with ``max|ad|`` of the reference when one is
     given. A ``[design]`` table is the design file's and is ignored here.
     """
@@ -169,24 +171,20 @@ def parse_config(
             values[key] = _number(key, value)
         elif key in OPTION_NAMES:
             options[key] = _number(key, value)
-        elif key == "b_max":
-            b_max = _number(key, value)
         elif key == "reference":
             reference = _reference(value)
         else:
             raise ConfigError(
                 f"config key {key!r}: unknown; known keys are {', '.join(names)}, "
-                f"{', '.join(OPTION_NAMES)}, b_max and [reference]"
+                f"{', '.join(OPTION_NAMES)} and [reference]"
             )
     try:
         params = design.params(**values)
         check_assumption4(params, law)
         if reference is not None:
             check_assumption4(params, law, reference)
-        if b_max is not None:
-            check_disturbance_bound(params, b_max)
+        b_max = values.get("b_max")
         runtime_options = RuntimeOptions(**options)
-        runtime_options.check(params)
     except ConfigError:
         raise
     except ValueError as exc:

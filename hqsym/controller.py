@@ -5,7 +5,7 @@ Every function takes the same four vector inputs (layouts below; units in bracke
 * ``ref[19]``    = ``[pd, vd, ad, jd, qd, wd]``  (:data:`hqsym.reference.REF_LAYOUT`)
 * ``meas[10]``   = ``[p, v, q]``                 (:data:`MEAS_LAYOUT`)
 * ``state[7]``   = ``[z, h, b1]``                (:data:`STATE_LAYOUT`)
-* ``params[12]`` = :data:`hqsym.params.PARAM_NAMES`
+* ``params[15]`` = :data:`hqsym.params.PARAM_NAMES` (then a design's own parameters)
 
 Quaternions are scalar first and assumed unit (the runtimes normalise them first); ``h`` is +-1.
 The control law is evaluated at the given ``h``; jumps and integration are the caller's.
@@ -14,7 +14,8 @@ The two hard parts are exact derivatives by forward-mode AD, four directions in 
 
 * ``omega01`` (the paper's ``omega_{0,1}``, Section V): the total time derivative of ``q0`` along
   ``qd' = qd nu(wd)/2, pd' = vd, vd' = ad, ad' = jd, p' = v, v' = -R(q) e3 T/m + g e3 + b1,
-  z' = kz grad_v0 Vbar0`` (notes section 5: measured ``q``, estimate ``b1``);
+  z' = kz grad_v0 Vbar0`` projected onto the box ``|z_i| <= z_max`` (measured ``q``, estimate
+  ``b1``), so the feed-forward follows the projected flow;
 * ``D_v0 R(q0)`` (9x3): the derivative of ``vec R(q0)`` along the three unit directions of ``v0``.
 
 In the default ``"quaternion"`` form the four directions are taken of the 4-vector ``q0`` and turned
@@ -47,6 +48,7 @@ __all__ = [
     "ControllerSpec",
     "build_controller",
     "law_expressions",
+    "project_box",
 ]
 
 MEAS_LAYOUT: tuple[tuple[str, int, str], ...] = (("p", 3, "m"), ("v", 3, "m/s"), ("q", 4, "-"))
@@ -151,6 +153,25 @@ def _c_text(F: ca.Function) -> str:
     return str(cg.dump())
 
 
+def project_box(x: ca.SX, xdot: ca.SX, box: ca.SX) -> ca.SX:
+    """``xdot`` with the components that leave the box ``|x_i| <= box`` removed: ``x_i' = 0`` when
+    ``|x_i| >= box`` and ``x_i x_i' > 0``; the identity when ``box = 0`` (off).
+
+    Why the certificate survives: ``V`` changes along ``x_i'`` by ``kV0 (Sat_K(z_i) - b_i) z_i'``
+    (for ``z``) and ``(b1_i - b_i) b1_i' / kb1`` (for ``b1``). At the boundary both factors have
+    the sign of ``x_i`` when ``Sat_K(z_max) > b_max >= |b_i|`` and ``b1_max > b_max``, so the
+    dropped term was positive and ``dV/dt <= -kV0 kz W0 - k kq |eps1|^2``, with equality strictly
+    inside. The projected field is discontinuous at the boundary; the hybrid basic conditions are
+    kept by its Krasovskii regularisation there (component ``i`` in ``[0, 1] x_i'``, convex and
+    outer semicontinuous), for which the same inequality holds (docs/equations.md).
+    """
+    out = []
+    for i in range(x.numel()):
+        outward = ca.logic_and(ca.logic_and(box > 0, ca.fabs(x[i]) >= box), x[i] * xdot[i] > 0)
+        out.append(ca.if_else(outward, 0, xdot[i]))
+    return ca.vertcat(*out)
+
+
 def _split(x: ca.SX, layout: tuple[tuple[str, int, str], ...]) -> dict[str, ca.SX]:
     out, i = {}, 0
     for name, n, _ in layout:
@@ -201,7 +222,8 @@ def law_expressions(
     q0, mu, mu_norm, c, Vbar0, grad_v0, W0 = attitude(qd, p0, v0, z, ad)
     R0 = so3.quat_rot(q0)
     T = P.m * mu_norm  # (11a)
-    zdot = P.kz * grad_v0  # Lemma 1
+    # Lemma 1, z' = kz grad_v0 Vbar0, projected onto the box |z_i| <= z_max (see project_box)
+    zdot = project_box(z, P.kz * grad_v0, P.z_max)
 
     # the vector field along which q0 is differentiated (notes section 5)
     vdot = -so3.quat_rot(q)[:, 2] * T / P.m + P.g * e3 + b1
@@ -237,7 +259,8 @@ def law_expressions(
     omega1_star = (2 * P.kz * P.kV0 * h / P.k) * (eta1 * Smu - Smu @ so3.S(eps1)) @ grad_v0
     # (11b): omega = omega01 + R(q0)^T (-omega1* - kq h eps1)
     omega = omega01 + R0.T @ (-omega1_star - P.kq * h * eps1)
-    b1dot = P.kb1 * P.k * h * (b1dot_core @ eps1)
+    # (10a), projected onto |b1_i| <= b1_max; h is the value the law is evaluated at (after a jump)
+    b1dot = project_box(b1, P.kb1 * P.k * h * (b1dot_core @ eps1), P.b1_max)
 
     return {
         "T": T,

@@ -40,14 +40,14 @@ import numpy as np
 
 from hqsym.controller import ControllerFunctions, ControllerSpec, _c_text, build_controller
 from hqsym.params import (
-    MAX_PARAM,
-    MIN_PARAM,
     PARAM_NAMES,
     PARAM_UNITS,
     Parameter,
     Params,
     SymbolicParams,
     assumption4_margin,
+    disturbance_rules,
+    param_bounds,
 )
 from hqsym.position_law import SATURATIONS, PositionLaw, SaturatedPD
 
@@ -206,8 +206,10 @@ class Design:
     def rules(self) -> tuple[ParamRule, ...]:
         """The parameter rules, in the order ``<prefix>_params_valid`` checks them (code = index
         + 1)."""
-        texts = [f"{n} in [{MIN_PARAM:g}, {MAX_PARAM:g}]" for n in PARAM_NAMES]
+        texts = [f"{n} in [{param_bounds(n)[0]:g}, {param_bounds(n)[1]:g}]" for n in PARAM_NAMES]
         texts.append("delta < 1")
+        P = SymbolicParams(ca.SX.sym("params", len(self.param_names)), self.param_names)
+        texts += [t for t, _ in disturbance_rules(P, self.spec.integral_saturation)]
         texts += [f"{p.name} in [{p.lower!r}, {p.upper!r}]" for p in self.extra_parameters]
         texts.append("Assumption 4: ubar0_sup + sqrt(3) K < g")
         return tuple(ParamRule(i + 1, t) for i, t in enumerate(texts))
@@ -223,9 +225,11 @@ class Design:
         p = ca.SX.sym("params", len(self.param_names))
         P = SymbolicParams(p, self.param_names)
         ok: list[ca.SX] = [
-            ca.logic_and(p[i] >= MIN_PARAM, p[i] <= MAX_PARAM) for i in range(len(PARAM_NAMES))
+            ca.logic_and(p[i] >= param_bounds(n)[0], p[i] <= param_bounds(n)[1])
+            for i, n in enumerate(PARAM_NAMES)
         ]
         ok.append(P.delta < 1)
+        ok += [c for _, c in disturbance_rules(P, self.spec.integral_saturation)]
         for prm in self.extra_parameters:
             x = getattr(P, prm.name)
             ok.append(ca.logic_and(x >= prm.lower, x <= prm.upper))
@@ -252,9 +256,13 @@ class Design:
         names = self.param_names
         if code <= len(PARAM_NAMES):
             name = names[code - 1]
+            lo, hi = param_bounds(name)
             raise ValueError(f"parameter {name} = {vec[code - 1]!r}: must lie in "
-                             f"[{MIN_PARAM:g}, {MAX_PARAM:g}]")  # fmt: skip
-        raise ValueError(f"parameters of the design break the rule {text!r}")
+                             f"[{lo:g}, {hi:g}]")  # fmt: skip
+        named = ("K", "z_max", "b1_max", "b_max")
+        values = ", ".join(f"{n} = {getattr(params, n)!r}" for n in named if n in text)
+        raise ValueError(f"parameters break the rule {text!r} ({values})" if values else
+                         f"parameters of the design break the rule {text!r}")  # fmt: skip
 
     # ---- identity ----
 

@@ -34,16 +34,23 @@ MIN_PARAM = 1.0e-6
 """Lower bound on every parameter (``HQSYM_MIN_PARAM`` of the C runtime)."""
 MAX_PARAM = 1.0e4
 """Upper bound on every parameter (``HQSYM_MAX_PARAM`` of the C runtime)."""
+MAX_STATE = 1.0e6
+"""Bound on ``|z_i|`` and ``|b1_i|`` [m/s^2] (``HQSYM_MAX_STATE``): the runtime clips the state
+there when no box is set, so it never commits a state it would itself reject."""
+BOXES: tuple[str, ...] = ("z_max", "b1_max", "b_max")
+"""The parameters that may be 0 (a box switched off, no declared disturbance)."""
 
 
 @dataclass(frozen=True)
 class Params:
     """Model and gains of the hybrid controller (SI units; defaults of notes section 8).
 
-    Construction validates every field: all must be finite, positive and within
-    ``[MIN_PARAM, MAX_PARAM]``, and ``delta`` must lie in ``(0, 1)``; a violation raises
-    :class:`ValueError` naming the parameter, the value and the rule. The position-law part
-    of Assumption 4 is checked by :func:`check_assumption4`.
+    Construction validates every field: the gains must be finite, positive and within
+    ``[MIN_PARAM, MAX_PARAM]``, ``delta`` must lie in ``(0, 1)``, the boxes ``z_max`` and
+    ``b1_max`` in ``[0, MAX_STATE]`` and ``b_max`` in ``[0, MAX_PARAM]``; a violation raises
+    :class:`ValueError` naming the parameter, the value and the rule. The rules that relate
+    parameters (Assumptions 3 and 4, the boxes against ``b_max``) are the design's
+    (:meth:`hqsym.design.Design.check_params`, generated into C as ``<prefix>_params_valid``).
     """
 
     m: float = 0.080
@@ -70,6 +77,16 @@ class Params:
     """saturation level of the integral action per axis [m/s^2] (|b_i| < K, Assumption 3)"""
     delta: float = 0.5
     """hysteresis width of the jump set, h eta1 <= -delta, in (0, 1) [-]"""
+    z_max: float = 3.0
+    """box of the integrator, |z_i| <= z_max [m/s^2], by projection of z' in the law and clipping
+    after the Euler step (0 = off). Rule: 0 or Sat_K(z_max) > b_max. At 3 K, tanh 3 = 0.995: almost
+    all of Assumption 3 is admitted, and z cannot wind up during a recovery."""
+    b1_max: float = 10.0
+    """box of the disturbance estimate, |b1_i| <= b1_max [m/s^2], projected like z (0 = off).
+    Rule: 0 or b1_max > b_max."""
+    b_max: float = 0.5
+    """declared bound on the disturbance, |b_i| <= b_max [m/s^2]; Assumption 3 needs b_max < K.
+    The law does not read it: the rules of z_max and b1_max do."""
     extra: tuple[tuple[str, float], ...] = ()
     """values of a design's own parameters (:class:`Parameter`), in the design's order; a mapping
     is accepted too. Their bounds are the design's rule (``Design.check_params``)."""
@@ -92,6 +109,11 @@ class Params:
             value = getattr(self, f.name)
             value = _real(f.name, value)
             object.__setattr__(self, f.name, value)
+            if f.name in BOXES:
+                lo, hi = param_bounds(f.name)
+                if not lo <= value <= hi:
+                    raise ValueError(f"parameter {f.name} = {value!r}: must lie in [0, {hi:g}]")
+                continue
             if value <= 0.0:
                 raise ValueError(f"parameter {f.name} = {value!r}: must be > 0")
             if not MIN_PARAM <= value <= MAX_PARAM:
@@ -161,7 +183,21 @@ class Params:
 
 
 PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Params) if f.name != "extra")
-"""Order of the runtime parameter vector (``params[0] = m`` ... ``params[11] = delta``)."""
+"""Order of the runtime parameter vector (``params[0] = m`` ... ``params[11] = delta``, then
+``z_max``, ``b1_max``, ``b_max``)."""
+GAIN_NAMES: tuple[str, ...] = tuple(n for n in PARAM_NAMES if n not in BOXES)
+"""The parameters bounded by ``[MIN_PARAM, MAX_PARAM]`` (all but the boxes and ``b_max``)."""
+
+
+def param_bounds(name: str) -> tuple[float, float]:
+    """``[lower, upper]`` of one of the paper's parameters (a rule of ``<prefix>_params_valid``
+    too): ``[MIN_PARAM, MAX_PARAM]`` for the gains, ``[0, MAX_STATE]`` for the boxes and
+    ``[0, MAX_PARAM]`` for ``b_max``."""
+    if name in ("z_max", "b1_max"):
+        return 0.0, MAX_STATE
+    if name == "b_max":
+        return 0.0, MAX_PARAM
+    return MIN_PARAM, MAX_PARAM
 
 
 def _real(name: str, value: Any) -> float:
@@ -194,6 +230,9 @@ PARAM_DOCS: dict[str, str] = {
     "k": "weight of the attitude term of V",
     "K": "saturation of the integral action per axis",
     "delta": "hysteresis of the jump set, in (0, 1)",
+    "z_max": "integrator box |z_i| <= z_max (projection; 0 = off), 0 or Sat_K(z_max) > b_max",
+    "b1_max": "box |b1_i| <= b1_max of the estimate (projection; 0 = off), 0 or > b_max",
+    "b_max": "declared disturbance bound |b_i| <= b_max, < K (Assumption 3; read by the rules)",
 }
 """One-line description of each paper parameter (the C struct's field comments)."""
 
@@ -210,6 +249,9 @@ PARAM_UNITS: dict[str, str] = {
     "k": "-",
     "K": "m/s^2",
     "delta": "-",
+    "z_max": "m/s^2",
+    "b1_max": "m/s^2",
+    "b_max": "m/s^2",
 }
 
 
@@ -259,9 +301,8 @@ class Parameter:
 
 _C_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 RESERVED_NAMES: frozenset[str] = frozenset(
-    {"thrust_max", "rate_max", "z_max", "b1_max", "hold_time", "fallback_thrust_ratio", "extra",
-     "names", "replace"}
-)  # fmt: skip
+    {"thrust_max", "rate_max", "hold_time", "fallback_thrust_ratio", "extra", "names", "replace"}
+)
 """Names a design's own parameter may not take (runtime options, :class:`Params` attributes)."""
 
 
@@ -306,14 +347,40 @@ def check_assumption4(
     return margin
 
 
-def check_disturbance_bound(params: Params, b_max: float) -> None:
-    """Check a declared disturbance bound ``b_max`` on ``|b_i|`` against Assumption 3 (``< K``)."""
-    if isinstance(b_max, bool) or not isinstance(b_max, (int, float)):
+def disturbance_rules(P: Any, sat: Any) -> list[tuple[str, Any]]:
+    """The rules of the declared disturbance bound and the boxes, as ``(text, condition)`` for
+    ``P`` symbolic (CasADi) and ``sat`` the design's integral saturation: the one formula that
+    ``Design.check_params``, :func:`check_disturbance_bound` and the generated C evaluate."""
+    import casadi as ca
+
+    return [
+        ("b_max < K (Assumption 3: |b_i| <= b_max < K)", P.b_max < P.K),
+        (
+            f"z_max = 0 or (Sat_K(z_max) > b_max and z_max <= {MAX_STATE:g})",
+            ca.logic_or(
+                P.z_max == 0, ca.logic_and(sat.sat(P.z_max, P.K) > P.b_max, P.z_max <= MAX_STATE)
+            ),
+        ),  # fmt: skip
+        (
+            f"b1_max = 0 or (b1_max > b_max and b1_max <= {MAX_STATE:g})",
+            ca.logic_or(P.b1_max == 0, ca.logic_and(P.b1_max > P.b_max, P.b1_max <= MAX_STATE)),
+        ),
+    ]
+
+
+def check_disturbance_bound(params: Params, b_max: float, design: Any = None) -> None:
+    """Check a declared disturbance bound ``b_max`` on ``|b_i|``: Assumption 3 (``< K``) and the
+    boxes ``z_max``, ``b1_max`` against it, by the rules of ``design`` (default: the paper's)."""
+    if isinstance(b_max, (bool, np.bool_)) or not isinstance(
+        b_max, (int, float, np.floating, np.integer)
+    ):
         raise ValueError(f"b_max = {b_max!r}: must be a real number")
-    if not math.isfinite(b_max) or b_max < 0:
+    if not math.isfinite(float(b_max)) or b_max < 0:
         raise ValueError(f"b_max = {b_max!r}: must be finite and >= 0")
-    if not b_max < params.K:
-        raise ValueError(f"b_max = {b_max!r}: must be < K = {params.K!r} (Assumption 3, |b_i| < K)")
+    from hqsym.design import default_design
+
+    d = design if design is not None else default_design()
+    d.check_params(params.replace(b_max=float(b_max)))
 
 
 class SymbolicParams:

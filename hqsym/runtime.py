@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from hqsym.codegen import GENERATED_FUNCTIONS, rename
+from hqsym.codegen import GENERATED_FUNCTIONS, RUNTIME_API, rename
 from hqsym.design import Design, DesignError, default_design
 from hqsym.params import Params
 from hqsym.step import OPTION_NAMES, Fallback, RuntimeOptions, Status, StepOutput
@@ -157,14 +157,19 @@ def build_library(
 
 
 class _Prefixed:
-    """``c.update`` is the library's ``<prefix>_update`` (ctypes caches each function)."""
+    """``c.update`` is the library's ``<prefix>_update`` (``<prefix>_update_f32`` in the float32
+    build, see :data:`hqsym.codegen.RUNTIME_API`)."""
 
-    def __init__(self, dll: ctypes.CDLL, prefix: str) -> None:
+    def __init__(self, dll: ctypes.CDLL, prefix: str, float32: bool) -> None:
         self._dll = dll
         self._prefix = prefix
+        self._suffix = "_f32" if float32 else ""
 
     def __getattr__(self, name: str) -> Any:
-        return getattr(self._dll, f"{self._prefix}_{name}")
+        sfx = self._suffix if name in RUNTIME_API else ""
+        fn = getattr(self._dll, f"{self._prefix}_{name}{sfx}")
+        setattr(self, name, fn)
+        return fn
 
 
 def _structs(real: Any, param_names: tuple[str, ...]) -> dict[str, type[ctypes.Structure]]:
@@ -220,7 +225,7 @@ class _Lib:
         self.np_real = np.float32 if variant == "float32" else np.float64
         self.path = build_library(variant, design=design)
         self.dll = ctypes.CDLL(str(self.path))
-        self.c = _Prefixed(self.dll, design.prefix)
+        self.c = _Prefixed(self.dll, design.prefix, variant == "float32")
         self.s = _structs(self.real, design.param_names)
         self.suffix = _SUFFIX[variant]
         if self.c.real_size() != ctypes.sizeof(self.real):
@@ -359,7 +364,6 @@ class CController:
         self.params = params if params is not None else d.default_params()
         d.vector(self.params)  # the parameters carry the design's names
         self.options = options if options is not None else RuntimeOptions()
-        self.options.check(self.params)
         self._lib = load_library(variant, d)
         s = self._lib.s
         self._ctl = s["controller"]()

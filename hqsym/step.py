@@ -16,7 +16,7 @@ import numpy as np
 
 from hqsym.controller import ControllerSpec, build_controller
 from hqsym.fastcall import FastFunction
-from hqsym.params import Params
+from hqsym.params import MAX_STATE, Params
 
 __all__ = [
     "DT_MAX",
@@ -51,7 +51,6 @@ MAX_VELOCITY = 1.0e3
 MAX_ACCELERATION = 1.0e3
 MAX_JERK = 1.0e4
 MAX_RATE = 1.0e3
-MAX_STATE = 1.0e6
 MIN_PARAM = 1.0e-6
 MAX_PARAM = 1.0e4
 MAX_HOLD_TIME = 10.0
@@ -96,12 +95,6 @@ class RuntimeOptions:
     """thrust limit [N] (voids the certificate when active)"""
     rate_max: float = 0.0
     """per-axis body-rate limit [rad/s] (voids the certificate when active)"""
-    z_max: float = 20.0
-    """anti-windup clamp of the integrator, ``|z_i| <= z_max`` [m/s^2]; 0 or >= K (0 = off). With
-    ``|b_i| >= K`` the paper's ``z`` grows without bound; at 20 K, ``K tanh(z/K)`` is already ``K``
-    to double precision, so the law is the paper's wherever the clamp is inactive."""
-    b1_max: float = 10.0
-    """clamp of the bias estimate, ``|b1_i| <= b1_max`` [m/s^2] (0 = off)"""
     hold_time: float = 0.1
     """time a rejected call holds the last accepted command [s]"""
     fallback_thrust_ratio: float = 0.9
@@ -109,18 +102,10 @@ class RuntimeOptions:
 
     def __post_init__(self) -> None:
         for name, hi in (("thrust_max", MAX_PARAM), ("rate_max", MAX_PARAM),
-                         ("z_max", MAX_STATE), ("b1_max", MAX_STATE),
                          ("hold_time", MAX_HOLD_TIME), ("fallback_thrust_ratio", 2.0)):  # fmt: skip
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= hi:
                 raise ValueError(f"runtime option {name} = {v!r}: must lie in [0, {hi:g}]")
-
-    def check(self, params: Params) -> None:
-        """The rule that needs the gains: ``z_max`` is 0 (off) or ``>= K``."""
-        if self.z_max != 0 and self.z_max < params.K:
-            raise ValueError(
-                f"runtime option z_max = {self.z_max!r}: must be 0 (off) or >= K = {params.K!r}"
-            )
 
 
 OPTION_NAMES: tuple[str, ...] = tuple(f.name for f in fields(RuntimeOptions))
@@ -209,7 +194,6 @@ class ReferenceController:
     ) -> None:
         self.params = params if params is not None else Params()
         self.options = options if options is not None else RuntimeOptions()
-        self.options.check(self.params)
         self._law = FastFunction(build_controller(spec).control_law)
         self._pvec = self.params.to_vector()
         self.reset()
@@ -304,7 +288,13 @@ class ReferenceController:
 
     @staticmethod
     def _guards(law: np.ndarray) -> Status:
-        if not (law[11] > MU_MIN) or not (law[12] > ONE_PLUS_C_MIN):
+        if not math.isfinite(law[11]):
+            return Status.ERR_NUMERIC
+        if not law[11] > MU_MIN:
+            return Status.ERR_SINGULAR
+        if not math.isfinite(law[12]):
+            return Status.ERR_NUMERIC
+        if not law[12] > ONE_PLUS_C_MIN:
             return Status.ERR_SINGULAR
         if not np.all(np.isfinite(law)):
             return Status.ERR_NUMERIC
@@ -361,9 +351,14 @@ class ReferenceController:
                 return self._reject(meas, dt, status)
         limited = 0
         z_next, b1_next = np.zeros(3), np.zeros(3)
+        # clip to the boxes the law projects onto (HQSYM_MAX_STATE when a box is off): the step
+        # never commits a state that validation would reject
+        P = self.params
+        z_box = P.z_max if P.z_max > 0 else MAX_STATE
+        b1_box = P.b1_max if P.b1_max > 0 else MAX_STATE
         for i in range(3):
-            z_next[i], hz = _clamp(st.z[i] + dt * law[4 + i], opt.z_max)
-            b1_next[i], hb = _clamp(st.b1[i] + dt * law[7 + i], opt.b1_max)
+            z_next[i], hz = _clamp(st.z[i] + dt * law[4 + i], z_box)
+            b1_next[i], hb = _clamp(st.b1[i] + dt * law[7 + i], b1_box)
             limited |= (LIMITED_Z if hz else 0) | (LIMITED_B1 if hb else 0)
         if not (np.all(np.isfinite(z_next)) and np.all(np.isfinite(b1_next))):
             return self._reject(meas, dt, Status.ERR_NUMERIC)

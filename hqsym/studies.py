@@ -39,7 +39,6 @@ from hqsym.sim import (
     simulate,
     true_attitude_error,
 )
-from hqsym.step import RuntimeOptions
 
 __all__ = [
     "LAWS",
@@ -319,7 +318,7 @@ def disturbance_study(
     z_err_b = np.max(np.abs(res_b["z"] - z_star), axis=1)
     # beyond K: Assumption 3 violated; the runtime's anti-windup clamp off, then on
     beyond = (1.5, 0.0, 0.0)
-    wild = simulate(replace(sc, b=beyond, options=RuntimeOptions(z_max=0.0)), _c(sc))
+    wild = simulate(replace(sc, b=beyond, params=sc.params.replace(z_max=0.0)), _c(sc))
     clamped = simulate(replace(sc, b=beyond), _c(sc))
     plt = _plt()
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
@@ -331,7 +330,8 @@ def disturbance_study(
     axes[1].set_ylabel("z [m/s^2] (dotted: K atanh(b/K))")
     axes[1].legend()
     axes[2].plot(wild["t"], wild["z"][:, 0], label="b_x = 1.5 K, no clamp: z grows without bound")
-    axes[2].plot(clamped["t"], clamped["z"][:, 0], label="same, runtime clamp z_max = 20")
+    axes[2].plot(clamped["t"], clamped["z"][:, 0],
+                 label=f"same, projected onto the box z_max = {sc.params.z_max:g}")  # fmt: skip
     axes[2].set_ylabel("z_x [m/s^2]")
     axes[2].set_xlabel("time [s]")
     axes[2].legend()
@@ -356,7 +356,7 @@ def disturbance_study(
             "about 5e-3: b1 settles at a value != b (Theorem 1 leaves b1 - b free), and on the "
             "moving reference the resulting feed-forward error persists. Started at b1 = b, the "
             "residuals drop to ~1e-6. Beyond K (Assumption 3 violated) the paper's z grows "
-            "without bound and p0 does not converge; the runtime's clamp z_max holds z at 20."
+            "without bound and p0 does not converge; the projection holds z on its box z_max."
         ),
         "beyond_K_z_final_unclamped": float(wild["z"][-1, 0]),
         "beyond_K_z_final_clamped": float(clamped["z"][-1, 0]),

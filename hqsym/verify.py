@@ -8,6 +8,9 @@ in ``docs/verify.md``. The rows:
   by forward AD, on random flow states;
 * ``lyapunov_fd``: the same identity with ``dV/dt`` from central differences of ``V`` along the
   exact closed-loop flow (Richardson-extrapolated), so the first row does not rest on AD alone;
+  both rows sample states strictly inside the boxes ``|z_i| < z_max``, ``|b1_i| < b1_max``;
+* ``lyapunov_boundary`` (when a box is on): ``dV/dt <= -kV0 kz W0 - k kq |eps1|^2`` on states
+  with components of ``z`` and ``b1`` on and beyond their boxes, the true bias within ``b_max``;
 * ``vbar0_positive``, ``w0_nonnegative``, ``ubar0_within_sup``, ``assumption4``: a sampled check
   of Assumption 2 for the position law (weak-Lyapunov: it does not prove global stability);
 * ``closed_form_gradient`` (when the law supplies one): closed form against AD;
@@ -188,13 +191,35 @@ class _Checker:
         self.n = n
         self.rng = np.random.default_rng(seed)
         ref, meas, state, b = sample_law_inputs(self.rng, n, params.K)
-        # flow states: h eta1 >= -delta (eta1 does not depend on h)
-        eta1 = evaluate_mapped(self.F.law, ref, meas, state, self.pvec)["eta1"][:, 0]
-        flip = state[:, 3] * eta1 < -params.delta
-        state[flip, 3] *= -1
-        self.ref, self.meas, self.state, self.b = ref, meas, state, b
+        self.ref, self.meas, self.b = ref, meas, b
+        # as sampled (z of a few K: inside and beyond the box), for the derivative and C rows
+        self.state = self._flow(state)
+        # strictly inside the boxes, where the flow identity holds
+        inside = state.copy()
+        for cols, box in ((slice(0, 3), params.z_max), (slice(4, 7), params.b1_max)):
+            if box > 0:
+                inside[:, cols] = 0.99 * box * np.tanh(inside[:, cols] / box)
+        self.inside = self._flow(inside)
+        # on and beyond the boxes (half the components, 1x to 3x), the true bias within b_max
+        edge = inside.copy()
+        for cols, box in ((slice(0, 3), params.z_max), (slice(4, 7), params.b1_max)):
+            if box > 0:
+                x = edge[:, cols]
+                pick = self.rng.random(x.shape) < 0.5
+                scale = np.where(self.rng.random(x.shape) < 0.5, 1.0,
+                                 self.rng.uniform(1.0, 3.0, x.shape))  # fmt: skip
+                x[pick] = (np.sign(self.rng.normal(size=x.shape)) * box * scale)[pick]
+        self.boundary = self._flow(edge)
+        self.b_declared = self.rng.uniform(-params.b_max, params.b_max, (n, 3))
         self.cert = certificate_function(self.spec)
         self.field = closed_loop_field(self.spec)
+
+    def _flow(self, state: np.ndarray) -> np.ndarray:
+        """``state`` with ``h`` flipped where ``h eta1 < -delta``: flow-set states (10b)."""
+        eta1 = evaluate_mapped(self.F.law, self.ref, self.meas, state, self.pvec)["eta1"][:, 0]
+        out = state.copy()
+        out[state[:, 3] * eta1 < -self.params.delta, 3] *= -1
+        return out
 
     def _row(self, name: str, formula: str, scale: str, tol: float, err: np.ndarray,
              note: str = "") -> Row:  # fmt: skip
@@ -208,7 +233,7 @@ class _Checker:
     # ---- the Lyapunov rows ----
 
     def _identity_errors(self, cert: ca.Function) -> np.ndarray:
-        r = evaluate_mapped(cert, self.ref, self.meas, self.state, self.pvec, self.b)
+        r = evaluate_mapped(cert, self.ref, self.meas, self.inside, self.pvec, self.b)
         vdot, rhs = r["Vdot"][:, 0], r["rhs"][:, 0]
         return np.asarray(np.abs(vdot - rhs) / np.maximum(1.0, np.abs(rhs)))
 
@@ -237,7 +262,7 @@ class _Checker:
         # truncation O(s^4), rounding ~ eps |V| / s; with s = 1e-3 / (1 + |Xdot|) both stay below
         # ~1e-8 relative, so 1e-6 is a safe tolerance that still fails any wrong term
         idx = np.arange(min(m, self.n))
-        ref, meas, state, b = self.ref[idx], self.meas[idx], self.state[idx], self.b[idx]
+        ref, meas, state, b = self.ref[idx], self.meas[idx], self.inside[idx], self.b[idx]
         field_ = evaluate_mapped(self.field, ref, meas, state, self.pvec, b)
         X = np.hstack([ref, meas, state])
         dX = np.hstack([field_["ref_dot"], field_["meas_dot"], field_["state_dot"]])
@@ -254,6 +279,24 @@ class _Checker:
         err = np.abs(vdot_fd - rhs) / np.maximum(1.0, np.abs(rhs))
         return self._row("lyapunov_fd", "|dV/dt by central differences along the flow - rhs|",
                          "max(1, |rhs|)", 1e-6, err, "Richardson, s = 1e-3/(1+|Xdot|)")  # fmt: skip
+
+    def lyapunov_boundary(self) -> Row | None:
+        # the projection onto the boxes turns the identity into dV/dt <= rhs: the dropped terms
+        # are kV0 (Sat_K(z_i) - b_i) z_i' and (b1_i - b_i) b1_i' / kb1, positive where an
+        # outward component is removed; same rounding as the identity row, hence the same 1e-9
+        P = self.params
+        if P.z_max == 0 and P.b1_max == 0:
+            return None  # no box: the identity rows cover every state
+        r = evaluate_mapped(self.cert, self.ref, self.meas, self.boundary, self.pvec,
+                            self.b_declared)  # fmt: skip
+        vdot, rhs = r["Vdot"][:, 0], r["rhs"][:, 0]
+        scale = np.maximum(1.0, np.abs(rhs))
+        excess = np.maximum(0.0, vdot - rhs) / scale
+        dropped = int(np.sum(rhs - vdot > 1e-9 * scale))
+        return self._row("lyapunov_boundary", "max(0, Vdot - rhs), z and b1 on and beyond their "
+                         "boxes", "max(1, |rhs|)", 1e-9, excess,
+                         f"|b_i| <= b_max = {P.b_max:g}; the projection drops a term in "
+                         f"{dropped} of {len(rhs)} states")  # fmt: skip
 
     # ---- the position law (Assumption 2, sampled) ----
 
@@ -314,8 +357,12 @@ class _Checker:
     # ---- q0, omega01 and D_v0 R(q0) ----
 
     def derivatives(self, m: int = 200) -> list[Row]:
+        # half as sampled, half on and beyond the boxes: omega01 differentiates q0 along the
+        # projected flow
         idx = np.arange(min(m, self.n))
-        ref, meas, state = self.ref[idx], self.meas[idx], self.state[idx]
+        half = len(idx) // 2
+        ref, meas = self.ref[idx], self.meas[idx]
+        state = np.vstack([self.state[idx[:half]], self.boundary[idx[half:]]])
         b1 = state[:, 4:7]
         full = evaluate_mapped(self.F.full, ref, meas, state, self.pvec)
         diag = self.F.diagnostics
@@ -474,9 +521,10 @@ def verify(
     say = progress if progress is not None else (lambda _s: None)
     say("sampling states")
     ck = _Checker(d, params, n, seed)
-    steps: list[tuple[str, Callable[[], Row | list[Row]]]] = [
+    steps: list[tuple[str, Callable[[], Row | list[Row] | None]]] = [
         ("Lyapunov identity", ck.lyapunov_identity),
         ("Lyapunov identity by finite differences", ck.lyapunov_fd),
+        ("Lyapunov inequality on the boxes", ck.lyapunov_boundary),
         ("position law", ck.position_law),
         ("q0, omega01, D_v0 R(q0)", ck.derivatives),
     ]
@@ -486,6 +534,7 @@ def verify(
     for i, (label, fn) in enumerate(steps):
         say(f"[{i + 1}/{len(steps)}] {label}")
         out = fn()
-        report.rows += out if isinstance(out, list) else [out]
+        if out is not None:
+            report.rows += out if isinstance(out, list) else [out]
     report.seconds = time.perf_counter() - t0
     return report

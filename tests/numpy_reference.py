@@ -63,6 +63,14 @@ def q0_of(
     return qmul(qt, qd), mu
 
 
+def project(x: np.ndarray, xdot: np.ndarray, box: float) -> np.ndarray:
+    """Drop the components of ``xdot`` that leave ``|x_i| <= box`` (``box = 0``: off)."""
+    out = xdot.copy()
+    if box > 0:
+        out[(np.abs(x) >= box) & (x * xdot > 0)] = 0.0
+    return out
+
+
 def law(ref: np.ndarray, meas: np.ndarray, state: np.ndarray, P: dict) -> dict[str, np.ndarray]:
     """The control law of notes section 5 on real inputs; derivatives by complex step."""
     pd, vd, ad, jd, qd, wd = ref[0:3], ref[3:6], ref[6:9], ref[9:12], ref[12:16], ref[16:19]
@@ -73,7 +81,7 @@ def law(ref: np.ndarray, meas: np.ndarray, state: np.ndarray, P: dict) -> dict[s
     T = P["m"] * np.linalg.norm(mu)
     s = P["kp"] * p0 + P["kv"] * v0
     grad_v0 = P["kv"] * sat(s, P["L"]) + P["kp"] * v0  # hand-derived gradient of Vbar0
-    zdot = P["kz"] * grad_v0
+    zdot = project(z, P["kz"] * grad_v0, P["z_max"])  # the projected flow
     # vector field of notes section 5 (measured q, estimate b1)
     v0dot = -rot(q)[:, 2] * T / P["m"] + P["g"] * E3 + b1 - ad
     qd_dot = 0.5 * qmul(qd, np.concatenate([[0.0], wd]))
@@ -100,7 +108,7 @@ def law(ref: np.ndarray, meas: np.ndarray, state: np.ndarray, P: dict) -> dict[s
     Smu = skew(mu)
     omega1s = (2 * P["kz"] * P["kV0"] / (P["k"] * h)) * (eta1 * Smu - Smu @ skew(eps1)) @ grad_v0
     omega = omega01 + R0.T @ (-omega1s - P["kq"] * h * eps1)
-    b1dot = 0.5 * P["kb1"] * P["k"] * h * DvR.T @ gamma(R0) @ eps1
+    b1dot = project(b1, 0.5 * P["kb1"] * P["k"] * h * DvR.T @ gamma(R0) @ eps1, P["b1_max"])
     return {
         "T": np.array([T]),
         "omega": omega,

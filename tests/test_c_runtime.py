@@ -11,7 +11,7 @@ import pytest
 
 from hqsym import so3, step
 from hqsym.controller import build_controller
-from hqsym.params import Params
+from hqsym.params import PARAM_NAMES, Params
 from hqsym.runtime import CController, law_eval
 from hqsym.sim import Kick, paper_scenario, simulate
 from hqsym.step import Fallback, ReferenceController, Status
@@ -79,7 +79,7 @@ def test_float32_within_its_derived_bound(rng: np.random.Generator, params: Para
     sym = _stack(law_rows(refs, meas, states, params))
     f32 = _stack(law_eval(refs, meas, states, params, "float32"))
     x = ca.SX.sym("x", 36)
-    p = ca.SX.sym("p", 12)
+    p = ca.SX.sym("p", len(PARAM_NAMES))
     out = ca.vertcat(*build_controller().law(x[:19], x[19:29], x[29:36], p))
     J = ca.Function("J", [x, p], [ca.jacobian(out, x)]).map(len(refs))
     X = np.hstack([refs, meas, states])

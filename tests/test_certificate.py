@@ -19,6 +19,8 @@ TOL = 1e-9  # AD is exact; the identity holds to ~1e-15 relative, 1e-9 leaves 6 
 def _flow_states(rng: np.random.Generator, params: Params, n: int, spec=None):
     """Random flow-set states: uniform q on S^3, both h, |b_i| < K, b1 != b."""
     refs, meas, states = random_law_inputs(rng, n, b_scale=0.95 * params.K)
+    # strictly inside the box |z_i| < z_max, where the identity holds (the boundary: below)
+    states[:, 0:3] = 0.99 * params.z_max * np.tanh(states[:, 0:3] / params.z_max)
     # keep the flow set h eta1 >= -delta (10b): flip h where the draw landed in D only
     F = build_controller(spec).jump_test
     hq = evaluate_mapped(F, refs, meas, states, params.to_vector())["h_eta1"][:, 0]
@@ -97,3 +99,51 @@ def test_every_jump_lowers_V_by_4k_eta1(rng: np.random.Generator, params: Params
     assert np.all(V - Vp >= 4 * params.k * params.delta - 1e-12)
     # after the jump the state is in the flow set
     assert np.all(evaluate_mapped(Fs.flow_set, refs, meas, plus, pv)["in_C"] == 1)
+
+
+def _boundary_states(rng: np.random.Generator, params: Params, n: int):
+    """Flow-set states with some components of z and b1 exactly on their box or beyond it (up to
+    3x), and a true bias within the declared bound b_max."""
+    refs, meas, states, _ = _flow_states(rng, params, n)
+    for cols, box in ((slice(0, 3), params.z_max), (slice(4, 7), params.b1_max)):
+        x = states[:, cols]
+        pick = rng.random(x.shape) < 0.5
+        scale = np.where(rng.random(x.shape) < 0.5, 1.0, rng.uniform(1.0, 3.0, x.shape))
+        x[pick] = (np.sign(rng.normal(size=x.shape)) * box * scale)[pick]
+    b = rng.uniform(-params.b_max, params.b_max, size=(n, 3))
+    return refs, meas, states, b
+
+
+def test_projection_keeps_the_inequality_at_and_beyond_the_box(
+    rng: np.random.Generator, params: Params
+) -> None:
+    """At and beyond the boxes dV/dt <= -kV0 kz W0 - k kq |eps1|^2, and the gap is exactly the
+    dropped terms kV0 (Sat_K(z_i) - b_i) z_i' + (b1_i - b_i) b1_i' / kb1 of the unprojected flow
+    (evaluated with the boxes off), so the inequality is no accident of the sample."""
+    refs, meas, states, b = _boundary_states(rng, params, N)
+    out = evaluate_mapped(certificate_function(), refs, meas, states, params.to_vector(), b)
+    vdot, rhs = out["Vdot"][:, 0], out["rhs"][:, 0]
+    scale = 1 + np.abs(rhs)
+    assert np.all(vdot <= rhs + TOL * scale)
+    law = build_controller().law
+    proj = evaluate_mapped(law, refs, meas, states, params.to_vector())
+    raw = evaluate_mapped(law, refs, meas, states, params.replace(z_max=0, b1_max=0).to_vector())
+    dz, db1 = proj["zdot"] - raw["zdot"], proj["b1dot"] - raw["b1dot"]
+    z, b1 = states[:, 0:3], states[:, 4:7]
+    sat = params.K * np.tanh(z / params.K)
+    gap = params.kV0 * np.sum((sat - b) * dz, axis=1) + np.sum((b1 - b) * db1, axis=1) / params.kb1
+    assert np.all(gap <= 0)
+    np.testing.assert_allclose(vdot - rhs, gap, rtol=0, atol=TOL * scale.max())
+    # the sample exercises the projection: many rows drop a term, some a large one
+    assert np.mean(gap < -1e-6) > 0.3 and np.any(dz != 0) and np.any(db1 != 0)
+
+
+def test_projection_off_inside_and_with_box_zero(rng: np.random.Generator, params: Params) -> None:
+    """Strictly inside the box, and everywhere with z_max = b1_max = 0, the law is the paper's:
+    the projected outputs equal the unprojected ones bit for bit."""
+    refs, meas, states, _ = _flow_states(rng, params, 500)
+    law = build_controller().law
+    on = evaluate_mapped(law, refs, meas, states, params.to_vector())
+    off = evaluate_mapped(law, refs, meas, states, params.replace(z_max=0, b1_max=0).to_vector())
+    for key in ("T", "omega", "zdot", "b1dot", "eta1"):
+        np.testing.assert_array_equal(on[key], off[key])

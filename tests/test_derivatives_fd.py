@@ -39,10 +39,19 @@ def _moved(x: np.ndarray, dx: np.ndarray, t: float, quats: list[int]) -> np.ndar
     return y
 
 
+@pytest.mark.parametrize("where", ["anywhere", "on_the_box"])
 def test_omega01_is_the_rate_of_R_q0_along_the_closed_loop(
-    rng: np.random.Generator, params: Params
+    rng: np.random.Generator, params: Params, where: str
 ) -> None:
+    """Along the projected flow: on_the_box puts every z_i on |z_i| = z_max or beyond, where the
+    projection zeroes the outward components of z' and omega01 must follow."""
     refs, meas, states = random_law_inputs(rng, 150, b_scale=0.9)
+    if where == "on_the_box":
+        z = states[:, 0:3]
+        z[:] = np.sign(z) * params.z_max * rng.choice([1.0, 1.5], size=z.shape)
+        rows = zip(refs, meas, states, strict=True)
+        zdot = np.array([law_one(r, m, s, params)["zdot"] for r, m, s in rows])
+        assert 0.2 < np.mean(zdot == 0) < 0.8  # about half the components point outward
     worst = 0.0
     for r, m, s in zip(refs, meas, states, strict=True):
         b = s[4:7].copy()  # b1 = b, so omega01 = omega0

@@ -118,7 +118,7 @@ def test_user_design_goes_through_the_whole_chain(tmp_path: Path) -> None:
     # 4. verify passes
     proc = _cli("verify", "--design", str(src), "-n", "400")
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "PASS: 13 of 13 checks passed" in proc.stdout, proc.stdout
+    assert "PASS: 14 of 14 checks passed" in proc.stdout, proc.stdout
 
 
 BROKEN = {

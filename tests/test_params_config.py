@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import pytest
 
 from hqsym.cli import main
 from hqsym.config import ConfigError, load_config, parse_config
-from hqsym.params import PARAM_NAMES, Params, check_assumption4
+from hqsym.params import GAIN_NAMES, PARAM_NAMES, Params, check_assumption4
 from hqsym.position_law import SaturatedPD
 from hqsym.reference import Circle
 
@@ -29,6 +30,9 @@ def test_defaults_are_exactly_the_papers() -> None:
         k=1.0,
         K=1.0,
         delta=0.5,
+        z_max=3.0,
+        b1_max=10.0,
+        b_max=0.5,
     )
     assert list(p.to_vector()) == [p.as_dict()[n] for n in PARAM_NAMES]
     assert Params.from_vector(p.to_vector()) == p
@@ -39,7 +43,7 @@ def test_defaults_are_exactly_the_papers() -> None:
     )
 
 
-@pytest.mark.parametrize("name", PARAM_NAMES)
+@pytest.mark.parametrize("name", GAIN_NAMES)
 @pytest.mark.parametrize(
     ("value", "rule"),
     [
@@ -57,13 +61,45 @@ def test_each_invalid_parameter_is_named(name: str, value: object, rule: str) ->
     assert f"parameter {name} = {value!r}: {rule}" in str(exc.value)
 
 
-@pytest.mark.parametrize("name", PARAM_NAMES)
+@pytest.mark.parametrize("name", GAIN_NAMES)
 @pytest.mark.parametrize("value", [1e-7, 2e4])
 def test_parameters_are_bounded(name: str, value: float) -> None:
     with pytest.raises(
         ValueError, match=rf"parameter {name} = {value!r}: must lie in \[1e-06, 10000\]"
     ):
         Params(**{name: value})
+
+
+@pytest.mark.parametrize(("name", "hi"), [("z_max", 1e6), ("b1_max", 1e6), ("b_max", 1e4)])
+def test_boxes_may_be_zero_and_are_bounded(name: str, hi: float) -> None:
+    assert getattr(Params(**{name: 0.0}), name) == 0.0  # 0: box off / no declared disturbance
+    for value in (-1.0, 2 * hi, math.nan):
+        with pytest.raises(ValueError, match=f"parameter {name} = "):
+            Params(**{name: value})
+
+
+@pytest.mark.parametrize(
+    ("values", "rule"),
+    [
+        ({"b_max": 1.0}, "b_max < K"),
+        ({"K": 0.4}, "b_max < K"),
+        ({"z_max": 0.5}, "Sat_K(z_max) > b_max"),  # K tanh(0.5) = 0.46 < 0.5
+        ({"b1_max": 0.5}, "b1_max > b_max"),
+        ({"b1_max": 0.3, "b_max": 0.4}, "b1_max > b_max"),
+    ],
+)
+def test_box_rules_name_the_rule_in_python_and_fail_in_c(values: dict, rule: str) -> None:
+    from hqsym.design import default_design
+    from hqsym.runtime import CController
+
+    params = Params(**values)  # each value alone is in range
+    with pytest.raises(ValueError, match=re.escape(rule)):
+        default_design().check_params(params)
+    with pytest.raises(ValueError, match="ERR_PARAM"):
+        CController(params)
+    # and the boxes off are always fine
+    off = params.replace(z_max=0.0, b1_max=0.0, b_max=min(params.b_max, 0.5 * params.K))
+    default_design().check_params(off)
 
 
 @pytest.mark.parametrize("delta", [1.0, 1.5])
@@ -119,8 +155,9 @@ def test_partial_file_overrides_defaults_and_ints_are_floats(tmp_path: Path) -> 
         ("Kp = 3", "config key 'Kp': unknown"),
         ("gain = 3", "config key 'gain': unknown"),
         ("L = 5", "Assumption 4 violated"),
-        ("b_max = 1.0", "b_max = 1.0: must be < K = 1.0 (Assumption 3"),
-        ("b_max = 0.5\nK = 0.4", "b_max = 0.5: must be < K = 0.4"),
+        ("b_max = 1.0", "b_max < K (Assumption 3: |b_i| <= b_max < K)' (K = 1.0, b_max = 1.0)"),
+        ("b_max = 0.5\nK = 0.4", "(K = 0.4, b_max = 0.5)"),
+        ("z_max = 0.5", "rule 'z_max = 0 or (Sat_K(z_max) > b_max and z_max <= 1e+06)'"),
         ("b_max = false", "config key 'b_max': False is a bool"),
         ("kp = [", "malformed TOML"),
         ("kp = 3\nkp = 4", "malformed TOML"),
@@ -162,10 +199,9 @@ def test_parse_config_rejects_unknown_parameter_names_via_mapping() -> None:
 
 def test_runtime_options_in_the_config(tmp_path: Path, capsys) -> None:
     cfg = load_config(_cfg(tmp_path, "z_max = 5\nthrust_max = 1.5\nhold_time = 0.2\n"))
-    assert cfg.options.z_max == 5.0 and cfg.options.thrust_max == 1.5
-    assert cfg.options.hold_time == 0.2 and cfg.options.b1_max == 10.0
+    assert cfg.params.z_max == 5.0 and cfg.options.thrust_max == 1.5
+    assert cfg.options.hold_time == 0.2 and cfg.params.b1_max == 10.0
     for text, message in (
-        ("z_max = 0.5", "runtime option z_max = 0.5: must be 0 (off) or >= K = 1.0"),
         ("hold_time = 11", "runtime option hold_time = 11.0: must lie in [0, 10]"),
         ("fallback_thrust_ratio = -1", "fallback_thrust_ratio = -1.0: must lie in [0, 2]"),
         ("rate_max = true", "config key 'rate_max': True is a bool"),

@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hqsym.params import PARAM_NAMES, Params, check_assumption4
-from hqsym.position_law import SaturatedPD
+from hqsym.design import default_design
+from hqsym.params import PARAM_NAMES, Params
 from hqsym.runtime import CController
-from hqsym.step import LIMITED_Z, ReferenceController, RuntimeOptions, Status
+from hqsym.step import LIMITED_Z, ReferenceController, Status
 
 
 def _windup_run(ctl, n: int, dt: float) -> list:
@@ -24,37 +22,81 @@ def _windup_run(ctl, n: int, dt: float) -> list:
 
 
 @pytest.mark.parametrize("kind", ["c", "c-f32", "symbolic"])
-def test_windup_is_clamped_in_the_runtime_integrator(kind: str) -> None:
-    opts = RuntimeOptions(z_max=5.0)
+def test_windup_stops_at_the_box(kind: str) -> None:
+    """The law projects z' onto |z_i| <= z_max and the step clips: z ends exactly on the box, and
+    once there the law's own zdot is 0 in the outward component."""
+    params = Params(z_max=5.0)
     variant = "float32" if kind == "c-f32" else "double"
-    ctl = (ReferenceController(options=opts) if kind == "symbolic"
-           else CController(options=opts, variant=variant))  # fmt: skip
+    ctl = (ReferenceController(params) if kind == "symbolic"
+           else CController(params, variant=variant))  # fmt: skip
     outs = _windup_run(ctl, 40, 0.5)
     assert all(o.status == Status.OK for o in outs)
     z = ctl.state["z"]
-    assert z[0] == pytest.approx(5.0) and abs(z[0]) <= 5.0
-    assert outs[-1].limited & LIMITED_Z and not outs[0].limited & LIMITED_Z
-    # without the clamp the paper's z grows without bound (here: linearly)
-    free = CController(options=RuntimeOptions(z_max=0.0))
+    assert z[0] == 5.0
+    assert outs[-1].zdot[0] == 0.0 and outs[0].zdot[0] > 0
+    assert any(o.limited & LIMITED_Z for o in outs) and not outs[0].limited & LIMITED_Z
+    # without the box the paper's z grows without bound (here: linearly)
+    free = CController(Params(z_max=0.0))
     _windup_run(free, 40, 0.5)
     assert free.state["z"][0] > 25.0
 
 
-def test_default_clamp_leaves_the_law_unchanged() -> None:
-    """At z_max = 20 K the saturation is already K to double precision."""
-    assert math.tanh(20.0) == 1.0
-    ctl = CController()  # default z_max = 20
-    outs = _windup_run(ctl, 40, 0.5)
-    assert ctl.state["z"][0] == pytest.approx(20.0)
-    free = CController(options=RuntimeOptions(z_max=0.0))
-    outs_free = _windup_run(free, 40, 0.5)
-    assert outs[-1].T == outs_free[-1].T and np.array_equal(outs[-1].omega, outs_free[-1].omega)
+def test_the_box_leaves_the_papers_circle_unchanged() -> None:
+    """On the paper's experiment z never reaches the box: the flight with the default z_max = 3
+    equals the flight with the box off, bit for bit."""
+    from dataclasses import replace
+
+    from hqsym.sim import paper_scenario, simulate
+
+    for h0 in (1.0, -1.0):
+        sc = paper_scenario(h0=h0, duration=30.0)
+        boxed, free = simulate(sc, "c"), simulate(replace(sc, params=Params(z_max=0.0)), "c")
+        assert np.abs(boxed["z"]).max() < sc.params.z_max
+        for key in ("p", "q", "T", "omega", "z", "b1"):
+            np.testing.assert_array_equal(boxed[key], free[key])
+
+
+def test_no_self_inflicted_state_error_with_the_boxes_off() -> None:
+    """The issue's reproducer: boxes off, huge gains, a fast vehicle. The Euler step would commit
+    |z| > HQSYM_MAX_STATE; it clips there instead, so no call after the first reports ERR_STATE
+    and the state stays bounded."""
+    from hqsym.step import MAX_STATE
+
+    params = Params(z_max=0.0, b1_max=0.0, kz=1e4, kp=1e4)
+    for variant in ("double", "float32"):
+        ctl = CController(params, variant=variant)
+        sp = np.r_[np.zeros(12), 1.0, 0, 0, 0, np.zeros(3)]
+        ms = np.r_[np.zeros(3), 50.0, 0, 0, 1.0, 0, 0, 0]
+        statuses = [ctl.update(sp, ms, 0.002).status for _ in range(200)]
+        assert Status.ERR_STATE not in statuses, statuses[:5]
+        assert statuses[0] == Status.OK
+        st = ctl.state
+        assert np.all(np.abs(st["z"]) <= MAX_STATE) and np.all(np.abs(st["b1"]) <= MAX_STATE)
+        assert np.abs(st["z"]).max() == MAX_STATE  # it did reach the bound, and stayed there
 
 
 _value = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.floats(1e-7, 2e4),
-    st.sampled_from([0.0, -1.0, 1e-6, 1e4, 0.5, 0.999999, 1.0, 5.0, 9.81]),
+    # 0.54930614433405...: atanh(0.5), where Sat_K(z_max) = b_max at the defaults
+    st.sampled_from(
+        [
+            0.0,
+            -1.0,
+            1e-6,
+            1e4,
+            0.5,
+            0.499999,
+            0.999999,
+            1.0,
+            5.0,
+            9.81,
+            1e6,
+            0.5493061443340547,
+            0.5493061443340548,
+            0.5493061443340549,
+        ]
+    ),
 )
 
 
@@ -62,8 +104,7 @@ _value = st.one_of(
 @given(st.dictionaries(st.sampled_from(PARAM_NAMES), _value, max_size=4))
 def test_python_and_c_accept_exactly_the_same_parameters(values: dict[str, float]) -> None:
     try:
-        params = Params(**values)
-        check_assumption4(params, SaturatedPD())
+        default_design().check_params(Params(**values))
         python_ok = True
     except ValueError:
         python_ok = False
@@ -78,6 +119,7 @@ def test_python_and_c_accept_exactly_the_same_parameters(values: dict[str, float
 def _unchecked(values: dict[str, float]) -> Params:
     """A Params object that skips Python's validation, to see what the C init says alone."""
     p = Params.__new__(Params)
+    object.__setattr__(p, "extra", ())
     for name in PARAM_NAMES:
         object.__setattr__(p, name, float(values.get(name, getattr(Params(), name))))
     return p

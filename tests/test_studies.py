@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from hqsym import studies
+from hqsym.params import Params
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +56,7 @@ def test_disturbance_rejection(tmp_path: Path) -> None:
     assert r["z_err_max_after_100s"] < 1e-2 and r["p0_max_after_100s_m"] < 1e-3
     # beyond K (Assumption 3 violated) the paper's z grows without bound; the clamp holds it
     assert r["beyond_K_z_final_unclamped"] > 100.0
-    assert r["beyond_K_z_final_clamped"] == pytest.approx(20.0)
+    assert r["beyond_K_z_final_clamped"] == Params().z_max  # held on its box by the projection
     assert (tmp_path / "disturbance_rejection.png").stat().st_size > 10_000
 
 

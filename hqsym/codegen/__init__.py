@@ -415,6 +415,14 @@ def _c_float(x: float) -> str:
     return text if any(c in text for c in ".en") else text + ".0"
 
 
+RUNTIME_API: tuple[str, ...] = (
+    "params_default", "init", "reset", "set_logic", "update", "law_eval", "status_str",
+    "abi_version", "real_size", "struct_sizes",
+)  # fmt: skip
+"""The runtime's public functions: ``<prefix>_<name>``, and ``<prefix>_<name>_f32`` in the float32
+build (the header maps the public name onto it, so mixing precisions fails to link)."""
+
+
 def _runtime_files(ctx: _Context) -> list[GeneratedFile]:
     from hqsym.step import OPTION_NAMES, RuntimeOptions
 
@@ -437,6 +445,8 @@ def _runtime_files(ctx: _Context) -> list[GeneratedFile]:
                       "(template: hqsym/codegen/templates)."])  # fmt: skip
     header = (TEMPLATES / "runtime.h").read_text(encoding="utf-8")
     header = header.replace("@LAW_PARAM_FIELDS@", fields).replace("@DEFAULTS_DOC@", doc)
+    defines = "\n".join(f"#define hqsym_{n} hqsym_{n}_f32" for n in RUNTIME_API)
+    header = header.replace("@PRECISION_DEFINES@", defines)
     source = (TEMPLATES / "runtime.c").read_text(encoding="utf-8")
     source = source.replace("@PARAM_DEFAULTS@", assigns).replace("@LAW_PARAMS_COPY@", copy)
     leftover = re.findall(r"@[A-Z_]+@", header + source)

@@ -3,7 +3,14 @@
  *
  * C99, no malloc, no global mutable state: everything lives in the caller's hqsym_controller_t.
  * Build with -DHQSYM_FLOAT32 for the single-precision variant (hqsym_real = float, links the
- * generated *_f32.c files); default is double.
+ * generated *_f32.c files); default is double. Every public function of the float32 build is
+ * hqsym_<name>_f32 behind the public name hqsym_<name> (defines below): a translation unit that
+ * sees the other precision's header fails to link instead of passing structs of the wrong size,
+ * and the two builds link into one program side by side.
+ *
+ * The guarantees do not depend on the caller's floating-point flags: every finiteness check
+ * (inputs, law outputs, next state, parameters) tests the IEEE-754 bit pattern, so -ffast-math and
+ * -ffinite-math-only, which fold isfinite() and NaN comparisons away, cannot switch it off.
  *
  * Use (Crazyflie controller_lee.c / PX4 PositionControl style):
  *
@@ -20,7 +27,8 @@
  * |q| and |qd| within HQSYM_QUAT_NORM_TOL of 1) and normalises the quaternions; 2. lifts q and qd
  * to the sign consistent with the previous accepted call; 3. evaluates the generated law, applies
  * the jump h <- -h when h eta1 <= -delta and evaluates again; 4. writes the outputs; 5. advances z
- * and b1 by forward Euler over dt. A rejected call returns its own status, leaves the controller
+ * and b1 by forward Euler over dt and clips them to their boxes (z_max, b1_max; HQSYM_MAX_STATE
+ * when a box is off), so update never commits a state it would itself reject. A rejected call returns its own status, leaves the controller
  * state (z, h, b1, the lifting memory) bit-for-bit unchanged -- only the fault monitor changes --
  * and writes the safe output documented at hqsym_fallback_t. Outputs and state are never NaN/Inf.
  *
@@ -39,10 +47,12 @@ extern "C" {
 #endif
 
 /** ABI version: bumped whenever a struct layout or a function signature changes. */
-#define HQSYM_ABI_VERSION 2
+#define HQSYM_ABI_VERSION 3
 
 #ifdef HQSYM_FLOAT32
 typedef float hqsym_real;
+/* the float32 build's symbols carry the precision (see the file comment) */
+@PRECISION_DEFINES@
 #else
 typedef double hqsym_real;
 #endif
@@ -59,7 +69,8 @@ typedef double hqsym_real;
 #define HQSYM_MAX_ACCELERATION 1.0e3
 #define HQSYM_MAX_JERK 1.0e4
 #define HQSYM_MAX_RATE 1.0e3
-/** Bound on |z_i| and |b1_i| in the stored state [m/s^2]: beyond it the state is corrupt. */
+/** Bound on |z_i| and |b1_i| in the stored state [m/s^2]: beyond it the state is corrupt. The
+ * Euler step clips there when a box (z_max, b1_max) is off. */
 #define HQSYM_MAX_STATE 1.0e6
 /** Bounds on every law parameter (m [kg], g [m/s^2], the gains): [HQSYM_MIN_PARAM,
  * HQSYM_MAX_PARAM]; the upper one also bounds thrust_max [N] and rate_max [rad/s]. With the input
@@ -109,12 +120,6 @@ typedef struct {
     /* runtime options (not part of the paper's law) */
     hqsym_real thrust_max; /**< thrust limit [N]; 0 = off (default). Voids the certificate. */
     hqsym_real rate_max;   /**< per-axis body-rate limit [rad/s]; 0 = off (default). Voids it. */
-    hqsym_real z_max;      /**< anti-windup clamp |z_i| <= z_max [m/s^2] of the integrator (20;
-                                0 = off). With |b_i| >= K (Assumption 3 violated) the paper's z
-                                grows without bound; 20 K leaves Sat_K(z) = K tanh(z/K) unchanged
-                                to double precision, so the law is the paper's wherever the clamp
-                                is inactive. Must be 0 or >= K. */
-    hqsym_real b1_max;     /**< clamp |b1_i| <= b1_max [m/s^2] of the estimate (10; 0 = off) */
     hqsym_real hold_time;  /**< how long a rejected call holds the last command [s] (0.1) */
     hqsym_real fallback_thrust_ratio; /**< level fallback thrust / (m g) [-] (0.9) */
 } hqsym_params_t;
@@ -199,10 +204,10 @@ void hqsym_params_default(hqsym_params_t *params);
 
 /** Validate params: the design's rules, generated from the same symbolic function Python uses
  * (hqsym_params_valid: every paper parameter in [HQSYM_MIN_PARAM, HQSYM_MAX_PARAM], delta < 1,
- * the bounds of the design's own parameters, Assumption 4 with the law's sup|ubar0|); thrust_max, rate_max in [0, HQSYM_MAX_PARAM];
- * z_max 0 or in [K, HQSYM_MAX_STATE]; b1_max in [0, HQSYM_MAX_STATE]; hold_time in
- * [0, HQSYM_MAX_HOLD_TIME]; fallback ratio in [0, 2]) and reset. On error the controller is left
- * uninitialised. */
+ * b_max < K, z_max 0 or Sat_K(z_max) > b_max, b1_max 0 or > b_max, the bounds of the design's
+ * own parameters, Assumption 4 with the law's sup|ubar0|; thrust_max, rate_max in
+ * [0, HQSYM_MAX_PARAM]; hold_time in [0, HQSYM_MAX_HOLD_TIME]; fallback ratio in [0, 2]; every
+ * value finite by its bit pattern) and reset. On error the controller is left uninitialised. */
 hqsym_status_t hqsym_init(hqsym_controller_t *self, const hqsym_params_t *params);
 
 /** z = b1 = 0, h = +1, lifting memory and fault monitor cleared. Parameters are kept. */
