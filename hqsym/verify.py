@@ -217,7 +217,7 @@ class _Checker:
     def _flow(self, state: np.ndarray) -> np.ndarray:
         """``state`` with ``h`` flipped where ``h eta1 < -delta``: flow-set states (10b)."""
         eta1 = evaluate_mapped(self.F.law, self.ref, self.meas, state, self.pvec)["eta1"][:, 0]
-        out = state.copy()
+        out: np.ndarray = state.copy()
         out[state[:, 3] * eta1 < -self.params.delta, 3] *= -1
         return out
 
