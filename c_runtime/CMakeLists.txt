@@ -1,6 +1,8 @@
 # hqsym C runtime: a design's generated folder (../generated for the paper's design) built into
-# libraries with the design's names, plus hqsym's own C tests and the SITL example. Standalone:
-#   cmake -S c_runtime -B build && cmake --build build && ctest --test-dir build
+# libraries with the design's names, plus hqsym's own C tests and the SITL example. Standalone
+# (presets in CMakePresets.json: host, host-sanitize, m4f):
+#   cmake -S c_runtime --preset host && cmake --build build-host && ctest --test-dir build-host
+#   cmake --install build-host --prefix /opt/hqsym   # then find_package(hqsym) -> hqsym::runtime
 # A user's design (a folder written by `hqsym generate --design FILE --out DIR`):
 #   cmake -S c_runtime -B build-mine -DHQSYM_GENERATED_DIR=DIR  -> <prefix>_runtime[_f32]
 # From a parent project:
@@ -9,6 +11,15 @@
 # and, for more designs in the same firmware, hqsym_add_design(DIR) once per folder (cmake/).
 cmake_minimum_required(VERSION 3.16)
 project(hqsym_runtime VERSION 0.1.0 LANGUAGES C)
+
+# An empty build type means optimised: Release (-O3 on the host; -O2 on the M4F, set by
+# embedded/arm-none-eabi.cmake, the level `hqsym embedded` measures). MinSizeRel gives -Os.
+# (top level only: inside a parent project the parent's build type stands)
+get_property(HQSYM_MULTI_CONFIG GLOBAL PROPERTY GENERATOR_IS_MULTI_CONFIG)
+if(CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR AND NOT HQSYM_MULTI_CONFIG
+   AND NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "build type (empty means Release)" FORCE)
+endif()
 
 set(HQSYM_TOP_LEVEL OFF)
 if(CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR AND NOT CMAKE_CROSSCOMPILING)
@@ -22,6 +33,7 @@ option(HQSYM_BUILD_TESTS "C tests of the runtime (paper's design only)" ${HQSYM_
 option(HQSYM_BUILD_EXAMPLES "the firmware-style SITL loop example (paper's design only)"
        ${HQSYM_TOP_LEVEL})
 option(HQSYM_SANITIZE "build with -fsanitize=address,undefined" OFF)
+option(HQSYM_INSTALL "install rules and the exported package (find_package(<prefix>))" ON)
 
 if(NOT IS_DIRECTORY "${HQSYM_GENERATED_DIR}")
   message(FATAL_ERROR "hqsym: HQSYM_GENERATED_DIR=${HQSYM_GENERATED_DIR} is not a folder; run "
@@ -34,7 +46,11 @@ set(CMAKE_C_EXTENSIONS OFF)
 
 include("${CMAKE_CURRENT_SOURCE_DIR}/cmake/hqsym_design.cmake")
 hqsym_add_design("${HQSYM_GENERATED_DIR}" OUT_PREFIX HQSYM_PREFIX SHARED ${HQSYM_BUILD_SHARED}
-                 SANITIZE ${HQSYM_SANITIZE})
+                 SANITIZE ${HQSYM_SANITIZE} INSTALL ${HQSYM_INSTALL})
+string(TOUPPER "${CMAKE_BUILD_TYPE}" HQSYM_BUILD_TYPE_UPPER)
+message(STATUS "hqsym: build type ${CMAKE_BUILD_TYPE}; C flags: ${CMAKE_C_FLAGS} "
+               "${CMAKE_C_FLAGS_${HQSYM_BUILD_TYPE_UPPER}}; on the runtime targets also: "
+               "${HQSYM_REQUIRED_FLAGS}")
 
 # hqsym's own C programs use the paper's names (prefix hqsym) and both precisions.
 set(HQSYM_OWN OFF)
@@ -45,6 +61,9 @@ if(HQSYM_PREFIX STREQUAL "hqsym" AND "float32" IN_LIST HQSYM_PREFIX_PRECISIONS
                              $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
   target_include_directories(hqsym_runtime_f32 PUBLIC
                              $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
+  if(HQSYM_INSTALL)
+    install(FILES include/hqsym/hqsym.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/hqsym)
+  endif()
 endif()
 
 if(HQSYM_BUILD_TESTS AND HQSYM_OWN)
