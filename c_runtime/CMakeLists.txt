@@ -76,6 +76,35 @@ if(HQSYM_BUILD_TESTS AND HQSYM_OWN)
   endforeach()
 endif()
 
+# The Crazyflie out-of-tree controller (integrations/crazyflie), compiled against the firmware's
+# own headers: point CRAZYFLIE_FIRMWARE_DIR (CMake or environment variable) at a checkout.
+set(CRAZYFLIE_FIRMWARE_DIR "$ENV{CRAZYFLIE_FIRMWARE_DIR}" CACHE PATH
+    "crazyflie-firmware checkout, for the Crazyflie adapter (empty: not built)")
+if(CRAZYFLIE_FIRMWARE_DIR AND HQSYM_OWN)
+  set(cf "${CRAZYFLIE_FIRMWARE_DIR}")
+  if(NOT EXISTS "${cf}/src/modules/interface/stabilizer_types.h")
+    message(FATAL_ERROR "hqsym: CRAZYFLIE_FIRMWARE_DIR=${cf} has no "
+                        "src/modules/interface/stabilizer_types.h")
+  endif()
+  add_library(hqsym_crazyflie STATIC integrations/crazyflie/hqsym_crazyflie.c
+                                     integrations/crazyflie/controller_hqsym.c)
+  target_include_directories(hqsym_crazyflie PUBLIC integrations/crazyflie
+    "${cf}/src/modules/interface" "${cf}/src/modules/interface/controller"
+    "${cf}/src/hal/interface" "${cf}/src/utils/interface/lighthouse")
+  target_compile_definitions(hqsym_crazyflie PUBLIC CONFIG_CONTROLLER_OOT)
+  target_link_libraries(hqsym_crazyflie PUBLIC hqsym_runtime_f32)
+  # the firmware's headers need C11 (anonymous unions), as the firmware builds with -std=gnu11
+  set_target_properties(hqsym_crazyflie PROPERTIES C_STANDARD 11 C_EXTENSIONS ON)
+  target_compile_options(hqsym_crazyflie PRIVATE -Wall -Wextra -Werror -fno-math-errno)
+  if(NOT CMAKE_CROSSCOMPILING)
+    add_executable(hqsym_cf_sitl integrations/crazyflie/sitl/cf_sitl.c)
+    target_link_libraries(hqsym_cf_sitl PRIVATE hqsym_crazyflie)
+    set_target_properties(hqsym_cf_sitl PROPERTIES C_STANDARD 11 C_EXTENSIONS ON)
+    target_compile_options(hqsym_cf_sitl PRIVATE -Wall -Wextra -Werror)
+  endif()
+  message(STATUS "hqsym: Crazyflie adapter against ${cf}")
+endif()
+
 if(HQSYM_BUILD_EXAMPLES AND HQSYM_OWN)
   foreach(suffix "" "_f32")
     add_executable(hqsym_sitl_loop${suffix} examples/sitl_loop.c)
