@@ -34,6 +34,7 @@ __all__ = [
     "ImageRun",
     "build_image",
     "format_report",
+    "instruction_cycles",
     "update_benchmarks_doc",
     "make_vectors",
     "measure",
@@ -141,6 +142,9 @@ def build_image(
     _write_vectors(out_dir / f"{prefix}_vectors.h", vectors, prefix)
     harness = out_dir / f"{prefix}_test_image.c"
     harness.write_text(rename((emb / "test_image.c").read_text(encoding="utf-8"), prefix))
+    for name in ("lee.c", "lee.h", "rotation.h"):  # the Lee baseline, renamed to the design
+        text = (rt / "baselines" / name).read_text(encoding="utf-8")
+        (out_dir / name).write_text(rename(text, prefix))
     inc = [f"-I{gen}", f"-I{emb}", f"-I{out_dir}"]
     sources = {
         "runtime": gen / f"{prefix}_runtime.c",
@@ -148,6 +152,7 @@ def build_image(
         "params_valid": gen / f"{prefix}_params_valid_f32.c",
         "startup": emb / "startup.c",
         "test_image": harness,
+        "lee": out_dir / "lee.c",
     }
     objects = {}
     for name, src in sources.items():
@@ -173,6 +178,71 @@ def build_image(
     return Image(elf, objects, usage, prefix)
 
 
+_COND = ("eq", "ne", "cs", "hs", "cc", "lo", "mi", "pl", "vs", "vc", "hi", "ls", "ge", "lt",
+         "gt", "le", "al")  # fmt: skip
+_BRANCHES = {"b", "bl", "bx", "blx", "cbz", "cbnz", *(f"b{c}" for c in _COND)}
+_REG_RANGE = re.compile(r"([rsd])(\d+)-[rsd](\d+)")
+
+
+def _n_words(operands: str) -> int:
+    """Words moved by a register list (``{r4, r5, lr}``, ``{d8-d9}``: a d register is two)."""
+    inner = operands[operands.find("{") + 1 : operands.find("}")]
+    n = 0
+    for part in (p.strip() for p in inner.split(",") if p.strip()):
+        m = _REG_RANGE.fullmatch(part)
+        count = int(m.group(3)) - int(m.group(2)) + 1 if m else 1
+        n += count * (2 if part.startswith("d") else 1)
+    return n
+
+
+def instruction_cycles(mnemonic: str, operands: str, taken: bool) -> int:
+    """Estimated Cortex-M4 cycles of one executed instruction (ARM Cortex-M4 TRM, section 3.3,
+    zero-wait-state memory, pipeline refill P = 2): VDIV/VSQRT 14, loads 2 (LDRD 3, LDM and POP
+    1 + N, + P when they load pc), stores 1 (STM and PUSH 1 + N), VLDR/VSTR 2, VPUSH/VPOP/VLDM/
+    VSTM 1 + N, multiply-accumulate VFP 3, SDIV/UDIV 7 (2 to 12), a taken branch 1 + P, everything
+    else 1. An estimate: wait states, bus contention and branch prediction are not modelled."""
+    base = mnemonic.split(".")[0]
+    if base in ("vdiv", "vsqrt"):
+        return 14
+    if base in ("vpush", "vpop") or base.startswith(("vldm", "vstm")):
+        return 1 + _n_words(operands)
+    if base.startswith(("vldr", "vstr")):
+        return 2
+    if base in ("vmla", "vmls", "vnmla", "vnmls", "vfma", "vfms", "vfnma", "vfnms"):
+        return 3
+    if base.startswith("v"):
+        return 1
+    if base == "push" or base.startswith("stm"):
+        return 1 + _n_words(operands)
+    if base == "pop" or base.startswith("ldm"):
+        return 1 + _n_words(operands) + (2 if "pc" in operands else 0)
+    if base.startswith(("ldrd", "strd")):
+        return 3
+    if base.startswith("ldr"):
+        return 2 + (2 if operands.startswith("pc") else 0)
+    if base.startswith("str"):
+        return 1
+    if base in ("sdiv", "udiv"):
+        return 7
+    if base in _BRANCHES:
+        return 3 if (taken or base in ("bl", "blx", "bx")) else 1
+    return 1
+
+
+def _disassemble(elf: Path) -> dict[int, tuple[str, str, int]]:
+    """``pc -> (mnemonic, operands, size in bytes)`` of every instruction in ``elf``."""
+    out = subprocess.run(["arm-none-eabi-objdump", "-d", str(elf)], capture_output=True,
+                         text=True, check=True).stdout  # fmt: skip
+    pat = re.compile(r"^\s*([0-9a-f]+):\s+((?:[0-9a-f]{4}\s?){1,2})\s+(\S+)\s*([^@;]*)")
+    table: dict[int, tuple[str, str, int]] = {}
+    for line in out.splitlines():
+        m = pat.match(line)
+        if m:
+            size = 2 * len(m.group(2).split())
+            table[int(m.group(1), 16)] = (m.group(3), m.group(4).strip(), size)
+    return table
+
+
 @dataclass
 class ImageRun:
     """What the image printed: per-vector outputs and the painted-stack measurement."""
@@ -188,6 +258,12 @@ class ImageRun:
     instructions: list[int] = field(default_factory=list)
     by_function: list[dict[str, int]] = field(default_factory=list)
     """instructions per function symbol, for each update"""
+    cycles: list[int] = field(default_factory=list)
+    """estimated Cortex-M4 cycles of each update (:func:`instruction_cycles`)"""
+    lee_status: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    """status of the Lee rate step on each update vector (the image runs it after hqsym)"""
+    lee_instructions: list[int] = field(default_factory=list)
+    lee_cycles: list[int] = field(default_factory=list)
 
 
 def _qemu(elf: Path, extra: list[str]) -> subprocess.CompletedProcess[str]:
@@ -215,11 +291,13 @@ def run_image(image: Image, count_instructions: bool = False) -> ImageRun:
         extra = ["-singlestep", "-d", "exec,nochain", "-D", str(log)]
     proc = _qemu(image.elf, extra)
     text = proc.stdout + proc.stderr  # QEMU writes the semihosting console to stderr
-    v_rows, s_row = [], None
+    v_rows, s_row, l_rows = [], None, []
     for line in text.splitlines():
         parts = line.split()
         if parts and parts[0] == "V":
             v_rows.append([int(p, 16) for p in parts[1:]])
+        elif parts and parts[0] == "L":
+            l_rows.append([int(p, 16) for p in parts[1:]])
         elif parts and parts[0] == "S":
             s_row = [int(p, 16) for p in parts[1:]]
     if not v_rows or s_row is None or "DONE" not in text:
@@ -229,11 +307,24 @@ def run_image(image: Image, count_instructions: bool = False) -> ImageRun:
                      for row in arr], dtype=np.float32)  # fmt: skip
     run = ImageRun(proc.returncode, arr[:, 1].astype(int), outs, arr[:, 8].astype(int),
                    arr[:, 9].astype(int), s_row[0], s_row[1])  # fmt: skip
+    run.lee_status = np.array([r[1] for r in l_rows], dtype=int)
     if count_instructions:
         begin, end = _marker_addresses(image.elf, image.prefix)
+        table = _disassemble(image.elf)
         pat = re.compile(r"\[[0-9a-f]+/([0-9a-f]+)/[0-9a-f]+/[0-9a-f]+\]\s*(\S*)")
-        counting, n = False, 0
+        counting, n, cyc, prev = False, 0, 0, -1
         funcs: dict[str, int] = {}
+        counts: list[int] = []
+        cycles: list[int] = []
+        by_function: list[dict[str, int]] = []
+
+        def close(pc: int) -> int:
+            # the cycles of the previous instruction, now that the next pc shows a taken branch
+            if prev < 0:
+                return 0
+            mnem, ops, size = table.get(prev, ("?", "", 2))
+            return instruction_cycles(mnem, ops, pc != prev + size)
+
         with log.open() as fh:
             for line in fh:
                 m = pat.search(line)
@@ -241,16 +332,23 @@ def run_image(image: Image, count_instructions: bool = False) -> ImageRun:
                     continue
                 pc = int(m.group(1), 16)
                 if pc == begin:
-                    counting, n, funcs = True, 0, {}
+                    counting, n, cyc, prev, funcs = True, 0, 0, -1, {}
                 elif pc == end and counting:
-                    run.instructions.append(n)
-                    run.by_function.append(funcs)
+                    cyc += close(pc)
+                    counts.append(n)
+                    cycles.append(cyc)
+                    by_function.append(funcs)
                     counting = False
                 elif counting:
+                    cyc += close(pc)
+                    prev = pc
                     n += 1
                     name = m.group(2) or "?"
                     funcs[name] = funcs.get(name, 0) + 1
         log.unlink(missing_ok=True)
+        nv = len(v_rows)
+        run.instructions, run.cycles, run.by_function = counts[:nv], cycles[:nv], by_function[:nv]
+        run.lee_instructions, run.lee_cycles = counts[nv:], cycles[nv:]
     return run
 
 
@@ -281,6 +379,24 @@ class EmbeddedReport:
     sizes: dict[str, dict[str, int]] = field(default_factory=dict)
     breakdown_typical: dict[str, int] = field(default_factory=dict)
     """instructions per function in the median accepted update without a jump"""
+    cycles_typical: int = 0
+    """estimated Cortex-M4 cycles of the median accepted update (:func:`instruction_cycles`)"""
+    cycles_jump: int = 0
+    """estimated cycles of the worst jump tick"""
+    cycles_rejected: int = 0
+    """estimated cycles of the median rejected update"""
+    instructions_jump: int = 0
+    """instructions of the worst jump tick"""
+    lee_instructions: int = 0
+    """instructions of the median Lee rate step (float32, same flags), on the same vectors"""
+    lee_cycles: int = 0
+    """estimated cycles of the median Lee rate step"""
+    m4f_typical_vs_lee: dict[str, float] = field(default_factory=dict)
+    """typical update / Lee rate step, instructions: ``{"value", "target"}`` (target 1.6)"""
+    m4f_jump_vs_typical: dict[str, float] = field(default_factory=dict)
+    """worst jump tick / typical update, instructions (target 1.15)"""
+    m4f_rejected_vs_typical: dict[str, float] = field(default_factory=dict)
+    """median rejected call / typical update, instructions (target 0.3)"""
     options: dict[str, dict[str, int]] = field(default_factory=dict)
     """the same measurements for the code-generation options: ``closed_form_gradient``
     (``ControllerSpec(gradient="closed_form")``) and ``algebraic_saturation`` (x / sqrt(1 +
@@ -367,7 +483,7 @@ def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
     heap = sorted(undefined & HEAP)
     su = image.stack_usage
     stack = (
-        su.get(f"{p}_update", 0)
+        su.get(f"{p}_update_f32", 0)
         + su.get(f"{p}_control_law_f32", 0)
         + su.get(f"{p}_control_law_f32_body", 0)
     )
@@ -376,6 +492,16 @@ def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
     jumps = np.r_[0, np.diff(run.jump_count)] > 0
     plain = [i for i, st in enumerate(run.status) if st == 0 and not jumps[i]]
     median_i = sorted(plain, key=lambda i: run.instructions[i])[len(plain) // 2]
+    jump_ticks = [i for i, st in enumerate(run.status) if st == 0 and jumps[i]]
+    rejected_i = [i for i, st in enumerate(run.status) if st != 0]
+    typical = run.instructions[median_i]
+    jump_n = max((run.instructions[i] for i in jump_ticks), default=0)
+    jump_c = max((run.cycles[i] for i in jump_ticks), default=0)
+    rej_n = int(statistics.median(run.instructions[i] for i in rejected_i)) if rejected_i else 0
+    rej_c = int(statistics.median(run.cycles[i] for i in rejected_i)) if rejected_i else 0
+    lee_ok = [i for i, st in enumerate(run.lee_status) if st == 0]
+    lee_n = int(statistics.median(run.lee_instructions[i] for i in lee_ok))
+    lee_c = int(statistics.median(run.lee_cycles[i] for i in lee_ok))
     breakdown = dict(sorted(run.by_function[median_i].items(), key=lambda kv: -kv[1]))
     from hqsym.controller import ControllerSpec
     from hqsym.position_law import ALGEBRAIC, SaturatedPD
@@ -409,6 +535,15 @@ def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
         breakdown_typical=breakdown,
         options=options,
         design=f"{p} ({d.digest()})",
+        cycles_typical=run.cycles[median_i],
+        cycles_jump=jump_c,
+        cycles_rejected=rej_c,
+        instructions_jump=jump_n,
+        lee_instructions=lee_n,
+        lee_cycles=lee_c,
+        m4f_typical_vs_lee={"value": typical / lee_n, "target": 1.6},
+        m4f_jump_vs_typical={"value": jump_n / typical, "target": 1.15},
+        m4f_rejected_vs_typical={"value": rej_n / typical, "target": 0.3},
     )
 
 
@@ -448,6 +583,16 @@ def format_report(r: EmbeddedReport) -> str:
         ("instructions per update, worst (a jump: two law evaluations)",
          str(r.instructions_worst), "<= 5,000"),
         ("instructions per rejected update (worst)", str(r.instructions_rejected), "-"),
+        ("estimated cycles: typical / jump tick / rejected (median)",
+         f"{r.cycles_typical} / {r.cycles_jump} / {r.cycles_rejected}", "-"),
+        ("Lee rate step, float32, same target and flags: instructions / est. cycles",
+         f"{r.lee_instructions} / {r.lee_cycles}", "-"),
+        ("m4f_typical_vs_lee (instructions)", f"{r.m4f_typical_vs_lee['value']:.2f}",
+         f"<= {r.m4f_typical_vs_lee['target']}"),
+        ("m4f_jump_vs_typical (instructions)", f"{r.m4f_jump_vs_typical['value']:.2f}",
+         f"<= {r.m4f_jump_vs_typical['target']}"),
+        ("m4f_rejected_vs_typical (instructions)", f"{r.m4f_rejected_vs_typical['value']:.2f}",
+         f"<= {r.m4f_rejected_vs_typical['target']}"),
         ("M4F float32 vs double symbolic model, max normwise rel. error",
          f"{r.max_rel_error_vs_double:.2e}", "derived bound, ~1e-5"),
         ("vectors bit-identical to the host float32 build",
@@ -465,16 +610,18 @@ def format_report(r: EmbeddedReport) -> str:
                      "<= 5,000"))  # fmt: skip
         rows.append((f"{label}: generated law flash", f"{o.get('control_law_flash_bytes')} B",
                      "-"))  # fmt: skip
-    idle = 100.0 * (1 - r.instructions_worst * 1000 / 168e6)
+    idle = 100.0 * (1 - r.cycles_jump * 500 / 168e6)
     lines = [
         "| figure | measured | target |",
         "|---|---|---|",
         *[f"| {a} | {b} | {c} |" for a, b, c in rows],
         "",
         f"Where the typical update spends its instructions: {top}.",
-        f"At 1 kHz on a 168 MHz M4F (about one instruction per cycle) the worst case leaves the "
-        f"core {idle:.1f} % idle. {r.n_vectors} vectors, {r.n_jumps} jump(s), QEMU exit "
-        f"status {r.exit_code}. Design {r.design}.",
+        f"Cycles are an estimate: each executed instruction weighted by its Cortex-M4 cycle count "
+        f"(VDIV/VSQRT 14, loads 2, taken branches 3, ...; no wait states). At 500 Hz on the "
+        f"Crazyflie's 168 MHz STM32F405 the worst jump tick, {r.cycles_jump} cycles = "
+        f"{r.cycles_jump / 168:.1f} us, leaves the core {idle:.1f} % idle. {r.n_vectors} vectors, "
+        f"{r.n_jumps} jump(s), QEMU exit status {r.exit_code}. Design {r.design}.",
         "",
     ]
     return "\n".join(lines)

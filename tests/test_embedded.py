@@ -70,6 +70,53 @@ def test_sizes_symbols_and_stack(report: embedded.EmbeddedReport) -> None:
     assert "instructions per update" in table and str(report.instructions_typical) in table
 
 
+def test_lee_on_the_m4f_and_the_ratio_fields(report: embedded.EmbeddedReport) -> None:
+    """The Lee rate step runs float32 in the same image; the ratio fields are present, computed
+    from the measured counts, and carry their targets (benchmarks: not asserted to be met)."""
+    r = report
+    assert r.lee_instructions > 0 and r.lee_cycles >= r.lee_instructions
+    assert r.cycles_typical >= r.instructions_typical and r.cycles_jump >= r.instructions_jump
+    assert r.instructions_jump >= r.instructions_typical
+    for name, value, target in (
+        ("m4f_typical_vs_lee", r.instructions_typical / r.lee_instructions, 1.6),
+        ("m4f_jump_vs_typical", r.instructions_jump / r.instructions_typical, 1.15),
+        ("m4f_rejected_vs_typical", None, 0.3),
+    ):
+        field = getattr(r, name)
+        assert set(field) == {"value", "target"} and field["target"] == target
+        if value is not None:
+            assert field["value"] == pytest.approx(value)
+        assert 0 < field["value"] < 10 and name in embedded.format_report(r)
+    data = __import__("json").loads(r.to_json())
+    assert data["m4f_typical_vs_lee"]["target"] == 1.6
+
+
+@pytest.mark.parametrize(
+    ("mnemonic", "operands", "taken", "cycles"),
+    [
+        ("vdiv.f32", "s0, s1, s2", False, 14),
+        ("vsqrt.f32", "s0, s0", False, 14),
+        ("ldr", "r3, [r0, #0]", False, 2),
+        ("ldr.w", "pc, [sp], #4", False, 4),
+        ("str", "r3, [r0, #4]", False, 1),
+        ("push", "{r4, r5, r6, lr}", False, 5),
+        ("pop", "{r4, r5, pc}", False, 6),
+        ("vpush", "{d8-d9}", False, 5),
+        ("vldr", "s15, [r3, #8]", False, 2),
+        ("vmul.f32", "s0, s1, s2", False, 1),
+        ("vfma.f32", "s0, s1, s2", False, 3),
+        ("beq.n", "6a0", True, 3),
+        ("beq.n", "6a0", False, 1),
+        ("bl", "1234 <f>", False, 3),
+        ("bic", "r0, r1", False, 1),
+        ("adds", "r0, #1", False, 1),
+    ],
+)
+def test_cycle_weights(mnemonic: str, operands: str, taken: bool, cycles: int) -> None:
+    """The weights of the Cortex-M4 TRM's instruction timings (section 3.3), P = 2."""
+    assert embedded.instruction_cycles(mnemonic, operands, taken) == cycles
+
+
 @pytest.mark.skipif(__import__("shutil").which("cmake") is None, reason="no cmake")
 def test_toolchain_file_one_line_build(tmp_path: Path) -> None:
     import subprocess

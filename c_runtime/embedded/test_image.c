@@ -4,18 +4,22 @@
  * every output exactly, as the hex bits of the floats, through semihosting:
  *
  *   V <index> <status> <T> <omega_x> <omega_y> <omega_z> <eta1> <h> <jump_count> <fallback>
+ *   L <index> <status> <T> <omega_x> <omega_y> <omega_z>   (the Lee rate step on the same vector)
  *   STACK <bytes used> <bytes reserved>
  *   DONE
  *
  * Each vector row: op (0 update, 1 reset with h = +1, 2 reset with h = -1), setpoint[19],
  * measurement[10], dt; all float32 bit patterns. hqsym_marker_begin/end bracket every update so
- * an instruction trace can count the instructions of each call.
+ * an instruction trace can count the instructions of each call (the hqsym updates first, then
+ * the Lee steps: the project's Lee baseline compiled float32 for the same target, for the
+ * side-by-side ratio).
  */
 #include <stdint.h>
 #include <string.h>
 
 #include "hqsym_runtime.h"
 #include "hqsym_vectors.h"
+#include "lee.h"
 #include "semihost.h"
 
 uint32_t stack_painted_words(void);
@@ -101,6 +105,37 @@ int main(void) {
         words[8] = out.jump_count;
         words[9] = (uint32_t)out.fallback;
         emit('V', words, 10);
+    }
+    {
+        hqsym_lee_params_t lee;
+        hqsym_lee_output_t lout;
+        hqsym_lee_params_default(&lee);
+        lee.m = prm.m;
+        lee.g = prm.g;
+        lee.kx = prm.kp * prm.m;
+        lee.kv = prm.kv * prm.m;
+        lee.kR = prm.kq;
+        for (i = 0; i < HQSYM_N_VECTORS; ++i) {
+            const uint32_t *row = hqsym_vectors[i];
+            uint32_t words[6];
+            hqsym_status_t st;
+            for (k = 0; k < 19; ++k) {
+                ((float *)&sp)[k] = value(row[1 + k]);
+            }
+            for (k = 0; k < 10; ++k) {
+                ((float *)&ms)[k] = value(row[20 + k]);
+            }
+            hqsym_marker_begin();
+            st = hqsym_lee_update_rate(&lee, &sp, &ms, &lout);
+            hqsym_marker_end();
+            words[0] = i;
+            words[1] = (uint32_t)st;
+            words[2] = bits(lout.T);
+            words[3] = bits(lout.omega[0]);
+            words[4] = bits(lout.omega[1]);
+            words[5] = bits(lout.omega[2]);
+            emit('L', words, 6);
+        }
     }
     {
         uint32_t words[2];
