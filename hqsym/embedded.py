@@ -46,7 +46,10 @@ M4_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16
 """The Cortex-M4F ABI flags (as in ``c_runtime/embedded/arm-none-eabi.cmake``)."""
 CFLAGS = [*M4_FLAGS, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic",
           "-Wdouble-promotion", "-ffunction-sections", "-fdata-sections", "-fstack-usage",
+          "-ffp-contract=off", "-fno-fast-math", "-fno-math-errno",
           "-DHQSYM_FLOAT32"]  # fmt: skip
+"""What ``hqsym embedded`` compiles with: the M4F ABI, -O2 and the flags the CMake targets carry
+(``c_runtime/cmake/hqsym_design.cmake``)."""
 TOOLS = ("arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm", "qemu-system-arm")
 DOUBLE_LIBM = {"sqrt", "tanh", "exp", "log", "log1p", "fabs", "sin", "cos", "atan2", "pow",
                "expm1", "atanh", "floor", "ceil"}  # fmt: skip

@@ -10,12 +10,13 @@
 # Flags set on the targets, because the runtime's promises rest on them (PRIVATE: they apply to
 # the runtime's own code, after the caller's CMAKE_C_FLAGS, so a firmware's -ffast-math cannot
 # reach it): -ffp-contract=off (no fused multiply-add: the M4F build is bit-identical to the host
-# float32 build) and -fno-fast-math (the law is evaluated as generated). Static libraries are
-# never position-independent (no -fPIC in firmware).
+# float32 build), -fno-fast-math (the law is evaluated as generated) and -fno-math-errno (the
+# runtime never reads errno: sqrt becomes one instruction, VSQRT on the M4F). Static libraries
+# are never position-independent (no -fPIC in firmware).
 include_guard(GLOBAL)
 
 set(HQSYM_WARNINGS -Wall -Wextra -Werror -pedantic -Wshadow -Wdouble-promotion)
-set(HQSYM_REQUIRED_FLAGS -ffp-contract=off -fno-fast-math)
+set(HQSYM_REQUIRED_FLAGS -ffp-contract=off -fno-fast-math -fno-math-errno)
 set(HQSYM_CMAKE_DIR "${CMAKE_CURRENT_LIST_DIR}")
 
 function(hqsym_add_design dir)
