@@ -139,3 +139,29 @@ def test_recovery_after_a_burst_of_garbage() -> None:
     again = ctl.update(sp, ms, 0.002)
     assert again.status == Status.OK and ctl.monitor["rejection_streak"] == 0
     assert again.T == pytest.approx(good.T, rel=1e-3)
+
+
+def test_assumption4_boundary_of_the_issue_agrees_in_python_and_c() -> None:
+    """The issue's boundary case, where the old hand-kept C rule (sqrt(3) (L + K)) and Python's
+    (sqrt(3) L + sqrt(3) K) disagreed: both now evaluate the one generated rule. g is walked over
+    the neighbouring doubles so that the boundary itself is crossed."""
+    base = {"L": 0.8526951547551145, "K": 2.2698545704300996, "g": 5.408414773181026}
+    g = base["g"]
+    outcomes = set()
+    for k in range(-4, 5):
+        values = dict(base, g=float(np.nextafter(g, np.inf if k > 0 else -np.inf)) if k else g)
+        for _ in range(abs(k) - 1):
+            values["g"] = float(np.nextafter(values["g"], np.inf if k > 0 else -np.inf))
+        try:
+            default_design().check_params(Params(**values))
+            python_ok = True
+        except ValueError:
+            python_ok = False
+        try:
+            CController(_unchecked(values))
+            c_ok = True
+        except ValueError:
+            c_ok = False
+        assert python_ok == c_ok, values
+        outcomes.add(python_ok)
+    assert outcomes == {True, False}  # the walk crossed the boundary
