@@ -44,8 +44,19 @@ Variant = Literal["double", "float32"]
 GENERATED_NAMES = tuple(f"hqsym_{n}" for n in GENERATED_FUNCTIONS)
 """The paper design's generated entry points (a design's are ``<prefix>_<name>``)."""
 _SUFFIX: dict[str, str] = {"double": "", "float32": "_f32"}
-_CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror", "-pedantic",
-           "-ffp-contract=off", "-fno-fast-math", "-fno-math-errno"]  # as the CMake targets
+_CFLAGS = [
+    "-std=c99",
+    "-O2",
+    "-fPIC",
+    "-shared",
+    "-Wall",
+    "-Wextra",
+    "-Werror",
+    "-pedantic",
+    "-ffp-contract=off",
+    "-fno-fast-math",
+    "-fno-math-errno",
+]  # as the CMake targets
 # hqsym's own C beside the runtime, compiled with the design's names
 _TOOL_SOURCES = ("baselines/lee.c", "sim/hqsym_sim.c")
 _TOOL_HEADERS = ("baselines/lee.h", "baselines/rotation.h", "sim/hqsym_sim.h")
