@@ -1,75 +1,190 @@
-"""Host benchmarks (``hqsym bench``): nanoseconds per controller call, side by side in one run.
+"""Host benchmarks (``hqsym bench``): measured side by side in one run, never pass/fail.
 
-The C figures come from ``c_runtime/bench/bench_update.c`` (best of 7 repetitions over 512 inputs,
-built with the flags shown); the Python figures time the CasADi function (plain call and the buffer
-path) and the Python reference step on the same kind of inputs. Timings are benchmarks, never
-pass/fail tests: the machine is shared and noisy, so compare the ratios of one run.
+* **Instruction counts** (callgrind, when valgrind is installed): instructions per call of
+  ``hqsym_update``, the law alone (in-flight states: ``z != 0``, both ``h``), a rejected call and
+  the Lee baseline, built with the same compiler and flags (``-O2``). These are exact and
+  repeatable; the ratios ``update_vs_lee_ir`` and ``law_vs_lee_ir`` carry their targets. For the
+  paper's design the algebraic-saturation variant (the lean embedded design's law) is measured too
+  (``lean_update_vs_lee_ir``). A breakdown says where the instructions of an update go.
+* **Time**: ``c_runtime/bench/bench_update.c`` runs the implementations in interleaved rounds (A B
+  C D E A B C ...), at ``-O2`` and at ``-O3 -march=native`` (each against a Lee built with the same
+  flags); each figure is the median over the rounds with its min-max spread, and each ratio is
+  taken per round, so drift of the shared machine cancels.
+* **Python**: the CasADi function (plain call and buffer path) and the Python reference step,
+  interleaved the same way; and the simulations, as milliseconds per simulated second.
 """
 
 from __future__ import annotations
 
 import json
-import math
+import re
+import shutil
+import statistics
 import subprocess
 import tempfile
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from hqsym.codegen import rename
-from hqsym.controller import build_controller
+from hqsym.controller import ControllerSpec, build_controller
 from hqsym.design import Design, DesignError, default_design
 from hqsym.fastcall import FastFunction
 from hqsym.reference import Circle
 from hqsym.runtime import compiler, design_dir, source_dirs
 from hqsym.step import ReferenceController
 
-__all__ = ["BenchResult", "format_table", "run"]
+__all__ = ["FLAG_SETS", "IMPLS", "TARGETS", "BenchResult", "Spread", "format_table", "run"]
 
 FLAG_SETS: dict[str, list[str]] = {"-O2": ["-O2"], "-O3 -march=native": ["-O3", "-march=native"]}
-
-
-@dataclass
-class BenchResult:
-    """ns per call by implementation (``c_double``, ``c_float32``, ``lee_rate_c``, ...)."""
-
-    ns: dict[str, float] = field(default_factory=dict)
-    flags: dict[str, str] = field(default_factory=dict)
-    design: str = "hqsym"
-    """the design measured: its prefix and hash"""
-
-    def to_json(self) -> str:
-        """As JSON."""
-        return json.dumps({"ns_per_call": self.ns, "flags": self.flags, "design": self.design},
-                          indent=2)  # fmt: skip
-
-
+IMPLS: tuple[str, ...] = ("update", "law", "lee_rate", "lee_torque", "rejected")
+"""The C harness's implementations (``bench_update time|ir``)."""
+TARGETS: dict[str, float] = {
+    "update_vs_lee_ir": 1.8,
+    "law_vs_lee_ir": 1.35,
+    "lean_update_vs_lee_ir": 1.5,
+}
+"""Issue 11's targets for the x86-64 instruction ratios (``-O2``, double)."""
+_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off",
+          "-fno-fast-math", "-fno-math-errno"]  # fmt: skip
 _BENCH_SOURCES = ("bench/bench_update.c", "baselines/lee.c")
 _BENCH_HEADERS = ("baselines/lee.h", "baselines/rotation.h", "examples/paper_circle.h")
 
 
-def _c_bench(work: Path, flags: list[str], float32: bool, design: Design) -> dict[str, float]:
+@dataclass
+class Spread:
+    """Median and min-max over the rounds."""
+
+    median: float
+    low: float
+    high: float
+    rounds: int
+
+    @classmethod
+    def of(cls, values: list[float]) -> Spread:
+        """From per-round values."""
+        return cls(float(statistics.median(values)), min(values), max(values), len(values))
+
+
+@dataclass
+class BenchResult:
+    """Every figure of one run (``to_json`` writes all of them)."""
+
+    design: str = "hqsym"
+    rounds: int = 0
+    ns: dict[str, Spread] = field(default_factory=dict)
+    """ns per call, ``<impl>_<precision>_<flags>`` (e.g. ``update_double_O2``)"""
+    ns_ratio_vs_lee: dict[str, Spread] = field(default_factory=dict)
+    """per-round ratio to the Lee rate step of the same build"""
+    ir: dict[str, float] = field(default_factory=dict)
+    """callgrind instructions per call (``-O2``), or empty without valgrind"""
+    ir_breakdown: dict[str, float] = field(default_factory=dict)
+    """instructions of one update by part (law, libm, validation, lifting, integration, ...)"""
+    ratios: dict[str, dict[str, float]] = field(default_factory=dict)
+    """``update_vs_lee_ir``, ``law_vs_lee_ir``, ``lean_update_vs_lee_ir``: value and target"""
+    python_ns: dict[str, Spread] = field(default_factory=dict)
+    sim_ms_per_s: dict[str, Spread] = field(default_factory=dict)
+    """milliseconds of wall time per simulated second"""
+    flags: dict[str, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def to_json(self) -> str:
+        """As JSON (strict: no NaN)."""
+        return json.dumps(asdict(self), indent=2, allow_nan=False)
+
+
+def _build(
+    work: Path, flags: list[str], float32: bool, design: Design, tag: str, split: bool = False
+) -> Path:
+    """The harness for ``design``; ``split`` compiles the runtime with its helpers not inlined
+    (``-fno-inline``), so that callgrind can attribute its instructions to them."""
     _, rt = source_dirs()
     gen, p = design_dir(design), design.prefix
     sfx = "_f32" if float32 else ""
-    stage = work / "src"
+    stage = work / f"src_{p}"
     stage.mkdir(exist_ok=True)
     for name in _BENCH_SOURCES + _BENCH_HEADERS:  # the harness and Lee, renamed to the design
         (stage / Path(name).name).write_text(rename((rt / name).read_text(encoding="utf-8"), p))
-    exe = work / f"bench{sfx}{len(flags)}"
-    cmd = [compiler(), "-std=c99", *flags, "-Wall", "-Wextra", "-Werror", "-pedantic",
-           f"-I{stage}", f"-I{gen}",
+    exe = work / f"bench_{tag}{sfx}"
+    cmd = [compiler(), *_FLAGS, *flags, f"-I{stage}", f"-I{gen}",
            *(str(stage / Path(n).name) for n in _BENCH_SOURCES),
            str(gen / f"{p}_runtime.c"), str(gen / f"{p}_control_law{sfx}.c"),
-           str(gen / f"{p}_params_valid{sfx}.c"), "-lm",
-           "-o", str(exe)]  # fmt: skip
+           str(gen / f"{p}_params_valid{sfx}.c"), "-lm", "-o", str(exe)]  # fmt: skip
     if float32:
         cmd.insert(1, f"-D{p.upper()}_FLOAT32")
-    subprocess.run(cmd, check=True, capture_output=True, text=True)
-    out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout
-    return {ln.split()[0]: float(ln.split()[1]) for ln in out.splitlines() if ln.strip()}
+    if split:
+        runtime = str(gen / f"{p}_runtime.c")
+        obj = work / f"runtime_{tag}.o"
+        pre = [compiler(), *_FLAGS, *flags, "-fno-inline", f"-I{gen}", "-c", runtime, "-o",
+               str(obj)]  # fmt: skip
+        if float32:
+            pre.insert(1, f"-D{p.upper()}_FLOAT32")
+        subprocess.run(pre, check=True, capture_output=True, text=True)
+        cmd[cmd.index(runtime)] = str(obj)
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"building the benchmark failed:\n{' '.join(cmd)}\n{proc.stderr}")
+    return exe
+
+
+def _time_rounds(exe: Path, rounds: int) -> dict[str, list[float]]:
+    out = subprocess.run([str(exe), "time", str(rounds)], capture_output=True, text=True,
+                         check=True).stdout  # fmt: skip
+    per: dict[str, list[float]] = {k: [] for k in IMPLS}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[1] in per:
+            per[parts[1]].append(float(parts[2]))
+    return per
+
+
+def _callgrind(exe: Path, impl: str, reps: int = 4) -> tuple[float, dict[str, float]]:
+    """Instructions per call of ``impl`` and, by function, per call."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "cg.out"
+        cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
+               "--collect-atstart=no", f"--toggle-collect=bench_measured_{impl}", str(exe),
+               "ir", impl, str(reps)]  # fmt: skip
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"callgrind failed: {proc.stderr[-500:]}")
+        calls = int(proc.stdout.split()[1])
+        text = out.read_text()
+        total = re.search(r"^(?:summary|totals):\s+(\d+)", text, re.M)
+        assert total is not None
+        ann = subprocess.run(["callgrind_annotate", "--inclusive=no", str(out)],
+                             capture_output=True, text=True).stdout  # fmt: skip
+    by_fn: dict[str, float] = {}
+    for line in ann.splitlines():
+        m = re.match(r"\s*([\d,]+)\s+(?:\([^)]*\)\s+)?(\S+):(\S+)\s", line)
+        if m and "PROGRAM TOTALS" not in line:
+            name = m.group(3)
+            by_fn[name] = by_fn.get(name, 0.0) + int(m.group(1).replace(",", "")) / calls
+    return int(total.group(1)) / calls, by_fn
+
+
+_PARTS: dict[str, str] = {
+    "law": r"_control_law(_f32)?(_body)?$",
+    "libm": r"^(tanh|expm1|exp|__expm1\w*|__tanh\w*|__ieee754\w*|sqrt|log1p)",
+    "validation": r"^(validate|unit_quaternion|bounded3|finite1|abs_bits|norm2_4)$",
+    "lifting": r"^lift$",
+    "guards and h": r"^(law_guards|at_h|project)$",
+}
+
+
+def _breakdown(by_fn: dict[str, float]) -> dict[str, float]:
+    parts = dict.fromkeys([*_PARTS, "integration, outputs, monitor"], 0.0)
+    for name, n in by_fn.items():
+        for part, pat in _PARTS.items():
+            if re.search(pat, name):
+                parts[part] += n
+                break
+        else:
+            parts["integration, outputs, monitor"] += n
+    return {k: round(v, 1) for k, v in parts.items()}
 
 
 def _inputs(n: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -80,44 +195,91 @@ def _inputs(n: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         r = src.at(0.01 * k).vector()
         q = np.r_[1.0, 0.1 * rng.normal(size=3)]
         ms = np.r_[r[0:3] + 0.5 * rng.normal(size=3), r[3:6], q / np.linalg.norm(q)]
-        rows.append((r, ms, np.r_[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
+        st = np.r_[0.3 * rng.normal(size=3), 1.0 if k % 2 else -1.0, 0.2 * rng.normal(size=3)]
+        rows.append((r, ms, st))
     return rows
 
 
-def _best_ns(fn: object, calls: int, reps: int = 5) -> float:
-    best = math.inf
-    for _ in range(reps):
-        t0 = time.perf_counter_ns()
-        fn()  # type: ignore[operator]
-        best = min(best, (time.perf_counter_ns() - t0) / calls)
-    return best
+def _interleaved(fns: dict[str, Callable[[], None]], calls: int, rounds: int) -> dict[str, Spread]:
+    per: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(rounds):
+        for key, fn in fns.items():
+            t0 = time.perf_counter_ns()
+            fn()
+            per[key].append((time.perf_counter_ns() - t0) / calls)
+    return {k: Spread.of(v) for k, v in per.items()}
 
 
-def run(design: Design | None = None) -> BenchResult:
-    """Build and run every benchmark once for ``design`` (default: the paper's; it must emit
-    both precisions); returns the figures."""
+def run(
+    design: Design | None = None,
+    rounds: int = 30,
+    progress: Callable[[str], None] | None = None,
+) -> BenchResult:
+    """Build and run every benchmark for ``design`` (default: the paper's; it must emit both
+    precisions); ``rounds`` >= 3 interleaved rounds per timing. Returns the figures."""
     des = design if design is not None else default_design()
     if set(des.precisions) != {"double", "float32"}:
         where = str(des.source.path) if des.source is not None else f"design {des.prefix}"
         raise DesignError(f"{where}: emits {', '.join(des.precisions)} only; the benchmark "
                           "compares double and float32 (emit both)")  # fmt: skip
-    res = BenchResult(design=f"{des.prefix} ({des.digest()})")
+    if rounds < 3:
+        raise ValueError(f"rounds = {rounds}: at least 3")
+    say = progress if progress is not None else (lambda _s: None)
+    res = BenchResult(design=f"{des.prefix} ({des.digest()})", rounds=rounds)
     with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        exes: dict[tuple[str, bool], Path] = {}
         for label, flags in FLAG_SETS.items():
-            key = "" if label == "-O2" else "_O3native"
-            d = _c_bench(Path(tmp), flags, float32=False, design=des)
-            f = _c_bench(Path(tmp), flags, float32=True, design=des)
-            res.ns[f"c_update_double{key}"] = d[f"{des.prefix}_update"]
-            res.ns[f"c_update_float32{key}"] = f[f"{des.prefix}_update"]
-            res.ns[f"c_law_double{key}"] = d["control_law"]
-            res.ns[f"lee_rate_c_double{key}"] = d["lee_rate"]
-            res.ns[f"lee_torque_c_double{key}"] = d["lee_torque"]
-            res.flags[key or "_O2"] = label
+            for f32 in (False, True):
+                say(f"building {label} {'float32' if f32 else 'double'}")
+                exes[(label, f32)] = _build(work, flags, f32, des, label.replace(" ", ""))
+            res.flags[label] = " ".join(_FLAGS + flags)
+        for (label, f32), exe in exes.items():
+            say(f"timing {label} {'float32' if f32 else 'double'} ({rounds} rounds)")
+            per = _time_rounds(exe, rounds)
+            tag = f"{'float32' if f32 else 'double'}_{_TAGS[label]}"
+            for impl, vals in per.items():
+                res.ns[f"{impl}_{tag}"] = Spread.of(vals)
+                ratios = [a / b for a, b in zip(vals, per["lee_rate"], strict=True)]
+                res.ns_ratio_vs_lee[f"{impl}_{tag}"] = Spread.of(ratios)
+        if shutil.which("valgrind") and shutil.which("callgrind_annotate"):
+            say("counting instructions (callgrind)")
+            exe = exes[("-O2", False)]
+            for impl in IMPLS:
+                res.ir[impl] = round(_callgrind(exe, impl)[0], 1)
+            split = _build(work, ["-O2"], False, des, "split", split=True)
+            n_split, by_fn = _callgrind(split, "update")
+            res.ir_breakdown = _breakdown(by_fn)
+            res.notes.append(f"the breakdown comes from a build with the runtime's helpers not "
+                             f"inlined: {n_split:,.0f} instructions instead of "
+                             f"{res.ir['update']:,.0f}")  # fmt: skip
+            lee = res.ir["lee_rate"]
+            res.ratios["update_vs_lee_ir"] = {"value": res.ir["update"] / lee,
+                                              "target": TARGETS["update_vs_lee_ir"]}  # fmt: skip
+            res.ratios["law_vs_lee_ir"] = {"value": res.ir["law"] / lee,
+                                           "target": TARGETS["law_vs_lee_ir"]}  # fmt: skip
+            if des.is_default:
+                from hqsym.position_law import ALGEBRAIC, SaturatedPD
+
+                lean = Design(
+                    ControllerSpec(law=SaturatedPD(ALGEBRAIC), integral_saturation=ALGEBRAIC),
+                    prefix="lean",
+                )
+                lean_exe = _build(work, ["-O2"], False, lean, "lean")
+                n, _ = _callgrind(lean_exe, "update")
+                res.ir["lean_update"] = round(n, 1)
+                res.ratios["lean_update_vs_lee_ir"] = {
+                    "value": n / lee, "target": TARGETS["lean_update_vs_lee_ir"]}  # fmt: skip
+        else:
+            res.notes.append("valgrind not installed: no instruction counts "
+                             "(apt-get install valgrind)")  # fmt: skip
+    say("timing the Python paths")
     rows = _inputs(200)
     P = des.default_params()
     pv = des.vector(P)
     law = build_controller(des.spec).control_law
     fast = FastFunction(law)
+    ref = ReferenceController(P, spec=des.spec)
 
     def plain() -> None:
         for r, m, s in rows:
@@ -127,59 +289,87 @@ def run(design: Design | None = None) -> BenchResult:
         for r, m, s in rows:
             fast(r, m, s, pv)
 
-    ref = ReferenceController(P, spec=des.spec)
-
     def ref_step() -> None:
         for r, m, _ in rows:
             ref.update(r, m, 0.002)
 
+    res.python_ns = _interleaved({"casadi_function_call": plain,
+                                  "casadi_function_buffer": buffered,
+                                  "python_reference_step": ref_step}, len(rows),
+                                 max(3, rounds // 6))  # fmt: skip
+    say("timing the simulations")
     from hqsym.sim import paper_scenario, simulate
 
     sc = paper_scenario(duration=30.0, design=des, params=P)
+    short = paper_scenario(duration=3.0, design=des, params=P)
     simulate(sc, "c")  # warm-up (library load)
-    res.ns["sim_paper_30s_c_batch"] = _best_ns(lambda: simulate(sc, "c"), 1, 3)
-    res.ns["sim_paper_30s_python_loop"] = _best_ns(lambda: simulate(sc, "symbolic"), 1, 1)
-    res.ns["casadi_function_call"] = _best_ns(plain, len(rows), 3)
-    res.ns["casadi_function_buffer"] = _best_ns(buffered, len(rows))
-    res.ns["python_reference_step"] = _best_ns(ref_step, len(rows), 3)
+    c_runs, py_runs = [], []
+    for _ in range(max(3, rounds // 10)):
+        t0 = time.perf_counter()
+        simulate(sc, "c")
+        c_runs.append((time.perf_counter() - t0) * 1e3 / 30.0)
+        t0 = time.perf_counter()
+        simulate(short, "symbolic")
+        py_runs.append((time.perf_counter() - t0) * 1e3 / 3.0)
+    res.sim_ms_per_s = {
+        "paper scenario, whole loop in C": Spread.of(c_runs),
+        "paper scenario, Python loop + reference step": Spread.of(py_runs),
+    }
     return res
 
 
 _LABELS = {
-    "c_update_double": "generated C, hqsym_update, double",
-    "c_update_float32": "generated C, hqsym_update, float32",
-    "c_law_double": "generated C, law entry only, double",
-    "lee_rate_c_double": "Lee geometric (rate variant), C, double",
-    "lee_torque_c_double": "Lee geometric (torque variant), C, double",
-    "casadi_function_call": "CasADi Function from Python (plain call)",
-    "casadi_function_buffer": "CasADi Function from Python (buffer path)",
-    "python_reference_step": "Python reference step (hqsym.step)",
-    "sim_paper_30s_c_batch": "30 s paper scenario, whole loop in C (ns per run)",
-    "sim_paper_30s_python_loop": "30 s paper scenario, Python loop + reference step (ns per run)",
+    "update": "hqsym_update",
+    "law": "generated law alone (in-flight states)",
+    "lee_rate": "Lee geometric, rate output",
+    "lee_torque": "Lee geometric, torque output",
+    "rejected": "hqsym_update, rejected call",
 }
 
 
+_TAGS = {"-O2": "O2", "-O3 -march=native": "O3native"}
+_FLAG_LABELS = {v: k for k, v in _TAGS.items()}
+
+
+def _fmt(s: Spread, digits: int = 0) -> str:
+    return f"{s.median:,.{digits}f} ({s.low:,.{digits}f} - {s.high:,.{digits}f})"
+
+
 def format_table(r: BenchResult) -> str:
-    """Markdown table: ns per call, and ratios to the C double update and to Lee."""
-    base = r.ns["c_update_double"]
-    lee = r.ns["lee_rate_c_double"]
-    lines = [
-        f"Design {r.design}.",
-        "",
-        "| implementation | flags | ns / call | vs C update (double) | vs Lee (C) |",
-        "|---|---|---|---|---|",
-    ]
-    for key, ns in r.ns.items():
-        stem = key.replace("_O3native", "")
-        flags = "-O3 -march=native" if key.endswith("_O3native") else (
-            "-O2" if key.startswith(("c_", "lee")) else "-")  # fmt: skip
-        lines.append(f"| {_LABELS.get(stem, stem)} | {flags} | {ns:,.0f} | {ns / base:.2f} | "
-                     f"{ns / lee:.2f} |")  # fmt: skip
-    lines += [
-        "",
-        f"Targets: <= 250 ns per double update (measured {base:.0f} ns at -O2), within 2x of the "
-        f"hand-written Lee controller (measured {base / lee:.1f}x), although hqsym_update also "
-        "validates, lifts, tests the jump and computes omega01 and D_v0 q0 exactly.",
-        "",
-    ]
+    """Markdown: instruction counts and their ratios with targets, the breakdown, timings with
+    their spread, Python paths and simulations."""
+    lines = [f"Design {r.design}; {r.rounds} interleaved rounds per timing; median (min - max).",
+             ""]  # fmt: skip
+    if r.ir:
+        lines += ["**Instructions per call** (callgrind, x86-64, `-O2`, double, libm included):",
+                  "", "| call | instructions | vs Lee |", "|---|---|---|"]  # fmt: skip
+        lee = r.ir["lee_rate"]
+        for key, n in r.ir.items():
+            label = _LABELS.get(key, "hqsym_update, algebraic-saturation (lean) variant")
+            lines.append(f"| {label} | {n:,.0f} | {n / lee:.2f} |")
+        lines += ["", "| ratio | measured | target |", "|---|---|---|"]
+        for key, v in r.ratios.items():
+            mark = "met" if v["value"] <= v["target"] else "not met"
+            lines.append(f"| `{key}` | {v['value']:.2f} | <= {v['target']} ({mark}) |")
+        total = sum(r.ir_breakdown.values())
+        parts = ", ".join(f"{k} {v:,.0f}" for k, v in r.ir_breakdown.items())
+        lines += ["", f"Where the instructions of one update go ({total:,.0f}): {parts}.", ""]
+    for note in r.notes:
+        lines += [f"Note: {note}", ""]
+    lines += ["**Time per call** [ns], and the per-round ratio to the Lee rate step of the same "
+              "build:", "", "| call | precision | flags | ns / call | vs Lee (same build) |",
+              "|---|---|---|---|---|"]  # fmt: skip
+    for key, s in r.ns.items():
+        impl, precision, flags = key.rsplit("_", 2)
+        ratio = r.ns_ratio_vs_lee[key]
+        lines.append(f"| {_LABELS.get(impl, impl)} | {precision} | {_FLAG_LABELS[flags]} | "
+                     f"{_fmt(s)} | {_fmt(ratio, 2)} |")  # fmt: skip
+    lines += ["", "| Python path | us / call |", "|---|---|"]
+    for key, s in r.python_ns.items():
+        us = Spread(s.median / 1e3, s.low / 1e3, s.high / 1e3, s.rounds)
+        lines.append(f"| {key.replace('_', ' ')} | {_fmt(us, 1)} |")
+    lines += ["", "| simulation | ms per simulated second |", "|---|---|"]
+    for key, s in r.sim_ms_per_s.items():
+        lines.append(f"| {key} | {_fmt(s, 2)} |")
+    lines.append("")
     return "\n".join(lines)

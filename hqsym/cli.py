@@ -30,6 +30,22 @@ def _design(args: argparse.Namespace) -> Design:
     return load_design(args.design)
 
 
+def _progress(command: str) -> Callable[[str], None]:
+    """A one-line progress report on a terminal (stderr); silent when stderr is piped."""
+    tty = sys.stderr.isatty()
+
+    def say(text: str) -> None:
+        if tty:
+            print(f"\rhqsym {command}: {text:<60}", end="", file=sys.stderr, flush=True)
+
+    return say
+
+
+def _progress_done() -> None:
+    if sys.stderr.isatty():
+        print("\r" + " " * 80 + "\r", end="", file=sys.stderr, flush=True)
+
+
 def _cmd_eval(args: argparse.Namespace) -> int:
     from hqsym import evaluate
 
@@ -126,9 +142,17 @@ def _cmd_embedded(args: argparse.Namespace) -> int:
             f"missing {', '.join(missing)}; on Debian: apt-get install gcc-arm-none-eabi "
             "libnewlib-arm-none-eabi qemu-system-arm"
         )
+    for flag, value in (("--json", args.json), ("--docs", args.docs)):
+        if value and not Path(value).resolve().parent.is_dir():
+            raise UsageError(
+                f"{flag} {value}: folder {Path(value).resolve().parent} does not exist"
+            )
+    say = _progress("embedded")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.work) if args.work else Path(tmp)
+        say("building the M4F image, running it under QEMU with an instruction trace")
         report = embedded.measure(work, design)
+    _progress_done()
     text = embedded.format_report(report)
     sys.stdout.write(text)
     if args.json:
@@ -144,7 +168,16 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from hqsym import bench
     from hqsym.embedded import update_benchmarks_doc
 
-    result = bench.run(_design(args))
+    design = _design(args)
+    if args.rounds < 3:
+        raise UsageError(f"--rounds {args.rounds}: at least 3")
+    for flag, value in (("--json", args.json), ("--docs", args.docs)):
+        if value and not Path(value).resolve().parent.is_dir():
+            raise UsageError(
+                f"{flag} {value}: folder {Path(value).resolve().parent} does not exist"
+            )
+    result = bench.run(design, rounds=args.rounds, progress=_progress("bench"))
+    _progress_done()
     text = bench.format_table(result)
     sys.stdout.write(text)
     if args.json:
@@ -284,6 +317,8 @@ def _parser() -> argparse.ArgumentParser:
     bn = sub.add_parser("bench", help="host benchmarks: ns per update, C vs CasADi vs Python "
                         "vs the Lee baseline, in one run")  # fmt: skip
     bn.add_argument("--design", metavar="FILE", default=None, help=design_help)
+    bn.add_argument("--rounds", type=int, default=30,
+                    help="interleaved timing rounds (default: 30)")  # fmt: skip
     bn.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     bn.add_argument("--docs", metavar="FILE", help="update the host section of this markdown file")
     bn.set_defaults(func=_cmd_bench)

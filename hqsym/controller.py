@@ -43,6 +43,7 @@ __all__ = [
     "GUARD_OUTPUTS",
     "LAW_OUTPUTS",
     "MEAS_LAYOUT",
+    "RUNTIME_LAW_OUTPUTS",
     "STATE_LAYOUT",
     "ControllerFunctions",
     "ControllerSpec",
@@ -83,6 +84,21 @@ DIAGNOSTIC_OUTPUTS: tuple[tuple[str, tuple[int, int], str], ...] = (
 ``omega1*``, ``|mu|`` and ``1 + c`` with ``c = (R(qd) e3) . (-mu/|mu|)`` (the law is undefined at
 ``|mu| = 0`` and ``1 + c = 0``, notes section 4)."""
 
+RUNTIME_LAW_OUTPUTS: tuple[tuple[str, int, str], ...] = (
+    ("T", 1, "N"),
+    ("omega_a", 3, "rad/s"),
+    ("omega_h", 3, "rad/s"),
+    ("zdot", 3, "m/s^3"),
+    ("b1dot_h", 3, "m/s^3"),
+    ("eta1", 1, "-"),
+    ("mu_norm", 1, "m/s^2"),
+    ("one_plus_c", 1, "-"),
+)
+"""Outputs of ``control_law``, the entry the C runtime evaluates once per tick: the law is affine
+in ``h`` and nothing else depends on it, so ``omega = omega_a + h omega_h`` and ``b1' =
+project(b1, h b1dot_h, b1_max)`` are formed after the jump decision (``T``, ``zdot``, ``eta1``
+and the guards do not depend on ``h``)."""
+
 GUARD_OUTPUTS: tuple[str, ...] = ("mu_norm", "one_plus_c")
 """Outputs that tell whether the law was evaluated inside its domain (``|mu| > 0``, ``c > -1``)."""
 
@@ -99,14 +115,25 @@ class ControllerSpec:
 
     ``law``: the position law ``(ubar0, Vbar0)``; ``integral_saturation``: ``Sat_K`` of eq. (6);
     ``form``: how the four derivative directions are taken (see the module docstring);
-    ``gradient``: ``grad Vbar0`` by AD (default) or the law's closed form (an option for embedded
-    targets: it spares the transcendental calls of the overflow-free log cosh's derivative).
+    ``gradient``: ``grad Vbar0`` from the law's closed form when it has one (``"auto"``, the
+    default; it spares the transcendental calls of the overflow-free log cosh's derivative, and a
+    test holds it to AD in values and derivatives), always by AD (``"ad"``), or the closed form
+    required (``"closed_form"``).
     """
 
     law: PositionLaw = field(default_factory=SaturatedPD)
     integral_saturation: Saturation = TANH
     form: Form = "quaternion"
-    gradient: Literal["ad", "closed_form"] = "ad"
+    gradient: Literal["auto", "ad", "closed_form"] = "auto"
+
+    @property
+    def gradient_used(self) -> Literal["ad", "closed_form"]:
+        """The gradient the law is built with: ``"auto"`` resolved for this law."""
+        if self.gradient == "auto":
+            p0, v0 = ca.SX.sym("p0", 3), ca.SX.sym("v0", 3)
+            P = SymbolicParams(ca.SX.sym("params", len(self.param_names)), self.param_names)
+            return "closed_form" if self.law.gradients(p0, v0, P) is not None else "ad"
+        return self.gradient
 
     @property
     def param_names(self) -> tuple[str, ...]:
@@ -115,7 +142,7 @@ class ControllerSpec:
 
     def describe(self) -> str:
         """Readable text of the specification, shown in the generated stamps."""
-        grad = "" if self.gradient == "ad" else f"gradient={self.gradient}; "
+        grad = "" if self.gradient_used == "ad" else f"gradient={self.gradient_used}; "
         return (
             f"law={self.law.spec()}; integral_saturation={self.integral_saturation.name}; "
             f"form={self.form}; {grad}params={', '.join(self.param_names)}"
@@ -126,7 +153,7 @@ class ControllerSpec:
         """What the specification computes: :meth:`describe` plus the C code CasADi generates
         for the position law (with its gradient option) and the integral saturation. Two laws
         that keep the same ``name`` but compute different things differ here."""
-        law = self.law.function(self.gradient)
+        law = self.law.function(self.gradient_used)
         z = ca.SX.sym("z", 3)
         K = ca.SX.sym("K")
         sat = self.integral_saturation
@@ -203,30 +230,31 @@ def law_expressions(
     p0 = p - pd
     v0 = v - vd
 
-    def attitude(qd: ca.SX, p0: ca.SX, v0: ca.SX, z: ca.SX, ad: ca.SX) -> tuple[ca.SX, ...]:
-        # position law and eq. (6): u0 = ubar0 - Sat_K(z)
-        ubar0, Vbar0, grad_v0, W0 = spec.law.function(spec.gradient)(p0, v0, params)
-        u0 = ubar0 - spec.integral_saturation.sat(z, P.K)
-        # eq. (7): mu = u0 - g e3 + ad, T = m |mu|
-        mu = u0 - P.g * e3 + ad
-        mu_norm = ca.norm_2(mu)
-        # eq. (8) in the smooth quaternion form of notes section 4: q0 = q_t qd, where q_t is the
-        # smallest rotation taking a = R(qd) e3 to b = -mu/|mu|
-        a = so3.quat_rot(qd)[:, 2]
-        b = -mu / mu_norm
-        c = ca.dot(a, b)
-        q_t = ca.vertcat(ca.sqrt((1 + c) / 2), ca.cross(a, b) / ca.sqrt(2 * (1 + c)))
-        q0 = so3.quat_mul(q_t, qd)
-        return q0, mu, mu_norm, c, Vbar0, grad_v0, W0
-
-    q0, mu, mu_norm, c, Vbar0, grad_v0, W0 = attitude(qd, p0, v0, z, ad)
+    # position law and eq. (6): u0 = ubar0 - Sat_K(z)
+    ubar0, Vbar0, grad_v0, W0 = spec.law.function(spec.gradient_used)(p0, v0, params)
+    u0 = ubar0 - spec.integral_saturation.sat(z, P.K)
+    # eq. (7): mu = u0 - g e3 + ad, T = m |mu|
+    mu = u0 - P.g * e3 + ad
+    mu_norm = ca.norm_2(mu)
+    # eq. (8) in the smooth quaternion form of notes section 4: q0 = q_t qd, q_t the smallest
+    # rotation taking a = R(qd) e3 to b = -mu/|mu|, q_t = [sqrt((1+c)/2), a x b / sqrt(2(1+c))],
+    # c = a.b. Scaled by the positive sqrt(2(1+c)) |mu|, q_t is u_t = [|mu| + a.m, a x m] with
+    # m = -mu: a polynomial in mu but for |mu|, so q0 = u/|u| with u = u_t qd, and the
+    # derivatives below are taken of u (exact; far fewer divisions than through b and q_t).
+    a = so3.quat_rot(qd)[:, 2]
+    m_ = -mu
+    am = ca.dot(a, m_)
+    u = so3.quat_mul(ca.vertcat(mu_norm + am, ca.cross(a, m_)), qd)
+    u2 = ca.dot(u, u)
+    q0 = u / ca.sqrt(u2)
+    c = am / mu_norm
     R0 = so3.quat_rot(q0)
     T = P.m * mu_norm  # (11a)
     # Lemma 1, z' = kz grad_v0 Vbar0, projected onto the box |z_i| <= z_max (see project_box)
     zdot = project_box(z, P.kz * grad_v0, P.z_max)
 
-    # the vector field along which q0 is differentiated (notes section 5)
-    vdot = -so3.quat_rot(q)[:, 2] * T / P.m + P.g * e3 + b1
+    # the vector field along which q0 is differentiated (notes section 5); T/m = |mu|
+    vdot = -so3.quat_rot(q)[:, 2] * mu_norm + P.g * e3 + b1
     qd_dot = so3.quat_mul(qd, so3.nu(wd)) / 2
     x = ca.vertcat(qd, pd, vd, ad, p, v, z)
     xdot = ca.vertcat(qd_dot, vd, ad, jd, v, vdot, zdot)
@@ -241,26 +269,41 @@ def law_expressions(
         dR = ca.jtimes(so3.vec(R0), x, seeds[:, 0])  # D_t vec R(q0), one forward direction
         G0 = so3.Gamma(R0)
         omega01 = -0.5 * R0.T @ G0.T @ dR  # Section V, below (9)
+
         # b1' = 1/2 kb1 k h D_v0(R(q0))^T Gamma(R(q0)) eps1  (10a, notes section 5)
-        b1dot_core = 0.5 * DvR.T @ G0
+        def b1dot_core(v: ca.SX) -> ca.SX:
+            out: ca.SX = 0.5 * DvR.T @ (G0 @ v)
+            return out
     else:
-        dq0 = ca.jtimes(q0, x, seeds)  # 4x4: [d/dt, d/dv0_x, d/dv0_y, d/dv0_z]
-        q0inv = so3.quat_inv(q0)
-        omega01 = 2 * so3.quat_mul(q0inv, dq0[:, 0])[1:]
-        J = ca.horzcat(*[2 * so3.quat_mul(q0inv, dq0[:, 1 + j])[1:] for j in range(3)])
+        # q0 = u/|u|: vec(q0^-1 dq0) = vec(conj(u) du) / |u|^2 (the d|u| term is scalar)
+        du = ca.jtimes(u, x, seeds)  # 4x4: [d/dt, d/dv0_x, d/dv0_y, d/dv0_z]
+        uc = so3.quat_inv(u)  # the conjugate (quat_inv conjugates)
+        two_over_u2 = 2 / u2
+        omega01 = two_over_u2 * so3.quat_mul(uc, du[:, 0])[1:]
+        J = ca.horzcat(*[two_over_u2 * so3.quat_mul(uc, du[:, 1 + j])[1:] for j in range(3)])
+
         # Gamma(R0)^T D_v0 R(q0) = -2 R0 J, hence 1/2 D_v0R^T Gamma(R0) = -J^T R0^T
-        b1dot_core = -J.T @ R0.T
+        def b1dot_core(v: ca.SX) -> ca.SX:
+            out: ca.SX = -(J.T @ (R0.T @ v))  # matrix-vector products only
+            return out
 
     # q1 = q q0^-1 = [eta1, eps1]
     q1 = so3.quat_mul(q, so3.quat_inv(q0))
     eta1, eps1 = q1[0], q1[1:]
-    # omega1* = (2 kz kV0 / (k h)) (eta1 S(mu) - S(mu) S(eps1)) grad_v0 Vbar0, with 1/h = h
-    Smu = so3.S(mu)
-    omega1_star = (2 * P.kz * P.kV0 * h / P.k) * (eta1 * Smu - Smu @ so3.S(eps1)) @ grad_v0
-    # (11b): omega = omega01 + R(q0)^T (-omega1* - kq h eps1)
-    omega = omega01 + R0.T @ (-omega1_star - P.kq * h * eps1)
-    # (10a), projected onto |b1_i| <= b1_max; h is the value the law is evaluated at (after a jump)
-    b1dot = project_box(b1, P.kb1 * P.k * h * (b1dot_core @ eps1), P.b1_max)
+    # omega1* = (2 kz kV0 / (k h)) (eta1 S(mu) - S(mu) S(eps1)) grad_v0 Vbar0 = h w1 (1/h = h)
+    # (eta1 S(mu) - S(mu) S(eps1)) g = eta1 mu x g - mu x (eps1 x g): cross products only
+    w1 = (2 * P.kz * P.kV0 / P.k) * (
+        eta1 * ca.cross(mu, grad_v0) - ca.cross(mu, ca.cross(eps1, grad_v0))
+    )
+    omega1_star = h * w1
+    # (11b): omega = omega01 + R(q0)^T (-omega1* - kq h eps1) = omega01 + h omega_h: the law is
+    # affine in h and nothing else depends on it, so a jump tick needs no second evaluation
+    omega_h = -(R0.T @ (w1 + P.kq * eps1))
+    omega_a = omega01
+    omega = omega_a + h * omega_h
+    # (10a) = h b1dot_h, projected onto |b1_i| <= b1_max after h is chosen
+    b1dot_h = P.kb1 * P.k * b1dot_core(eps1)
+    b1dot = project_box(b1, h * b1dot_h, P.b1_max)
 
     return {
         "T": T,
@@ -273,6 +316,9 @@ def law_expressions(
         "omega01": omega01,
         "DvR": DvR,
         "omega1_star": omega1_star,
+        "omega_a": omega_a,
+        "omega_h": omega_h,
+        "b1dot_h": b1dot_h,
         "mu_norm": mu_norm,
         "one_plus_c": 1 + c,
         "eps1": eps1,
@@ -290,8 +336,9 @@ class ControllerFunctions:
     * ``law``: ``(ref, meas, state, params) -> (T, omega, zdot, b1dot, eta1)`` (the control path)
     * ``diagnostics``: ``-> (q0, mu, omega01, DvR, omega1_star, mu_norm, one_plus_c)``
     * ``full``: both output lists, in that order
-    * ``control_law``: the law outputs plus the guards ``mu_norm`` and ``one_plus_c`` (what the C
-      runtime evaluates: it rejects a step whose guards show the singular set)
+    * ``control_law``: :data:`RUNTIME_LAW_OUTPUTS`, the law split into its ``h``-free part and
+      its ``h`` part, plus the guards ``mu_norm`` and ``one_plus_c`` (what the C runtime evaluates,
+      once per tick: it rejects a step whose guards show the singular set)
     * ``jump_test``: ``-> h_eta1`` and ``jump`` (1 when ``h eta1 <= -delta``, (10d))
     * ``flow_set`` / ``jump_set``: indicator of (10b) / (10d)
     * ``jump_map``: ``(state) -> state`` with ``h <- -h`` (10c)
@@ -340,7 +387,7 @@ def build_controller(spec: ControllerSpec | None = None) -> ControllerFunctions:
     law = function("hqsym_law", law_names)
     diagnostics = function("hqsym_diagnostics", diag_names)
     full = function("hqsym_law_full", law_names + diag_names)
-    control_law = function("hqsym_control_law", law_names + list(GUARD_OUTPUTS))
+    control_law = function("hqsym_control_law", [n for n, _, _ in RUNTIME_LAW_OUTPUTS])
     P = SymbolicParams(params, spec.param_names)
     h = state[3]
     h_eta1 = h * e["eta1"]

@@ -379,15 +379,17 @@ def check_law(spec: ControllerSpec, where: str) -> None:
     if ca.depends_on(sup, ca.vertcat(p0, v0)):
         raise DesignError(f"{where}: {_kind(law)}.ubar0_sup depends on p0 or v0; it must be a "
                           "function of the parameters only")  # fmt: skip
-    if spec.gradient == "closed_form":
+    grads = None
+    if spec.gradient in ("closed_form", "auto"):
         try:
             grads = law.gradients(p0, v0, P)
         except Exception as exc:
             raise DesignError(f"{where}: {_kind(law)}.gradients raised {_kind(exc)}: "
                               f"{exc}".splitlines()[0]) from None  # fmt: skip
-        if grads is None:
+        if grads is None and spec.gradient == "closed_form":
             raise DesignError(f"{where}: gradient = 'closed_form' but {_kind(law)}.gradients "
                               "returns None")  # fmt: skip
+    if spec.gradient in ("closed_form", "auto") and grads is not None:
         if not (isinstance(grads, tuple) and len(grads) == 2):
             raise DesignError(f"{where}: {_kind(law)}.gradients must return a pair "
                               "(grad_p0, grad_v0)")  # fmt: skip
@@ -397,8 +399,8 @@ def check_law(spec: ControllerSpec, where: str) -> None:
                                   "of shape (3, 1)")  # fmt: skip
     if spec.form not in ("quaternion", "rotation"):
         raise DesignError(f"{where}: form {spec.form!r}: 'quaternion' or 'rotation'")
-    if spec.gradient not in ("ad", "closed_form"):
-        raise DesignError(f"{where}: gradient {spec.gradient!r}: 'ad' or 'closed_form'")
+    if spec.gradient not in ("auto", "ad", "closed_form"):
+        raise DesignError(f"{where}: gradient {spec.gradient!r}: 'auto', 'ad' or 'closed_form'")
 
 
 # ---- loading a user's file ----
@@ -523,7 +525,7 @@ def _load_toml(path: Path) -> Design:
         law=law,
         integral_saturation=SATURATIONS[choice("integral_saturation", saturations, "tanh")],
         form=choice("form", ("quaternion", "rotation"), "quaternion"),  # type: ignore[arg-type]
-        gradient=choice("gradient", ("ad", "closed_form"), "ad"),  # type: ignore[arg-type]
+        gradient=choice("gradient", ("auto", "ad", "closed_form"), "auto"),  # type: ignore[arg-type]
     )
     return Design(
         spec=spec,

@@ -402,7 +402,8 @@ class EmbeddedReport:
     """median rejected call / typical update, instructions (target 0.3)"""
     options: dict[str, dict[str, int]] = field(default_factory=dict)
     """the same measurements for the code-generation options: ``closed_form_gradient``
-    (``ControllerSpec(gradient="closed_form")``) and ``algebraic_saturation`` (x / sqrt(1 +
+    (``ad_gradient``: ``ControllerSpec(gradient="ad")``; the default takes the law's closed-form
+    gradient) and ``algebraic_saturation`` (x / sqrt(1 +
     (x/K)^2) saturations with the closed-form gradient); empty for a user's design"""
     design: str = "hqsym"
     """the design measured: its prefix and hash"""
@@ -510,7 +511,7 @@ def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
     from hqsym.position_law import ALGEBRAIC, SaturatedPD
 
     option_specs = {
-        "closed_form_gradient": ControllerSpec(gradient="closed_form"),
+        "ad_gradient": ControllerSpec(gradient="ad"),
         "algebraic_saturation": ControllerSpec(law=SaturatedPD(ALGEBRAIC),
                                                integral_saturation=ALGEBRAIC,
                                                gradient="closed_form"),
@@ -583,7 +584,7 @@ def format_report(r: EmbeddedReport) -> str:
         ("double-precision symbols (__aeabi_d*, double libm)",
          ", ".join(r.double_symbols) or "none", "none"),
         ("instructions per update, typical (median)", str(r.instructions_typical), "<= 5,000"),
-        ("instructions per update, worst (a jump: two law evaluations)",
+        ("instructions per update, worst accepted (a jump tick: still one law evaluation)",
          str(r.instructions_worst), "<= 5,000"),
         ("instructions per rejected update (worst)", str(r.instructions_rejected), "-"),
         ("estimated cycles: typical / jump tick / rejected (median)",
@@ -603,7 +604,7 @@ def format_report(r: EmbeddedReport) -> str:
          "newlib vs glibc libm)", "-"),
         ("statuses identical to the host", "yes" if r.statuses_match_host else "NO", "yes"),
     ]  # fmt: skip
-    for name, label in (("closed_form_gradient", "closed-form gradient option"),
+    for name, label in (("ad_gradient", "AD gradient option (the default is the closed form)"),
                         ("algebraic_saturation", "algebraic saturation option")):  # fmt: skip
         if name not in r.options:
             continue

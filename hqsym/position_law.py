@@ -60,7 +60,7 @@ class Saturation:
     def sat(self, x: Any, K: Any) -> Any:
         """``Sat_K(x)`` per component."""
         if self.name == "tanh":
-            return K * ca.tanh(x / K)
+            return K * ca.tanh(x * (1 / K))  # one division per call, not per component
         if self.name == "algebraic":
             return x / ca.sqrt(1 + (x / K) ** 2)
         raise ValueError(f"unknown saturation {self.name!r}")
@@ -122,8 +122,8 @@ class PositionLaw(ABC):
 
     def gradients(self, p0: Any, v0: Any, P: SymbolicParams) -> tuple[Any, Any] | None:
         """Optional closed-form ``(grad_p0 Vbar0, grad_v0 Vbar0)``; ``None`` (the default) means
-        AD only. Used only with ``ControllerSpec(gradient="closed_form")``, and a test holds it to
-        the AD gradient."""
+        AD only. Used by default (``ControllerSpec(gradient="auto")``) when given, and a test holds
+        it to the AD gradient; ``verify`` has a row for it."""
         return None
 
     def function(self, gradient: str = "ad") -> ca.Function:

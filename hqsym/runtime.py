@@ -337,8 +337,9 @@ def law_eval(
     variant: Variant,
     design: Design | None = None,
 ) -> dict[str, np.ndarray]:
-    """Stateless batch evaluation of the generated law and diagnostics entries (``(N, k)`` arrays,
-    float64, same names as :data:`hqsym.evaluate`'s symbolic backend)."""
+    """Stateless batch evaluation of the runtime's law entry (``<prefix>_law_eval``: the generated
+    law at the state's ``h``) and the diagnostics (``(N, k)`` arrays, float64, same names as
+    :data:`hqsym.evaluate`'s symbolic backend)."""
     lib = load_library(variant, design)
     pvec = lib.design.vector(params)
     names = ["T", "omega", "zdot", "b1dot", "eta1", "mu_norm", "one_plus_c"]
@@ -346,9 +347,17 @@ def law_eval(
     n = ref.shape[0]
     sizes = dict(zip(names + dnames, _LAW_SIZES + _DIAG_SIZES[:5], strict=True))
     res: dict[str, np.ndarray] = {k: np.zeros((n, s)) for k, s in sizes.items()}
+    ptr = ctypes.POINTER(lib.real)
+    pv = np.ascontiguousarray(pvec, dtype=lib.np_real)
+    out = np.zeros(sum(_LAW_SIZES), dtype=lib.np_real)
+    splits = np.cumsum(_LAW_SIZES)[:-1]
     for i in range(n):
         args = [ref[i], meas[i], state[i], pvec]
-        law = lib.call_generated("control_law", args, _LAW_SIZES)
+        r, m, s = (np.ascontiguousarray(x, dtype=lib.np_real) for x in args[:3])
+        # the runtime's law entry: one evaluation of control_law, the law formed at the state's h
+        lib.c.law_eval(r.ctypes.data_as(ptr), m.ctypes.data_as(ptr), s.ctypes.data_as(ptr),
+                       pv.ctypes.data_as(ptr), out.ctypes.data_as(ptr))  # fmt: skip
+        law = np.split(out.astype(float), splits)
         diag = lib.call_generated("diagnostics", args, _DIAG_SIZES)
         for k, v in zip(names + dnames, law + diag[:5], strict=True):
             res[k][i] = v

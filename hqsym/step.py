@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from hqsym.controller import ControllerSpec, build_controller
+from hqsym.controller import RUNTIME_LAW_OUTPUTS, ControllerSpec, build_controller
 from hqsym.fastcall import FastFunction
 from hqsym.params import MAX_STATE, Params
 
@@ -163,12 +163,33 @@ def _unit(q: np.ndarray) -> np.ndarray | None:
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     if not abs(n - 1.0) <= QUAT_NORM_TOL:
         return None
-    return np.asarray(q / n)
+    return np.asarray(q * (1.0 / n))
+
+
+def _project(x: float, xdot: float, box: float) -> float:
+    """The projection of ``hqsym.controller.project_box`` for one component."""
+    return 0.0 if (box > 0 and abs(x) >= box and x * xdot > 0) else xdot
 
 
 def _lift(q: np.ndarray, q_prev: np.ndarray) -> np.ndarray:
     d = q_prev[0] * q[0] + q_prev[1] * q[1] + q_prev[2] * q[2] + q_prev[3] * q[3]
     return -q if d < 0 else q
+
+
+def _starts() -> dict[str, int]:
+    out, i = {}, 0
+    for name, k, _ in RUNTIME_LAW_OUTPUTS:
+        out[name] = i
+        i += k
+    return out
+
+
+_AT = _starts()
+"""Where each of ``control_law``'s outputs starts in the concatenated vector."""
+_T, _ETA1, _MU_NORM, _ONE_PLUS_C = (_AT[n] for n in ("T", "eta1", "mu_norm", "one_plus_c"))
+_OMEGA_A, _OMEGA_H, _ZDOT, _B1DOT_H = (
+    slice(_AT[n], _AT[n] + 3) for n in ("omega_a", "omega_h", "zdot", "b1dot_h")
+)
 
 
 def _clamp(x: float, lim: float) -> tuple[float, bool]:
@@ -288,15 +309,15 @@ class ReferenceController:
 
     @staticmethod
     def _guards(law: np.ndarray) -> Status:
-        if not math.isfinite(law[11]):
+        if not math.isfinite(law[_MU_NORM]):
             return Status.ERR_NUMERIC
-        if not law[11] > MU_MIN:
+        if not law[_MU_NORM] > MU_MIN:
             return Status.ERR_SINGULAR
-        if not math.isfinite(law[12]):
+        if not math.isfinite(law[_ONE_PLUS_C]):
             return Status.ERR_NUMERIC
-        if not law[12] > ONE_PLUS_C_MIN:
+        if not law[_ONE_PLUS_C] > ONE_PLUS_C_MIN:
             return Status.ERR_SINGULAR
-        if not np.all(np.isfinite(law)):
+        if not math.isfinite(float(np.sum(np.abs(law)))):  # the C sum of magnitudes
             return Status.ERR_NUMERIC
         return Status.OK
 
@@ -336,19 +357,18 @@ class ReferenceController:
         status, ref, meas = self._validate(np.asarray(setpoint), np.asarray(measurement), dt)
         if status != Status.OK:
             return self._reject(np.asarray(measurement), dt, status)
-        state = np.r_[st.z, st.h, st.b1]
-        law = self._eval(ref, meas, state)
+        law = self._eval(ref, meas, np.r_[st.z, st.h, st.b1])
         status = self._guards(law)
         if status != Status.OK:
             return self._reject(meas, dt, status)
-        jumped = 0
-        if state[3] * law[10] <= -self.params.delta:
-            state[3] = -state[3]  # (10c)
-            jumped = 1
-            law = self._eval(ref, meas, state)
-            status = self._guards(law)
-            if status != Status.OK:
-                return self._reject(meas, dt, status)
+        # one evaluation: the law is affine in h, so a jump (10c) needs no second one
+        h, jumped = st.h, 0
+        if h * law[_ETA1] <= -self.params.delta:
+            h, jumped = -h, 1
+        omega_law = law[_OMEGA_A] + h * law[_OMEGA_H]
+        b1dot = np.array([_project(float(st.b1[i]), float(h * law[_B1DOT_H][i]),
+                                   self.params.b1_max) for i in range(3)])  # fmt: skip
+        zdot = law[_ZDOT]
         limited = 0
         z_next, b1_next = np.zeros(3), np.zeros(3)
         # clip to the boxes the law projects onto (HQSYM_MAX_STATE when a box is off): the step
@@ -357,20 +377,20 @@ class ReferenceController:
         z_box = P.z_max if P.z_max > 0 else MAX_STATE
         b1_box = P.b1_max if P.b1_max > 0 else MAX_STATE
         for i in range(3):
-            z_next[i], hz = _clamp(st.z[i] + dt * law[4 + i], z_box)
-            b1_next[i], hb = _clamp(st.b1[i] + dt * law[7 + i], b1_box)
+            z_next[i], hz = _clamp(st.z[i] + dt * zdot[i], z_box)
+            b1_next[i], hb = _clamp(st.b1[i] + dt * b1dot[i], b1_box)
             limited |= (LIMITED_Z if hz else 0) | (LIMITED_B1 if hb else 0)
-        if not (np.all(np.isfinite(z_next)) and np.all(np.isfinite(b1_next))):
+        if not math.isfinite(float(np.sum(np.abs(z_next)) + np.sum(np.abs(b1_next)))):
             return self._reject(meas, dt, Status.ERR_NUMERIC)
-        st.z, st.b1, st.h = z_next, b1_next, float(state[3])
+        st.z, st.b1, st.h = z_next, b1_next, float(h)
         st.q_prev, st.qd_prev, st.has_prev = meas[6:10].copy(), ref[12:16].copy(), 1
-        T = float(law[0])
+        T = float(law[_T])
         if opt.thrust_max > 0 and T > opt.thrust_max:
             T = opt.thrust_max
             limited |= LIMITED_THRUST
         omega = np.zeros(3)
         for i in range(3):
-            omega[i], hr = _clamp(float(law[1 + i]), opt.rate_max)
+            omega[i], hr = _clamp(float(omega_law[i]), opt.rate_max)
             limited |= LIMITED_RATE if hr else 0
         mon = self._mon
         mon.n_accepted += 1
@@ -383,10 +403,10 @@ class ReferenceController:
             Status.OK,
             T,
             omega,
-            float(law[10]),
+            float(law[_ETA1]),
             st.h,
-            law[4:7].copy(),
-            law[7:10].copy(),
+            zdot.copy(),
+            b1dot.copy(),
             jumped,
             mon.n_jumps,
             limited,

@@ -316,7 +316,7 @@ class _Checker:
         P = SymbolicParams(p, names)
         u, V = law.ubar0(p0, v0, P), law.Vbar0(p0, v0, P)
         grad = ca.gradient(V, ca.vertcat(p0, v0))
-        W0 = law.function(self.spec.gradient)(p0, v0, p)[3]
+        W0 = law.function(self.spec.gradient_used)(p0, v0, p)[3]
         sup = law.ubar0_sup(P)
         F = ca.Function("pl", [p0, v0, p], [u, V, grad, W0, sup])
         P0, V0 = self._law_samples()

@@ -46,10 +46,38 @@ def test_lee_tracks_the_paper_circle_from_a_small_error() -> None:
 
 
 def test_bench_reports_every_implementation() -> None:
-    res = run()
-    for key in ("c_update_double", "c_update_float32", "c_law_double", "lee_rate_c_double",
-                "lee_torque_c_double", "casadi_function_call", "casadi_function_buffer",
-                "python_reference_step"):  # fmt: skip
-        assert res.ns[key] > 0, key
+    """Every figure is present and computed (benchmarks: their values are not asserted)."""
+    import json
+    import shutil
+
+    from hqsym.bench import IMPLS, TARGETS
+
+    res = run(rounds=3)
+    for impl in IMPLS:
+        for tag in ("double_O2", "float32_O2", "double_O3native", "float32_O3native"):
+            s = res.ns[f"{impl}_{tag}"]
+            assert 0 < s.low <= s.median <= s.high and s.rounds == 3, (impl, tag)
+            assert res.ns_ratio_vs_lee[f"{impl}_{tag}"].median > 0
+    assert set(res.python_ns) == {"casadi_function_call", "casadi_function_buffer",
+                                  "python_reference_step"}  # fmt: skip
+    assert all(s.median > 0 for s in res.sim_ms_per_s.values()) and len(res.sim_ms_per_s) == 2
+    if shutil.which("valgrind"):
+        for impl in IMPLS:
+            assert res.ir[impl] > 100, impl
+        for name, target in TARGETS.items():
+            assert res.ratios[name]["target"] == target
+        assert res.ratios["update_vs_lee_ir"]["value"] == pytest.approx(
+            res.ir["update"] / res.ir["lee_rate"]
+        )
+        assert res.ratios["law_vs_lee_ir"]["value"] == pytest.approx(
+            res.ir["law"] / res.ir["lee_rate"]
+        )
+        assert res.ir_breakdown["law"] > 0 and res.ir_breakdown["libm"] > 0
+    else:
+        assert any("valgrind" in n for n in res.notes)
+    data = json.loads(res.to_json())
+    assert (
+        data["rounds"] == 3 and "update_vs_lee_ir" in data["ratios"] or not shutil.which("valgrind")
+    )
     table = format_table(res)
-    assert "vs Lee (C)" in table and "generated C, hqsym_update, double" in table
+    assert "vs Lee (same build)" in table and "hqsym_update" in table

@@ -434,14 +434,16 @@ def test_bench_measures_a_user_design(tmp_path: Path) -> None:
     Python rows run the design's law."""
     design = str(ROOT / "examples" / "designs" / "blended_pd.py")
     out = tmp_path / "bench.json"
-    proc = _cli("bench", "--design", design, "--json", str(out))
+    proc = _cli("bench", "--design", design, "--json", str(out), "--rounds", "3")
     assert proc.returncode == 0, proc.stderr
     data = json.loads(out.read_text())
     assert data["design"].startswith("blend (") and load_design(design).digest() in data["design"]
-    ns = data["ns_per_call"]
-    for key in ("c_update_double", "c_update_float32", "c_law_double", "lee_rate_c_double",
-                "casadi_function_call", "sim_paper_30s_c_batch"):  # fmt: skip
-        assert math.isfinite(ns[key]) and ns[key] > 0, key
+    for key in ("update_double_O2", "update_float32_O2", "law_double_O2", "lee_rate_double_O2"):
+        assert math.isfinite(data["ns"][key]["median"]) and data["ns"][key]["median"] > 0, key
+    assert data["python_ns"]["casadi_function_call"]["median"] > 0
+    if shutil.which("valgrind"):
+        assert data["ir"]["update"] > data["ir"]["law"] > 0  # the design's own harness
+        assert "lean_update_vs_lee_ir" not in data["ratios"]  # the lean variant: paper's only
 
 
 @pytest.mark.skipif(bool(shutil.which("qemu-system-arm") is None

@@ -1,24 +1,36 @@
 /*
- * Host micro-benchmark: nanoseconds per call of hqsym_update, of the generated law alone, and of the
- * Lee geometric baseline (rate and torque variants), on the same 512 inputs (the paper's circle with
- * deterministic pseudo-random position, velocity and attitude errors). Each figure is the best of
- * several repetitions (the machine is shared). Build with -DHQSYM_FLOAT32 for the float32 figures.
+ * Host micro-benchmark (hqsym bench): hqsym_update, the generated law alone, the Lee geometric
+ * baseline (rate and torque variants) and a rejected update, each over the same 512 inputs (the
+ * paper's circle with deterministic pseudo-random position, velocity and attitude errors; the
+ * generated law alone, one evaluation as hqsym_update makes it, with in-flight states: z != 0,
+ * both h, b1 != 0). Build with -DHQSYM_FLOAT32 for float32.
  *
- *   output lines: <name> <ns per call>
+ *   bench_update time ROUNDS   interleaved rounds (update, law, lee_rate, lee_torque, rejected,
+ *                              update, ...): lines "<round> <impl> <ns per call>"
+ *   bench_update ir IMPL REPS  REPS blocks of IMPL only, each in bench_measured_<IMPL> (for
+ *                              valgrind --tool=callgrind --toggle-collect=bench_measured_<IMPL>)
  */
 #define _POSIX_C_SOURCE 199309L
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include <time.h>
 
 #include "hqsym_runtime.h"
 #include "lee.h"
+#ifdef HQSYM_FLOAT32
+#include "hqsym_generated_f32.h"
+#define HQSYM_LAW_ENTRY hqsym_control_law_f32
+#else
+#include "hqsym_generated.h"
+#define HQSYM_LAW_ENTRY hqsym_control_law
+#endif
 #include "paper_circle.h"
 
 #define N_STATES 512
-#define REPS 7
+#define N_IMPL 5
 
 static double now_ns(void) {
     struct timespec ts;
@@ -35,6 +47,8 @@ static double uniform(uint32_t *s) { return (double)(lcg(s) >> 8) / 16777216.0 *
 
 static hqsym_setpoint_t sps[N_STATES];
 static hqsym_measurement_t mss[N_STATES];
+static hqsym_measurement_t bad[N_STATES]; /* the same with a NaN velocity: rejected */
+static hqsym_real states[N_STATES][7];    /* in-flight law states: z, h, b1 */
 static hqsym_real ws[N_STATES][3];
 static volatile double sink;
 
@@ -63,15 +77,23 @@ static void make_inputs(void) {
         for (i = 0; i < 4; ++i) {
             ms->q[i] = (hqsym_real)(q[i] / sqrt(n));
         }
+        bad[k] = *ms;
+        bad[k].v[1] = (hqsym_real)(0.0 / (0.0 + (double)(k < 0))); /* NaN, not foldable */
+        for (i = 0; i < 3; ++i) {
+            states[k][i] = (hqsym_real)(0.3 * uniform(&seed));
+            states[k][4 + i] = (hqsym_real)(0.2 * uniform(&seed));
+        }
+        states[k][3] = (k % 2) ? (hqsym_real)-1.0 : (hqsym_real)1.0;
     }
 }
-
-typedef double (*bench_fn)(void);
 
 static hqsym_controller_t ctl;
 static hqsym_lee_params_t lee;
 
-static double run_update(void) {
+#define NOINLINE __attribute__((noinline))
+
+NOINLINE double bench_measured_update(void);
+NOINLINE double bench_measured_update(void) {
     hqsym_output_t out;
     double acc = 0;
     int k;
@@ -82,24 +104,45 @@ static double run_update(void) {
     return acc;
 }
 
-static double run_law(void) {
-    hqsym_real ref[19], meas[10], state[7] = {0, 0, 0, 1, 0, 0, 0}, out[13];
+NOINLINE double bench_measured_rejected(void);
+NOINLINE double bench_measured_rejected(void) {
+    hqsym_output_t out;
+    double acc = 0;
+    int k;
+    for (k = 0; k < N_STATES; ++k) {
+        (void)hqsym_update(&ctl, &sps[k], &bad[k], (hqsym_real)0.002, &out);
+        acc += (double)out.T;
+    }
+    return acc;
+}
+
+/* the generated law alone (one evaluation, as hqsym_update makes it) */
+NOINLINE double bench_measured_law(void);
+NOINLINE double bench_measured_law(void) {
+    hqsym_real out[HQSYM_N_LAW];
+    const hqsym_real *arg[4];
+    hqsym_real *res[8];
     double acc = 0;
     int k, i;
+    static const int at[8] = {HQSYM_LAW_T,     HQSYM_LAW_OMEGA_A, HQSYM_LAW_OMEGA_H,
+                              HQSYM_LAW_ZDOT,  HQSYM_LAW_B1DOT_H, HQSYM_LAW_ETA1,
+                              HQSYM_LAW_MU_NORM, HQSYM_LAW_ONE_PLUS_C};
+    for (i = 0; i < 8; ++i) {
+        res[i] = out + at[i];
+    }
+    arg[3] = ctl.law_params;
     for (k = 0; k < N_STATES; ++k) {
-        for (i = 0; i < 19; ++i) {
-            ref[i] = ((const hqsym_real *)&sps[k])[i];
-        }
-        for (i = 0; i < 10; ++i) {
-            meas[i] = ((const hqsym_real *)&mss[k])[i];
-        }
-        (void)hqsym_law_eval(ref, meas, state, ctl.law_params, out);
+        arg[0] = (const hqsym_real *)&sps[k];
+        arg[1] = (const hqsym_real *)&mss[k];
+        arg[2] = states[k];
+        (void)HQSYM_LAW_ENTRY(arg, res);
         acc += (double)out[0];
     }
     return acc;
 }
 
-static double run_lee_rate(void) {
+NOINLINE double bench_measured_lee_rate(void);
+NOINLINE double bench_measured_lee_rate(void) {
     hqsym_lee_output_t out;
     double acc = 0;
     int k;
@@ -110,7 +153,8 @@ static double run_lee_rate(void) {
     return acc;
 }
 
-static double run_lee_torque(void) {
+NOINLINE double bench_measured_lee_torque(void);
+NOINLINE double bench_measured_lee_torque(void) {
     hqsym_lee_output_t out;
     double acc = 0;
     int k;
@@ -121,36 +165,49 @@ static double run_lee_torque(void) {
     return acc;
 }
 
-static double best_ns(bench_fn fn, int iters) {
-    double best = 1e30;
-    int r, it;
-    for (r = 0; r < REPS; ++r) {
-        const double t0 = now_ns();
-        for (it = 0; it < iters; ++it) {
-            sink = fn();
-        }
-        const double dt = (now_ns() - t0) / ((double)iters * N_STATES);
-        if (dt < best) {
-            best = dt;
-        }
-    }
-    return best;
-}
+typedef double (*bench_fn)(void);
+static const char *NAMES[N_IMPL] = {"update", "law", "lee_rate", "lee_torque", "rejected"};
+static const bench_fn FNS[N_IMPL] = {bench_measured_update, bench_measured_law,
+                                     bench_measured_lee_rate, bench_measured_lee_torque,
+                                     bench_measured_rejected};
 
 int main(int argc, char **argv) {
-    const int iters = argc > 1 ? atoi(argv[1]) : 40;
     hqsym_params_t prm;
+    int r, i, reps;
+    if (argc != 3 && argc != 4) {
+        fprintf(stderr, "usage: bench_update time ROUNDS | ir IMPL REPS\n");
+        return 2;
+    }
     hqsym_params_default(&prm);
     if (hqsym_init(&ctl, &prm) != HQSYM_OK) {
         return 2;
     }
     hqsym_lee_params_default(&lee);
     make_inputs();
-    (void)run_update(); /* warm-up */
-    printf("hqsym_update %.2f\n", best_ns(run_update, iters));
-    printf("control_law %.2f\n", best_ns(run_law, iters));
-    printf("lee_rate %.2f\n", best_ns(run_lee_rate, iters));
-    printf("lee_torque %.2f\n", best_ns(run_lee_torque, iters));
+    if (argv[1][0] == 'i' && argc == 4) {
+        reps = atoi(argv[3]);
+        for (i = 0; i < N_IMPL; ++i) {
+            if (strcmp(argv[2], NAMES[i]) == 0) {
+                for (r = 0; r < reps; ++r) {
+                    sink = FNS[i]();
+                }
+                printf("calls %d\n", reps * N_STATES);
+                return 0;
+            }
+        }
+        return 2;
+    }
+    reps = atoi(argv[2]);
+    for (i = 0; i < N_IMPL; ++i) {
+        sink = FNS[i](); /* warm-up */
+    }
+    for (r = 0; r < reps; ++r) {
+        for (i = 0; i < N_IMPL; ++i) {
+            const double t0 = now_ns();
+            sink = FNS[i]();
+            printf("%d %s %.3f\n", r, NAMES[i], (now_ns() - t0) / N_STATES);
+        }
+    }
     printf("real_bytes %d\n", (int)sizeof(hqsym_real));
     return 0;
 }

@@ -33,9 +33,8 @@ import casadi as ca
 from hqsym import __version__
 from hqsym.codegen.lowering import HELPERS, lower_to_float32
 from hqsym.controller import (
-    GUARD_OUTPUTS,
-    LAW_OUTPUTS,
     MEAS_LAYOUT,
+    RUNTIME_LAW_OUTPUTS,
     STATE_LAYOUT,
     ControllerSpec,
 )
@@ -104,19 +103,18 @@ def function_specs(design: Design | None = None) -> tuple[FunctionSpec, ...]:
     d = as_design(design)
     params = ("params", _params_layout(d))
     ctl_in = (("ref", REF_LAYOUT), ("meas", MEAS_LAYOUT), ("state", STATE_LAYOUT), params)
-    law_out = tuple((n, ((n, k, u),)) for n, k, u in LAW_OUTPUTS)
-    guards = (_scalar("mu_norm", "m/s^2"), _scalar("one_plus_c", "-"))
-    assert tuple(g for g, _ in guards) == GUARD_OUTPUTS
+    law_out = tuple((n, ((n, k, u),)) for n, k, u in RUNTIME_LAW_OUTPUTS)
     rules = "; ".join(f"{r.code}: {r.text}" for r in d.rules())
     specs = (
         FunctionSpec(
             "control_law",
-            "the control law (11) with its guards: thrust, body-rate command, flows of z and b1, "
-            "eta1; mu_norm and one_plus_c show the singular set |mu| = 0, c = -1. Derivatives: "
-            "4 forward directions of q0 (omega01 and D_v0 q0).",
+            "the control law (11), split for one evaluation per tick: thrust, the body-rate "
+            "command omega = omega_a + h omega_h, the flow of z, b1' = h b1dot_h before the "
+            "projection onto |b1_i| <= b1_max, eta1; mu_norm and one_plus_c show the singular "
+            "set |mu| = 0, c = -1. Derivatives: 4 forward directions of q0 (omega01 and D_v0 q0).",
             lambda x: x.functions().control_law,
             ctl_in,
-            law_out + guards,
+            law_out,
         ),
         FunctionSpec(
             "jump_test",
@@ -243,11 +241,11 @@ def _stamp(fs: FunctionSpec, ctx: _Context, real: str, F: ca.Function) -> str:
         *ctx.head(),
         f"function: {ctx.prefix}_{fs.name} ({real}): {fs.summary}",
         f"operations: {total} ({detail})",
-        "inputs:",
+        "inputs (every arg[i] must point to its full vector):",
     ]
     for i, (name, layout) in enumerate(fs.inputs):
         lines.append(f"  arg[{i}] {name}[{F.numel_in(i)}]: {_layout_text(layout)}")
-    lines.append("outputs (any res[i] may be NULL to skip it):")
+    lines.append("outputs (every res[i] must point to its full vector):")
     for i, (name, layout) in enumerate(fs.outputs):
         lines.append(f"  res[{i}] {name}[{F.numel_out(i)}]: {_layout_text(layout)}")
     if any(name == "params" for name, _ in fs.inputs):
@@ -279,6 +277,11 @@ def _casadi_body(F: ca.Function) -> str:
     return src[start:end]
 
 
+_NULL_READ = re.compile(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0")
+"""CasADi's read of an input that may be NULL (then 0); hqsym's entries require every input."""
+_NULL_WRITE = re.compile(r"if \(res\[(\d+)\]!=0\) ")
+"""CasADi's test before writing an output that may be NULL; hqsym's entries require every one."""
+
 _BODY_SIGNATURE = re.compile(
     r"static int casadi_f0\(const casadi_real\*\* arg, casadi_real\*\* res, "
     r"casadi_int\* iw, casadi_real\* w, int mem\) \{"
@@ -297,6 +300,8 @@ def _c_source(
     )
     if n != 1:
         raise RuntimeError(f"{fs.name}: unexpected CasADi body signature")
+    # one test and branch less per input read and per output write
+    body = _NULL_WRITE.sub("", _NULL_READ.sub(r"arg[\1][\2]", body))
     helpers = sorted(set(re.findall(r"\bcasadi_(sq|sign|fabs|fmin|fmax)\(", body)))
     unknown = set(re.findall(r"\bcasadi_(\w+)\(", body)) - set(helpers)
     if unknown:
@@ -386,6 +391,7 @@ def _layout_header(ctx: _Context) -> str:
         ("REF", REF_LAYOUT),
         ("MEAS", MEAS_LAYOUT),
         ("STATE", STATE_LAYOUT),
+        ("LAW", RUNTIME_LAW_OUTPUTS),
         ("P", _params_layout(d)),
     ]
     for group, layout in groups:

@@ -24,7 +24,7 @@
 #define HQ_FABS fabs
 #endif
 
-#if HQSYM_N_REF != 19 || HQSYM_N_MEAS != 10 || HQSYM_N_STATE != 7
+#if HQSYM_N_REF != 19 || HQSYM_N_MEAS != 10 || HQSYM_N_STATE != 7 || HQSYM_N_LAW != 16
 #error "generated layout does not match the runtime (regenerate with hqsym generate)"
 #endif
 
@@ -32,60 +32,67 @@
 
 typedef hqsym_real real;
 
-/* 1 when x is finite, by its IEEE-754 bit pattern (exponent not all ones): unlike isfinite() and
- * NaN comparisons, -ffast-math / -ffinite-math-only cannot fold this away. */
+/* Finiteness and bounds by the IEEE-754 bit pattern: |x| <= bound <=> (bits of x without the
+ * sign) <= (bits of bound) as unsigned integers, for a finite bound >= 0, and NaN and +-Inf (all
+ * exponent bits set) compare above every finite bound. One integer compare per value, and
+ * -ffast-math / -ffinite-math-only cannot fold it away as they fold isfinite() and NaN tests. */
 #ifdef HQSYM_FLOAT32
-static int finite1(real x) {
-    uint32_t u;
-    memcpy(&u, &x, sizeof(u));
-    return (u & 0x7f800000u) != 0x7f800000u;
-}
+typedef uint32_t bits_t;
+#define HQ_ABS_MASK 0x7fffffffu
+#define HQ_INF_BITS 0x7f800000u
 #else
-static int finite1(real x) {
-    uint64_t u;
-    memcpy(&u, &x, sizeof(u));
-    return (u & 0x7ff0000000000000u) != 0x7ff0000000000000u;
-}
+typedef uint64_t bits_t;
+#define HQ_ABS_MASK 0x7fffffffffffffffu
+#define HQ_INF_BITS 0x7ff0000000000000u
 #endif
+
+static bits_t abs_bits(real x) {
+    bits_t u;
+    memcpy(&u, &x, sizeof(u));
+    return u & HQ_ABS_MASK;
+}
+
+static int finite1(real x) { return abs_bits(x) < HQ_INF_BITS; }
 
 static int finite_all(const real *x, int n) {
     int i;
+    bits_t worst = 0;
     for (i = 0; i < n; ++i) {
-        if (!finite1(x[i])) {
-            return 0;
-        }
+        const bits_t a = abs_bits(x[i]);
+        worst = a > worst ? a : worst;
     }
-    return 1;
+    return worst < HQ_INF_BITS;
 }
 
-/* finite and |x_i| <= bound (the comparison runs on finite values only) */
-static int bounded_all(const real *x, int n, real bound) {
-    int i;
-    for (i = 0; i < n; ++i) {
-        if (!finite1(x[i]) || HQ_FABS(x[i]) > bound) {
-            return 0;
-        }
-    }
-    return 1;
+/* finite and |x_i| <= bound for the three entries of x (bound finite, >= 0) */
+static int bounded3(const real *x, real bound) {
+    bits_t a = abs_bits(x[0]);
+    const bits_t b = abs_bits(x[1]);
+    const bits_t c = abs_bits(x[2]);
+    a = a > b ? a : b;
+    a = a > c ? a : c;
+    return a <= abs_bits(bound);
 }
 
-static real norm4(const real *q) {
-    return HQ_SQRT(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
-}
+/* finite sum of squares: NaN or Inf in q makes it NaN or Inf (a square is never -Inf) */
+static real norm2_4(const real *q) { return q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]; }
 
-/* 1 when |q| is within HQSYM_QUAT_NORM_TOL of 1; writes q / |q| into out */
+/* 1 when q is finite and |q| is within HQSYM_QUAT_NORM_TOL of 1; writes q / |q| into out (one
+ * square root, one division) */
 static int unit_quaternion(const real *q, real *out) {
-    real n;
+    const real n2 = norm2_4(q);
+    real n, inv;
     int i;
-    if (!finite_all(q, 4)) {
+    if (!finite1(n2)) { /* a non-finite entry, or |q| far beyond the tolerance */
         return 0;
     }
-    n = norm4(q);
+    n = HQ_SQRT(n2);
     if (!(HQ_FABS(n - HQ_R(1.0)) <= (real)HQSYM_QUAT_NORM_TOL)) {
         return 0;
     }
+    inv = HQ_R(1.0) / n;
     for (i = 0; i < 4; ++i) {
-        out[i] = q[i] / n;
+        out[i] = q[i] * inv;
     }
     return 1;
 }
@@ -114,6 +121,12 @@ static real clamp(real x, real lim, uint32_t *hit, uint32_t bit) {
         }
     }
     return x;
+}
+
+/* the projection onto |x| <= box of the symbolic law (hqsym.controller.project_box): the
+ * outward flow is removed on and beyond the boundary; box = 0 is off */
+static real project(real x, real xdot, real box) {
+    return (box > 0 && HQ_FABS(x) >= box && x * xdot > 0) ? 0 : xdot;
 }
 
 /* the design's defaults, generated from its Python defaults (hqsym.design.Design) */
@@ -202,72 +215,90 @@ hqsym_status_t hqsym_set_logic(hqsym_controller_t *self, hqsym_real h) {
     return HQSYM_OK;
 }
 
-/* out13 = T, omega[3], zdot[3], b1dot[3], eta1, mu_norm, one_plus_c */
+/* one evaluation of the generated law: out[HQSYM_N_LAW] in the layout of hqsym_layout.h (T,
+ * omega_a, omega_h, zdot, b1dot_h, eta1, mu_norm, one_plus_c) */
 static void eval_law(const real *ref, const real *meas, const real *state, const real *params,
-                     real *out13) {
+                     real *out) {
     const real *arg[4];
-    real *res[7];
+    real *res[8];
     arg[0] = ref;
     arg[1] = meas;
     arg[2] = state;
     arg[3] = params;
-    res[0] = out13 + 0;
-    res[1] = out13 + 1;
-    res[2] = out13 + 4;
-    res[3] = out13 + 7;
-    res[4] = out13 + 10;
-    res[5] = out13 + 11;
-    res[6] = out13 + 12;
+    res[0] = out + HQSYM_LAW_T;
+    res[1] = out + HQSYM_LAW_OMEGA_A;
+    res[2] = out + HQSYM_LAW_OMEGA_H;
+    res[3] = out + HQSYM_LAW_ZDOT;
+    res[4] = out + HQSYM_LAW_B1DOT_H;
+    res[5] = out + HQSYM_LAW_ETA1;
+    res[6] = out + HQSYM_LAW_MU_NORM;
+    res[7] = out + HQSYM_LAW_ONE_PLUS_C;
     (void)HQ_LAW(arg, res);
+}
+
+/* the law at logic value h from one evaluation: omega = omega_a + h omega_h and
+ * b1' = project(b1, h b1dot_h, b1_max) (the law is affine in h; hqsym.controller) */
+static void at_h(const real *law, real h, const real *b1, real b1_max, real omega[3],
+                 real b1dot[3]) {
+    int i;
+    for (i = 0; i < 3; ++i) {
+        omega[i] = law[HQSYM_LAW_OMEGA_A + i] + h * law[HQSYM_LAW_OMEGA_H + i];
+        b1dot[i] = project(b1[i], h * law[HQSYM_LAW_B1DOT_H + i], b1_max);
+    }
 }
 
 hqsym_status_t hqsym_law_eval(const hqsym_real ref[19], const hqsym_real meas[10],
                               const hqsym_real state[7],
-                              const hqsym_real params[HQSYM_N_LAW_PARAMS], hqsym_real out[13]) {
+                              const hqsym_real params[HQSYM_N_LAW_PARAMS],
+                              hqsym_real out[HQSYM_N_LAW_OUT]) {
+    real law[HQSYM_N_LAW];
     if (ref == NULL || meas == NULL || state == NULL || params == NULL || out == NULL) {
         return HQSYM_ERR_NULL;
     }
-    eval_law(ref, meas, state, params, out);
+    eval_law(ref, meas, state, params, law);
+    out[0] = law[HQSYM_LAW_T];
+    at_h(law, state[HQSYM_STATE_H], state + HQSYM_STATE_B1, params[HQSYM_P_b1_max], out + 1,
+         out + 7);
+    memcpy(out + 4, law + HQSYM_LAW_ZDOT, 3 * sizeof(real));
+    out[10] = law[HQSYM_LAW_ETA1];
+    out[11] = law[HQSYM_LAW_MU_NORM];
+    out[12] = law[HQSYM_LAW_ONE_PLUS_C];
     return HQSYM_OK;
 }
 
+/* validate and normalise into the generated layouts (ref, meas), then lift */
 static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpoint_t *sp,
                                const hqsym_measurement_t *ms, real dt, real *ref, real *meas) {
     const hqsym_state_t *st = &self->state;
-    if (!finite1(dt) || !(dt > 0) || dt > (real)HQSYM_DT_MAX) {
+    /* 0 < dt <= HQSYM_DT_MAX: the bit compare also rejects NaN and Inf */
+    if (!(abs_bits(dt) <= abs_bits((real)HQSYM_DT_MAX)) || !(dt > 0)) {
         return HQSYM_ERR_DT;
     }
-    if (!bounded_all(sp->pd, 3, (real)HQSYM_MAX_POSITION) ||
-        !bounded_all(sp->vd, 3, (real)HQSYM_MAX_VELOCITY) ||
-        !bounded_all(sp->ad, 3, (real)HQSYM_MAX_ACCELERATION) ||
-        !bounded_all(sp->jd, 3, (real)HQSYM_MAX_JERK) ||
-        !bounded_all(sp->wd, 3, (real)HQSYM_MAX_RATE)) {
+    if (!bounded3(sp->pd, (real)HQSYM_MAX_POSITION) || !bounded3(sp->vd, (real)HQSYM_MAX_VELOCITY) ||
+        !bounded3(sp->ad, (real)HQSYM_MAX_ACCELERATION) ||
+        !bounded3(sp->jd, (real)HQSYM_MAX_JERK) || !bounded3(sp->wd, (real)HQSYM_MAX_RATE)) {
         return HQSYM_ERR_SETPOINT;
     }
     if (!unit_quaternion(sp->qd, ref + HQSYM_REF_QD)) {
         return HQSYM_ERR_SETPOINT_QUAT;
     }
-    if (!bounded_all(ms->p, 3, (real)HQSYM_MAX_POSITION) ||
-        !bounded_all(ms->v, 3, (real)HQSYM_MAX_VELOCITY)) {
+    if (!bounded3(ms->p, (real)HQSYM_MAX_POSITION) || !bounded3(ms->v, (real)HQSYM_MAX_VELOCITY)) {
         return HQSYM_ERR_MEASUREMENT;
     }
     if (!unit_quaternion(ms->q, meas + HQSYM_MEAS_Q)) {
         return HQSYM_ERR_MEASUREMENT_QUAT;
     }
     if (!finite1(st->h) || !(st->h == HQ_R(1.0) || st->h == HQ_R(-1.0)) ||
-        !bounded_all(st->z, 3, (real)HQSYM_MAX_STATE) ||
-        !bounded_all(st->b1, 3, (real)HQSYM_MAX_STATE) ||
+        !bounded3(st->z, (real)HQSYM_MAX_STATE) || !bounded3(st->b1, (real)HQSYM_MAX_STATE) ||
         (st->has_prev != 0 && st->has_prev != 1) ||
-        (st->has_prev == 1 && (!finite_all(st->q_prev, 4) || !finite_all(st->qd_prev, 4)))) {
+        (st->has_prev == 1 &&
+         (!finite1(norm2_4(st->q_prev)) || !finite1(norm2_4(st->qd_prev))))) {
         return HQSYM_ERR_STATE;
     }
-    memcpy(ref + HQSYM_REF_PD, sp->pd, sizeof(sp->pd));
-    memcpy(ref + HQSYM_REF_VD, sp->vd, sizeof(sp->vd));
-    memcpy(ref + HQSYM_REF_AD, sp->ad, sizeof(sp->ad));
-    memcpy(ref + HQSYM_REF_JD, sp->jd, sizeof(sp->jd));
+    /* the structs have the generated layouts' order: pd vd ad jd (qd) wd, p v (q) */
+    memcpy(ref, sp->pd, (size_t)HQSYM_REF_QD * sizeof(real));
     memcpy(ref + HQSYM_REF_WD, sp->wd, sizeof(sp->wd));
-    memcpy(meas + HQSYM_MEAS_P, ms->p, sizeof(ms->p));
-    memcpy(meas + HQSYM_MEAS_V, ms->v, sizeof(ms->v));
+    memcpy(meas, ms->p, (size_t)HQSYM_MEAS_Q * sizeof(real));
     if (st->has_prev) {
         lift(ref + HQSYM_REF_QD, st->qd_prev);
         lift(meas + HQSYM_MEAS_Q, st->q_prev);
@@ -277,21 +308,31 @@ static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpo
 
 /* the singular set first (the other outputs are NaN there), then any other non-finite output;
  * each comparison runs on a value already known finite by its bits */
-static hqsym_status_t law_guards(const real *out13) {
-    if (!finite1(out13[11])) {
+static hqsym_status_t law_guards(const real *law) {
+    if (!finite1(law[HQSYM_LAW_MU_NORM])) {
         return HQSYM_ERR_NUMERIC;
     }
-    if (!(out13[11] > (real)HQSYM_MU_MIN)) {
+    if (!(law[HQSYM_LAW_MU_NORM] > (real)HQSYM_MU_MIN)) {
         return HQSYM_ERR_SINGULAR;
     }
-    if (!finite1(out13[12])) {
+    if (!finite1(law[HQSYM_LAW_ONE_PLUS_C])) {
         return HQSYM_ERR_NUMERIC;
     }
-    if (!(out13[12] > (real)HQSYM_ONE_PLUS_C_MIN)) {
+    if (!(law[HQSYM_LAW_ONE_PLUS_C] > (real)HQSYM_ONE_PLUS_C_MIN)) {
         return HQSYM_ERR_SINGULAR;
     }
-    if (!finite_all(out13, 13)) {
-        return HQSYM_ERR_NUMERIC;
+    {
+        /* NaN or Inf in any output makes the sum of magnitudes NaN or Inf; the outputs are far
+         * below the largest finite value (the input bounds keep every intermediate finite in
+         * float32), so the sum cannot overflow */
+        real sum = 0;
+        int i;
+        for (i = 0; i < HQSYM_N_LAW; ++i) {
+            sum += HQ_FABS(law[i]);
+        }
+        if (!finite1(sum)) {
+            return HQSYM_ERR_NUMERIC;
+        }
     }
     return HQSYM_OK;
 }
@@ -346,12 +387,17 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
     real ref[HQSYM_N_REF];
     real meas[HQSYM_N_MEAS];
     real state[HQSYM_N_STATE];
-    real law[13];
+    real law[HQSYM_N_LAW];
+    real omega[3];
+    real b1dot[3];
     real z_next[3];
     real b1_next[3];
     real z_box;
     real b1_box;
+    real h;
     hqsym_state_t *st;
+    hqsym_monitor_t *mon;
+    const hqsym_params_t *p;
     hqsym_status_t status;
     uint32_t limited = 0;
     uint32_t jumped = 0;
@@ -370,12 +416,14 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
         return reject(self, measurement, dt, out, HQSYM_ERR_NULL);
     }
     st = &self->state;
+    p = &self->params;
     /* 1. validate and normalise; 2. lift */
     status = validate(self, setpoint, measurement, dt, ref, meas);
     if (status != HQSYM_OK) {
         return reject(self, measurement, dt, out, status);
     }
-    /* 3. evaluate the law; jump when h eta1 <= -delta (10d), then evaluate again */
+    /* 3. evaluate the law once; jump when h eta1 <= -delta (10d): (10c) h <- -h, nothing else,
+     * and the law at -h follows from the same evaluation (it is affine in h) */
     memcpy(state + HQSYM_STATE_Z, st->z, sizeof(st->z));
     state[HQSYM_STATE_H] = st->h;
     memcpy(state + HQSYM_STATE_B1, st->b1, sizeof(st->b1));
@@ -384,67 +432,63 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
     if (status != HQSYM_OK) {
         return reject(self, measurement, dt, out, status);
     }
-    if (state[HQSYM_STATE_H] * law[10] <= -self->params.delta) {
-        state[HQSYM_STATE_H] = -state[HQSYM_STATE_H]; /* (10c): h <- -h, nothing else */
+    h = st->h;
+    if (h * law[HQSYM_LAW_ETA1] <= -p->delta) {
+        h = -h;
         jumped = 1;
-        eval_law(ref, meas, state, self->law_params, law);
-        status = law_guards(law);
-        if (status != HQSYM_OK) {
-            return reject(self, measurement, dt, out, status);
-        }
     }
+    at_h(law, h, st->b1, p->b1_max, omega, b1dot);
     /* 5. forward Euler over dt (computed before committing anything), clipped to the boxes the
      * law projects onto; HQSYM_MAX_STATE when a box is off, so the committed state always passes
      * validation (no self-inflicted HQSYM_ERR_STATE) */
-    z_box = self->params.z_max > 0 ? self->params.z_max : (real)HQSYM_MAX_STATE;
-    b1_box = self->params.b1_max > 0 ? self->params.b1_max : (real)HQSYM_MAX_STATE;
+    z_box = p->z_max > 0 ? p->z_max : (real)HQSYM_MAX_STATE;
+    b1_box = p->b1_max > 0 ? p->b1_max : (real)HQSYM_MAX_STATE;
     for (i = 0; i < 3; ++i) {
-        z_next[i] = st->z[i] + dt * law[4 + i];
-        b1_next[i] = st->b1[i] + dt * law[7 + i];
+        z_next[i] = st->z[i] + dt * law[HQSYM_LAW_ZDOT + i];
+        b1_next[i] = st->b1[i] + dt * b1dot[i];
     }
-    if (!finite_all(z_next, 3) || !finite_all(b1_next, 3)) {
+    if (!finite1(HQ_FABS(z_next[0]) + HQ_FABS(z_next[1]) + HQ_FABS(z_next[2]) +
+                 HQ_FABS(b1_next[0]) + HQ_FABS(b1_next[1]) + HQ_FABS(b1_next[2]))) {
         return reject(self, measurement, dt, out, HQSYM_ERR_NUMERIC);
     }
-    for (i = 0; i < 3; ++i) {
-        z_next[i] = clamp(z_next[i], z_box, &limited, HQSYM_LIMITED_Z);
-        b1_next[i] = clamp(b1_next[i], b1_box, &limited, HQSYM_LIMITED_B1);
-    }
     /* accepted: commit the state */
-    memcpy(st->z, z_next, sizeof(z_next));
-    memcpy(st->b1, b1_next, sizeof(b1_next));
-    st->h = state[HQSYM_STATE_H];
+    for (i = 0; i < 3; ++i) {
+        st->z[i] = clamp(z_next[i], z_box, &limited, HQSYM_LIMITED_Z);
+        st->b1[i] = clamp(b1_next[i], b1_box, &limited, HQSYM_LIMITED_B1);
+    }
+    st->h = h;
     memcpy(st->q_prev, meas + HQSYM_MEAS_Q, sizeof(st->q_prev));
     memcpy(st->qd_prev, ref + HQSYM_REF_QD, sizeof(st->qd_prev));
     st->has_prev = 1;
     /* 4. outputs (limits clip the command only, never the state) */
-    memset(out, 0, sizeof(*out));
-    out->T = law[0];
-    if (self->params.thrust_max > 0 && out->T > self->params.thrust_max) {
-        out->T = self->params.thrust_max;
+    out->T = law[HQSYM_LAW_T];
+    if (p->thrust_max > 0 && out->T > p->thrust_max) {
+        out->T = p->thrust_max;
         limited |= HQSYM_LIMITED_THRUST;
     }
     for (i = 0; i < 3; ++i) {
-        out->omega[i] = clamp(law[1 + i], self->params.rate_max, &limited, HQSYM_LIMITED_RATE);
-        out->zdot[i] = law[4 + i];
-        out->b1dot[i] = law[7 + i];
+        out->omega[i] = clamp(omega[i], p->rate_max, &limited, HQSYM_LIMITED_RATE);
+        out->zdot[i] = law[HQSYM_LAW_ZDOT + i];
+        out->b1dot[i] = b1dot[i];
     }
-    out->eta1 = law[10];
-    out->h = st->h;
+    out->eta1 = law[HQSYM_LAW_ETA1];
+    out->h = h;
     out->jumped = jumped;
     out->limited = limited;
     out->fallback = HQSYM_FALLBACK_NONE;
     out->status = HQSYM_OK;
     /* fault monitor */
-    self->monitor.n_accepted++;
-    self->monitor.n_jumps += jumped;
-    self->monitor.rejection_streak = 0;
-    self->monitor.n_status[HQSYM_OK]++;
-    self->monitor.last_status = HQSYM_OK;
-    self->monitor.hold_timer = 0;
-    self->monitor.last_T = out->T;
-    memcpy(self->monitor.last_omega, out->omega, sizeof(out->omega));
-    self->monitor.last_dt = dt;
-    out->jump_count = self->monitor.n_jumps;
+    mon = &self->monitor;
+    mon->n_accepted++;
+    mon->n_jumps += jumped;
+    mon->rejection_streak = 0;
+    mon->n_status[HQSYM_OK]++;
+    mon->last_status = HQSYM_OK;
+    mon->hold_timer = 0;
+    mon->last_T = out->T;
+    memcpy(mon->last_omega, out->omega, sizeof(out->omega));
+    mon->last_dt = dt;
+    out->jump_count = mon->n_jumps;
     return HQSYM_OK;
 }
 

@@ -221,12 +221,16 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
                             const hqsym_measurement_t *measurement, hqsym_real dt,
                             hqsym_output_t *out);
 
+/** Entries of hqsym_law_eval's output. */
+#define HQSYM_N_LAW_OUT 13
+
 /** Stateless law (no validation, lifting, jump or integration): the generated entry with the
  * flat layouts of hqsym_layout.h; out[13] = T, omega[3], zdot[3], b1dot[3], eta1, mu_norm,
  * one_plus_c. Returns HQSYM_ERR_NULL for NULL pointers, else HQSYM_OK. */
 hqsym_status_t hqsym_law_eval(const hqsym_real ref[19], const hqsym_real meas[10],
                               const hqsym_real state[7],
-                              const hqsym_real params[HQSYM_N_LAW_PARAMS], hqsym_real out[13]);
+                              const hqsym_real params[HQSYM_N_LAW_PARAMS],
+                              hqsym_real out[HQSYM_N_LAW_OUT]);
 
 /** Static text of a status. */
 const char *hqsym_status_str(hqsym_status_t status);
