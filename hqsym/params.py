@@ -200,6 +200,14 @@ def param_bounds(name: str) -> tuple[float, float]:
     return MIN_PARAM, MAX_PARAM
 
 
+def _show(value: Any) -> str:
+    """``repr(value)``, shortened for integers too long to read."""
+    text = repr(value)
+    if isinstance(value, (int, np.integer)) and len(text) > 24:
+        return f"{text[:12]}...({len(text)} digits)"
+    return text
+
+
 def _real(name: str, value: Any) -> float:
     """``value`` as a finite float (numpy scalars accepted), else :class:`ValueError`."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(
@@ -211,7 +219,7 @@ def _real(name: str, value: Any) -> float:
     try:
         out = float(value)
     except OverflowError:
-        raise ValueError(f"parameter {name} = {value!r}: must be finite") from None
+        raise ValueError(f"parameter {name} = {_show(value)}: must be finite") from None
     if not math.isfinite(out):
         raise ValueError(f"parameter {name} = {value!r}: must be finite")
     return out

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import math
 import os
 import shutil
 import subprocess
@@ -163,6 +164,47 @@ def build_library(
             )
         os.replace(tmp_path, out)  # atomic: concurrent builders never see a partial library
     return out
+
+
+# ---- argument checks: nothing reaches C unless it has the shape and type C expects ----
+
+
+def _real_array(name: str, value: Any, shape: tuple[int, ...], finite: bool) -> np.ndarray:
+    """``value`` as a float64 array of exactly ``shape`` (``-1``: any length), else
+    :class:`ValueError` naming ``name``. ``finite`` also rejects NaN and Inf (the stateless
+    entries); the runtime's ``update`` validates non-finite values itself and reports a status."""
+    if isinstance(value, (str, bytes)) or value is None:
+        raise ValueError(f"{name}: expected an array of real numbers, got {type(value).__name__}")
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # ragged nested sequences and the like
+        raise ValueError(f"{name}: not an array of real numbers ({exc})") from None
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(f"{name}: expected real numbers, got dtype {arr.dtype}")
+    if arr.ndim != len(shape) or any(
+        s not in (-1, n) for s, n in zip(shape, arr.shape, strict=True)
+    ):
+        want = " x ".join("N" if s == -1 else str(s) for s in shape)
+        got = " x ".join(str(n) for n in arr.shape) or "a scalar"
+        raise ValueError(f"{name}: expected shape {want}, got {got}")
+    out = arr.astype(float)
+    if finite and not np.all(np.isfinite(out)):
+        bad = np.argwhere(~np.isfinite(out))[0]
+        where = f" (row {bad[0]})" if out.ndim == 2 else ""
+        raise ValueError(f"{name}: NaN or Inf at index {tuple(int(i) for i in bad)}{where}")
+    return out
+
+
+def _real_scalar(name: str, value: Any) -> float:
+    """A real scalar (numpy scalars accepted; NaN and Inf pass: the runtime rejects them)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.integer, np.floating)
+    ):
+        raise ValueError(f"{name}: expected a real number, got {type(value).__name__}")
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
 
 
 # ---- ctypes mirrors of the public structs (sizes checked against the library at load) ----
@@ -342,6 +384,12 @@ def law_eval(
     :data:`hqsym.evaluate`'s symbolic backend)."""
     lib = load_library(variant, design)
     pvec = lib.design.vector(params)
+    ref = _real_array("ref", ref, (-1, 19), finite=True)
+    meas = _real_array("meas", meas, (-1, 10), finite=True)
+    state = _real_array("state", state, (-1, 7), finite=True)
+    if not ref.shape[0] == meas.shape[0] == state.shape[0]:
+        raise ValueError(f"ref, meas, state: {ref.shape[0]}, {meas.shape[0]} and "
+                         f"{state.shape[0]} rows; they must be equal")  # fmt: skip
     names = ["T", "omega", "zdot", "b1dot", "eta1", "mu_norm", "one_plus_c"]
     dnames = ["q0", "mu", "omega01", "DvR", "omega1_star"]
     n = ref.shape[0]
@@ -410,23 +458,28 @@ class CController:
         self._lib.c.reset(ctypes.byref(self._ctl))
 
     def set_logic(self, h: float) -> Status:
-        """Set the logic variable (+1 or -1)."""
-        return Status(self._lib.c.set_logic(ctypes.byref(self._ctl), h))
+        """Set the logic variable (+1 or -1); anything else is ``ERR_STATE``."""
+        value = _real_scalar("h", h)
+        return Status(self._lib.c.set_logic(ctypes.byref(self._ctl), self._lib.real(value)))
 
     def update(self, setpoint: np.ndarray, measurement: np.ndarray, dt: float) -> StepOutput:
         """One ``hqsym_update``: ``setpoint[19] = [pd, vd, ad, jd, qd, wd]``,
-        ``measurement[10] = [p, v, q]``, ``dt`` [s]."""
-        sp = np.asarray(setpoint, dtype=float)
-        ms = np.asarray(measurement, dtype=float)
-        ctypes.memmove(ctypes.byref(self._sp), sp.astype(self._lib.np_real).tobytes(), sp.size
-                       * ctypes.sizeof(self._lib.real))  # fmt: skip
-        ctypes.memmove(ctypes.byref(self._ms), ms.astype(self._lib.np_real).tobytes(), ms.size
-                       * ctypes.sizeof(self._lib.real))  # fmt: skip
+        ``measurement[10] = [p, v, q]``, ``dt`` [s]. A wrong shape or type raises
+        :class:`ValueError` naming the argument before anything reaches C; NaN and Inf are
+        passed on, and the runtime rejects them with its status and safe output."""
+        sp = _real_array("setpoint", setpoint, (19,), finite=False)
+        ms = _real_array("measurement", measurement, (10,), finite=False)
+        step = _real_scalar("dt", dt)
+        real, np_real = self._lib.real, self._lib.np_real
+        with np.errstate(over="ignore"):  # float32: beyond-range values become Inf, then rejected
+            sp_r, ms_r = sp.astype(np_real), ms.astype(np_real)
+        ctypes.memmove(ctypes.byref(self._sp), sp_r.tobytes(), ctypes.sizeof(self._sp))
+        ctypes.memmove(ctypes.byref(self._ms), ms_r.tobytes(), ctypes.sizeof(self._ms))
         status = self._lib.c.update(
             ctypes.byref(self._ctl),
             ctypes.byref(self._sp),
             ctypes.byref(self._ms),
-            self._lib.real(dt),
+            real(step),
             ctypes.byref(self._out),
         )
         o = self._out
@@ -526,9 +579,12 @@ class CLee:
         return Status.OK
 
     def _load(self, setpoint: np.ndarray, measurement: np.ndarray) -> None:
-        for buf, arr in ((self._sp, setpoint), (self._ms, measurement)):
-            a = np.asarray(arr, dtype=self._lib.np_real)
-            ctypes.memmove(ctypes.byref(buf), a.tobytes(), a.nbytes)
+        sp = _real_array("setpoint", setpoint, (19,), finite=False)
+        ms = _real_array("measurement", measurement, (10,), finite=False)
+        for buf, arr in ((self._sp, sp), (self._ms, ms)):
+            with np.errstate(over="ignore"):
+                a = arr.astype(self._lib.np_real)
+            ctypes.memmove(ctypes.byref(buf), a.tobytes(), ctypes.sizeof(buf))
 
     def _result(self, status: int, omega: np.ndarray) -> StepOutput:
         z3 = np.zeros(3)
@@ -548,7 +604,7 @@ class CLee:
     ) -> tuple[Status, float, np.ndarray]:
         """Torque variant: ``(status, T [N], torque [N m])``."""
         self._load(setpoint, measurement)
-        w = (self._lib.real * 3)(*[float(x) for x in w_meas])
+        w = (self._lib.real * 3)(*_real_array("w_meas", w_meas, (3,), finite=False).tolist())
         st = self._lib.c.lee_update_torque(ctypes.byref(self._prm), ctypes.byref(self._sp),
                                                    ctypes.byref(self._ms), w,
                                                    ctypes.byref(self._out))  # fmt: skip

@@ -69,6 +69,10 @@ Sensor = Literal["quaternion", "random_sign", "rotation_matrix"]
 _SENSOR_CODE = {"quaternion": 0, "random_sign": 1, "rotation_matrix": 2}
 
 
+MAX_DURATION = 600.0
+"""Longest simulated run [s]: the log keeps every simulation step (600 s at 1 kHz: 125 MB)."""
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything a run depends on. ``yaw_offset`` [rad] rotates the initial attitude about e3
@@ -112,8 +116,33 @@ class Scenario:
             )
         if self.h0 not in (1.0, -1.0):
             raise ValueError(f"h0 = {self.h0!r}: must be +1 or -1")
-        if not (math.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"duration = {self.duration!r}: must be finite and > 0")
+        if isinstance(self.duration, bool) or not isinstance(self.duration, (int, float)):
+            raise ValueError(f"duration = {self.duration!r}: must be a number of seconds")
+        if not (math.isfinite(self.duration) and 1.0 / self.ctrl_rate <= self.duration
+                <= MAX_DURATION):  # fmt: skip
+            raise ValueError(
+                f"duration = {self.duration!r}: must lie in [{1.0 / self.ctrl_rate:g}, "
+                f"{MAX_DURATION:g}] s (at least one control period; the log holds every "
+                f"simulation step in memory)"
+            )
+        if self.sim_rate > 100_000:
+            raise ValueError(f"sim_rate = {self.sim_rate}: at most 100 kHz")
+        for name in ("b", "p_offset", "v0", "J", "noise"):
+            value = getattr(self, name)
+            if len(value) != 3 or not all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                for x in value
+            ):
+                raise ValueError(f"{name} = {value!r}: must be three finite numbers")
+        if self.q0 is not None and (
+            len(self.q0) != 4
+            or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in self.q0)
+            or not sum(x * x for x in self.q0) > 0
+        ):
+            raise ValueError(f"q0 = {self.q0!r}: must be 4 finite numbers, not all 0 "
+                             "(normalised at the start)")  # fmt: skip
+        if any(x <= 0 for x in self.J) or not (math.isfinite(self.k_w) and self.k_w > 0):
+            raise ValueError(f"J = {self.J!r}, k_w = {self.k_w!r}: must be > 0")
         if self.sensor not in _SENSOR_CODE:
             raise ValueError(f"sensor = {self.sensor!r}: one of {sorted(_SENSOR_CODE)}")
         if any(not (math.isfinite(x) and x >= 0) for x in self.noise):

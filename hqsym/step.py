@@ -16,7 +16,7 @@ import numpy as np
 
 from hqsym.controller import RUNTIME_LAW_OUTPUTS, ControllerSpec, build_controller
 from hqsym.fastcall import FastFunction
-from hqsym.params import MAX_STATE, Params
+from hqsym.params import MAX_STATE, Params, _real
 
 __all__ = [
     "DT_MAX",
@@ -103,9 +103,14 @@ class RuntimeOptions:
     def __post_init__(self) -> None:
         for name, hi in (("thrust_max", MAX_PARAM), ("rate_max", MAX_PARAM),
                          ("hold_time", MAX_HOLD_TIME), ("fallback_thrust_ratio", 2.0)):  # fmt: skip
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= hi:
-                raise ValueError(f"runtime option {name} = {v!r}: must lie in [0, {hi:g}]")
+            raw = getattr(self, name)
+            try:
+                v = _real(name, raw)
+            except ValueError as exc:
+                raise ValueError(str(exc).replace("parameter ", "runtime option ", 1)) from None
+            if not 0 <= v <= hi:
+                raise ValueError(f"runtime option {name} = {raw!r}: must lie in [0, {hi:g}]")
+            object.__setattr__(self, name, v)
 
 
 OPTION_NAMES: tuple[str, ...] = tuple(f.name for f in fields(RuntimeOptions))
