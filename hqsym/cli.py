@@ -10,8 +10,12 @@ and the rule (row and column, configuration key), never a traceback.
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import NoReturn
 
 from hqsym import __version__
 from hqsym.config import ConfigError, load_config
@@ -20,10 +24,63 @@ from hqsym.design import Design, DesignError, load_design
 __all__ = ["UsageError", "main"]
 
 EXIT_USAGE = 2
+EXIT_BUG = 3
+"""An unexpected exception: a bug in hqsym, reported in one line (``--debug``: the traceback)."""
 
 
 class UsageError(Exception):
     """A user error the CLI reports in one line with exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors in one line (exit 2) instead of a usage block."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _out_dir(flag: str, value: str) -> Path:
+    """An output folder that exists or can be created, and is writable; checked before work."""
+    path = Path(value)
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{flag} {value}: exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"{flag} {value}: cannot create it ({exc.strerror})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {value}: not writable")
+    return path
+
+
+def _out_file(flag: str, value: str | None) -> None:
+    """An output file whose folder exists and is writable; checked before work."""
+    if not value:
+        return
+    path = Path(value)
+    parent = path.resolve().parent
+    if path.is_dir():
+        raise UsageError(f"{flag} {value}: is a folder, not a file")
+    if not parent.is_dir():
+        raise UsageError(f"{flag} {value}: folder {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise UsageError(f"{flag} {value}: folder {parent} is not writable")
+
+
+def _strict(obj: object) -> object:
+    """``obj`` with every non-finite float as ``None``: JSON without bare NaN."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict(v) for v in obj]
+    return obj
+
+
+def _duration(flag: str, value: float, lo: float, hi: float) -> None:
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise UsageError(f"{flag} {value:g}: must lie in [{lo:g}, {hi:g}] s")
 
 
 def _design(args: argparse.Namespace) -> Design:
@@ -52,8 +109,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     design = _design(args)
     cfg = load_config(args.config, design=design)
     try:
-        with open(args.input, encoding="utf-8", newline="") as fh:
+        with open(args.input, encoding="utf-8-sig", newline="") as fh:  # a BOM is accepted
             text = fh.read()
+    except UnicodeDecodeError as exc:
+        raise UsageError(f"{args.input}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
+                         f"offset {exc.start})") from None  # fmt: skip
     except OSError as exc:
         raise UsageError(f"{args.input}: {exc.strerror}") from None
     batch = evaluate.parse_csv(text)
@@ -87,8 +147,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
             return 1
         print(f"hqsym generate: {args.out} is up to date", file=sys.stderr)
         return 0
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {args.out}: exists and is not a folder")
+    _out_dir("--out", args.out)
     try:
         paths = codegen.generate(out, design)
     except OSError as exc:
@@ -189,13 +248,19 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from hqsym.experiments import format_summary, run_paper
+    from hqsym.sim import MAX_DURATION
 
     if args.scenario != "paper":
         raise UsageError(f"unknown scenario {args.scenario!r}; available: paper")
+    _duration("--duration", args.duration, 0.01, MAX_DURATION)
     design = _design(args)
     cfg = load_config(args.config, design=design)
-    rows, files = run_paper(args.out, controller=args.controller, duration=args.duration,
+    out = _out_dir("--out", args.out)
+    say = _progress("simulate")
+    say(f"simulating {args.duration:g} s twice (h(0) = +1 and -1)")
+    rows, files = run_paper(out, controller=args.controller, duration=args.duration,
                             design=design, params=cfg.params)  # fmt: skip
+    _progress_done()
     for path in files:
         print(f"wrote {path}", file=sys.stderr)
     sys.stdout.write(format_summary(rows))
@@ -204,32 +269,41 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_study(args: argparse.Namespace) -> int:
     import json
-    from pathlib import Path
 
     from hqsym import studies
+    from hqsym.sim import MAX_DURATION
 
+    if not 1 <= args.n <= 1_000_000:
+        raise UsageError(f"-n {args.n}: must lie in [1, 1000000]")
+    _duration("--duration", args.duration, 0.01, MAX_DURATION)
+    if args.workers is not None and not 1 <= args.workers <= 1024:
+        raise UsageError(f"--workers {args.workers}: must lie in [1, 1024]")
     design = _design(args)
-    out = Path(args.out)
+    out = _out_dir("--out", args.out)
+    say = _progress("study")
     if args.study == "noise":
+        say("noise: three feedbacks from two starts")
         result = studies.noise_study(out, design=design)
     elif args.study == "global":
 
         def bar(done: int, total: int) -> None:
             filled = int(40 * done / total)
-            print(f"\r[{'#' * filled}{'.' * (40 - filled)}] {done}/{total}", end="",
-                  file=sys.stderr, flush=True)  # fmt: skip
+            say(f"[{'#' * filled}{'.' * (40 - filled)}] {done}/{total}")
 
         result = studies.global_study(out, n=args.n, duration=args.duration,
                                       workers=args.workers, progress=bar,
                                       dask=args.dask, design=design)  # fmt: skip
-        print(file=sys.stderr)
     elif args.study == "disturbance":
+        say("disturbance: 120 s with b, then beyond K")
         result = studies.disturbance_study(out, design=design)
     elif args.study == "lee":
+        say("lee: hybrid and Lee from 180 deg")
         result = studies.lee_comparison(out, design=design)
     else:
+        say("rate: the paper's scenario at 11 controller rates")
         result = studies.rate_study(out, design=design)
-    text = json.dumps(result, indent=2, default=str)
+    _progress_done()
+    text = json.dumps(_strict(result), indent=2, default=str, allow_nan=False)
     (out / f"{args.study}_summary.json").write_text(text + "\n")
     sys.stdout.write(text + "\n")
     return 0
@@ -275,12 +349,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _parser() -> argparse.ArgumentParser:
     from hqsym.evaluate import BACKENDS
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="hqsym",
-        description="Hybrid quaternion tracking controller: symbolic model, C code, verification.",
+        description="Hybrid quaternion tracking controller: symbolic model, C code, verification. "
+        "Exit status: 0 success, 1 a check failed (verify, generate --check, embedded), 2 a user "
+        "error (one line on stderr), 3 a bug in hqsym (rerun with --debug for the traceback).",
     )
     parser.add_argument("--version", action="version", version=f"hqsym {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
+    debug_help = "show the traceback of an unexpected error (default: off, one line)"
+    parser.add_argument("--debug", action="store_true", help=debug_help)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     design_help = ("the design: a .py file with DESIGN = ControllerSpec(...) or Design(...), or a "
                    ".toml file with a [design] table (default: the paper's design)")  # fmt: skip
     ev = sub.add_parser("eval", help="evaluate the control law on the rows of a CSV file")
@@ -349,6 +427,9 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--design", metavar="FILE", default=None, help=design_help)
     demo.add_argument("--out", default="out/demo", metavar="DIR")
     demo.set_defaults(func=_cmd_demo)
+    for cmd in sub.choices.values():  # --debug after the command too
+        cmd.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                         help=debug_help)  # fmt: skip
     return parser
 
 
@@ -362,10 +443,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return func(args)
     except (ConfigError, InputError, UsageError, DesignError) as exc:
-        print(f"hqsym {args.command}: error: {exc}", file=sys.stderr)
+        _progress_done()
+        print(f"hqsym {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # pragma: no cover - e.g. `hqsym eval x.csv | head`
         return 0
+    except KeyboardInterrupt:
+        _progress_done()
+        print(f"hqsym {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # the boundary: anything else is a bug, said in one line
+        _progress_done()
+        if args.debug:
+            raise
+        print(f"hqsym {args.command}: internal error ({type(exc).__name__}: {_one_line(exc)}); "
+              "this is a bug in hqsym: rerun with --debug for the traceback and report it",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_BUG
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 400 else text[:400] + " ..."
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from hqsym.controller import ControllerSpec
 from hqsym.params import Params, check_assumption4
 from hqsym.position_law import PositionLaw
@@ -98,9 +100,36 @@ def _number(key: str, value: Any) -> float:
         raise ConfigError(
             f"config key {key!r}: {value!r} is a {type(value).__name__}, expected a number"
         )
-    if not math.isfinite(value):
+    try:
+        out = float(value)
+    except OverflowError:
+        raise ConfigError(f"config key {key!r}: an integer of {len(str(value))} digits must be "
+                          "finite as a float") from None  # fmt: skip
+    if not math.isfinite(out):
         raise ConfigError(f"config key {key!r}: {value!r} must be finite")
-    return float(value)
+    return out
+
+
+def _check_reference_bounds(source: ReferenceSource) -> None:
+    """Reject a reference the runtime would reject on every call: its position, velocity,
+    acceleration, jerk and rate, sampled at 601 instants over 60 s, must stay within the runtime's
+    bounds (``hqsym_runtime.h``)."""
+    from hqsym.step import MAX_ACCELERATION, MAX_JERK, MAX_POSITION, MAX_RATE, MAX_VELOCITY
+
+    limits = (("pd", 0, MAX_POSITION, "m"), ("vd", 3, MAX_VELOCITY, "m/s"),
+              ("ad", 6, MAX_ACCELERATION, "m/s^2"), ("jd", 9, MAX_JERK, "m/s^3"),
+              ("wd", 16, MAX_RATE, "rad/s"))  # fmt: skip
+    with np.errstate(all="ignore"):
+        for t in np.linspace(0.0, 60.0, 601):
+            v = source.at(float(t)).vector()
+            for name, i, bound, unit in limits:
+                worst = float(np.max(np.abs(v[i : i + 3])))
+                if not worst <= bound:
+                    raise ConfigError(
+                        f"config key 'reference': |{name}| reaches {worst:.3g} {unit} at t = "
+                        f"{t:g} s, beyond the runtime's bound {bound:g} {unit} (every call "
+                        "would be rejected)"
+                    )
 
 
 def _typed(key: str, kind: str, value: Any) -> Any:
@@ -138,8 +167,15 @@ def _reference(table: Any) -> ReferenceSource:
             )
         kwargs[key] = _typed(f"reference.{key}", schema[key], value)
     try:
-        return _REFERENCE_CLASSES[kind](**kwargs)
-    except ValueError as exc:
+        source = _REFERENCE_CLASSES[kind](**kwargs)
+        _check_reference_bounds(source)
+        return source
+    except ConfigError:
+        raise
+    except OverflowError:
+        raise ConfigError("config key 'reference': its values overflow (a field far too large "
+                          "for the runtime's bounds)") from None  # fmt: skip
+    except (ValueError, FloatingPointError) as exc:
         raise ConfigError(f"config key 'reference': {exc}") from None
 
 
@@ -203,7 +239,7 @@ def load_config(
     except OSError as exc:
         raise ConfigError(f"config file {str(path)!r}: {exc.strerror}") from None
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        data = tomllib.loads(raw.decode("utf-8-sig"))  # a byte-order mark is accepted
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"config file {str(path)!r}: malformed TOML: {exc}") from None
     return parse_config(data, law, design)

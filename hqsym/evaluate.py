@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import re
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
@@ -17,7 +18,14 @@ import numpy as np
 
 from hqsym.controller import DIAGNOSTIC_OUTPUTS
 from hqsym.design import Design, default_design
-from hqsym.params import Params
+from hqsym.params import MAX_STATE, Params
+from hqsym.step import (
+    MAX_ACCELERATION,
+    MAX_JERK,
+    MAX_POSITION,
+    MAX_RATE,
+    MAX_VELOCITY,
+)
 
 __all__ = [
     "BACKENDS",
@@ -111,46 +119,108 @@ class LawBatch:
         return int(self.ref.shape[0])
 
 
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+"""A plain decimal number: ``1_0_5`` (Python reads it as 105), ``0x1p3`` and words are not."""
+
+_BOUNDS: tuple[tuple[str, float, str], ...] = (
+    ("pd", MAX_POSITION, "setpoint not finite or beyond its bounds: |pd_i| <= 1e5 m"),
+    ("vd", MAX_VELOCITY, "setpoint not finite or beyond its bounds: |vd_i| <= 1e3 m/s"),
+    ("ad", MAX_ACCELERATION, "setpoint not finite or beyond its bounds: |ad_i| <= 1e3 m/s^2"),
+    ("jd", MAX_JERK, "setpoint not finite or beyond its bounds: |jd_i| <= 1e4 m/s^3"),
+    ("wd", MAX_RATE, "setpoint not finite or beyond its bounds: |wd_i| <= 1e3 rad/s"),
+    ("p", MAX_POSITION, "measurement not finite or beyond its bounds: |p_i| <= 1e5 m"),
+    ("v", MAX_VELOCITY, "measurement not finite or beyond its bounds: |v_i| <= 1e3 m/s"),
+    ("z", MAX_STATE, "controller state beyond its bounds: |z_i| <= 1e6 m/s^2"),
+    ("b1", MAX_STATE, "controller state beyond its bounds: |b1_i| <= 1e6 m/s^2"),
+)
+"""The runtime's input bounds (``hqsym_runtime.h``), applied by ``hqsym eval`` with the runtime's
+words, so that eval never answers for an input the runtime would reject."""
+
+
 def _normalise(block: np.ndarray, cols: list[str], row: int) -> np.ndarray:
-    n = float(np.linalg.norm(block))
-    if n == 0.0 or not math.isfinite(n):
+    """``block / |block|`` for any finite, non-zero ``block`` (no overflow for large entries:
+    ``math.hypot`` scales)."""
+    n = math.hypot(*block.tolist())
+    if n == 0.0:
         raise InputError(row, ",".join(cols), "zero quaternion (norm 0), cannot normalise")
     return block / n
 
 
+def _bad_cell(cell: str) -> str:
+    shown = repr(cell if len(cell) <= 40 else cell[:40] + "...")
+    try:
+        x = float(cell)
+    except ValueError:
+        return f"{shown} is not a number"
+    if not math.isfinite(x):
+        return f"{shown} is not finite"
+    return f"{shown} is not a plain decimal number (digits, '.', an exponent; no '_' or hex)"
+
+
 def parse_csv(text: str) -> LawBatch:
-    """Parse the ``hqsym eval`` input format; raises :class:`InputError` naming row and column."""
+    """Parse the ``hqsym eval`` input format; raises :class:`InputError` naming row and column.
+
+    The first line is the header (a UTF-8 byte-order mark is dropped), with every input column
+    once, in any order; other columns are ignored. Data rows are numbered from 1 and blank lines
+    are skipped without a number. Every row has as many cells as the header; every input cell is
+    a plain decimal number within the runtime's bounds (``pd`` ... ``b1``, the runtime's words),
+    ``h`` is +1 or -1, and each quaternion is non-zero (it is normalised, whatever its norm: the
+    runtime would accept only norms within 0.01 of 1). A header without rows is a valid, empty
+    batch: the output is the header line alone, exit 0.
+    """
+    if text.startswith("\ufeff"):
+        text = text[1:]
     reader = csv.reader(io.StringIO(text))
     try:
         header = [h.strip() for h in next(reader)]
     except StopIteration:
         raise InputError(0, "-", "empty input, expected a header row") from None
+    except csv.Error as exc:
+        raise InputError(0, "-", f"malformed CSV ({exc})") from None
+    seen: set[str] = set()
+    for name in header:
+        if name in seen and name:
+            raise InputError(0, name, "duplicate column")
+        seen.add(name)
     index = {name: i for i, name in enumerate(header)}
     missing = [c for c in INPUT_COLUMNS if c not in index]
     if missing:
         raise InputError(0, ",".join(missing), "missing column(s)")
-    rows: list[list[float]] = []
-    for r, line in enumerate(reader, start=1):
+    cols = [index[c] for c in INPUT_COLUMNS]
+    bounds = [(INPUT_COLUMNS.index(f"{g}_x"), b, t) for g, b, t in _BOUNDS]
+    qd_i, q_i = INPUT_COLUMNS.index("qd_w"), INPUT_COLUMNS.index("q_w")
+    h_i = INPUT_COLUMNS.index("h")
+    rows: list[np.ndarray] = []
+    r = 0
+    while True:
+        try:
+            line = next(reader)
+        except StopIteration:
+            break
+        except csv.Error as exc:  # e.g. a cell beyond the field size limit
+            raise InputError(r + 1, "-", f"malformed CSV ({exc})") from None
         if not line or all(not cell.strip() for cell in line):
             continue
-        values: list[float] = []
-        for col in INPUT_COLUMNS:
-            i = index[col]
-            cell = line[i].strip() if i < len(line) else ""
-            try:
-                x = float(cell)
-            except ValueError:
-                raise InputError(r, col, f"{cell!r} is not a number") from None
-            if not math.isfinite(x):
-                raise InputError(r, col, f"{cell!r} is not finite")
-            values.append(x)
-        if values[INPUT_COLUMNS.index("h")] not in (1.0, -1.0):
+        r += 1
+        if len(line) != len(header):
+            raise InputError(r, "-", f"{len(line)} cells, the header has {len(header)}")
+        values = np.empty(len(INPUT_COLUMNS))
+        for k, i in enumerate(cols):
+            cell = line[i].strip()
+            if not _NUMBER.fullmatch(cell):
+                raise InputError(r, INPUT_COLUMNS[k], _bad_cell(cell))
+            values[k] = float(cell)
+            if not math.isfinite(values[k]):  # e.g. 1e999
+                raise InputError(r, INPUT_COLUMNS[k], f"{cell!r} is not finite")
+        for start, bound, words in bounds:
+            for k in range(start, start + 3):
+                if abs(values[k]) > bound:
+                    raise InputError(r, INPUT_COLUMNS[k], f"{values[k]:g}: {words}")
+        if values[h_i] not in (1.0, -1.0):
             raise InputError(r, "h", f"{line[index['h']].strip()!r} must be +1 or -1")
-        arr = np.array(values)
-        qd_i, q_i = INPUT_COLUMNS.index("qd_w"), INPUT_COLUMNS.index("q_w")
-        arr[qd_i : qd_i + 4] = _normalise(arr[qd_i : qd_i + 4], _cols("qd", _WXYZ), r)
-        arr[q_i : q_i + 4] = _normalise(arr[q_i : q_i + 4], _cols("q", _WXYZ), r)
-        rows.append(list(arr))
+        values[qd_i : qd_i + 4] = _normalise(values[qd_i : qd_i + 4], _cols("qd", _WXYZ), r)
+        values[q_i : q_i + 4] = _normalise(values[q_i : q_i + 4], _cols("q", _WXYZ), r)
+        rows.append(values)
     data = np.array(rows, dtype=float).reshape(-1, len(INPUT_COLUMNS))
     return LawBatch(data[:, :19], data[:, 19:29], data[:, 29:36])
 
