@@ -4,7 +4,7 @@
  * design: prefix=hqsym; precisions=double,float32; law=saturated_pd(saturation=tanh);
  *   integral_saturation=tanh; form=quaternion; gradient=closed_form; params=m, g, kp, kv, L,
  *   kV0, kz, kq, kb1, k, K, delta, z_max, b1_max, b_max
- * design hash: 48220427b9a016f2
+ * design hash: 9fcea0a4f44c7ae9
  * source: hqsym's built-in design (hqsym.design.default_design)
  * function: hqsym_diagnostics (double): diagnostics: q0, mu, omega01, D_v0 R(q0) (9x3, 3
  *   forward directions of vec R(q0)), omega1*, |mu|, 1 + c.

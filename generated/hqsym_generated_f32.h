@@ -4,7 +4,7 @@
  * design: prefix=hqsym; precisions=double,float32; law=saturated_pd(saturation=tanh);
  *   integral_saturation=tanh; form=quaternion; gradient=closed_form; params=m, g, kp, kv, L,
  *   kV0, kz, kq, kb1, k, K, delta, z_max, b1_max, b_max
- * design hash: 48220427b9a016f2
+ * design hash: 9fcea0a4f44c7ae9
  * source: hqsym's built-in design (hqsym.design.default_design)
  * Declarations of the float variant; every function returns 0. Inputs and outputs are dense
  *   column vectors; the layouts with units are in each .c file's stamp.

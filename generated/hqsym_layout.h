@@ -4,14 +4,14 @@
  * design: prefix=hqsym; precisions=double,float32; law=saturated_pd(saturation=tanh);
  *   integral_saturation=tanh; form=quaternion; gradient=closed_form; params=m, g, kp, kv, L,
  *   kV0, kz, kq, kb1, k, K, delta, z_max, b1_max, b_max
- * design hash: 48220427b9a016f2
+ * design hash: 9fcea0a4f44c7ae9
  * source: hqsym's built-in design (hqsym.design.default_design)
  * Offsets into the vectors every generated function takes (units in brackets).
  */
 #ifndef HQSYM_LAYOUT_H
 #define HQSYM_LAYOUT_H
 
-#define HQSYM_DESIGN_HASH "48220427b9a016f2"
+#define HQSYM_DESIGN_HASH "9fcea0a4f44c7ae9"
 #define HQSYM_SPEC_HASH "5b4f2152309200a3"
 #define HQSYM_GENERATOR_VERSION "0.1.0"
 #define HQSYM_CASADI_VERSION "3.8.2"

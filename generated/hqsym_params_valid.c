@@ -4,7 +4,7 @@
  * design: prefix=hqsym; precisions=double,float32; law=saturated_pd(saturation=tanh);
  *   integral_saturation=tanh; form=quaternion; gradient=closed_form; params=m, g, kp, kv, L,
  *   kV0, kz, kq, kb1, k, K, delta, z_max, b1_max, b_max
- * design hash: 48220427b9a016f2
+ * design hash: 9fcea0a4f44c7ae9
  * source: hqsym's built-in design (hqsym.design.default_design)
  * function: hqsym_params_valid (double): the design's parameter rules (the same symbolic
  *   function Python evaluates): valid = 1 when all hold, else 0, and rule = the code of the

@@ -4,7 +4,7 @@
  * design: prefix=hqsym; precisions=double,float32; law=saturated_pd(saturation=tanh);
  *   integral_saturation=tanh; form=quaternion; gradient=closed_form; params=m, g, kp, kv, L,
  *   kV0, kz, kq, kb1, k, K, delta, z_max, b1_max, b_max
- * design hash: 48220427b9a016f2
+ * design hash: 9fcea0a4f44c7ae9
  * source: hqsym's built-in design (hqsym.design.default_design)
  * The runtime rendered with the design's names and parameters (template:
  *   hqsym/codegen/templates).
@@ -78,8 +78,13 @@ typedef double hqsym_real;
 #endif
 
 /* ---- validation constants (documented bounds; beyond them an input is rejected) ---- */
-/** |  |q| - 1 | and |  |qd| - 1 | allowed before normalisation [-]. */
-#define HQSYM_QUAT_NORM_TOL 0.01
+/** |  |q| - 1 | and |  |qd| - 1 | allowed before normalisation [-]: a quaternion within it is
+ * normalised and used (a message quantised to a few bits is off by more than 1 %); beyond it the
+ * call is rejected. */
+#define HQSYM_QUAT_NORM_TOL 0.1
+/** Beyond this | |q| - 1 | (but within HQSYM_QUAT_NORM_TOL) an accepted call reports
+ * HQSYM_LIMITED_QUAT in out->limited [-]: the estimator's quaternion is drifting. */
+#define HQSYM_QUAT_NORM_WARN 0.01
 /** Largest accepted dt [s]; a longer gap is a scheduler fault, not a control period. */
 #define HQSYM_DT_MAX 1.0
 /** Magnitude bounds per component: position [m], velocity [m/s], acceleration [m/s^2], jerk
@@ -97,7 +102,7 @@ typedef double hqsym_real;
  * bounds above they keep every intermediate finite in float32 (1/k, 1/m, 1/L stay <= 1e6). */
 #define HQSYM_MIN_PARAM 1.0e-6
 #define HQSYM_MAX_PARAM 1.0e4
-/** Upper bound on hold_time [s]. */
+/** Upper bound on hold_time and stale_time [s]. */
 #define HQSYM_MAX_HOLD_TIME 10.0
 /** The law is undefined at |mu| = 0 (free fall) and c = -1 (thrust reversal); steps closer than
  * these [m/s^2] and [-] are rejected with HQSYM_ERR_SINGULAR. Near c = -1 the derivatives grow
@@ -120,7 +125,8 @@ typedef enum {
     HQSYM_ERR_STATE = 9,          /**< controller state corrupted by the caller (h not +-1, ...) */
     HQSYM_ERR_SINGULAR = 10,      /**< |mu| or 1 + c below HQSYM_MU_MIN / HQSYM_ONE_PLUS_C_MIN */
     HQSYM_ERR_NUMERIC = 11,       /**< a law output or the next state was not finite */
-    HQSYM_N_STATUS = 12
+    HQSYM_ERR_STALE = 12,         /**< the measurement repeated bit for bit for stale_time */
+    HQSYM_N_STATUS = 13
 } hqsym_status_t;
 
 /** What the output holds after a rejected call. */
@@ -130,8 +136,10 @@ typedef enum {
                                    is below params.hold_time */
     HQSYM_FALLBACK_LEVEL = 2  /**< rejected, no command to hold (or held too long): thrust
                                    fallback_thrust_ratio * m * g [N] and the rate command
-                                   kq (e3 x R(q)^T e3) [rad/s] that levels the vehicle (zero when
-                                   the measured q is unusable) */
+                                   kq (e3 x b) [rad/s], b = R(q)^T e3, that levels the vehicle;
+                                   beyond 90 deg of tilt its magnitude grows to 2 kq at upside
+                                   down (about body x when exactly inverted), so it never
+                                   vanishes there; zero when the measured q is unusable */
 } hqsym_fallback_t;
 
 /** Parameters: the law's parameters (the design's runtime vector order) and runtime options. */
@@ -154,6 +162,9 @@ typedef struct {
     /* runtime options (not part of the paper's law) */
     hqsym_real thrust_max; /**< thrust limit [N]; 0 = off (default). Voids the certificate. */
     hqsym_real rate_max;   /**< per-axis body-rate limit [rad/s]; 0 = off (default). Voids it. */
+    hqsym_real stale_time; /**< a measurement repeated bit for bit for this long is a stuck
+                                sensor: HQSYM_ERR_STALE [s]; 0 = off (default: a noise-free
+                                simulation at rest repeats legitimately). Firmware: 0.1. */
     hqsym_real hold_time;  /**< how long a rejected call holds the last command [s] (0.1) */
     hqsym_real fallback_thrust_ratio; /**< level fallback thrust / (m g) [-] (0.9) */
 } hqsym_params_t;
@@ -201,6 +212,8 @@ typedef struct {
     hqsym_real last_T;         /**< last accepted thrust command [N] */
     hqsym_real last_omega[3];  /**< last accepted rate command [rad/s] */
     hqsym_real last_dt;        /**< last accepted dt [s] */
+    hqsym_real stale_timer;    /**< time the measurement has repeated bit for bit [s] */
+    hqsym_real last_meas[10];  /**< the last measurement as given (p, v, q), for stale_time */
 } hqsym_monitor_t;
 
 /** Everything the controller owns. Initialise with hqsym_init. */
@@ -217,6 +230,7 @@ typedef struct {
 #define HQSYM_LIMITED_RATE 2u
 #define HQSYM_LIMITED_Z 4u
 #define HQSYM_LIMITED_B1 8u
+#define HQSYM_LIMITED_QUAT 16u /**< a quaternion's norm was off by more than QUAT_NORM_WARN */
 
 /** What update writes, accepted or not. */
 typedef struct {
@@ -235,7 +249,7 @@ typedef struct {
 
 /** The design's defaults: m = 0.08, g = 9.81, kp = 3.0, kv = 5.0, L = 1.0, kV0 = 0.01, kz = 0.3, kq = 3.0, kb1 =
  * 1.0, k = 1.0, K = 1.0, delta = 0.5, z_max = 3.0, b1_max = 10.0, b_max = 0.5; thrust_max =
- * 0.0, rate_max = 0.0, hold_time = 0.1, fallback_thrust_ratio = 0.9. */
+ * 0.0, rate_max = 0.0, stale_time = 0.0, hold_time = 0.1, fallback_thrust_ratio = 0.9. */
 void hqsym_params_default(hqsym_params_t *params);
 
 /** Validate params: the design's rules, generated from the same symbolic function Python uses

@@ -248,7 +248,8 @@ def _structs(real: Any, param_names: tuple[str, ...]) -> dict[str, type[ctypes.S
         _fields_ = [("n_updates", u32), ("n_accepted", u32), ("n_rejected", u32),
                     ("n_jumps", u32), ("rejection_streak", u32), ("n_status", u32 * n_status),
                     ("last_status", ctypes.c_int), ("hold_timer", real), ("last_T", real),
-                    ("last_omega", real * 3), ("last_dt", real)]  # fmt: skip
+                    ("last_omega", real * 3), ("last_dt", real), ("stale_timer", real),
+                    ("last_meas", real * 10)]  # fmt: skip
 
     class ControllerT(ctypes.Structure):
         _fields_ = [("magic", u32), ("params", ParamsT), ("law_params", real * len(param_names)),

@@ -21,6 +21,7 @@ from hqsym.params import MAX_STATE, Params, _real
 __all__ = [
     "DT_MAX",
     "LIMITED_B1",
+    "LIMITED_QUAT",
     "LIMITED_RATE",
     "LIMITED_THRUST",
     "LIMITED_Z",
@@ -37,6 +38,7 @@ __all__ = [
     "OPTION_NAMES",
     "ONE_PLUS_C_MIN",
     "QUAT_NORM_TOL",
+    "QUAT_NORM_WARN",
     "Fallback",
     "ReferenceController",
     "RuntimeOptions",
@@ -44,7 +46,8 @@ __all__ = [
     "StepOutput",
 ]
 
-QUAT_NORM_TOL = 0.01
+QUAT_NORM_TOL = 0.1
+QUAT_NORM_WARN = 0.01
 DT_MAX = 1.0
 MAX_POSITION = 1.0e5
 MAX_VELOCITY = 1.0e3
@@ -60,6 +63,7 @@ LIMITED_THRUST = 1
 LIMITED_RATE = 2
 LIMITED_Z = 4
 LIMITED_B1 = 8
+LIMITED_QUAT = 16
 
 
 class Status(enum.IntEnum):
@@ -77,6 +81,7 @@ class Status(enum.IntEnum):
     ERR_STATE = 9
     ERR_SINGULAR = 10
     ERR_NUMERIC = 11
+    ERR_STALE = 12
 
 
 class Fallback(enum.IntEnum):
@@ -95,6 +100,9 @@ class RuntimeOptions:
     """thrust limit [N] (voids the certificate when active)"""
     rate_max: float = 0.0
     """per-axis body-rate limit [rad/s] (voids the certificate when active)"""
+    stale_time: float = 0.0
+    """a measurement repeated bit for bit for this long is a stuck sensor: ``ERR_STALE`` [s]
+    (0 = off, the default: a noise-free simulation at rest repeats legitimately)"""
     hold_time: float = 0.1
     """time a rejected call holds the last accepted command [s]"""
     fallback_thrust_ratio: float = 0.9
@@ -102,7 +110,8 @@ class RuntimeOptions:
 
     def __post_init__(self) -> None:
         for name, hi in (("thrust_max", MAX_PARAM), ("rate_max", MAX_PARAM),
-                         ("hold_time", MAX_HOLD_TIME), ("fallback_thrust_ratio", 2.0)):  # fmt: skip
+                         ("stale_time", MAX_HOLD_TIME), ("hold_time", MAX_HOLD_TIME),
+                         ("fallback_thrust_ratio", 2.0)):  # fmt: skip
             raw = getattr(self, name)
             try:
                 v = _real(name, raw)
@@ -156,6 +165,8 @@ class _Monitor:
     last_T: float = 0.0
     last_omega: np.ndarray = field(default_factory=lambda: np.zeros(3))
     last_dt: float = 0.0
+    stale_timer: float = 0.0
+    last_meas: np.ndarray = field(default_factory=lambda: np.zeros(10))
 
 
 def _bounded(x: np.ndarray, bound: float) -> bool:
@@ -169,6 +180,11 @@ def _unit(q: np.ndarray) -> np.ndarray | None:
     if not abs(n - 1.0) <= QUAT_NORM_TOL:
         return None
     return np.asarray(q * (1.0 / n))
+
+
+def _norm_warn(q: np.ndarray) -> bool:
+    """``| |q| - 1 | > QUAT_NORM_WARN`` for a quaternion ``_unit`` accepted."""
+    return not abs(math.sqrt(float(np.dot(q, q))) - 1.0) <= QUAT_NORM_WARN
 
 
 def _project(x: float, xdot: float, box: float) -> float:
@@ -339,7 +355,15 @@ class ReferenceController:
             if q is not None:
                 bx = 2.0 * (q[1] * q[3] - q[0] * q[2])
                 by = 2.0 * (q[2] * q[3] + q[0] * q[1])
-                omega = np.array([-P.kq * by, P.kq * bx, 0.0])
+                bz = q[0] * q[0] - q[1] * q[1] - q[2] * q[2] + q[3] * q[3]
+                s = math.sqrt(bx * bx + by * by)
+                if not bz < 0:
+                    omega = np.array([-P.kq * by, P.kq * bx, 0.0])
+                elif s > 1e-6:  # beyond 90 deg: magnitude 2 - s, the same axis
+                    gain = P.kq * (2.0 - s) / s
+                    omega = np.array([-gain * by, gain * bx, 0.0])
+                else:  # exactly inverted: about body x
+                    omega = np.array([2.0 * P.kq, 0.0, 0.0])
         ok_dt = math.isfinite(dt) and dt > 0 and dt <= DT_MAX
         mon.hold_timer += dt if ok_dt else mon.last_dt
         z3 = np.zeros(3)
@@ -359,9 +383,18 @@ class ReferenceController:
         self._mon.n_updates += 1
         st, opt = self._st, self.options
         dt = float(dt)
-        status, ref, meas = self._validate(np.asarray(setpoint), np.asarray(measurement), dt)
+        raw_sp, raw_ms = np.asarray(setpoint, dtype=float), np.asarray(measurement, dtype=float)
+        status, ref, meas = self._validate(raw_sp, raw_ms, dt)
         if status != Status.OK:
-            return self._reject(np.asarray(measurement), dt, status)
+            return self._reject(raw_ms, dt, status)
+        quat_warn = _norm_warn(raw_sp[12:16]) or _norm_warn(raw_ms[6:10])
+        mon = self._mon  # a stuck sensor: the same measurement, bit for bit, for stale_time
+        if np.array_equal(mon.last_meas, raw_ms):
+            mon.stale_timer += dt
+        else:
+            mon.last_meas, mon.stale_timer = raw_ms.copy(), 0.0
+        if opt.stale_time > 0 and mon.stale_timer >= opt.stale_time:
+            return self._reject(raw_ms, dt, Status.ERR_STALE)
         law = self._eval(ref, meas, np.r_[st.z, st.h, st.b1])
         status = self._guards(law)
         if status != Status.OK:
@@ -374,7 +407,7 @@ class ReferenceController:
         b1dot = np.array([_project(float(st.b1[i]), float(h * law[_B1DOT_H][i]),
                                    self.params.b1_max) for i in range(3)])  # fmt: skip
         zdot = law[_ZDOT]
-        limited = 0
+        limited = LIMITED_QUAT if quat_warn else 0
         z_next, b1_next = np.zeros(3), np.zeros(3)
         # clip to the boxes the law projects onto (HQSYM_MAX_STATE when a box is off): the step
         # never commits a state that validation would reject

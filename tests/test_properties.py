@@ -36,7 +36,7 @@ def unit_quaternion(draw: st.DrawFn, tilt_max: float = math.pi) -> np.ndarray:
     angle = draw(st.floats(-tilt_max, tilt_max))
     q = so3.quat_from_axis_angle(axis / np.linalg.norm(axis), angle)
     sign = draw(st.sampled_from([-1.0, 1.0]))
-    scale = draw(st.floats(0.995, 1.005))  # within HQSYM_QUAT_NORM_TOL
+    scale = draw(st.floats(0.92, 1.08))  # within HQSYM_QUAT_NORM_TOL (0.1)
     return np.asarray(sign * scale * q)
 
 
@@ -99,7 +99,7 @@ def invalid_case(draw: st.DrawFn):
         return sp, ms, dt, Status.ERR_SETPOINT if kind == "setpoint" else Status.ERR_MEASUREMENT
     arr, lo = (sp, 12) if kind == "qd" else (ms, 6)
     if bad == "beyond":  # norm off by more than the tolerance (zero included)
-        arr[lo : lo + 4] *= draw(st.sampled_from([0.0, 0.5, 0.98, 1.02, 10.0]))
+        arr[lo : lo + 4] *= draw(st.sampled_from([0.0, 0.5, 0.75, 1.3, 10.0]))
     else:
         arr[lo + draw(st.integers(0, 3))] = bad
     return sp, ms, dt, Status.ERR_SETPOINT_QUAT if kind == "qd" else Status.ERR_MEASUREMENT_QUAT

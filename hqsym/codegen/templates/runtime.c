@@ -77,8 +77,8 @@ static int bounded3(const real *x, real bound) {
 /* finite sum of squares: NaN or Inf in q makes it NaN or Inf (a square is never -Inf) */
 static real norm2_4(const real *q) { return q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]; }
 
-/* 1 when q is finite and |q| is within HQSYM_QUAT_NORM_TOL of 1; writes q / |q| into out (one
- * square root, one division) */
+/* 1 when q is finite and |q| is within HQSYM_QUAT_NORM_TOL of 1 (2 when beyond
+ * HQSYM_QUAT_NORM_WARN); writes q / |q| into out (one square root, one division) */
 static int unit_quaternion(const real *q, real *out) {
     const real n2 = norm2_4(q);
     real n, inv;
@@ -94,7 +94,7 @@ static int unit_quaternion(const real *q, real *out) {
     for (i = 0; i < 4; ++i) {
         out[i] = q[i] * inv;
     }
-    return 1;
+    return HQ_FABS(n - HQ_R(1.0)) <= (real)HQSYM_QUAT_NORM_WARN ? 1 : 2;
 }
 
 /* notes section 7: keep the sign consistent with the previous accepted quaternion */
@@ -167,6 +167,7 @@ static int params_valid(const hqsym_params_t *p) {
     /* runtime options */
     if (!in_range(p->thrust_max, 0, (real)HQSYM_MAX_PARAM) ||
         !in_range(p->rate_max, 0, (real)HQSYM_MAX_PARAM) ||
+        !in_range(p->stale_time, 0, (real)HQSYM_MAX_HOLD_TIME) ||
         !in_range(p->hold_time, 0, (real)HQSYM_MAX_HOLD_TIME) ||
         !in_range(p->fallback_thrust_ratio, 0, 2)) {
         return 0;
@@ -268,8 +269,10 @@ hqsym_status_t hqsym_law_eval(const hqsym_real ref[19], const hqsym_real meas[10
 
 /* validate and normalise into the generated layouts (ref, meas), then lift */
 static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpoint_t *sp,
-                               const hqsym_measurement_t *ms, real dt, real *ref, real *meas) {
+                               const hqsym_measurement_t *ms, real dt, real *ref, real *meas,
+                               uint32_t *limited) {
     const hqsym_state_t *st = &self->state;
+    int unit;
     /* 0 < dt <= HQSYM_DT_MAX: the bit compare also rejects NaN and Inf */
     if (!(abs_bits(dt) <= abs_bits((real)HQSYM_DT_MAX)) || !(dt > 0)) {
         return HQSYM_ERR_DT;
@@ -279,15 +282,19 @@ static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpo
         !bounded3(sp->jd, (real)HQSYM_MAX_JERK) || !bounded3(sp->wd, (real)HQSYM_MAX_RATE)) {
         return HQSYM_ERR_SETPOINT;
     }
-    if (!unit_quaternion(sp->qd, ref + HQSYM_REF_QD)) {
+    unit = unit_quaternion(sp->qd, ref + HQSYM_REF_QD);
+    if (!unit) {
         return HQSYM_ERR_SETPOINT_QUAT;
     }
+    *limited |= unit == 2 ? HQSYM_LIMITED_QUAT : 0u;
     if (!bounded3(ms->p, (real)HQSYM_MAX_POSITION) || !bounded3(ms->v, (real)HQSYM_MAX_VELOCITY)) {
         return HQSYM_ERR_MEASUREMENT;
     }
-    if (!unit_quaternion(ms->q, meas + HQSYM_MEAS_Q)) {
+    unit = unit_quaternion(ms->q, meas + HQSYM_MEAS_Q);
+    if (!unit) {
         return HQSYM_ERR_MEASUREMENT_QUAT;
     }
+    *limited |= unit == 2 ? HQSYM_LIMITED_QUAT : 0u;
     if (!finite1(st->h) || !(st->h == HQ_R(1.0) || st->h == HQ_R(-1.0)) ||
         !bounded3(st->z, (real)HQSYM_MAX_STATE) || !bounded3(st->b1, (real)HQSYM_MAX_STATE) ||
         (st->has_prev != 0 && st->has_prev != 1) ||
@@ -352,11 +359,25 @@ static void safe_output(hqsym_controller_t *self, const hqsym_measurement_t *ms,
         out->fallback = HQSYM_FALLBACK_LEVEL;
         out->T = p->fallback_thrust_ratio * p->m * p->g;
         if (ms != NULL && unit_quaternion(ms->q, q)) {
-            /* b = R(q)^T e3 (world down in body axes); omega = kq e3 x b levels the body */
+            /* b = R(q)^T e3 (world down in body axes); omega = kq e3 x b levels the body. Its
+             * magnitude s = sin(tilt) vanishes upside down, so beyond 90 deg the magnitude is
+             * 2 - s along the same axis (continuous at 90 deg, 2 kq at 180 deg), and about
+             * body x when the axis is undefined (exactly inverted) */
             const real bx = HQ_R(2.0) * (q[1] * q[3] - q[0] * q[2]);
             const real by = HQ_R(2.0) * (q[2] * q[3] + q[0] * q[1]);
-            out->omega[0] = -p->kq * by;
-            out->omega[1] = p->kq * bx;
+            const real bz = q[0] * q[0] - q[1] * q[1] - q[2] * q[2] + q[3] * q[3];
+            const real s = HQ_SQRT(bx * bx + by * by);
+            if (!(bz < 0)) {
+                out->omega[0] = -p->kq * by;
+                out->omega[1] = p->kq * bx;
+            } else if (s > (real)1e-6) {
+                const real gain = p->kq * (HQ_R(2.0) - s) / s;
+                out->omega[0] = -gain * by;
+                out->omega[1] = gain * bx;
+            } else {
+                out->omega[0] = HQ_R(2.0) * p->kq;
+                out->omega[1] = 0;
+            }
             out->omega[2] = 0;
         }
     }
@@ -418,9 +439,19 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
     st = &self->state;
     p = &self->params;
     /* 1. validate and normalise; 2. lift */
-    status = validate(self, setpoint, measurement, dt, ref, meas);
+    status = validate(self, setpoint, measurement, dt, ref, meas, &limited);
     if (status != HQSYM_OK) {
         return reject(self, measurement, dt, out, status);
+    }
+    /* a stuck sensor: the same measurement, bit for bit, for stale_time (0: off) */
+    if (memcmp(self->monitor.last_meas, measurement, sizeof(self->monitor.last_meas)) == 0) {
+        self->monitor.stale_timer += dt;
+    } else {
+        memcpy(self->monitor.last_meas, measurement, sizeof(self->monitor.last_meas));
+        self->monitor.stale_timer = 0;
+    }
+    if (p->stale_time > 0 && self->monitor.stale_timer >= p->stale_time) {
+        return reject(self, measurement, dt, out, HQSYM_ERR_STALE);
     }
     /* 3. evaluate the law once; jump when h eta1 <= -delta (10d): (10c) h <- -h, nothing else,
      * and the law at -h follows from the same evaluation (it is affine in h) */
@@ -518,6 +549,8 @@ const char *hqsym_status_str(hqsym_status_t status) {
         return "law singular: |mu| = 0 or c = -1 (Assumptions 4-5 violated)";
     case HQSYM_ERR_NUMERIC:
         return "non-finite law output or state";
+    case HQSYM_ERR_STALE:
+        return "measurement repeated bit for bit for stale_time (stuck sensor)";
     case HQSYM_N_STATUS:
         break;
     }
