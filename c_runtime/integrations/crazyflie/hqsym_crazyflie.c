@@ -63,6 +63,7 @@ void hqsym_cf_defaults(hqsym_cf_t *self) {
     memset(self, 0, sizeof(*self));
     hqsym_params_default(&self->params);
     self->params.m = HQSYM_CF_MASS;
+    self->params.stale_time = 0.1f; /* a frozen estimator: 50 identical states at 500 Hz */
     self->cf.J[0] = HQSYM_CF_JXX;
     self->cf.J[1] = HQSYM_CF_JYY;
     self->cf.J[2] = HQSYM_CF_JZZ;

@@ -86,7 +86,8 @@ typedef struct {
     uint32_t jumps;           /**< jumps of h since init */
 } hqsym_cf_t;
 
-/** Defaults: hqsym's parameters with m = HQSYM_CF_MASS, J and kw as above, h0 = +1. */
+/** Defaults: hqsym's parameters with m = HQSYM_CF_MASS and stale_time = 0.1 s (a frozen
+ * estimator is rejected after 50 identical states), J and kw as above, h0 = +1. */
 void hqsym_cf_defaults(hqsym_cf_t *self);
 
 /** Validate the parameters and reset; returns hqsym's status (HQSYM_OK on success). */
