@@ -178,3 +178,16 @@ def test_an_unexpected_error_is_one_line_and_a_bug(monkeypatch, capsys) -> None:
         main(["--debug", "verify"])
     with pytest.raises(KeyError):
         main(["verify", "--debug"])
+
+
+def test_every_option_has_help_with_its_default() -> None:
+    import argparse
+
+    sub = next(a for a in cli._parser()._actions if isinstance(a, argparse._SubParsersAction))
+    for name, parser in sub.choices.items():
+        for action in parser._actions:
+            if not action.option_strings or action.dest == "help":
+                continue
+            assert action.help, (name, action.option_strings)
+            if action.default not in (None, False, argparse.SUPPRESS):
+                assert "default" in action.help, (name, action.option_strings, action.help)
