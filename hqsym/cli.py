@@ -367,8 +367,12 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--backend", default="symbolic", choices=sorted(BACKENDS),
                     help="symbolic: the CasADi model; c, c-f32: the generated C law entry "
                     "(default: symbolic)")  # fmt: skip
-    ev.add_argument("--config", metavar="FILE", default=None,
-                    help="TOML configuration (default: the design's defaults)")
+    ev.add_argument(
+        "--config",
+        metavar="FILE",
+        default=None,
+        help="TOML configuration (default: the design's defaults)",
+    )
     ev.add_argument(
         "--no-diagnostics", action="store_true", help="write only the leading output columns"
     )
@@ -413,32 +417,50 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="TOML configuration (parameters; default: the design's defaults)",
     )
-    sim.add_argument("--out", default="out/paper", metavar="DIR",
-                     help="folder for the CSV, JSON and figures (default: out/paper)")
-    sim.add_argument("--controller", default="c", choices=["c", "c-f32", "symbolic", "lee"],
-                     help="the compiled runtime (double, float32), the Python reference step, "
-                     "or the Lee baseline (default: c)")
+    sim.add_argument(
+        "--out",
+        default="out/paper",
+        metavar="DIR",
+        help="folder for the CSV, JSON and figures (default: out/paper)",
+    )
+    sim.add_argument(
+        "--controller",
+        default="c",
+        choices=["c", "c-f32", "symbolic", "lee"],
+        help="the compiled runtime (double, float32), the Python reference step, "
+        "or the Lee baseline (default: c)",
+    )
     sim.add_argument("--duration", type=float, default=30.0, metavar="S",
                      help="simulated seconds, 0.01 to 600 (default: 30)")  # fmt: skip
     sim.set_defaults(func=_cmd_simulate)
     st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate, lee")
     st.add_argument("study", choices=["noise", "global", "disturbance", "rate", "lee"])
     st.add_argument("--design", metavar="FILE", default=None, help=design_help)
-    st.add_argument("--out", default="out/studies", metavar="DIR",
-                    help="folder for the figures, CSV and summary JSON (default: out/studies)")
-    st.add_argument("-n", type=int, default=1000,
-                    help="global: number of random initial states (default: 1000)")
+    st.add_argument(
+        "--out",
+        default="out/studies",
+        metavar="DIR",
+        help="folder for the figures, CSV and summary JSON (default: out/studies)",
+    )
+    st.add_argument(
+        "-n", type=int, default=1000, help="global: number of random initial states (default: 1000)"
+    )
     st.add_argument("--duration", type=float, default=60.0, metavar="S",
                     help="global: horizon of each run, 0.01 to 600 s (default: 60)")  # fmt: skip
-    st.add_argument("--workers", type=int, default=None,
-                    help="global: processes (default: all cores)")
+    st.add_argument(
+        "--workers", type=int, default=None, help="global: processes (default: all cores)"
+    )
     st.add_argument("--dask", metavar="ADDRESS", default=None,
                     help="global: the Dask scheduler to run on (hqsym[cluster])")  # fmt: skip
     st.set_defaults(func=_cmd_study)
     demo = sub.add_parser("demo", help="regenerate, build, and reproduce the paper's experiment")
     demo.add_argument("--design", metavar="FILE", default=None, help=design_help)
-    demo.add_argument("--out", default="out/demo", metavar="DIR",
-                      help="folder for the CSV and figures (default: out/demo)")
+    demo.add_argument(
+        "--out",
+        default="out/demo",
+        metavar="DIR",
+        help="folder for the CSV and figures (default: out/demo)",
+    )
     demo.set_defaults(func=_cmd_demo)
     for cmd in sub.choices.values():  # --debug after the command too
         cmd.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,

@@ -88,6 +88,7 @@ def _figures(runs: dict[float, dict[str, np.ndarray]], out: Path) -> list[Path]:
                 axes[i].plot(res["t"], ed[:, 2], "k--", lw=1, label="reference" if h0 > 0 else None)
             axes[i].set_ylabel(f"{name} [deg]")
     axes[0].legend(loc="upper right")
+    axes[2].legend(loc="upper right")  # the reference yaw is drawn (and named) here
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(
         "Fig. 5: Euler angles, initial yaw 179 deg from the reference\n"
@@ -101,12 +102,18 @@ def _figures(runs: dict[float, dict[str, np.ndarray]], out: Path) -> list[Path]:
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for h0, res in runs.items():
         err = res["p"] - res["pd"]
-        axes[0].semilogy(res["t"], np.linalg.norm(err, axis=1), color=colors[h0],
+        norm = np.linalg.norm(err, axis=1)
+        shown = norm > 0  # a log axis: the exact zero at t = 0 is left out, not plunged into
+        axes[0].semilogy(res["t"][shown], norm[shown], color=colors[h0],
                          label=f"h(0) = {h0:+.0f}")  # fmt: skip
         for i, ls in enumerate(("-", "--", ":")):
             axes[1].plot(res["t"], err[:, i], ls, color=colors[h0], lw=1,
                          label=f"{'xyz'[i]}, h(0) = {h0:+.0f}")  # fmt: skip
-    axes[0].axhline(0.01, color="gray", lw=0.8, ls="--")
+    axes[0].axhline(0.01, color="gray", lw=0.8, ls="--", label="1 cm")
+    positive = np.concatenate([np.linalg.norm(r["p"] - r["pd"], axis=1) for r in runs.values()])
+    positive = positive[positive > 0]
+    if positive.size:
+        axes[0].set_ylim(bottom=max(float(positive.min()), 1e-3 * float(positive.max()), 1e-9))
     axes[0].set_ylabel("|p - pd| [m]")
     axes[0].legend()
     axes[1].set_ylabel("p - pd [m]")
@@ -136,7 +143,8 @@ def run_paper(
     runs: dict[float, dict[str, np.ndarray]] = {}
     files: list[Path] = []
     summaries = []
-    for h0 in (1.0, -1.0):
+    # Lee has no logic variable: its h(0) = -1 run would repeat the first one
+    for h0 in (1.0,) if controller == "lee" else (1.0, -1.0):
         sc: Scenario = paper_scenario(h0=h0, duration=duration, design=d, params=prm)
         res = run_sim(sc, controller)
         runs[h0] = res

@@ -356,6 +356,25 @@ def _simulate_rigid(
     return _python_loop(sc, ctl, inp, np.r_[x10, 0.0, 0.0, 0.0], step, torque)
 
 
+def _column_names(key: str, n: int) -> list[str]:
+    """CSV names of a logged quantity's components: ``p_x``, ``q_w``..., the reference's by its
+    layout (``pd_x`` ... ``wd_z``), ``name_i`` only for other widths."""
+    if n == 1:
+        return [key]
+    if n == 3:
+        return [f"{key}_{a}" for a in "xyz"]
+    if n == 4:
+        return [f"{key}_{a}" for a in "wxyz"]
+    if key == "ref" and n == 19:
+        from hqsym.reference import REF_LAYOUT
+
+        out: list[str] = []
+        for name, k, _ in REF_LAYOUT:
+            out += [f"ref_{name}_{a}" for a in ("xyz" if k == 3 else "wxyz")]
+        return out
+    return [f"{key}_{i}" for i in range(n)]
+
+
 def save_results(res: dict[str, np.ndarray], sc: Scenario, path: str | Path) -> Path:
     """Write ``res`` as ``path.npz`` (or ``.csv``) with ``path.json`` (the scenario) beside it."""
     path = Path(path)
@@ -364,7 +383,7 @@ def save_results(res: dict[str, np.ndarray], sc: Scenario, path: str | Path) -> 
         cols, data = [], []
         for key, arr in res.items():
             a = np.asarray(arr, dtype=float).reshape(len(res["t"]), -1)
-            cols += [key] if a.shape[1] == 1 else [f"{key}_{i}" for i in range(a.shape[1])]
+            cols += _column_names(key, a.shape[1])
             data.append(a)
         np.savetxt(path, np.hstack(data), delimiter=",", header=",".join(cols), comments="",
                    fmt="%.17g")  # fmt: skip

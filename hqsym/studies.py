@@ -94,6 +94,13 @@ def _design_path(design: Design | None) -> str | None:
     return str(design.source.path)
 
 
+def _marks(n: int, k: int) -> tuple[int, int]:
+    """Marker positions for curve ``k``: a dozen per curve, staggered so that markers of
+    coinciding curves do not cover each other."""
+    every = max(1, n // 12)
+    return (k * every // 3, every)
+
+
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as fh:
@@ -157,15 +164,22 @@ def noise_study(
     _write_csv(out / "noise_study.csv", rows)
     plt = _plt()
     colors = {"hybrid": "tab:green", "discontinuous": "tab:red", "continuous": "tab:blue"}
+    # distinct line styles and markers: no curve hides under another where they coincide
+    styles = {"hybrid": dict(ls="-", marker="o"), "discontinuous": dict(ls="--", marker="s"),
+              "continuous": dict(ls=":", marker="^")}  # fmt: skip
     fig, axes = plt.subplots(2, 1, figsize=(8, 6))
     for k, law in enumerate(LAWS):
         res = runs[("180deg", law)]
         m = res["t"] <= 0.6
         axes[0].step(res["t"][m], res["h"][m] + 0.04 * (k - 1), where="post", color=colors[law],
-                     label=f"{law} ({int(res['jumps'][-1])} jumps)", lw=1)  # fmt: skip
-        axes[1].plot(res["t"], np.degrees(res["att_err"]), color=colors[law], lw=1)
+                     label=f"{law} ({int(res['jumps'][-1])} jumps)", lw=1,
+                     ls=styles[law]["ls"])  # fmt: skip
+        axes[1].plot(res["t"], np.degrees(res["att_err"]), color=colors[law], lw=1,
+                     markevery=_marks(len(res["t"]), k), ms=4, label=law,
+                     **styles[law])  # fmt: skip
     axes[0].set_ylabel("h (first 0.6 s, offset for legibility)")
     axes[0].legend(loc="center right")
+    axes[1].legend(loc="upper right")
     axes[0].set_title(f"From 180 deg with attitude noise sigma = {sigma_q}: chattering of h")
     axes[1].set_ylabel("attitude error vs q0 [deg]")
     axes[1].set_xlabel("time [s]")
@@ -173,13 +187,17 @@ def noise_study(
     fig.savefig(out / "noise_chattering.png", dpi=120)
     plt.close(fig)
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for law in LAWS:
+    for k, law in enumerate(LAWS):
         res = runs[("unwind", law)]
-        axes[0].plot(res["t"], np.degrees(res["att_err"]), color=colors[law], label=law)
-        axes[1].plot(res["t"], np.degrees(res["travel"]), color=colors[law])
+        every = _marks(len(res["t"]), k)
+        axes[0].plot(res["t"], np.degrees(res["att_err"]), color=colors[law], label=law,
+                     markevery=every, ms=4, **styles[law])  # fmt: skip
+        axes[1].plot(res["t"], np.degrees(res["travel"]), color=colors[law], label=law,
+                     markevery=every, ms=4, **styles[law])  # fmt: skip
     axes[0].set_title("From h eta1 = -0.9: unwinding under continuous feedback")
     axes[0].set_ylabel("attitude error vs q0 [deg]")
     axes[0].legend()
+    axes[1].legend()
     axes[1].set_ylabel("angle travelled [deg]")
     axes[1].set_xlabel("time [s]")
     fig.tight_layout()

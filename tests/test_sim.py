@@ -74,7 +74,7 @@ def test_results_save_as_csv_and_npz(tmp_path: Path) -> None:
         np.testing.assert_array_equal(data["p"], res["p"])
     csv = save_results(res, sc, tmp_path / "run.csv")
     table = np.genfromtxt(csv, delimiter=",", names=True)
-    np.testing.assert_allclose(table["p_0"], res["p"][:, 0], rtol=1e-16)
+    np.testing.assert_allclose(table["p_x"], res["p"][:, 0], rtol=1e-16)
     assert '"h0": 1.0' in csv.with_suffix(".json").read_text()
     assert position_error(res).shape == (500,)
 
