@@ -43,7 +43,7 @@ class PaperRun:
 
 def euler_angles(q: np.ndarray) -> np.ndarray:
     """Roll, pitch, yaw [deg] (z-y-x) per row of ``q``, yaw unwrapped."""
-    e = np.array([so3.quat_to_euler_zyx(row) for row in q])
+    e = so3.quat_to_euler_zyx(q)
     e[:, 2] = np.unwrap(e[:, 2])
     out: np.ndarray = np.degrees(e)
     return out
@@ -51,8 +51,8 @@ def euler_angles(q: np.ndarray) -> np.ndarray:
 
 def yaw_error(res: dict[str, np.ndarray]) -> np.ndarray:
     """Vehicle yaw minus reference yaw [deg], unwrapped continuously from the start."""
-    yaw = np.array([so3.quat_to_euler_zyx(q)[2] for q in res["q"]])
-    yaw_d = np.array([so3.quat_to_euler_zyx(q)[2] for q in res["qd"]])
+    yaw = so3.quat_to_euler_zyx(res["q"])[:, 2]
+    yaw_d = so3.quat_to_euler_zyx(res["qd"])[:, 2]
     out: np.ndarray = np.degrees(np.unwrap(yaw - yaw_d))
     return out
 

@@ -385,8 +385,11 @@ def save_results(res: dict[str, np.ndarray], sc: Scenario, path: str | Path) -> 
             a = np.asarray(arr, dtype=float).reshape(len(res["t"]), -1)
             cols += _column_names(key, a.shape[1])
             data.append(a)
-        np.savetxt(path, np.hstack(data), delimiter=",", header=",".join(cols), comments="",
-                   fmt="%.17g")  # fmt: skip
+        table = np.hstack(data)
+        # repr round-trips each double exactly; one join per row is several times faster than
+        # np.savetxt's per-cell formatting
+        lines = [",".join(cols)] + [",".join(map(repr, row)) for row in table.tolist()]
+        path.write_text("\n".join(lines) + "\n")
     else:
         path = path.with_suffix(".npz")
         np.savez_compressed(path, **res)  # type: ignore[arg-type,unused-ignore]

@@ -223,9 +223,12 @@ def quat_from_yaw(psi: Any) -> Array:
 
 
 def quat_to_euler_zyx(q: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw [rad] (intrinsic z-y-x) of a unit quaternion; numpy only, for plots."""
-    w, x, y, z = (float(c) for c in q)
+    """Roll, pitch, yaw [rad] (intrinsic z-y-x) of a unit quaternion, or of each row of an
+    ``(N, 4)`` array (vectorised); numpy only, for plots."""
+    a = np.asarray(q, dtype=float)
+    w, x, y, z = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
+    out: np.ndarray = np.stack([roll, pitch, yaw], axis=-1)
+    return out
