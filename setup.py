@@ -2,6 +2,7 @@
 installed hqsym can build its C runtime on first use (hqsym.runtime.build_library)."""
 
 import shutil
+import tempfile
 from pathlib import Path
 
 from setuptools import setup
@@ -10,7 +11,21 @@ from setuptools.command.build_py import build_py
 HERE = Path(__file__).resolve().parent
 C_TREES = {
     "generated": ("*.c", "*.h", "*.cmake"),
-    "c_runtime": ("*.c", "*.h", "CMakeLists.txt", "*.cmake", "*.ld", "*.s", "*.S"),
+    "c_runtime": (
+        "*.c",
+        "*.h",
+        "CMakeLists.txt",
+        "CMakePresets.json",
+        "*.cmake",
+        "*.cmake.in",
+        "*.ld",
+        "*.s",
+        "*.S",
+        "Kbuild",
+        "Makefile",
+        "app-config",
+        "NOTICE.md",
+    ),
 }
 
 
@@ -29,4 +44,10 @@ class BuildPyWithCSources(build_py):
                     shutil.copy2(path, target)
 
 
-setup(cmdclass={"build_py": BuildPyWithCSources})
+# setuptools' intermediate build folder lives outside the checkout: `pip install .` leaves no
+# build/ beside the sources (where it would mix with CMake build folders)
+BUILD_BASE = Path(tempfile.gettempdir()) / "hqsym-setuptools-build"
+
+setup(
+    cmdclass={"build_py": BuildPyWithCSources}, options={"build": {"build_base": str(BUILD_BASE)}}
+)

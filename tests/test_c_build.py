@@ -96,12 +96,15 @@ def test_wheel_carries_sources_and_builds_the_c_backend(tmp_path: Path) -> None:
                            "--no-build-isolation", "-q", "-w", str(wheel_dir), str(ROOT)],
                           capture_output=True, text=True)  # fmt: skip
     assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert not (ROOT / "build" / "lib").exists(), "the wheel build left build/ in the checkout"
     wheel = next(wheel_dir.glob("hqsym-*.whl"))
     site = tmp_path / "site"
     with zipfile.ZipFile(wheel) as zf:
         names = zf.namelist()
         assert "hqsym/_csrc/generated/hqsym_control_law_f32.c" in names
         assert "hqsym/_csrc/generated/hqsym_runtime.c" in names
+        assert "hqsym/_csrc/c_runtime/CMakePresets.json" in names
+        assert "hqsym/_csrc/c_runtime/cmake/hqsymConfig.cmake.in" in names
         for module in ("codegen/__init__.py", "codegen/lowering.py", "adapters/rotorpy.py",
                        "studies.py", "embedded.py"):  # fmt: skip
             assert f"hqsym/{module}" in names, module
