@@ -1,4 +1,4 @@
-"""The checkable certificate of notes section 6: the flow identity of the Lyapunov function.
+"""The checkable certificate of docs/equations.md: the flow identity of the Lyapunov function.
 
 Along the true closed loop (plant (2) with the true constant disturbance ``b``, the reference moving
 as Assumption 1 says, ``h`` constant), at every flow point

@@ -82,7 +82,7 @@ DIAGNOSTIC_OUTPUTS: tuple[tuple[str, tuple[int, int], str], ...] = (
 )
 """Diagnostics: ``q0``, ``mu``, ``omega01``, ``D_v0 R(q0)`` (9x3, column-major ``vec R``),
 ``omega1*``, ``|mu|`` and ``1 + c`` with ``c = (R(qd) e3) . (-mu/|mu|)`` (the law is undefined at
-``|mu| = 0`` and ``1 + c = 0``, notes section 4)."""
+``|mu| = 0`` and ``1 + c = 0``, docs/equations.md)."""
 
 RUNTIME_LAW_OUTPUTS: tuple[tuple[str, int, str], ...] = (
     ("T", 1, "N"),
@@ -236,7 +236,7 @@ def law_expressions(
     # eq. (7): mu = u0 - g e3 + ad, T = m |mu|
     mu = u0 - P.g * e3 + ad
     mu_norm = ca.norm_2(mu)
-    # eq. (8) in the smooth quaternion form of notes section 4: q0 = q_t qd, q_t the smallest
+    # eq. (8) in the smooth quaternion form of docs/equations.md: q0 = q_t qd, q_t the smallest
     # rotation taking a = R(qd) e3 to b = -mu/|mu|, q_t = [sqrt((1+c)/2), a x b / sqrt(2(1+c))],
     # c = a.b. Scaled by the positive sqrt(2(1+c)) |mu|, q_t is u_t = [|mu| + a.m, a x m] with
     # m = -mu: a polynomial in mu but for |mu|, so q0 = u/|u| with u = u_t qd, and the
@@ -253,7 +253,7 @@ def law_expressions(
     # Lemma 1, z' = kz grad_v0 Vbar0, projected onto the box |z_i| <= z_max (see project_box)
     zdot = project_box(z, P.kz * grad_v0, P.z_max)
 
-    # the vector field along which q0 is differentiated (notes section 5); T/m = |mu|
+    # the vector field along which q0 is differentiated (docs/equations.md); T/m = |mu|
     vdot = -so3.quat_rot(q)[:, 2] * mu_norm + P.g * e3 + b1
     qd_dot = so3.quat_mul(qd, so3.nu(wd)) / 2
     x = ca.vertcat(qd, pd, vd, ad, p, v, z)
@@ -270,7 +270,7 @@ def law_expressions(
         G0 = so3.Gamma(R0)
         omega01 = -0.5 * R0.T @ G0.T @ dR  # Section V, below (9)
 
-        # b1' = 1/2 kb1 k h D_v0(R(q0))^T Gamma(R(q0)) eps1  (10a, notes section 5)
+        # b1' = 1/2 kb1 k h D_v0(R(q0))^T Gamma(R(q0)) eps1  (10a, docs/equations.md)
         def b1dot_core(v: ca.SX) -> ca.SX:
             out: ca.SX = 0.5 * DvR.T @ (G0 @ v)
             return out
@@ -342,7 +342,7 @@ class ControllerFunctions:
     * ``jump_test``: ``-> h_eta1`` and ``jump`` (1 when ``h eta1 <= -delta``, (10d))
     * ``flow_set`` / ``jump_set``: indicator of (10b) / (10d)
     * ``jump_map``: ``(state) -> state`` with ``h <- -h`` (10c)
-    * ``lyapunov``: ``(ref, meas, state, params, b) -> V`` of notes section 6 (``b``: true bias)
+    * ``lyapunov``: ``(ref, meas, state, params, b) -> V`` of docs/equations.md (``b``: true bias)
     """
 
     spec: ControllerSpec
@@ -403,7 +403,7 @@ def build_controller(spec: ControllerSpec | None = None) -> ControllerFunctions:
     jumped = ca.vertcat(state[0:3], -state[3], state[4:7])
     jump_map = ca.Function("hqsym_jump_map", [state], [jumped], ["state"], ["state_plus"])
 
-    # closed-loop Lyapunov function (notes section 6), b the true constant disturbance
+    # closed-loop Lyapunov function (docs/equations.md), b the true constant disturbance
     b = ca.SX.sym("b", 3)
     sat = spec.integral_saturation
     z, b1 = state[0:3], state[4:7]

@@ -1,4 +1,4 @@
-"""The paper's experiment (Section VI, notes section 8): two runs, its Figures 5 and 6, a summary.
+"""The paper's experiment (Section VI, docs/studies.md): two runs, its Figures 5 and 6, a summary.
 
 ``run_paper(out_dir, controller="c")`` simulates the pinned scenario once with ``h(0) = 1`` and once
 with ``h(0) = -1``, writes ``fig5_euler_angles.png``, ``fig6_position_error.png``, one CSV per run

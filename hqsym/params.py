@@ -43,7 +43,7 @@ BOXES: tuple[str, ...] = ("z_max", "b1_max", "b_max")
 
 @dataclass(frozen=True)
 class Params:
-    """Model and gains of the hybrid controller (SI units; defaults of notes section 8).
+    """Model and gains of the hybrid controller (SI units; defaults of docs/studies.md).
 
     Construction validates every field: the gains must be finite, positive and within
     ``[MIN_PARAM, MAX_PARAM]``, ``delta`` must lie in ``(0, 1)``, the boxes ``z_max`` and

@@ -41,7 +41,7 @@ def log_cosh(x: Any) -> Any:
     """Overflow-free ``log(cosh(x)) = |x| + log1p(exp(-2|x|)) - log 2`` (derivative ``tanh x``).
 
     The naive form overflows for ``|x| > 710`` in double (``> 89`` in float32) and its AD
-    derivative ``sinh/cosh`` becomes ``inf/inf = NaN`` (notes section 3).
+    derivative ``sinh/cosh`` becomes ``inf/inf = NaN`` (docs/equations.md).
     """
     ax = ca.fabs(x)
     return ax + ca.log1p(ca.exp(-2 * ax)) - math.log(2.0)
@@ -152,7 +152,7 @@ class PositionLaw(ABC):
 
 
 class SaturatedPD(PositionLaw):
-    """The default law of notes section 3.
+    """The default law of docs/equations.md.
 
     ``s = kp p0 + kv v0``, ``ubar0 = -Sat_L(s)``,
     ``Vbar0 = sum_i int_0^{s_i} Sat_L + (kp/2)|v0|^2`` (tanh: ``sum L^2 log cosh(s_i/L) + ...``),

@@ -174,7 +174,7 @@ def _vec3(name: str, value: Sequence[float]) -> np.ndarray:
 class Circle(ReferenceSource):
     """The paper's circle: ``pd = c + r [cos(w t + phi), sin(w t + phi), 0]``.
 
-    Defaults are the experiment's (notes section 8): radius 1 m, 20 deg/s, yaw equal to the phase.
+    Defaults are the experiment's (docs/studies.md): radius 1 m, 20 deg/s, yaw equal to the phase.
     """
 
     kind = "circle"

@@ -167,7 +167,7 @@ class Scenario:
 
 
 def paper_scenario(h0: float = 1.0, duration: float = 30.0, **kw: Any) -> Scenario:
-    """The pinned experiment of notes section 8 (circle 1 m at 20 deg/s, yaw 179 deg off)."""
+    """The pinned experiment of docs/studies.md (circle 1 m at 20 deg/s, yaw 179 deg off)."""
     return Scenario(reference=Circle(), h0=h0, duration=duration, **kw)
 
 

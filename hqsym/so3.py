@@ -1,6 +1,6 @@
 """Rotation algebra of the paper's Section II, usable on numpy arrays and CasADi SX.
 
-Conventions (notes section 1):
+Conventions (docs/equations.md):
 
 * quaternions are scalar first, ``q = [eta, eps]``, and ``R(q)`` maps body to world;
 * ``R(q) = I + 2 eta S(eps) + 2 S(eps)^2`` (Rodrigues formula);
@@ -156,7 +156,7 @@ def quat_normalize(q: Array) -> Array:
 
 
 def lift(q_raw: Array, q_prev: Array) -> Array:
-    """Lifting (notes section 7): ``q_raw`` if ``q_prev . q_raw >= 0``, else ``-q_raw``.
+    """Lifting (docs/equations.md): ``q_raw`` if ``q_prev . q_raw >= 0``, else ``-q_raw``.
 
     A tie (``q_prev . q_raw == 0``) keeps ``q_raw``; the sign is never zero.
     """

@@ -2,7 +2,7 @@
 
 * :func:`noise_study`: hybrid (``delta = 0.5``) vs discontinuous (``delta -> 0``, i.e.
   ``h = sign(eta1)``) vs continuous (``h`` fixed, ``delta -> 1``) feedback under attitude noise,
-  from 180 deg (chattering) and from ``h eta1 = -0.9`` (unwinding), notes section 9.
+  from 180 deg (chattering) and from ``h eta1 = -0.9`` (unwinding), docs/studies.md.
 * :func:`global_study`: many random initial states, all cores (process pool).
 * :func:`disturbance_study`: constant disturbance rejection, and windup beyond ``K``.
 * :func:`rate_study`: the slowest controller rate that still converges without spurious jumps.

@@ -1,4 +1,4 @@
-/* The paper's reference (notes section 8), shared by the SITL example and the host benchmark:
+/* The paper's reference (docs/studies.md), shared by the SITL example and the host benchmark:
  * pd = [cos wt, sin wt, 0] [m], yaw psi = w t, w = 20 deg/s, with all derivatives. */
 #ifndef HQSYM_PAPER_CIRCLE_H
 #define HQSYM_PAPER_CIRCLE_H

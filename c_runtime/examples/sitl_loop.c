@@ -1,7 +1,7 @@
 /*
  * Firmware-style software-in-the-loop example: a 1 kHz main tick runs the plant model, and the
  * controller runs every second tick (500 Hz, the Crazyflie RATE_DO_EXECUTE pattern) with
- * sample-and-hold of its command. Scenario: the paper's experiment (notes section 8): circle of
+ * sample-and-hold of its command. Scenario: the paper's experiment (docs/studies.md): circle of
  * radius 1 m at 20 deg/s with yaw equal to the phase, start at pd(0) at rest, level, yaw 179 deg
  * away from the reference, z = b1 = 0.
  *

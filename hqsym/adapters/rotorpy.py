@@ -2,7 +2,7 @@
 contract, for its ``cmd_ctbr`` abstraction (collective thrust and body rates).
 
 rotorpy is z-up (ENU), thrust along +body z, quaternions ``[x, y, z, w]``; the paper is ``e3``
-down. With ``F = diag(1, -1, -1)`` (notes section 1): ``p_paper = F p`` (and ``v``, ``a``, jerk),
+down. With ``F = diag(1, -1, -1)`` (docs/equations.md): ``p_paper = F p`` (and ``v``, ``a``, jerk),
 ``R_paper = F R F``, ``q_paper = [w, x, -y, -z]``, ``omega_paper = F omega``, and the yaw changes
 sign: ``psi_paper = -psi``, ``wd = [0, 0, -psi']``. The adapter keeps the hybrid state (``z``,
 ``h``, ``b1``, lifting memory) between calls; the compiled runtime does the work.
