@@ -311,6 +311,22 @@ hqsym_status_t hqsym_law_eval(const hqsym_real ref[19], const hqsym_real meas[10
     return HQSYM_OK;
 }
 
+hqsym_status_t hqsym_law_eval_batch(uint32_t n, const hqsym_real *ref, const hqsym_real *meas,
+                                    const hqsym_real *state,
+                                    const hqsym_real params[HQSYM_N_LAW_PARAMS],
+                                    hqsym_real *out) {
+    uint32_t i;
+    if (ref == NULL || meas == NULL || state == NULL || params == NULL || out == NULL) {
+        return HQSYM_ERR_NULL;
+    }
+    for (i = 0; i < n; ++i) {
+        (void)hqsym_law_eval(ref + (size_t)i * HQSYM_N_REF, meas + (size_t)i * HQSYM_N_MEAS,
+                             state + (size_t)i * HQSYM_N_STATE, params,
+                             out + (size_t)i * HQSYM_N_LAW_OUT);
+    }
+    return HQSYM_OK;
+}
+
 /* validate and normalise into the generated layouts (ref, meas), then lift */
 static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpoint_t *sp,
                                const hqsym_measurement_t *ms, real dt, real *ref, real *meas,

@@ -69,6 +69,7 @@ typedef float hqsym_real;
 #define hqsym_set_logic hqsym_set_logic_f32
 #define hqsym_update hqsym_update_f32
 #define hqsym_law_eval hqsym_law_eval_f32
+#define hqsym_law_eval_batch hqsym_law_eval_batch_f32
 #define hqsym_status_str hqsym_status_str_f32
 #define hqsym_abi_version hqsym_abi_version_f32
 #define hqsym_real_size hqsym_real_size_f32
@@ -281,6 +282,13 @@ hqsym_status_t hqsym_law_eval(const hqsym_real ref[19], const hqsym_real meas[10
                               const hqsym_real state[7],
                               const hqsym_real params[HQSYM_N_LAW_PARAMS],
                               hqsym_real out[HQSYM_N_LAW_OUT]);
+
+/** hqsym_law_eval over n rows in one call: ref[n][19], meas[n][10], state[n][7] row after row,
+ * the same params, out[n][HQSYM_N_LAW_OUT]. Returns HQSYM_ERR_NULL for NULL pointers. */
+hqsym_status_t hqsym_law_eval_batch(uint32_t n, const hqsym_real *ref, const hqsym_real *meas,
+                                    const hqsym_real *state,
+                                    const hqsym_real params[HQSYM_N_LAW_PARAMS],
+                                    hqsym_real *out);
 
 /** Static text of a status. */
 const char *hqsym_status_str(hqsym_status_t status);

@@ -24,6 +24,8 @@ from hqsym.design import Design, DesignError, load_design
 __all__ = ["UsageError", "main"]
 
 EXIT_USAGE = 2
+EVAL_CHUNK = 20_000
+"""Data rows ``hqsym eval`` parses, evaluates and writes at a time (bounded memory)."""
 EXIT_BUG = 3
 """An unexpected exception: a bug in hqsym, reported in one line (``--debug``: the traceback)."""
 
@@ -108,17 +110,34 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     design = _design(args)
     cfg = load_config(args.config, design=design)
+    diagnostics = not args.no_diagnostics
     try:
+        # streamed in chunks of CHUNK data rows: a file of any length runs in bounded memory
         with open(args.input, encoding="utf-8-sig", newline="") as fh:  # a BOM is accepted
-            text = fh.read()
+            header = fh.readline()
+            offset, wrote_header = 0, False
+            while True:
+                lines = []
+                for line in fh:
+                    lines.append(line)
+                    if len(lines) == EVAL_CHUNK:
+                        break
+                batch = evaluate.parse_csv(header + "".join(lines), row_offset=offset)
+                if not wrote_header:
+                    sys.stdout.write(evaluate.format_header(diagnostics))
+                    wrote_header = True
+                if batch.n:
+                    res = evaluate.evaluate_batch(batch, cfg.params, backend=args.backend,
+                                                  design=design, row_offset=offset)  # fmt: skip
+                    sys.stdout.write(evaluate.format_rows(res, batch.n, diagnostics))
+                offset += batch.n
+                if len(lines) < EVAL_CHUNK:
+                    break
     except UnicodeDecodeError as exc:
         raise UsageError(f"{args.input}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
                          f"offset {exc.start})") from None  # fmt: skip
     except OSError as exc:
         raise UsageError(f"{args.input}: {exc.strerror}") from None
-    batch = evaluate.parse_csv(text)
-    res = evaluate.evaluate_batch(batch, cfg.params, backend=args.backend, design=design)
-    sys.stdout.write(evaluate.format_csv(res, batch.n, diagnostics=not args.no_diagnostics))
     return 0
 
 

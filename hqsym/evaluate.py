@@ -137,13 +137,23 @@ _BOUNDS: tuple[tuple[str, float, str], ...] = (
 words, so that eval never answers for an input the runtime would reject."""
 
 
+def _unit_rows(q: np.ndarray) -> np.ndarray:
+    """Each row of ``q`` divided by its norm, computed without overflow (scaled by the largest
+    entry); rows of zeros give NaN (the callers reject them first)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.max(np.abs(q), axis=1, keepdims=True)
+        n = scale * np.sqrt(np.sum((q / scale) ** 2, axis=1, keepdims=True))
+        out: np.ndarray = q / n
+    return out
+
+
 def _normalise(block: np.ndarray, cols: list[str], row: int) -> np.ndarray:
-    """``block / |block|`` for any finite, non-zero ``block`` (no overflow for large entries:
-    ``math.hypot`` scales)."""
-    n = math.hypot(*block.tolist())
-    if n == 0.0:
+    """``block / |block|`` for any finite, non-zero ``block`` (the same arithmetic as the
+    whole-array path)."""
+    if not np.any(block):
         raise InputError(row, ",".join(cols), "zero quaternion (norm 0), cannot normalise")
-    return block / n
+    out: np.ndarray = _unit_rows(block[None, :])[0]
+    return out
 
 
 def _bad_cell(cell: str) -> str:
@@ -157,7 +167,56 @@ def _bad_cell(cell: str) -> str:
     return f"{shown} is not a plain decimal number (digits, '.', an exponent; no '_' or hex)"
 
 
-def parse_csv(text: str) -> LawBatch:
+_NOT_NUMERIC = str.maketrans("", "", "0123456789.eE+-, \t")
+"""Deletes every character a plain decimal number may hold: what is left is not one."""
+
+
+def _fast_parse(text: str) -> LawBatch | None:
+    """The common case on whole arrays: unquoted cells, every check passing. ``None`` when
+    anything is unusual or wrong; :func:`parse_csv` then parses row by row and reports the exact
+    row and column."""
+    lines = text.splitlines()
+    if not lines or '"' in text:
+        return None
+    header = [h.strip() for h in lines[0].split(",")]
+    if len(set(header)) != len(header) or any(c not in header for c in INPUT_COLUMNS):
+        return None
+    index = {name: i for i, name in enumerate(header)}
+    cols = [index[c] for c in INPUT_COLUMNS]
+    rows = [ln.split(",") for ln in lines[1:] if ln.strip(", \t")]
+    if not rows:
+        return LawBatch(np.zeros((0, 19)), np.zeros((0, 10)), np.zeros((0, 7)))
+    if any(len(row) != len(header) for row in rows):
+        return None
+    cells = [row[i] for row in rows for i in cols]
+    # only digits, signs, '.', 'e' and blanks (no '_', hex, nan, inf): then float()'s grammar is
+    # the plain decimal one, and the conversion below fails on anything malformed
+    if ",".join(cells).translate(_NOT_NUMERIC):
+        return None
+    try:
+        with np.errstate(over="ignore"):
+            data = np.array(cells, dtype=float).reshape(len(rows), len(INPUT_COLUMNS))
+    except ValueError:
+        return None
+    if not np.all(np.isfinite(data)):
+        return None
+    for group, bound, _ in _BOUNDS:
+        k = INPUT_COLUMNS.index(f"{group}_x")
+        if np.any(np.abs(data[:, k : k + 3]) > bound):
+            return None
+    h = data[:, INPUT_COLUMNS.index("h")]
+    if not np.all((h == 1.0) | (h == -1.0)):
+        return None
+    for name in ("qd_w", "q_w"):
+        k = INPUT_COLUMNS.index(name)
+        q = data[:, k : k + 4]
+        if not np.all(np.any(q != 0, axis=1)):
+            return None
+        data[:, k : k + 4] = _unit_rows(q)
+    return LawBatch(data[:, :19], data[:, 19:29], data[:, 29:36])
+
+
+def parse_csv(text: str, row_offset: int = 0) -> LawBatch:
     """Parse the ``hqsym eval`` input format; raises :class:`InputError` naming row and column.
 
     The first line is the header (a UTF-8 byte-order mark is dropped), with every input column
@@ -166,10 +225,14 @@ def parse_csv(text: str) -> LawBatch:
     a plain decimal number within the runtime's bounds (``pd`` ... ``b1``, the runtime's words),
     ``h`` is +1 or -1, and each quaternion is non-zero (it is normalised, whatever its norm: the
     runtime would accept only norms within 0.01 of 1). A header without rows is a valid, empty
-    batch: the output is the header line alone, exit 0.
+    batch: the output is the header line alone, exit 0. ``row_offset`` numbers the rows of a
+    chunk of a longer file (its header repeated) after the rows before it.
     """
     if text.startswith("\ufeff"):
         text = text[1:]
+    fast = _fast_parse(text)
+    if fast is not None:
+        return fast
     reader = csv.reader(io.StringIO(text))
     try:
         header = [h.strip() for h in next(reader)]
@@ -191,7 +254,7 @@ def parse_csv(text: str) -> LawBatch:
     qd_i, q_i = INPUT_COLUMNS.index("qd_w"), INPUT_COLUMNS.index("q_w")
     h_i = INPUT_COLUMNS.index("h")
     rows: list[np.ndarray] = []
-    r = 0
+    r = row_offset
     while True:
         try:
             line = next(reader)
@@ -272,30 +335,39 @@ on first use. The C backends evaluate the law entry statelessly (no lifting, jum
 
 
 def evaluate_batch(
-    batch: LawBatch, params: Params, backend: str = "symbolic", design: Design | None = None
+    batch: LawBatch,
+    params: Params,
+    backend: str = "symbolic",
+    design: Design | None = None,
+    row_offset: int = 0,
 ) -> dict[str, np.ndarray]:
     """Evaluate every row with ``design`` (default: the paper's); returns output name ->
     ``(N, size)`` array (incl. ``jump``).
 
     Raises :class:`InputError` for a row where the law is undefined (``|mu| <= MU_MIN`` or
-    ``1 + c <= ONE_PLUS_C_MIN``) or any output is not finite.
+    ``1 + c <= ONE_PLUS_C_MIN``) or any output is not finite (row numbers start after
+    ``row_offset``, for a file evaluated in chunks).
     """
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; available: {sorted(BACKENDS)}")
     d = design if design is not None else default_design()
     res = BACKENDS[backend](batch, params, d) if batch.n else {}
-    for r in range(batch.n):
-        if res["mu_norm"][r, 0] <= MU_MIN:
-            raise InputError(
-                r + 1, "ad_*,z_*,p_*,v_*", "law undefined: |mu| = 0 (commanded free fall)"
-            )
-        if res["one_plus_c"][r, 0] <= ONE_PLUS_C_MIN:
-            raise InputError(
-                r + 1, "qd_*,ad_*", "law undefined: c = -1 (thrust reversal, R(qd) e3 = mu/|mu|)"
-            )
-        for name, arr in res.items():
-            if not np.all(np.isfinite(arr[r])):
-                raise InputError(r + 1, name, "law output is not finite")
+    if batch.n:  # the checks on whole arrays; the first failing row is reported
+        with np.errstate(invalid="ignore"):
+            free_fall = ~(res["mu_norm"][:, 0] > MU_MIN)
+            reversal = ~(res["one_plus_c"][:, 0] > ONE_PLUS_C_MIN)
+        bad = {name: ~np.all(np.isfinite(arr), axis=1) for name, arr in res.items()}
+        any_bad = free_fall | reversal | np.logical_or.reduce(list(bad.values()))
+        if np.any(any_bad):
+            r = int(np.argmax(any_bad))
+            if free_fall[r]:
+                raise InputError(r + 1 + row_offset, "ad_*,z_*,p_*,v_*",
+                                 "law undefined: |mu| = 0 (commanded free fall)")  # fmt: skip
+            if reversal[r]:
+                raise InputError(r + 1 + row_offset, "qd_*,ad_*", "law undefined: c = -1 "
+                                 "(thrust reversal, R(qd) e3 = mu/|mu|)")  # fmt: skip
+            name = next(k for k, v in bad.items() if v[r])
+            raise InputError(r + 1 + row_offset, name, "law output is not finite")
     if batch.n:
         h = batch.state[:, 3]
         res["jump"] = (h * res["eta1"][:, 0] <= -params.delta).astype(float)[:, None]
@@ -308,22 +380,34 @@ def _fmt(x: float) -> str:
 
 def format_csv(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> str:
     """Format :func:`evaluate_batch` results: :data:`OUTPUT_COLUMNS` then diagnostics."""
+    return format_header(diagnostics) + format_rows(res, n, diagnostics)
+
+
+def format_header(diagnostics: bool = True) -> str:
+    """The header line of :func:`format_csv`."""
     cols = list(OUTPUT_COLUMNS) + (list(DIAGNOSTIC_COLUMNS) if diagnostics else [])
-    buf = io.StringIO()
-    buf.write(",".join(cols) + "\n")
+    return ",".join(cols) + "\n"
+
+
+def format_rows(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> str:
+    """The data lines of :func:`format_csv` (every value as its shortest round-trip repr)."""
+    if n == 0:
+        return ""
     groups = ["T", "omega", "zdot", "b1dot", "eta1"]
-    diag = [name for name, _, _ in DIAGNOSTIC_OUTPUTS] if diagnostics else []
+    blocks = [np.asarray(res[g], dtype=float).reshape(n, -1) for g in groups]
+    if diagnostics:
+        for g in (name for name, _, _ in DIAGNOSTIC_OUTPUTS):
+            arr = np.asarray(res[g], dtype=float).reshape(n, -1)
+            if g == "DvR":  # stored column-major (9x3 -> 27); printed row-major DvR_i_j
+                arr = arr.reshape(n, 3, 9).transpose(0, 2, 1).reshape(n, 27)
+            blocks.append(arr)
+    lead = np.hstack(blocks[:5]).tolist()
+    tail = np.hstack(blocks[5:]).tolist() if diagnostics else None
+    jumps = ["1" if j else "0" for j in (np.asarray(res["jump"])[:, 0] != 0).tolist()]
+    lines = []
     for r in range(n):
-        cells: list[str] = []
-        for g in groups:
-            cells += [_fmt(x) for x in res[g][r]]
-        cells.append(str(int(res["jump"][r, 0])))
-        for g in diag:
-            if g == "DvR":
-                # stored column-major (9x3 -> 27); print row-major DvR_i_j
-                m = res[g][r].reshape(3, 9).T
-                cells += [_fmt(x) for x in m.reshape(-1)]
-            else:
-                cells += [_fmt(x) for x in res[g][r]]
-        buf.write(",".join(cells) + "\n")
-    return buf.getvalue()
+        line = ",".join(map(repr, lead[r])) + "," + jumps[r]
+        if tail is not None:
+            line += "," + ",".join(map(repr, tail[r]))
+        lines.append(line)
+    return "\n".join(lines) + "\n"

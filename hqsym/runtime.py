@@ -340,6 +340,32 @@ class _Lib:
             fn.argtypes = [P(P(self.real)), P(P(self.real))]
             fn.restype = ctypes.c_int
 
+    def call_generated_rows(
+        self, name: str, inputs: list[np.ndarray], sizes: list[int]
+    ) -> list[np.ndarray]:
+        """Call generated function ``name`` on every row of the ``(N, k)`` inputs (a 1-D input is
+        the same for every row); returns ``(N, size)`` outputs. The pointer tables are filled
+        with integer addresses, so a row costs one foreign call."""
+        rows = [np.ascontiguousarray(x, dtype=self.np_real) for x in inputs]
+        n = max((x.shape[0] for x in rows if x.ndim == 2), default=1)
+        outs = [np.zeros((n, k), dtype=self.np_real) for k in sizes]
+        arg = (ctypes.c_void_p * len(rows))()
+        res = (ctypes.c_void_p * len(outs))()
+        # a fresh foreign-function object (the shared one has typed arguments): two tables
+        fn = self.dll[f"{self.design.prefix}_{name}{self.suffix}"]
+        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        fn.restype = ctypes.c_int
+        item = self.np_real().itemsize
+        bases = [(x.ctypes.data, x.shape[1] * item if x.ndim == 2 else 0) for x in rows]
+        obases = [(o.ctypes.data, o.shape[1] * item) for o in outs]
+        for i in range(n):
+            for j, (base, stride) in enumerate(bases):
+                arg[j] = base + i * stride
+            for j, (base, stride) in enumerate(obases):
+                res[j] = base + i * stride
+            fn(arg, res)
+        return outs
+
     def call_generated(self, name: str, inputs: list[np.ndarray], sizes: list[int]) -> list[Any]:
         """Call generated function ``name`` with dense inputs; returns its outputs."""
         real = self.real
@@ -379,10 +405,12 @@ def law_eval(
     params: Params,
     variant: Variant,
     design: Design | None = None,
+    diagnostics: bool = True,
 ) -> dict[str, np.ndarray]:
-    """Stateless batch evaluation of the runtime's law entry (``<prefix>_law_eval``: the generated
-    law at the state's ``h``) and the diagnostics (``(N, k)`` arrays, float64, same names as
-    :data:`hqsym.evaluate`'s symbolic backend)."""
+    """Stateless batch evaluation of the runtime's law entry (``<prefix>_law_eval_batch``: one C
+    call over all rows, the generated law at each state's ``h``) and, with ``diagnostics``, the
+    generated diagnostics (``(N, k)`` arrays, float64, same names as :data:`hqsym.evaluate`'s
+    symbolic backend)."""
     lib = load_library(variant, design)
     pvec = lib.design.vector(params)
     ref = _real_array("ref", ref, (-1, 19), finite=True)
@@ -394,22 +422,25 @@ def law_eval(
     names = ["T", "omega", "zdot", "b1dot", "eta1", "mu_norm", "one_plus_c"]
     dnames = ["q0", "mu", "omega01", "DvR", "omega1_star"]
     n = ref.shape[0]
-    sizes = dict(zip(names + dnames, _LAW_SIZES + _DIAG_SIZES[:5], strict=True))
-    res: dict[str, np.ndarray] = {k: np.zeros((n, s)) for k, s in sizes.items()}
-    ptr = ctypes.POINTER(lib.real)
+    r, m, s = (np.ascontiguousarray(x, dtype=lib.np_real) for x in (ref, meas, state))
     pv = np.ascontiguousarray(pvec, dtype=lib.np_real)
-    out = np.zeros(sum(_LAW_SIZES), dtype=lib.np_real)
-    splits = np.cumsum(_LAW_SIZES)[:-1]
-    for i in range(n):
-        args = [ref[i], meas[i], state[i], pvec]
-        r, m, s = (np.ascontiguousarray(x, dtype=lib.np_real) for x in args[:3])
-        # the runtime's law entry: one evaluation of control_law, the law formed at the state's h
-        lib.c.law_eval(r.ctypes.data_as(ptr), m.ctypes.data_as(ptr), s.ctypes.data_as(ptr),
-                       pv.ctypes.data_as(ptr), out.ctypes.data_as(ptr))  # fmt: skip
-        law = np.split(out.astype(float), splits)
-        diag = lib.call_generated("diagnostics", args, _DIAG_SIZES)
-        for k, v in zip(names + dnames, law + diag[:5], strict=True):
-            res[k][i] = v
+    out = np.zeros((n, sum(_LAW_SIZES)), dtype=lib.np_real)
+    ptr = ctypes.POINTER(lib.real)
+    if n:
+        st = lib.c.law_eval_batch(ctypes.c_uint32(n), r.ctypes.data_as(ptr),
+                                  m.ctypes.data_as(ptr), s.ctypes.data_as(ptr),
+                                  pv.ctypes.data_as(ptr), out.ctypes.data_as(ptr))  # fmt: skip
+        if st != 0:
+            raise RuntimeError(f"{lib.design.prefix}_law_eval_batch returned {st}")
+    res: dict[str, np.ndarray] = {}
+    at = 0
+    for k, size in zip(names, _LAW_SIZES, strict=True):
+        res[k] = out[:, at : at + size].astype(float)
+        at += size
+    if diagnostics:
+        diag = lib.call_generated_rows("diagnostics", [r, m, s, pv], _DIAG_SIZES)
+        for k, v in zip(dnames, diag[:5], strict=True):
+            res[k] = v.astype(float)
     return res
 
 

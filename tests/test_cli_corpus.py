@@ -103,7 +103,8 @@ def test_accepted_edge_cases(tmp_path: Path, capsys, rng) -> None:
     path.write_text(HEADER + "\n" + ",".join(big) + "\n" + ",".join(row) + "\n")
     assert main(["eval", "--no-diagnostics", str(path)]) == 0
     rows = list(csv.reader(io.StringIO(capsys.readouterr().out)))[1:]
-    assert rows[0] == rows[1]  # the same quaternion, scaled by 1e200
+    np.testing.assert_allclose(np.array(rows[0], float), np.array(rows[1], float), rtol=1e-13,
+                               atol=1e-15)  # the same quaternion, scaled by 1e200  # fmt: skip
     assert capsys.readouterr().err == ""
 
 

@@ -205,3 +205,23 @@ def test_c_backends_same_columns_values_and_errors(tmp_path: Path, capsys, rng,
     row["q_w"] = "0"
     rc, _, err = _run(capsys, "eval", "--backend", backend, str(_one(tmp_path, row)))
     assert rc == 2 and "zero quaternion" in err
+
+
+def test_eval_streams_in_chunks_with_global_row_numbers(tmp_path: Path, capsys, rng,
+                                                        monkeypatch) -> None:  # fmt: skip
+    """A file longer than a chunk gives the same output as one chunk, and an error in a later
+    chunk names its row in the whole file."""
+    from hqsym import cli
+
+    refs, meas, states = random_law_inputs(rng, 7)
+    path = _write(tmp_path / "in.csv", list(INPUT_COLUMNS), list(_rows(refs, meas, states)))
+    assert main(["eval", "--backend", "c", str(path)]) == 0
+    whole = capsys.readouterr().out
+    monkeypatch.setattr(cli, "EVAL_CHUNK", 3)
+    assert main(["eval", "--backend", "c", str(path)]) == 0
+    assert capsys.readouterr().out == whole
+    rows = list(_rows(refs, meas, states))
+    rows[5][0] = "oops"
+    _write(path, list(INPUT_COLUMNS), rows)
+    assert main(["eval", str(path)]) == 2
+    assert "row 6, column pd_x" in capsys.readouterr().err

@@ -422,7 +422,8 @@ def _c_float(x: float) -> str:
 
 
 RUNTIME_API: tuple[str, ...] = (
-    "params_default", "init", "reset", "set_logic", "update", "law_eval", "status_str",
+    "params_default", "init", "reset", "set_logic", "update", "law_eval", "law_eval_batch",
+    "status_str",
     "abi_version", "real_size", "struct_sizes",
 )  # fmt: skip
 """The runtime's public functions: ``<prefix>_<name>``, and ``<prefix>_<name>_f32`` in the float32
