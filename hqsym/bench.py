@@ -26,6 +26,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -88,6 +89,9 @@ class BenchResult:
     python_ns: dict[str, Spread] = field(default_factory=dict)
     sim_ms_per_s: dict[str, Spread] = field(default_factory=dict)
     """milliseconds of wall time per simulated second"""
+    eval_rows_per_s: dict[str, Spread] = field(default_factory=dict)
+    """``hqsym eval`` in process, file text in to CSV text out (parse, evaluate, format), with
+    and without the diagnostic columns; targets: 100,000 (C) and 20,000 (symbolic)"""
     flags: dict[str, str] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
@@ -311,11 +315,37 @@ def run(
         t0 = time.perf_counter()
         simulate(short, "symbolic")
         py_runs.append((time.perf_counter() - t0) * 1e3 / 3.0)
+    say("timing hqsym eval (20,000 rows)")
+    res.eval_rows_per_s = _eval_rates(des, P, max(3, rounds // 10))
     res.sim_ms_per_s = {
         "paper scenario, whole loop in C": Spread.of(c_runs),
         "paper scenario, Python loop + reference step": Spread.of(py_runs),
     }
     return res
+
+
+def _eval_rates(des: Design, params: Any, rounds: int, n: int = 20_000) -> dict[str, Spread]:
+    from hqsym import evaluate
+    from hqsym.verify import sample_law_inputs
+
+    ref, meas, state, _ = sample_law_inputs(np.random.default_rng(3), n, params.K)
+    state[:, 0:3] *= 0.1
+    meas[:, 3:6] = np.clip(meas[:, 3:6], -900, 900)
+    rows = np.hstack([ref, meas, state]).tolist()
+    text = ",".join(evaluate.INPUT_COLUMNS) + "\n" + "\n".join(",".join(map(repr, r))
+                                                            for r in rows) + "\n"  # fmt: skip
+    backends = ["symbolic"] + (["c"] if "double" in des.precisions else [])
+    per: dict[str, list[float]] = {}
+    for _ in range(rounds):
+        for backend in backends:
+            for diag in (True, False):
+                t0 = time.perf_counter()
+                batch = evaluate.parse_csv(text)
+                out = evaluate.evaluate_batch(batch, params, backend=backend, design=des)
+                evaluate.format_csv(out, batch.n, diagnostics=diag)
+                key = f"{backend}{'' if diag else ', no diagnostics'}"
+                per.setdefault(key, []).append(batch.n / (time.perf_counter() - t0))
+    return {k: Spread.of(v) for k, v in per.items()}
 
 
 _LABELS = {
@@ -371,5 +401,11 @@ def format_table(r: BenchResult) -> str:
     lines += ["", "| simulation | ms per simulated second |", "|---|---|"]
     for key, s in r.sim_ms_per_s.items():
         lines.append(f"| {key} | {_fmt(s, 2)} |")
+    if r.eval_rows_per_s:
+        lines += ["", "| `hqsym eval`, file text in to CSV text out | rows / s | target |",
+                  "|---|---|---|"]  # fmt: skip
+        for key, s in r.eval_rows_per_s.items():
+            target = "100,000" if key.startswith("c") else "20,000"
+            lines.append(f"| {key} | {_fmt(s)} | {target} |")
     lines.append("")
     return "\n".join(lines)

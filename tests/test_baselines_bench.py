@@ -61,6 +61,9 @@ def test_bench_reports_every_implementation() -> None:
     assert set(res.python_ns) == {"casadi_function_call", "casadi_function_buffer",
                                   "python_reference_step"}  # fmt: skip
     assert all(s.median > 0 for s in res.sim_ms_per_s.values()) and len(res.sim_ms_per_s) == 2
+    assert set(res.eval_rows_per_s) == {"symbolic", "symbolic, no diagnostics", "c",
+                                        "c, no diagnostics"}  # fmt: skip
+    assert all(s.median > 0 for s in res.eval_rows_per_s.values())
     if shutil.which("valgrind"):
         for impl in IMPLS:
             assert res.ir[impl] > 100, impl
