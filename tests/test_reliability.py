@@ -103,6 +103,12 @@ _value = st.one_of(
 @settings(max_examples=300, deadline=None)
 @given(st.dictionaries(st.sampled_from(PARAM_NAMES), _value, max_size=4))
 def test_python_and_c_accept_exactly_the_same_parameters(values: dict[str, float]) -> None:
+    python_ok, c_ok = _accepted(values)
+    assert python_ok == c_ok, values
+
+
+def _accepted(values: dict[str, float]) -> tuple[bool, bool]:
+    """Whether Python (the design's rules) and C (``hqsym_init``) accept ``values``."""
     try:
         default_design().check_params(Params(**values))
         python_ok = True
@@ -113,7 +119,7 @@ def test_python_and_c_accept_exactly_the_same_parameters(values: dict[str, float
         c_ok = True
     except ValueError:
         c_ok = False
-    assert python_ok == c_ok, values
+    return python_ok, c_ok
 
 
 def _unchecked(values: dict[str, float]) -> Params:
@@ -152,16 +158,7 @@ def test_assumption4_boundary_of_the_issue_agrees_in_python_and_c() -> None:
         values = dict(base, g=float(np.nextafter(g, np.inf if k > 0 else -np.inf)) if k else g)
         for _ in range(abs(k) - 1):
             values["g"] = float(np.nextafter(values["g"], np.inf if k > 0 else -np.inf))
-        try:
-            default_design().check_params(Params(**values))
-            python_ok = True
-        except ValueError:
-            python_ok = False
-        try:
-            CController(_unchecked(values))
-            c_ok = True
-        except ValueError:
-            c_ok = False
+        python_ok, c_ok = _accepted(values)
         assert python_ok == c_ok, values
         outcomes.add(python_ok)
     assert outcomes == {True, False}  # the walk crossed the boundary

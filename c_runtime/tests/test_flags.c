@@ -16,6 +16,7 @@
 #include <string.h>
 
 #include "hqsym_runtime.h"
+#include "test_bits.h"
 
 static int n_pass = 0;
 static int n_fail = 0;
@@ -44,17 +45,7 @@ static int bits_finite(hqsym_real x) {
 #endif
 }
 
-static hqsym_real from_bits(int which) {
-    hqsym_real x;
-#ifdef HQSYM_FLOAT32
-    static const uint32_t pat[3] = {0x7fc00000u, 0x7f800000u, 0xff800000u};
-#else
-    static const uint64_t pat[3] = {0x7ff8000000000000u, 0x7ff0000000000000u,
-                                    0xfff0000000000000u};
-#endif
-    memcpy(&x, &pat[which], sizeof(x));
-    return x;
-}
+#define from_bits test_from_bits
 
 static const char *BAD_NAMES[3] = {"NaN", "+Inf", "-Inf"};
 

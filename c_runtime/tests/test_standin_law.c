@@ -4,8 +4,7 @@
  * hqsym_test_standin_bad selects: output index 3 * f + b, f the flat index in T, omega[3],
  * zdot[3], b1dot[3], eta1, mu_norm, one_plus_c and b 0 NaN, 1 +Inf, 2 -Inf; -1: none.
  */
-#include <stdint.h>
-#include <string.h>
+#include "test_bits.h"
 
 #ifdef HQSYM_FLOAT32
 typedef float real;
@@ -20,17 +19,7 @@ int STANDIN(const real *const *arg, real *const *res);
 
 int hqsym_test_standin_bad = -1;
 
-static real from_bits(int which) {
-    real x;
-#ifdef HQSYM_FLOAT32
-    static const uint32_t pat[3] = {0x7fc00000u, 0x7f800000u, 0xff800000u};
-#else
-    static const uint64_t pat[3] = {0x7ff8000000000000u, 0x7ff0000000000000u,
-                                    0xfff0000000000000u};
-#endif
-    memcpy(&x, &pat[which], sizeof(x));
-    return x;
-}
+#define from_bits test_from_bits
 
 int STANDIN(const real *const *arg, real *const *res) {
     static const int first[7] = {0, 1, 4, 7, 10, 11, 12}; /* flat index of each output */
