@@ -503,15 +503,17 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
     if (status != HQSYM_OK) {
         return reject(self, measurement, dt, out, status);
     }
-    /* a stuck sensor: the same measurement, bit for bit, for stale_time (0: off) */
-    if (memcmp(self->monitor.last_meas, measurement, sizeof(self->monitor.last_meas)) == 0) {
-        self->monitor.stale_timer += dt;
-    } else {
-        memcpy(self->monitor.last_meas, measurement, sizeof(self->monitor.last_meas));
-        self->monitor.stale_timer = 0;
-    }
-    if (p->stale_time > 0 && self->monitor.stale_timer >= p->stale_time) {
-        return reject(self, measurement, dt, out, HQSYM_ERR_STALE);
+    /* a stuck sensor: the same measurement, bit for bit, for stale_time (0: off, not tracked) */
+    if (p->stale_time > 0) {
+        if (memcmp(self->monitor.last_meas, measurement, sizeof(self->monitor.last_meas)) == 0) {
+            self->monitor.stale_timer += dt;
+        } else {
+            memcpy(self->monitor.last_meas, measurement, sizeof(self->monitor.last_meas));
+            self->monitor.stale_timer = 0;
+        }
+        if (self->monitor.stale_timer >= p->stale_time) {
+            return reject(self, measurement, dt, out, HQSYM_ERR_STALE);
+        }
     }
     /* 3. evaluate the law once; jump when h eta1 <= -delta (10d): (10c) h <- -h, nothing else,
      * and the law at -h follows from the same evaluation (it is affine in h) */

@@ -389,12 +389,13 @@ class ReferenceController:
             return self._reject(raw_ms, dt, status)
         quat_warn = _norm_warn(raw_sp[12:16]) or _norm_warn(raw_ms[6:10])
         mon = self._mon  # a stuck sensor: the same measurement, bit for bit, for stale_time
-        if np.array_equal(mon.last_meas, raw_ms):
-            mon.stale_timer += dt
-        else:
-            mon.last_meas, mon.stale_timer = raw_ms.copy(), 0.0
-        if opt.stale_time > 0 and mon.stale_timer >= opt.stale_time:
-            return self._reject(raw_ms, dt, Status.ERR_STALE)
+        if opt.stale_time > 0:
+            if np.array_equal(mon.last_meas, raw_ms):
+                mon.stale_timer += dt
+            else:
+                mon.last_meas, mon.stale_timer = raw_ms.copy(), 0.0
+            if mon.stale_timer >= opt.stale_time:
+                return self._reject(raw_ms, dt, Status.ERR_STALE)
         law = self._eval(ref, meas, np.r_[st.z, st.h, st.b1])
         status = self._guards(law)
         if status != Status.OK:
