@@ -36,12 +36,15 @@
  *
  * update(): 1. validates the inputs (finite, within HQSYM_MAX_* bounds, 0 < dt <= HQSYM_DT_MAX,
  * |q| and |qd| within HQSYM_QUAT_NORM_TOL of 1) and normalises the quaternions; 2. lifts q and qd
- * to the sign consistent with the previous accepted call; 3. evaluates the generated law, applies
- * the jump h <- -h when h eta1 <= -delta and evaluates again; 4. writes the outputs; 5. advances z
- * and b1 by forward Euler over dt and clips them to their boxes (z_max, b1_max; HQSYM_MAX_STATE
- * when a box is off), so update never commits a state it would itself reject. A rejected call returns its own status, leaves the controller
- * state (z, h, b1, the lifting memory) bit-for-bit unchanged -- only the fault monitor changes --
- * and writes the safe output documented at hqsym_fallback_t. Outputs and state are never NaN/Inf.
+ * to the sign consistent with the previous accepted call; 3. evaluates the generated law once and
+ * applies the jump h <- -h when h eta1 <= -delta (the law is affine in h: omega = omega_a +
+ * h omega_h, and b1' is projected after h is chosen); 4. writes the outputs; 5. advances z and b1
+ * by forward Euler over dt and clips them to their boxes (z_max, b1_max; HQSYM_MAX_STATE when a
+ * box is off), so update never commits a state it would itself reject. With stale_time > 0, a
+ * measurement repeated bit for bit for stale_time is rejected (a stuck sensor). A rejected call
+ * returns its own status, leaves the controller state (z, h, b1, the lifting memory)
+ * bit-for-bit unchanged -- only the fault monitor changes -- and writes the safe output
+ * documented at hqsym_fallback_t. Outputs and state are never NaN/Inf.
  *
  * Thrust and rate limits (off by default) clip the command AFTER the law: a clipped command is not
  * the paper's law and voids its stability certificate; out->limited reports when it happened.
