@@ -38,8 +38,8 @@ extern "C" {
 #define HQSYM_CONTROL_LAW_OUT_ETA1_SIZE 1
 #define HQSYM_CONTROL_LAW_OUT_MU_NORM_SIZE 1
 #define HQSYM_CONTROL_LAW_OUT_ONE_PLUS_C_SIZE 1
-#define HQSYM_CONTROL_LAW_SZ_W 0 /* no work vector: the body uses 61 locals */
-#define HQSYM_CONTROL_LAW_OPERATIONS 711
+#define HQSYM_CONTROL_LAW_SZ_W 0 /* no work vector: the body uses 70 locals */
+#define HQSYM_CONTROL_LAW_OPERATIONS 653
 int hqsym_control_law(const double* const* arg, double* const* res);
 
 /*
@@ -74,8 +74,8 @@ int hqsym_jump_test(const double* const* arg, double* const* res);
 #define HQSYM_DIAGNOSTICS_OUT_OMEGA1_STAR_SIZE 3
 #define HQSYM_DIAGNOSTICS_OUT_MU_NORM_SIZE 1
 #define HQSYM_DIAGNOSTICS_OUT_ONE_PLUS_C_SIZE 1
-#define HQSYM_DIAGNOSTICS_SZ_W 0 /* no work vector: the body uses 63 locals */
-#define HQSYM_DIAGNOSTICS_OPERATIONS 745
+#define HQSYM_DIAGNOSTICS_SZ_W 0 /* no work vector: the body uses 72 locals */
+#define HQSYM_DIAGNOSTICS_OPERATIONS 714
 int hqsym_diagnostics(const double* const* arg, double* const* res);
 
 /*

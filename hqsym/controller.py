@@ -241,11 +241,13 @@ def law_expressions(
     # c = a.b. Scaled by the positive sqrt(2(1+c)) |mu|, q_t is u_t = [|mu| + a.m, a x m] with
     # m = -mu: a polynomial in mu but for |mu|, so q0 = u/|u| with u = u_t qd, and the
     # derivatives below are taken of u (exact; far fewer divisions than through b and q_t).
-    a = so3.quat_rot(qd)[:, 2]
+    Rd = so3.quat_rot(qd)
+    a = Rd[:, 2]
     m_ = -mu
     am = ca.dot(a, m_)
-    u = so3.quat_mul(ca.vertcat(mu_norm + am, ca.cross(a, m_)), qd)
-    u2 = ca.dot(u, u)
+    u_t = ca.vertcat(mu_norm + am, ca.cross(a, m_))
+    u = so3.quat_mul(u_t, qd)
+    u2 = ca.dot(u_t, u_t)  # = |u|^2, qd being unit
     q0 = u / ca.sqrt(u2)
     c = am / mu_norm
     R0 = so3.quat_rot(q0)
@@ -275,12 +277,15 @@ def law_expressions(
             out: ca.SX = 0.5 * DvR.T @ (G0 @ v)
             return out
     else:
-        # q0 = u/|u|: vec(q0^-1 dq0) = vec(conj(u) du) / |u|^2 (the d|u| term is scalar)
-        du = ca.jtimes(u, x, seeds)  # 4x4: [d/dt, d/dv0_x, d/dv0_y, d/dv0_z]
-        uc = so3.quat_inv(u)  # the conjugate (quat_inv conjugates)
+        # q0 = q_t qd with q_t = u_t/|u_t|: q0^-1 dq0 = qd^-1 (q_t^-1 dq_t) qd + qd^-1 dqd, so
+        # vec(q0^-1 dq0) = R(qd)^T vec(conj(u_t) du_t)/|u_t|^2 + wd/2 along the flow (dqd =
+        # qd nu(wd)/2) and without the wd term along v0 (the d|u_t| term is scalar)
+        du_t = ca.jtimes(u_t, x, seeds)  # 4x4: [d/dt, d/dv0_x, d/dv0_y, d/dv0_z]
+        uc = so3.quat_inv(u_t)  # the conjugate (quat_inv conjugates)
         two_over_u2 = 2 / u2
-        omega01 = two_over_u2 * so3.quat_mul(uc, du[:, 0])[1:]
-        J = ca.horzcat(*[two_over_u2 * so3.quat_mul(uc, du[:, 1 + j])[1:] for j in range(3)])
+        tilt = [two_over_u2 * so3.quat_mul(uc, du_t[:, j])[1:] for j in range(4)]
+        omega01 = Rd.T @ tilt[0] + wd
+        J = ca.horzcat(*[Rd.T @ tilt[1 + j] for j in range(3)])
 
         # Gamma(R0)^T D_v0 R(q0) = -2 R0 J, hence 1/2 D_v0R^T Gamma(R0) = -J^T R0^T
         def b1dot_core(v: ca.SX) -> ca.SX:
