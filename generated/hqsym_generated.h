@@ -39,7 +39,7 @@ extern "C" {
 #define HQSYM_CONTROL_LAW_OUT_MU_NORM_SIZE 1
 #define HQSYM_CONTROL_LAW_OUT_ONE_PLUS_C_SIZE 1
 #define HQSYM_CONTROL_LAW_SZ_W 0 /* no work vector: the body uses 70 locals */
-#define HQSYM_CONTROL_LAW_OPERATIONS 653
+#define HQSYM_CONTROL_LAW_OPERATIONS 623
 int hqsym_control_law(const double* const* arg, double* const* res);
 
 /*

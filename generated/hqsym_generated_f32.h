@@ -39,7 +39,7 @@ extern "C" {
 #define HQSYM_CONTROL_LAW_F32_OUT_MU_NORM_SIZE 1
 #define HQSYM_CONTROL_LAW_F32_OUT_ONE_PLUS_C_SIZE 1
 #define HQSYM_CONTROL_LAW_F32_SZ_W 0 /* no work vector: the body uses 70 locals */
-#define HQSYM_CONTROL_LAW_F32_OPERATIONS 653
+#define HQSYM_CONTROL_LAW_F32_OPERATIONS 623
 int hqsym_control_law_f32(const float* const* arg, float* const* res);
 
 /*

@@ -285,11 +285,13 @@ def law_expressions(
         two_over_u2 = 2 / u2
         tilt = [two_over_u2 * so3.quat_mul(uc, du_t[:, j])[1:] for j in range(4)]
         omega01 = Rd.T @ tilt[0] + wd
-        J = ca.horzcat(*[Rd.T @ tilt[1 + j] for j in range(3)])
+        # J = 2 vec(q0^-1 dq0/dv0) = R(qd)^T Tv with Tv the three tilt rates
+        Tv = ca.horzcat(*tilt[1:])
 
         # Gamma(R0)^T D_v0 R(q0) = -2 R0 J, hence 1/2 D_v0R^T Gamma(R0) = -J^T R0^T
+        # = -Tv^T R(qd) R0^T: matrix-vector products only, J itself is never formed
         def b1dot_core(v: ca.SX) -> ca.SX:
-            out: ca.SX = -(J.T @ (R0.T @ v))  # matrix-vector products only
+            out: ca.SX = -(Tv.T @ (Rd @ (R0.T @ v)))
             return out
 
     # q1 = q q0^-1 = [eta1, eps1]
