@@ -338,7 +338,7 @@ class ReferenceController:
             return Status.ERR_NUMERIC
         if not law[_ONE_PLUS_C] > ONE_PLUS_C_MIN:
             return Status.ERR_SINGULAR
-        if not math.isfinite(float(np.sum(np.abs(law)))):  # the C sum of magnitudes
+        if not math.isfinite(float(np.sum(law))):  # the C sum (NaN or Inf anywhere: not finite)
             return Status.ERR_NUMERIC
         return Status.OK
 
@@ -419,7 +419,7 @@ class ReferenceController:
             z_next[i], hz = _clamp(st.z[i] + dt * zdot[i], z_box)
             b1_next[i], hb = _clamp(st.b1[i] + dt * b1dot[i], b1_box)
             limited |= (LIMITED_Z if hz else 0) | (LIMITED_B1 if hb else 0)
-        if not math.isfinite(float(np.sum(np.abs(z_next)) + np.sum(np.abs(b1_next)))):
+        if not math.isfinite(float(np.sum(z_next) + np.sum(b1_next))):
             return self._reject(meas, dt, Status.ERR_NUMERIC)
         st.z, st.b1, st.h = z_next, b1_next, float(h)
         st.q_prev, st.qd_prev, st.has_prev = meas[6:10].copy(), ref[12:16].copy(), 1

@@ -6,6 +6,7 @@
 #include "hqsym_runtime.h"
 
 #include <math.h>
+#include <stddef.h>
 #include <string.h>
 
 #ifdef HQSYM_FLOAT32
@@ -122,6 +123,27 @@ static real clamp(real x, real lim, uint32_t *hit, uint32_t bit) {
     }
     return x;
 }
+
+/* |x| <= box (box > 0, x finite) */
+static real clip(real x, real box, uint32_t *hit, uint32_t bit) {
+    if (x > box) {
+        *hit |= bit;
+        return box;
+    }
+    if (x < -box) {
+        *hit |= bit;
+        return -box;
+    }
+    return x;
+}
+
+/* the state struct begins with the generated state layout: z[3], h, b1[3] */
+typedef char hq_state_layout_check[(offsetof(hqsym_state_t, h) == 3 * sizeof(real) &&
+                                    offsetof(hqsym_state_t, b1) == 4 * sizeof(real) &&
+                                    HQSYM_STATE_Z == 0 && HQSYM_STATE_H == 3 &&
+                                    HQSYM_STATE_B1 == 4)
+                                       ? 1
+                                       : -1];
 
 /* the projection onto |x| <= box of the symbolic law (hqsym.controller.project_box): the
  * outward flow is removed on and beyond the boundary; box = 0 is off */
@@ -345,13 +367,13 @@ static hqsym_status_t law_guards(const real *law) {
         return HQSYM_ERR_SINGULAR;
     }
     {
-        /* NaN or Inf in any output makes the sum of magnitudes NaN or Inf; the outputs are far
-         * below the largest finite value (the input bounds keep every intermediate finite in
-         * float32), so the sum cannot overflow */
+        /* NaN or Inf in any output makes the sum NaN or Inf (+Inf and -Inf give NaN); the
+         * outputs are far below the largest finite value (the input bounds keep every
+         * intermediate finite in float32), so a sum of finite outputs cannot overflow */
         real sum = 0;
         int i;
         for (i = 0; i < HQSYM_N_LAW; ++i) {
-            sum += HQ_FABS(law[i]);
+            sum += law[i];
         }
         if (!finite1(sum)) {
             return HQSYM_ERR_NUMERIC;
@@ -423,7 +445,6 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
                             hqsym_output_t *out) {
     real ref[HQSYM_N_REF];
     real meas[HQSYM_N_MEAS];
-    real state[HQSYM_N_STATE];
     real law[HQSYM_N_LAW];
     real omega[3];
     real b1dot[3];
@@ -473,10 +494,7 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
     }
     /* 3. evaluate the law once; jump when h eta1 <= -delta (10d): (10c) h <- -h, nothing else,
      * and the law at -h follows from the same evaluation (it is affine in h) */
-    memcpy(state + HQSYM_STATE_Z, st->z, sizeof(st->z));
-    state[HQSYM_STATE_H] = st->h;
-    memcpy(state + HQSYM_STATE_B1, st->b1, sizeof(st->b1));
-    eval_law(ref, meas, state, self->law_params, law);
+    eval_law(ref, meas, st->z, self->law_params, law); /* z, h, b1: the generated layout */
     status = law_guards(law);
     if (status != HQSYM_OK) {
         return reject(self, measurement, dt, out, status);
@@ -496,14 +514,13 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
         z_next[i] = st->z[i] + dt * law[HQSYM_LAW_ZDOT + i];
         b1_next[i] = st->b1[i] + dt * b1dot[i];
     }
-    if (!finite1(HQ_FABS(z_next[0]) + HQ_FABS(z_next[1]) + HQ_FABS(z_next[2]) +
-                 HQ_FABS(b1_next[0]) + HQ_FABS(b1_next[1]) + HQ_FABS(b1_next[2]))) {
+    if (!finite1(z_next[0] + z_next[1] + z_next[2] + b1_next[0] + b1_next[1] + b1_next[2])) {
         return reject(self, measurement, dt, out, HQSYM_ERR_NUMERIC);
     }
     /* accepted: commit the state */
     for (i = 0; i < 3; ++i) {
-        st->z[i] = clamp(z_next[i], z_box, &limited, HQSYM_LIMITED_Z);
-        st->b1[i] = clamp(b1_next[i], b1_box, &limited, HQSYM_LIMITED_B1);
+        st->z[i] = clip(z_next[i], z_box, &limited, HQSYM_LIMITED_Z);
+        st->b1[i] = clip(b1_next[i], b1_box, &limited, HQSYM_LIMITED_B1);
     }
     st->h = h;
     memcpy(st->q_prev, meas + HQSYM_MEAS_Q, sizeof(st->q_prev));
@@ -516,7 +533,9 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
         limited |= HQSYM_LIMITED_THRUST;
     }
     for (i = 0; i < 3; ++i) {
-        out->omega[i] = clamp(omega[i], p->rate_max, &limited, HQSYM_LIMITED_RATE);
+        out->omega[i] = p->rate_max > 0
+                            ? clamp(omega[i], p->rate_max, &limited, HQSYM_LIMITED_RATE)
+                            : omega[i];
         out->zdot[i] = law[HQSYM_LAW_ZDOT + i];
         out->b1dot[i] = b1dot[i];
     }
