@@ -35,56 +35,57 @@
 #include "hqsym_generated_f32.h"
 
 #include <math.h>
+#include <string.h>
 
 static float casadi_fabs(float x) { return fabsf(x); }
 static float casadi_sq(float x) { return x * x; }
 
-static int hqsym_control_law_f32_body(const float* const* arg, float* const* res) {
+static int hqsym_control_law_f32_flat_body(const float* ref, const float* meas, const float* state, const float* params, float* out) {
   float a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   float a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   float a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
   float a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
   float a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
   float a60, a61, a62, a63, a64, a65, a66, a67, a68, a69;
-  a00=arg[3][0];
-  a01=arg[0][6];
-  a02=arg[3][4];
-  a03=arg[3][2];
-  a04=arg[1][0];
-  a05=arg[0][0];
+  a00=params[0];
+  a01=ref[6];
+  a02=params[4];
+  a03=params[2];
+  a04=meas[0];
+  a05=ref[0];
   a04=(a04-a05);
   a04=(a03*a04);
-  a05=arg[3][3];
-  a06=arg[1][3];
-  a07=arg[0][3];
+  a05=params[3];
+  a06=meas[3];
+  a07=ref[3];
   a06=(a06-a07);
   a07=(a05*a06);
   a04=(a04+a07);
   a04=(a04/a02);
   a04=tanhf(a04);
   a07=(a02*a04);
-  a08=arg[3][10];
-  a09=arg[2][0];
+  a08=params[10];
+  a09=state[0];
   a10=(a09/a08);
   a10=tanhf(a10);
   a11=(a08*a10);
   a11=(a07+a11);
   a11=(a01-a11);
   a12=casadi_sq(a11);
-  a13=arg[0][7];
-  a14=arg[1][1];
-  a15=arg[0][1];
+  a13=ref[7];
+  a14=meas[1];
+  a15=ref[1];
   a14=(a14-a15);
   a14=(a03*a14);
-  a15=arg[1][4];
-  a16=arg[0][4];
+  a15=meas[4];
+  a16=ref[4];
   a15=(a15-a16);
   a16=(a05*a15);
   a14=(a14+a16);
   a14=(a14/a02);
   a14=tanhf(a14);
   a16=(a02*a14);
-  a17=arg[2][1];
+  a17=state[1];
   a18=(a17/a08);
   a18=tanhf(a18);
   a19=(a08*a18);
@@ -92,44 +93,44 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a19=(a13-a19);
   a20=casadi_sq(a19);
   a12=(a12+a20);
-  a20=arg[0][8];
-  a21=arg[1][2];
-  a22=arg[0][2];
+  a20=ref[8];
+  a21=meas[2];
+  a22=ref[2];
   a21=(a21-a22);
   a21=(a03*a21);
-  a22=arg[1][5];
-  a23=arg[0][5];
+  a22=meas[5];
+  a23=ref[5];
   a22=(a22-a23);
   a23=(a05*a22);
   a21=(a21+a23);
   a21=(a21/a02);
   a21=tanhf(a21);
   a23=(a02*a21);
-  a24=arg[2][2];
+  a24=state[2];
   a25=(a24/a08);
   a25=tanhf(a25);
   a26=(a08*a25);
   a26=(a23+a26);
-  a27=arg[3][1];
+  a27=params[1];
   a26=(a26+a27);
   a26=(a20-a26);
   a28=casadi_sq(a26);
   a12=(a12+a28);
   a12=sqrtf(a12);
   a00=(a00*a12);
-  res[0][0]=a00;
+  out[0]=a00;
   a00=1.f;
-  a28=arg[0][14];
+  a28=ref[14];
   a29=casadi_sq(a28);
-  a30=arg[0][15];
+  a30=ref[15];
   a31=casadi_sq(a30);
   a32=(a29+a31);
   a32=(2.f*a32);
   a32=(a00-a32);
   a33=2.f;
-  a34=arg[0][13];
+  a34=ref[13];
   a35=(a34*a30);
-  a36=arg[0][12];
+  a36=ref[12];
   a37=(a36*a28);
   a38=(a35+a37);
   a38=(2.f*a38);
@@ -164,16 +165,16 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a49=casadi_sq(a48);
   a45=(a45+a49);
   a49=(a33/a45);
-  a50=arg[0][10];
+  a50=ref[10];
   a14=casadi_sq(a14);
   a14=(a00-a14);
   a15=(a03*a15);
-  a51=arg[2][5];
-  a52=arg[1][8];
-  a53=arg[1][9];
+  a51=state[5];
+  a52=meas[8];
+  a53=meas[9];
   a54=(a52*a53);
-  a55=arg[1][6];
-  a56=arg[1][7];
+  a55=meas[6];
+  a56=meas[7];
   a57=(a55*a56);
   a54=(a54-a57);
   a54=(2.f*a54);
@@ -186,12 +187,12 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a51=(a14*a51);
   a51=(a02*a51);
   a13=0.f;
-  a54=arg[3][12];
+  a54=params[12];
   a57=(a13<a54);
   a58=casadi_fabs(a17);
   a58=(a54<=a58);
   a58=(a57&&a58);
-  a59=arg[3][6];
+  a59=params[6];
   a16=(a05*a16);
   a16=(a16+a15);
   a15=(a59*a16);
@@ -209,12 +210,12 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a50=(a50-a51);
   a51=(a29*a50);
   a18=(2.f*a34);
-  a17=arg[0][16];
+  a17=ref[16];
   a60=(a36*a17);
-  a61=arg[0][18];
+  a61=ref[18];
   a62=(a28*a61);
   a60=(a60+a62);
-  a62=arg[0][17];
+  a62=ref[17];
   a63=(a30*a62);
   a60=(a60-a63);
   a60=(a60/a33);
@@ -252,7 +253,7 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a63=(a63-a66);
   a63=(2.f*a63);
   a66=(a26*a63);
-  a33=arg[0][11];
+  a33=ref[11];
   a21=casadi_sq(a21);
   a21=(a00-a21);
   a22=(a03*a22);
@@ -263,7 +264,7 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a68=(a00-a68);
   a68=(a68*a12);
   a27=(a27-a68);
-  a68=arg[2][6];
+  a68=state[6];
   a27=(a27+a68);
   a27=(a27-a20);
   a27=(a05*a27);
@@ -294,11 +295,11 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a51=(a51-a66);
   a66=(a44*a51);
   a27=(2.f*a11);
-  a25=arg[0][9];
+  a25=ref[9];
   a04=casadi_sq(a04);
   a04=(a00-a04);
   a03=(a03*a06);
-  a06=arg[2][4];
+  a06=state[4];
   a24=(a56*a53);
   a68=(a55*a52);
   a24=(a24+a68);
@@ -407,7 +408,7 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a51=(a35*a63);
   a25=(a25+a51);
   a25=(a25+a17);
-  res[1][0]=a25;
+  out[1]=a25;
   a18=(a18-a33);
   a18=(2.f*a18);
   a33=(a18*a66);
@@ -421,14 +422,14 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a41=(a40*a63);
   a33=(a33+a41);
   a33=(a33+a62);
-  res[1][1]=a33;
+  out[2]=a33;
   a66=(a38*a66);
   a50=(a42*a50);
   a66=(a66+a50);
   a63=(a29*a63);
   a66=(a66+a63);
   a66=(a66+a61);
-  res[1][2]=a66;
+  out[3]=a66;
   a66=(a44*a28);
   a61=(a36*a47);
   a66=(a66+a61);
@@ -452,9 +453,9 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a33=(2.f*a33);
   a33=(a00-a33);
   a59=(2.f*a59);
-  a62=arg[3][5];
+  a62=params[5];
   a59=(a59*a62);
-  a62=arg[3][9];
+  a62=params[9];
   a59=(a59/a62);
   a41=(a44*a36);
   a31=(a46*a34);
@@ -515,7 +516,7 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a25=(a25-a56);
   a45=(a45-a25);
   a45=(a59*a45);
-  a25=arg[3][7];
+  a25=params[7];
   a56=(a25*a28);
   a45=(a45+a56);
   a56=(a33*a45);
@@ -557,7 +558,7 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a25=(a06*a59);
   a56=(a56+a25);
   a56=(-a56);
-  res[2][0]=a56;
+  out[4]=a56;
   a55=(a55-a17);
   a55=(2.f*a55);
   a17=(a55*a45);
@@ -574,7 +575,7 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a63=(a34*a59);
   a17=(a17+a63);
   a17=(-a17);
-  res[2][1]=a17;
+  out[5]=a17;
   a26=(a26+a30);
   a26=(2.f*a26);
   a45=(a26*a45);
@@ -588,14 +589,14 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a59=(a56*a59);
   a45=(a45+a59);
   a45=(-a45);
-  res[2][2]=a45;
+  out[6]=a45;
   a57=(a57?a03:0);
-  res[3][0]=a57;
+  out[7]=a57;
   a58=(a58?a15:0);
-  res[3][1]=a58;
+  out[8]=a58;
   a20=(a20?a22:0);
-  res[3][2]=a20;
-  a20=arg[3][8];
+  out[9]=a20;
+  a20=params[8];
   a20=(a20*a62);
   a05=(a05/a02);
   a04=(a04*a05);
@@ -661,7 +662,7 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a22=(a22-a62);
   a22=(a20*a22);
   a22=(-a22);
-  res[4][0]=a22;
+  out[10]=a22;
   a14=(a14*a05);
   a14=(a02*a14);
   a22=(a29*a14);
@@ -695,7 +696,7 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a62=(a62+a14);
   a62=(a20*a62);
   a62=(-a62);
-  res[4][1]=a62;
+  out[11]=a62;
   a21=(a21*a05);
   a02=(a02*a21);
   a42=(a42*a02);
@@ -729,15 +730,29 @@ static int hqsym_control_law_f32_body(const float* const* arg, float* const* res
   a21=(a21+a49);
   a20=(a20*a21);
   a20=(-a20);
-  res[4][2]=a20;
-  res[5][0]=a31;
-  res[6][0]=a12;
+  out[12]=a20;
+  out[13]=a31;
+  out[14]=a12;
   a39=(a39/a12);
   a00=(a00-a39);
-  res[7][0]=a00;
+  out[15]=a00;
   return 0;
 }
 
+int hqsym_control_law_flat_f32(const float* ref, const float* meas, const float* state, const float* params, float* out) {
+  return hqsym_control_law_f32_flat_body(ref, meas, state, params, out);
+}
+
 int hqsym_control_law_f32(const float* const* arg, float* const* res) {
-  return hqsym_control_law_f32_body(arg, res);
+  float out[16];
+  (void)hqsym_control_law_flat_f32(arg[0], arg[1], arg[2], arg[3], out);
+  memcpy(res[0], out + 0, 1 * sizeof(float));
+  memcpy(res[1], out + 1, 3 * sizeof(float));
+  memcpy(res[2], out + 4, 3 * sizeof(float));
+  memcpy(res[3], out + 7, 3 * sizeof(float));
+  memcpy(res[4], out + 10, 3 * sizeof(float));
+  memcpy(res[5], out + 13, 1 * sizeof(float));
+  memcpy(res[6], out + 14, 1 * sizeof(float));
+  memcpy(res[7], out + 15, 1 * sizeof(float));
+  return 0;
 }

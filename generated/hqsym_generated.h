@@ -41,6 +41,9 @@ extern "C" {
 #define HQSYM_CONTROL_LAW_SZ_W 0 /* no work vector: the body uses 70 locals */
 #define HQSYM_CONTROL_LAW_OPERATIONS 623
 int hqsym_control_law(const double* const* arg, double* const* res);
+/* the same with one pointer per input and the outputs concatenated in out[16] (what the runtime calls) */
+#define HQSYM_CONTROL_LAW_FLAT_N_OUT 16
+int hqsym_control_law_flat(const double* ref, const double* meas, const double* state, const double* params, double* out);
 
 /*
  * hqsym_jump_test: the jump test (10b)/(10d): h eta1 and jump = (h eta1 <= -delta).

@@ -22,21 +22,24 @@
 
 #ifdef HQSYM_FLOAT32
 #include "hqsym_generated_f32.h"
-#define HQ_LAW hqsym_control_law_f32
+#define HQ_LAW hqsym_control_law_flat_f32
+#define HQ_LAW_N_OUT HQSYM_CONTROL_LAW_F32_FLAT_N_OUT
 #define HQ_PARAMS_VALID hqsym_params_valid_f32
 #define HQ_R(x) x##f
 #define HQ_SQRT sqrtf
 #define HQ_FABS fabsf
 #else
 #include "hqsym_generated.h"
-#define HQ_LAW hqsym_control_law
+#define HQ_LAW hqsym_control_law_flat
+#define HQ_LAW_N_OUT HQSYM_CONTROL_LAW_FLAT_N_OUT
 #define HQ_PARAMS_VALID hqsym_params_valid
 #define HQ_R(x) x
 #define HQ_SQRT sqrt
 #define HQ_FABS fabs
 #endif
 
-#if HQSYM_N_REF != 19 || HQSYM_N_MEAS != 10 || HQSYM_N_STATE != 7 || HQSYM_N_LAW != 16
+#if HQSYM_N_REF != 19 || HQSYM_N_MEAS != 10 || HQSYM_N_STATE != 7 || HQSYM_N_LAW != 16 || \
+    HQ_LAW_N_OUT != HQSYM_N_LAW
 #error "generated layout does not match the runtime (regenerate with hqsym generate)"
 #endif
 
@@ -94,7 +97,6 @@ static real norm2_4(const real *q) { return q[0] * q[0] + q[1] * q[1] + q[2] * q
 static int unit_quaternion(const real *q, real *out) {
     const real n2 = norm2_4(q);
     real n, inv;
-    int i;
     if (!finite1(n2)) { /* a non-finite entry, or |q| far beyond the tolerance */
         return 0;
     }
@@ -103,9 +105,10 @@ static int unit_quaternion(const real *q, real *out) {
         return 0;
     }
     inv = HQ_R(1.0) / n;
-    for (i = 0; i < 4; ++i) {
-        out[i] = q[i] * inv;
-    }
+    out[0] = q[0] * inv; /* unrolled: compilers at -O2 keep this loop */
+    out[1] = q[1] * inv;
+    out[2] = q[2] * inv;
+    out[3] = q[3] * inv;
     return HQ_FABS(n - HQ_R(1.0)) <= (real)HQSYM_QUAT_NORM_WARN ? 1 : 2;
 }
 
@@ -286,21 +289,7 @@ hqsym_status_t hqsym_set_logic(hqsym_controller_t *self, hqsym_real h) {
  * omega_a, omega_h, zdot, b1dot_h, eta1, mu_norm, one_plus_c) */
 static void eval_law(const real *ref, const real *meas, const real *state, const real *params,
                      real *out) {
-    const real *arg[4];
-    real *res[8];
-    arg[0] = ref;
-    arg[1] = meas;
-    arg[2] = state;
-    arg[3] = params;
-    res[0] = out + HQSYM_LAW_T;
-    res[1] = out + HQSYM_LAW_OMEGA_A;
-    res[2] = out + HQSYM_LAW_OMEGA_H;
-    res[3] = out + HQSYM_LAW_ZDOT;
-    res[4] = out + HQSYM_LAW_B1DOT_H;
-    res[5] = out + HQSYM_LAW_ETA1;
-    res[6] = out + HQSYM_LAW_MU_NORM;
-    res[7] = out + HQSYM_LAW_ONE_PLUS_C;
-    (void)HQ_LAW(arg, res);
+    (void)HQ_LAW(ref, meas, state, params, out); /* the flat entry: out in the LAW layout */
 }
 
 /* the law at logic value h from one evaluation: omega = omega_a + h omega_h and
@@ -380,8 +369,7 @@ static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpo
     if (!finite1(st->h) || !(st->h == HQ_R(1.0) || st->h == HQ_R(-1.0)) ||
         !bounded3(st->z, (real)HQSYM_MAX_STATE) || !bounded3(st->b1, (real)HQSYM_MAX_STATE) ||
         (st->has_prev != 0 && st->has_prev != 1) ||
-        (st->has_prev == 1 &&
-         (!finite1(norm2_4(st->q_prev)) || !finite1(norm2_4(st->qd_prev))))) {
+        (st->has_prev == 1 && !finite1(norm2_4(st->q_prev) + norm2_4(st->qd_prev)))) {
         return HQSYM_ERR_STATE;
     }
     /* the structs have the generated layouts' order: pd vd ad jd (qd) wd, p v (q) */
@@ -398,6 +386,23 @@ static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpo
 /* the singular set first (the other outputs are NaN there), then any other non-finite output;
  * each comparison runs on a value already known finite by its bits */
 static hqsym_status_t law_guards(const real *law) {
+    {
+        /* NaN or Inf in any output makes the sum NaN or Inf (+Inf and -Inf give NaN); the
+         * outputs are far below the largest finite value (the input bounds keep every
+         * intermediate finite in float32), so a sum of finite outputs cannot overflow. The
+         * common case: all finite, then only the singular set is left to test */
+        real sum = 0;
+        int i;
+        for (i = 0; i < HQSYM_N_LAW; ++i) {
+            sum += law[i];
+        }
+        if (finite1(sum)) {
+            return (law[HQSYM_LAW_MU_NORM] > (real)HQSYM_MU_MIN &&
+                    law[HQSYM_LAW_ONE_PLUS_C] > (real)HQSYM_ONE_PLUS_C_MIN)
+                       ? HQSYM_OK
+                       : HQSYM_ERR_SINGULAR;
+        }
+    }
     if (!finite1(law[HQSYM_LAW_MU_NORM])) {
         return HQSYM_ERR_NUMERIC;
     }
@@ -410,20 +415,7 @@ static hqsym_status_t law_guards(const real *law) {
     if (!(law[HQSYM_LAW_ONE_PLUS_C] > (real)HQSYM_ONE_PLUS_C_MIN)) {
         return HQSYM_ERR_SINGULAR;
     }
-    {
-        /* NaN or Inf in any output makes the sum NaN or Inf (+Inf and -Inf give NaN); the
-         * outputs are far below the largest finite value (the input bounds keep every
-         * intermediate finite in float32), so a sum of finite outputs cannot overflow */
-        real sum = 0;
-        int i;
-        for (i = 0; i < HQSYM_N_LAW; ++i) {
-            sum += law[i];
-        }
-        if (!finite1(sum)) {
-            return HQSYM_ERR_NUMERIC;
-        }
-    }
-    return HQSYM_OK;
+    return HQSYM_ERR_NUMERIC; /* the guards are finite and fine: another output is not */
 }
 
 /* The documented safe output of a rejected call (see hqsym_fallback_t). */

@@ -119,7 +119,10 @@ def test_generated_c_compiles_strictly_and_has_one_entry_point(tmp_path: Path) -
         assert proc.returncode == 0, proc.stderr
         nm = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
         defined = [ln.split()[-1] for ln in nm.splitlines() if re.search(r" [TDRB] ", ln)]
-        assert defined == [path.stem], (path.name, defined)  # exactly one global symbol
+        # exactly one global symbol, and the flat entry of the functions that have one
+        flat = [f"{path.stem.replace('_f32', '')}_flat" + ("_f32" if path.stem.endswith("_f32")
+                else "")] if "control_law" in path.stem else []  # fmt: skip
+        assert sorted(defined) == sorted([path.stem, *flat]), (path.name, defined)
         undefined = {ln.split()[-1] for ln in nm.splitlines() if " U " in ln}
         if path.stem.endswith("_f32"):
             assert undefined <= {f + "f" for f in LIBM_FUNCTIONS}, (path.name, undefined)

@@ -4,7 +4,7 @@
   parameter, ``dt`` and ``h`` are rejected with the state bit-for-bit unchanged
   (``c_runtime/tests/test_flags.c``); the harness also shows that a plain ``isfinite()`` is folded
   away under the same flags, so the test has teeth.
-* A stand-in law that returns NaN or Inf in each of its 13 outputs in turn: every call rejected.
+* A stand-in law that returns NaN or Inf in each of its 16 outputs in turn: every call rejected.
 * A translation unit that sees the other precision's header fails to link; both precisions link
   into one program side by side.
 """
@@ -60,12 +60,12 @@ def test_non_finite_inputs_rejected_under_fast_math(
 
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_non_finite_law_outputs_rejected_under_fast_math(tmp_path: Path, variant: str) -> None:
-    """The stand-in law poisons each of the 13 outputs with NaN, +Inf and -Inf in turn."""
+    """The stand-in law poisons each of the 16 outputs with NaN, +Inf and -Inf in turn."""
     define, sfx = VARIANTS[variant]
     flags = [*STRICT, "-O2", "-ffast-math", *define, "-DHQSYM_TEST_STANDIN_LAW", f"-I{GEN}"]
     real = tmp_path / "real_law.o"
     proc = _cc(*flags, "-c", GEN / f"hqsym_control_law{sfx}.c",
-               f"-Dhqsym_control_law{sfx}=hqsym_real_law", "-o", real)  # fmt: skip
+               f"-Dhqsym_control_law_flat{sfx}=hqsym_real_law", "-o", real)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     exe = tmp_path / "standin"
     proc = _cc(*flags, TESTS / "test_flags.c", TESTS / "test_standin_law.c", real,
@@ -73,7 +73,7 @@ def test_non_finite_law_outputs_rejected_under_fast_math(tmp_path: Path, variant
                "-o", exe)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     out = _run(exe)
-    assert "\n121 passed, 0 failed" in out, out  # 13 outputs x 3 values x 3 checks + 4
+    assert "\n148 passed, 0 failed" in out, out  # 16 outputs x 3 values x 3 checks + 4
 
 
 CALLER = """

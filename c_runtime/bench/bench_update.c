@@ -22,10 +22,10 @@
 #include "lee.h"
 #ifdef HQSYM_FLOAT32
 #include "hqsym_generated_f32.h"
-#define HQSYM_LAW_ENTRY hqsym_control_law_f32
+#define HQSYM_LAW_ENTRY hqsym_control_law_flat_f32
 #else
 #include "hqsym_generated.h"
-#define HQSYM_LAW_ENTRY hqsym_control_law
+#define HQSYM_LAW_ENTRY hqsym_control_law_flat
 #endif
 #include "paper_circle.h"
 
@@ -116,26 +116,15 @@ NOINLINE double bench_measured_rejected(void) {
     return acc;
 }
 
-/* the generated law alone (one evaluation, as hqsym_update makes it) */
+/* the generated law alone (one evaluation through the flat entry, as hqsym_update makes it) */
 NOINLINE double bench_measured_law(void);
 NOINLINE double bench_measured_law(void) {
     hqsym_real out[HQSYM_N_LAW];
-    const hqsym_real *arg[4];
-    hqsym_real *res[8];
     double acc = 0;
-    int k, i;
-    static const int at[8] = {HQSYM_LAW_T,     HQSYM_LAW_OMEGA_A, HQSYM_LAW_OMEGA_H,
-                              HQSYM_LAW_ZDOT,  HQSYM_LAW_B1DOT_H, HQSYM_LAW_ETA1,
-                              HQSYM_LAW_MU_NORM, HQSYM_LAW_ONE_PLUS_C};
-    for (i = 0; i < 8; ++i) {
-        res[i] = out + at[i];
-    }
-    arg[3] = ctl.law_params;
+    int k;
     for (k = 0; k < N_STATES; ++k) {
-        arg[0] = (const hqsym_real *)&sps[k];
-        arg[1] = (const hqsym_real *)&mss[k];
-        arg[2] = states[k];
-        (void)HQSYM_LAW_ENTRY(arg, res);
+        (void)HQSYM_LAW_ENTRY((const hqsym_real *)&sps[k], (const hqsym_real *)&mss[k],
+                              states[k], ctl.law_params, out);
         acc += (double)out[0];
     }
     return acc;

@@ -110,7 +110,7 @@ int main(void) {
 
 #ifdef HQSYM_TEST_STANDIN_LAW
     /* every output of the law non-finite in turn: rejected, state unchanged */
-    for (f = 0; f < 13; ++f) {
+    for (f = 0; f < HQSYM_N_LAW; ++f) {
         for (b = 0; b < 3; ++b) {
             hqsym_status_t st;
             hqsym_test_standin_bad = 3 * f + b;

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from hqsym import __version__
 from hqsym.codegen.lowering import HELPERS, lower_to_float32
@@ -302,6 +303,22 @@ def _c_source(
         raise RuntimeError(f"{fs.name}: unexpected CasADi body signature")
     # one test and branch less per input read and per output write
     body = _NULL_WRITE.sub("", _NULL_READ.sub(r"arg[\1][\2]", body))
+    flat = fs.name in FLAT_FUNCTIONS
+    if flat:  # one body, with a pointer per input and one output array: fewer live pointers
+        offsets = np.cumsum([0] + [F.numel_out(i) for i in range(F.n_out())]).tolist()
+        names = [n for n, _ in fs.inputs]
+        body = body.replace(
+            f"static int {sym}_body(const casadi_real* const* arg, casadi_real* const* res) {{",
+            f"static int {sym}_flat_body("
+            + ", ".join(f"const casadi_real* {n}" for n in names)
+            + ", casadi_real* out) {",
+        )
+        body = re.sub(r"\barg\[(\d+)\]\[", lambda m: f"{names[int(m.group(1))]}[", body)
+        body = re.sub(r"\bres\[(\d+)\]\[(\d+)\]",
+                      lambda m: f"out[{offsets[int(m.group(1))] + int(m.group(2))}]",
+                      body)  # fmt: skip
+        if re.search(r"\b(arg|res)\[", body):
+            raise RuntimeError(f"{fs.name}: a pointer-table access left in the flat body")
     helpers = sorted(set(re.findall(r"\bcasadi_(sq|sign|fabs|fmin|fmax)\(", body)))
     unknown = set(re.findall(r"\bcasadi_(\w+)\(", body)) - set(helpers)
     if unknown:
@@ -312,15 +329,43 @@ def _c_source(
         helper_src = lower_to_float32(helper_src)
     body = body.replace("casadi_real", real)
     helper_src = helper_src.replace("casadi_real", real)
+    if flat:
+        fsym = f"{prefix}_{fs.name}_flat{suffix}"
+        names = [n for n, _ in fs.inputs]
+        n_total = offsets[-1]
+        copies = "".join(
+            f"  memcpy(res[{i}], out + {offsets[i]}, {F.numel_out(i)} * sizeof({real}));\n"
+            for i in range(F.n_out())
+        )
+        params = ", ".join(f"const {real}* {n}" for n in names)
+        entries = (
+            f"\nint {fsym}({params}, {real}* out) {{\n"
+            f"  return {sym}_flat_body({', '.join(names)}, out);\n}}\n"
+            f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"
+            f"  {real} out[{n_total}];\n"
+            f"  (void){fsym}(" + ", ".join(f"arg[{i}]" for i in range(len(names))) + ", out);\n"
+            + copies + "  return 0;\n}\n"
+        )  # fmt: skip
+        includes = "\n#include <math.h>\n#include <string.h>\n\n"
+    else:
+        entries = (f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"
+                   f"  return {sym}_body(arg, res);\n}}\n")  # fmt: skip
+        includes = "\n#include <math.h>\n\n"
     return (
         stamp
-        + f'\n#include "{_header_name(prefix, suffix)}"\n\n#include <math.h>\n\n'
+        + f'\n#include "{_header_name(prefix, suffix)}"\n'
+        + includes
         + helper_src
         + ("\n" if helper_src else "")
         + body
-        + f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"
-        + f"  return {sym}_body(arg, res);\n}}\n"
+        + entries
     )
+
+
+FLAT_FUNCTIONS: tuple[str, ...] = ("control_law",)
+"""Generated functions that also get ``<prefix>_<name>_flat[_f32](in..., out)``: one pointer per
+input and the outputs concatenated (what the runtime calls: no pointer tables to fill, and fewer
+live pointers in the body); ``<prefix>_<name>`` copies from it into ``res``."""
 
 
 def _header_name(prefix: str, suffix: str) -> str:
@@ -363,6 +408,14 @@ def _header(fns: list[tuple[FunctionSpec, ca.Function]], ctx: _Context, real: st
         out.append(f"#define {up}_SZ_W 0 /* no work vector: the body uses {F.sz_w()} locals */")
         out.append(f"#define {up}_OPERATIONS {sum(operation_counts(F).values())}")
         out.append(f"int {name}(const {real}* const* arg, {real}* const* res);")
+        if fs.name in FLAT_FUNCTIONS:
+            flat = f"{ctx.prefix}_{fs.name}_flat{suffix}"
+            n_out = sum(F.numel_out(i) for i in range(F.n_out()))
+            args = ", ".join(f"const {real}* {n}" for n, _ in fs.inputs)
+            out.append(f"/* the same with one pointer per input and the outputs concatenated in "
+                       f"out[{n_out}] (what the runtime calls) */")  # fmt: skip
+            out.append(f"#define {up}_FLAT_N_OUT {n_out}")
+            out.append(f"int {flat}({args}, {real}* out);")
         out.append("")
     out += ["#ifdef __cplusplus", "}", "#endif", "", f"#endif /* {guard} */", ""]
     return "\n".join(out)
