@@ -171,7 +171,7 @@ def _callgrind(exe: Path, impl: str, reps: int = 4) -> tuple[float, dict[str, fl
 
 
 _PARTS: dict[str, str] = {
-    "law": r"_control_law(_f32)?(_body)?$",
+    "law": r"_control_law\w*$",
     "libm": r"^(tanh|expm1|exp|__expm1\w*|__tanh\w*|__ieee754\w*|sqrt|log1p)",
     "validation": r"^(validate|unit_quaternion|bounded3|finite1|abs_bits|norm2_4)$",
     "lifting": r"^lift$",

@@ -364,7 +364,7 @@ class EmbeddedReport:
     static_ram_bytes: int
     """.data + .bss of the same objects"""
     stack_usage_bytes: int
-    """-fstack-usage: hqsym_update + hqsym_control_law_f32 (+ their static callees' frames)"""
+    """-fstack-usage: hqsym_update_f32 + the law's flat entry and body (their frames summed)"""
     painted_stack_bytes: int
     """deepest stack of the whole test program (main + update + libm), measured by painting"""
     heap_symbols: list[str]
@@ -486,10 +486,12 @@ def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
     doubles = sorted(s for s in undefined if s.startswith("__aeabi_d") or s in DOUBLE_LIBM)
     heap = sorted(undefined & HEAP)
     su = image.stack_usage
+    # the call chain update -> the law's flat entry -> its body (frames of inlined callees are
+    # part of their caller's)
     stack = (
         su.get(f"{p}_update_f32", 0)
-        + su.get(f"{p}_control_law_f32", 0)
-        + su.get(f"{p}_control_law_f32_body", 0)
+        + su.get(f"{p}_control_law_flat_f32", 0)
+        + su.get(f"{p}_control_law_f32_flat_body", 0)
     )
     accepted = [n for n, st in zip(run.instructions, run.status, strict=True) if st == 0]
     rejected = [n for n, st in zip(run.instructions, run.status, strict=True) if st != 0]
