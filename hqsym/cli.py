@@ -69,17 +69,6 @@ def _out_file(flag: str, value: str | None) -> None:
         raise UsageError(f"{flag} {value}: folder {parent} is not writable")
 
 
-def _strict(obj: object) -> object:
-    """``obj`` with every non-finite float as ``None``: JSON without bare NaN."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _strict(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_strict(v) for v in obj]
-    return obj
-
-
 def _duration(flag: str, value: float, lo: float, hi: float) -> None:
     if not (math.isfinite(value) and lo <= value <= hi):
         raise UsageError(f"{flag} {value:g}: must lie in [{lo:g}, {hi:g}] s")
@@ -287,7 +276,6 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    import json
 
     from hqsym import studies
     from hqsym.sim import MAX_DURATION
@@ -322,7 +310,9 @@ def _cmd_study(args: argparse.Namespace) -> int:
         say("rate: the paper's scenario at 11 controller rates")
         result = studies.rate_study(out, design=design)
     _progress_done()
-    text = json.dumps(_strict(result), indent=2, default=str, allow_nan=False)
+    from hqsym.jsonout import dumps
+
+    text = dumps(result)
     (out / f"{args.study}_summary.json").write_text(text + "\n")
     sys.stdout.write(text + "\n")
     return 0

@@ -9,7 +9,6 @@ compiles the runtime, the float32 generated law and ``c_runtime/embedded`` into 
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import shutil
@@ -410,7 +409,9 @@ class EmbeddedReport:
 
     def to_json(self) -> str:
         """As JSON."""
-        return json.dumps(asdict(self), indent=2)
+        from hqsym.jsonout import dumps
+
+        return dumps(asdict(self))
 
 
 def _section_sizes(obj: Path) -> dict[str, int]:

@@ -8,7 +8,6 @@ row per controller tick, logged before the new command is applied.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -393,7 +392,9 @@ def save_results(res: dict[str, np.ndarray], sc: Scenario, path: str | Path) -> 
     else:
         path = path.with_suffix(".npz")
         np.savez_compressed(path, **res)  # type: ignore[arg-type,unused-ignore]
-    path.with_suffix(".json").write_text(json.dumps(sc.describe(), indent=2, default=str))
+    from hqsym.jsonout import dumps
+
+    path.with_suffix(".json").write_text(dumps(sc.describe()))
     return path
 
 

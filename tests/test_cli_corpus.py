@@ -192,3 +192,15 @@ def test_every_option_has_help_with_its_default() -> None:
             assert action.help, (name, action.option_strings)
             if action.default not in (None, False, argparse.SUPPRESS):
                 assert "default" in action.help, (name, action.option_strings, action.help)
+
+
+def test_json_output_is_strict() -> None:
+    """Every JSON hqsym writes turns NaN and Inf into null (no bare NaN)."""
+    import json
+    import math
+
+    from hqsym.jsonout import dumps
+
+    text = dumps({"a": math.nan, "b": [1.0, math.inf, {"c": -math.inf}], "d": np.float64(2.0)})
+    assert json.loads(text) == {"a": None, "b": [1.0, None, {"c": None}], "d": 2.0}
+    assert "NaN" not in text and "Infinity" not in text
