@@ -48,6 +48,17 @@ static float value(uint32_t u) {
     return x;
 }
 
+/* the setpoint (row[1..19]) and measurement (row[20..29]) of a vector row */
+static void load_row(const uint32_t *row, hqsym_setpoint_t *sp, hqsym_measurement_t *ms) {
+    int k;
+    for (k = 0; k < 19; ++k) {
+        ((float *)sp)[k] = value(row[1 + k]);
+    }
+    for (k = 0; k < 10; ++k) {
+        ((float *)ms)[k] = value(row[20 + k]);
+    }
+}
+
 static void emit(uint32_t tag_char, const uint32_t *words, int n) {
     char line[8 + 9 * 12 + 2];
     int pos = 0;
@@ -70,7 +81,6 @@ int main(void) {
     hqsym_measurement_t ms;
     hqsym_output_t out;
     uint32_t i;
-    int k;
 
     hqsym_params_default(&prm);
     if (hqsym_init(&ctl, &prm) != HQSYM_OK) {
@@ -85,12 +95,7 @@ int main(void) {
             (void)hqsym_reset(&ctl);
             (void)hqsym_set_logic(&ctl, row[0] == 2 ? -1.0f : 1.0f);
         }
-        for (k = 0; k < 19; ++k) {
-            ((float *)&sp)[k] = value(row[1 + k]);
-        }
-        for (k = 0; k < 10; ++k) {
-            ((float *)&ms)[k] = value(row[20 + k]);
-        }
+        load_row(row, &sp, &ms);
         hqsym_marker_begin();
         st = hqsym_update(&ctl, &sp, &ms, value(row[30]), &out);
         hqsym_marker_end();
@@ -119,12 +124,7 @@ int main(void) {
             const uint32_t *row = hqsym_vectors[i];
             uint32_t words[6];
             hqsym_status_t st;
-            for (k = 0; k < 19; ++k) {
-                ((float *)&sp)[k] = value(row[1 + k]);
-            }
-            for (k = 0; k < 10; ++k) {
-                ((float *)&ms)[k] = value(row[20 + k]);
-            }
+            load_row(row, &sp, &ms);
             hqsym_marker_begin();
             st = hqsym_lee_update_rate(&lee, &sp, &ms, &lout);
             hqsym_marker_end();
