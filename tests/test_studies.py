@@ -38,7 +38,8 @@ def test_continuous_feedback_unwinds_and_hybrid_does_not(noise) -> None:
 
 
 def test_fifty_random_initial_states_all_converge(tmp_path: Path) -> None:
-    result = studies.global_study(tmp_path, n=50, duration=150.0, workers=2)
+    """Within 60 s since the integrator's box (the paper's unbounded z needed up to 78 s)."""
+    result = studies.global_study(tmp_path, n=50, duration=60.0, workers=2)
     assert result["converged"] == 50, result["worst"]
     assert (tmp_path / "global_settling_histogram.png").stat().st_size > 10_000
     assert (tmp_path / "global_study.csv").read_text().count("\n") == 51
