@@ -35,7 +35,7 @@ from hqsym.controller import ControllerSpec, build_controller
 from hqsym.design import Design, DesignError, default_design
 from hqsym.fastcall import FastFunction
 from hqsym.reference import Circle
-from hqsym.runtime import compiler, design_dir, source_dirs
+from hqsym.runtime import REQUIRED_CFLAGS, compiler, design_dir, source_dirs
 from hqsym.step import ReferenceController
 
 __all__ = ["FLAG_SETS", "IMPLS", "TARGETS", "BenchResult", "Spread", "format_table", "run"]
@@ -49,8 +49,7 @@ TARGETS: dict[str, float] = {
     "lean_update_vs_lee_ir": 1.5,
 }
 """Issue 11's targets for the x86-64 instruction ratios (``-O2``, double)."""
-_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off",
-          "-fno-fast-math", "-fno-math-errno"]  # fmt: skip
+_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", *REQUIRED_CFLAGS]
 _BENCH_SOURCES = ("bench/bench_update.c", "baselines/lee.c")
 _BENCH_HEADERS = ("baselines/lee.h", "baselines/rotation.h", "examples/paper_circle.h")
 

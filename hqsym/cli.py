@@ -177,19 +177,9 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     design = _design(args)
     if args.n < 10:
         raise UsageError(f"-n {args.n}: at least 10 states")
-    if args.json:
-        parent = Path(args.json).resolve().parent
-        if not parent.is_dir():
-            raise UsageError(f"--json {args.json}: folder {parent} does not exist")
-    tty = sys.stderr.isatty()
-
-    def progress(text: str) -> None:
-        if tty:
-            print(f"\rhqsym verify: {text:<60}", end="", file=sys.stderr, flush=True)
-
-    report = verify(design, n=args.n, seed=args.seed, progress=progress)
-    if tty:
-        print("\r" + " " * 75 + "\r", end="", file=sys.stderr, flush=True)
+    _out_file("--json", args.json)
+    report = verify(design, n=args.n, seed=args.seed, progress=_progress("verify"))
+    _progress_done()
     sys.stdout.write(report.format_table())
     if args.json:
         Path(args.json).write_text(report.to_json() + "\n")
@@ -209,11 +199,8 @@ def _cmd_embedded(args: argparse.Namespace) -> int:
             f"missing {', '.join(missing)}; on Debian: apt-get install gcc-arm-none-eabi "
             "libnewlib-arm-none-eabi qemu-system-arm"
         )
-    for flag, value in (("--json", args.json), ("--docs", args.docs)):
-        if value and not Path(value).resolve().parent.is_dir():
-            raise UsageError(
-                f"{flag} {value}: folder {Path(value).resolve().parent} does not exist"
-            )
+    _out_file("--json", args.json)
+    _out_file("--docs", args.docs)
     say = _progress("embedded")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.work) if args.work else Path(tmp)
@@ -238,11 +225,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     design = _design(args)
     if args.rounds < 3:
         raise UsageError(f"--rounds {args.rounds}: at least 3")
-    for flag, value in (("--json", args.json), ("--docs", args.docs)):
-        if value and not Path(value).resolve().parent.is_dir():
-            raise UsageError(
-                f"{flag} {value}: folder {Path(value).resolve().parent} does not exist"
-            )
+    _out_file("--json", args.json)
+    _out_file("--docs", args.docs)
     result = bench.run(design, rounds=args.rounds, progress=_progress("bench"))
     _progress_done()
     text = bench.format_table(result)

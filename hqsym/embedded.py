@@ -24,7 +24,7 @@ import numpy as np
 from hqsym import so3
 from hqsym.codegen import rename
 from hqsym.design import Design, DesignError, default_design
-from hqsym.runtime import design_dir, source_dirs
+from hqsym.runtime import REQUIRED_CFLAGS, design_dir, source_dirs
 from hqsym.sim import Kick, paper_scenario, simulate
 
 __all__ = [
@@ -45,7 +45,7 @@ M4_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16
 """The Cortex-M4F ABI flags (as in ``c_runtime/embedded/arm-none-eabi.cmake``)."""
 CFLAGS = [*M4_FLAGS, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic",
           "-Wdouble-promotion", "-ffunction-sections", "-fdata-sections", "-fstack-usage",
-          "-ffp-contract=off", "-fno-fast-math", "-fno-math-errno",
+          *REQUIRED_CFLAGS,
           "-DHQSYM_FLOAT32"]  # fmt: skip
 """What ``hqsym embedded`` compiles with: the M4F ABI, -O2 and the flags the CMake targets carry
 (``c_runtime/cmake/hqsym_design.cmake``)."""

@@ -46,6 +46,9 @@ Variant = Literal["double", "float32"]
 GENERATED_NAMES = tuple(f"hqsym_{n}" for n in GENERATED_FUNCTIONS)
 """The paper design's generated entry points (a design's are ``<prefix>_<name>``)."""
 _SUFFIX: dict[str, str] = {"double": "", "float32": "_f32"}
+REQUIRED_CFLAGS: tuple[str, ...] = ("-ffp-contract=off", "-fno-fast-math", "-fno-math-errno")
+"""The flags the runtime's promises rest on, set on every hqsym build (as on the CMake targets,
+``HQSYM_REQUIRED_FLAGS`` in ``c_runtime/cmake/hqsym_design.cmake``; a test holds them equal)."""
 _CFLAGS = [
     "-std=c99",
     "-O2",
@@ -55,10 +58,8 @@ _CFLAGS = [
     "-Wextra",
     "-Werror",
     "-pedantic",
-    "-ffp-contract=off",
-    "-fno-fast-math",
-    "-fno-math-errno",
-]  # as the CMake targets
+    *REQUIRED_CFLAGS,
+]
 # hqsym's own C beside the runtime, compiled with the design's names
 _TOOL_SOURCES = ("baselines/lee.c", "sim/hqsym_sim.c")
 _TOOL_HEADERS = ("baselines/lee.h", "baselines/rotation.h", "sim/hqsym_sim.h")
@@ -349,9 +350,9 @@ class _Lib:
         self.c.lee_update_torque.argtypes = [
             P(self.lee_params), P(self.s["setpoint"]), P(self.s["measurement"]),
             P(self.real), P(self.lee_output)]  # fmt: skip
-        for name in GENERATED_FUNCTIONS:
+        for name in GENERATED_FUNCTIONS:  # (arg, res): two pointer tables, filled by address
             fn = getattr(self.c, name + self.suffix)
-            fn.argtypes = [P(P(self.real)), P(P(self.real))]
+            fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
             fn.restype = ctypes.c_int
 
     def call_generated_rows(
@@ -365,10 +366,7 @@ class _Lib:
         outs = [np.zeros((n, k), dtype=self.np_real) for k in sizes]
         arg = (ctypes.c_void_p * len(rows))()
         res = (ctypes.c_void_p * len(outs))()
-        # a fresh foreign-function object (the shared one has typed arguments): two tables
-        fn = self.dll[f"{self.design.prefix}_{name}{self.suffix}"]
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-        fn.restype = ctypes.c_int
+        fn = getattr(self.c, name + self.suffix)
         item = self.np_real().itemsize
         bases = [(x.ctypes.data, x.shape[1] * item if x.ndim == 2 else 0) for x in rows]
         obases = [(o.ctypes.data, o.shape[1] * item) for o in outs]
@@ -378,20 +376,6 @@ class _Lib:
             for j, (base, stride) in enumerate(obases):
                 res[j] = base + i * stride
             fn(arg, res)
-        return outs
-
-    def call_generated(self, name: str, inputs: list[np.ndarray], sizes: list[int]) -> list[Any]:
-        """Call generated function ``name`` with dense inputs; returns its outputs."""
-        real = self.real
-        ins = [np.ascontiguousarray(x, dtype=self.np_real) for x in inputs]
-        arg = (ctypes.POINTER(real) * len(ins))(
-            *[x.ctypes.data_as(ctypes.POINTER(real)) for x in ins]
-        )
-        outs = [np.zeros(n, dtype=self.np_real) for n in sizes]
-        res = (ctypes.POINTER(real) * len(outs))(
-            *[o.ctypes.data_as(ctypes.POINTER(real)) for o in outs]
-        )
-        getattr(self.c, name + self.suffix)(arg, res)
         return outs
 
 

@@ -128,3 +128,15 @@ def test_generated_c_compiles_strictly_and_has_one_entry_point(tmp_path: Path) -
             assert undefined <= {f + "f" for f in LIBM_FUNCTIONS}, (path.name, undefined)
         else:
             assert undefined <= set(LIBM_FUNCTIONS), (path.name, undefined)
+
+
+def test_required_flags_are_one_list() -> None:
+    """The flags the runtime's promises rest on: the Python builds and the CMake targets agree."""
+    import re
+
+    from hqsym.runtime import REQUIRED_CFLAGS
+
+    text = (Path(__file__).resolve().parents[1] / "c_runtime" / "cmake" /
+            "hqsym_design.cmake").read_text()  # fmt: skip
+    m = re.search(r"set\(HQSYM_REQUIRED_FLAGS ([^)]*)\)", text)
+    assert m is not None and tuple(m.group(1).split()) == REQUIRED_CFLAGS
