@@ -217,9 +217,11 @@ def run(
     design: Design | None = None,
     rounds: int = 30,
     progress: Callable[[str], None] | None = None,
+    eval_rows: int = 100_000,
 ) -> BenchResult:
     """Build and run every benchmark for ``design`` (default: the paper's; it must emit both
-    precisions); ``rounds`` >= 3 interleaved rounds per timing. Returns the figures."""
+    precisions); ``rounds`` >= 3 interleaved rounds per timing; ``eval_rows`` rows in the eval
+    file. Returns the figures."""
     des = design if design is not None else default_design()
     if set(des.precisions) != {"double", "float32"}:
         where = str(des.source.path) if des.source is not None else f"design {des.prefix}"
@@ -314,8 +316,8 @@ def run(
         t0 = time.perf_counter()
         simulate(short, "symbolic")
         py_runs.append((time.perf_counter() - t0) * 1e3 / 3.0)
-    say("timing hqsym eval (20,000 rows)")
-    res.eval_rows_per_s = _eval_rates(des, P, max(3, rounds // 10))
+    say(f"timing hqsym eval ({eval_rows:,} rows, file to file)")
+    res.eval_rows_per_s = _eval_rates(des, P, max(3, rounds // 10), eval_rows)
     res.sim_ms_per_s = {
         "paper scenario, whole loop in C": Spread.of(c_runs),
         "paper scenario, Python loop + reference step": Spread.of(py_runs),
@@ -323,27 +325,43 @@ def run(
     return res
 
 
-def _eval_rates(des: Design, params: Any, rounds: int, n: int = 20_000) -> dict[str, Spread]:
+def _eval_rates(des: Design, params: Any, rounds: int, n: int = 100_000) -> dict[str, Spread]:
+    """``hqsym eval``'s rows per second end to end, from a file of ``n`` rows of full-precision
+    (17-digit) numbers to an output file, per backend, with and without the diagnostics;
+    interleaved rounds after a warm-up (library builds and loads)."""
+    import tempfile
+    from pathlib import Path
+
     from hqsym import evaluate
     from hqsym.verify import sample_law_inputs
 
     ref, meas, state, _ = sample_law_inputs(np.random.default_rng(3), n, params.K)
     state[:, 0:3] *= 0.1
     meas[:, 3:6] = np.clip(meas[:, 3:6], -900, 900)
-    rows = np.hstack([ref, meas, state]).tolist()
-    text = ",".join(evaluate.INPUT_COLUMNS) + "\n" + "\n".join(",".join(map(repr, r))
-                                                            for r in rows) + "\n"  # fmt: skip
+    table = np.hstack([ref, meas, state])
     backends = ["symbolic"] + (["c"] if "double" in des.precisions else [])
     per: dict[str, list[float]] = {}
-    for _ in range(rounds):
-        for backend in backends:
-            for diag in (True, False):
-                t0 = time.perf_counter()
-                batch = evaluate.parse_csv(text)
-                out = evaluate.evaluate_batch(batch, params, backend=backend, design=des)
-                evaluate.format_csv(out, batch.n, diagnostics=diag)
-                key = f"{backend}{'' if diag else ', no diagnostics'}"
-                per.setdefault(key, []).append(batch.n / (time.perf_counter() - t0))
+    with tempfile.TemporaryDirectory(prefix="hqsym-bench-") as tmp:
+        src, dst = Path(tmp) / "in.csv", Path(tmp) / "out.csv"
+        with open(src, "wb") as fh:
+            fh.write((",".join(evaluate.INPUT_COLUMNS) + "\n").encode())
+            flag = np.zeros(table.shape[1], dtype=np.uint8)
+            fh.write(evaluate.format_table_bytes(table, flag))
+
+        def run(backend: str, diag: bool) -> float:
+            t0 = time.perf_counter()
+            with open(src, "rb") as fin, open(dst, "wb") as fout:
+                rows = evaluate.eval_file(fin, fout, params, backend=backend, design=des,
+                                          diagnostics=diag)  # fmt: skip
+            return rows / (time.perf_counter() - t0)
+
+        for backend in backends:  # warm-up
+            run(backend, True)
+        for _ in range(rounds):
+            for backend in backends:
+                for diag in (True, False):
+                    key = f"{backend}{'' if diag else ', no diagnostics'}"
+                    per.setdefault(key, []).append(run(backend, diag))
     return {k: Spread.of(v) for k, v in per.items()}
 
 

@@ -15,7 +15,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from hqsym import __version__
 from hqsym.config import ConfigError, load_config
@@ -24,8 +24,7 @@ from hqsym.design import Design, DesignError, load_design
 __all__ = ["UsageError", "main"]
 
 EXIT_USAGE = 2
-EVAL_CHUNK = 20_000
-"""Data rows ``hqsym eval`` parses, evaluates and writes at a time (bounded memory)."""
+"""A user error, reported in one line."""
 EXIT_BUG = 3
 """An unexpected exception: a bug in hqsym, reported in one line (``--debug``: the traceback)."""
 
@@ -99,35 +98,32 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     design = _design(args)
     cfg = load_config(args.config, design=design)
-    diagnostics = not args.no_diagnostics
     try:
-        # streamed in chunks of CHUNK data rows: a file of any length runs in bounded memory
-        with open(args.input, encoding="utf-8-sig", newline="") as fh:  # a BOM is accepted
-            header = fh.readline()
-            offset, wrote_header = 0, False
-            while True:
-                lines = []
-                for line in fh:
-                    lines.append(line)
-                    if len(lines) == EVAL_CHUNK:
-                        break
-                batch = evaluate.parse_csv(header + "".join(lines), row_offset=offset)
-                if not wrote_header:
-                    sys.stdout.write(evaluate.format_header(diagnostics))
-                    wrote_header = True
-                if batch.n:
-                    res = evaluate.evaluate_batch(batch, cfg.params, backend=args.backend,
-                                                  design=design, row_offset=offset)  # fmt: skip
-                    sys.stdout.write(evaluate.format_rows(res, batch.n, diagnostics))
-                offset += batch.n
-                if len(lines) < EVAL_CHUNK:
-                    break
-    except UnicodeDecodeError as exc:
-        raise UsageError(f"{args.input}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
-                         f"offset {exc.start})") from None  # fmt: skip
+        with open(args.input, "rb") as src:
+            sys.stdout.flush()  # eval writes bytes, after any text already written
+            out = getattr(sys.stdout, "buffer", None)
+            sink = out if out is not None else _TextSink(sys.stdout)
+            evaluate.eval_file(src, sink, cfg.params, backend=args.backend, design=design,
+                               diagnostics=not args.no_diagnostics)  # fmt: skip
+            (out if out is not None else sys.stdout).flush()
+    except evaluate.EncodingError as exc:
+        raise UsageError(f"{args.input}: {exc}") from None
     except OSError as exc:
         raise UsageError(f"{args.input}: {exc.strerror}") from None
     return 0
+
+
+class _TextSink:
+    """A binary ``write`` onto a text stream without a buffer (ASCII: eval writes no other)."""
+
+    def __init__(self, stream: Any) -> None:
+        self._stream = stream
+
+    def write(self, data: bytes) -> int:
+        return int(self._stream.write(data.decode("ascii")))
+
+    def flush(self) -> None:
+        self._stream.flush()
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:

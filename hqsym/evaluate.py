@@ -12,6 +12,7 @@ import math
 import re
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import BinaryIO, Protocol
 
 import casadi as ca
 import numpy as np
@@ -29,16 +30,24 @@ from hqsym.step import (
 
 __all__ = [
     "BACKENDS",
+    "CHUNK_BYTES",
+    "ByteSink",
     "DIAGNOSTIC_COLUMNS",
     "INPUT_COLUMNS",
     "MU_MIN",
     "ONE_PLUS_C_MIN",
     "OUTPUT_COLUMNS",
+    "EncodingError",
     "InputError",
     "LawBatch",
+    "eval_file",
     "evaluate_batch",
     "evaluate_mapped",
     "format_csv",
+    "format_header",
+    "format_rows",
+    "format_rows_bytes",
+    "format_table_bytes",
     "parse_csv",
 ]
 
@@ -171,6 +180,28 @@ _NOT_NUMERIC = str.maketrans("", "", "0123456789.eE+-, \t")
 """Deletes every character a plain decimal number may hold: what is left is not one."""
 
 
+def _checked(data: np.ndarray) -> LawBatch | None:
+    """The rows of ``data`` ``(N, 36)`` (input columns in :data:`INPUT_COLUMNS` order) as a batch,
+    quaternions normalised, when every check of :func:`parse_csv` passes on the whole array;
+    ``None`` otherwise (the exact parser then reports the first failing row)."""
+    if not np.all(np.isfinite(data)):
+        return None
+    for group, bound, _ in _BOUNDS:
+        k = INPUT_COLUMNS.index(f"{group}_x")
+        if np.any(np.abs(data[:, k : k + 3]) > bound):
+            return None
+    h = data[:, INPUT_COLUMNS.index("h")]
+    if not np.all((h == 1.0) | (h == -1.0)):
+        return None
+    for name in ("qd_w", "q_w"):
+        k = INPUT_COLUMNS.index(name)
+        q = data[:, k : k + 4]
+        if not np.all(np.any(q != 0, axis=1)):
+            return None
+        data[:, k : k + 4] = _unit_rows(q)
+    return LawBatch(data[:, :19], data[:, 19:29], data[:, 29:36])
+
+
 def _fast_parse(text: str) -> LawBatch | None:
     """The common case on whole arrays: unquoted cells, every check passing. ``None`` when
     anything is unusual or wrong; :func:`parse_csv` then parses row by row and reports the exact
@@ -198,22 +229,7 @@ def _fast_parse(text: str) -> LawBatch | None:
             data = np.array(cells, dtype=float).reshape(len(rows), len(INPUT_COLUMNS))
     except ValueError:
         return None
-    if not np.all(np.isfinite(data)):
-        return None
-    for group, bound, _ in _BOUNDS:
-        k = INPUT_COLUMNS.index(f"{group}_x")
-        if np.any(np.abs(data[:, k : k + 3]) > bound):
-            return None
-    h = data[:, INPUT_COLUMNS.index("h")]
-    if not np.all((h == 1.0) | (h == -1.0)):
-        return None
-    for name in ("qd_w", "q_w"):
-        k = INPUT_COLUMNS.index(name)
-        q = data[:, k : k + 4]
-        if not np.all(np.any(q != 0, axis=1)):
-            return None
-        data[:, k : k + 4] = _unit_rows(q)
-    return LawBatch(data[:, :19], data[:, 19:29], data[:, 29:36])
+    return _checked(data)
 
 
 def parse_csv(text: str, row_offset: int = 0) -> LawBatch:
@@ -224,7 +240,7 @@ def parse_csv(text: str, row_offset: int = 0) -> LawBatch:
     are skipped without a number. Every row has as many cells as the header; every input cell is
     a plain decimal number within the runtime's bounds (``pd`` ... ``b1``, the runtime's words),
     ``h`` is +1 or -1, and each quaternion is non-zero (it is normalised, whatever its norm: the
-    runtime would accept only norms within 0.01 of 1). A header without rows is a valid, empty
+    runtime would accept only norms within 0.1 of 1). A header without rows is a valid, empty
     batch: the output is the header line alone, exit 0. ``row_offset`` numbers the rows of a
     chunk of a longer file (its header repeated) after the rows before it.
     """
@@ -288,7 +304,7 @@ def parse_csv(text: str, row_offset: int = 0) -> LawBatch:
     return LawBatch(data[:, :19], data[:, 19:29], data[:, 29:36])
 
 
-Backend = Callable[[LawBatch, Params, Design], dict[str, np.ndarray]]
+Backend = Callable[[LawBatch, Params, Design, bool], dict[str, np.ndarray]]
 
 
 def evaluate_mapped(F: ca.Function, *inputs: np.ndarray) -> dict[str, np.ndarray]:
@@ -311,16 +327,21 @@ def evaluate_mapped(F: ca.Function, *inputs: np.ndarray) -> dict[str, np.ndarray
     return res
 
 
-def _symbolic(batch: LawBatch, params: Params, design: Design) -> dict[str, np.ndarray]:
+def _symbolic(
+    batch: LawBatch, params: Params, design: Design, diagnostics: bool
+) -> dict[str, np.ndarray]:
     F = design.functions().full
     return evaluate_mapped(F, batch.ref, batch.meas, batch.state, design.vector(params))
 
 
 def _c_backend(variant: str) -> Backend:
-    def run(batch: LawBatch, params: Params, design: Design) -> dict[str, np.ndarray]:
+    def run(
+        batch: LawBatch, params: Params, design: Design, diagnostics: bool
+    ) -> dict[str, np.ndarray]:
         from hqsym.runtime import law_eval
 
-        return law_eval(batch.ref, batch.meas, batch.state, params, variant, design)  # type: ignore[arg-type]
+        return law_eval(batch.ref, batch.meas, batch.state, params, variant, design,  # type: ignore[arg-type]
+                        diagnostics=diagnostics)  # fmt: skip
 
     return run
 
@@ -340,9 +361,11 @@ def evaluate_batch(
     backend: str = "symbolic",
     design: Design | None = None,
     row_offset: int = 0,
+    diagnostics: bool = True,
 ) -> dict[str, np.ndarray]:
     """Evaluate every row with ``design`` (default: the paper's); returns output name ->
-    ``(N, size)`` array (incl. ``jump``).
+    ``(N, size)`` array (incl. ``jump``; the diagnostics may be left out when ``diagnostics`` is
+    false, as the C backends do).
 
     Raises :class:`InputError` for a row where the law is undefined (``|mu| <= MU_MIN`` or
     ``1 + c <= ONE_PLUS_C_MIN``) or any output is not finite (row numbers start after
@@ -351,7 +374,7 @@ def evaluate_batch(
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; available: {sorted(BACKENDS)}")
     d = design if design is not None else default_design()
-    res = BACKENDS[backend](batch, params, d) if batch.n else {}
+    res = BACKENDS[backend](batch, params, d, diagnostics) if batch.n else {}
     if batch.n:  # the checks on whole arrays; the first failing row is reported
         with np.errstate(invalid="ignore"):
             free_fall = ~(res["mu_norm"][:, 0] > MU_MIN)
@@ -374,10 +397,6 @@ def evaluate_batch(
     return res
 
 
-def _fmt(x: float) -> str:
-    return repr(float(x))
-
-
 def format_csv(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> str:
     """Format :func:`evaluate_batch` results: :data:`OUTPUT_COLUMNS` then diagnostics."""
     return format_header(diagnostics) + format_rows(res, n, diagnostics)
@@ -389,25 +408,151 @@ def format_header(diagnostics: bool = True) -> str:
     return ",".join(cols) + "\n"
 
 
-def format_rows(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> str:
-    """The data lines of :func:`format_csv` (every value as its shortest round-trip repr)."""
-    if n == 0:
-        return ""
-    groups = ["T", "omega", "zdot", "b1dot", "eta1"]
+def _table(res: dict[str, np.ndarray], n: int, diagnostics: bool) -> np.ndarray:
+    """The output values of ``n`` rows as one ``(n, K)`` array, in :func:`format_header`'s column
+    order (``jump`` as 0.0 or 1.0)."""
+    groups = ["T", "omega", "zdot", "b1dot", "eta1", "jump"]
     blocks = [np.asarray(res[g], dtype=float).reshape(n, -1) for g in groups]
+    blocks[-1] = (blocks[-1] != 0).astype(float)
     if diagnostics:
         for g in (name for name, _, _ in DIAGNOSTIC_OUTPUTS):
             arr = np.asarray(res[g], dtype=float).reshape(n, -1)
             if g == "DvR":  # stored column-major (9x3 -> 27); printed row-major DvR_i_j
                 arr = arr.reshape(n, 3, 9).transpose(0, 2, 1).reshape(n, 27)
             blocks.append(arr)
-    lead = np.hstack(blocks[:5]).tolist()
-    tail = np.hstack(blocks[5:]).tolist() if diagnostics else None
-    jumps = ["1" if j else "0" for j in (np.asarray(res["jump"])[:, 0] != 0).tolist()]
+    return np.hstack(blocks)
+
+
+_JUMP = len(OUTPUT_COLUMNS) - 1
+"""Index of the ``jump`` column, written as ``0`` or ``1``."""
+
+
+def format_rows(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> str:
+    """The data lines of :func:`format_csv` (every value as its shortest round-trip repr), in
+    Python; :func:`format_rows_bytes` writes the same bytes faster."""
+    if n == 0:
+        return ""
     lines = []
-    for r in range(n):
-        line = ",".join(map(repr, lead[r])) + "," + jumps[r]
-        if tail is not None:
-            line += "," + ",".join(map(repr, tail[r]))
-        lines.append(line)
+    for row in _table(res, n, diagnostics).tolist():
+        cells = list(map(repr, row))
+        cells[_JUMP] = "1" if row[_JUMP] else "0"
+        lines.append(",".join(cells))
     return "\n".join(lines) + "\n"
+
+
+def format_rows_bytes(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> bytes:
+    """:func:`format_rows` as UTF-8 bytes, written by the C formatter when it is available
+    (identical output, about ten times faster)."""
+    if n == 0:
+        return b""
+    table = _table(res, n, diagnostics)
+    flag = np.zeros(table.shape[1], dtype=np.uint8)
+    flag[_JUMP] = 1
+    return format_table_bytes(table, flag)
+
+
+def format_table_bytes(table: np.ndarray, flag: np.ndarray) -> bytes:
+    """The rows of ``table`` ``(N, K)`` as CSV lines: a column with ``flag`` set as ``0``/``1``,
+    every other value as its ``repr`` (by the C formatter when it is available)."""
+    from hqsym import csvio
+
+    io_lib = csvio.load()
+    if io_lib is not None:
+        return io_lib.format(table, flag)
+    lines = []
+    for row in np.asarray(table, dtype=float).tolist():
+        cells = [("1" if x else "0") if f else repr(x) for x, f in zip(row, flag, strict=True)]
+        lines.append(",".join(cells) + "\n")
+    return "".join(lines).encode()
+
+
+CHUNK_BYTES = 8 << 20
+"""[bytes] Input :func:`eval_file` reads, parses, evaluates and writes at a time (about 11,000
+rows of full-precision numbers): a file of any length runs in bounded memory."""
+
+
+class ByteSink(Protocol):
+    """Where :func:`eval_file` writes: anything with a binary ``write``."""
+
+    def write(self, data: bytes, /) -> int:
+        """Write ``data``; returns the number of bytes written."""
+        ...
+
+
+class EncodingError(ValueError):
+    """The input is not UTF-8 text; ``offset`` is the first bad byte's position in the file."""
+
+    def __init__(self, byte: int, offset: int) -> None:
+        super().__init__(f"not UTF-8 text (byte 0x{byte:02x} at offset {offset})")
+        self.offset = offset
+
+
+def _decode(data: bytes, at: int, encoding: str = "utf-8") -> str:
+    try:
+        return data.decode(encoding)
+    except UnicodeDecodeError as exc:
+        raise EncodingError(data[exc.start], at + exc.start) from None
+
+
+def eval_file(
+    src: BinaryIO,
+    dst: ByteSink,
+    params: Params,
+    backend: str = "symbolic",
+    design: Design | None = None,
+    diagnostics: bool = True,
+    chunk_bytes: int | None = None,
+) -> int:
+    """``hqsym eval`` from the open binary file ``src`` to ``dst``: the output header, then the
+    rows in chunks of about ``chunk_bytes`` of input (default :data:`CHUNK_BYTES`); returns the
+    number of data rows.
+
+    Each chunk is parsed by the C parser (:mod:`hqsym.csvio`) and checked on whole arrays; a
+    chunk where anything is unusual or wrong is parsed again by :func:`parse_csv`, which accepts
+    what it can and raises :class:`InputError` naming the first bad row (numbered over the whole
+    file) and column. Raises :class:`EncodingError` for input that is not UTF-8. Nothing is
+    written before the first chunk has passed; an error in a later chunk leaves the rows of the
+    chunks before it written.
+    """
+    from hqsym import csvio
+
+    io_lib = csvio.load()
+    size = CHUNK_BYTES if chunk_bytes is None else chunk_bytes
+    if size < 1:
+        raise ValueError(f"chunk_bytes: expected a positive size, got {size}")
+    head = src.readline()
+    header = _decode(head, 0, "utf-8-sig")
+    try:
+        parse_csv(header)  # the header's own errors (and a file without one)
+    except InputError:
+        _decode(src.read(size), len(head))  # binary junk is reported as such, not as a header
+        raise
+    cells = [c.strip() for c in next(csv.reader([header]))]
+    col_of_cell = [INPUT_COLUMNS.index(c) if c in INPUT_COLUMNS else -1 for c in cells]
+    offset, at, carry, started = 0, len(head), b"", False
+    while True:
+        block = src.read(size)
+        data = carry + block
+        if block:  # cut after the last line end; the rest waits for the next read
+            cut = max(data.rfind(b"\n"), data.rfind(b"\r")) + 1
+            data, carry = data[:cut], data[cut:]
+        else:
+            carry = b""
+        if data:
+            arr = io_lib.parse(data, col_of_cell, len(INPUT_COLUMNS)) if io_lib else None
+            batch = _checked(arr) if arr is not None else None
+            if batch is None:
+                batch = parse_csv(header + _decode(data, at), row_offset=offset)
+            if batch.n:
+                res = evaluate_batch(batch, params, backend=backend, design=design,
+                                     row_offset=offset, diagnostics=diagnostics)  # fmt: skip
+                if not started:  # nothing is written before the first chunk is known good
+                    dst.write(format_header(diagnostics).encode())
+                    started = True
+                dst.write(format_rows_bytes(res, batch.n, diagnostics))
+            offset += batch.n
+            at += len(data)
+        if not block:
+            if not started:
+                dst.write(format_header(diagnostics).encode())
+            return offset

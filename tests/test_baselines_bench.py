@@ -52,7 +52,7 @@ def test_bench_reports_every_implementation() -> None:
 
     from hqsym.bench import IMPLS, TARGETS
 
-    res = run(rounds=3)
+    res = run(rounds=3, eval_rows=5_000)
     for impl in IMPLS:
         for tag in ("double_O2", "float32_O2", "double_O3native", "float32_O3native"):
             s = res.ns[f"{impl}_{tag}"]

@@ -211,13 +211,13 @@ def test_eval_streams_in_chunks_with_global_row_numbers(tmp_path: Path, capsys, 
                                                         monkeypatch) -> None:  # fmt: skip
     """A file longer than a chunk gives the same output as one chunk, and an error in a later
     chunk names its row in the whole file."""
-    from hqsym import cli
+    from hqsym import evaluate
 
     refs, meas, states = random_law_inputs(rng, 7)
     path = _write(tmp_path / "in.csv", list(INPUT_COLUMNS), list(_rows(refs, meas, states)))
     assert main(["eval", "--backend", "c", str(path)]) == 0
     whole = capsys.readouterr().out
-    monkeypatch.setattr(cli, "EVAL_CHUNK", 3)
+    monkeypatch.setattr(evaluate, "CHUNK_BYTES", 2000)  # two or three rows a chunk
     assert main(["eval", "--backend", "c", str(path)]) == 0
     assert capsys.readouterr().out == whole
     rows = list(_rows(refs, meas, states))

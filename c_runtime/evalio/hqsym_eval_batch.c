@@ -1,0 +1,45 @@
+/*
+ * Batch evaluation of the generated diagnostics (q0, mu, omega01, D_v0 R(q0), ...) for
+ * `hqsym eval`: one foreign call for a whole chunk of rows instead of one per row. Host tool,
+ * compiled into the runtime's shared library beside the simulation; not part of the firmware
+ * library.
+ */
+#include "hqsym_eval_batch.h"
+
+#include <stddef.h>
+
+#ifdef HQSYM_FLOAT32
+#include "hqsym_generated_f32.h"
+#define EVAL_DIAGNOSTICS hqsym_diagnostics_f32
+#else
+#include "hqsym_generated.h"
+#define EVAL_DIAGNOSTICS hqsym_diagnostics
+#endif
+
+/* offsets of the generated function's seven outputs in a row of HQSYM_N_DIAG_OUT values */
+static const unsigned diag_at[7] = {0, 4, 7, 10, 37, 40, 41};
+
+hqsym_status_t hqsym_diagnostics_batch(uint32_t n, const hqsym_real *ref, const hqsym_real *meas,
+                                       const hqsym_real *state,
+                                       const hqsym_real params[HQSYM_N_LAW_PARAMS],
+                                       hqsym_real *out) {
+    uint32_t i;
+    unsigned j;
+    if (ref == NULL || meas == NULL || state == NULL || params == NULL || out == NULL) {
+        return HQSYM_ERR_NULL;
+    }
+    for (i = 0; i < n; ++i) {
+        const hqsym_real *arg[4];
+        hqsym_real *res[7];
+        hqsym_real *row = out + (size_t)i * HQSYM_N_DIAG_OUT;
+        arg[0] = ref + (size_t)i * HQSYM_N_REF;
+        arg[1] = meas + (size_t)i * HQSYM_N_MEAS;
+        arg[2] = state + (size_t)i * HQSYM_N_STATE;
+        arg[3] = params;
+        for (j = 0; j < 7; ++j) {
+            res[j] = row + diag_at[j];
+        }
+        (void)EVAL_DIAGNOSTICS(arg, res);
+    }
+    return HQSYM_OK;
+}

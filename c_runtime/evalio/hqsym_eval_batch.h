@@ -1,0 +1,20 @@
+/* Batch evaluation of the generated diagnostics for `hqsym eval` (see hqsym_eval_batch.c). */
+#ifndef HQSYM_EVAL_BATCH_H
+#define HQSYM_EVAL_BATCH_H
+
+#include "hqsym_runtime.h"
+
+/** Values per row of hqsym_diagnostics_batch: q0[4], mu[3] [m/s^2], omega01[3] [rad/s],
+ * D_v0 R(q0)[27] (9x3, column-major), omega1_star[3] [rad/s], |mu| [m/s^2], 1 + c [-]. */
+#define HQSYM_N_DIAG_OUT 42
+
+/** The generated diagnostics of each of n independent rows: ref[n][19], meas[n][10],
+ * state[n][7] in the generated layouts (quaternions already unit), the design's law parameter
+ * vector params[HQSYM_N_LAW_PARAMS]; out[n][HQSYM_N_DIAG_OUT]. Returns HQSYM_ERR_NULL for a NULL
+ * pointer, else HQSYM_OK. Host tool, not part of the firmware library. */
+hqsym_status_t hqsym_diagnostics_batch(uint32_t n, const hqsym_real *ref, const hqsym_real *meas,
+                                       const hqsym_real *state,
+                                       const hqsym_real params[HQSYM_N_LAW_PARAMS],
+                                       hqsym_real *out);
+
+#endif
