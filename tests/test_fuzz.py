@@ -1,6 +1,7 @@
-"""libFuzzer over hqsym_init/hqsym_update with ASan and UBSan (issue 6).
+"""libFuzzer over hqsym_init/hqsym_update (issue 6) and over eval's CSV parser and formatter
+(issue 12), with ASan and UBSan.
 
-Runs the committed regression inputs, then fuzzes each variant for ``HQSYM_FUZZ_SECONDS``
+Runs the committed regression inputs, then fuzzes each target for ``HQSYM_FUZZ_SECONDS``
 (default 10; CI sets 30 per variant). Skipped, with the reason shown, only when clang or its
 libFuzzer runtime is missing (``.ci/run`` installs them).
 """
@@ -48,6 +49,36 @@ def test_fuzzer_runs_clean(tmp_path: Path, variant: str) -> None:
     assert proc.returncode == 0, proc.stderr[-3000:]
     corpus = tmp_path / "corpus"
     shutil.copytree(FUZZ / "seeds", corpus)
+    seconds = int(os.environ.get("HQSYM_FUZZ_SECONDS", "10"))
+    proc = subprocess.run(
+        [str(exe), f"-max_total_time={seconds}", "-print_final_stats=1",
+         f"-artifact_prefix={tmp_path}/", str(corpus)],
+        capture_output=True, text=True, timeout=seconds + 120,
+    )  # fmt: skip
+    crashes = sorted(tmp_path.glob("crash-*")) + sorted(tmp_path.glob("leak-*"))
+    assert proc.returncode == 0 and not crashes, (crashes, proc.stderr[-3000:])
+    runs = [
+        ln for ln in proc.stderr.splitlines() if ln.startswith("stat::number_of_executed_units")
+    ]
+    assert runs and int(runs[0].split(":")[-1]) > 1000
+
+
+@pytest.mark.skipif(CLANG is None, reason="clang is not installed (.ci/run installs it)")
+def test_csv_fuzzer_runs_clean(tmp_path: Path) -> None:
+    """Every value the parser accepts, and every bit pattern, formats to text that reads back to
+    the same bits; no input crashes the parser."""
+    exe = tmp_path / "fuzz_csvio"
+    evalio = ROOT / "c_runtime" / "evalio"
+    cmd = [CLANG, "-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-Werror", "-pedantic",
+           "-ffp-contract=off", "-fsanitize=fuzzer,address,undefined",
+           "-fno-sanitize-recover=all", f"-I{evalio}", str(FUZZ / "fuzz_csvio.c"),
+           str(evalio / "csvio.c"), "-o", str(exe)]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0 and "libclang_rt.fuzzer" in proc.stderr + proc.stdout:
+        pytest.skip("clang's libFuzzer runtime is missing (apt install libclang-rt-14-dev)")
+    assert proc.returncode == 0, proc.stderr
+    corpus = tmp_path / "corpus"
+    shutil.copytree(FUZZ / "csvio_seeds", corpus)
     seconds = int(os.environ.get("HQSYM_FUZZ_SECONDS", "10"))
     proc = subprocess.run(
         [str(exe), f"-max_total_time={seconds}", "-print_final_stats=1",
