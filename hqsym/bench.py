@@ -419,7 +419,7 @@ def format_table(r: BenchResult) -> str:
     for key, s in r.sim_ms_per_s.items():
         lines.append(f"| {key} | {_fmt(s, 2)} |")
     if r.eval_rows_per_s:
-        lines += ["", "| `hqsym eval`, file text in to CSV text out | rows / s | target |",
+        lines += ["", "| `hqsym eval`, file in to file out (17-digit numbers) | rows / s | target |",
                   "|---|---|---|"]  # fmt: skip
         for key, s in r.eval_rows_per_s.items():
             target = "100,000" if key.startswith("c") else "20,000"
