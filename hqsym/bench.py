@@ -419,8 +419,8 @@ def format_table(r: BenchResult) -> str:
     for key, s in r.sim_ms_per_s.items():
         lines.append(f"| {key} | {_fmt(s, 2)} |")
     if r.eval_rows_per_s:
-        lines += ["", "| `hqsym eval`, file in to file out (17-digit numbers) | rows / s | target |",
-                  "|---|---|---|"]  # fmt: skip
+        head = "| `hqsym eval`, file in to file out (17-digit numbers) | rows / s | target |"
+        lines += ["", head, "|---|---|---|"]
         for key, s in r.eval_rows_per_s.items():
             target = "100,000" if key.startswith("c") else "20,000"
             lines.append(f"| {key} | {_fmt(s)} | {target} |")

@@ -108,6 +108,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             (out if out is not None else sys.stdout).flush()
     except evaluate.EncodingError as exc:
         raise UsageError(f"{args.input}: {exc}") from None
+    except BrokenPipeError:  # the reader went away (`| head`): not an input error
+        raise
     except OSError as exc:
         raise UsageError(f"{args.input}: {exc.strerror}") from None
     return 0
@@ -470,7 +472,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         _progress_done()
         print(f"hqsym {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
-    except BrokenPipeError:  # pragma: no cover - e.g. `hqsym eval x.csv | head`
+    except BrokenPipeError:  # e.g. `hqsym eval x.csv | head`: stop quietly
+        # what is still buffered would fail again at exit: send it nowhere
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
         return 0
     except KeyboardInterrupt:
         _progress_done()

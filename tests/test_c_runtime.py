@@ -54,7 +54,8 @@ def test_c_double_law_equals_symbolic(rng: np.random.Generator, params: Params) 
     c = law_eval(refs, meas, states, params, "double")
     err = np.linalg.norm(_stack(c) - _stack(sym), axis=1) / np.linalg.norm(_stack(sym), axis=1)
     assert err.max() <= 1e-12  # measured: 0 (the same operations in the same order)
-    for name in ("mu_norm", "one_plus_c", "q0", "omega01", "DvR"):
+    # every diagnostic of the batch entry, at its offset in the row
+    for name in ("mu_norm", "one_plus_c", "q0", "mu", "omega01", "DvR", "omega1_star"):
         scale = 1 + np.linalg.norm(sym[name], axis=1)
         assert np.max(np.linalg.norm(c[name] - sym[name], axis=1) / scale) <= 1e-12, name
     # the jump decision agrees everywhere, including at h eta1 = -delta exactly

@@ -96,6 +96,20 @@ def test_console_script_and_config(tmp_path: Path, rng) -> None:
     np.testing.assert_allclose([float(r[0]) for r in table[1:]], truth["T"][:, 0], rtol=1e-15)
 
 
+def test_a_reader_that_stops_early_ends_eval_quietly(tmp_path: Path, rng) -> None:
+    """`hqsym eval big.csv | head -1`: exit 0 and nothing on stderr once the pipe closes."""
+    refs, meas, states = random_law_inputs(rng, 2_000)  # about 2 MB out: beyond a pipe's buffer
+    path = _write(tmp_path / "in.csv", list(INPUT_COLUMNS), _rows(refs, meas, states))
+    argv = [sys.executable, "-m", "hqsym.cli", "eval", "--backend", "c", str(path)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    first = proc.stdout.readline()
+    proc.stdout.close()
+    err = proc.stderr.read()
+    assert proc.wait(timeout=60) == 0, err
+    assert first.startswith(b"T,omega_x") and err == b""
+
+
 def _base_row(rng) -> dict[str, str]:
     refs, meas, states = random_law_inputs(rng, 1)
     return dict(zip(INPUT_COLUMNS, _rows(refs, meas, states)[0], strict=True))
