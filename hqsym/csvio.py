@@ -5,7 +5,7 @@ The parser accepts only what it is sure of and answers "unusual" for anything el
 non-ASCII bytes, a wrong cell count, a cell that is not a plain decimal number, a non-finite
 value); :func:`hqsym.evaluate.parse_csv` then parses the same text exactly and names the row and
 column of the first error. The formatter's output equals ``repr(float(x))`` byte for byte (tested
-against it on millions of values, every binade included).
+against it on about 760,000 values, every binade included).
 """
 
 from __future__ import annotations
@@ -120,8 +120,8 @@ class CsvIO:
         parts = [arr[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
         return b"".join(pool.map(lambda part: self._format_part(part, flags), parts))
 
-    def repr(self, x: float) -> str:
-        """One value as the formatter writes it (``hqsym_csv_repr``)."""
+    def format_value(self, x: float) -> str:
+        """One value as the formatter writes it (``repr(float(x))``)."""
         return self.format(np.array([[x]]), np.zeros(1, np.uint8)).decode()[:-1]
 
 

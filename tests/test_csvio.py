@@ -90,6 +90,7 @@ def test_formatter_flags_and_layout() -> None:
     out = lib.format(table, np.array([0, 1, 0], np.uint8)).decode()
     assert out == "1.5,0,-2.0\n0.1,1,1e-300\n"
     assert lib.format(np.zeros((0, 3)), np.zeros(3, np.uint8)) == b""
+    assert lib.format_value(0.1) == "0.1" and lib.format_value(-1e-300) == "-1e-300"
     with pytest.raises(ValueError, match="flag"):
         lib.format(table, np.zeros(2, np.uint8))
 

@@ -9,8 +9,13 @@
  * interval is at least 7.5 units of 10^q wide. The answer is then the largest k such that a
  * multiple of 10^(q+k) lies in the interval, and of those multiples the one nearest v (ties to
  * an even last digit). The three floors, and whether each division was exact (and how v's
- * remainder compares with one half), come from a small multi-precision integer: 2^e / 10^q is
- * a product of 5-or-2 powers that needs up to about 1,100 bits at the ends of the range.
+ * remainder compares with one half), come from 128- and 192-bit words for spacings 2^-123 to 2
+ * (|v| from about 1e-21 to 1e16), and beyond from a small multi-precision integer: 2^e / 10^q is
+ * a product of powers of 5 and 2 that needs up to about 1,100 bits at the ends of the range.
+ *
+ * Parsing: plain decimals with up to 15 significant digits and a decimal exponent within 22 by
+ * one exact IEEE operation (Clinger), up to 19 digits by an estimate corrected with exact integer
+ * comparisons, anything else by strtod (only with "." as the locale's decimal point).
  */
 #include "csvio.h"
 
@@ -20,7 +25,7 @@
 #include <string.h>
 
 #if defined(__FAST_MATH__)
-#error "csvio.c relies on IEEE double arithmetic in strtod's callers: build without -ffast-math"
+#error "csvio.c: the parser's exact operations need IEEE double arithmetic; build without -ffast-math"
 #endif
 
 /* ---- a little multi-precision unsigned integer: 32-bit limbs, least significant first ---- */
@@ -551,10 +556,12 @@ static int plain_text(const char *s, size_t n) {
 
 #define CELL_MAX 64 /* longer numbers go to the exact parser */
 
+#if FLT_EVAL_METHOD == 0
 /* exact powers of ten as doubles (10^22 is the last one) */
 static const double exact_pow10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
                                        1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
                                        1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+#endif
 
 #if defined(__SIZEOF_INT128__) && FLT_EVAL_METHOD == 0
 /* 5^0 .. 5^22 (5^22 < 2^52) */

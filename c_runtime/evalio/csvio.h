@@ -8,7 +8,8 @@
  * with its exact, slower parser, which names the row and column of the first error. The grammar
  * of an input cell is Python's float() restricted to plain decimals: optional blanks (space,
  * tab), [+-]? (digits [. digits?] | . digits) ([eE] [+-]? digits)?, optional blanks. Values are
- * correctly rounded (strtod), so they equal Python's float() of the same cell bit for bit.
+ * correctly rounded (exact integer arithmetic, else strtod), so they equal Python's float() of
+ * the same cell bit for bit.
  *
  * hqsym_csv_format writes doubles as Python's repr() writes them: the shortest decimal string
  * that reads back to the same double (the nearest one if several are that short, then the even
