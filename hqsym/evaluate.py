@@ -487,11 +487,17 @@ class EncodingError(ValueError):
         self.offset = offset
 
 
-def _decode(data: bytes, at: int, encoding: str = "utf-8") -> str:
+_BOM = b"\xef\xbb\xbf"
+
+
+def _decode(data: bytes, at: int, bom: bool = False) -> str:
+    """``data`` (found at offset ``at`` of the file) as UTF-8 text, a leading byte-order mark
+    dropped when ``bom``; :class:`EncodingError` names the first bad byte's file offset."""
+    skip = len(_BOM) if bom and data.startswith(_BOM) else 0
     try:
-        return data.decode(encoding)
+        return data[skip:].decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise EncodingError(data[exc.start], at + exc.start) from None
+        raise EncodingError(data[skip + exc.start], at + skip + exc.start) from None
 
 
 def eval_file(
@@ -521,7 +527,7 @@ def eval_file(
     if size < 1:
         raise ValueError(f"chunk_bytes: expected a positive size, got {size}")
     head = src.readline()
-    header = _decode(head, 0, "utf-8-sig")
+    header = _decode(head, 0, bom=True)
     try:
         parse_csv(header)  # the header's own errors (and a file without one)
     except InputError:

@@ -278,6 +278,9 @@ def test_unusual_chunks_fall_back_and_errors_name_the_file_row(rng, params: Para
     raw = raw[:at] + b"\xff" + raw[at + 1 :]
     with pytest.raises(evaluate.EncodingError, match=f"byte 0xff at offset {at}"):
         _eval(raw, params, backend="c", chunk_bytes=1_000)
+    # in the header, after a byte-order mark: the offset counts the mark
+    with pytest.raises(evaluate.EncodingError, match="byte 0xfe at offset 7"):
+        _eval(b"\xef\xbb\xbfpd_x\xfe,pd_y\n1,2\n", params)
 
 
 class _Repeated(io.RawIOBase):
