@@ -31,6 +31,7 @@ from hqsym.step import (
 __all__ = [
     "BACKENDS",
     "CHUNK_BYTES",
+    "MAX_LINE_BYTES",
     "ByteSink",
     "DIAGNOSTIC_COLUMNS",
     "INPUT_COLUMNS",
@@ -471,6 +472,11 @@ CHUNK_BYTES = 8 << 20
 rows of full-precision numbers): a file of any length runs in bounded memory."""
 
 
+MAX_LINE_BYTES = 32 << 20
+"""[bytes] The longest line :func:`eval_file` reads (the exact parser's cells are at most 131,072
+characters each)."""
+
+
 class ByteSink(Protocol):
     """Where :func:`eval_file` writes: anything with a binary ``write``."""
 
@@ -526,7 +532,10 @@ def eval_file(
     size = CHUNK_BYTES if chunk_bytes is None else chunk_bytes
     if size < 1:
         raise ValueError(f"chunk_bytes: expected a positive size, got {size}")
-    head = src.readline()
+    head = src.readline(MAX_LINE_BYTES + 1)
+    if len(head) > MAX_LINE_BYTES:  # junk without line ends, or a header of absurd width
+        _decode(head[: MAX_LINE_BYTES - 3], 0, bom=True)  # (a character may be cut at the end)
+        raise InputError(0, "-", f"header line longer than {MAX_LINE_BYTES:,} bytes")
     header = _decode(head, 0, bom=True)
     try:
         parse_csv(header)  # the header's own errors (and a file without one)
@@ -558,6 +567,8 @@ def eval_file(
                 dst.write(format_rows_bytes(res, batch.n, diagnostics))
             offset += batch.n
             at += len(data)
+        if len(carry) > MAX_LINE_BYTES:  # memory stays bounded whatever the input
+            raise InputError(offset + 1, "-", f"line longer than {MAX_LINE_BYTES:,} bytes")
         if not block:
             if not started:
                 dst.write(format_header(diagnostics).encode())

@@ -278,6 +278,16 @@ def test_unusual_chunks_fall_back_and_errors_name_the_file_row(rng, params: Para
     raw = raw[:at] + b"\xff" + raw[at + 1 :]
     with pytest.raises(evaluate.EncodingError, match=f"byte 0xff at offset {at}"):
         _eval(raw, params, backend="c", chunk_bytes=1_000)
+    # lines beyond the bound: one line each, memory bounded
+    monkeypatch.setattr(evaluate, "MAX_LINE_BYTES", 5_000)
+    with pytest.raises(evaluate.InputError, match="row 41, column -: line longer than 5,000"):
+        _eval((header + "\n".join(lines) + "\n" + "1" * 12_000).encode(), params,
+              chunk_bytes=1_000)  # fmt: skip
+    with pytest.raises(evaluate.InputError, match="header, column -: header line longer"):
+        _eval(b"pd_x," * 2_000, params)
+    with pytest.raises(evaluate.EncodingError, match="byte 0xff at offset 3"):
+        _eval(b"abc\xff" * 2_000, params)
+    monkeypatch.undo()
     # in the header, after a byte-order mark: the offset counts the mark
     with pytest.raises(evaluate.EncodingError, match="byte 0xfe at offset 7"):
         _eval(b"\xef\xbb\xbfpd_x\xfe,pd_y\n1,2\n", params)
