@@ -77,9 +77,16 @@ class CsvIO:
         """The data lines ``data`` as an ``(N, ncols)`` array (cell ``i`` into column
         ``col_of_cell[i]``, ``-1``: ignored), or ``None`` when the text is unusual (the exact
         parser then reads it). Large inputs are cut at line ends and parsed in parallel."""
-        cells = np.asarray(col_of_cell, dtype=np.int32)
-        if len(cells) == 0:
-            return None
+        if not isinstance(data, bytes):
+            raise ValueError(f"data: expected bytes, got {type(data).__name__}")
+        if ncols < 1:
+            raise ValueError(f"ncols: expected at least 1, got {ncols}")
+        cells = np.asarray(col_of_cell)
+        if cells.ndim != 1 or cells.size == 0 or cells.dtype.kind not in "iu":
+            raise ValueError("col_of_cell: expected a non-empty list of column indices")
+        if cells.min() < -1 or cells.max() >= ncols:
+            raise ValueError(f"col_of_cell: indices must be -1 (ignored) or 0 .. {ncols - 1}")
+        cells = cells.astype(np.int32)
         pool = self._pool() if len(data) >= _PARALLEL_BYTES else None
         if pool is None:
             return self._parse_part(data, cells, ncols)
@@ -107,6 +114,8 @@ class CsvIO:
     def format(self, data: np.ndarray, flag: np.ndarray) -> bytes:
         """The rows of ``data`` ``(N, K)`` as CSV lines: a column with ``flag`` set as ``0``/``1``,
         every other value as ``repr`` writes it. Many rows are formatted in parallel parts."""
+        if np.asarray(data).dtype.kind not in "fiu":
+            raise ValueError(f"data: expected real numbers, got dtype {np.asarray(data).dtype}")
         arr = np.ascontiguousarray(data, dtype=np.float64)
         if arr.ndim != 2:
             raise ValueError(f"data: expected N x K, got shape {arr.shape}")

@@ -172,8 +172,18 @@ def test_parser_lines_cells_and_ignored_columns() -> None:
                b"1,x\x0c,2\n"]  # fmt: skip
     for bad in unusual:
         assert lib.parse(bad, [0, -1, 1], 2) is None, bad
-    with pytest.raises(RuntimeError, match="returned 2"):
-        lib.parse(b"1,2,3\n", [0, 5, 1], 2)  # a column beyond ncols
+    for args, word in [((b"1,2,3\n", [0, 5, 1], 2), "col_of_cell"),  # beyond ncols
+                       ((b"1,2,3\n", [0, -2, 1], 2), "col_of_cell"),
+                       ((b"1,2,3\n", [], 2), "col_of_cell"),
+                       ((b"1,2,3\n", [0.5], 2), "col_of_cell"),
+                       (("1,2,3\n", [0, 1, -1], 2), "data"),
+                       ((b"1,2,3\n", [0, -1, -1], 0), "ncols")]:  # fmt: skip
+        with pytest.raises(ValueError, match=word):
+            lib.parse(*args)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="data"):
+        lib.format(np.array([["a"]]), np.zeros(1, np.uint8))
+    with pytest.raises(ValueError, match="data"):
+        lib.format(np.zeros(3), np.zeros(3, np.uint8))
 
 
 def test_parallel_parts_equal_one_part() -> None:
