@@ -121,8 +121,8 @@ class _TextSink:
     def __init__(self, stream: Any) -> None:
         self._stream = stream
 
-    def write(self, data: bytes) -> int:
-        return int(self._stream.write(data.decode("ascii")))
+    def write(self, data: bytes | memoryview) -> int:
+        return int(self._stream.write(str(data, "ascii")))
 
     def flush(self) -> None:
         self._stream.flush()

@@ -59,14 +59,18 @@ class CsvIO:
             self._executor = ThreadPoolExecutor(self.parts, thread_name_prefix="hqsym-csvio")
         return self._executor
 
-    def _parse_part(self, data: bytes, cells: np.ndarray, ncols: int) -> np.ndarray | None:
-        max_rows = data.count(b"\n") + 1
+    def _parse_part(
+        self, data: bytes, start: int, stop: int, cells: np.ndarray, ncols: int
+    ) -> np.ndarray | None:
+        """``data[start:stop]`` parsed in place (the C call reads ``data``'s own buffer)."""
+        max_rows = data.count(b"\n", start, stop) + 1
         if max_rows >= 2**32:
             return None
         out = np.empty((max_rows, ncols), dtype=np.float64)
         rows = ctypes.c_uint32()
-        st = self._parse(data, len(data), len(cells), cells.ctypes.data, ncols, max_rows,
-                         out.ctypes.data, ctypes.byref(rows))  # fmt: skip
+        base = ctypes.cast(ctypes.c_char_p(data), ctypes.c_void_p).value or 0
+        st = self._parse(base + start, stop - start, len(cells), cells.ctypes.data, ncols,
+                         max_rows, out.ctypes.data, ctypes.byref(rows))  # fmt: skip
         if st == _UNUSUAL:
             return None
         if st != _OK:
@@ -89,19 +93,19 @@ class CsvIO:
         cells = cells.astype(np.int32)
         pool = self._pool() if len(data) >= _PARALLEL_BYTES else None
         if pool is None:
-            return self._parse_part(data, cells, ncols)
+            return self._parse_part(data, 0, len(data), cells, ncols)
         cuts = [0]
         for i in range(1, self.parts):
             at = data.find(b"\n", max(cuts[-1], len(data) * i // self.parts))
             cuts.append(len(data) if at < 0 else at + 1)
         cuts.append(len(data))
-        parts = [data[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
-        done = list(pool.map(lambda part: self._parse_part(part, cells, ncols), parts))
+        spans = [(a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
+        done = list(pool.map(lambda ab: self._parse_part(data, ab[0], ab[1], cells, ncols), spans))
         if any(d is None for d in done):
             return None
         return np.concatenate([d for d in done if d is not None])
 
-    def _format_part(self, arr: np.ndarray, flags: np.ndarray) -> bytes:
+    def _format_part(self, arr: np.ndarray, flags: np.ndarray) -> memoryview:
         n, k = arr.shape
         buf = np.empty(n * (k * (MAX_CHARS + 1) + 1), dtype=np.uint8)
         written = ctypes.c_size_t()
@@ -109,11 +113,11 @@ class CsvIO:
                           ctypes.byref(written))  # fmt: skip
         if st != _OK:
             raise RuntimeError(f"hqsym_csv_format returned {st}")
-        return buf[: written.value].tobytes()
+        return memoryview(buf)[: written.value]  # type: ignore[arg-type]
 
-    def format(self, data: np.ndarray, flag: np.ndarray) -> bytes:
-        """The rows of ``data`` ``(N, K)`` as CSV lines: a column with ``flag`` set as ``0``/``1``,
-        every other value as ``repr`` writes it. Many rows are formatted in parallel parts."""
+    def format_views(self, data: np.ndarray, flag: np.ndarray) -> list[memoryview]:
+        """:meth:`format`'s text in consecutive pieces, without copying them together (write
+        them in order). Many rows are formatted in parallel parts."""
         if np.asarray(data).dtype.kind not in "fiu":
             raise ValueError(f"data: expected real numbers, got dtype {np.asarray(data).dtype}")
         arr = np.ascontiguousarray(data, dtype=np.float64)
@@ -124,10 +128,15 @@ class CsvIO:
             raise ValueError(f"flag: expected {arr.shape[1]} entries, got shape {flags.shape}")
         pool = self._pool() if arr.size >= _PARALLEL_VALUES else None
         if pool is None:
-            return self._format_part(arr, flags)
+            return [self._format_part(arr, flags)]
         bounds = np.linspace(0, arr.shape[0], self.parts + 1).astype(int)
         parts = [arr[a:b] for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-        return b"".join(pool.map(lambda part: self._format_part(part, flags), parts))
+        return list(pool.map(lambda part: self._format_part(part, flags), parts))
+
+    def format(self, data: np.ndarray, flag: np.ndarray) -> bytes:
+        """The rows of ``data`` ``(N, K)`` as CSV lines: a column with ``flag`` set as ``0``/``1``,
+        every other value as ``repr`` writes it."""
+        return b"".join(self.format_views(data, flag))
 
     def format_value(self, x: float) -> str:
         """One value as the formatter writes it (``repr(float(x))``)."""

@@ -441,6 +441,21 @@ def format_rows(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) ->
     return "\n".join(lines) + "\n"
 
 
+def _format_pieces(
+    res: dict[str, np.ndarray], n: int, diagnostics: bool
+) -> list[bytes] | list[memoryview]:
+    """:func:`format_rows_bytes` in consecutive pieces (no copy to join them)."""
+    from hqsym import csvio
+
+    io_lib = csvio.load()
+    if io_lib is None or n == 0:
+        return [format_rows_bytes(res, n, diagnostics)]
+    table = _table(res, n, diagnostics)
+    flag = np.zeros(table.shape[1], dtype=np.uint8)
+    flag[_JUMP] = 1
+    return io_lib.format_views(table, flag)
+
+
 def format_rows_bytes(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> bytes:
     """:func:`format_rows` as UTF-8 bytes, written by the C formatter when it is available
     (identical output, about ten times faster)."""
@@ -480,8 +495,8 @@ characters each)."""
 class ByteSink(Protocol):
     """Where :func:`eval_file` writes: anything with a binary ``write``."""
 
-    def write(self, data: bytes, /) -> int:
-        """Write ``data``; returns the number of bytes written."""
+    def write(self, data: bytes | memoryview, /) -> int:
+        """Write ``data`` (bytes, or a view of them); returns the number of bytes written."""
         ...
 
 
@@ -564,7 +579,8 @@ def eval_file(
                 if not started:  # nothing is written before the first chunk is known good
                     dst.write(format_header(diagnostics).encode())
                     started = True
-                dst.write(format_rows_bytes(res, batch.n, diagnostics))
+                for piece in _format_pieces(res, batch.n, diagnostics):
+                    dst.write(piece)
             offset += batch.n
             at += len(data)
         if len(carry) > MAX_LINE_BYTES:  # memory stays bounded whatever the input

@@ -334,7 +334,8 @@ class _Counting:
     def __init__(self) -> None:
         self.bytes, self.lines, self.first, self.last = 0, 0, b"", b""
 
-    def write(self, data: bytes) -> int:
+    def write(self, view: bytes | memoryview) -> int:
+        data = bytes(view)
         if len(self.first) < 200_000:
             self.first += data[:200_000]
         self.bytes += len(data)
