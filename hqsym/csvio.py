@@ -12,10 +12,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
 import os
-import subprocess
-import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -147,25 +144,10 @@ def _build() -> Path:
     from hqsym import runtime
 
     _, rt = runtime.source_dirs()
-    src = rt / "evalio" / "csvio.c"
-    cc = runtime.compiler()
-    flags = list(runtime.COMPILE_FLAGS)
-    key = hashlib.sha256(src.read_bytes() + (rt / "evalio" / "csvio.h").read_bytes())
-    version = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False)
-    key.update(" ".join([cc, *flags]).encode() + version.stdout.encode())
-    out_dir = runtime.cache_dir()
-    out = out_dir / f"libhqsym_csvio-{key.hexdigest()[:16]}.so"
-    if out.is_file():
-        return out
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out_dir, prefix=".build-") as work:
-        tmp = Path(work) / "lib.so"
-        cmd = [cc, *flags, str(src), "-o", str(tmp)]
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        if proc.returncode != 0:
-            raise RuntimeError(f"hqsym: building csvio failed:\n{' '.join(cmd)}\n{proc.stderr}")
-        os.replace(tmp, out)
-    return out
+    here = rt / "evalio"
+    texts = {n: (here / n).read_text(encoding="utf-8") for n in ("csvio.c", "csvio.h")}
+    return runtime.compile_cached("hqsym_csvio", texts, {}, list(runtime.COMPILE_FLAGS),
+                                  lambda stage: [str(here / "csvio.c")], "csvio")  # fmt: skip
 
 
 @functools.lru_cache(maxsize=1)

@@ -428,58 +428,62 @@ _JUMP = len(OUTPUT_COLUMNS) - 1
 """Index of the ``jump`` column, written as ``0`` or ``1``."""
 
 
+def _flags(table: np.ndarray) -> np.ndarray:
+    """The integer-column flags of a :func:`_table`: ``jump`` only."""
+    flag = np.zeros(table.shape[1], dtype=np.uint8)
+    flag[_JUMP] = 1
+    return flag
+
+
+def _python_text(table: np.ndarray, flag: np.ndarray) -> str:
+    """The rows of ``table`` as CSV lines, in Python: a flagged column as ``0``/``1``, every
+    other value as its ``repr``."""
+    lines = []
+    for row in np.asarray(table, dtype=float).tolist():
+        cells = [("1" if x else "0") if f else repr(x) for x, f in zip(row, flag, strict=True)]
+        lines.append(",".join(cells) + "\n")
+    return "".join(lines)
+
+
+def _table_pieces(table: np.ndarray, flag: np.ndarray) -> list[bytes] | list[memoryview]:
+    """:func:`format_table_bytes` in consecutive pieces (no copy to join them)."""
+    from hqsym import csvio
+
+    io_lib = csvio.load()
+    if io_lib is None:
+        return [_python_text(table, flag).encode()]
+    return io_lib.format_views(table, flag)
+
+
 def format_rows(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> str:
     """The data lines of :func:`format_csv` (every value as its shortest round-trip repr), in
     Python; :func:`format_rows_bytes` writes the same bytes faster."""
     if n == 0:
         return ""
-    lines = []
-    for row in _table(res, n, diagnostics).tolist():
-        cells = list(map(repr, row))
-        cells[_JUMP] = "1" if row[_JUMP] else "0"
-        lines.append(",".join(cells))
-    return "\n".join(lines) + "\n"
+    table = _table(res, n, diagnostics)
+    return _python_text(table, _flags(table))
 
 
 def _format_pieces(
     res: dict[str, np.ndarray], n: int, diagnostics: bool
 ) -> list[bytes] | list[memoryview]:
     """:func:`format_rows_bytes` in consecutive pieces (no copy to join them)."""
-    from hqsym import csvio
-
-    io_lib = csvio.load()
-    if io_lib is None or n == 0:
-        return [format_rows_bytes(res, n, diagnostics)]
+    if n == 0:
+        return []
     table = _table(res, n, diagnostics)
-    flag = np.zeros(table.shape[1], dtype=np.uint8)
-    flag[_JUMP] = 1
-    return io_lib.format_views(table, flag)
+    return _table_pieces(table, _flags(table))
 
 
 def format_rows_bytes(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> bytes:
     """:func:`format_rows` as UTF-8 bytes, written by the C formatter when it is available
     (identical output, about ten times faster)."""
-    if n == 0:
-        return b""
-    table = _table(res, n, diagnostics)
-    flag = np.zeros(table.shape[1], dtype=np.uint8)
-    flag[_JUMP] = 1
-    return format_table_bytes(table, flag)
+    return b"".join(_format_pieces(res, n, diagnostics))
 
 
 def format_table_bytes(table: np.ndarray, flag: np.ndarray) -> bytes:
     """The rows of ``table`` ``(N, K)`` as CSV lines: a column with ``flag`` set as ``0``/``1``,
     every other value as its ``repr`` (by the C formatter when it is available)."""
-    from hqsym import csvio
-
-    io_lib = csvio.load()
-    if io_lib is not None:
-        return io_lib.format(table, flag)
-    lines = []
-    for row in np.asarray(table, dtype=float).tolist():
-        cells = [("1" if x else "0") if f else repr(x) for x, f in zip(row, flag, strict=True)]
-        lines.append(",".join(cells) + "\n")
-    return "".join(lines).encode()
+    return b"".join(_table_pieces(table, flag))
 
 
 CHUNK_BYTES = 8 << 20

@@ -19,6 +19,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
@@ -39,6 +40,7 @@ __all__ = [
     "Variant",
     "build_library",
     "cache_dir",
+    "compile_cached",
     "compiler",
     "design_dir",
     "law_eval",
@@ -158,33 +160,50 @@ def build_library(
     texts = {f.name: f.read_text(encoding="utf-8") for f in gen_sources + headers}
     tools = {rename(Path(t).name, p): rename((rt / t).read_text(encoding="utf-8"), p)
              for t in _TOOL_SOURCES + _TOOL_HEADERS}  # fmt: skip
-    cc = compiler()
     flags = [*COMPILE_FLAGS, *extra_flags]
     if variant == "float32":
         flags.append(f"-D{p.upper()}_FLOAT32")
+
+    def args(stage: Path) -> list[str]:
+        tool_srcs = [str(stage / rename(Path(t).name, p)) for t in _TOOL_SOURCES]
+        return [f"-I{gen}", f"-I{stage}", *map(str, gen_sources), *tool_srcs, "-lm"]
+
+    return compile_cached(f"{p}{sfx}", texts, tools, flags, args, "the C runtime")
+
+
+def compile_cached(
+    stem: str,
+    texts: dict[str, str],
+    staged: dict[str, str],
+    flags: list[str],
+    args: Callable[[Path], list[str]],
+    what: str,
+) -> Path:
+    """Compile (or reuse) ``<cache>/lib<stem>-<hash>.so``; returns its path. The hash covers
+    ``texts`` and ``staged`` (file name -> content), the compiler, its version and ``flags``;
+    ``staged`` files are written to a temporary folder ``stage`` first, and ``args(stage)`` gives
+    the rest of the command (sources, include folders, libraries). Raises :class:`RuntimeError`
+    with the compiler's output, naming ``what``, when the build fails."""
+    cc = compiler()
     key = hashlib.sha256()
-    for name, text in sorted({**texts, **tools}.items()):
+    for name, text in sorted({**texts, **staged}.items()):
         key.update(name.encode() + b"\0" + text.encode())
     version = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False)
     key.update(" ".join([cc, *flags]).encode() + version.stdout.encode())
     out_dir = cache_dir()
-    out = out_dir / f"lib{p}{sfx}-{key.hexdigest()[:16]}.so"
+    out = out_dir / f"lib{stem}-{key.hexdigest()[:16]}.so"
     if out.is_file():
         return out
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out_dir, prefix=".build-") as work:
         stage = Path(work)
-        for name, text in tools.items():
+        for name, text in staged.items():
             (stage / name).write_text(text, encoding="utf-8")
         tmp_path = stage / "lib.so"
-        srcs = [*map(str, gen_sources)]
-        srcs += [str(stage / rename(Path(t).name, p)) for t in _TOOL_SOURCES]
-        cmd = [cc, *flags, f"-I{gen}", f"-I{stage}", *srcs, "-o", str(tmp_path), "-lm"]
+        cmd = [cc, *flags, *args(stage), "-o", str(tmp_path)]
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if proc.returncode != 0:
-            raise RuntimeError(
-                f"hqsym: building the C runtime failed:\n{' '.join(cmd)}\n{proc.stderr}"
-            )
+            raise RuntimeError(f"hqsym: building {what} failed:\n{' '.join(cmd)}\n{proc.stderr}")
         os.replace(tmp_path, out)  # atomic: concurrent builders never see a partial library
     return out
 

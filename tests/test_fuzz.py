@@ -20,6 +20,32 @@ FUZZ = ROOT / "c_runtime" / "fuzz"
 CLANG = shutil.which("clang")
 
 
+def _compile(cmd: list[str]) -> None:
+    """Run the clang command; skip when only libFuzzer's runtime is missing."""
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0 and "libclang_rt.fuzzer" in proc.stderr + proc.stdout:
+        pytest.skip("clang's libFuzzer runtime is missing (apt install libclang-rt-14-dev)")
+    assert proc.returncode == 0, proc.stderr
+
+
+def _fuzz_clean(exe: Path, seeds: Path, tmp_path: Path) -> None:
+    """Fuzz from ``seeds`` for ``HQSYM_FUZZ_SECONDS``: no crash, no leak, over 1,000 runs."""
+    corpus = tmp_path / "corpus"
+    shutil.copytree(seeds, corpus)
+    seconds = int(os.environ.get("HQSYM_FUZZ_SECONDS", "10"))
+    proc = subprocess.run(
+        [str(exe), f"-max_total_time={seconds}", "-print_final_stats=1",
+         f"-artifact_prefix={tmp_path}/", str(corpus)],
+        capture_output=True, text=True, timeout=seconds + 120,
+    )  # fmt: skip
+    crashes = sorted(tmp_path.glob("crash-*")) + sorted(tmp_path.glob("leak-*"))
+    assert proc.returncode == 0 and not crashes, (crashes, proc.stderr[-3000:])
+    runs = [
+        ln for ln in proc.stderr.splitlines() if ln.startswith("stat::number_of_executed_units")
+    ]
+    assert runs and int(runs[0].split(":")[-1]) > 1000
+
+
 def _build(tmp: Path, variant: str) -> Path:
     sfx = "_f32" if variant == "float32" else ""
     exe = tmp / f"fuzz_update{sfx}"
@@ -32,10 +58,7 @@ def _build(tmp: Path, variant: str) -> Path:
            "-lm", "-o", str(exe)]  # fmt: skip
     if variant == "float32":
         cmd.insert(1, "-DHQSYM_FLOAT32")
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0 and "libclang_rt.fuzzer" in proc.stderr + proc.stdout:
-        pytest.skip("clang's libFuzzer runtime is missing (apt install libclang-rt-14-dev)")
-    assert proc.returncode == 0, proc.stderr
+    _compile(cmd)
     return exe
 
 
@@ -47,20 +70,7 @@ def test_fuzzer_runs_clean(tmp_path: Path, variant: str) -> None:
     assert regressions, "the regression corpus is empty"
     proc = subprocess.run([str(exe), *map(str, regressions)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    corpus = tmp_path / "corpus"
-    shutil.copytree(FUZZ / "seeds", corpus)
-    seconds = int(os.environ.get("HQSYM_FUZZ_SECONDS", "10"))
-    proc = subprocess.run(
-        [str(exe), f"-max_total_time={seconds}", "-print_final_stats=1",
-         f"-artifact_prefix={tmp_path}/", str(corpus)],
-        capture_output=True, text=True, timeout=seconds + 120,
-    )  # fmt: skip
-    crashes = sorted(tmp_path.glob("crash-*")) + sorted(tmp_path.glob("leak-*"))
-    assert proc.returncode == 0 and not crashes, (crashes, proc.stderr[-3000:])
-    runs = [
-        ln for ln in proc.stderr.splitlines() if ln.startswith("stat::number_of_executed_units")
-    ]
-    assert runs and int(runs[0].split(":")[-1]) > 1000
+    _fuzz_clean(exe, FUZZ / "seeds", tmp_path)
 
 
 @pytest.mark.skipif(CLANG is None, reason="clang is not installed (.ci/run installs it)")
@@ -73,21 +83,5 @@ def test_csv_fuzzer_runs_clean(tmp_path: Path) -> None:
            "-ffp-contract=off", "-fsanitize=fuzzer,address,undefined",
            "-fno-sanitize-recover=all", f"-I{evalio}", str(FUZZ / "fuzz_csvio.c"),
            str(evalio / "csvio.c"), "-o", str(exe)]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0 and "libclang_rt.fuzzer" in proc.stderr + proc.stdout:
-        pytest.skip("clang's libFuzzer runtime is missing (apt install libclang-rt-14-dev)")
-    assert proc.returncode == 0, proc.stderr
-    corpus = tmp_path / "corpus"
-    shutil.copytree(FUZZ / "csvio_seeds", corpus)
-    seconds = int(os.environ.get("HQSYM_FUZZ_SECONDS", "10"))
-    proc = subprocess.run(
-        [str(exe), f"-max_total_time={seconds}", "-print_final_stats=1",
-         f"-artifact_prefix={tmp_path}/", str(corpus)],
-        capture_output=True, text=True, timeout=seconds + 120,
-    )  # fmt: skip
-    crashes = sorted(tmp_path.glob("crash-*")) + sorted(tmp_path.glob("leak-*"))
-    assert proc.returncode == 0 and not crashes, (crashes, proc.stderr[-3000:])
-    runs = [
-        ln for ln in proc.stderr.splitlines() if ln.startswith("stat::number_of_executed_units")
-    ]
-    assert runs and int(runs[0].split(":")[-1]) > 1000
+    _compile(cmd)
+    _fuzz_clean(exe, FUZZ / "csvio_seeds", tmp_path)

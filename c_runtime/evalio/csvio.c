@@ -28,6 +28,28 @@
 #error "csvio.c: the parser's exact operations need IEEE double arithmetic; build without -ffast-math"
 #endif
 
+/* 10^0 .. 10^19 */
+static const uint64_t pow10_u64[20] = {1ull,
+                                        10ull,
+                                        100ull,
+                                        1000ull,
+                                        10000ull,
+                                        100000ull,
+                                        1000000ull,
+                                        10000000ull,
+                                        100000000ull,
+                                        1000000000ull,
+                                        10000000000ull,
+                                        100000000000ull,
+                                        1000000000000ull,
+                                        10000000000000ull,
+                                        100000000000000ull,
+                                        1000000000000000ull,
+                                        10000000000000000ull,
+                                        100000000000000000ull,
+                                        1000000000000000000ull,
+                                        10000000000000000000ull};
+
 /* ---- a little multi-precision unsigned integer: 32-bit limbs, least significant first ---- */
 
 #define NLIMB 40 /* 1,280 bits: (4m + 2) 10^325 needs 1,135 */
@@ -60,13 +82,11 @@ static void big_mul_small(big *b, uint32_t f) {
 }
 
 static void big_mul_pow10(big *b, int p) {
-    static const uint32_t pow10[10] = {1u,      10u,      100u,      1000u,      10000u,
-                                       100000u, 1000000u, 10000000u, 100000000u, 1000000000u};
     for (; p >= 9; p -= 9) {
-        big_mul_small(b, pow10[9]);
+        big_mul_small(b, (uint32_t)pow10_u64[9]);
     }
     if (p > 0) {
-        big_mul_small(b, pow10[p]);
+        big_mul_small(b, (uint32_t)pow10_u64[p]);
     }
 }
 
@@ -148,14 +168,12 @@ static uint32_t big_div_small(big *b, uint32_t dv) {
 /* b /= 10^p; returns how the remainder compares with 10^p / 2. The first divisions drop the
  * least significant part of the remainder, so the last one decides and the others break a tie */
 static int big_div_pow10(big *b, int p) {
-    static const uint32_t pow10[10] = {1u,      10u,      100u,      1000u,      10000u,
-                                       100000u, 1000000u, 10000000u, 100000000u, 1000000000u};
     int lower = 0;
     uint32_t dv = 1, r = 0;
     while (p > 0) {
         int step = p > 9 ? 9 : p;
         lower |= r != 0;
-        dv = pow10[step];
+        dv = (uint32_t)pow10_u64[step];
         r = big_div_small(b, dv);
         p -= step;
     }
@@ -261,33 +279,13 @@ static uint64_t shr192(u192 a, int s, int *cls) {
 /* the common case, 2^-123 <= the spacing 2^e <= 2 (|v| from about 1e-21 to 1e16): 10^-q fits
  * in 128 bits and the products in 192; returns 0 when v is outside it */
 static int interval_fast(uint64_t m, int e, int q, int asym, interval *iv) {
-    static const uint64_t p19[20] = {1ull,
-                                     10ull,
-                                     100ull,
-                                     1000ull,
-                                     10000ull,
-                                     100000ull,
-                                     1000000ull,
-                                     10000000ull,
-                                     100000000ull,
-                                     1000000000ull,
-                                     10000000000ull,
-                                     100000000000ull,
-                                     1000000000000ull,
-                                     10000000000000ull,
-                                     100000000000000ull,
-                                     1000000000000000ull,
-                                     10000000000000000ull,
-                                     100000000000000000ull,
-                                     1000000000000000000ull,
-                                     10000000000000000000ull};
     int p = -q, s = 2 - e;
     u128 pw;
     u192 v, d;
     if (e > 1 || p > 38 || s >= 190) {
         return 0;
     }
-    pw = p > 19 ? (u128)p19[19] * p19[p - 19] : (u128)p19[p];
+    pw = p > 19 ? (u128)pow10_u64[19] * pow10_u64[p - 19] : (u128)pow10_u64[p];
     v = mul_64x128(4 * m, pw);
     d = mul_64x128(2, pw);
     iv->vr = shr192(v, s, &iv->cr);
