@@ -30,6 +30,7 @@ from hqsym.controller import DIAGNOSTIC_OUTPUTS
 from hqsym.design import Design, DesignError, default_design
 from hqsym.params import Params
 from hqsym.step import OPTION_NAMES, Fallback, RuntimeOptions, Status, StepOutput
+from hqsym.vehicle import Vehicle
 
 __all__ = [
     "COMPILE_FLAGS",
@@ -68,8 +69,10 @@ COMPILE_FLAGS: tuple[str, ...] = (
 )
 """The flags of every shared library hqsym builds (with :data:`REQUIRED_CFLAGS`)."""
 # hqsym's own C beside the runtime, compiled with the design's names
-_TOOL_SOURCES = ("baselines/lee.c", "sim/hqsym_sim.c", "evalio/hqsym_eval_batch.c")
+_TOOL_SOURCES = ("baselines/lee.c", "sim/hqsym_sim.c", "sim/hqsym_vehicle.c",
+                 "sim/hqsym_vehicle_sim.c", "evalio/hqsym_eval_batch.c")  # fmt: skip
 _TOOL_HEADERS = ("baselines/lee.h", "baselines/rotation.h", "sim/hqsym_sim.h",
+                 "sim/hqsym_vehicle.h", "sim/hqsym_vehicle_sim.h",
                  "evalio/hqsym_eval_batch.h")  # fmt: skip
 
 
@@ -368,6 +371,20 @@ class _Lib:
             P(self.s["controller"]), P(self.lee_params), ctypes.c_int32, ctypes.c_int32,
             self.real, R, R, ctypes.c_int32, R, R, R, R, R]  # fmt: skip
         self.c.sim_run.restype = ctypes.c_int
+        self.vehicle = vehicle_struct()
+        self.vehicle_loop = type(
+            "VehicleLoopT",
+            (ctypes.Structure,),
+            {"_fields_": [("n_sim", ctypes.c_int32), ("every", ctypes.c_int32),
+                          ("dt", ctypes.c_double), ("J_ctl", ctypes.c_double * 3),
+                          ("kw", ctypes.c_double), ("gyro_range", ctypes.c_double),
+                          ("b", ctypes.c_double * 3)]},
+        )  # fmt: skip
+        D = P(ctypes.c_double)
+        self.c.vehicle_run.argtypes = [
+            P(self.s["controller"]), P(self.vehicle), P(self.vehicle_loop), R, D,
+            P(ctypes.c_uint8), D, D]  # fmt: skip
+        self.c.vehicle_run.restype = ctypes.c_int
         self.c.lee_update_rate.argtypes = [
             P(self.lee_params),
             P(self.s["setpoint"]),
@@ -656,6 +673,82 @@ class CLee:
 
 SIM_LOG_WIDTH = 26
 """Columns of a batch-simulation log row (``c_runtime/sim/hqsym_sim.h``)."""
+VEHICLE_LOG_WIDTH = 37
+"""Columns of a vehicle-simulation log row (``c_runtime/sim/hqsym_vehicle_sim.h``)."""
+FAULT_NAN_POSITION = 1
+"""Sensor fault bit: the position estimate is NaN (``HQSYM_FAULT_NAN_POSITION``)."""
+FAULT_FROZEN = 2
+"""Sensor fault bit: the estimate repeats the previous one (``HQSYM_FAULT_FROZEN``)."""
+
+
+def vehicle_struct() -> type[ctypes.Structure]:
+    """The ctypes twin of ``hqsym_vehicle_t`` (``c_runtime/sim/hqsym_vehicle.h``)."""
+    d, f = ctypes.c_double, ctypes.c_float
+    return type(
+        "VehicleT",
+        (ctypes.Structure,),
+        {"_fields_": [("mass", d), ("J", d * 3), ("gravity", d), ("arm_part", f),
+                      ("thrust_to_torque_f", f), ("roll_sign", f * 4), ("pitch_sign", f * 4),
+                      ("yaw_sign", f * 4), ("arm", d), ("thrust_to_torque", d),
+                      ("thrust_model", ctypes.c_int32), ("thrust_max", f), ("thrust_min", f),
+                      ("poly", f * 4), ("battery_voltage", f), ("motor_tau", d)]},
+    )  # fmt: skip
+
+
+def fill_vehicle(struct: ctypes.Structure, vehicle: Vehicle) -> ctypes.Structure:
+    """``struct`` (a :func:`vehicle_struct`) set from ``vehicle.c_fields()``."""
+    for name, value in vehicle.c_fields().items():
+        if isinstance(value, list):
+            getattr(struct, name)[:] = value
+        else:
+            setattr(struct, name, value)
+    return struct
+
+
+def vehicle_run(
+    controller: CController,
+    vehicle: Vehicle,
+    setpoints: np.ndarray,
+    x0: np.ndarray,
+    n_sim: int,
+    every: int,
+    dt: float,
+    J_ctl: tuple[float, float, float],
+    kw: float,
+    b: np.ndarray,
+    meas_noise: np.ndarray | None = None,
+    faults: np.ndarray | None = None,
+) -> np.ndarray:
+    """Fly ``controller`` on ``vehicle`` in C (``hqsym_vehicle_run``): the body-rate loop
+    (``J_ctl`` [kg m^2], ``kw`` [1/s]), the mixer and motors, the rigid body. ``x0`` is
+    ``[p, v, q, w]`` (13, hqsym's frames); returns the ``(n_ctrl, 37)`` log."""
+    lib = controller._lib
+    n_ctrl = (n_sim + every - 1) // every
+    keep: list[np.ndarray] = []
+
+    def arr(a: np.ndarray | None, shape: tuple[int, ...], dtype: Any) -> Any:
+        if a is None:
+            return None
+        out = np.ascontiguousarray(np.asarray(a, dtype=dtype).reshape(shape))
+        keep.append(out)
+        ctype = {np.float64: ctypes.c_double, np.float32: ctypes.c_float,
+                 np.uint8: ctypes.c_uint8}[dtype]  # fmt: skip
+        return out.ctypes.data_as(ctypes.POINTER(ctype))
+
+    veh = fill_vehicle(lib.vehicle(), vehicle)
+    loop = lib.vehicle_loop(n_sim=n_sim, every=every, dt=dt, kw=kw,
+                            gyro_range=math.radians(vehicle.gyro_range))  # fmt: skip
+    loop.J_ctl[:] = [float(x) for x in J_ctl]
+    loop.b[:] = [float(x) for x in b]
+    log = np.zeros((n_ctrl, VEHICLE_LOG_WIDTH), dtype=np.float64)
+    rows = lib.c.vehicle_run(
+        ctypes.byref(controller._ctl), ctypes.byref(veh), ctypes.byref(loop),
+        arr(setpoints, (n_ctrl, 19), lib.np_real), arr(meas_noise, (n_ctrl, 10), np.float64),
+        arr(faults, (n_ctrl,), np.uint8), arr(x0, (13,), np.float64),
+        log.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))  # fmt: skip
+    if rows != n_ctrl:
+        raise RuntimeError(f"hqsym_vehicle_run failed ({rows})")
+    return log
 
 
 def sim_run(

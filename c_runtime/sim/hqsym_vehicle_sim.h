@@ -1,0 +1,41 @@
+/* The closed loop on a vehicle with real actuators (see hqsym_vehicle_sim.c). */
+#ifndef HQSYM_VEHICLE_SIM_H
+#define HQSYM_VEHICLE_SIM_H
+
+#include "hqsym_runtime.h"
+#include "hqsym_vehicle.h"
+
+/** Columns of a log row (one per controller tick, the state the command was computed from, in
+ * hqsym's frames): t [s], p[3], v[3], q[4], T [N], omega[3] [rad/s], eta1, h, jump_count,
+ * status, fallback, z[3], b1[3] (after the update) -- the layout of HQSYM_SIM_LOG_WIDTH --,
+ * then the body rate w[3] [rad/s], the motors' thrusts f[4] [N], 1 when a motor saturated on
+ * this tick, and the torque command tau[3] [N m] (body FRD). */
+#define HQSYM_VEHICLE_LOG_WIDTH 37
+
+/** Sensor faults, per controller tick (bits). */
+#define HQSYM_FAULT_NAN_POSITION 1 /**< the position estimate is NaN */
+#define HQSYM_FAULT_FROZEN 2       /**< the estimate repeats the previous tick's, bit for bit */
+
+/** The loop around the vehicle. */
+typedef struct {
+    int32_t n_sim;      /**< stabilizer ticks to run */
+    int32_t every;      /**< stabilizer ticks per controller tick */
+    double dt;          /**< stabilizer tick [s] */
+    double J_ctl[3];    /**< the rate loop's inertia (the controller's estimate) [kg m^2] */
+    double kw;          /**< rate loop gain [1/s]: tau = J kw (omega - w) + w x J w */
+    double gyro_range;  /**< the gyro clips each axis there [rad/s] */
+    double b[3];        /**< constant acceleration disturbance, hqsym's world frame [m/s^2] */
+} hqsym_vehicle_loop_t;
+
+/** Fly ctl on veh: the controller every `every` ticks with setpoints[k][19] (hqsym's layout) and
+ * the measurement of the true state plus meas_noise[k][10] (or NULL; the quaternion is
+ * renormalised) and faults[k] (or NULL); its thrust and the body-rate loop's torque through the
+ * mixer and the motors (hqsym_vehicle.h), held between controller ticks. x0[13] = p, v, q, w in
+ * hqsym's frames (world e3 down, body FRD); the motors start at hover thrust. Returns the
+ * number of log rows, or -1 on bad arguments. */
+int hqsym_vehicle_run(hqsym_controller_t *ctl, const hqsym_vehicle_t *veh,
+                      const hqsym_vehicle_loop_t *loop, const hqsym_real *setpoints,
+                      const double *meas_noise, const uint8_t *faults, const double x0[13],
+                      double *log);
+
+#endif
