@@ -237,24 +237,181 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from hqsym.experiments import format_summary, run_paper
+    from hqsym.scenario import ScenarioError, fly, load_scenario, metrics, write_outputs
     from hqsym.sim import MAX_DURATION
 
-    if args.scenario != "paper":
-        raise UsageError(f"unknown scenario {args.scenario!r}; available: paper")
-    _duration("--duration", args.duration, 0.01, MAX_DURATION)
+    if args.duration is not None:
+        _duration("--duration", args.duration, 0.01, MAX_DURATION)
+    try:
+        scenario = None if args.scenario == "paper" else load_scenario(args.scenario)
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
     design = _design(args)
     cfg = load_config(args.config, design=design)
     out = _out_dir("--out", args.out)
     say = _progress("simulate")
-    say(f"simulating {args.duration:g} s twice (h(0) = +1 and -1)")
-    rows, files = run_paper(out, controller=args.controller, duration=args.duration,
-                            design=design, params=cfg.params)  # fmt: skip
+    if scenario is None:
+        duration = 30.0 if args.duration is None else args.duration
+        say(f"simulating {duration:g} s twice (h(0) = +1 and -1)")
+        rows, files = run_paper(out, controller=args.controller, duration=duration,
+                                design=design, params=cfg.params)  # fmt: skip
+        _progress_done()
+        for path in files:
+            print(f"wrote {path}", file=sys.stderr)
+        sys.stdout.write(format_summary(rows))
+        return 0
+    if args.controller not in ("c", "c-f32") and scenario.vehicle.actuators == "motors":
+        raise UsageError(f"--controller {args.controller}: a vehicle with motors flies the "
+                         "compiled runtime (c or c-f32)")  # fmt: skip
+    if args.duration is not None:
+        scenario = replace(scenario, duration=args.duration)
+    say(f"flying {scenario.name} ({scenario.duration:g} s) on {scenario.vehicle.name}")
+    res = fly(scenario, cfg.params, design, args.controller)
+    summary = {"scenario": scenario.name, "vehicle": scenario.vehicle.name,
+               "design": design.prefix, **metrics(res)}  # fmt: skip
+    title = f"{scenario.name} on {scenario.vehicle.name}" + (
+        "" if design.is_default else f" (design {design.prefix})"
+    )
+    files = write_outputs(scenario, res, summary, out, title)
     _progress_done()
     for path in files:
         print(f"wrote {path}", file=sys.stderr)
-    sys.stdout.write(format_summary(rows))
+    sys.stdout.write(_format_metrics(summary))
     return 0
+
+
+def _format_metrics(summary: dict[str, Any]) -> str:
+    """The printed summary of one flight."""
+
+    def ms(x: float) -> str:
+        return "never" if not math.isfinite(x) else f"{x:.2f} s"
+
+    return (
+        f"| scenario | altitude lost | within 5 cm after | final error | largest error | "
+        f"largest body rate | saturated | NaN |\n|---|---|---|---|---|---|---|---|\n"
+        f"| {summary['scenario']} | {summary['altitude_lost_m']:.3f} m | "
+        f"{ms(summary['time_within_5cm_s'])} | {1e3 * summary['final_error_m']:.3f} mm | "
+        f"{summary['max_error_m']:.3f} m | {summary['max_body_rate_deg_s']:.0f} deg/s | "
+        f"{100 * summary['saturation_share']:.1f} % | {summary['nan_count']} |\n"
+    )
+
+
+def _load_toml(flag: str, path: str) -> dict[str, Any]:
+    """A TOML file for a flag, or a one-line error."""
+    from hqsym.config import tomllib  # type: ignore[attr-defined]
+
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise UsageError(f"{flag} {path}: {exc.strerror}") from None
+    try:
+        data: dict[str, Any] = tomllib.loads(raw.decode("utf-8-sig"))
+        return data
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{flag} {path}: malformed TOML: {' '.join(str(exc).split())}") from None
+    except RecursionError:
+        raise UsageError(f"{flag} {path}: nested too deeply") from None
+
+
+def _tune_settings(path: str | None) -> tuple[Any, dict[str, tuple[float, float]] | None]:
+    """``[tune.weights]`` and ``[tune.space]`` of a settings file."""
+    from dataclasses import fields
+
+    from hqsym.tune import Weights
+
+    if path is None:
+        return Weights(), None
+    data = _load_toml("--settings", path)
+    unknown = sorted(set(data) - {"tune"})
+    tune = data.get("tune", {})
+    if unknown or not isinstance(tune, dict) or set(tune) - {"weights", "space"}:
+        raise UsageError(f"--settings {path}: expected only [tune.weights] and [tune.space]")
+    names = {f.name for f in fields(Weights)}
+    weights: dict[str, float] = {}
+    for key, value in tune.get("weights", {}).items():
+        if key not in names:
+            raise UsageError(f"--settings {path}: tune.weights.{key}: unknown; known: "
+                             f"{', '.join(sorted(names))}")  # fmt: skip
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                math.isfinite(float(value)) and value >= 0):  # fmt: skip
+            raise UsageError(f"--settings {path}: tune.weights.{key} = {value!r}: a number >= 0")
+        weights[key] = float(value)
+    space: dict[str, tuple[float, float]] | None = None
+    if "space" in tune:
+        space = {}
+        for key, value in tune["space"].items():
+            if (not isinstance(value, list) or len(value) != 2 or any(
+                    isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)
+                    or not 0 < value[0] < value[1] < math.inf):  # fmt: skip
+                raise UsageError(f"--settings {path}: tune.space.{key} = {value!r}: [low, high] "
+                                 "with 0 < low < high")  # fmt: skip
+            space[key] = (float(value[0]), float(value[1]))
+    return Weights(**weights), space
+
+
+def _vehicle(value: str) -> Any:
+    from hqsym.vehicle import VehicleError, parse_vehicle, preset
+
+    try:
+        if not value.endswith(".toml"):
+            return preset(value)
+        data = _load_toml("--vehicle", value)
+        if "vehicle" not in data:
+            raise UsageError(f"--vehicle {value}: no [vehicle] table")
+        return parse_vehicle(data["vehicle"], f"--vehicle {value}: [vehicle]")
+    except VehicleError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from hqsym.scenario import ScenarioError, load_scenario
+    from hqsym.tune import tune, write_report
+
+    if not 10 <= args.budget <= 1_000_000:
+        raise UsageError(f"--budget {args.budget}: must lie in [10, 1000000] evaluations")
+    if args.seed < 0:
+        raise UsageError(f"--seed {args.seed}: must be >= 0")
+    if args.workers is not None and not 1 <= args.workers <= 1024:
+        raise UsageError(f"--workers {args.workers}: must lie in [1, 1024]")
+    if not args.out.endswith(".toml"):
+        raise UsageError(f"--out {args.out}: the tuned configuration is a .toml file")
+    _out_file("--out", args.out)
+    vehicle = _vehicle(args.vehicle)
+    try:
+        scenarios = [load_scenario(s) for s in args.scenarios]
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    for sc in scenarios:
+        if sc.vehicle.actuators != "motors":
+            raise UsageError(f"scenario {sc.name}: tune flies vehicles with motors")
+    if vehicle.actuators != "motors":
+        raise UsageError(f"--vehicle {args.vehicle}: tune flies vehicles with motors "
+                         "(e.g. crazyflie)")  # fmt: skip
+    weights, space = _tune_settings(args.settings)
+    design = _design(args)
+    say = _progress("tune")
+
+    def bar(done: int, total: int) -> None:
+        filled = int(40 * done / total)
+        say(f"[{'#' * filled}{'.' * (40 - filled)}] {done}/{total} evaluations")
+
+    try:
+        result = tune(vehicle, scenarios, design, budget=args.budget, seed=args.seed,
+                      workers=args.workers, dask=args.dask, weights=weights, space=space,
+                      progress=bar)  # fmt: skip
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    say("writing the configuration, the report and the figures")
+    command = "hqsym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["tune"] else "hqsym tune"
+    files = write_report(result, design, vehicle, scenarios, Path(args.out), command)
+    _progress_done()
+    for path in files:
+        print(f"wrote {path}", file=sys.stderr)
+    sys.stdout.write(Path(files[1]).read_text())
+    return 0 if result.verify_passed else 1
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
@@ -399,8 +556,11 @@ def _parser() -> argparse.ArgumentParser:
     bn.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     bn.add_argument("--docs", metavar="FILE", help="update the host section of this markdown file")
     bn.set_defaults(func=_cmd_bench)
-    sim = sub.add_parser("simulate", help="run a closed-loop scenario and write figures and CSV")
-    sim.add_argument("scenario", choices=["paper"], help="paper: the experiment of Section VI")
+    sim = sub.add_parser("simulate", help="fly a scenario and write figures, CSV and a JSON "
+                         "summary (docs/studies.md)")  # fmt: skip
+    sim.add_argument("scenario", metavar="SCENARIO",
+                     help="paper (the experiment of Section VI), recover-120, recover-170, step, "
+                     "circle-yaw-flip, or a scenario file (.toml, hqsym.scenario)")  # fmt: skip
     sim.add_argument("--design", metavar="FILE", default=None, help=design_help)
     sim.add_argument(
         "--config",
@@ -421,8 +581,9 @@ def _parser() -> argparse.ArgumentParser:
         help="the compiled runtime (double, float32), the Python reference step, "
         "or the Lee baseline (default: c)",
     )
-    sim.add_argument("--duration", type=float, default=30.0, metavar="S",
-                     help="simulated seconds, 0.01 to 600 (default: 30)")  # fmt: skip
+    sim.add_argument("--duration", type=float, default=None, metavar="S",
+                     help="simulated seconds, 0.01 to 600 (default: the scenario's; paper: "
+                     "30)")  # fmt: skip
     sim.set_defaults(func=_cmd_simulate)
     st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate, lee")
     st.add_argument("study", choices=["noise", "global", "disturbance", "rate", "lee"])
@@ -444,6 +605,28 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--dask", metavar="ADDRESS", default=None,
                     help="global: the Dask scheduler to run on (hqsym[cluster])")  # fmt: skip
     st.set_defaults(func=_cmd_study)
+    tn = sub.add_parser("tune", help="find gains for a design on a vehicle over scenarios "
+                        "(differential evolution; docs/studies.md)")  # fmt: skip
+    tn.add_argument("--design", metavar="FILE", default=None, help=design_help)
+    tn.add_argument("--vehicle", required=True, metavar="V",
+                    help="a preset (crazyflie) or a .toml file with a [vehicle] table")  # fmt: skip
+    tn.add_argument("--scenarios", required=True, nargs="+", metavar="S",
+                    help="built-in scenarios (recover-120, recover-170, step, circle-yaw-flip) "
+                    "or .toml files")  # fmt: skip
+    tn.add_argument("--budget", type=int, default=600, metavar="N",
+                    help="objective evaluations, at least 10 (default: 600)")  # fmt: skip
+    tn.add_argument("--seed", type=int, default=0, help="optimiser seed (default: 0)")
+    tn.add_argument("--workers", type=int, default=None,
+                    help="processes (default: all cores)")  # fmt: skip
+    tn.add_argument("--dask", metavar="ADDRESS", default=None,
+                    help="the Dask scheduler to evaluate on (hqsym[cluster])")  # fmt: skip
+    tn.add_argument("--settings", metavar="FILE", default=None,
+                    help="TOML with [tune.weights] (altitude_lost, time_within, "
+                    "tracking_error, peak_rate, saturation) and [tune.space] (gain = [low, "
+                    "high])")  # fmt: skip
+    tn.add_argument("--out", required=True, metavar="FILE",
+                    help="the tuned configuration (.toml); report and figures beside it")  # fmt: skip
+    tn.set_defaults(func=_cmd_tune)
     demo = sub.add_parser("demo", help="regenerate, build, and reproduce the paper's experiment")
     demo.add_argument("--design", metavar="FILE", default=None, help=design_help)
     demo.add_argument(

@@ -731,8 +731,8 @@ def vehicle_run(
             return None
         out = np.ascontiguousarray(np.asarray(a, dtype=dtype).reshape(shape))
         keep.append(out)
-        ctype = {np.float64: ctypes.c_double, np.float32: ctypes.c_float,
-                 np.uint8: ctypes.c_uint8}[dtype]  # fmt: skip
+        ctype: Any = {np.float64: ctypes.c_double, np.float32: ctypes.c_float,
+                      np.uint8: ctypes.c_uint8}[dtype]  # fmt: skip
         return out.ctypes.data_as(ctypes.POINTER(ctype))
 
     veh = fill_vehicle(lib.vehicle(), vehicle)

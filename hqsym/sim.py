@@ -12,7 +12,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
@@ -23,8 +23,10 @@ from hqsym.params import Params
 from hqsym.plant import plant_step_function
 from hqsym.reference import Circle, ReferenceSource
 from hqsym.step import ReferenceController, RuntimeOptions
+from hqsym.vehicle import Vehicle
 
 __all__ = [
+    "Fault",
     "Kick",
     "Scenario",
     "first_time_below",
@@ -62,6 +64,33 @@ class Kick:
             return None
         axis = np.asarray(self.axis, dtype=float)
         return np.asarray(so3.quat_from_axis_angle(axis / np.linalg.norm(axis), step))
+
+
+FaultKind = Literal["nan-position", "frozen"]
+_FAULT_BITS = {"nan-position": 1, "frozen": 2}  # HQSYM_FAULT_* of hqsym_vehicle_sim.h
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A sensor fault on the controller ticks in ``[start, start + duration)`` [s]:
+    ``nan-position`` (the position estimate is NaN) or ``frozen`` (the estimate repeats the last
+    one before the fault, bit for bit, as a stalled estimator does)."""
+
+    kind: FaultKind
+    start: float
+    duration: float
+
+    def __post_init__(self) -> None:
+        if self.kind not in _FAULT_BITS:
+            raise ValueError(f"fault kind = {self.kind!r}: one of {sorted(_FAULT_BITS)}")
+        for name in ("start", "duration"):
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not (math.isfinite(value) and 0 <= value <= MAX_DURATION)
+            ):
+                raise ValueError(f"fault {name} = {value!r}: must lie in [0, {MAX_DURATION:g}] s")
 
 
 Sensor = Literal["quaternion", "random_sign", "rotation_matrix"]
@@ -106,8 +135,20 @@ class Scenario:
     """body-rate loop gain [1/s] of the rigid model (rotorpy's Crazyflie value)"""
     design: Design | None = None
     """the controller design (default: the paper's); ``params`` must carry its names"""
+    vehicle: Vehicle | None = None
+    """the vehicle (:mod:`hqsym.vehicle`): one with ``actuators = "motors"`` is flown as a rigid
+    body behind its body-rate loop, mixer and motors (``hqsym_vehicle_run``), at its stabilizer
+    and controller rates (``sim_rate`` and ``ctrl_rate`` then follow the vehicle); ``None`` or an
+    ideal vehicle: ``model`` as before"""
+    w0: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """initial body rate [rad/s] (body FRD; motor vehicles)"""
+    faults: tuple[Fault, ...] = ()
+    """sensor faults (motor vehicles)"""
 
     def __post_init__(self) -> None:
+        if self.vehicle is not None and self.vehicle.actuators == "motors":
+            object.__setattr__(self, "sim_rate", self.vehicle.stabilizer_rate)
+            object.__setattr__(self, "ctrl_rate", self.vehicle.controller_rate)
         if self.sim_rate <= 0 or self.ctrl_rate <= 0 or self.sim_rate % self.ctrl_rate:
             raise ValueError(
                 f"sim_rate = {self.sim_rate}, ctrl_rate = {self.ctrl_rate}: rates must be "
@@ -126,7 +167,7 @@ class Scenario:
             )
         if self.sim_rate > 100_000:
             raise ValueError(f"sim_rate = {self.sim_rate}: at most 100 kHz")
-        for name in ("b", "p_offset", "v0", "J", "noise"):
+        for name in ("b", "p_offset", "v0", "J", "noise", "w0"):
             value = getattr(self, name)
             if len(value) != 3 or not all(
                 isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
@@ -162,6 +203,9 @@ class Scenario:
                                              "yaw_offset", "p_offset", "noise", "seed",
                                              "sensor", "q0", "v0")},
             "kicks": [vars(k) for k in self.kicks],
+            "vehicle": self.vehicle.describe() if self.vehicle is not None else None,
+            "w0": self.w0,
+            "faults": [vars(f) for f in self.faults],
         }  # fmt: skip
 
 
@@ -267,6 +311,8 @@ def simulate(sc: Scenario, controller: str | Any = "symbolic") -> dict[str, np.n
     per controller tick (``z``, ``b1`` after the update)."""
     inp = _inputs(sc)
     x = _initial_state(sc)
+    if sc.vehicle is not None and sc.vehicle.actuators == "motors":
+        return _simulate_vehicle(sc, controller, inp, x)
     if sc.model == "rigid" or controller == "lee-torque":
         return _simulate_rigid(sc, controller, inp, x)
     if isinstance(controller, str) and controller in ("c", "c-f32", "lee"):
@@ -283,6 +329,40 @@ def simulate(sc: Scenario, controller: str | Any = "symbolic") -> dict[str, np.n
     pvec, b = d.vector(sc.params), np.asarray(sc.b, dtype=float)
     dt_sim = 1.0 / sc.sim_rate
     return _python_loop(sc, ctl, inp, x, lambda x, u: plant(x, u, b, pvec, dt_sim)[0].copy())
+
+
+def _simulate_vehicle(
+    sc: Scenario, controller: str | Any, inp: _Inputs, x10: np.ndarray
+) -> dict[str, np.ndarray]:
+    """A vehicle with motors, the whole loop in C: the compiled runtime (``"c"`` or ``"c-f32"``,
+    or a :class:`~hqsym.runtime.CController`), the adapter's body-rate loop with the vehicle's
+    gain and inertia, the mixer, the motors and the rigid body (``hqsym_vehicle_run``)."""
+    from hqsym.runtime import CController, vehicle_run
+
+    assert sc.vehicle is not None
+    if isinstance(controller, str) and controller not in ("c", "c-f32"):
+        raise ValueError(f"controller {controller!r}: a vehicle with motors flies the compiled "
+                         "runtime ('c' or 'c-f32')")  # fmt: skip
+    ctl = _controller(controller, sc)
+    if not isinstance(ctl, CController):
+        raise ValueError("a vehicle with motors flies a CController")
+    n_ctl = len(inp.setpoints)
+    faults = None
+    if sc.faults:
+        t = np.arange(n_ctl) * inp.every / sc.sim_rate
+        faults = np.zeros(n_ctl, dtype=np.uint8)
+        for f in sc.faults:
+            faults[(t >= f.start - 1e-12) & (t < f.start + f.duration - 1e-12)] |= _FAULT_BITS[
+                f.kind]  # fmt: skip
+    noise = inp.noise if any(sc.noise) else None
+    v = sc.vehicle
+    log = vehicle_run(ctl, v, inp.setpoints, np.r_[x10, np.asarray(sc.w0, dtype=float)],
+                      inp.n_sim, inp.every, 1.0 / sc.sim_rate, v.inertia, v.rate_gain,
+                      np.asarray(sc.b, dtype=float), noise, faults)  # fmt: skip
+    res = _from_log(log[:, :26], inp)
+    res.update({"w": log[:, 26:29], "motor_thrust": log[:, 29:33], "saturated": log[:, 33],
+                "torque": log[:, 34:37]})  # fmt: skip
+    return res
 
 
 def _controller(controller: str | Any, sc: Scenario) -> Any:
@@ -360,6 +440,8 @@ def _column_names(key: str, n: int) -> list[str]:
     layout (``pd_x`` ... ``wd_z``), ``name_i`` only for other widths."""
     if n == 1:
         return [key]
+    if key == "motor_thrust":
+        return [f"motor_thrust_m{i + 1}" for i in range(n)]
     if n == 3:
         return [f"{key}_{a}" for a in "xyz"]
     if n == 4:
@@ -374,7 +456,15 @@ def _column_names(key: str, n: int) -> list[str]:
     return [f"{key}_{i}" for i in range(n)]
 
 
-def save_results(res: dict[str, np.ndarray], sc: Scenario, path: str | Path) -> Path:
+class Describable(Protocol):
+    """Anything that describes itself as JSON-able data (a :class:`Scenario`)."""
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-able description."""
+        ...
+
+
+def save_results(res: dict[str, np.ndarray], sc: Describable, path: str | Path) -> Path:
     """Write ``res`` as ``path.npz`` (or ``.csv``) with ``path.json`` (the scenario) beside it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

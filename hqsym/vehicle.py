@@ -238,8 +238,12 @@ CRAZYFLIE = Vehicle(
     thrust_model="battery-compensated",  # CONFIG_ENABLE_THRUST_BAT_COMPENSATED
     thrust_min=0.012817578393224994,  # THRUST_MIN
     thrust_max=0.12,  # THRUST_MAX
-    thrust_poly=(-0.02476537915958403, 0.06523793527519485, -0.026792504967750107,
-                 0.006776789303971145),  # VMOTOR2THRUST0..3  # fmt: skip
+    thrust_poly=(
+        -0.02476537915958403,
+        0.06523793527519485,
+        -0.026792504967750107,
+        0.006776789303971145,
+    ),  # VMOTOR2THRUST0..3  # fmt: skip
     battery_voltage=3.7,  # motors.c: "3.7V mid-charge"
     motor_time_constant=0.0,
     gyro_range=2000.0,

@@ -509,14 +509,17 @@ def verify(
     seed: int = 20261213,
     progress: Callable[[str], None] | None = None,
     compiled: bool = True,
+    params: Params | None = None,
 ) -> Report:
-    """Run every check of the certificate on ``design`` (default: the paper's) at its default
-    parameters, ``n`` random states; returns the :class:`Report`."""
+    """Run every check of the certificate on ``design`` (default: the paper's) at ``params``
+    (default: its defaults; every row depends on them), ``n`` random states; returns the
+    :class:`Report`."""
     d = design if design is not None else default_design()
     if n < 10:
         raise ValueError(f"n = {n}: at least 10 states")
     t0 = time.perf_counter()
-    params = d.default_params()
+    params = params if params is not None else d.default_params()
+    d.check_params(params)
     report = Report(d.describe(), d.digest(), params.as_dict())
     say = progress if progress is not None else (lambda _s: None)
     say("sampling states")
