@@ -269,7 +269,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.duration is not None:
         scenario = replace(scenario, duration=args.duration)
     say(f"flying {scenario.name} ({scenario.duration:g} s) on {scenario.vehicle.name}")
-    res = fly(scenario, cfg.params, design, args.controller)
+    res = fly(scenario, cfg.params, design, args.controller, cfg.options)
     summary = {"scenario": scenario.name, "vehicle": scenario.vehicle.name,
                "design": design.prefix, **metrics(res)}  # fmt: skip
     title = f"{scenario.name} on {scenario.vehicle.name}" + (
@@ -310,7 +310,7 @@ def _load_toml(flag: str, path: str) -> dict[str, Any]:
     try:
         data: dict[str, Any] = tomllib.loads(raw.decode("utf-8-sig"))
         return data
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (ValueError, UnicodeDecodeError) as exc:  # TOMLDecodeError, 4,300-digit ints
         raise UsageError(f"{flag} {path}: malformed TOML: {' '.join(str(exc).split())}") from None
     except RecursionError:
         raise UsageError(f"{flag} {path}: nested too deeply") from None
@@ -445,6 +445,17 @@ def _cmd_study(args: argparse.Namespace) -> int:
     elif args.study == "lee":
         say("lee: hybrid and Lee from 180 deg")
         result = studies.lee_comparison(out, design=design)
+    elif args.study == "peers":
+        from hqsym.firmware import FirmwareError
+        from hqsym.peers import peers_study
+
+        if args.design is not None:
+            raise UsageError("--design: study peers flies the Crazyflie adapter, which is built "
+                             "on the committed generated/ design")  # fmt: skip
+        try:
+            result = peers_study(out, progress=say)
+        except FirmwareError as exc:
+            raise UsageError(f"study peers needs the Crazyflie firmware: {exc}") from None
     else:
         say("rate: the paper's scenario at 11 controller rates")
         result = studies.rate_study(out, design=design)
@@ -585,8 +596,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="simulated seconds, 0.01 to 600 (default: the scenario's; paper: "
                      "30)")  # fmt: skip
     sim.set_defaults(func=_cmd_simulate)
-    st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate, lee")
-    st.add_argument("study", choices=["noise", "global", "disturbance", "rate", "lee"])
+    st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate, lee, peers")
+    st.add_argument("study", choices=["noise", "global", "disturbance", "rate", "lee", "peers"])
     st.add_argument("--design", metavar="FILE", default=None, help=design_help)
     st.add_argument(
         "--out",
@@ -625,7 +636,7 @@ def _parser() -> argparse.ArgumentParser:
                     "tracking_error, peak_rate, saturation) and [tune.space] (gain = [low, "
                     "high])")  # fmt: skip
     tn.add_argument("--out", required=True, metavar="FILE",
-                    help="the tuned configuration (.toml); report and figures beside it")  # fmt: skip
+                    help="the tuned configuration (.toml); report, figures beside it")  # fmt: skip
     tn.set_defaults(func=_cmd_tune)
     demo = sub.add_parser("demo", help="regenerate, build, and reproduce the paper's experiment")
     demo.add_argument("--design", metavar="FILE", default=None, help=design_help)

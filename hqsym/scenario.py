@@ -57,6 +57,7 @@ from hqsym.design import Design, default_design
 from hqsym.params import Params
 from hqsym.reference import Circle, Hover, ReferenceSource
 from hqsym.sim import MAX_DURATION, Fault, Scenario, first_time_below, position_error, simulate
+from hqsym.step import RuntimeOptions
 from hqsym.vehicle import CRAZYFLIE, Vehicle, VehicleError, parse_vehicle
 
 if sys.version_info >= (3, 11):
@@ -108,8 +109,11 @@ class FlightScenario:
     seed: int = 0
     faults: tuple[Fault, ...] = field(default=())
 
-    def to_sim(self, params: Params, design: Design | None = None) -> Scenario:
-        """The :class:`hqsym.sim.Scenario` of this flight with the law's ``params``."""
+    def to_sim(
+        self, params: Params, design: Design | None = None, options: RuntimeOptions | None = None
+    ) -> Scenario:
+        """The :class:`hqsym.sim.Scenario` of this flight with the law's ``params`` and the
+        runtime's ``options`` (default: its defaults)."""
         d = design if design is not None else default_design()
         if self.mass_estimate is not None:
             params = replace(params, m=self.mass_estimate)
@@ -128,6 +132,7 @@ class FlightScenario:
             p_offset=(float(off[0]), float(off[1]), float(off[2])), v0=self.velocity, q0=q,
             noise=self.noise, seed=self.seed, vehicle=self.vehicle, w0=self.rate,
             faults=self.faults, J=self.vehicle.inertia, k_w=self.vehicle.rate_gain,
+            options=options if options is not None else RuntimeOptions(),
         )  # fmt: skip
 
 
@@ -314,7 +319,7 @@ def load_scenario(name_or_path: str) -> FlightScenario:
         raise ScenarioError(f"scenario file {name_or_path!r}: {exc.strerror}") from None
     try:
         data = tomllib.loads(raw.decode("utf-8-sig"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (ValueError, UnicodeDecodeError) as exc:  # TOMLDecodeError, 4,300-digit ints
         raise ScenarioError(f"scenario file {name_or_path!r}: malformed TOML: "
                             f"{' '.join(str(exc).split())}") from None  # fmt: skip
     except RecursionError:
@@ -330,12 +335,14 @@ def fly(
     params: Params | None = None,
     design: Design | None = None,
     controller: str = "c",
+    options: RuntimeOptions | None = None,
 ) -> dict[str, np.ndarray]:
-    """Fly ``sc`` with ``design`` at ``params`` (default: its defaults) on the compiled runtime;
-    returns the results of :func:`hqsym.sim.simulate` (rotorpy-style dict of arrays)."""
+    """Fly ``sc`` with ``design`` at ``params`` (default: its defaults) and the runtime's
+    ``options`` on the compiled runtime; returns the results of :func:`hqsym.sim.simulate`
+    (rotorpy-style dict of arrays)."""
     d = design if design is not None else default_design()
     prm = params if params is not None else d.default_params()
-    return simulate(sc.to_sim(prm, d), controller)
+    return simulate(sc.to_sim(prm, d, options), controller)
 
 
 def metrics(res: dict[str, np.ndarray]) -> dict[str, float]:
