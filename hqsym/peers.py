@@ -1,0 +1,391 @@
+"""``hqsym study peers``: the Crazyflie firmware's own controllers as the yardstick.
+
+hqsym's out-of-tree controller (``c_runtime/integrations/crazyflie``, with its defaults) and the
+firmware's Lee, Mellinger, Brescianini and PID controllers, compiled from
+``$CRAZYFLIE_FIRMWARE_DIR`` (:mod:`hqsym.firmware`), each flown by the same host SITL
+(``sitl/cf_peers.c``) exactly as the firmware's stabilizer flies them: 1 kHz ticks, setpoints as
+the commander decodes full-state packets, ``state_t`` and ``sensorData_t`` as the estimator and the
+IMU give them, the firmware's ``powerDistribution``, hqsym's battery compensation, cap and motor
+model (``hqsym_vehicle_motors_from_commands``, checked tick by tick against the firmware's own
+``powerDistributionCap``), and hqsym's rigid body with per-motor lag (``hqsym_vehicle_step``).
+
+The vehicle is the ``crazyflie`` preset of :mod:`hqsym.vehicle` (the single source of truth: its
+``c_fields()`` are written to a file the SITL reads) with the true mass 4 % above the controllers'
+``CF_MASS`` = 0.029 kg, and a motor time constant of 0 or 30 ms.
+
+Scenarios (firmware frames, hover point (0, 0, 1) m): ``recover-120`` and ``recover-170`` (hover
+setpoint; start there at rest, rolled 120 / 170 deg about body x; 10 s), ``step`` (hover setpoint;
+start at rest, level, 0.5 m behind in x; 10 s), ``circle-yaw-flip`` (circle r = 1 m about the hover
+point at 20 deg/s, yaw following the phase; start at rest at its t = 0 point, +178 and -178 deg off
+in yaw; 20 s).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import subprocess
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hqsym import firmware
+from hqsym.runtime import REQUIRED_CFLAGS, source_dirs
+from hqsym.vehicle import Vehicle, preset
+
+__all__ = [
+    "CONTROLLERS",
+    "CONTROLLER_MASS",
+    "HQSYM_PARAMS",
+    "LAGS",
+    "MASS_RATIO",
+    "METRICS",
+    "SCENARIOS",
+    "Flight",
+    "build_sitl",
+    "fly",
+    "format_markdown",
+    "peers_study",
+    "peers_vehicle",
+    "write_vehicle",
+]
+
+CONTROLLERS: tuple[str, ...] = ("hqsym", "lee", "mellinger", "brescianini", "pid")
+"""hqsym's adapter, then the firmware's controllers, by the SITL's names."""
+SCENARIOS: tuple[tuple[str, float], ...] = (
+    ("recover-120", 0.0),
+    ("recover-170", 0.0),
+    ("step", 0.0),
+    ("circle-yaw-flip", 178.0),
+    ("circle-yaw-flip", -178.0),
+)
+"""``(scenario, initial yaw offset [deg])`` of the study."""
+LAGS: tuple[float, ...] = (0.0, 0.030)
+"""Motor time constants [s]."""
+CONTROLLER_MASS = 0.029
+"""The mass every controller assumes [kg] (the firmware's ``CF_MASS``, hqsym's
+``HQSYM_CF_MASS``)."""
+MASS_RATIO = 1.04
+"""True mass / controller mass."""
+HQSYM_PARAMS: tuple[str, ...] = (
+    "mass", "kp", "kv", "L", "kV0", "kz", "kq", "kb1", "k", "K", "delta", "zMax", "b1Max",
+    "bMax", "thrustMax", "rateMax", "holdTime", "staleTime", "fbThrust", "Jxx", "Jyy", "Jzz",
+    "kwx", "kwy", "kwz", "h0",
+)  # fmt: skip
+"""hqsym's PARAM group (``controller_hqsym.c``): what ``hqsym_params`` may set."""
+METRICS: dict[str, str] = {
+    "final_err": "final_err_m",
+    "max_err": "max_err_m",
+    "t_within_5cm": "t_within_5cm_s",
+    "alt_lost": "alt_lost_m",
+    "max_rate_dps": "max_rate_dps",
+    "nan_ticks": "nan_ticks",
+    "final_yaw_err_deg": "final_yaw_err_deg",
+    "capped_ticks": "capped_ticks",
+    "gyro_clipped_ticks": "gyro_clipped_ticks",
+    "tumble_s": "tumble_s",
+    "cap_mismatch": "cap_mismatch",
+}
+"""The SITL's summary keys and the row names they get."""
+_COUNTS = {"nan_ticks", "capped_ticks", "gyro_clipped_ticks", "cap_mismatch"}
+_OUR_FLAGS: tuple[str, ...] = ("-std=gnu11", "-O2", "-Wall", "-Wextra", "-Werror",
+                               *REQUIRED_CFLAGS, "-DHQSYM_FLOAT32",
+                               "-DCONFIG_CONTROLLER_OOT")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One flight of the study."""
+
+    controller: str
+    """one of :data:`CONTROLLERS`"""
+    scenario: str
+    """``recover-120``, ``recover-170``, ``step`` or ``circle-yaw-flip``"""
+    yaw_offset: float = 0.0
+    """initial yaw off the reference [deg]"""
+    lag: float = 0.0
+    """motor time constant [s]"""
+
+    @property
+    def label(self) -> str:
+        """A file-name-safe name: ``<controller>_<scenario>[_yaw+178]_lag<ms>``."""
+        yaw = f"_yaw{self.yaw_offset:+g}" if self.yaw_offset else ""
+        return f"{self.controller}_{self.scenario}{yaw}_lag{round(self.lag * 1000)}ms"
+
+
+def peers_vehicle(lag: float = 0.0) -> Vehicle:
+    """The study's vehicle: the ``crazyflie`` preset with the true mass ``MASS_RATIO x
+    CONTROLLER_MASS`` and the motor time constant ``lag`` [s]."""
+    base = preset("crazyflie")
+    return replace(base, name=f"crazyflie, mass +4 %, motor lag {lag * 1000:g} ms",
+                   mass=MASS_RATIO * CONTROLLER_MASS, motor_time_constant=lag)  # fmt: skip
+
+
+def write_vehicle(vehicle: Vehicle, path: Path) -> Path:
+    """Write ``vehicle`` for the SITL: one ``hqsym_vehicle_t`` field a line (``name value...``,
+    from :meth:`Vehicle.c_fields`, shortest round-trip decimals), then ``gyro_range``."""
+    lines = [f"# {vehicle.name}"]
+    for name, value in vehicle.c_fields().items():
+        values = value if isinstance(value, (list, tuple)) else [value]
+        lines.append(" ".join([name, *(repr(v) for v in values)]))
+    lines.append(f"gyro_range {vehicle.gyro_range!r}")
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def build_sitl(fw: Path | None = None) -> Path:
+    """Build (or reuse) the peers SITL: the firmware's :data:`hqsym.firmware.PEER_SOURCES` with
+    its host flags, and hqsym's SITL, full-state packet, adapter, float32 runtime and vehicle with
+    ``-Wall -Wextra -Werror``; returns the executable. Raises
+    :class:`hqsym.firmware.FirmwareError` when the firmware is missing or a build fails."""
+    base = fw if fw is not None else firmware.require_firmware_dir()
+    gen, rt = source_dirs()
+    cf = rt / "integrations" / "crazyflie"
+    ours = [cf / "sitl" / "cf_peers.c", cf / "sitl" / "cf_fullstate.c", cf / "hqsym_crazyflie.c",
+            cf / "controller_hqsym.c", gen / "hqsym_runtime.c", gen / "hqsym_control_law_f32.c",
+            gen / "hqsym_params_valid_f32.c", rt / "sim" / "hqsym_vehicle.c"]  # fmt: skip
+    flags = [*_OUR_FLAGS, *firmware.include_flags(base),
+             *(f"-I{d}" for d in (gen, cf, cf / "sitl", rt / "sim"))]  # fmt: skip
+    objects = firmware.compile_objects(firmware.PEER_SOURCES, "host", fw=base)
+    objects += firmware.compile_objects(ours, "host", fw=base, flags=flags)
+    return firmware.link_executable("cf_peers", objects, "host")
+
+
+def _check_params(params: Mapping[str, float] | None) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for name, value in (params or {}).items():
+        if name not in HQSYM_PARAMS:
+            raise ValueError(f"hqsym_params {name!r}: not in hqsym's PARAM group; one of "
+                             f"{', '.join(HQSYM_PARAMS)}")  # fmt: skip
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"hqsym_params {name} = {value!r}: must be a number")
+        if not math.isfinite(float(value)):
+            raise ValueError(f"hqsym_params {name} = {value!r}: must be finite")
+        out[name] = float(value)
+    return out
+
+
+def _parse_summary(text: str) -> dict[str, Any]:
+    for line in text.splitlines():
+        if line.startswith("summary "):
+            pairs = dict(item.split("=", 1) for item in line.split()[1:])
+            row: dict[str, Any] = {}
+            for key, name in METRICS.items():
+                value = float(pairs[key])
+                row[name] = int(value) if key in _COUNTS else value
+            return row
+    raise RuntimeError(f"hqsym: the peers SITL printed no summary line:\n{text}")
+
+
+def fly(
+    exe: Path,
+    flight: Flight,
+    vehicle_file: Path,
+    csv_path: Path | None = None,
+    hqsym_params: Mapping[str, float] | None = None,
+    duration: float | None = None,
+) -> dict[str, Any]:
+    """Fly ``flight`` in the SITL ``exe`` on the vehicle of ``vehicle_file``; returns its row
+    (the flight's fields, then :data:`METRICS`). ``hqsym_params`` are PARAM writes of group
+    ``hqsym`` before init (hqsym's flights only); ``duration`` [s] overrides the scenario's;
+    ``csv_path`` receives the 10 ms trace."""
+    cmd = [str(exe), "fly", flight.controller, flight.scenario, str(vehicle_file),
+           "--yaw-offset", repr(float(flight.yaw_offset))]  # fmt: skip
+    if duration is not None:
+        cmd += ["--duration", repr(float(duration))]
+    if csv_path is not None:
+        cmd += ["--csv", str(csv_path)]
+    if flight.controller == "hqsym":
+        for name, value in _check_params(hqsym_params).items():
+            cmd += ["--param", f"{name}={value!r}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"hqsym: {' '.join(cmd)} failed: {proc.stderr.strip()}")
+    summary = _parse_summary(proc.stdout)
+    row: dict[str, Any] = {"controller": flight.controller, "scenario": flight.scenario,
+                           "yaw_offset_deg": float(flight.yaw_offset),
+                           "motor_tau_s": float(flight.lag)}  # fmt: skip
+    row.update(summary)
+    return row
+
+
+def _read_trace(path: Path) -> dict[str, np.ndarray]:
+    data = np.genfromtxt(path, delimiter=",", names=True)
+    return {name: np.asarray(data[name], dtype=float) for name in data.dtype.names or ()}
+
+
+def _fmt(value: float) -> str:
+    """Three significant digits, no exponent (``never`` for NaN)."""
+    if math.isnan(value):
+        return "never"
+    return f"{value:.0f}" if abs(value) >= 1000 else f"{value:.3g}"
+
+
+def format_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The study's table in Markdown: one row per flight (errors in mm, times in s)."""
+    head = (
+        "| controller | scenario | lag [ms] | final error [mm] | largest error [m] | "
+        "within 5 cm from [s] | altitude lost [m] | largest rate [deg/s] | NaN ticks |"
+    )
+    out = [head, "|" + "---|" * 9]
+    for r in rows:
+        scenario = r["scenario"] + (f" {r['yaw_offset_deg']:+g} deg" if r["yaw_offset_deg"] else "")
+        t5 = r["t_within_5cm_s"]
+        out.append(
+            f"| {r['controller']} | {scenario} | {round(r['motor_tau_s'] * 1000)} | "
+            f"{_fmt(1000 * r['final_err_m'])} | {_fmt(r['max_err_m'])} | "
+            f"{'never' if math.isnan(t5) else f'{t5:.2f}'} | {_fmt(r['alt_lost_m'])} | "
+            f"{r['max_rate_dps']:.0f} | {r['nan_ticks']} |"
+        )
+    return "\n".join(out) + "\n"
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+_COLORS = {"hqsym": "tab:green", "lee": "tab:purple", "mellinger": "tab:orange",
+           "brescianini": "tab:blue", "pid": "tab:red"}  # fmt: skip
+
+
+def _figures(
+    out: Path,
+    traces: Mapping[Flight, dict[str, np.ndarray]],
+    controllers: Sequence[str],
+    lags: Sequence[float],
+) -> list[str]:
+    plt = _plt()
+    written: list[str] = []
+
+    def panel_grid(cases: Sequence[tuple[str, float]]) -> tuple[Any, Any]:
+        fig, axes = plt.subplots(len(cases), len(lags), figsize=(5.5 * len(lags),
+                                 3.6 * len(cases)), sharex="row", squeeze=False)  # fmt: skip
+        return fig, axes
+
+    def save(fig: Any, name: str) -> None:
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        written.append(name)
+
+    recover = [(s, 0.0) for s in ("recover-120", "recover-170")
+               if any(f.scenario == s for f in traces)]  # fmt: skip
+    if recover:
+        fig, axes = panel_grid(recover)
+        for i, (scenario, _) in enumerate(recover):
+            for j, lag in enumerate(lags):
+                ax = axes[i, j]
+                for c in controllers:
+                    tr = traces.get(Flight(c, scenario, 0.0, lag))
+                    if tr is None:
+                        continue
+                    fell = tr["z"].min() < -25.0
+                    ax.plot(tr["t"], tr["z"], color=_COLORS.get(c), lw=1.2,
+                            label=c + (" (free fall, off scale)" if fell else ""))  # fmt: skip
+                ax.axhline(1.0, color="gray", ls="--", lw=0.8)
+                ax.set_ylim(-25.0, 3.0)
+                ax.set_title(f"{scenario}, motor lag {lag * 1000:g} ms")
+                ax.set_ylabel("altitude z [m] (setpoint 1 m)")
+                ax.set_xlabel("time [s]")
+                ax.legend(fontsize=7, loc="lower left")
+        save(fig, "peers_recover_altitude.png")
+
+    for scenario, name, cases in (
+        ("step", "peers_step_error.png", [("step", 0.0)]),
+        ("circle-yaw-flip", "peers_circle_error.png",
+         [("circle-yaw-flip", 178.0), ("circle-yaw-flip", -178.0)]),
+    ):  # fmt: skip
+        present = [cs for cs in cases if any((f.scenario, f.yaw_offset) == cs for f in traces)]
+        if not present:
+            continue
+        fig, axes = panel_grid(present)
+        for i, (sc, yaw) in enumerate(present):
+            for j, lag in enumerate(lags):
+                ax = axes[i, j]
+                for c in controllers:
+                    tr = traces.get(Flight(c, sc, yaw, lag))
+                    if tr is not None:
+                        ax.semilogy(tr["t"], np.maximum(tr["err"], 1e-5), color=_COLORS.get(c),
+                                    lw=1.2, label=c)  # fmt: skip
+                ax.axhline(0.05, color="gray", ls="--", lw=0.8)
+                yaw_text = f", yaw {yaw:+g} deg off" if yaw else ""
+                ax.set_title(f"{scenario}{yaw_text}, motor lag {lag * 1000:g} ms")
+                ax.set_ylabel("position error |p - pd| [m]")
+                ax.set_xlabel("time [s]")
+                ax.set_ylim(1e-4, 3.0)
+                ax.legend(fontsize=7, loc="upper right", ncol=3)
+        save(fig, name)
+    return written
+
+
+def peers_study(
+    out_dir: str | Path,
+    progress: Callable[[str], None] | None = None,
+    hqsym_params: dict[str, float] | None = None,
+    *,
+    controllers: Sequence[str] = CONTROLLERS,
+    scenarios: Sequence[tuple[str, float]] = SCENARIOS,
+    lags: Sequence[float] = LAGS,
+    duration: float | None = None,
+) -> dict[str, Any]:
+    """Build everything, fly every controller in every scenario with every motor lag, and write
+    ``peers_table.csv``, ``peers_table.md``, the figures and each flight's 10 ms trace
+    (``peers_traces/<label>.csv``) to ``out_dir``; returns the summary (rows, firmware commit,
+    vehicle, figures).
+
+    ``hqsym_params`` override the adapter's law parameters before init (PARAM names of group
+    ``hqsym``, e.g. ``{"kp": 5.0, "L": 3.0}``). ``controllers``, ``scenarios``, ``lags`` and
+    ``duration`` [s] reduce the study (tests). Raises :class:`hqsym.firmware.FirmwareError`
+    when ``$CRAZYFLIE_FIRMWARE_DIR`` is unset or invalid, :class:`ValueError` for a bad name.
+    """
+    say = progress or (lambda _text: None)
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise ValueError(f"controller {c!r}: one of {', '.join(CONTROLLERS)}")
+    params = _check_params(hqsym_params)
+    fw = firmware.require_firmware_dir()
+    out = Path(out_dir)
+    traces_dir = out / "peers_traces"
+    traces_dir.mkdir(parents=True, exist_ok=True)
+    say("peers: building the SITL with the firmware's controllers")
+    exe = build_sitl(fw)
+    vehicle_files = {lag: write_vehicle(peers_vehicle(lag),
+                                        traces_dir / f"vehicle_lag{round(lag * 1000)}ms.txt")
+                     for lag in lags}  # fmt: skip
+    flights = [Flight(c, s, y, lag) for c in controllers for (s, y) in scenarios for lag in lags]
+    rows: list[dict[str, Any]] = []
+    traces: dict[Flight, dict[str, np.ndarray]] = {}
+    for i, flight in enumerate(flights, 1):
+        say(f"peers: {i}/{len(flights)} {flight.label}")
+        trace = traces_dir / f"{flight.label}.csv"
+        rows.append(fly(exe, flight, vehicle_files[flight.lag], trace, params, duration))
+        traces[flight] = _read_trace(trace)
+    with (out / "peers_table.csv").open("w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    (out / "peers_table.md").write_text(format_markdown(rows), encoding="utf-8")
+    say("peers: figures")
+    figures = _figures(out, traces, controllers, lags)
+    return {
+        "firmware_commit": firmware.firmware_commit(fw),
+        "firmware_dir": str(fw),
+        "vehicle": peers_vehicle(0.0).describe(),
+        "motor_time_constants_s": list(lags),
+        "controller_mass_kg": CONTROLLER_MASS,
+        "true_mass_kg": MASS_RATIO * CONTROLLER_MASS,
+        "hqsym_params": params,
+        "rows": rows,
+        "table": "peers_table.csv",
+        "table_markdown": "peers_table.md",
+        "figures": figures,
+        "traces": "peers_traces/",
+    }
