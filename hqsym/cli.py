@@ -452,8 +452,13 @@ def _cmd_study(args: argparse.Namespace) -> int:
         if args.design is not None:
             raise UsageError("--design: study peers flies the Crazyflie adapter, which is built "
                              "on the committed generated/ design")  # fmt: skip
+        params = None
+        if args.config is not None:  # the adapter's law parameters, as PARAM writes
+            cfg = load_config(args.config)
+            names = {"m": "mass", "z_max": "zMax", "b1_max": "b1Max", "b_max": "bMax"}
+            params = {names.get(k, k): v for k, v in cfg.params.as_dict().items() if k != "g"}
         try:
-            result = peers_study(out, progress=say)
+            result = peers_study(out, progress=say, hqsym_params=params)
         except FirmwareError as exc:
             raise UsageError(f"study peers needs the Crazyflie firmware: {exc}") from None
     else:
@@ -613,6 +618,9 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument(
         "--workers", type=int, default=None, help="global: processes (default: all cores)"
     )
+    st.add_argument("--config", metavar="FILE", default=None,
+                    help="peers: the adapter's law parameters (a configuration TOML, e.g. from "
+                    "hqsym tune; default: the adapter's defaults)")  # fmt: skip
     st.add_argument("--dask", metavar="ADDRESS", default=None,
                     help="global: the Dask scheduler to run on (hqsym[cluster])")  # fmt: skip
     st.set_defaults(func=_cmd_study)

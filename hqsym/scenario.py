@@ -108,6 +108,9 @@ class FlightScenario:
     noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
     seed: int = 0
     faults: tuple[Fault, ...] = field(default=())
+    vehicle_overrides: tuple[tuple[str, Any], ...] = ()
+    """the ``[vehicle]`` keys the file set beside ``preset`` and ``mass`` (e.g. a motor lag): what
+    this scenario changes on any vehicle it is flown on (:func:`hqsym.tune.on_vehicle`)"""
 
     def to_sim(
         self, params: Params, design: Design | None = None, options: RuntimeOptions | None = None
@@ -277,6 +280,10 @@ def parse_scenario(data: Mapping[str, Any], where: str = "scenario") -> FlightSc
         raise ScenarioError(f"{where}: [[fault]] needs a vehicle with motors (e.g. preset = "
                             "'crazyflie')")  # fmt: skip
     mass = s.get("mass_estimate")
+    vtable = data.get("vehicle", {})
+    vtable = vtable if isinstance(vtable, dict) else {}
+    overrides = tuple((k, tuple(v) if isinstance(v, list) else v) for k, v in vtable.items()
+                      if k not in ("preset", "mass", "name"))  # fmt: skip
     try:
         return FlightScenario(
             name=name,
@@ -301,6 +308,7 @@ def parse_scenario(data: Mapping[str, Any], where: str = "scenario") -> FlightSc
                        1e3),  # type: ignore[arg-type]
             seed=seed,
             faults=tuple(faults),
+            vehicle_overrides=overrides,
         )  # fmt: skip
     except ValueError as exc:
         if isinstance(exc, ScenarioError):

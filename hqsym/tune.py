@@ -207,9 +207,10 @@ class _Task:
 
 def on_vehicle(sc: FlightScenario, vehicle: Vehicle) -> FlightScenario:
     """``sc`` flown on ``vehicle`` (the controller's estimate ``m`` is ``vehicle.mass``), with
-    the scenario's own ratio of true mass to estimate (4 % for the built-ins)."""
+    the scenario's own ratio of true mass to estimate (4 % for the built-ins) and its own vehicle
+    keys (``FlightScenario.vehicle_overrides``, e.g. a motor lag)."""
     ratio = sc.vehicle.mass / sc.mass_estimate if sc.mass_estimate else 1.0
-    true = replace(vehicle, mass=vehicle.mass * ratio,
+    true = replace(vehicle, **dict(sc.vehicle_overrides), mass=vehicle.mass * ratio,
                    name=vehicle.name if ratio == 1.0 else
                    f"{vehicle.name} ({100 * (ratio - 1):+.0f} % mass)")  # fmt: skip
     return replace(sc, vehicle=true, mass_estimate=vehicle.mass)

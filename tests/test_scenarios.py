@@ -122,6 +122,11 @@ mass = 0.031
     assert np.allclose(q, expected)
     res = fly(sc, replace(Params(), m=0.029))
     assert np.allclose(res["p"][0], [0.5, 0, -2])
+    # flown on another vehicle (tune --vehicle), the file's own vehicle keys stay
+    from hqsym.tune import on_vehicle
+
+    other = on_vehicle(sc, replace(preset("crazyflie"), mass=0.05))
+    assert other.vehicle.motor_time_constant == 0.03 and other.mass_estimate == 0.05
 
 
 BAD_SCENARIOS = {
