@@ -112,6 +112,15 @@ class FlightScenario:
     """the ``[vehicle]`` keys the file set beside ``preset`` and ``mass`` (e.g. a motor lag): what
     this scenario changes on any vehicle it is flown on (:func:`hqsym.tune.on_vehicle`)"""
 
+    def describe(self) -> dict[str, Any]:
+        """A JSON-able description (saved beside results)."""
+        return {"scenario": self.name, "reference": {"kind": self.reference.kind},
+                "vehicle": self.vehicle.describe(), "duration": self.duration, "h0": self.h0,
+                "position": self.position, "velocity": self.velocity, "attitude": self.attitude,
+                "rate": self.rate, "mass_estimate": self.mass_estimate,
+                "disturbance": self.disturbance, "noise": self.noise, "seed": self.seed,
+                "faults": [vars(f) for f in self.faults]}  # fmt: skip
+
     def to_sim(
         self, params: Params, design: Design | None = None, options: RuntimeOptions | None = None
     ) -> Scenario:
@@ -394,27 +403,11 @@ def write_outputs(
 
     out.mkdir(parents=True, exist_ok=True)
     stem = sc.name.replace("/", "_")
-    csv = save_results(res, _Described(sc), out / f"{stem}.csv")
+    csv = save_results(res, sc, out / f"{stem}.csv")
     js = out / f"{stem}_summary.json"
     js.write_text(dumps(summary) + "\n")
     png = _figure(sc, res, out / f"{stem}.png", title)
     return [csv, csv.with_suffix(".json"), js, png]
-
-
-class _Described:
-    """What :func:`hqsym.sim.save_results` writes beside the CSV."""
-
-    def __init__(self, sc: FlightScenario) -> None:
-        self._sc = sc
-
-    def describe(self) -> dict[str, Any]:
-        sc = self._sc
-        return {"scenario": sc.name, "reference": {"kind": sc.reference.kind},
-                "vehicle": sc.vehicle.describe(), "duration": sc.duration, "h0": sc.h0,
-                "position": sc.position, "velocity": sc.velocity, "attitude": sc.attitude,
-                "rate": sc.rate, "mass_estimate": sc.mass_estimate,
-                "disturbance": sc.disturbance, "noise": sc.noise, "seed": sc.seed,
-                "faults": [vars(f) for f in sc.faults]}  # fmt: skip
 
 
 def _figure(sc: FlightScenario, res: dict[str, np.ndarray], path: Path, title: str) -> Path:

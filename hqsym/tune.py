@@ -26,19 +26,18 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hqsym.design import Design, default_design, load_design
+from hqsym.design import Design, default_design
 from hqsym.params import Params
 from hqsym.scenario import FlightScenario, fly, metrics
+from hqsym.studies import _design_path, _load
 from hqsym.vehicle import Vehicle
 
 __all__ = ["DEFAULT_SPACE", "TuneResult", "Weights", "feasible", "objective", "tune"]
@@ -87,24 +86,6 @@ class TuneResult:
     names: tuple[str, ...]
     verify_passed: bool | None = None
     verify_failed_rows: list[str] = field(default_factory=list)
-
-
-def _load(path: str | None) -> Design:
-    return _load_cached(path)
-
-
-@lru_cache(maxsize=4)
-def _load_cached(path: str | None) -> Design:
-    return default_design() if path is None else load_design(path)
-
-
-def _design_path(design: Design) -> str | None:
-    if design.is_default:
-        return None
-    if design.source is None:
-        raise ValueError(f"design {design.prefix!r} was not loaded from a file; the workers "
-                         "load a design by its path (hqsym.design.load_design)")  # fmt: skip
-    return str(design.source.path)
 
 
 def _mu_bound(params: Params, design: Design, scenarios: Sequence[FlightScenario]) -> float:
@@ -429,7 +410,3 @@ def write_report(
         plt.close(fig)
         files.append(path)
     return files
-
-
-def _argv() -> str:
-    return "hqsym " + " ".join(sys.argv[1:])
