@@ -10,7 +10,16 @@ from setuptools.command.build_py import build_py
 
 HERE = Path(__file__).resolve().parent
 C_TREES = {
-    "generated": ("*.c", "*.h", "*.cmake"),
+    "generated": (
+        "*.c",
+        "*.h",
+        "*.cmake",
+        "*.json",
+        "Kbuild",
+        "Makefile",
+        "app-config",
+        ".gitignore",
+    ),
     "c_runtime": (
         "*.c",
         "*.h",

@@ -76,33 +76,46 @@ if(HQSYM_BUILD_TESTS AND HQSYM_OWN)
   endforeach()
 endif()
 
-# The Crazyflie out-of-tree controller (integrations/crazyflie), compiled against the firmware's
-# own headers: point CRAZYFLIE_FIRMWARE_DIR (CMake or environment variable) at a checkout.
+# The Crazyflie adapter of the design (DIR/crazyflie, from `hqsym generate --crazyflie`), compiled
+# against the firmware's own headers: point CRAZYFLIE_FIRMWARE_DIR (CMake or environment variable)
+# at a checkout. Targets: <prefix>_crazyflie (the adapter and its entry points, on the float32
+# runtime) and, on the host, <prefix>_cf_sitl (the SITL harness). Any design's folder works; when
+# the targets cannot be made, the configure log says why.
 set(CRAZYFLIE_FIRMWARE_DIR "$ENV{CRAZYFLIE_FIRMWARE_DIR}" CACHE PATH
     "crazyflie-firmware checkout, for the Crazyflie adapter (empty: not built)")
-if(CRAZYFLIE_FIRMWARE_DIR AND HQSYM_OWN)
+set(cf_dir "${HQSYM_GENERATED_DIR}/crazyflie")
+set(cf_why "")
+if(NOT CRAZYFLIE_FIRMWARE_DIR)
+  set(cf_why "CRAZYFLIE_FIRMWARE_DIR is not set")
+elseif(NOT EXISTS "${CRAZYFLIE_FIRMWARE_DIR}/src/modules/interface/stabilizer_types.h")
+  message(FATAL_ERROR "hqsym: CRAZYFLIE_FIRMWARE_DIR=${CRAZYFLIE_FIRMWARE_DIR} has no "
+                      "src/modules/interface/stabilizer_types.h")
+elseif(NOT "float32" IN_LIST HQSYM_PREFIX_PRECISIONS)
+  set(cf_why "design ${HQSYM_PREFIX} emits no float32 variant")
+elseif(NOT EXISTS "${cf_dir}/${HQSYM_PREFIX}_crazyflie.c")
+  set(cf_why "${cf_dir} has no adapter (run `hqsym generate --crazyflie --out ${HQSYM_GENERATED_DIR}`)")
+endif()
+if(cf_why STREQUAL "")
   set(cf "${CRAZYFLIE_FIRMWARE_DIR}")
-  if(NOT EXISTS "${cf}/src/modules/interface/stabilizer_types.h")
-    message(FATAL_ERROR "hqsym: CRAZYFLIE_FIRMWARE_DIR=${cf} has no "
-                        "src/modules/interface/stabilizer_types.h")
-  endif()
-  add_library(hqsym_crazyflie STATIC integrations/crazyflie/hqsym_crazyflie.c
-                                     integrations/crazyflie/controller_hqsym.c)
-  target_include_directories(hqsym_crazyflie PUBLIC integrations/crazyflie
+  set(p "${HQSYM_PREFIX}")
+  add_library(${p}_crazyflie STATIC "${cf_dir}/${p}_crazyflie.c" "${cf_dir}/controller_${p}.c")
+  target_include_directories(${p}_crazyflie PUBLIC "${cf_dir}"
     "${cf}/src/modules/interface" "${cf}/src/modules/interface/controller"
     "${cf}/src/hal/interface" "${cf}/src/utils/interface/lighthouse")
-  target_compile_definitions(hqsym_crazyflie PUBLIC CONFIG_CONTROLLER_OOT)
-  target_link_libraries(hqsym_crazyflie PUBLIC hqsym_runtime_f32)
+  target_compile_definitions(${p}_crazyflie PUBLIC CONFIG_CONTROLLER_OOT)
+  target_link_libraries(${p}_crazyflie PUBLIC ${p}_runtime_f32)
   # the firmware's headers need C11 (anonymous unions), as the firmware builds with -std=gnu11
-  set_target_properties(hqsym_crazyflie PROPERTIES C_STANDARD 11 C_EXTENSIONS ON)
-  target_compile_options(hqsym_crazyflie PRIVATE -Wall -Wextra -Werror -fno-math-errno)
+  set_target_properties(${p}_crazyflie PROPERTIES C_STANDARD 11 C_EXTENSIONS ON)
+  target_compile_options(${p}_crazyflie PRIVATE -Wall -Wextra -Werror -fno-math-errno)
   if(NOT CMAKE_CROSSCOMPILING)
-    add_executable(hqsym_cf_sitl integrations/crazyflie/sitl/cf_sitl.c)
-    target_link_libraries(hqsym_cf_sitl PRIVATE hqsym_crazyflie)
-    set_target_properties(hqsym_cf_sitl PROPERTIES C_STANDARD 11 C_EXTENSIONS ON)
-    target_compile_options(hqsym_cf_sitl PRIVATE -Wall -Wextra -Werror)
+    add_executable(${p}_cf_sitl "${cf_dir}/sitl/${p}_cf_sitl.c")
+    target_link_libraries(${p}_cf_sitl PRIVATE ${p}_crazyflie)
+    set_target_properties(${p}_cf_sitl PROPERTIES C_STANDARD 11 C_EXTENSIONS ON)
+    target_compile_options(${p}_cf_sitl PRIVATE -Wall -Wextra -Werror)
   endif()
-  message(STATUS "hqsym: Crazyflie adapter against ${cf}")
+  message(STATUS "hqsym: Crazyflie adapter ${p}_crazyflie (and SITL ${p}_cf_sitl) against ${cf}")
+else()
+  message(STATUS "hqsym: no Crazyflie adapter target: ${cf_why}")
 endif()
 
 if(HQSYM_BUILD_EXAMPLES AND HQSYM_OWN)

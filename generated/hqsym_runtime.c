@@ -258,6 +258,35 @@ hqsym_status_t hqsym_init(hqsym_controller_t *self, const hqsym_params_t *params
     return hqsym_reset(self);
 }
 
+hqsym_status_t hqsym_set_params(hqsym_controller_t *self, const hqsym_params_t *params) {
+    real z_box, b1_box;
+    uint32_t unused = 0;
+    int i;
+    if (self == NULL || params == NULL) {
+        return HQSYM_ERR_NULL;
+    }
+    if (self->magic != HQ_MAGIC) {
+        return HQSYM_ERR_NOT_INITIALIZED;
+    }
+    if (!params_valid(params)) {
+        return HQSYM_ERR_PARAM; /* nothing changed */
+    }
+    self->params = *params;
+    law_vector(params, self->law_params);
+    /* the state is kept; only a box that shrank below it clips it (as the next step would) */
+    z_box = params->z_max > 0 ? params->z_max : (real)HQSYM_MAX_STATE;
+    b1_box = params->b1_max > 0 ? params->b1_max : (real)HQSYM_MAX_STATE;
+    for (i = 0; i < 3; ++i) {
+        if (finite1(self->state.z[i])) {
+            self->state.z[i] = clip(self->state.z[i], z_box, &unused, 0u);
+        }
+        if (finite1(self->state.b1[i])) {
+            self->state.b1[i] = clip(self->state.b1[i], b1_box, &unused, 0u);
+        }
+    }
+    return HQSYM_OK;
+}
+
 hqsym_status_t hqsym_reset(hqsym_controller_t *self) {
     if (self == NULL) {
         return HQSYM_ERR_NULL;

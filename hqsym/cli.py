@@ -132,9 +132,15 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from hqsym import codegen
+    from hqsym.codegen.crazyflie import CrazyflieError
 
     design = _design(args)
     out = Path(args.out)
+    if args.crazyflie and "float32" not in design.precisions:
+        raise UsageError(
+            f"--crazyflie: design {design.prefix!r} emits no float32 variant, which the "
+            'Crazyflie adapter needs (add "float32" to its precisions)'
+        )
     if args.check:
         if not out.is_dir():
             raise UsageError(f"--check: {args.out} does not exist; run `hqsym generate"
@@ -142,7 +148,10 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         if not any(out.glob(f"{design.prefix}_*")):
             raise UsageError(f"--check: {args.out} holds no files of design {design.prefix!r} "
                              "(wrong --design or --out, or run outside a checkout?)")  # fmt: skip
-        diff = codegen.check(out, design)
+        try:
+            diff = codegen.check(out, design, crazyflie=True if args.crazyflie else None)
+        except CrazyflieError as exc:
+            raise UsageError(f"--crazyflie: {exc}") from None
         if diff:
             sys.stdout.write(diff)
             print(
@@ -155,7 +164,9 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         return 0
     _out_dir("--out", args.out)
     try:
-        paths = codegen.generate(out, design)
+        paths = codegen.generate(out, design, crazyflie=True if args.crazyflie else None)
+    except CrazyflieError as exc:
+        raise UsageError(f"--crazyflie: {exc}") from None
     except OSError as exc:
         raise UsageError(f"--out {args.out}: {exc.strerror}") from None
     for path in paths:
@@ -547,6 +558,10 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument(
         "--check", action="store_true", help="exit 1 with a unified diff when DIR is stale"
     )
+    gen.add_argument("--crazyflie", action="store_true",
+                     help="also the Crazyflie adapter, its PARAM/LOG groups, a host SITL and the "
+                     "firmware app folder, in DIR/crazyflie/ (kept on regeneration: the folder's "
+                     "manifest records it)")  # fmt: skip
     gen.set_defaults(func=_cmd_generate)
     ver = sub.add_parser("verify", help="the derivative-correctness certificate of a design: one "
                          "row per check, exit 0 only when every row passes")  # fmt: skip

@@ -1,6 +1,6 @@
 """``hqsym study peers``: the Crazyflie firmware's own controllers as the yardstick.
 
-hqsym's out-of-tree controller (``c_runtime/integrations/crazyflie``, with its defaults) and the
+hqsym's out-of-tree controller (``generated/crazyflie``, with its defaults) and the
 firmware's Lee, Mellinger, Brescianini and PID controllers, compiled from
 ``$CRAZYFLIE_FIRMWARE_DIR`` (:mod:`hqsym.firmware`), each flown by the same host SITL
 (``sitl/cf_peers.c``) exactly as the firmware's stabilizer flies them: 1 kHz ticks, setpoints as
@@ -143,12 +143,13 @@ def build_sitl(fw: Path | None = None) -> Path:
     :class:`hqsym.firmware.FirmwareError` when the firmware is missing or a build fails."""
     base = fw if fw is not None else firmware.require_firmware_dir()
     gen, rt = source_dirs()
-    cf = rt / "integrations" / "crazyflie"
-    ours = [cf / "sitl" / "cf_peers.c", cf / "sitl" / "cf_fullstate.c", cf / "hqsym_crazyflie.c",
+    sitl = rt / "integrations" / "crazyflie" / "sitl"
+    cf = gen / "crazyflie"  # the paper's adapter, rendered by `hqsym generate --crazyflie`
+    ours = [sitl / "cf_peers.c", sitl / "cf_fullstate.c", cf / "hqsym_crazyflie.c",
             cf / "controller_hqsym.c", gen / "hqsym_runtime.c", gen / "hqsym_control_law_f32.c",
             gen / "hqsym_params_valid_f32.c", rt / "sim" / "hqsym_vehicle.c"]  # fmt: skip
     flags = [*_OUR_FLAGS, *firmware.include_flags(base),
-             *(f"-I{d}" for d in (gen, cf, cf / "sitl", rt / "sim"))]  # fmt: skip
+             *(f"-I{d}" for d in (gen, cf, sitl, rt / "sim"))]  # fmt: skip
     objects = firmware.compile_objects(firmware.PEER_SOURCES, "host", fw=base)
     objects += firmware.compile_objects(ours, "host", fw=base, flags=flags)
     return firmware.link_executable("cf_peers", objects, "host")

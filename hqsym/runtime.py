@@ -111,7 +111,8 @@ def _generator_fingerprint() -> str:
     """Short hash of hqsym's Python sources and C templates (what generates a design's folder)."""
     here = Path(__file__).resolve().parent
     key = hashlib.sha256()
-    for path in sorted([*here.rglob("*.py"), *(here / "codegen" / "templates").glob("*")]):
+    templates = [q for q in (here / "codegen" / "templates").rglob("*") if q.is_file()]
+    for path in sorted([*here.rglob("*.py"), *templates]):
         key.update(path.relative_to(here).as_posix().encode() + b"\0" + path.read_bytes())
     return key.hexdigest()[:8]
 
@@ -350,6 +351,7 @@ class _Lib:
             P(self.s["output"]),
         ]
         self.c.reset.argtypes = [P(self.s["controller"])]
+        self.c.set_params.argtypes = [P(self.s["controller"]), P(self.s["params"])]
         self.c.set_logic.argtypes = [P(self.s["controller"]), self.real]
         self.c.params_default.argtypes = [P(self.s["params"])]
         self.c.status_str.restype = ctypes.c_char_p
@@ -500,13 +502,29 @@ class CController:
         self._sp = s["setpoint"]()
         self._ms = s["measurement"]()
         self._out = s["output"]()
-        for name in d.param_names:
-            setattr(self._prm, name, getattr(self.params, name))
-        for name in OPTION_NAMES:
-            setattr(self._prm, name, getattr(self.options, name))
+        self._fill_params(self._prm, self.params, self.options)
         st = Status(self._lib.c.init(ctypes.byref(self._ctl), ctypes.byref(self._prm)))
         if st != Status.OK:
             raise ValueError(f"{d.prefix}_init rejected the parameters ({st.name})")
+
+    def _fill_params(self, prm: ctypes.Structure, params: Params, options: RuntimeOptions) -> None:
+        self.design.vector(params)  # the parameters carry the design's names
+        for name in self.design.param_names:
+            setattr(prm, name, getattr(params, name))
+        for name in OPTION_NAMES:
+            setattr(prm, name, getattr(options, name))
+
+    def set_params(self, params: Params, options: RuntimeOptions | None = None) -> Status:
+        """``<prefix>_set_params``: validate and swap the parameters (and the runtime options,
+        kept when ``None``), keeping z, h, b1, the lifting memory and the fault monitor. A
+        rejected set returns ``ERR_PARAM`` and changes nothing."""
+        opts = options if options is not None else self.options
+        prm = self._lib.s["params"]()
+        self._fill_params(prm, params, opts)
+        st = Status(self._lib.c.set_params(ctypes.byref(self._ctl), ctypes.byref(prm)))
+        if st == Status.OK:
+            self.params, self.options, self._prm = params, opts, prm
+        return st
 
     @property
     def variant(self) -> Variant:

@@ -236,6 +236,7 @@ class ReferenceController:
     ) -> None:
         self.params = params if params is not None else Params()
         self.options = options if options is not None else RuntimeOptions()
+        self._spec = spec
         self._law = FastFunction(build_controller(spec).control_law)
         self._pvec = self.params.to_vector()
         self.reset()
@@ -244,6 +245,27 @@ class ReferenceController:
         """z = b1 = 0, h = +1, lifting memory and fault monitor cleared."""
         self._st = _State()
         self._mon = _Monitor()
+
+    def set_params(self, params: Params, options: RuntimeOptions | None = None) -> Status:
+        """``hqsym_set_params``: validate (the design's rules) and swap the parameters (and the
+        options, kept when ``None``), keeping the state and the fault monitor; z and b1 are
+        clipped to boxes that shrank below them. A rejected set returns ``ERR_PARAM`` and
+        changes nothing."""
+        from hqsym.design import Design
+
+        try:
+            Design(spec=self._spec if self._spec is not None else ControllerSpec()).check_params(
+                params
+            )
+        except ValueError:
+            return Status.ERR_PARAM
+        self.params = params
+        self.options = options if options is not None else self.options
+        self._pvec = params.to_vector()
+        for arr, box in ((self._st.z, params.z_max), (self._st.b1, params.b1_max)):
+            lim = box if box > 0 else MAX_STATE
+            np.clip(arr, -lim, lim, out=arr)
+        return Status.OK
 
     @property
     def state(self) -> dict[str, np.ndarray | float | int]:

@@ -47,13 +47,46 @@ def test_committed_files_are_fresh_and_check_detects_staleness(tmp_path: Path) -
 def test_output_is_byte_for_byte_reproducible(tmp_path: Path) -> None:
     """A fresh interpreter writes exactly the committed bytes (no dates, paths or hash seeds)."""
     out = tmp_path / "g"
-    subprocess.run([sys.executable, "-m", "hqsym.cli", "generate", "--out", str(out)],
-                   check=True, capture_output=True, env={"PYTHONHASHSEED": "123",
-                                                         "PATH": "/usr/bin:/bin"})  # fmt: skip
-    names = sorted(p.name for p in GEN.iterdir())
-    assert names == sorted(p.name for p in out.iterdir())
+    subprocess.run([sys.executable, "-m", "hqsym.cli", "generate", "--out", str(out),
+                    "--crazyflie"], check=True, capture_output=True,
+                   env={"PYTHONHASHSEED": "123", "PATH": "/usr/bin:/bin"})  # fmt: skip
+
+    def tree(root: Path) -> list[str]:
+        return sorted(p.relative_to(root).as_posix() for p in root.rglob("*")
+                      if p.is_file() and not codegen._copied_by_make_sources(root, p))  # fmt: skip
+
+    names = tree(GEN)
+    assert names == tree(out)
+    assert "crazyflie/hqsym_crazyflie.c" in names and codegen.MANIFEST in names
     for name in names:
         assert (out / name).read_bytes() == (GEN / name).read_bytes(), name
+
+
+def test_the_manifest_records_every_file_and_the_options() -> None:
+    """The committed manifest lists the sha256 of every file of the folder, and the option the
+    folder was generated with (so --check regenerates the Crazyflie adapter too)."""
+    import hashlib
+    import json
+
+    data = json.loads((GEN / codegen.MANIFEST).read_text())
+    assert data["options"] == {"crazyflie": True} and data["prefix"] == "hqsym"
+    assert data["design_hash"] == default_design().digest()
+    files = {p.relative_to(GEN).as_posix(): p for p in GEN.rglob("*") if p.is_file()
+             and p.name != codegen.MANIFEST
+             and not codegen._copied_by_make_sources(GEN, p)}  # fmt: skip
+    assert set(data["files"]) == set(files)
+    for name, path in files.items():
+        assert data["files"][name] == hashlib.sha256(path.read_bytes()).hexdigest(), name
+
+
+def test_regenerating_removes_what_the_design_no_longer_emits(tmp_path: Path) -> None:
+    out = tmp_path / "g"
+    codegen.generate(out, crazyflie=True)
+    assert (out / "crazyflie" / "hqsym_crazyflie.c").is_file()
+    assert codegen.check(out) == ""  # the manifest's option is reused
+    codegen.generate(out, crazyflie=False)
+    assert not (out / "crazyflie" / "hqsym_crazyflie.c").exists()
+    assert codegen.check(out) == "" and not codegen.read_options(out)["crazyflie"]
 
 
 def test_stamps_name_versions_hash_layout_and_operation_counts() -> None:
@@ -75,8 +108,9 @@ def test_stamps_name_versions_hash_layout_and_operation_counts() -> None:
             assert "arg[0]" in head and "res[0]" in head
             assert ("[11] delta -" in head) == any(n == "params" for n, _ in fs.inputs)
     # all files carry the stamp, headers included
-    for path in GEN.iterdir():
-        assert "DO NOT EDIT" in path.read_text()[:400], path.name
+    for path in GEN.rglob("*"):
+        if path.is_file() and not codegen._copied_by_make_sources(GEN, path):
+            assert "DO NOT EDIT" in path.read_text()[:400], path.name
 
 
 def test_quaternion_form_is_cheaper_than_the_rotation_form() -> None:

@@ -1,15 +1,17 @@
-"""The Crazyflie out-of-tree controller (issue 10, part 5), against the firmware's own headers.
+"""The Crazyflie adapter rendered per design (``hqsym generate --crazyflie``), against the
+firmware's own headers.
 
 The headers come from ``CRAZYFLIE_FIRMWARE_DIR`` (a crazyflie-firmware checkout; ``.ci/run`` points
-it at the verbatim subset beside the checkout). Without it these tests skip, saying so.
+it at the verbatim subset beside the checkout). Without it the tests that compile skip, saying so.
 
-* The adapter compiles with ``-Wall -Wextra -Werror`` for the host and for arm-none-eabi Cortex-M4F
-  float32 with the firmware's flags (``-std=gnu11 -Os -fno-math-errno``), with no double-precision
-  symbol, and carries the PARAM and LOG groups.
-* A host SITL driven like the stabilizer loop (1 kHz ticks, the controller at 500 Hz), on a
-  drag-free rigid body of the Crazyflie 2.x class with a 4 % mass error, in the firmware's frames:
-  the paper's circle from +-178 deg of yaw with both h(0) (error < 5 cm after 20 s, opposite yaw
-  turns), a hover from 170 deg of roll (< 5 cm after 30 s), and the fault cases.
+* The paper's adapter (``generated/crazyflie``) compiles with ``-Wall -Wextra -Werror`` for the
+  host and for the Cortex-M4F with the firmware's flags, with no double-precision symbol, and its
+  PARAM group and name table are one list.
+* The rendered host SITL (1 kHz ticks, the controller at 500 Hz, a rigid body with a 4 % mass
+  error, in the firmware's frames) flies the circle from +-178 deg with both h(0) and the
+  recovery from 170 deg, and the fault cases: each defect of the adapter before the staging
+  (unchecked J/kw/h0 writes, a NaN estimate latched by HOLD, PARAM writes that reset the fault
+  monitor) is a flight compared with the same flight without the fault.
 """
 
 from __future__ import annotations
@@ -20,14 +22,20 @@ import os
 import re
 import shutil
 import subprocess
+import sys
+import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from hqsym.codegen.crazyflie import adapter_defines, param_entries
+from hqsym.design import default_design
+from hqsym.vehicle import preset
+
 ROOT = Path(__file__).resolve().parents[1]
-ADAPTER = ROOT / "c_runtime" / "integrations" / "crazyflie"
 GEN = ROOT / "generated"
+CF = GEN / "crazyflie"
 
 
 def firmware_dir() -> Path | None:
@@ -41,106 +49,182 @@ def firmware_dir() -> Path | None:
 
 FW = firmware_dir()
 CC = shutil.which("gcc")
-pytestmark = pytest.mark.skipif(
+needs_fw = pytest.mark.skipif(
     FW is None or CC is None,
     reason="set CRAZYFLIE_FIRMWARE_DIR to a crazyflie-firmware checkout (its "
     "src/modules/interface/stabilizer_types.h) to test the Crazyflie adapter",
 )
-FIRMWARE_FLAGS = ["-std=gnu11", "-Os", "-fno-math-errno", "-Wall", "-Wextra", "-Werror",
-                  "-DHQSYM_FLOAT32", "-DCONFIG_CONTROLLER_OOT"]  # fmt: skip
 M4 = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
 DOUBLE = re.compile(r"^(__aeabi_d\w+|__aeabi_[fi]2d|sqrt|sin|cos|tan|atan2|exp|log|log1p|expm1|"
                     r"tanh|pow|fabs|floor|ceil|fmod|atanh)$")  # fmt: skip
 
 
-def _includes() -> list[str]:
+def firmware_flags(prefix: str) -> list[str]:
+    """The firmware's compile flags (its Makefile) with what the app Makefile adds."""
+    return ["-std=gnu11", "-Os", "-fno-math-errno", "-Wall", "-Wextra", "-Werror",
+            f"-D{prefix.upper()}_FLOAT32", "-DCONFIG_CONTROLLER_OOT", "-fno-fast-math",
+            "-ffp-contract=off"]  # fmt: skip
+
+
+def includes(gen: Path) -> list[str]:
     assert FW is not None
     subdirs = ("src/modules/interface", "src/modules/interface/controller", "src/hal/interface",
                "src/utils/interface/lighthouse")  # fmt: skip
-    return [f"-I{FW / d}" for d in subdirs] + [f"-I{GEN}", f"-I{ADAPTER}"]
+    return [f"-I{FW / d}" for d in subdirs] + [f"-I{gen}", f"-I{gen / 'crazyflie'}"]
 
 
-SOURCES = [ADAPTER / "hqsym_crazyflie.c", ADAPTER / "controller_hqsym.c"]
-RUNTIME = [GEN / "hqsym_runtime.c", GEN / "hqsym_control_law_f32.c",
-           GEN / "hqsym_params_valid_f32.c"]  # fmt: skip
+def sources(gen: Path, prefix: str) -> list[Path]:
+    """The adapter, its entry points and the float32 runtime of the folder ``gen``."""
+    cf = gen / "crazyflie"
+    return [cf / f"{prefix}_crazyflie.c", cf / f"controller_{prefix}.c",
+            gen / f"{prefix}_runtime.c", gen / f"{prefix}_control_law_f32.c",
+            gen / f"{prefix}_params_valid_f32.c"]  # fmt: skip
 
 
-@pytest.mark.parametrize("target", ["host", "cortex-m4f"])
-def test_adapter_compiles_with_the_firmwares_flags(tmp_path: Path, target: str) -> None:
-    cc = CC if target == "host" else shutil.which("arm-none-eabi-gcc")
+def compile_m4f(tmp: Path, gen: Path, prefix: str) -> list[Path]:
+    """Compile every adapter source for the M4F with the firmware's flags and -Werror; assert no
+    warning and no double-precision symbol; return the objects."""
+    cc = shutil.which("arm-none-eabi-gcc")
     if cc is None:
         pytest.skip("arm-none-eabi-gcc not installed (.ci/run installs it)")
-    flags = FIRMWARE_FLAGS + (M4 if target != "host" else [])
     objs = []
-    for src in SOURCES + RUNTIME:
-        obj = tmp_path / f"{src.stem}.o"
-        proc = subprocess.run([cc, *flags, *_includes(), "-c", str(src), "-o", str(obj)],
-                              capture_output=True, text=True)  # fmt: skip
+    for src in sources(gen, prefix):
+        obj = tmp / f"{src.stem}.o"
+        proc = subprocess.run([cc, *firmware_flags(prefix), *M4, *includes(gen), "-c", str(src),
+                               "-o", str(obj)], capture_output=True, text=True)  # fmt: skip
         assert proc.returncode == 0, proc.stderr
         assert "warning" not in proc.stderr
         objs.append(obj)
-    if target == "host":
-        return
     undefined = set()
     for obj in objs:
         out = subprocess.run(["arm-none-eabi-nm", "-u", str(obj)], capture_output=True, text=True,
                              check=True).stdout  # fmt: skip
         undefined |= {ln.split()[-1] for ln in out.splitlines() if ln.strip()}
     assert not [s for s in undefined if DOUBLE.match(s)], sorted(undefined)
-    assert {"hqsym_update_f32", "sqrtf"} & undefined  # the float32 build, float libm
+    assert {f"{prefix}_update_f32", "sqrtf"} & undefined  # the float32 build, float libm
     heads = subprocess.run(["arm-none-eabi-objdump", "-h", str(objs[1])], capture_output=True,
                            text=True, check=True).stdout  # fmt: skip
-    assert ".param.hqsym" in heads and ".log.hqsym" in heads
-    text = (ADAPTER / "controller_hqsym.c").read_text()
-    for name in ("mass", "kp", "kq", "zMax", "Jxx", "Jzz", "kwx", "h0"):
-        assert f"PARAM_ADD(PARAM_FLOAT, {name}," in text
-    for name in ("h", "eta1", "jumps", "status", "fallback", "kind"):
-        assert re.search(rf"LOG_ADD\(LOG_\w+, {name},", text), name
+    assert f".param.{prefix}" in heads and f".log.{prefix}" in heads
+    return objs
 
 
-@pytest.fixture(scope="module")
-def sitl(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    exe = tmp_path_factory.mktemp("cf") / "cf_sitl"
-    flags = [f for f in FIRMWARE_FLAGS if f != "-Os"] + ["-O2"]
-    proc = subprocess.run([CC, *flags, *_includes(), str(ADAPTER / "sitl" / "cf_sitl.c"),
-                           *map(str, SOURCES + RUNTIME), "-lm", "-o", str(exe)],
+def build_sitl(tmp: Path, gen: Path, prefix: str) -> Path:
+    """The rendered SITL harness of the folder ``gen``, built for the host with -Werror."""
+    assert CC is not None
+    exe = tmp / f"{prefix}_cf_sitl"
+    flags = [f for f in firmware_flags(prefix) if f != "-Os"] + ["-O2"]
+    harness = gen / "crazyflie" / "sitl" / f"{prefix}_cf_sitl.c"
+    proc = subprocess.run([CC, *flags, *includes(gen), str(harness),
+                           *map(str, sources(gen, prefix)), "-lm", "-o", str(exe)],
                           capture_output=True, text=True)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     return exe
 
 
-def _fly(exe: Path, *args: str) -> dict[str, np.ndarray]:
+def fly(exe: Path, *args: str) -> dict[str, np.ndarray]:
+    """Run the SITL; its CSV as columns."""
     proc = subprocess.run([str(exe), *args], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     rows = list(csv.DictReader(io.StringIO(proc.stdout)))
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
-@pytest.mark.parametrize("radius", ["0.5", "1.0"])
-@pytest.mark.parametrize("yaw0", ["178", "-178"])
-def test_circle_from_178_deg_with_both_h0(sitl: Path, radius: str, yaw0: str) -> None:
-    turns = {}
-    for h0 in ("1", "-1"):
-        r = _fly(sitl, "circle", radius, yaw0, h0, "20")
-        assert np.all(r["status"] == 0) and r["jumps"][-1] == 0
-        assert r["err"][-1] < 0.05, (h0, r["err"][-1])
-        # the yaw error settles at a multiple of 360 deg: which one is the turn h(0) chose
-        turn = r["yaw_rel_deg"][-1] - r["yaw_rel_deg"][0]
-        assert abs((r["yaw_rel_deg"][-1] + 180.0) % 360.0 - 180.0) < 1.0
-        turns[h0] = turn
-    assert turns["1"] * turns["-1"] < 0, turns  # opposite turns for h(0) = +1 and -1
-    assert abs(turns["1"]) > 170 and abs(turns["-1"]) > 170
+def check_circles(exe: Path) -> None:
+    """The circle from +-178 deg with both h(0): < 5 cm after 20 s, opposite yaw turns."""
+    for yaw0 in ("178", "-178"):
+        turns = {}
+        for h0 in ("1", "-1"):
+            r = fly(exe, "circle", "1.0", yaw0, h0, "20")
+            assert np.all(r["status"] == 0) and r["jumps"][-1] == 0
+            assert r["err"][-1] < 0.05, (yaw0, h0, r["err"][-1])
+            # the yaw error settles at a multiple of 360 deg: which one is the turn h(0) chose
+            assert abs((r["yaw_rel_deg"][-1] + 180.0) % 360.0 - 180.0) < 1.0
+            turns[h0] = r["yaw_rel_deg"][-1] - r["yaw_rel_deg"][0]
+        assert turns["1"] * turns["-1"] < 0, turns  # opposite turns for h(0) = +1 and -1
+        assert abs(turns["1"]) > 170 and abs(turns["-1"]) > 170
 
 
-def test_hover_from_170_deg_of_roll(sitl: Path) -> None:
-    r = _fly(sitl, "hover", "170", "30")
-    assert np.all(r["status"] == 0)
+def check_recovery(exe: Path) -> None:
+    """From 170 deg of roll: it falls first, then holds within 5 cm after 30 s."""
+    r = fly(exe, "hover", "170", "30")
+    assert np.all(r["status"] == 0) and r["bad_ticks"][-1] == 0
     assert r["err"][-1] < 0.05, r["err"][-1]
     assert r["err"].max() > 1.0  # it did fall first: the recovery is real
 
 
+# ---------------------------------------------------------------- the rendered adapter ---
+
+
+def test_param_group_and_name_table_are_one_list() -> None:
+    """Every law parameter, runtime option and adapter parameter is a PARAM entry on the staged
+    copy with the callback, and the adapter's name table lists the same names in order."""
+    entries = param_entries(default_design())
+    controller = (CF / "controller_hqsym.c").read_text()
+    entry = (r"PARAM_ADD_WITH_CALLBACK\(PARAM_FLOAT, (\w+), &hqsym_cf_self\.staged\."
+             r"([\w.\[\]]+), &hqsym_param_written\)")  # fmt: skip
+    group = re.findall(entry, controller)
+    assert group == [(e.name, e.field) for e in entries]
+    assert "PARAM_ADD(" not in controller  # no entry without the staging callback
+    table = re.findall(r'\{"(\w+)", offsetof\(hqsym_cf_config_t, ([\w.\[\]]+)\)\}',
+                       (CF / "hqsym_crazyflie.c").read_text())  # fmt: skip
+    assert table == group
+    names = [e.name for e in entries]
+    for name in ("mass", "kp", "kq", "zMax", "bMax", "staleTime", "fbThrust", "Jxx", "kwz",
+                 "tauMaxX", "h0"):  # fmt: skip
+        assert name in names
+    for name in ("h", "eta1", "jumps", "status", "fallback", "kind", "paramStatus", "faults",
+                 "holdRelatch", "gyroFaults"):  # fmt: skip
+        assert re.search(rf"LOG_ADD\(LOG_\w+, {name},", controller), name
+
+
+def test_torque_bounds_are_what_the_motors_can_produce() -> None:
+    """tau_max per axis equals the largest torque over every motor-thrust vector in
+    [0, f_max]^4 (a brute-force search on the vehicle's allocation), and the header says so."""
+    v = preset("crazyflie")
+    f = v.motor_thrust_limit
+    grid = np.linspace(0.0, f, 5)
+    motors = np.stack(np.meshgrid(grid, grid, grid, grid), -1).reshape(-1, 4)
+    wrench = motors @ v.allocation().T  # (T, tau_x, tau_y, tau_z)
+    d = adapter_defines()
+    assert np.isclose(np.abs(wrench[:, 1]).max(), d["TAU_MAX_XY"], rtol=1e-6)
+    assert np.isclose(np.abs(wrench[:, 2]).max(), d["TAU_MAX_XY"], rtol=1e-6)
+    assert np.isclose(np.abs(wrench[:, 3]).max(), d["TAU_MAX_Z"], rtol=1e-6)
+    header = (CF / "hqsym_crazyflie.h").read_text()
+    assert f"#define HQSYM_CF_TAU_MAX_XY {d['TAU_MAX_XY']!r}f" in header
+    assert f"#define HQSYM_CF_MASS {v.mass!r}f" in header
+
+
+@needs_fw
+@pytest.mark.parametrize("target", ["host", "cortex-m4f"])
+def test_adapter_compiles_with_the_firmwares_flags(tmp_path: Path, target: str) -> None:
+    if target == "cortex-m4f":
+        compile_m4f(tmp_path, GEN, "hqsym")
+        return
+    assert CC is not None
+    for src in sources(GEN, "hqsym"):
+        proc = subprocess.run([CC, *firmware_flags("hqsym"), *includes(GEN), "-c", str(src),
+                               "-o", str(tmp_path / f"{src.stem}.o")],
+                              capture_output=True, text=True)  # fmt: skip
+        assert proc.returncode == 0 and "warning" not in proc.stderr, proc.stderr
+
+
+@pytest.fixture(scope="module")
+def sitl(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    if FW is None or CC is None:
+        pytest.skip("set CRAZYFLIE_FIRMWARE_DIR to test the Crazyflie adapter")
+    return build_sitl(tmp_path_factory.mktemp("cf"), GEN, "hqsym")
+
+
+def test_circle_from_178_deg_with_both_h0(sitl: Path) -> None:
+    check_circles(sitl)
+
+
+def test_recovery_from_170_deg_of_roll(sitl: Path) -> None:
+    check_recovery(sitl)
+
+
 def test_fault_setpoints_give_the_documented_fallback(sitl: Path) -> None:
-    r = _fly(sitl, "faults", "10")
+    r = fly(sitl, "faults", "10")
     t = r["t"]
 
     def during(a: float, b: float) -> np.ndarray:
@@ -158,35 +242,295 @@ def test_fault_setpoints_give_the_documented_fallback(sitl: Path) -> None:
         assert np.allclose(level, 0.9 * 0.029 * 9.81, rtol=1e-6)  # 0.9 m g
     ok = during(3.0, 4.0) | during(5.0, 9.0)
     assert np.all(r["status"][ok] == 0) and np.all(r["fallback"][ok] == 0)
-    # PARAM writes: kp = -1 is reverted (param_status 2), kp = 2.5 applied with the state kept
-    assert np.all(r["kp"][during(6.0, 6.5)] == 3.0) and np.all(
-        r["param_status"][during(6.0, 6.5)] == 2
-    )
-    assert np.all(r["kp"][during(6.5, 9.0)] == 2.5) and np.all(
-        r["param_status"][during(6.5, 9)] == 0
-    )
+    # PARAM writes of kp: -1 is reverted (param_status 2), 1.25 x 3 applied with the state kept
+    assert np.all(r["watch"][during(6.0, 6.5)] == 3.0)
+    assert np.all(r["param_status"][during(6.0, 6.5)] == 2)
+    assert np.all(r["watch"][during(6.5, 9.0)] == 3.75)
+    assert np.all(r["param_status"][during(6.5, 9)] == 0)
     i = int(np.searchsorted(t, 6.5))
     assert abs(r["z_z"][i] - r["z_z"][i - 1]) < 0.01 and r["z_z"][i] != 0
     # position-only setpoints from 7 s (kind 2), then mode.z disabled (kind 0: zero thrust)
-    assert (
-        np.all(r["kind"][during(7.0, 9.0)] == 2) and r["err"][int(np.searchsorted(t, 8.99))] < 0.05
-    )
+    assert np.all(r["kind"][during(7.0, 9.0)] == 2)
+    assert r["err"][int(np.searchsorted(t, 8.99))] < 0.05
     assert np.all(r["kind"][during(9.0, 10.0)] == 0) and np.all(r["thrust"][during(9.0, 10.0)] == 0)
 
 
-def test_app_folder_builds_the_generated_float32_sources() -> None:
-    """The app's Kbuild and `make sources` name exactly the design's float32 sources."""
-    manifest = (GEN / "hqsym_sources.cmake").read_text()
-    f32 = re.search(r"set\(HQSYM_DESIGN_SOURCES_float32 ([^)]*)\)", manifest)
-    assert f32 is not None
-    sources = f32.group(1).split()
-    app = ADAPTER / "app_hqsym"
-    kbuild = (app / "src" / "hqsym" / "Kbuild").read_text()
-    runtime_objs = re.findall(r"obj-y \+= (\S+)\.o", kbuild)
-    linked = [s for s in sources if not s.startswith(("hqsym_diagnostics", "hqsym_jump_test",
-                                                      "hqsym_plant_step"))]  # fmt: skip
-    assert sorted(runtime_objs) == sorted(Path(s).stem for s in linked)
-    makefile = (app / "Makefile").read_text()
-    for name in linked:
-        assert name in makefile
-    assert "CONFIG_CONTROLLER_OOT=y" in (app / "app-config").read_text()
+# ---------------------------------------------------------------- defect 1: PARAM writes ---
+
+FLIGHT = ("hover", "60", "4")  # a 60 deg roll to recover from: a rate kick in every axis
+SAME = ("x", "y", "z", "status", "fallback", "h", "thrust", "tx", "ty", "tz", "z_z", "rejected")
+
+
+@pytest.mark.parametrize(
+    "name,value",
+    [("Jxx", "nan"), ("Jyy", "-1e-5"), ("Jzz", "1e30"), ("Jxx", "1e-3"),  # 1e-3 > Jyy + Jzz
+     ("kwx", "nan"), ("kwy", "-200"), ("kwz", "1e9"), ("kwx", "0"), ("tauMaxX", "inf"),
+     ("h0", "0.5"), ("h0", "nan"), ("kp", "-1"), ("mass", "nan"), ("staleTime", "1e9")],
+)  # fmt: skip
+def test_a_rejected_param_write_never_reaches_the_controller(
+    sitl: Path, name: str, value: str
+) -> None:
+    """The flight with the rejected write at 0.5 s is the flight without it, bit for bit in every
+    logged command and state; paramStatus is 2 from the write on, the value in use never
+    changes. (Before the staging: a NaN inertia made 10,001 commands NaN, a negative or huge one
+    gave torques of 1e9 to 1e33.)"""
+    base = fly(sitl, *FLIGHT, f"watch:{name}")
+    hit = fly(sitl, *FLIGHT, f"param@0.5:{name}={value}", f"watch:{name}")
+    for col in SAME:
+        np.testing.assert_array_equal(hit[col], base[col], err_msg=col)
+    np.testing.assert_array_equal(hit["watch"], base["watch"])
+    after = hit["t"] >= 0.5  # the write lands on a 500 Hz tick: applied (or not) at once
+    assert np.all(hit["param_status"][after] == 2) and np.all(hit["param_status"][~after] == 0)
+    assert hit["param_rejects"][-1] == 1 and hit["param_sets"][-1] == 0
+    assert hit["bad_ticks"][-1] == 0 and hit["max_torque"][-1] <= adapter_defines()["TAU_MAX_XY"]
+
+
+def test_a_valid_param_write_is_applied_on_the_next_tick_with_the_state_kept(sitl: Path) -> None:
+    r = fly(sitl, *FLIGHT, "param@0.5:kwx=150", "watch:kwx")
+    base = fly(sitl, *FLIGHT, "watch:kwx")
+    before = r["t"] < 0.5
+    np.testing.assert_array_equal(r["x"][before], base["x"][before])
+    assert np.all(r["watch"][r["t"] >= 0.51] == 150.0) and np.all(r["watch"][before] == 200.0)
+    assert r["param_sets"][-1] == 1 and r["param_rejects"][-1] == 0
+    # the same recovery with a slightly softer roll loop: the error at 4 s within 5 % of it
+    assert abs(r["err"][-1] - base["err"][-1]) < 0.05 * base["err"][-1]
+    assert r["bad_ticks"][-1] == 0
+
+
+# ---------------------------------------------------------------- defect 2: HOLD latch -----
+
+
+@pytest.mark.parametrize("fault", ["nanpos", "nanquat"])
+def test_hold_latches_only_a_finite_estimate(sitl: Path, fault: str) -> None:
+    """HOLD entered on a tick whose estimate is NaN latches the next finite one: the vehicle
+    holds where it was (before: every later call rejected, a 64 m descent in 10 s)."""
+    r = fly(sitl, "hover", "0", "10", f"{fault}@2-2.004", "hold@2-9")
+    t = r["t"]
+    held = (t >= 2.1) & (t < 9.0)
+    assert np.all(r["kind"][held] == 3) and np.all(r["status"][held] == 0)
+    assert np.all(r["hold_latched"][held] == 1) and r["relatch"][-1] == 1
+    # it holds where it was when HOLD began (within 2 cm, the integrator still settling)
+    i = int(np.searchsorted(t, 2.0))
+    assert np.abs(r["z"][held] - r["z"][i]).max() < 0.02
+    assert np.abs(r["x"][held] - r["x"][i]).max() < 0.02
+    assert r["bad_ticks"][-1] == 0
+
+
+# ---------------------------------------------------------------- defect 3: the monitor ----
+
+
+def test_param_writes_keep_the_fault_monitor(sitl: Path) -> None:
+    """A frozen estimate is rejected as STALE whether or not kp is written every 40 ms, and the
+    flight is the same flight (before: 0 rejections with the writes, 949 without)."""
+    writes = [f"param@{2.0 + 0.04 * k:.2f}:kp=3" for k in range(50)]
+    base = fly(sitl, "hover", "0", "6", "frozen@2-4")
+    hit = fly(sitl, "hover", "0", "6", "frozen@2-4", *writes)
+    assert base["stale"][-1] > 800  # 2 s frozen, rejected after stale_time = 0.1 s
+    assert hit["stale"][-1] == base["stale"][-1]
+    assert hit["param_sets"][-1] == 50
+    for col in SAME:
+        np.testing.assert_array_equal(hit[col], base[col], err_msg=col)
+    # and the fallback held the last command first (the monitor kept n_accepted): HOLD, LEVEL
+    fb = hit["fallback"][(hit["t"] > 2.1) & (hit["t"] < 4.0)]
+    assert fb[0] == 1 and fb[-1] == 2
+
+
+# ---------------------------------------------------------------- gyro faults -------------
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "3000", "-2000.5"])
+def test_a_gyro_fault_disables_the_rate_loop_for_its_ticks(sitl: Path, value: str) -> None:
+    r = fly(sitl, "hover", "0", "4", f"gyro@2-2.1:{value}")
+    win = (r["t"] >= 2.0) & (r["t"] < 2.1)
+    assert r["gyro_faults"][-1] == 50  # 0.1 s of 500 Hz ticks
+    assert np.all(r["tx"][win] == 0) and np.all(r["ty"][win] == 0) and np.all(r["tz"][win] == 0)
+    assert np.all(r["status"] == 0) and r["bad_ticks"][-1] == 0
+    assert r["err"][-1] < 0.01
+
+
+def test_a_gyro_at_its_range_is_not_a_fault(sitl: Path) -> None:
+    r = fly(sitl, "hover", "0", "3", "gyro@1-1.01:2000")
+    assert r["gyro_faults"][-1] == 0 and r["bad_ticks"][-1] == 0
+
+
+def test_torque_commands_stay_within_the_vehicles_bounds(sitl: Path) -> None:
+    r = fly(sitl, "hover", "170", "3")
+    assert r["max_torque"][-1] == pytest.approx(adapter_defines()["TAU_MAX_XY"], rel=1e-6)
+    assert np.abs(r["tz"]).max() <= adapter_defines()["TAU_MAX_Z"] * (1 + 1e-6)
+
+
+def test_bad_sitl_arguments_exit_2(sitl: Path) -> None:
+    for args in (["circle"], ["hover", "0", "1", "param@1:nope=1"], ["hover", "0", "1", "x@1"],
+                 ["hover", "0", "-1"]):  # fmt: skip
+        proc = subprocess.run([str(sitl), *args], capture_output=True, text=True)
+        assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, args
+
+
+# ---------------------------------------------------------------- the app folder ----------
+
+
+def test_make_sources_needs_no_firmware_tree(tmp_path: Path) -> None:
+    """`make sources` in a copy of the rendered folder copies exactly the float32 sources the
+    app's Kbuild builds, with CRAZYFLIE_FIRMWARE_DIR unset."""
+    if shutil.which("make") is None:
+        pytest.skip("make not installed")
+    gen = tmp_path / "gen"
+    shutil.copytree(GEN, gen)
+    env = {k: v for k, v in os.environ.items() if k != "CRAZYFLIE_FIRMWARE_DIR"}
+    app = gen / "crazyflie" / "app_hqsym"
+    proc = subprocess.run(["make", "-C", str(app), "sources"], capture_output=True, text=True,
+                          env=env)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    built = re.findall(r"obj-y \+= (\S+)\.o", (app / "src" / "hqsym" / "Kbuild").read_text())
+    copied = sorted(p.name for p in (app / "src" / "hqsym").glob("*.c"))
+    assert copied == sorted(f"{b}.c" for b in built)
+    top = re.findall(r"obj-y \+= (\S+)\.o", (app / "src" / "Kbuild").read_text())
+    for obj in top:
+        assert (app / "src" / f"{obj}.c").is_file(), obj
+    # the copies are not part of the generated folder: --check stays clean
+    check = subprocess.run([sys.executable, "-m", "hqsym.cli", "generate", "--check", "--out",
+                            str(gen)], capture_output=True, text=True)  # fmt: skip
+    assert check.returncode == 0, check.stdout[-2000:] + check.stderr
+    # a folder without the generated sources: one line, exit 2
+    lonely = tmp_path / "lonely"
+    shutil.copytree(app, lonely)
+    proc = subprocess.run(["make", "-C", str(lonely), "sources"], capture_output=True, text=True,
+                          env=env)  # fmt: skip
+    assert proc.returncode != 0 and "is missing" in proc.stderr
+
+
+# ---------------------------------------------------------------- a user's design ---------
+
+USER_DESIGN = '''
+import math
+import casadi as ca
+from hqsym.controller import ControllerSpec
+from hqsym.design import Design
+from hqsym.params import Parameter
+from hqsym.position_law import PositionLaw
+
+
+class SoftPD(PositionLaw):
+    """An algebraic-saturation PD with its own velocity weight (written outside hqsym)."""
+
+    parameters = (Parameter("vel_weight", default=1.2, lower=0.5, upper=3.0, unit="-",
+                            doc="extra weight of the velocity in s"),)
+
+    def _s(self, p0, v0, P):
+        return P.kp * p0 + P.vel_weight * P.kv * v0
+
+    def ubar0(self, p0, v0, P):
+        y = self._s(p0, v0, P) / P.L
+        return -P.L * y / ca.sqrt(1 + y**2)
+
+    def Vbar0(self, p0, v0, P):
+        y = self._s(p0, v0, P) / P.L
+        return ca.sum1(P.L**2 * (ca.sqrt(1 + y**2) - 1)) + P.kp / 2 * ca.dot(v0, v0)
+
+    def ubar0_sup(self, P):
+        return math.sqrt(3.0) * P.L
+
+
+DESIGN = Design(spec=ControllerSpec(law=SoftPD()), prefix="soft"{extra})
+'''
+
+
+def _cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "hqsym.cli", *args], capture_output=True,
+                          text=True, cwd=cwd)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def user_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("user")
+    (tmp / "soft.py").write_text(textwrap.dedent(USER_DESIGN.format(extra="")))
+    proc = _cli("generate", "--design", "soft.py", "--out", "out", "--crazyflie", cwd=tmp)
+    assert proc.returncode == 0, proc.stderr
+    return tmp
+
+
+def test_a_users_design_gets_its_adapter(user_folder: Path) -> None:
+    out = user_folder / "out"
+    cf = out / "crazyflie"
+    for rel in (
+        "soft_crazyflie.h",
+        "soft_crazyflie.c",
+        "controller_soft.c",
+        "sitl/soft_cf_sitl.c",
+        "app_soft/Makefile",
+        "app_soft/Kbuild",
+        "app_soft/app-config",
+        "app_soft/src/Kbuild",
+        "app_soft/src/soft_app.c",
+        "app_soft/src/soft/Kbuild",
+    ):
+        assert (cf / rel).is_file(), rel
+    text = (cf / "controller_soft.c").read_text()
+    assert "PARAM_GROUP_START(soft)" in text and "LOG_GROUP_START(soft)" in text
+    assert (
+        "PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, velWeight, &soft_cf_self.staged.law.vel_weight,"
+        in text
+    )
+    assert "hqsym_" not in text.split("*/", 1)[1]  # the design's names throughout
+    # the manifest records the option: --check reuses it, and sees drift in the adapter
+    assert _cli("generate", "--design", "soft.py", "--out", "out", "--check",
+                cwd=user_folder).returncode == 0  # fmt: skip
+    path = cf / "soft_crazyflie.c"
+    good = path.read_text()
+    path.write_text(good.replace("HQSYM", "XX").replace("self->pending = 1;", "(void)0;"))
+    try:
+        proc = _cli("generate", "--design", "soft.py", "--out", "out", "--check", cwd=user_folder)
+        assert proc.returncode == 1 and "soft_crazyflie.c" in proc.stdout
+    finally:
+        path.write_text(good)
+
+
+@needs_fw
+def test_a_users_adapter_compiles_for_the_m4f_and_flies(user_folder: Path, tmp_path: Path) -> None:
+    out = user_folder / "out"
+    compile_m4f(tmp_path, out, "soft")
+    exe = build_sitl(tmp_path, out, "soft")
+    check_circles(exe)
+    check_recovery(exe)
+    # the design's own parameter is a PARAM entry: a valid write applies, a bad one reverts
+    r = fly(exe, "hover", "0", "2", "param@0.5:velWeight=2", "watch:velWeight")
+    assert np.all(r["watch"][r["t"] > 0.51] == 2.0) and r["param_sets"][-1] == 1
+    r = fly(exe, "hover", "0", "2", "param@0.5:velWeight=9", "watch:velWeight")
+    assert np.all(r["watch"] == 1.2) and r["param_rejects"][-1] == 1
+
+
+@needs_fw
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not installed")
+def test_cmake_builds_the_sitl_target_of_any_design(user_folder: Path, tmp_path: Path) -> None:
+    assert FW is not None
+    build = tmp_path / "build"
+    cfg = subprocess.run(["cmake", "-S", str(ROOT / "c_runtime"), "-B", str(build),
+                          f"-DHQSYM_GENERATED_DIR={user_folder / 'out'}",
+                          f"-DCRAZYFLIE_FIRMWARE_DIR={FW}"],
+                         capture_output=True, text=True)  # fmt: skip
+    assert cfg.returncode == 0, cfg.stderr
+    assert "Crazyflie adapter soft_crazyflie" in cfg.stdout
+    proc = subprocess.run(["cmake", "--build", str(build), "--target", "soft_cf_sitl", "-j2"],
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr
+    r = fly(build / "soft_cf_sitl", "hover", "170", "30")
+    assert r["err"][-1] < 0.05
+    # a folder without the adapter: the configure log says why
+    plain = tmp_path / "plain"
+    assert _cli("generate", "--design", str(user_folder / "soft.py"), "--out",
+                str(plain)).returncode == 0  # fmt: skip
+    cfg = subprocess.run(["cmake", "-S", str(ROOT / "c_runtime"), "-B", str(tmp_path / "b2"),
+                          f"-DHQSYM_GENERATED_DIR={plain}", f"-DCRAZYFLIE_FIRMWARE_DIR={FW}"],
+                         capture_output=True, text=True)  # fmt: skip
+    assert cfg.returncode == 0 and "no Crazyflie adapter target" in cfg.stdout
+    assert "hqsym generate --crazyflie" in cfg.stdout
+
+
+def test_a_design_without_float32_gets_one_line(tmp_path: Path) -> None:
+    (tmp_path / "d.py").write_text(
+        textwrap.dedent(USER_DESIGN.format(extra=', precisions=("double",)'))
+    )
+    proc = _cli("generate", "--design", "d.py", "--out", "out", "--crazyflie", cwd=tmp_path)
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1 and "float32" in proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "out").exists()

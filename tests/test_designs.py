@@ -85,7 +85,7 @@ def test_user_design_goes_through_the_whole_chain(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     names = sorted(p.name for p in out.iterdir())
     assert "mine_runtime.h" in names and "mine_control_law_f32.c" in names
-    assert all(n.startswith("mine_") for n in names), names
+    assert all(n.startswith("mine_") for n in names if n != "hqsym-manifest.json"), names
     text = "".join(p.read_text() for p in out.iterdir())
     assert str(tmp_path) not in text  # no absolute path enters committed C
     assert "source: ../my_design.py (relative to this folder" in text

@@ -103,3 +103,70 @@ def test_the_level_fallback_turns_an_inverted_vehicle(kind: str) -> None:
                 assert np.dot([0.0, 0.0, 1.0], np.cross(b, w)) > 0, (deg, axis)
     np.testing.assert_allclose(_level_command(kind, np.array([0.0, 1.0, 0.0, 0.0])),
                                [2 * kq, 0.0, 0.0], atol=tol)  # fmt: skip
+
+
+def _tracking_inputs(n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """n (setpoint, measurement) pairs of a vehicle off its hover point, tilted and yawing."""
+    rows = []
+    for k in range(n):
+        q = so3.quat_mul(so3.quat_from_yaw(0.01 * k), so3.quat_from_axis_angle(
+            np.array([1.0, 0.0, 0.0]), 0.4))  # fmt: skip
+        rows.append((SP, np.r_[0.3 - 1e-3 * k, -0.2, 0.1, 0.05, 0.0, -0.02, q]))
+    return rows
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_set_params_keeps_the_controller_state_and_its_monitor(kind: str) -> None:
+    """<prefix>_set_params: z, h, b1, the lifting memory and the monitor (stale and hold timers,
+    counters) are bit-for-bit what they were; the next steps equal those of a controller that
+    ran with the new gains from that state (the Python mirror, an independent implementation,
+    to 1e-12 in double); a rejected set changes nothing."""
+    ctl = _controller(kind, RuntimeOptions(stale_time=0.1))
+    inputs = _tracking_inputs(80)
+    for sp, ms in inputs[:40]:
+        assert ctl.update(sp, ms, 0.002).status == Status.OK
+    ctl.update(SP, MS, float("nan"))  # one rejected call: the monitor has something to keep
+    state, monitor = ctl.state_bytes(), ctl.monitor
+    assert np.any(ctl.state["z"] != 0) and monitor["n_rejected"] == 1
+    new = ctl.params.replace(kp=2.0, kq=4.0)
+    assert ctl.set_params(new) == Status.OK
+    assert ctl.state_bytes() == state and ctl.monitor == monitor
+    bad = ctl.params.replace(b_max=2.0)  # breaks b_max < K
+    assert ctl.set_params(bad) == Status.ERR_PARAM
+    assert ctl.state_bytes() == state and ctl.monitor == monitor and ctl.params.kp == 2.0
+    if kind == "c":
+        mirror = ReferenceController(options=RuntimeOptions(stale_time=0.1))
+        for sp, ms in inputs[:40]:
+            mirror.update(sp, ms, 0.002)
+        mirror.update(SP, MS, float("nan"))
+        assert mirror.set_params(new) == Status.OK
+        for sp, ms in inputs[40:]:
+            a, b = ctl.update(sp, ms, 0.002), mirror.update(sp, ms, 0.002)
+            assert a.status == b.status == Status.OK
+            np.testing.assert_allclose(a.omega, b.omega, rtol=1e-12, atol=1e-12)
+            assert a.T == pytest.approx(b.T, rel=1e-12)
+        np.testing.assert_allclose(ctl.state["z"], mirror.state["z"], rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_set_params_clips_the_state_into_boxes_that_shrank(kind: str) -> None:
+    ctl = _controller(kind)
+    ctl.update(SP, MS, 0.002)
+    if kind == "python":
+        ctl._st.z[:] = [2.5, -2.5, 0.1]
+    else:
+        ctl.set_state_field("z", [2.5, -2.5, 0.1])
+    assert ctl.set_params(ctl.params.replace(z_max=1.0)) == Status.OK
+    np.testing.assert_allclose(ctl.state["z"], [1.0, -1.0, 0.1], rtol=1e-7)
+
+
+def test_set_params_before_init_is_not_initialized() -> None:
+    import ctypes
+
+    from hqsym.runtime import load_library
+
+    lib = load_library("double")
+    ctl, prm = lib.s["controller"](), lib.s["params"]()
+    lib.c.params_default(ctypes.byref(prm))
+    assert lib.c.set_params(ctypes.byref(ctl), ctypes.byref(prm)) == Status.ERR_NOT_INITIALIZED
+    assert lib.c.set_params(None, ctypes.byref(prm)) == Status.ERR_NULL

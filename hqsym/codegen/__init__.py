@@ -20,6 +20,8 @@ and returns a unified diff of anything stale (``hqsym generate --check``).
 from __future__ import annotations
 
 import difflib
+import hashlib
+import json
 import os
 import re
 import textwrap
@@ -48,11 +50,13 @@ __all__ = [
     "FunctionSpec",
     "GENERATED_FUNCTIONS",
     "GeneratedFile",
+    "MANIFEST",
     "as_design",
     "check",
     "function_specs",
     "generate",
     "operation_counts",
+    "read_options",
     "rename",
     "render",
 ]
@@ -475,8 +479,8 @@ def _c_float(x: float) -> str:
 
 
 RUNTIME_API: tuple[str, ...] = (
-    "params_default", "init", "reset", "set_logic", "update", "law_eval", "law_eval_batch",
-    "status_str",
+    "params_default", "init", "set_params", "reset", "set_logic", "update", "law_eval",
+    "law_eval_batch", "status_str",
     "abi_version", "real_size", "struct_sizes",
 )  # fmt: skip
 """The runtime's public functions: ``<prefix>_<name>``, and ``<prefix>_<name>_f32`` in the float32
@@ -535,13 +539,60 @@ def _cmake_manifest(ctx: _Context, names: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+MANIFEST = "hqsym-manifest.json"
+"""The manifest of a generated folder: generator, design hash, the options the folder was
+generated with and the sha256 of every file written (``--check`` reuses the options)."""
+
+OPTIONS: tuple[str, ...] = ("crazyflie",)
+"""The generation options a manifest records."""
+
+
+def read_options(out_dir: str | Path) -> dict[str, bool]:
+    """The options recorded in ``out_dir``'s manifest (all off when there is none or it is not
+    a manifest hqsym wrote)."""
+    path = Path(out_dir) / MANIFEST
+    opts = dict.fromkeys(OPTIONS, False)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        recorded = data.get("options", {}) if isinstance(data, dict) else {}
+    except (OSError, ValueError):
+        return opts
+    for name in OPTIONS:
+        if isinstance(recorded, dict) and recorded.get(name) is True:
+            opts[name] = True
+    return opts
+
+
+def _manifest(ctx: _Context, files: list[GeneratedFile], options: dict[str, bool]) -> str:
+    data = {
+        "generator": f"hqsym {__version__}",
+        "casadi": CASADI_VERSION,
+        "note": "written by hqsym generate -- DO NOT EDIT",
+        "prefix": ctx.prefix,
+        "design_hash": ctx.design.digest(),
+        "options": {k: bool(options.get(k, False)) for k in OPTIONS},
+        "files": {f.name: hashlib.sha256(f.text.encode("utf-8")).hexdigest()
+                  for f in sorted(files, key=lambda f: f.name)},
+    }  # fmt: skip
+    return json.dumps(data, indent=1, sort_keys=False) + "\n"
+
+
 def render(
-    design: Design | ControllerSpec | None = None, out_dir: str | Path | None = None
+    design: Design | ControllerSpec | None = None,
+    out_dir: str | Path | None = None,
+    crazyflie: bool = False,
 ) -> list[GeneratedFile]:
     """All generated files of ``design`` (default: the paper's), in memory. ``out_dir`` is where
-    they will live: the stamps name the design file relative to it."""
+    they will live: the stamps name the design file relative to it. ``crazyflie`` adds the
+    Crazyflie adapter under ``crazyflie/`` (:mod:`hqsym.codegen.crazyflie`; it needs the float32
+    variant, else :class:`~hqsym.codegen.crazyflie.CrazyflieError`). The last file is the
+    manifest (:data:`MANIFEST`)."""
     d = as_design(design)
     ctx = _context(d, Path(out_dir) if out_dir is not None else None)
+    if crazyflie and "float32" not in d.precisions:
+        from hqsym.codegen.crazyflie import render_crazyflie
+
+        render_crazyflie(d, "", rename)  # raises CrazyflieError with the reason
     built = [(fs, fs.build(d)) for fs in function_specs(d)]
     p = d.prefix
     files = [GeneratedFile(f"{p}_layout.h", _layout_header(ctx))]
@@ -559,20 +610,57 @@ def render(
     files.append(
         GeneratedFile(f"{p}_sources.cmake", _cmake_manifest(ctx, [f.name for f, _ in built]))
     )
+    if crazyflie:
+        from hqsym.codegen.crazyflie import render_crazyflie
+
+        what = ("The Crazyflie adapter rendered with the design's names, parameters and "
+                "defaults (template: hqsym/codegen/templates/crazyflie).")  # fmt: skip
+        stamp = _comment([*ctx.head(), what])
+        files += [GeneratedFile(n, t) for n, t in render_crazyflie(d, stamp, rename)]
+    files.append(GeneratedFile(MANIFEST, _manifest(ctx, files, {"crazyflie": crazyflie})))
     return files
 
 
-def generate(out_dir: str | Path, design: Design | ControllerSpec | None = None) -> list[Path]:
-    """Write every generated file of ``design`` into ``out_dir``; returns the paths written."""
+def _options(out_dir: Path, crazyflie: bool | None) -> bool:
+    return read_options(out_dir)["crazyflie"] if crazyflie is None else crazyflie
+
+
+def generate(
+    out_dir: str | Path,
+    design: Design | ControllerSpec | None = None,
+    crazyflie: bool | None = None,
+) -> list[Path]:
+    """Write every generated file of ``design`` into ``out_dir``; returns the paths written.
+    ``crazyflie=None`` keeps the option the folder's manifest records (off for a new folder).
+    Files the previous manifest lists that this design no longer emits are removed when they
+    are unchanged."""
     out = Path(out_dir)
-    files = render(design, out)
+    files = render(design, out, crazyflie=_options(out, crazyflie))
+    old = _recorded_files(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for f in files:
         path = out / f.name
+        path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(f.text.encode("utf-8"))
         paths.append(path)
+    names = {f.name for f in files}
+    for name, digest in old.items():
+        path = out / name
+        if name not in names and path.is_file() and not path.is_symlink():
+            if hashlib.sha256(path.read_bytes()).hexdigest() == digest:
+                path.unlink()
     return paths
+
+
+def _recorded_files(out: Path) -> dict[str, str]:
+    try:
+        data = json.loads((out / MANIFEST).read_text(encoding="utf-8"))
+        files = data.get("files", {}) if isinstance(data, dict) else {}
+    except (OSError, ValueError):
+        return {}
+    return {str(k): str(v) for k, v in files.items() if isinstance(v, str)
+            and ".." not in Path(str(k)).parts and not Path(str(k)).is_absolute()}  # fmt: skip
 
 
 def is_generated_file(path: Path) -> bool:
@@ -585,26 +673,34 @@ def is_generated_file(path: Path) -> bool:
     return b"-- DO NOT EDIT." in head and b"generated by hqsym" in head
 
 
-def check(out_dir: str | Path, design: Design | ControllerSpec | None = None) -> str:
+def check(
+    out_dir: str | Path,
+    design: Design | ControllerSpec | None = None,
+    crazyflie: bool | None = None,
+) -> str:
     """Regenerate in memory; return a unified diff against ``out_dir`` ('' when fresh).
 
-    Files in ``out_dir`` that hqsym generated (stamped) but would not write now are reported as
-    stale too, and so are ``.c``/``.h`` files carrying the design's prefix. Raises
+    ``crazyflie=None`` reuses the option the folder's manifest records. Files in ``out_dir``
+    (and its ``crazyflie/`` folder) that hqsym generated (stamped) but would not write now are
+    reported as stale too, and so are ``.c``/``.h`` files carrying the design's prefix. Raises
     :class:`FileNotFoundError` when ``out_dir`` does not exist.
     """
     out = Path(out_dir)
     if not out.is_dir():
         raise FileNotFoundError(f"{out_dir}: no such folder (nothing generated there yet)")
     d = as_design(design)
-    fresh = {f.name: f.text for f in render(d, out)}
+    fresh = {f.name: f.text for f in render(d, out, crazyflie=_options(out, crazyflie))}
     names = set(fresh)
-    for p in out.iterdir():
+    for p in [*out.iterdir(), *((out / "crazyflie").rglob("*") if (out / "crazyflie").is_dir()
+                                else [])]:  # fmt: skip
         if (
             p.is_file()
             and p.suffix in (".c", ".h", ".cmake")
             and (p.name.startswith(d.prefix + "_") or is_generated_file(p))
+            and not _copied_by_make_sources(out, p)
         ):
-            names.add(p.name)
+            names.add(p.relative_to(out).as_posix())
+    names |= set(_recorded_files(out))
     diff: list[str] = []
     for name in sorted(names):
         path = out / name
@@ -618,3 +714,11 @@ def check(out_dir: str | Path, design: Design | ControllerSpec | None = None) ->
                 tofile=f"{out_dir}/{name} (regenerated)",
             )
     return "".join(diff)
+
+
+def _copied_by_make_sources(out: Path, path: Path) -> bool:
+    """A copy ``make sources`` put into an app folder's ``src/`` (ignored by its .gitignore)."""
+    parts = path.relative_to(out).parts
+    return (len(parts) >= 4 and parts[0] == "crazyflie" and parts[1].startswith("app_")
+            and parts[2] == "src" and not path.name.endswith("_app.c")
+            and "Kbuild" not in path.name)  # fmt: skip

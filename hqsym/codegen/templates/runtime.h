@@ -227,6 +227,13 @@ void hqsym_params_default(hqsym_params_t *params);
  * value finite by its bit pattern) and reset. On error the controller is left uninitialised. */
 hqsym_status_t hqsym_init(hqsym_controller_t *self, const hqsym_params_t *params);
 
+/** Validate params as hqsym_init does and swap them in, keeping the controller: z, h, b1, the
+ * lifting memory and the whole fault monitor (hold and stale timers, counters) stay as they are;
+ * only z and b1 are clipped to new boxes (z_max, b1_max) that shrank below them. A rejected set
+ * (HQSYM_ERR_PARAM) changes nothing. For parameters changed in flight (a firmware's PARAM
+ * write); HQSYM_ERR_NOT_INITIALIZED before a successful init. */
+hqsym_status_t hqsym_set_params(hqsym_controller_t *self, const hqsym_params_t *params);
+
 /** z = b1 = 0, h = +1, lifting memory and fault monitor cleared. Parameters are kept. */
 hqsym_status_t hqsym_reset(hqsym_controller_t *self);
 

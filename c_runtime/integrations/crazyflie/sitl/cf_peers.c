@@ -263,47 +263,14 @@ static void ctl_update(ctl_kind_t kind, control_t *control, const setpoint_t *sp
     }
 }
 
-/* hqsym's PARAM group (controller_hqsym.c), written before init */
+/* hqsym's PARAM group (controller_hqsym.c), written before init: the staged values */
 static int set_param(hqsym_cf_t *cf, const char *name, double value) {
-    struct {
-        const char *name;
-        float *ptr;
-    } const table[] = {
-        {"mass", &cf->params.m},
-        {"kp", &cf->params.kp},
-        {"kv", &cf->params.kv},
-        {"L", &cf->params.L},
-        {"kV0", &cf->params.kV0},
-        {"kz", &cf->params.kz},
-        {"kq", &cf->params.kq},
-        {"kb1", &cf->params.kb1},
-        {"k", &cf->params.k},
-        {"K", &cf->params.K},
-        {"delta", &cf->params.delta},
-        {"zMax", &cf->params.z_max},
-        {"b1Max", &cf->params.b1_max},
-        {"bMax", &cf->params.b_max},
-        {"thrustMax", &cf->params.thrust_max},
-        {"rateMax", &cf->params.rate_max},
-        {"holdTime", &cf->params.hold_time},
-        {"staleTime", &cf->params.stale_time},
-        {"fbThrust", &cf->params.fallback_thrust_ratio},
-        {"Jxx", &cf->cf.J[0]},
-        {"Jyy", &cf->cf.J[1]},
-        {"Jzz", &cf->cf.J[2]},
-        {"kwx", &cf->cf.kw[0]},
-        {"kwy", &cf->cf.kw[1]},
-        {"kwz", &cf->cf.kw[2]},
-        {"h0", &cf->cf.h0},
-    };
-    size_t i;
-    for (i = 0; i < sizeof(table) / sizeof(table[0]); ++i) {
-        if (strcmp(name, table[i].name) == 0) {
-            *table[i].ptr = (float)value;
-            return 1;
-        }
+    float *ptr = hqsym_cf_param(cf, name);
+    if (ptr == NULL) {
+        return 0;
     }
-    return 0;
+    *ptr = (float)value;
+    return 1;
 }
 
 /* ---------------------------------------------------------------- scenarios ----------- */

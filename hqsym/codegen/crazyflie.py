@@ -1,0 +1,229 @@
+"""The Crazyflie adapter rendered per design (``hqsym generate --crazyflie``).
+
+From the templates in ``templates/crazyflie`` and the design, into ``<out>/crazyflie/``:
+
+* ``<prefix>_crazyflie.h`` / ``.c``: the adapter (parameter staging, frames, the 500 Hz schedule,
+  the body-rate loop, the fault cases), with the design's names;
+* ``controller_<prefix>.c``: the firmware's out-of-tree entry points, the PARAM group
+  ``<prefix>`` (every law parameter, the design's own included, hqsym's runtime options and the
+  adapter's own parameters, each ``PARAM_ADD_WITH_CALLBACK`` on the staged copy) and the LOG group;
+* ``sitl/<prefix>_cf_sitl.c``: a host SITL harness (a rigid body flown through the entry points);
+* ``app_<prefix>/``: the firmware app folder (Kbuild, Makefile, app-config); ``make sources``
+  copies the design's float32 sources into it without a firmware tree.
+
+One list (:func:`param_entries`) renders both the PARAM group and the adapter's name table, so
+they cannot disagree. The adapter's defaults come from the ``crazyflie`` vehicle preset
+(:mod:`hqsym.vehicle`): the mass, the inertia, the rate-loop gain, the gyro range and the torque
+each axis of the mixer can produce at full motor thrust.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from hqsym.design import Design
+
+if TYPE_CHECKING:
+    from hqsym.vehicle import Vehicle
+
+__all__ = [
+    "ADAPTER_PARAMS",
+    "CrazyflieError",
+    "LAW_PARAM_NAMES",
+    "ParamEntry",
+    "adapter_defines",
+    "law_defaults",
+    "param_entries",
+    "render_crazyflie",
+]
+
+TEMPLATES = Path(__file__).resolve().parent / "templates" / "crazyflie"
+
+LAW_PARAM_NAMES: dict[str, str] = {"m": "mass", "fallback_thrust_ratio": "fbThrust"}
+"""PARAM names that are not the camelCase of the C field."""
+
+ADAPTER_PARAMS: tuple[tuple[str, str], ...] = (
+    ("Jxx", "cf.J[0]"), ("Jyy", "cf.J[1]"), ("Jzz", "cf.J[2]"),
+    ("kwx", "cf.kw[0]"), ("kwy", "cf.kw[1]"), ("kwz", "cf.kw[2]"),
+    ("tauMaxX", "cf.tau_max[0]"), ("tauMaxY", "cf.tau_max[1]"), ("tauMaxZ", "cf.tau_max[2]"),
+    ("h0", "cf.h0"),
+)  # fmt: skip
+"""The adapter's own PARAM entries: name and field of ``<prefix>_cf_config_t``."""
+
+J_RANGE = (1.0e-7, 1.0)
+"""Accepted principal moments of inertia [kg m^2]: from a 10 g micro drone to a 10 kg vehicle."""
+KW_MAX = 500.0
+"""Largest rate-loop gain [1/s]: kw dt <= 1 at 500 Hz (beyond it the discrete loop overshoots on
+every tick; at 2 it is unstable)."""
+TAU_LIMIT = 10.0
+"""Largest accepted per-axis torque bound [N m]."""
+STALE_TIME = 0.1
+"""The adapter's stale_time [s]: a frozen estimator is rejected after 50 identical states."""
+
+
+class CrazyflieError(ValueError):
+    """The design cannot have a Crazyflie adapter (the message says why, in one line)."""
+
+
+@dataclass(frozen=True)
+class ParamEntry:
+    """One PARAM entry: its name in the firmware and the field of ``<prefix>_cf_config_t``."""
+
+    name: str
+    field: str
+
+
+def _camel(name: str) -> str:
+    head, *rest = name.split("_")
+    return head + "".join(w[:1].upper() + w[1:] for w in rest)
+
+
+def param_entries(design: Design) -> tuple[ParamEntry, ...]:
+    """Every PARAM entry of the design's adapter, in order: the law's parameters (the design's
+    own included), hqsym's runtime options, the adapter's parameters."""
+    from hqsym.step import OPTION_NAMES
+
+    entries = [ParamEntry(LAW_PARAM_NAMES.get(n, _camel(n)), f"law.{n}")
+               for n in (*design.param_names, *OPTION_NAMES)]  # fmt: skip
+    entries += [ParamEntry(n, f) for n, f in ADAPTER_PARAMS]
+    seen: dict[str, str] = {}
+    for e in entries:
+        if not re.fullmatch(r"[A-Za-z][A-Za-z0-9]{0,23}", e.name):
+            raise CrazyflieError(f"parameter {e.field}: PARAM name {e.name!r} is not a short "
+                                 "identifier (letters and digits, at most 24)")  # fmt: skip
+        if e.name in seen:
+            raise CrazyflieError(f"parameters {seen[e.name]} and {e.field} share the PARAM name "
+                                 f"{e.name!r}; rename one")  # fmt: skip
+        seen[e.name] = e.field
+    return tuple(entries)
+
+
+def _vehicle() -> Vehicle:
+    from hqsym.vehicle import preset
+
+    return preset("crazyflie")
+
+
+def law_defaults(design: Design) -> dict[str, float]:
+    """The law parameters and runtime options whose adapter default differs from the design's:
+    the controller's mass (the vehicle's) and the stale time."""
+    return {"m": float(_vehicle().mass), "stale_time": STALE_TIME}
+
+
+def adapter_defines() -> dict[str, float]:
+    """The adapter's constants, from the ``crazyflie`` vehicle and the bounds above:
+    ``HQSYM_CF_<name>``."""
+    v = _vehicle()
+    f_max = v.motor_thrust_limit
+    return {
+        "MASS": float(v.mass),
+        "JXX": float(v.inertia[0]),
+        "JYY": float(v.inertia[1]),
+        "JZZ": float(v.inertia[2]),
+        "KW": float(v.rate_gain),
+        "TAU_MAX_XY": 2.0 * v.arm * f_max,
+        "TAU_MAX_Z": 2.0 * v.thrust_to_torque * f_max,
+        "GYRO_RANGE": float(v.gyro_range),
+        "J_MIN": J_RANGE[0],
+        "J_MAX": J_RANGE[1],
+        "KW_MAX": KW_MAX,
+        "TAU_LIMIT": TAU_LIMIT,
+    }
+
+
+_DEFINE_DOCS: dict[str, str] = {
+    "MASS": "the controller's mass [kg] (the vehicle's CF_MASS)",
+    "JXX": "inertia [kg m^2] (controller_lee.c's)",
+    "JYY": "inertia [kg m^2]",
+    "JZZ": "inertia [kg m^2]",
+    "KW": "default body-rate loop gain per axis [1/s]",
+    "TAU_MAX_XY": "roll and pitch torque at full thrust on two motors, zero on the other two: "
+    "2 (arm_length / sqrt 2) f_max [N m], f_max the motor thrust at the vehicle's battery voltage",
+    "TAU_MAX_Z": "yaw torque: 2 THRUST2TORQUE f_max [N m]",
+    "GYRO_RANGE": "the gyro's range [deg/s]: a reading beyond it is a fault",
+    "J_MIN": "smallest accepted principal moment [kg m^2]",
+    "J_MAX": "largest accepted principal moment [kg m^2]",
+    "KW_MAX": "largest accepted rate-loop gain [1/s] (kw dt <= 1 at 500 Hz)",
+    "TAU_LIMIT": "largest accepted per-axis torque bound [N m]",
+}
+
+
+def _float_literal(x: float) -> str:
+    text = repr(float(x))
+    return (text if any(c in text for c in ".en") else text + ".0") + "f"
+
+
+def _subst(text: str, values: dict[str, str]) -> str:
+    for key, val in values.items():
+        text = text.replace(f"@{key}@", val)
+    leftover = re.findall(r"@[A-Z_]+@", text)
+    if leftover:
+        raise RuntimeError(f"crazyflie template markers left unfilled: {leftover}")
+    return text
+
+
+def render_crazyflie(
+    design: Design, stamp: str, rename: Callable[[str, str], str]
+) -> list[tuple[str, str]]:
+    """The adapter files of ``design`` as (relative path, text); ``stamp`` is the C comment every
+    C file starts with, ``rename`` the codegen's ``rename(text, prefix)``."""
+    if "float32" not in design.precisions:
+        raise CrazyflieError(
+            f"design {design.prefix!r} emits no float32 variant: the Crazyflie adapter needs it "
+            '(add "float32" to its precisions)'
+        )
+    p = design.prefix
+    entries = param_entries(design)
+    defines = "\n".join(
+        f"/** {_DEFINE_DOCS[k]} */\n#define HQSYM_CF_{k} {_float_literal(v)}"
+        for k, v in adapter_defines().items()
+    )
+    table = "\n".join(f'    {{"{e.name}", offsetof(hqsym_cf_config_t, {e.field})}},'
+                      for e in entries)  # fmt: skip
+    params = "\n".join(
+        f"PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, {e.name}, &hqsym_cf_self.staged.{e.field}, "
+        "&hqsym_param_written)"
+        for e in entries
+    )
+    law = "\n".join(
+        f"    c->law.{n} = {_float_literal(v)};" for n, v in law_defaults(design).items()
+    )
+    values = {"PREFIX": p, "UPPER": p.upper(), "CF_DEFINES": defines, "PARAM_TABLE": table,
+              "PARAM_ENTRIES": params, "LAW_DEFAULTS": law}  # fmt: skip
+    c_files = {
+        "crazyflie.h": f"crazyflie/{p}_crazyflie.h",
+        "crazyflie.c": f"crazyflie/{p}_crazyflie.c",
+        "controller.c": f"crazyflie/controller_{p}.c",
+        "sitl.c": f"crazyflie/sitl/{p}_cf_sitl.c",
+    }
+    out: list[tuple[str, str]] = []
+    for src, dst in c_files.items():
+        text = _subst((TEMPLATES / src).read_text(encoding="utf-8"), values)
+        out.append((dst, stamp + rename(text, p)))
+    app = TEMPLATES / "app"
+    for path in sorted(q for q in app.rglob("*") if q.is_file()):
+        rel = path.relative_to(app).as_posix().replace("@PREFIX@", p)
+        if rel == "src/app.c":
+            rel = f"src/{p}_app.c"
+        text = _subst(path.read_text(encoding="utf-8"), values)
+        if path.suffix == ".c":
+            text = stamp + text
+        elif path.name in ("Makefile", "Kbuild", "app-config", ".gitignore"):
+            text = "".join(f"# {ln}\n" for ln in _stamp_lines(stamp)) + text
+        out.append((f"crazyflie/app_{p}/{rel}", text))
+    return out
+
+
+def _stamp_lines(stamp: str) -> list[str]:
+    """The lines of a C block comment, without the comment markers."""
+    lines = []
+    for ln in stamp.strip().splitlines():
+        ln = ln.strip()
+        if ln in ("/*", "*/"):
+            continue
+        lines.append(ln[2:] if ln.startswith("* ") else ln.lstrip("*").strip())
+    return lines

@@ -1,0 +1,366 @@
+/*
+ * hqsym on the Crazyflie: parameter staging, setpoint and state conversion, the 500 Hz schedule,
+ * the body-rate loop. See hqsym_crazyflie.h for the contract. Licence: MIT.
+ */
+#include "hqsym_crazyflie.h"
+
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+
+#define CF_PI 3.14159265358979f
+#define DEG2RAD (CF_PI / 180.0f)
+
+/* finite by the bit pattern (independent of -ffast-math) */
+static int finite_f(float x) {
+    uint32_t u;
+    memcpy(&u, &x, sizeof(u));
+    return (u & 0x7f800000u) != 0x7f800000u;
+}
+
+/* lo <= x <= hi, x finite (the comparisons run on a finite value) */
+static int in_range_f(float x, float lo, float hi) { return finite_f(x) && x >= lo && x <= hi; }
+
+/* v_hq = M v_cf, M = diag(1, -1, -1) */
+static void to_hq(float x, float y, float z, hqsym_real out[3]) {
+    out[0] = x;
+    out[1] = -y;
+    out[2] = -z;
+}
+
+/* q_cf {x, y, z, w} -> q_hq [w, x, -y, -z] */
+static void quat_to_hq(const quaternion_t *q, hqsym_real out[4]) {
+    out[0] = q->w;
+    out[1] = q->x;
+    out[2] = -q->y;
+    out[3] = -q->z;
+}
+
+/* yaw about the firmware's z (up) -> hqsym's qd */
+static void yaw_to_hq(float yaw, hqsym_real out[4]) {
+    out[0] = cosf(0.5f * yaw);
+    out[1] = 0.0f;
+    out[2] = 0.0f;
+    out[3] = -sinf(0.5f * yaw);
+}
+
+static float yaw_of(const quaternion_t *q) {
+    return atan2f(2.0f * (q->w * q->z + q->x * q->y), 1.0f - 2.0f * (q->y * q->y + q->z * q->z));
+}
+
+/* ---------------------------------------------------------------- parameters ---------- */
+
+/* the PARAM entries, by name: offsets into hqsym_cf_config_t (the same list as the PARAM group
+ * of controller_@PREFIX@.c; both are rendered from one list) */
+typedef struct {
+    const char *name;
+    size_t offset;
+} param_entry_t;
+
+static const param_entry_t PARAMS[] = {
+@PARAM_TABLE@
+};
+
+#define N_PARAMS ((uint32_t)(sizeof(PARAMS) / sizeof(PARAMS[0])))
+
+uint32_t hqsym_cf_param_count(void) { return N_PARAMS; }
+
+const char *hqsym_cf_param_name(uint32_t i) { return i < N_PARAMS ? PARAMS[i].name : NULL; }
+
+float *hqsym_cf_param(hqsym_cf_t *self, const char *name) {
+    uint32_t i;
+    if (self == NULL || name == NULL) {
+        return NULL;
+    }
+    for (i = 0; i < N_PARAMS; ++i) {
+        if (strcmp(name, PARAMS[i].name) == 0) {
+            return (float *)(void *)((char *)&self->staged + PARAMS[i].offset);
+        }
+    }
+    return NULL;
+}
+
+static int cf_params_valid(const hqsym_cf_params_t *p) {
+    int i;
+    for (i = 0; i < 3; ++i) {
+        if (!in_range_f(p->J[i], HQSYM_CF_J_MIN, HQSYM_CF_J_MAX) ||
+            !in_range_f(p->kw[i], 0.0f, HQSYM_CF_KW_MAX) || !(p->kw[i] > 0.0f) ||
+            !in_range_f(p->tau_max[i], 0.0f, HQSYM_CF_TAU_LIMIT) || !(p->tau_max[i] > 0.0f)) {
+            return 0;
+        }
+    }
+    /* a rigid body's principal moments: none above the sum of the other two */
+    if (p->J[0] > p->J[1] + p->J[2] || p->J[1] > p->J[0] + p->J[2] ||
+        p->J[2] > p->J[0] + p->J[1]) {
+        return 0;
+    }
+    return p->h0 == 1.0f || p->h0 == -1.0f;
+}
+
+hqsym_status_t hqsym_cf_check(const hqsym_cf_config_t *config) {
+    hqsym_controller_t probe;
+    if (config == NULL) {
+        return HQSYM_ERR_NULL;
+    }
+    if (!cf_params_valid(&config->cf)) {
+        return HQSYM_ERR_PARAM;
+    }
+    return hqsym_init(&probe, &config->law); /* the design's rules; probe is discarded */
+}
+
+void hqsym_cf_defaults(hqsym_cf_t *self) {
+    hqsym_cf_config_t *c;
+    if (self == NULL) {
+        return;
+    }
+    memset(self, 0, sizeof(*self));
+    c = &self->staged;
+    hqsym_params_default(&c->law);
+@LAW_DEFAULTS@
+    c->cf.J[0] = HQSYM_CF_JXX;
+    c->cf.J[1] = HQSYM_CF_JYY;
+    c->cf.J[2] = HQSYM_CF_JZZ;
+    c->cf.kw[0] = c->cf.kw[1] = c->cf.kw[2] = HQSYM_CF_KW;
+    c->cf.tau_max[0] = c->cf.tau_max[1] = HQSYM_CF_TAU_MAX_XY;
+    c->cf.tau_max[2] = HQSYM_CF_TAU_MAX_Z;
+    c->cf.h0 = 1.0f;
+    self->applied = *c;
+    self->h = 1.0f;
+}
+
+static hqsym_status_t start(hqsym_cf_t *self) {
+    hqsym_status_t st = hqsym_reset(&self->ctl);
+    if (st == HQSYM_OK) {
+        st = hqsym_set_logic(&self->ctl, self->applied.cf.h0);
+    }
+    self->h = self->applied.cf.h0;
+    self->jumps = 0;
+    self->hold_latched = 0;
+    return st;
+}
+
+hqsym_status_t hqsym_cf_init(hqsym_cf_t *self) {
+    hqsym_status_t st;
+    if (self == NULL) {
+        return HQSYM_ERR_NULL;
+    }
+    self->pending = 0;
+    self->has_tick = 0;
+    self->kind = HQSYM_CF_IDLE;
+    if (!cf_params_valid(&self->staged.cf)) {
+        self->ctl.magic = 0u;
+        self->param_status = (uint8_t)HQSYM_ERR_PARAM;
+        return HQSYM_ERR_PARAM;
+    }
+    st = hqsym_init(&self->ctl, &self->staged.law);
+    if (st == HQSYM_OK) {
+        self->applied = self->staged;
+        st = start(self);
+    }
+    self->param_status = (uint8_t)st;
+    return st;
+}
+
+bool hqsym_cf_test(const hqsym_cf_t *self) {
+    return self != NULL && self->param_status == HQSYM_OK && self->ctl.magic != 0u;
+}
+
+void hqsym_cf_params_written(hqsym_cf_t *self) {
+    if (self != NULL) {
+        self->pending = 1;
+    }
+}
+
+hqsym_status_t hqsym_cf_apply_staged(hqsym_cf_t *self) {
+    hqsym_cf_config_t c;
+    hqsym_status_t st;
+    if (self == NULL) {
+        return HQSYM_ERR_NULL;
+    }
+    self->pending = 0; /* before the copy: a write during it sets the flag again */
+    c = self->staged;
+    st = cf_params_valid(&c.cf) ? hqsym_set_params(&self->ctl, &c.law) : HQSYM_ERR_PARAM;
+    if (st == HQSYM_OK) {
+        self->applied = c;
+        self->n_param_sets++;
+    } else {
+        self->staged = self->applied; /* revert the write */
+        self->n_param_rejected++;
+    }
+    self->param_status = (uint8_t)st;
+    return st;
+}
+
+/* ---------------------------------------------------------------- the tick ------------ */
+
+static hqsym_cf_kind_t kind_of(const setpoint_t *sp) {
+    if (sp->mode.z == modeDisable) {
+        return HQSYM_CF_IDLE;
+    }
+    if (sp->mode.x == modeAbs && sp->mode.y == modeAbs && sp->mode.z == modeAbs) {
+        return sp->mode.quat == modeAbs ? HQSYM_CF_FULL_STATE : HQSYM_CF_POSITION;
+    }
+    return HQSYM_CF_HOLD;
+}
+
+/* HOLD: latch the position and yaw of the first finite estimate of the mode */
+static void latch_hold(hqsym_cf_t *self, const state_t *state, int entering) {
+    const quaternion_t *q = &state->attitudeQuaternion;
+    float yaw;
+    if (entering) {
+        self->hold_latched = 0;
+    } else if (self->hold_latched) {
+        return;
+    }
+    yaw = yaw_of(q);
+    if (finite_f(state->position.x) && finite_f(state->position.y) &&
+        finite_f(state->position.z) && finite_f(yaw) && finite_f(q->w) && finite_f(q->x) &&
+        finite_f(q->y) && finite_f(q->z)) {
+        self->hold_p[0] = state->position.x;
+        self->hold_p[1] = state->position.y;
+        self->hold_p[2] = state->position.z;
+        self->hold_yaw = yaw;
+        if (!entering) {
+            self->n_hold_relatch++;
+        }
+        self->hold_latched = 1;
+    }
+}
+
+static void make_setpoint(const hqsym_cf_t *self, hqsym_cf_kind_t kind, const setpoint_t *sp,
+                          hqsym_setpoint_t *out) {
+    memset(out, 0, sizeof(*out));
+    if (kind == HQSYM_CF_HOLD) {
+        if (self->hold_latched) {
+            to_hq(self->hold_p[0], self->hold_p[1], self->hold_p[2], out->pd);
+            yaw_to_hq(self->hold_yaw, out->qd);
+        } else { /* nothing latched yet: a setpoint hqsym rejects (HQSYM_ERR_SETPOINT) */
+            out->pd[0] = NAN;
+            out->qd[0] = 1.0f;
+        }
+        return;
+    }
+    to_hq(sp->position.x, sp->position.y, sp->position.z, out->pd);
+    to_hq(sp->velocity.x, sp->velocity.y, sp->velocity.z, out->vd);
+    to_hq(sp->acceleration.x, sp->acceleration.y, sp->acceleration.z, out->ad);
+    to_hq(sp->jerk.x, sp->jerk.y, sp->jerk.z, out->jd);
+    if (kind == HQSYM_CF_FULL_STATE) {
+        quat_to_hq(&sp->attitudeQuaternion, out->qd);
+        to_hq(sp->attitudeRate.roll * DEG2RAD, sp->attitudeRate.pitch * DEG2RAD,
+              sp->attitudeRate.yaw * DEG2RAD, out->wd);
+    } else {
+        yaw_to_hq(sp->attitude.yaw * DEG2RAD, out->qd);
+        to_hq(0.0f, 0.0f, sp->attitudeRate.yaw * DEG2RAD, out->wd);
+    }
+}
+
+/* the gyro [deg/s], firmware frame -> hqsym's [rad/s]; 0 when a component is not finite or
+ * beyond the sensor's range */
+static int gyro_to_hq(const sensorData_t *sensors, hqsym_real w[3]) {
+    const float g[3] = {sensors->gyro.x, sensors->gyro.y, sensors->gyro.z};
+    int i;
+    for (i = 0; i < 3; ++i) {
+        if (!in_range_f(g[i], -HQSYM_CF_GYRO_RANGE, HQSYM_CF_GYRO_RANGE)) {
+            return 0;
+        }
+    }
+    to_hq(g[0] * DEG2RAD, g[1] * DEG2RAD, g[2] * DEG2RAD, w);
+    return 1;
+}
+
+/* body-rate loop: tau = J kw (omega_cmd - omega) + omega x J omega (hqsym's body frame), each
+ * axis clipped to +-tau_max; written in the firmware's frame */
+static void rate_loop(hqsym_cf_t *self, const hqsym_real w[3]) {
+    const hqsym_cf_params_t *p = &self->applied.cf;
+    const float *J = p->J;
+    const hqsym_real Jw[3] = {J[0] * w[0], J[1] * w[1], J[2] * w[2]};
+    const hqsym_real gyro[3] = {w[1] * Jw[2] - w[2] * Jw[1], w[2] * Jw[0] - w[0] * Jw[2],
+                                w[0] * Jw[1] - w[1] * Jw[0]};
+    hqsym_real tau[3];
+    int i;
+    for (i = 0; i < 3; ++i) {
+        tau[i] = J[i] * p->kw[i] * (self->out.omega[i] - w[i]) + gyro[i];
+        if (tau[i] > p->tau_max[i]) {
+            tau[i] = p->tau_max[i];
+            self->faults |= HQSYM_CF_FAULT_TORQUE;
+        } else if (tau[i] < -p->tau_max[i]) {
+            tau[i] = -p->tau_max[i];
+            self->faults |= HQSYM_CF_FAULT_TORQUE;
+        }
+    }
+    self->torque[0] = tau[0];
+    self->torque[1] = -tau[1];
+    self->torque[2] = -tau[2];
+}
+
+void hqsym_cf_update(hqsym_cf_t *self, control_t *control, const setpoint_t *setpoint,
+                     const sensorData_t *sensors, const state_t *state, stabilizerStep_t tick) {
+    hqsym_setpoint_t sp;
+    hqsym_measurement_t ms;
+    hqsym_real w[3];
+    hqsym_real dt;
+    hqsym_cf_kind_t kind;
+
+    if (self == NULL || control == NULL || setpoint == NULL || sensors == NULL || state == NULL) {
+        return;
+    }
+    control->controlMode = controlModeForceTorque;
+    if (!RATE_DO_EXECUTE(RATE_500_HZ, tick)) {
+        return; /* the stabilizer holds the last command between 500 Hz ticks */
+    }
+    dt = self->has_tick ? (hqsym_real)(uint32_t)(tick - self->last_tick) / (hqsym_real)RATE_MAIN_LOOP
+                        : 1.0f / (hqsym_real)RATE_500_HZ;
+    self->last_tick = tick;
+    self->has_tick = 1;
+    self->faults = 0;
+    if (self->pending) {
+        (void)hqsym_cf_apply_staged(self);
+    }
+
+    kind = kind_of(setpoint);
+    if (kind == HQSYM_CF_IDLE) {
+        if (self->kind != HQSYM_CF_IDLE) {
+            (void)start(self);
+        }
+        self->kind = (uint8_t)kind;
+        self->thrust = 0.0f;
+        memset(self->torque, 0, sizeof(self->torque));
+        control->thrustSi = 0.0f;
+        control->torqueX = control->torqueY = control->torqueZ = 0.0f;
+        return;
+    }
+    if (kind == HQSYM_CF_HOLD) {
+        latch_hold(self, state, self->kind != HQSYM_CF_HOLD);
+        if (!self->hold_latched) {
+            self->faults |= HQSYM_CF_FAULT_HOLD_LATCH;
+        }
+    }
+    self->kind = (uint8_t)kind;
+    make_setpoint(self, kind, setpoint, &sp);
+    to_hq(state->position.x, state->position.y, state->position.z, ms.p);
+    to_hq(state->velocity.x, state->velocity.y, state->velocity.z, ms.v);
+    quat_to_hq(&state->attitudeQuaternion, ms.q);
+
+    self->status = (uint8_t)hqsym_update(&self->ctl, &sp, &ms, dt, &self->out);
+    self->fallback = (uint8_t)self->out.fallback;
+    self->thrust = self->out.T;
+    self->eta1 = self->out.eta1;
+    if (self->out.h != 0.0f) {
+        self->h = self->out.h;
+    }
+    self->jumps = self->out.jump_count;
+
+    if (gyro_to_hq(sensors, w)) {
+        self->gyro_fault_streak = 0;
+        rate_loop(self, w);
+    } else {
+        self->faults |= HQSYM_CF_FAULT_GYRO;
+        self->n_gyro_faults++;
+        self->gyro_fault_streak++;
+        memset(self->torque, 0, sizeof(self->torque)); /* no rate loop without a gyro: coast */
+    }
+    control->thrustSi = self->thrust;
+    control->torqueX = self->torque[0];
+    control->torqueY = self->torque[1];
+    control->torqueZ = self->torque[2];
+}
