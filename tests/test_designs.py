@@ -485,3 +485,35 @@ def test_studies_fly_the_user_design_in_the_workers(tmp_path: Path) -> None:
     api_only = Design(design.spec, prefix="apionly")
     with pytest.raises(ValueError, match="not loaded from a file"):
         studies.global_study(tmp_path, n=1, design=api_only)
+
+
+@needs_cmake
+def test_find_package_by_the_designs_prefix(tmp_path: Path) -> None:
+    """An installed user's design is found by its prefix (docs/firmware.md): find_package(mine)
+    gives mine::runtime_f32, and a consumer built against it initialises the controller."""
+    src = _write_design(tmp_path)
+    out = tmp_path / "out"
+    assert _cli("generate", "--design", str(src), "--out", str(out)).returncode == 0
+    build, inst = tmp_path / "b", tmp_path / "inst"
+    for cmd in (["cmake", "-S", str(ROOT / "c_runtime"), "-B", str(build),
+                 f"-DHQSYM_GENERATED_DIR={out}", "-DHQSYM_BUILD_SHARED=OFF"],
+                ["cmake", "--build", str(build), "-j2"],
+                ["cmake", "--install", str(build), "--prefix", str(inst)]):  # fmt: skip
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr
+    cons = tmp_path / "cons"
+    cons.mkdir()
+    (cons / "CMakeLists.txt").write_text(
+        "cmake_minimum_required(VERSION 3.16)\nproject(cons C)\nfind_package(mine REQUIRED)\n"
+        "add_executable(cons main.c)\ntarget_link_libraries(cons PRIVATE mine::runtime_f32)\n"
+    )
+    (cons / "main.c").write_text(
+        '#include "mine_runtime.h"\nint main(void) { mine_params_t p; mine_controller_t c;\n'
+        "  mine_params_default(&p); return mine_init(&c, &p) == MINE_OK ? 0 : 1; }\n"
+    )
+    cb = tmp_path / "cb"
+    for cmd in (["cmake", "-S", str(cons), "-B", str(cb), f"-DCMAKE_PREFIX_PATH={inst}"],
+                ["cmake", "--build", str(cb)]):  # fmt: skip
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr
+    assert subprocess.run([str(cb / "cons")]).returncode == 0
