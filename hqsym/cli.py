@@ -136,7 +136,9 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
     design = _design(args)
     out = Path(args.out)
-    if args.crazyflie and "float32" not in design.precisions:
+    if args.crazyflie_config is not None and not Path(args.crazyflie_config).is_file():
+        raise UsageError(f"--crazyflie-config {args.crazyflie_config}: no such file")
+    if (args.crazyflie or args.crazyflie_config) and "float32" not in design.precisions:
         raise UsageError(
             f"--crazyflie: design {design.prefix!r} emits no float32 variant, which the "
             'Crazyflie adapter needs (add "float32" to its precisions)'
@@ -149,7 +151,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
             raise UsageError(f"--check: {args.out} holds no files of design {design.prefix!r} "
                              "(wrong --design or --out, or run outside a checkout?)")  # fmt: skip
         try:
-            diff = codegen.check(out, design, crazyflie=True if args.crazyflie else None)
+            diff = codegen.check(out, design, crazyflie=True if args.crazyflie else None,
+                                 crazyflie_config=args.crazyflie_config)  # fmt: skip
         except CrazyflieError as exc:
             raise UsageError(f"--crazyflie: {exc}") from None
         if diff:
@@ -164,7 +167,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         return 0
     _out_dir("--out", args.out)
     try:
-        paths = codegen.generate(out, design, crazyflie=True if args.crazyflie else None)
+        paths = codegen.generate(out, design, crazyflie=True if args.crazyflie else None,
+                                 crazyflie_config=args.crazyflie_config)  # fmt: skip
     except CrazyflieError as exc:
         raise UsageError(f"--crazyflie: {exc}") from None
     except OSError as exc:
@@ -562,6 +566,10 @@ def _parser() -> argparse.ArgumentParser:
                      help="also the Crazyflie adapter, its PARAM/LOG groups, a host SITL and the "
                      "firmware app folder, in DIR/crazyflie/ (kept on regeneration: the folder's "
                      "manifest records it)")  # fmt: skip
+    gen.add_argument("--crazyflie-config", metavar="FILE", default=None,
+                     help="the adapter's default gains from this configuration (an `hqsym tune` "
+                     "output; implies --crazyflie; default for the paper's design: hqsym's "
+                     "tuned crazyflie configuration, else the design's defaults)")  # fmt: skip
     gen.set_defaults(func=_cmd_generate)
     ver = sub.add_parser("verify", help="the derivative-correctness certificate of a design: one "
                          "row per check, exit 0 only when every row passes")  # fmt: skip

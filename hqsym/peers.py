@@ -33,6 +33,8 @@ from typing import Any
 import numpy as np
 
 from hqsym import firmware
+from hqsym.codegen.crazyflie import param_entries
+from hqsym.design import default_design
 from hqsym.runtime import REQUIRED_CFLAGS, source_dirs
 from hqsym.vehicle import Vehicle, preset
 
@@ -70,11 +72,7 @@ CONTROLLER_MASS = 0.029
 ``HQSYM_CF_MASS``)."""
 MASS_RATIO = 1.04
 """True mass / controller mass."""
-HQSYM_PARAMS: tuple[str, ...] = (
-    "mass", "kp", "kv", "L", "kV0", "kz", "kq", "kb1", "k", "K", "delta", "zMax", "b1Max",
-    "bMax", "thrustMax", "rateMax", "holdTime", "staleTime", "fbThrust", "Jxx", "Jyy", "Jzz",
-    "kwx", "kwy", "kwz", "h0",
-)  # fmt: skip
+HQSYM_PARAMS: tuple[str, ...] = tuple(e.name for e in param_entries(default_design()))
 """hqsym's PARAM group (``controller_hqsym.c``): what ``hqsym_params`` may set."""
 METRICS: dict[str, str] = {
     "final_err": "final_err_m",

@@ -380,6 +380,7 @@ class _Lib:
             {"_fields_": [("n_sim", ctypes.c_int32), ("every", ctypes.c_int32),
                           ("dt", ctypes.c_double), ("J_ctl", ctypes.c_double * 3),
                           ("kw", ctypes.c_double), ("gyro_range", ctypes.c_double),
+                          ("tau_max", ctypes.c_double * 3),
                           ("b", ctypes.c_double * 3)]},
         )  # fmt: skip
         D = P(ctypes.c_double)
@@ -757,6 +758,7 @@ def vehicle_run(
     loop = lib.vehicle_loop(n_sim=n_sim, every=every, dt=dt, kw=kw,
                             gyro_range=math.radians(vehicle.gyro_range))  # fmt: skip
     loop.J_ctl[:] = [float(x) for x in J_ctl]
+    loop.tau_max[:] = [0.0 if math.isinf(x) else float(x) for x in vehicle.torque_limits]
     loop.b[:] = [float(x) for x in b]
     log = np.zeros((n_ctrl, VEHICLE_LOG_WIDTH), dtype=np.float64)
     rows = lib.c.vehicle_run(

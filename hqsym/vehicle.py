@@ -162,6 +162,18 @@ class Vehicle:
         return math.inf if self.actuators == "ideal" else 4.0 * self.motor_thrust_limit
 
     @property
+    def torque_limits(self) -> tuple[float, float, float]:
+        """The largest torque about each body axis the motors produce [N m] (inf: ideal): full
+        thrust on the two motors on one side of the axis and none on the other two, so
+        ``2 arm f_max`` about x and y and ``2 thrust_to_torque f_max`` about z. The Crazyflie
+        adapter clips its torque commands there (``tauMax``)."""
+        if self.actuators == "ideal":
+            return (math.inf, math.inf, math.inf)
+        f = self.motor_thrust_limit
+        xy = 2.0 * self.arm * f
+        return (xy, xy, 2.0 * self.thrust_to_torque * f)
+
+    @property
     def arm(self) -> float:
         """Each motor's ``|x|`` and ``|y|`` from the centre [m] (``arm_length / sqrt 2``)."""
         return 0.707106781 * self.arm_length

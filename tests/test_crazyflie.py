@@ -29,13 +29,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hqsym.codegen.crazyflie import adapter_defines, param_entries
+from hqsym.codegen.crazyflie import adapter_defines, law_defaults, param_entries
 from hqsym.design import default_design
 from hqsym.vehicle import preset
 
 ROOT = Path(__file__).resolve().parents[1]
 GEN = ROOT / "generated"
 CF = GEN / "crazyflie"
+KP = float(np.float32(law_defaults(default_design())["kp"]))
+"""The adapter's default kp (the tuned configuration's, as float32)."""
 
 
 def firmware_dir() -> Path | None:
@@ -149,7 +151,7 @@ def check_recovery(exe: Path) -> None:
     r = fly(exe, "hover", "170", "30")
     assert np.all(r["status"] == 0) and r["bad_ticks"][-1] == 0
     assert r["err"][-1] < 0.05, r["err"][-1]
-    assert r["err"].max() > 1.0  # it did fall first: the recovery is real
+    assert r["err"].max() > 0.1  # it did fall first: the recovery is real
 
 
 # ---------------------------------------------------------------- the rendered adapter ---
@@ -242,10 +244,11 @@ def test_fault_setpoints_give_the_documented_fallback(sitl: Path) -> None:
         assert np.allclose(level, 0.9 * 0.029 * 9.81, rtol=1e-6)  # 0.9 m g
     ok = during(3.0, 4.0) | during(5.0, 9.0)
     assert np.all(r["status"][ok] == 0) and np.all(r["fallback"][ok] == 0)
-    # PARAM writes of kp: -1 is reverted (param_status 2), 1.25 x 3 applied with the state kept
-    assert np.all(r["watch"][during(6.0, 6.5)] == 3.0)
+    # PARAM writes of kp: -1 is reverted (param_status 2), 1.25 kp applied with the state kept
+    watch = r["watch"].astype(np.float32)  # printed with 9 digits: exact in float32
+    assert np.all(watch[during(6.0, 6.5)] == np.float32(KP))
     assert np.all(r["param_status"][during(6.0, 6.5)] == 2)
-    assert np.all(r["watch"][during(6.5, 9.0)] == 3.75)
+    assert np.all(watch[during(6.5, 9.0)] == np.float32(1.25) * np.float32(KP))
     assert np.all(r["param_status"][during(6.5, 9)] == 0)
     i = int(np.searchsorted(t, 6.5))
     assert abs(r["z_z"][i] - r["z_z"][i - 1]) < 0.01 and r["z_z"][i] != 0
@@ -322,7 +325,7 @@ def test_hold_latches_only_a_finite_estimate(sitl: Path, fault: str) -> None:
 def test_param_writes_keep_the_fault_monitor(sitl: Path) -> None:
     """A frozen estimate is rejected as STALE whether or not kp is written every 40 ms, and the
     flight is the same flight (before: 0 rejections with the writes, 949 without)."""
-    writes = [f"param@{2.0 + 0.04 * k:.2f}:kp=3" for k in range(50)]
+    writes = [f"param@{2.0 + 0.04 * k:.2f}:kp={KP!r}" for k in range(50)]  # its own value
     base = fly(sitl, "hover", "0", "6", "frozen@2-4")
     hit = fly(sitl, "hover", "0", "6", "frozen@2-4", *writes)
     assert base["stale"][-1] > 800  # 2 s frozen, rejected after stale_time = 0.1 s
@@ -496,7 +499,7 @@ def test_a_users_adapter_compiles_for_the_m4f_and_flies(user_folder: Path, tmp_p
     r = fly(exe, "hover", "0", "2", "param@0.5:velWeight=2", "watch:velWeight")
     assert np.all(r["watch"][r["t"] > 0.51] == 2.0) and r["param_sets"][-1] == 1
     r = fly(exe, "hover", "0", "2", "param@0.5:velWeight=9", "watch:velWeight")
-    assert np.all(r["watch"] == 1.2) and r["param_rejects"][-1] == 1
+    assert np.all(r["watch"].astype(np.float32) == np.float32(1.2)) and r["param_rejects"][-1] == 1
 
 
 @needs_fw
@@ -534,3 +537,52 @@ def test_a_design_without_float32_gets_one_line(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "float32" in proc.stderr
     assert "Traceback" not in proc.stderr and not (tmp_path / "out").exists()
+
+
+def test_the_adapter_defaults_are_the_tuned_ones_and_the_runtimes_stay_the_papers() -> None:
+    """<prefix>_cf_defaults carries the gains of hqsym's tuned crazyflie configuration (one source:
+    the committed TOML); <prefix>_params_default keeps the paper's."""
+    from hqsym.codegen.crazyflie import TUNED
+    from hqsym.config import load_config
+    from hqsym.params import Params
+
+    tuned = load_config(TUNED).params
+    adapter = (CF / "hqsym_crazyflie.c").read_text()
+    runtime = (GEN / "hqsym_runtime.c").read_text()
+    paper = Params()
+    for name in ("kp", "kv", "L", "K", "kq", "kz"):
+        assert getattr(tuned, name) != getattr(paper, name), name
+        assert f"c->law.{name} = {getattr(tuned, name)!r}f;" in adapter, name
+        assert f"params->{name} = HQ_R({getattr(paper, name)!r});" in runtime, name
+
+
+def test_a_tuned_configuration_becomes_the_adapters_defaults(tmp_path: Path) -> None:
+    """--crazyflie-config: the configuration's gains (the design's own parameter included) are
+    rendered into <prefix>_cf_defaults, the manifest records the file relative to the folder, and
+    --check from another folder reuses it (and sees a change to it)."""
+    (tmp_path / "soft.py").write_text(textwrap.dedent(USER_DESIGN.format(extra="")))
+    (tmp_path / "tuned.toml").write_text("kp = 7.5\nvel_weight = 2.25\n")
+    proc = _cli("generate", "--design", "soft.py", "--out", "out", "--crazyflie-config",
+                "tuned.toml", cwd=tmp_path)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    text = (tmp_path / "out" / "crazyflie" / "soft_crazyflie.c").read_text()
+    assert "c->law.kp = 7.5f;" in text and "c->law.vel_weight = 2.25f;" in text
+    assert "default gains: ../tuned.toml" in text
+    import json
+
+    manifest = json.loads((tmp_path / "out" / "hqsym-manifest.json").read_text())
+    assert manifest["options"] == {"crazyflie": True, "crazyflie_config": "../tuned.toml"}
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    check = ("generate", "--design", "../soft.py", "--out", "../out", "--check")
+    assert _cli(*check, cwd=elsewhere).returncode == 0
+    (tmp_path / "tuned.toml").write_text("kp = 8.0\nvel_weight = 2.25\n")
+    proc = _cli(*check, cwd=elsewhere)
+    assert proc.returncode == 1 and "c->law.kp = 8.0f;" in proc.stdout
+    bad = _cli("generate", "--design", "soft.py", "--out", "o2", "--crazyflie-config", "nope.toml",
+               cwd=tmp_path)  # fmt: skip
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+    (tmp_path / "broken.toml").write_text("kp = -1\n")
+    bad = _cli("generate", "--design", "soft.py", "--out", "o3", "--crazyflie-config",
+               "broken.toml", cwd=tmp_path)  # fmt: skip
+    assert bad.returncode == 2 and "kp" in bad.stderr and "Traceback" not in bad.stderr

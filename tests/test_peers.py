@@ -241,8 +241,27 @@ def test_what_the_study_measured(study: dict[str, Any]) -> None:
         for c in ("pid", "brescianini"):
             r = _row(study, c, "recover-170", lag)
             assert r["final_err_m"] < 0.05 and r["alt_lost_m"] < 2.0, r
-    # hqsym's defaults (L = 1 m/s^2, the paper's saturation) recover slowly from 170 deg: 21 m lost
-    assert _row(study, "hqsym", "recover-170", 0.0)["alt_lost_m"] > 15.0
+
+
+@needs_fw
+def test_the_shipped_crazyflie_defaults_meet_the_targets(study: dict[str, Any]) -> None:
+    """The adapter with its shipped defaults (generated/crazyflie: the gains of hqsym's tuned
+    crazyflie configuration), through the firmware's motor chain with a 4 % mass error, meets the
+    targets of docs/firmware.md; no NaN and body rates within the gyro's 2000 deg/s everywhere."""
+    targets = {  # (scenario, lag): (altitude lost [m], time to stay within 5 cm [s])
+        ("recover-170", 0.0): (0.5, 3.0),
+        ("recover-170", 0.03): (0.6, 3.5),
+        ("recover-120", 0.0): (0.3, 2.5),
+        ("step", 0.0): (math.inf, 2.2),
+    }
+    for (scenario, lag), (alt, within) in targets.items():
+        r = _row(study, "hqsym", scenario, lag)
+        assert r["alt_lost_m"] <= alt and r["t_within_5cm_s"] <= within, r
+    for yaw in (178.0, -178.0):
+        assert _row(study, "hqsym", "circle-yaw-flip", 0.0, yaw)["final_err_m"] <= 0.002
+    for r in study["rows"]:
+        if r["controller"] == "hqsym":
+            assert r["nan_ticks"] == 0 and r["max_rate_dps"] <= 2000.0, r
 
 
 @needs_fw
@@ -250,8 +269,9 @@ def test_hqsym_params_fly_through_param_writes(sitl: Path, tmp_path: Path) -> No
     vfile = peers.write_vehicle(peers.peers_vehicle(0.03), tmp_path / "v.txt")
     flight = peers.Flight("hqsym", "recover-170", 0.0, 0.03)
     base = peers.fly(sitl, flight, vfile, duration=5.0)
-    tuned = peers.fly(sitl, flight, vfile, hqsym_params={"L": 3.0}, duration=5.0)
-    assert tuned["alt_lost_m"] < 0.5 * base["alt_lost_m"]  # a larger saturation: a shorter fall
+    # the paper's saturation L = 1 m/s^2 instead of the tuned 4.5: a much longer fall
+    paper_l = peers.fly(sitl, flight, vfile, hqsym_params={"L": 1.0}, duration=5.0)
+    assert paper_l["alt_lost_m"] > 2.0 * base["alt_lost_m"]
     with pytest.raises(RuntimeError, match="controllerTest failed"):
         peers.fly(sitl, flight, vfile, hqsym_params={"kp": -1.0}, duration=0.1)
     with pytest.raises(ValueError, match="not in hqsym's PARAM group"):

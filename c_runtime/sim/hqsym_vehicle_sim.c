@@ -1,7 +1,8 @@
 /*
  * The closed loop on a vehicle with real actuators (host tool, not part of the firmware
  * library): the hybrid runtime at the controller rate, the body-rate loop of the Crazyflie
- * adapter (tau = J kw (omega_cmd - w_gyro) + w_gyro x J w_gyro, the gyro clipped to its range),
+ * adapter (tau = J kw (omega_cmd - w_gyro) + w_gyro x J w_gyro, the gyro clipped to its range,
+ * each axis of tau clipped to tau_max),
  * the firmware's motor chain and the rigid body of hqsym_vehicle.c at the stabilizer rate.
  *
  * Frames: the controller works in hqsym's (world e3 down, body FRD), the vehicle in the
@@ -110,6 +111,13 @@ int hqsym_vehicle_run(hqsym_controller_t *ctl, const hqsym_vehicle_t *veh,
                      (wm[2] * Jw[0] - wm[0] * Jw[2]);
             tau[2] = loop->J_ctl[2] * loop->kw * ((double)out.omega[2] - wm[2]) +
                      (wm[0] * Jw[1] - wm[1] * Jw[0]);
+            for (i = 0; i < 3; ++i) { /* as the adapter: clipped to what the motors produce */
+                if (loop->tau_max[i] > 0 && tau[i] > loop->tau_max[i]) {
+                    tau[i] = loop->tau_max[i];
+                } else if (loop->tau_max[i] > 0 && tau[i] < -loop->tau_max[i]) {
+                    tau[i] = -loop->tau_max[i];
+                }
+            }
             thrust = (float)out.T;
             torque_cf[0] = (float)tau[0];
             torque_cf[1] = (float)-tau[1];

@@ -24,6 +24,8 @@ typedef struct {
     double J_ctl[3];    /**< the rate loop's inertia (the controller's estimate) [kg m^2] */
     double kw;          /**< rate loop gain [1/s]: tau = J kw (omega - w) + w x J w */
     double gyro_range;  /**< the gyro clips each axis there [rad/s] */
+    double tau_max[3];  /**< per-axis torque bound of the rate loop [N m] (the Crazyflie
+                             adapter's tauMax: what the motors can produce); 0 = none */
     double b[3];        /**< constant acceleration disturbance, hqsym's world frame [m/s^2] */
 } hqsym_vehicle_loop_t;
 

@@ -8,6 +8,8 @@
  * source: hqsym's built-in design (hqsym.design.default_design)
  * The Crazyflie adapter rendered with the design's names, parameters and defaults (template:
  *   hqsym/codegen/templates/crazyflie).
+ * default gains: hqsym/tuned/crazyflie.toml (hqsym's tuned configuration), sha256
+ *   71a0fd1a780a4a2c
  */
 /*
  * hqsym on the Crazyflie: parameter staging, setpoint and state conversion, the 500 Hz schedule,
@@ -156,6 +158,12 @@ void hqsym_cf_defaults(hqsym_cf_t *self) {
     memset(self, 0, sizeof(*self));
     c = &self->staged;
     hqsym_params_default(&c->law);
+    c->law.kp = 33.12901650997316f;
+    c->law.kv = 6.302170077907435f;
+    c->law.L = 4.52201309066315f;
+    c->law.kz = 0.07707899368218218f;
+    c->law.kq = 23.697872393258297f;
+    c->law.K = 0.9731700071284413f;
     c->law.m = 0.029f;
     c->law.stale_time = 0.1f;
     c->cf.J[0] = HQSYM_CF_JXX;

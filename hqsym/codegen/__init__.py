@@ -29,6 +29,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -543,34 +544,36 @@ MANIFEST = "hqsym-manifest.json"
 """The manifest of a generated folder: generator, design hash, the options the folder was
 generated with and the sha256 of every file written (``--check`` reuses the options)."""
 
-OPTIONS: tuple[str, ...] = ("crazyflie",)
+OPTIONS: tuple[str, ...] = ("crazyflie", "crazyflie_config")
 """The generation options a manifest records."""
 
 
-def read_options(out_dir: str | Path) -> dict[str, bool]:
-    """The options recorded in ``out_dir``'s manifest (all off when there is none or it is not
-    a manifest hqsym wrote)."""
+def read_options(out_dir: str | Path) -> dict[str, Any]:
+    """The options recorded in ``out_dir``'s manifest: ``crazyflie`` (bool) and
+    ``crazyflie_config`` (the tuned configuration's path relative to ``out_dir``, or None); the
+    defaults when there is no manifest hqsym wrote."""
     path = Path(out_dir) / MANIFEST
-    opts = dict.fromkeys(OPTIONS, False)
+    opts: dict[str, Any] = {"crazyflie": False, "crazyflie_config": None}
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
         recorded = data.get("options", {}) if isinstance(data, dict) else {}
     except (OSError, ValueError):
         return opts
-    for name in OPTIONS:
-        if isinstance(recorded, dict) and recorded.get(name) is True:
-            opts[name] = True
+    if isinstance(recorded, dict):
+        opts["crazyflie"] = recorded.get("crazyflie") is True
+        cfg = recorded.get("crazyflie_config")
+        opts["crazyflie_config"] = cfg if isinstance(cfg, str) and cfg else None
     return opts
 
 
-def _manifest(ctx: _Context, files: list[GeneratedFile], options: dict[str, bool]) -> str:
+def _manifest(ctx: _Context, files: list[GeneratedFile], options: dict[str, Any]) -> str:
     data = {
         "generator": f"hqsym {__version__}",
         "casadi": CASADI_VERSION,
         "note": "written by hqsym generate -- DO NOT EDIT",
         "prefix": ctx.prefix,
         "design_hash": ctx.design.digest(),
-        "options": {k: bool(options.get(k, False)) for k in OPTIONS},
+        "options": {k: options.get(k) for k in OPTIONS},
         "files": {f.name: hashlib.sha256(f.text.encode("utf-8")).hexdigest()
                   for f in sorted(files, key=lambda f: f.name)},
     }  # fmt: skip
@@ -581,12 +584,15 @@ def render(
     design: Design | ControllerSpec | None = None,
     out_dir: str | Path | None = None,
     crazyflie: bool = False,
+    crazyflie_config: str | Path | None = None,
 ) -> list[GeneratedFile]:
     """All generated files of ``design`` (default: the paper's), in memory. ``out_dir`` is where
     they will live: the stamps name the design file relative to it. ``crazyflie`` adds the
     Crazyflie adapter under ``crazyflie/`` (:mod:`hqsym.codegen.crazyflie`; it needs the float32
-    variant, else :class:`~hqsym.codegen.crazyflie.CrazyflieError`). The last file is the
-    manifest (:data:`MANIFEST`)."""
+    variant, else :class:`~hqsym.codegen.crazyflie.CrazyflieError`), with its default gains from
+    ``crazyflie_config`` (a tuned configuration; relative paths are relative to ``out_dir``; the
+    paper's design defaults to its committed tuned configuration). The last file is the manifest
+    (:data:`MANIFEST`)."""
     d = as_design(design)
     ctx = _context(d, Path(out_dir) if out_dir is not None else None)
     if crazyflie and "float32" not in d.precisions:
@@ -610,32 +616,66 @@ def render(
     files.append(
         GeneratedFile(f"{p}_sources.cmake", _cmake_manifest(ctx, [f.name for f, _ in built]))
     )
+    cfg_rel: str | None = None
     if crazyflie:
-        from hqsym.codegen.crazyflie import render_crazyflie
+        from hqsym.codegen.crazyflie import render_crazyflie, tuned_config
 
+        base = Path(out_dir) if out_dir is not None else Path.cwd()
+        cfg_path = None
+        if crazyflie_config is not None:
+            cfg_path = Path(crazyflie_config)
+            cfg_path = cfg_path if cfg_path.is_absolute() else base / cfg_path
+            cfg_rel = _rel(cfg_path, base)
+        cfg = tuned_config(d, cfg_path)
         what = ("The Crazyflie adapter rendered with the design's names, parameters and "
                 "defaults (template: hqsym/codegen/templates/crazyflie).")  # fmt: skip
-        stamp = _comment([*ctx.head(), what])
-        files += [GeneratedFile(n, t) for n, t in render_crazyflie(d, stamp, rename)]
-    files.append(GeneratedFile(MANIFEST, _manifest(ctx, files, {"crazyflie": crazyflie})))
+        gains = "default gains: the design's own"
+        if cfg is not None:
+            digest = hashlib.sha256(cfg.read_bytes()).hexdigest()[:16] if cfg.is_file() else "-"
+            shown = ("hqsym/tuned/crazyflie.toml (hqsym's tuned configuration)"
+                     if crazyflie_config is None else _rel(cfg, base))  # fmt: skip
+            gains = f"default gains: {shown}, sha256 {digest}"
+        stamp = _comment([*ctx.head(), what, gains])
+        files += [GeneratedFile(n, t) for n, t in render_crazyflie(d, stamp, rename, cfg)]
+    options = {"crazyflie": crazyflie, "crazyflie_config": cfg_rel}
+    files.append(GeneratedFile(MANIFEST, _manifest(ctx, files, options)))
     return files
 
 
-def _options(out_dir: Path, crazyflie: bool | None) -> bool:
-    return read_options(out_dir)["crazyflie"] if crazyflie is None else crazyflie
+def _rel(path: Path, base: Path) -> str:
+    """``path`` relative to ``base`` (posix): no absolute path enters a generated file."""
+    return Path(os.path.relpath(path.resolve(), base.resolve())).as_posix()
+
+
+def _options(
+    out_dir: Path, crazyflie: bool | None, crazyflie_config: str | Path | None
+) -> dict[str, Any]:
+    """The options to render with: those given, else those the folder's manifest records (a
+    recorded configuration is relative to the folder)."""
+    recorded = read_options(out_dir)
+    on = recorded["crazyflie"] if crazyflie is None else crazyflie
+    cfg: str | Path | None = crazyflie_config
+    if cfg is None and crazyflie is None:
+        cfg = recorded["crazyflie_config"]
+    elif cfg is not None and not Path(cfg).is_absolute():
+        cfg = os.path.relpath(Path(cfg).resolve(), out_dir.resolve())  # given from the cwd
+    on = bool(on or cfg is not None)  # a tuned configuration implies the adapter
+    return {"crazyflie": on, "crazyflie_config": cfg if on else None}
 
 
 def generate(
     out_dir: str | Path,
     design: Design | ControllerSpec | None = None,
     crazyflie: bool | None = None,
+    crazyflie_config: str | Path | None = None,
 ) -> list[Path]:
     """Write every generated file of ``design`` into ``out_dir``; returns the paths written.
-    ``crazyflie=None`` keeps the option the folder's manifest records (off for a new folder).
+    ``crazyflie=None`` keeps the options the folder's manifest records (off for a new folder);
+    ``crazyflie_config`` (relative to the current folder) sets the adapter's tuned gains.
     Files the previous manifest lists that this design no longer emits are removed when they
     are unchanged."""
     out = Path(out_dir)
-    files = render(design, out, crazyflie=_options(out, crazyflie))
+    files = render(design, out, **_options(out, crazyflie, crazyflie_config))
     old = _recorded_files(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -677,6 +717,7 @@ def check(
     out_dir: str | Path,
     design: Design | ControllerSpec | None = None,
     crazyflie: bool | None = None,
+    crazyflie_config: str | Path | None = None,
 ) -> str:
     """Regenerate in memory; return a unified diff against ``out_dir`` ('' when fresh).
 
@@ -689,7 +730,7 @@ def check(
     if not out.is_dir():
         raise FileNotFoundError(f"{out_dir}: no such folder (nothing generated there yet)")
     d = as_design(design)
-    fresh = {f.name: f.text for f in render(d, out, crazyflie=_options(out, crazyflie))}
+    fresh = {f.name: f.text for f in render(d, out, **_options(out, crazyflie, crazyflie_config))}
     names = set(fresh)
     for p in [*out.iterdir(), *((out / "crazyflie").rglob("*") if (out / "crazyflie").is_dir()
                                 else [])]:  # fmt: skip

@@ -36,9 +36,11 @@ __all__ = [
     "LAW_PARAM_NAMES",
     "ParamEntry",
     "adapter_defines",
+    "TUNED",
     "law_defaults",
     "param_entries",
     "render_crazyflie",
+    "tuned_config",
 ]
 
 TEMPLATES = Path(__file__).resolve().parent / "templates" / "crazyflie"
@@ -108,25 +110,57 @@ def _vehicle() -> Vehicle:
     return preset("crazyflie")
 
 
-def law_defaults(design: Design) -> dict[str, float]:
-    """The law parameters and runtime options whose adapter default differs from the design's:
-    the controller's mass (the vehicle's) and the stale time."""
-    return {"m": float(_vehicle().mass), "stale_time": STALE_TIME}
+TUNED = Path(__file__).resolve().parents[1] / "tuned" / "crazyflie.toml"
+"""The ``crazyflie`` vehicle's tuned configuration of the paper's design (``hqsym tune`` output,
+committed with its report beside it): the paper's adapter takes its default gains from it."""
+
+
+def tuned_config(design: Design, config: str | Path | None = None) -> Path | None:
+    """The configuration the adapter of ``design`` takes its default gains from: ``config`` when
+    given, :data:`TUNED` for the paper's design, else none (the design's own defaults)."""
+    if config is not None:
+        return Path(config)
+    return TUNED if design.is_default else None
+
+
+def law_defaults(design: Design, config: str | Path | None = None) -> dict[str, float]:
+    """The law parameters and runtime options whose adapter default differs from the design's
+    ``<prefix>_params_default``: the law's gains of the tuned configuration
+    (:func:`tuned_config`; its runtime options are not taken), the controller's mass (the
+    vehicle's) and the stale time. Raises :class:`CrazyflieError` for a configuration that
+    does not load for the design."""
+    from hqsym.config import ConfigError, load_config
+
+    out: dict[str, float] = {}
+    path = tuned_config(design, config)
+    if path is not None:
+        try:
+            cfg = load_config(path, design=design)
+        except ConfigError as exc:
+            raise CrazyflieError(f"tuned configuration: {exc}") from None
+        base = design.default_params()
+        for name in design.param_names:
+            value = float(getattr(cfg.params, name))
+            if name != "m" and value != float(getattr(base, name)):
+                out[name] = value
+    out["m"] = float(_vehicle().mass)
+    out["stale_time"] = STALE_TIME
+    return out
 
 
 def adapter_defines() -> dict[str, float]:
     """The adapter's constants, from the ``crazyflie`` vehicle and the bounds above:
     ``HQSYM_CF_<name>``."""
     v = _vehicle()
-    f_max = v.motor_thrust_limit
+    tau = v.torque_limits
     return {
         "MASS": float(v.mass),
         "JXX": float(v.inertia[0]),
         "JYY": float(v.inertia[1]),
         "JZZ": float(v.inertia[2]),
         "KW": float(v.rate_gain),
-        "TAU_MAX_XY": 2.0 * v.arm * f_max,
-        "TAU_MAX_Z": 2.0 * v.thrust_to_torque * f_max,
+        "TAU_MAX_XY": tau[0],
+        "TAU_MAX_Z": tau[2],
         "GYRO_RANGE": float(v.gyro_range),
         "J_MIN": J_RANGE[0],
         "J_MAX": J_RANGE[1],
@@ -167,10 +201,14 @@ def _subst(text: str, values: dict[str, str]) -> str:
 
 
 def render_crazyflie(
-    design: Design, stamp: str, rename: Callable[[str, str], str]
+    design: Design,
+    stamp: str,
+    rename: Callable[[str, str], str],
+    config: str | Path | None = None,
 ) -> list[tuple[str, str]]:
     """The adapter files of ``design`` as (relative path, text); ``stamp`` is the C comment every
-    C file starts with, ``rename`` the codegen's ``rename(text, prefix)``."""
+    C file starts with, ``rename`` the codegen's ``rename(text, prefix)``, ``config`` the tuned
+    configuration of the default gains (:func:`tuned_config`)."""
     if "float32" not in design.precisions:
         raise CrazyflieError(
             f"design {design.prefix!r} emits no float32 variant: the Crazyflie adapter needs it "
@@ -190,7 +228,7 @@ def render_crazyflie(
         for e in entries
     )
     law = "\n".join(
-        f"    c->law.{n} = {_float_literal(v)};" for n, v in law_defaults(design).items()
+        f"    c->law.{n} = {_float_literal(v)};" for n, v in law_defaults(design, config).items()
     )
     values = {"PREFIX": p, "UPPER": p.upper(), "CF_DEFINES": defines, "PARAM_TABLE": table,
               "PARAM_ENTRIES": params, "LAW_DEFAULTS": law}  # fmt: skip

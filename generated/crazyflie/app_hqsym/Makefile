@@ -7,6 +7,8 @@
 # source: hqsym's built-in design (hqsym.design.default_design)
 # The Crazyflie adapter rendered with the design's names, parameters and defaults (template:
 #   hqsym/codegen/templates/crazyflie).
+# default gains: hqsym/tuned/crazyflie.toml (hqsym's tuned configuration), sha256
+#   71a0fd1a780a4a2c
 # hqsym as the Crazyflie's out-of-tree controller (the layout of the firmware's
 # examples/app_out_of_tree_controller). From this folder:
 #   make sources                                               # copy the design's C into src/

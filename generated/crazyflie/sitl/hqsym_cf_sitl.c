@@ -8,6 +8,8 @@
  * source: hqsym's built-in design (hqsym.design.default_design)
  * The Crazyflie adapter rendered with the design's names, parameters and defaults (template:
  *   hqsym/codegen/templates/crazyflie).
+ * default gains: hqsym/tuned/crazyflie.toml (hqsym's tuned configuration), sha256
+ *   71a0fd1a780a4a2c
  */
 /*
  * Host SITL of the Crazyflie adapter, driven like the firmware's stabilizer loop: 1 kHz ticks,
@@ -454,7 +456,7 @@ int main(int argc, char **argv) {
                 err += (s.p[i] - ref) * (s.p[i] - ref);
             }
             printf("%.3f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6e,%.3f,%d,%d,%d,%.0f,%u,%.6f,%.6e,%.6e,"
-                   "%.6e,%d,%g,%.6e,%d,%d,%u,%u,%u,%u,%u,%u,%u,%.6e\n",
+                   "%.6e,%d,%.9g,%.6e,%d,%d,%u,%u,%u,%u,%u,%u,%u,%.6e\n",
                    t, s.p[0], s.p[1], s.p[2], pd[0], pd[1], pd[2], sqrt(err),
                    yaw_unwrapped * 180.0 / PI, cf->status, cf->fallback, cf->kind, cf->h,
                    (unsigned)cf->jumps, control.thrustSi, control.torqueX, control.torqueY,
