@@ -5,6 +5,12 @@ a jump, rejected inputs, a reset with ``h = -1``) from the symbolic model; :func
 compiles the runtime, the float32 generated law and ``c_runtime/embedded`` into a bare-metal image;
 :func:`run_image` runs it under QEMU with semihosting and parses the exact (hex) outputs;
 :func:`measure` adds flash, RAM, stack, symbol and instruction-count figures.
+
+Beside those -O2 figures, :func:`compare_firmware_lee` builds hqsym's Crazyflie adapter
+(``generated/crazyflie``) and the firmware's own Lee controller (``$CRAZYFLIE_FIRMWARE_DIR``,
+:mod:`hqsym.firmware`) with the firmware's M4F flags into one image on the same QEMU setup, feeds
+both the same stabilizer ticks recorded on the host from a circle flown with the adapter in the
+loop (:func:`record_ticks`), and counts the instructions of each computing (500 Hz) tick.
 """
 
 from __future__ import annotations
@@ -21,23 +27,37 @@ from typing import Any
 
 import numpy as np
 
-from hqsym import so3
+from hqsym import firmware, so3
 from hqsym.codegen import rename
 from hqsym.design import Design, DesignError, default_design
 from hqsym.runtime import REQUIRED_CFLAGS, design_dir, source_dirs
 from hqsym.sim import Kick, paper_scenario, simulate
 
 __all__ = [
+    "CHECK_TICKS",
+    "FIRMWARE_LEE_TARGET",
+    "LEE_SOURCES",
     "M4_FLAGS",
+    "REPLAY_TICKS",
+    "TICK_WORDS",
+    "CfImage",
+    "CfRecording",
+    "CfReplay",
     "EmbeddedReport",
+    "FirmwareLeeComparison",
     "ImageRun",
+    "build_cf_replay",
     "build_image",
+    "compare_firmware_lee",
+    "firmware_report_fields",
     "format_report",
     "instruction_cycles",
     "update_benchmarks_doc",
     "make_vectors",
     "measure",
     "missing_tools",
+    "record_ticks",
+    "run_cf_replay",
     "run_image",
 ]
 
@@ -406,6 +426,28 @@ class EmbeddedReport:
     (x/K)^2) saturations with the closed-form gradient); empty for a user's design"""
     design: str = "hqsym"
     """the design measured: its prefix and hash"""
+    firmware_lee: str = "skipped: not measured"
+    """the firmware-flags comparison of the Crazyflie adapter with the firmware's Lee controller
+    (:func:`compare_firmware_lee`): ``measured (...)``, or ``skipped: <one-line reason>`` (no
+    ``$CRAZYFLIE_FIRMWARE_DIR``, a user's design); the fields below are ``None`` when skipped"""
+    firmware_lee_instructions_per_tick: int | None = None
+    """the firmware's Lee, its own M4F flags: instructions per computing (500 Hz) tick, median"""
+    adapter_instructions_per_tick: int | None = None
+    """hqsym's Crazyflie adapter (adapter + runtime + law), the firmware's M4F flags with the
+    app's ``-ffp-contract=off -fno-fast-math``: instructions per computing tick, median"""
+    firmware_lee_flash_bytes: int | None = None
+    """flash of controller_lee.o: code + constants + initialised data + PARAM/LOG tables"""
+    adapter_flash_bytes: int | None = None
+    """flash of the adapter's objects (adapter, entry points, runtime, law, parameter rules)"""
+    m4f_adapter_vs_firmware_lee: float | None = None
+    """adapter / firmware Lee, instructions per computing tick"""
+    m4f_adapter_vs_firmware_lee_target: float = 0.75
+    """the target of that ratio"""
+    adapter_instructions_per_tick_default_fp: int | None = None
+    """the adapter built with the firmware's defaults instead (no ``-ffp-contract=off
+    -fno-fast-math``): instructions per computing tick, median"""
+    firmware_comparison: dict[str, Any] = field(default_factory=dict)
+    """the comparison's details: ticks, spreads, flash by object, host agreement, flags"""
 
     def to_json(self) -> str:
         """As JSON."""
@@ -443,7 +485,9 @@ def _ulps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
     """Build, run and measure ``design`` (default: the paper's; it must emit float32); raises
     :class:`RuntimeError` when a tool is missing. The code-generation options (closed-form
-    gradient, algebraic saturations) are measured beside the paper's design only."""
+    gradient, algebraic saturations) and the firmware-flags comparison with the firmware's Lee
+    (:func:`firmware_report_fields`: skipped, in one line, without ``$CRAZYFLIE_FIRMWARE_DIR``)
+    are measured beside the paper's design only."""
     from hqsym.runtime import CController
     from hqsym.step import ReferenceController
 
@@ -521,6 +565,7 @@ def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
     }  # fmt: skip
     options = ({k: _variant(work_dir / k, vectors, sp) for k, sp in option_specs.items()}
                if d.is_default else {})  # fmt: skip
+    fw_fields = firmware_report_fields(work_dir / "firmware", d)
     return EmbeddedReport(
         flash_bytes=sum(s["text"] + s["rodata"] for s in sizes.values()),
         static_ram_bytes=sum(s["data"] + s["bss"] for s in sizes.values()),
@@ -551,6 +596,7 @@ def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
         m4f_typical_vs_lee={"value": typical / lee_n, "target": 1.6},
         m4f_jump_vs_typical={"value": jump_n / typical, "target": 1.15},
         m4f_rejected_vs_typical={"value": rej_n / typical, "target": 0.3},
+        **fw_fields,
     )
 
 
@@ -569,6 +615,455 @@ def _variant(work_dir: Path, vectors: np.ndarray, spec: Any) -> dict[str, int]:
         "instructions_worst": max(accepted),
         "control_law_flash_bytes": size["text"] + size["rodata"],
     }
+
+
+# ------------------------------------------------------------------ the firmware's own Lee
+
+LEE_SOURCES: tuple[str, ...] = (
+    "src/modules/src/controller/controller_lee.c",
+    "src/modules/src/power_distribution_quadrotor.c",
+)
+"""The firmware's Lee controller, then the firmware source of the one helper it links
+(``powerDistributionGetMaxThrust``, for its attitude modes: the mixer module, in every firmware
+build, so not counted in Lee's flash)."""
+ADAPTER_DEFINES: tuple[str, ...] = ("-DHQSYM_FLOAT32", "-DCONFIG_CONTROLLER_OOT")
+"""What the adapter's app build defines (``generated/crazyflie/app_hqsym``: the float32 runtime;
+the firmware's out-of-tree controller entry points)."""
+ADAPTER_FP_FLAGS: tuple[str, ...] = ("-ffp-contract=off", "-fno-fast-math")
+"""What the adapter's app Makefile adds to the firmware's flags, so the law runs as generated."""
+OUR_WARNINGS: tuple[str, ...] = ("-Wall", "-Wextra", "-Werror")
+"""hqsym's own C (the adapter, the replay harness, the recorder); never the firmware's sources."""
+HOST_ADAPTER_FLAGS: tuple[str, ...] = ("-std=gnu11", "-O2", *OUR_WARNINGS, *REQUIRED_CFLAGS,
+                                       *ADAPTER_DEFINES)  # fmt: skip
+"""The host build of the adapter (as in the peers SITL, :func:`hqsym.peers.build_sitl`)."""
+REPLAY_TICKS = 6000
+"""Stabilizer ticks (1 kHz) recorded and replayed: 6 s of the circle, 3,000 computing ticks."""
+CHECK_TICKS = 200
+"""The first ticks of the replay, replayed once more under an instruction trace: its count of
+every call must equal the ``-icount`` count (a trace of all 6,000 ticks logs some 24 million lines
+and takes 80 s; ``-icount`` counts them all in about a second)."""
+ICOUNT_SHIFT = 10
+"""QEMU ``-icount shift=10``: each instruction advances the virtual clock by 2^10 ns."""
+SYSTICK_HZ = 25_000_000
+"""The mps2-an386's processor clock, SysTick's source: 25.6 SysTick ticks per instruction."""
+FIRMWARE_LEE_TARGET = 0.75
+"""Target of ``m4f_adapter_vs_firmware_lee``."""
+TICK_WORDS = 41
+"""Words per recorded tick (``HQSYM_CF_TICK_WORDS``, c_runtime/embedded/cf_ticks.h)."""
+_RATE_DIVIDER = 2  # RATE_MAIN_LOOP / RATE_500_HZ: a tick computes when tick % 2 == 0
+
+
+def _adapter_sources(gen: Path) -> dict[str, Path]:
+    """The adapter's C sources: the rendered adapter and entry points, the float32 runtime."""
+    cf = gen / "crazyflie"
+    return {
+        "hqsym_crazyflie": cf / "hqsym_crazyflie.c",
+        "controller_hqsym": cf / "controller_hqsym.c",
+        "runtime": gen / "hqsym_runtime.c",
+        "control_law": gen / "hqsym_control_law_f32.c",
+        "params_valid": gen / "hqsym_params_valid_f32.c",
+    }
+
+
+def _require_adapter(gen: Path) -> dict[str, Path]:
+    sources = _adapter_sources(gen)
+    missing = [p.name for p in sources.values() if not p.is_file()]
+    if missing:
+        raise firmware.FirmwareError(f"{gen} lacks {', '.join(missing)} (the Crazyflie adapter: "
+                                     "hqsym generate --crazyflie)")  # fmt: skip
+    return sources
+
+
+@dataclass
+class CfRecording:
+    """Stabilizer ticks recorded on the host (``c_runtime/embedded/cf_record.c``) and the host
+    build's commands on them."""
+
+    ticks: np.ndarray
+    """``(n, TICK_WORDS)`` uint32: the words of cf_ticks.h, one row per 1 kHz tick"""
+    adapter: np.ndarray
+    """``(computing ticks, 7)`` uint32: tick, status, controlMode, the bits of thrustSi and
+    torque x, y, z, of the adapter (host build, in the loop)"""
+    lee: np.ndarray
+    """the same for the firmware's Lee (host build, open loop on the same ticks; status 0)"""
+
+
+def _controls(text: str, tag: str) -> np.ndarray:
+    """The ``tag`` lines' first 7 words: tick, status, controlMode, thrustSi, torque x, y, z."""
+    rows = [[int(w, 16) for w in ln.split()[1:8]] for ln in text.splitlines()
+            if ln.startswith(f"{tag} ")]  # fmt: skip
+    return np.array(rows, dtype=np.uint32).reshape(-1, 7)
+
+
+def _floats(rows: np.ndarray) -> np.ndarray:
+    """The float32 columns (thrustSi, torque x, y, z) of :class:`CfRecording`-style rows."""
+    out: np.ndarray = np.ascontiguousarray(rows[:, 3:7]).view(np.float32)
+    return out
+
+
+def record_ticks(n_ticks: int = REPLAY_TICKS, fw: Path | None = None) -> CfRecording:
+    """Build (or reuse) the host recorder and fly ``n_ticks`` of the paper's circle with the
+    adapter in the loop: radius 1 m about (0, 0, 1) m at 20 deg/s, full-state setpoints
+    (attitudeQuaternion, attitudeRate, velocity, acceleration, jerk), started at rest on the
+    circle; the firmware's Lee runs open loop on the same ticks. Raises
+    :class:`hqsym.firmware.FirmwareError` without the firmware or on a failed build."""
+    base = fw if fw is not None else firmware.require_firmware_dir()
+    gen, rt = source_dirs()
+    emb = rt / "embedded"
+    flags = [*HOST_ADAPTER_FLAGS, *firmware.include_flags(base),
+             *(f"-I{d}" for d in (gen, gen / "crazyflie", emb))]  # fmt: skip
+    objects = firmware.compile_objects(LEE_SOURCES, "host", fw=base)
+    objects += firmware.compile_objects(_require_adapter(gen).values(), "host", fw=base,
+                                        flags=flags)  # fmt: skip
+    objects += firmware.compile_objects([emb / "cf_record.c"], "host", fw=base,
+                                        flags=[*flags, "-std=c99"])  # fmt: skip
+    exe = firmware.link_executable("cf_record", objects, "host")
+    proc = subprocess.run([str(exe), str(n_ticks)], capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"the tick recorder failed (exit {proc.returncode}): {proc.stderr}")
+    rows = [[int(w, 16) for w in ln.split()[1:]] for ln in proc.stdout.splitlines()
+            if ln.startswith("T ")]  # fmt: skip
+    ticks = np.array(rows, dtype=np.uint32).reshape(-1, TICK_WORDS)
+    return CfRecording(ticks, _controls(proc.stdout, "A"), _controls(proc.stdout, "F"))
+
+
+def _write_cf_ticks(path: Path, ticks: np.ndarray) -> None:
+    lines = [
+        "/* generated by hqsym embedded -- recorded stabilizer ticks (layout: cf_ticks.h) */",
+        "#include <stdint.h>",
+        f"#define HQSYM_CF_N_TICKS {len(ticks)}u",
+        f"static const uint32_t hqsym_cf_ticks[{len(ticks)}][HQSYM_CF_TICK_WORDS] = {{",
+    ]
+    for row in ticks:
+        lines.append("  {" + ", ".join(f"0x{int(w):08x}u" for w in row) + "},")
+    lines.append("};")
+    text = "\n".join(lines) + "\n"
+    if not path.is_file() or path.read_text() != text:  # unchanged: the cached object stays
+        path.write_text(text)
+
+
+@dataclass
+class CfImage:
+    """A built replay image and the objects of each controller."""
+
+    elf: Path
+    adapter: dict[str, Path]
+    """the adapter's objects by name (see :func:`_adapter_sources`)"""
+    lee: dict[str, Path]
+    """``controller_lee`` (empty for an adapter-only image)"""
+    ticks: np.ndarray
+    """the ticks it replays (:attr:`CfRecording.ticks`)"""
+
+
+def build_cf_replay(
+    out_dir: Path,
+    ticks: np.ndarray,
+    fw: Path | None = None,
+    fp_flags: bool = True,
+    lee: bool = True,
+) -> CfImage:
+    """Compile (or reuse) the replay image of ``ticks``: the adapter with the firmware's M4F
+    flags, :data:`ADAPTER_DEFINES` and (``fp_flags``) :data:`ADAPTER_FP_FLAGS`; with ``lee`` the
+    firmware's :data:`LEE_SOURCES` with its own flags; the harness cf_replay.c and the startup of
+    the test image. Objects and the image are cached (:func:`hqsym.firmware.compile_objects`)."""
+    base = fw if fw is not None else firmware.require_firmware_dir()
+    gen, rt = source_dirs()
+    emb = rt / "embedded"
+    sources = _require_adapter(gen)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _write_cf_ticks(out_dir / "hqsym_cf_ticks.h", ticks)
+    m4f = firmware.firmware_flags("m4f", base)
+    dirs = [f"-I{d}" for d in (gen, gen / "crazyflie")]
+    adapter_flags = [*m4f, *ADAPTER_DEFINES, *(ADAPTER_FP_FLAGS if fp_flags else ()),
+                     *OUR_WARNINGS, *dirs]  # fmt: skip
+    harness_flags = [*m4f, "-std=c99", *OUR_WARNINGS, *ADAPTER_DEFINES, *dirs, f"-I{emb}",
+                     f"-I{out_dir}", f"-DHQSYM_CF_REPLAY_LEE={int(lee)}"]  # fmt: skip
+    startup_flags = [*M4_FLAGS, "-std=c99", "-O2", *OUR_WARNINGS, f"-I{emb}"]
+    adapter = firmware.compile_objects(sources.values(), "m4f", fw=base, flags=adapter_flags)
+    lee_objs = firmware.compile_objects(LEE_SOURCES, "m4f", fw=base) if lee else []
+    harness = firmware.compile_objects([emb / "cf_replay.c"], "m4f", fw=base, flags=harness_flags)
+    startup = firmware.compile_objects([emb / "startup.c"], "m4f", fw=base, flags=startup_flags)
+    link = [*M4_FLAGS, "-nostartfiles", "-T", str(emb / "mps2_an386.ld"), "-Wl,--gc-sections",
+            "--specs=nano.specs", "--specs=nosys.specs"]  # fmt: skip
+    elf = firmware.link_executable("cf_replay", [*startup, *harness, *adapter, *lee_objs], "m4f",
+                                   flags=link)  # fmt: skip
+    return CfImage(elf, dict(zip(sources, adapter, strict=True)),
+                   {"controller_lee": lee_objs[0]} if lee else {}, ticks)  # fmt: skip
+
+
+@dataclass
+class CfReplay:
+    """What the replay image printed and, when counted, the instructions of each call."""
+
+    adapter: np.ndarray
+    """``(computing ticks, 7)`` uint32, as :attr:`CfRecording.adapter`"""
+    lee: np.ndarray
+    """the same for the firmware's Lee (empty for an adapter-only image)"""
+    instructions: dict[str, list[int]] = field(default_factory=dict)
+    """per controller (``adapter``, ``lee``): the instructions of each computing tick's call,
+    those of the call statement between the markers (arguments, call, the controller with
+    its libm and libgcc calls, return), the markers' own not counted"""
+    other_ticks: dict[str, list[int]] = field(default_factory=dict)
+    """per controller: the same on the other ticks (nothing to compute)"""
+    breakdown: dict[str, dict[str, int]] = field(default_factory=dict)
+    """per controller (traced runs only): instructions per function in its median computing
+    tick"""
+
+
+def _marked_spans(mm: Any, begin: int, end: int) -> list[tuple[int, int]]:
+    """Byte spans of a QEMU ``-singlestep -d exec,nochain`` log, one per marked call: from the
+    line of ``begin``'s first instruction to that of ``end``'s (excluded)."""
+    pat = re.compile(rb"\[[0-9a-f]+/(%b|%b)/" % (b"%08x" % begin, b"%08x" % end))
+    spans: list[tuple[int, int]] = []
+    start = -1
+    for m in pat.finditer(mm):
+        line = mm.rfind(b"\n", 0, m.start()) + 1
+        if int(m.group(1), 16) == begin:
+            start = line
+        elif start >= 0:
+            spans.append((start, line))
+            start = -1
+    return spans
+
+
+def _span_count(mm: Any, span: tuple[int, int]) -> int:
+    """Instructions of a call, as :func:`run_image` counts them: the trace lines after begin's,
+    each one "\\nTrace " (every line ends with a newline), without parsing them."""
+    n: int = mm[span[0] : span[1]].count(b"\nTrace ")
+    return n
+
+
+def _span_functions(mm: Any, span: tuple[int, int]) -> dict[str, int]:
+    """Instructions per function symbol in a span (after begin's line), most first."""
+    pat = re.compile(r"\[[0-9a-f]+/[0-9a-f]+/[0-9a-f]+/[0-9a-f]+\]\s*(\S*)")
+    funcs: dict[str, int] = {}
+    lines = mm[span[0] : span[1]].decode("ascii", "replace").splitlines()[1:]
+    for line in lines:
+        m = pat.search(line)
+        if m:
+            funcs[m.group(1) or "?"] = funcs.get(m.group(1) or "?", 0) + 1
+    return dict(sorted(funcs.items(), key=lambda kv: -kv[1]))
+
+
+def _split(image: CfImage, counts: list[int], run: CfReplay) -> None:
+    """Split one count per call (the adapter's calls, then Lee's) by controller and tick."""
+    names = ["adapter", "lee"] if image.lee else ["adapter"]
+    n = len(image.ticks)
+    if len(counts) != n * len(names):
+        raise RuntimeError(f"the replay counted {len(counts)} calls, expected {n * len(names)}")
+    computing = image.ticks[:, 0] % _RATE_DIVIDER == 0
+    for k, name in enumerate(names):
+        mine = counts[k * n : (k + 1) * n]
+        run.instructions[name] = [c for c, comp in zip(mine, computing, strict=True) if comp]
+        run.other_ticks[name] = [c for c, comp in zip(mine, computing, strict=True) if not comp]
+
+
+def run_cf_replay(
+    image: CfImage, count: str | None = "icount", trace_dir: Path | None = None
+) -> CfReplay:
+    """Run the replay image under QEMU and, with ``count``, count the instructions of each call:
+    ``"icount"`` under ``-icount shift=ICOUNT_SHIFT`` from the SysTick reads of the markers (the
+    harness prints them), ``"trace"`` from an instruction trace (``-singlestep -d exec,nochain``,
+    the log in ``trace_dir`` while it is read), as :func:`run_image` counts, and the functions of
+    each controller's median computing tick. Both count a call less the empty pair of markers."""
+    import mmap
+
+    if count not in (None, "icount", "trace"):
+        raise ValueError(f"count {count!r}: None, 'icount' or 'trace'")
+    log = (trace_dir if trace_dir is not None else image.elf.parent) / f"{image.elf.name}.trace"
+    extra = {None: [], "icount": ["-icount", f"shift={ICOUNT_SHIFT}"],
+             "trace": ["-singlestep", "-d", "exec,nochain", "-D", str(log)]}[count]  # fmt: skip
+    proc = _qemu(image.elf, extra)
+    text = proc.stdout + proc.stderr
+    if "DONE" not in text or proc.returncode != 0:
+        log.unlink(missing_ok=True)
+        raise RuntimeError(f"the replay image did not finish (exit {proc.returncode}):\n"
+                           f"{text[-2000:]}")  # fmt: skip
+    run = CfReplay(_controls(text, "A"), _controls(text, "F"))
+    if count == "icount":
+        # the lines come in call order (E, then one A or a per tick, then one F or f per tick),
+        # the SysTick delta last on each
+        per_insn = (1 << ICOUNT_SHIFT) * SYSTICK_HZ / 1e9
+        deltas = [round(int(ln.split()[-1], 16) / per_insn) for ln in text.splitlines()
+                  if ln[:2] in ("E ", "A ", "a ", "F ", "f ")]  # fmt: skip
+        _split(image, [d - deltas[0] for d in deltas[1:]], run)
+    elif count == "trace":
+        try:
+            begin, end = _marker_addresses(image.elf, "hqsym")
+            with log.open("rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+                spans = _marked_spans(mm, begin, end)
+                counts = [_span_count(mm, s) for s in spans]
+                _split(image, [c - counts[0] for c in counts[1:]], run)
+                n = len(image.ticks)
+                for k, name in enumerate(run.instructions):
+                    comp = [i for i in range(n) if image.ticks[i, 0] % _RATE_DIVIDER == 0]
+                    median_i = sorted(comp, key=lambda i: counts[1 + k * n + i])[len(comp) // 2]
+                    run.breakdown[name] = _span_functions(mm, spans[1 + k * n + median_i])
+        finally:
+            log.unlink(missing_ok=True)
+    return run
+
+
+def _flash(obj: Path) -> dict[str, int]:
+    """Bytes an object puts in flash, by kind: ``code`` (.text), ``constants`` (.rodata),
+    ``data`` (.data, its load image) and ``param_log`` (the firmware's PARAM and LOG tables,
+    .param.* and .log.*, kept in flash by its linker script); ``bss`` beside them (RAM only)."""
+    out = subprocess.run(["arm-none-eabi-size", "-A", str(obj)], capture_output=True, text=True,
+                         check=True).stdout  # fmt: skip
+    kinds = {"text": "code", "rodata": "constants", "data": "data", "param": "param_log",
+             "log": "param_log", "bss": "bss"}  # fmt: skip
+    sizes = dict.fromkeys(("code", "constants", "data", "param_log", "bss"), 0)
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) >= 2 and parts[0].startswith(".") and parts[1].isdigit():
+            kind = kinds.get(parts[0].split(".")[1])
+            if kind is not None:
+                sizes[kind] += int(parts[1])
+    sizes["flash"] = sizes["code"] + sizes["constants"] + sizes["data"] + sizes["param_log"]
+    return sizes
+
+
+def _code(objects: list[Path]) -> str:
+    """The disassembly of ``objects`` (what their code is, without the file names)."""
+    parts = []
+    for obj in objects:
+        out = subprocess.run(["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True,
+                             text=True, check=True).stdout  # fmt: skip
+        parts.append("\n".join(ln for ln in out.splitlines() if "file format" not in ln))
+    return "\n".join(parts)
+
+
+def _median(values: list[int]) -> int:
+    return int(statistics.median(values))
+
+
+@dataclass
+class FirmwareLeeComparison:
+    """:func:`compare_firmware_lee`'s figures and the outputs behind them."""
+
+    figures: dict[str, Any]
+    """the report fields (see :class:`EmbeddedReport`, ``firmware_lee_*`` and ``adapter_*``)"""
+    details: dict[str, Any]
+    """:attr:`EmbeddedReport.firmware_comparison`"""
+    recording: CfRecording
+    replay: CfReplay
+    """the full replay (every recorded tick; not counted)"""
+
+
+def compare_firmware_lee(
+    work_dir: Path,
+    fw: Path | None = None,
+    n_ticks: int = REPLAY_TICKS,
+    check_ticks: int = CHECK_TICKS,
+) -> FirmwareLeeComparison:
+    """The Crazyflie adapter against the firmware's own Lee controller, both with the firmware's
+    M4F flags, on the same QEMU image setup: records ``n_ticks`` stabilizer ticks on the host
+    (:func:`record_ticks`), replays them all on the M4F, each controller from its init (outputs
+    against the host build, instructions of every call under ``-icount``), the adapter once more
+    built with the firmware's defaults (no :data:`ADAPTER_FP_FLAGS`), and the first
+    ``check_ticks`` under an instruction trace, whose count of every call must equal
+    ``-icount``'s (:class:`RuntimeError` if not). Raises :class:`hqsym.firmware.FirmwareError`
+    (one line) when the firmware or the rendered adapter is missing."""
+    base = fw if fw is not None else firmware.require_firmware_dir()
+    _require_adapter(source_dirs()[0])
+    check_ticks = min(check_ticks, n_ticks)
+    rec = record_ticks(n_ticks, base)
+    full = build_cf_replay(work_dir / "replay", rec.ticks, base)
+    replay = run_cf_replay(full, "icount")
+    plain = build_cf_replay(work_dir / "replay", rec.ticks, base, fp_flags=False, lee=False)
+    plain_run = run_cf_replay(plain, "icount")
+    check = build_cf_replay(work_dir / "check", rec.ticks[:check_ticks], base)
+    traced = run_cf_replay(check, "trace", trace_dir=work_dir)
+    counted = run_cf_replay(check, "icount")
+    if traced.instructions != counted.instructions or traced.other_ticks != counted.other_ticks:
+        bad = sum(
+            a != b
+            for k in traced.instructions
+            for a, b in zip(traced.instructions[k], counted.instructions[k], strict=True)
+        )
+        raise RuntimeError(f"QEMU -icount and the instruction trace disagree on {bad} of the "
+                           f"first {check_ticks} ticks' calls")  # fmt: skip
+    if counted.instructions != {k: v[: len(counted.instructions[k])]
+                                for k, v in replay.instructions.items()}:  # fmt: skip
+        raise RuntimeError("the replay of the first ticks counts other instructions than the "
+                           "full replay")  # fmt: skip
+    ad, lee = replay.instructions["adapter"], replay.instructions["lee"]
+    ad_plain = plain_run.instructions["adapter"]
+    ad_other, lee_other = replay.other_ticks["adapter"], replay.other_ticks["lee"]
+    ad_n, lee_n, plain_n = _median(ad), _median(lee), _median(ad_plain)
+    ad_flash = {k: _flash(p) for k, p in full.adapter.items()}
+    lee_flash = {k: _flash(p) for k, p in full.lee.items()}
+    if replay.adapter.shape != rec.adapter.shape or replay.lee.shape != rec.lee.shape:
+        raise RuntimeError(f"the replay printed {len(replay.adapter)} / {len(replay.lee)} "
+                           f"commands, the host {len(rec.adapter)} / {len(rec.lee)}")  # fmt: skip
+    # the M4F against the host build on every computing tick
+    host_ad, m4_ad = _floats(rec.adapter), _floats(replay.adapter)
+    host_lee, m4_lee = _floats(rec.lee), _floats(replay.lee)
+    same_rows = np.all(rec.adapter == replay.adapter, axis=1)
+    scale = np.maximum(np.abs(host_ad).max(axis=0), np.finfo(np.float32).tiny)
+    same_code = _code(list(full.adapter.values())) == _code(list(plain.adapter.values()))
+    figures: dict[str, Any] = {
+        "firmware_lee": f"measured (firmware {firmware.firmware_commit(base) or 'unknown'}, "
+        f"{n_ticks} ticks)",
+        "firmware_lee_instructions_per_tick": lee_n,
+        "adapter_instructions_per_tick": ad_n,
+        "firmware_lee_flash_bytes": sum(s["flash"] for s in lee_flash.values()),
+        "adapter_flash_bytes": sum(s["flash"] for s in ad_flash.values()),
+        "m4f_adapter_vs_firmware_lee": ad_n / lee_n,
+        "m4f_adapter_vs_firmware_lee_target": FIRMWARE_LEE_TARGET,
+        "adapter_instructions_per_tick_default_fp": plain_n,
+    }
+    details: dict[str, Any] = {
+        "firmware_dir": str(base),
+        "firmware_commit": firmware.firmware_commit(base),
+        "scenario": "circle r = 1 m about (0, 0, 1) m at 20 deg/s, yaw = phase, full-state "
+        "setpoints; adapter in the loop on the host (cf_record.c), from rest on the circle",
+        "ticks_replayed": int(n_ticks),
+        "computing_ticks_replayed": len(rec.adapter),
+        "computing_ticks_counted": len(ad),
+        "counting": f"QEMU -icount shift={ICOUNT_SHIFT} (the SysTick reads of the markers), "
+        f"equal call by call to the instruction trace over the first {check_ticks} ticks",
+        "flags_firmware": list(firmware.M4F_FLAGS),
+        "flags_adapter_extra": [*ADAPTER_DEFINES, *ADAPTER_FP_FLAGS],
+        "adapter_instructions_min_max": [min(ad), max(ad)],
+        "firmware_lee_instructions_min_max": [min(lee), max(lee)],
+        "adapter_instructions_other_ticks": _median(ad_other) if ad_other else 0,
+        "firmware_lee_instructions_other_ticks": _median(lee_other) if lee_other else 0,
+        "adapter_breakdown": dict(list(traced.breakdown["adapter"].items())[:8]),
+        "firmware_lee_breakdown": dict(list(traced.breakdown["lee"].items())[:8]),
+        "adapter_flash_by_object": ad_flash,
+        "firmware_lee_flash_by_object": lee_flash,
+        "default_fp_same_code": same_code,
+        "default_fp_cost": ad_n - plain_n,
+        "default_fp_ticks_bit_identical_to_host": int(np.sum(np.all(
+            plain_run.adapter == rec.adapter, axis=1))),
+        "default_fp_ticks_compared": len(plain_run.adapter),
+        "adapter_ticks_bit_identical_to_host": int(np.sum(same_rows)),
+        "adapter_max_abs_diff_vs_host": np.abs(m4_ad - host_ad).max(axis=0).tolist(),
+        "adapter_max_diff_vs_host_over_scale": float((np.abs(m4_ad - host_ad) / scale).max()),
+        "adapter_status_and_mode_match_host": bool(np.array_equal(rec.adapter[:, :3],
+                                                                  replay.adapter[:, :3])),
+        "firmware_lee_max_rel_diff_vs_host": float(np.abs(m4_lee - host_lee).max()
+                                                   / np.abs(host_lee).max()),
+        "outputs_finite": bool(np.isfinite(m4_ad).all() and np.isfinite(m4_lee).all()),
+    }  # fmt: skip
+    return FirmwareLeeComparison(figures, details, rec, replay)
+
+
+def firmware_report_fields(work_dir: Path, design: Design | None = None) -> dict[str, Any]:
+    """The :class:`EmbeddedReport` fields of :func:`compare_firmware_lee` for ``design``, or
+    ``{"firmware_lee": "skipped: <reason>"}`` when the firmware (``$CRAZYFLIE_FIRMWARE_DIR``) or
+    the rendered adapter is missing, or for a user's design (the adapter in generated/crazyflie
+    is the paper's)."""
+    d = design if design is not None else default_design()
+    if not d.is_default:
+        return {"firmware_lee": "skipped: the Crazyflie adapter (generated/crazyflie) is the "
+                "paper's design; measured without --design"}  # fmt: skip
+    try:
+        cmp = compare_firmware_lee(work_dir)
+    except firmware.FirmwareError as exc:
+        return {"firmware_lee": f"skipped: {str(exc).splitlines()[0]}"}
+    return {**cmp.figures, "firmware_comparison": cmp.details}
 
 
 def format_report(r: EmbeddedReport) -> str:
@@ -630,8 +1125,73 @@ def format_report(r: EmbeddedReport) -> str:
         f"{r.cycles_jump / 168:.1f} us, leaves the core {idle:.1f} % idle. {r.n_vectors} vectors, "
         f"{r.n_jumps} jump(s), QEMU exit status {r.exit_code}. Design {r.design}.",
         "",
+        *_format_firmware_lee(r),
     ]
     return "\n".join(lines)
+
+
+def _flash_text(by_object: dict[str, dict[str, int]]) -> str:
+    total = {k: sum(s[k] for s in by_object.values())
+             for k in ("flash", "code", "constants", "data", "param_log")}  # fmt: skip
+    return (f"{total['flash']} B (code {total['code']}, constants {total['constants']}, data "
+            f"{total['data']}, PARAM/LOG tables {total['param_log']})")  # fmt: skip
+
+
+def _format_firmware_lee(r: EmbeddedReport) -> list[str]:
+    """The firmware-flags comparison: a table, or the one line that says why it was skipped."""
+    title = "Crazyflie adapter vs the firmware's own Lee controller, firmware M4F flags"
+    if r.firmware_lee.startswith("skipped") or r.adapter_instructions_per_tick is None:
+        return [f"{title}: {r.firmware_lee}.", ""]
+    c = r.firmware_comparison
+    ad_lo, ad_hi = c["adapter_instructions_min_max"]
+    lee_lo, lee_hi = c["firmware_lee_instructions_min_max"]
+    plain = r.adapter_instructions_per_tick_default_fp
+    cost = c["default_fp_cost"]
+    same = ("the same code" if c["default_fp_same_code"] else
+            f"{cost:+d} instructions for the flags; outputs bit-identical to the host on "
+            f"{c['default_fp_ticks_bit_identical_to_host']} / {c['default_fp_ticks_compared']} "
+            "ticks without them")  # fmt: skip
+    ratio, target = r.m4f_adapter_vs_firmware_lee, r.m4f_adapter_vs_firmware_lee_target
+    rows = [
+        ("instructions per computing tick (500 Hz), median (min-max)",
+         f"{r.adapter_instructions_per_tick} ({ad_lo}-{ad_hi})",
+         f"{r.firmware_lee_instructions_per_tick} ({lee_lo}-{lee_hi})"),
+        ("instructions on the other ticks (median)",
+         str(c["adapter_instructions_other_ticks"]),
+         str(c["firmware_lee_instructions_other_ticks"])),
+        ("flash of its own objects (libc, libm, libgcc not counted)",
+         _flash_text(c["adapter_flash_by_object"]), _flash_text(c["firmware_lee_flash_by_object"])),
+        ("m4f_adapter_vs_firmware_lee (instructions per computing tick)",
+         f"{ratio:.2f} (target <= {target})" if ratio is not None else "-", "-"),
+        ("adapter without -ffp-contract=off -fno-fast-math (the firmware's defaults)",
+         f"{plain} ({same})", "-"),
+        ("replay outputs on the M4F vs the host build, computing ticks",
+         f"{c['adapter_ticks_bit_identical_to_host']} / {c['computing_ticks_replayed']} "
+         f"bit-identical (max diff {c['adapter_max_diff_vs_host_over_scale']:.1e} of full scale)",
+         f"max rel. diff {c['firmware_lee_max_rel_diff_vs_host']:.1e} (FMA contraction, "
+         "newlib's libm)"),
+    ]  # fmt: skip
+    return [
+        f"{title} (`{' '.join(c['flags_firmware'])}`; the adapter adds "
+        f"`{' '.join(c['flags_adapter_extra'])}`), fed the same recorded stabilizer ticks:",
+        "",
+        "| figure | hqsym adapter | firmware Lee |",
+        "|---|---|---|",
+        *[f"| {a} | {b} | {e} |" for a, b, e in rows],
+        "",
+        f"{r.firmware_lee}. Ticks: {c['scenario']}; both controllers called on every 1 kHz tick "
+        "as the stabilizer calls them, computing on RATE_DO_EXECUTE(RATE_500_HZ, tick); "
+        f"instructions of the call (the markers' own not counted) on all "
+        f"{c['computing_ticks_counted']} computing ticks of each, by {c['counting']}. The "
+        "adapter's flash is the adapter, its entry points with the PARAM/LOG groups, the runtime, "
+        "the law and its parameter rules; Lee's is controller_lee.o.",
+        "Where the median computing tick of those traced spends its instructions: adapter "
+        + ", ".join(f"{k} {v}" for k, v in list(c["adapter_breakdown"].items())[:6])
+        + "; Lee "
+        + ", ".join(f"{k} {v}" for k, v in list(c["firmware_lee_breakdown"].items())[:6])
+        + ".",
+        "",
+    ]
 
 
 _TITLES = {

@@ -1,16 +1,21 @@
-"""The float32 runtime on an emulated Cortex-M4F (QEMU mps2-an386), issue 5.
+"""The float32 runtime on an emulated Cortex-M4F (QEMU mps2-an386), issue 5, and the
+firmware-flags comparison of the Crazyflie adapter with the firmware's own Lee controller.
 
-Skipped, with the reason shown, only when the cross tools are absent (``.ci/run`` installs them).
+Skipped, with the reason shown, only when the cross tools are absent (``.ci/run`` installs them);
+the firmware comparison's own tests also when ``$CRAZYFLIE_FIRMWARE_DIR`` is not set (the report
+then says so in one line, which is tested either way).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from hqsym import embedded
+from hqsym import embedded, firmware
 from hqsym.runtime import CController
 from hqsym.step import ReferenceController, Status
 
@@ -134,3 +139,139 @@ def test_toolchain_file_one_line_build(tmp_path: Path) -> None:
     out = subprocess.run(["arm-none-eabi-objdump", "-f", str(lib)], capture_output=True,
                          text=True, check=True).stdout  # fmt: skip
     assert "elf32-littlearm" in out
+
+
+# ------------------------------------------------------------------ the firmware's own Lee
+
+has_firmware = firmware.firmware_dir() is not None
+needs_firmware = pytest.mark.skipif(
+    not has_firmware, reason=f"{firmware.ENV_VAR} is not set to a crazyflie-firmware checkout"
+)
+
+
+def test_firmware_lee_comparison_fields(report: embedded.EmbeddedReport) -> None:
+    """With the firmware: both controllers' instructions per computing tick (plausible counts),
+    their flash, the ratio and its target, the cost of the fp flags, in the report, its JSON and
+    its table. Without it: one line saying so."""
+    data = json.loads(report.to_json())
+    table = embedded.format_report(report)
+    if not has_firmware:
+        assert report.firmware_lee.startswith("skipped: ") and "\n" not in report.firmware_lee
+        assert data["firmware_lee"] == report.firmware_lee
+        assert data["m4f_adapter_vs_firmware_lee"] is None
+        assert sum(report.firmware_lee in line for line in table.splitlines()) == 1
+        return
+    r = report
+    assert r.firmware_lee.startswith("measured")
+    for name in ("firmware_lee_instructions_per_tick", "adapter_instructions_per_tick",
+                 "adapter_instructions_per_tick_default_fp"):  # fmt: skip
+        assert 500 <= data[name] <= 20_000, name
+    assert r.adapter_flash_bytes is not None and r.firmware_lee_flash_bytes is not None
+    assert 1_000 < r.adapter_flash_bytes < 64 * 1024 and 1_000 < r.firmware_lee_flash_bytes
+    assert r.adapter_instructions_per_tick is not None and r.firmware_lee_instructions_per_tick
+    assert data["m4f_adapter_vs_firmware_lee"] == pytest.approx(
+        r.adapter_instructions_per_tick / r.firmware_lee_instructions_per_tick
+    )
+    assert data["m4f_adapter_vs_firmware_lee_target"] == 0.75
+    c = r.firmware_comparison
+    assert c["computing_ticks_counted"] == c["computing_ticks_replayed"]
+    assert c["computing_ticks_replayed"] == embedded.REPLAY_TICKS // 2
+    assert "equal call by call to the instruction trace" in c["counting"]
+    lo, hi = c["adapter_instructions_min_max"]
+    assert lo <= r.adapter_instructions_per_tick <= hi
+    assert 0 < c["adapter_instructions_other_ticks"] < 200  # the 1 kHz ticks that only return
+    assert 0 < c["firmware_lee_instructions_other_ticks"] < 200
+    assert c["outputs_finite"] and c["adapter_status_and_mode_match_host"]
+    assert c["default_fp_cost"] == r.adapter_instructions_per_tick - (
+        r.adapter_instructions_per_tick_default_fp or 0
+    )
+    # the flash split adds up, object by object
+    for by_obj in (c["adapter_flash_by_object"], c["firmware_lee_flash_by_object"]):
+        for s in by_obj.values():
+            assert s["flash"] == s["code"] + s["constants"] + s["data"] + s["param_log"]
+    assert r.adapter_flash_bytes == sum(s["flash"] for s in c["adapter_flash_by_object"].values())
+    assert "m4f_adapter_vs_firmware_lee" in table and str(r.adapter_instructions_per_tick) in table
+    assert str(r.firmware_lee_instructions_per_tick) in table
+
+
+@needs_firmware
+def test_firmware_replay_outputs_match_the_host(tmp_path: Path) -> None:
+    """The same recorded ticks: the adapter on the M4F (firmware flags, -Os) gives the host
+    build's commands, the same statuses and modes, bit-identical on most ticks (same float32
+    code under -ffp-contract=off: only libm, newlib vs glibc, differs by ulps on isolated ticks,
+    which the rate loop's gain and a torque near zero make large in ulps, hence a tolerance
+    against each column's full scale, the float32 bound of docs/runtime.md); Lee's commands are
+    finite and close to its host build's. -icount counts each call as the trace does."""
+    rec = embedded.record_ticks(400)
+    assert rec.ticks.shape == (400, embedded.TICK_WORDS) and len(rec.adapter) == 200
+    assert np.array_equal(rec.adapter[:, 0], np.arange(0, 400, 2))  # computing ticks only
+    image = embedded.build_cf_replay(tmp_path, rec.ticks)
+    run = embedded.run_cf_replay(image, "icount")
+    assert run.adapter.shape == rec.adapter.shape and run.lee.shape == rec.lee.shape
+    assert np.array_equal(run.adapter[:, :3], rec.adapter[:, :3])  # tick, status, mode
+    assert np.all(run.adapter[:, 1] == 0) and np.all(run.adapter[:, 2] == 1)  # OK, ForceTorque
+    m4, host = embedded._floats(run.adapter), embedded._floats(rec.adapter)
+    assert np.isfinite(m4).all() and np.isfinite(host).all()
+    assert np.all(np.abs(m4 - host) <= 1e-5 * np.abs(host).max(axis=0))
+    assert np.mean(np.all(run.adapter == rec.adapter, axis=1)) >= 0.9  # mostly bit-identical
+    assert 0.2 < float(np.median(host[:, 0])) < 0.4  # thrust about the true weight [N]
+    lee_m4, lee_host = embedded._floats(run.lee), embedded._floats(rec.lee)
+    assert np.isfinite(lee_m4).all() and np.array_equal(run.lee[:, :3], rec.lee[:, :3])
+    assert np.all(np.abs(lee_m4 - lee_host) <= 1e-5 * np.abs(lee_host).max(axis=0))
+    traced = embedded.run_cf_replay(image, "trace", trace_dir=tmp_path)
+    assert traced.instructions == run.instructions and traced.other_ticks == run.other_ticks
+    assert np.array_equal(traced.adapter, run.adapter) and np.array_equal(traced.lee, run.lee)
+    for name in ("adapter", "lee"):
+        assert len(run.instructions[name]) == 200 and len(run.other_ticks[name]) == 200
+        assert all(500 <= n <= 20_000 for n in run.instructions[name])
+        # the median tick's functions: its instructions and the empty markers' few
+        markers = sum(traced.breakdown[name].values()) - sorted(run.instructions[name])[100]
+        assert 0 <= markers < 20, markers
+    assert not list(tmp_path.glob("*.trace"))  # the trace is removed once read
+
+
+def test_firmware_lee_skipped_in_one_line(
+    report: embedded.EmbeddedReport, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """Without (or with an invalid) $CRAZYFLIE_FIRMWARE_DIR the comparison is skipped with a
+    one-line reason, in the report, its JSON and its table; everything else is measured."""
+    for value in (None, str(tmp_path)):
+        if value is None:
+            monkeypatch.delenv(firmware.ENV_VAR, raising=False)
+        else:
+            monkeypatch.setenv(firmware.ENV_VAR, value)
+        fields = embedded.firmware_report_fields(tmp_path)
+        assert set(fields) == {"firmware_lee"}
+        line = fields["firmware_lee"]
+        assert line.startswith("skipped: ") and "\n" not in line and firmware.ENV_VAR in line
+        skipped = dataclasses.replace(report, **{
+            **{f.name: f.default for f in dataclasses.fields(report)
+               if f.name.startswith(("firmware_lee", "adapter_", "m4f_adapter"))},
+            "firmware_comparison": {}, **fields})  # fmt: skip
+        table = embedded.format_report(skipped)
+        assert [ln for ln in table.splitlines() if "firmware" in ln.lower()] == [
+            f"Crazyflie adapter vs the firmware's own Lee controller, firmware M4F flags: {line}."
+        ]
+        data = json.loads(skipped.to_json())
+        assert data["firmware_lee"] == line and data["adapter_instructions_per_tick"] is None
+        assert "instructions per update" in table  # the -O2 figures are still there
+
+
+def test_span_count_matches_the_line_by_line_count(tmp_path: Path) -> None:
+    """The replay's fast count (newlines between the markers' lines) is run_image's count."""
+    import mmap
+
+    def line(pc: int, sym: str) -> str:
+        return f"Trace 0: 0x7f0000000100 [00800408/{pc:08x}/00000110/ff000201] {sym}\n"
+
+    body = [0x100, 0x102, 0x104, 0x1F0, 0x1F2]
+    text = line(0x80, "main") + line(0x40, "hqsym_marker_begin")
+    text += "".join(line(pc, "f") for pc in body) + line(0x44, "hqsym_marker_end")
+    text += line(0x82, "main") + line(0x40, "hqsym_marker_begin") + line(0x100, "f")
+    text += line(0x44, "hqsym_marker_end")
+    log = tmp_path / "t.log"
+    log.write_text(text)
+    with log.open("rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        spans = embedded._marked_spans(mm, 0x40, 0x44)
+        assert [embedded._span_count(mm, s) for s in spans] == [len(body), 1]
+        assert embedded._span_functions(mm, spans[0]) == {"f": len(body)}
