@@ -128,6 +128,10 @@ class _TextSink:
         self._stream.flush()
 
 
+QUICK_VERIFY_STATES = 50
+"""States of the quick verify ``generate`` runs before writing (about 1 s)."""
+
+
 def _cmd_generate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -135,6 +139,10 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     from hqsym.codegen.crazyflie import CrazyflieError
 
     design = _design(args)
+    if args.out is None:  # the paper's: generated/; a user's: beside its file, never generated/
+        src = design.source
+        args.out = ("generated" if src is None
+                    else str(src.path.parent / f"{design.prefix}_generated"))  # fmt: skip
     out = Path(args.out)
     if args.crazyflie_config is not None and not Path(args.crazyflie_config).is_file():
         raise UsageError(f"--crazyflie-config {args.crazyflie_config}: no such file")
@@ -165,6 +173,15 @@ def _cmd_generate(args: argparse.Namespace) -> int:
             return 1
         print(f"hqsym generate: {args.out} is up to date", file=sys.stderr)
         return 0
+    if not args.no_verify:
+        from hqsym.verify import verify
+
+        quick = verify(design, n=QUICK_VERIFY_STATES, compiled=False)
+        if not quick.passed:
+            print(f"hqsym generate: design {design.prefix!r} fails verify (row "
+                  f"{', '.join(quick.failed())}); see `hqsym verify{_design_flag(args)}`, or "
+                  "generate anyway with --no-verify", file=sys.stderr)  # fmt: skip
+            return 1
     _out_dir("--out", args.out)
     try:
         paths = codegen.generate(out, design, crazyflie=True if args.crazyflie else None,
@@ -558,7 +575,12 @@ def _parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=_cmd_eval)
     gen = sub.add_parser("generate", help="write (or check) the generated C code")
     gen.add_argument("--design", metavar="FILE", default=None, help=design_help)
-    gen.add_argument("--out", default="generated", metavar="DIR", help="default: generated/")
+    gen.add_argument("--out", default=None, metavar="DIR",
+                     help="default: generated/ for the paper's design, <design's folder>/"
+                     "<prefix>_generated/ for a user's")  # fmt: skip
+    gen.add_argument("--no-verify", action="store_true",
+                     help="skip the quick verify (a few seconds) that refuses a design whose "
+                     "certificate fails")  # fmt: skip
     gen.add_argument(
         "--check", action="store_true", help="exit 1 with a unified diff when DIR is stale"
     )

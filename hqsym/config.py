@@ -32,10 +32,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hqsym.controller import ControllerSpec
-from hqsym.params import Params, check_assumption4
-from hqsym.position_law import PositionLaw
+from hqsym.params import OPTION_NAMES, Params, RuntimeOptions
+from hqsym.position_law import PositionLaw, check_assumption4
 from hqsym.reference import Circle, Figure8, Hover, ReferenceSource
-from hqsym.step import OPTION_NAMES, RuntimeOptions
 
 if TYPE_CHECKING:  # pragma: no cover
     from hqsym.design import Design

@@ -44,12 +44,18 @@ from hqsym.params import (
     PARAM_UNITS,
     Parameter,
     Params,
+    RuntimeOptions,
     SymbolicParams,
-    assumption4_margin,
     disturbance_rules,
     param_bounds,
 )
-from hqsym.position_law import SATURATIONS, PositionLaw, SaturatedPD
+from hqsym.position_law import (
+    SATURATIONS,
+    PositionLaw,
+    SaturatedPD,
+    assumption4_margin,
+    check_assumption4,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -240,18 +246,42 @@ class Design:
         valid = rule == 0
         return ca.Function("params_valid", [p], [valid, rule], ["params"], ["valid", "rule"])
 
-    def check_params(self, params: Params) -> None:
+    def check_params(self, params: Params, precision: Precision = "double") -> None:
         """Apply every rule of the design to ``params`` (the generated rule, evaluated by
-        CasADi); raise :class:`ValueError` naming the first rule that fails."""
+        CasADi); raise :class:`ValueError` naming the first rule that fails. With ``precision =
+        "float32"`` the values are rounded to float32 and the rule is evaluated in float32,
+        operation by operation, as ``<prefix>_params_valid_f32`` evaluates it
+        (:mod:`hqsym.float32`): a value float32 cannot hold, or one that breaks a rule only once
+        rounded (``b_max = 0.99999999`` against ``K = 1``), is named."""
         vec = self.vector(params)
+        if precision == "float32":
+            from hqsym.float32 import Float32Error, evaluate_float32, to_float32
+
+            names = self.param_names
+            try:
+                vec32 = [to_float32(f"parameter {n}", float(v))
+                         for n, v in zip(names, vec, strict=True)]  # fmt: skip
+            except Float32Error as exc:
+                raise ValueError(f"{exc} (the float32 variant)") from None
+            valid32, rule32 = evaluate_float32(self.rules_function(), [vec32])
+            if int(valid32[0]) == 1:
+                return
+            code = int(rule32[0])
+            text = self.rules()[code - 1].text
+            moved = [f"{n} = {float(v)!r} is {float(f)!r}"
+                     for n, v, f in zip(names, vec, vec32, strict=True)
+                     if float(f) != float(v)
+                     and re.search(rf"\b{re.escape(n)}\b", text)]  # fmt: skip
+            shown = "; ".join(moved) if moved else "rounded to float32"
+            raise ValueError(f"parameters break the rule {text!r} in float32 ({shown})")
+        if precision != "double":
+            raise ValueError(f"precision {precision!r}: 'double' or 'float32'")
         valid, rule = self.rules_function()(vec)
         if int(valid) == 1:
             return
         code = int(rule)
         text = self.rules()[code - 1].text
         if text.startswith("Assumption 4"):
-            from hqsym.params import check_assumption4
-
             check_assumption4(params, self.law)  # raises with the terms named
         names = self.param_names
         if code <= len(PARAM_NAMES):
@@ -273,7 +303,6 @@ class Design:
     @cached_property
     def identity(self) -> str:
         """Canonical text of everything that changes the generated code."""
-        from hqsym.step import RuntimeOptions
 
         defaults, units = self.default_params(), self.units()
         table = [f"{n} default={getattr(defaults, n)!r} unit={units[n]}" for n in self.param_names]
@@ -434,14 +463,30 @@ def _import_file(path: Path, where: str) -> Any:
         raise DesignError(f"{where}: cannot be imported as a Python module")
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
+    # the file's folder is on the import path while it loads, as when Python runs a script, so
+    # a design can import a module beside it (a design file is code that runs with the user's
+    # rights, like a setup.py)
+    folder = str(path.resolve().parent)
+    sys.path.insert(0, folder)
     try:
         spec.loader.exec_module(module)
     except SyntaxError as exc:
-        raise DesignError(f"{where}: syntax error on line {exc.lineno}: {exc.msg}") from None
-    except Exception as exc:
         sys.modules.pop(name, None)
-        raise DesignError(f"{where}: importing it raised {_kind(exc)}: "
-                          f"{exc}".splitlines()[0]) from None  # fmt: skip
+        raise DesignError(f"{where}: syntax error on line {exc.lineno}: {exc.msg}") from None
+    except SystemExit as exc:  # no exit while importing may pass for a result
+        sys.modules.pop(name, None)
+        raise DesignError(f"{where}: importing it called sys.exit({exc.code!r}); a design file "
+                          "must define DESIGN, not exit") from None  # fmt: skip
+    except BaseException as exc:  # KeyboardInterrupt, GeneratorExit, ... and every Exception
+        sys.modules.pop(name, None)
+        text = f"{exc}".splitlines()[0] if f"{exc}" else ""
+        raise DesignError(f"{where}: importing it raised {_kind(exc)}"
+                          + (f": {text}" if text else "")) from None  # fmt: skip
+    finally:
+        try:
+            sys.path.remove(folder)
+        except ValueError:
+            pass
     return module
 
 
@@ -560,3 +605,16 @@ def _user_law(toml_path: Path, ref: str, where: str) -> PositionLaw:
     except Exception as exc:
         raise DesignError(f"{where}: [design] law = {ref!r}: {cls_name}() raised "
                           f"{_kind(exc)}: {exc}".splitlines()[0]) from None  # fmt: skip
+
+
+def check_disturbance_bound(params: Params, b_max: float, design: Any = None) -> None:
+    """Check a declared disturbance bound ``b_max`` on ``|b_i|``: Assumption 3 (``< K``) and the
+    boxes ``z_max``, ``b1_max`` against it, by the rules of ``design`` (default: the paper's)."""
+    if isinstance(b_max, (bool, np.bool_)) or not isinstance(
+        b_max, (int, float, np.floating, np.integer)
+    ):
+        raise ValueError(f"b_max = {b_max!r}: must be a real number")
+    if not math.isfinite(float(b_max)) or b_max < 0:
+        raise ValueError(f"b_max = {b_max!r}: must be finite and >= 0")
+    d = design if design is not None else default_design()
+    d.check_params(params.replace(b_max=float(b_max)))

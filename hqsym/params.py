@@ -10,22 +10,18 @@ import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
-
-if TYPE_CHECKING:  # pragma: no cover - imported for annotations only
-    from hqsym.position_law import PositionLaw
-    from hqsym.reference import ReferenceSource
 
 __all__ = [
     "PARAM_NAMES",
     "PARAM_UNITS",
     "Parameter",
     "Params",
-    "assumption4_margin",
-    "check_assumption4",
-    "check_disturbance_bound",
+    "MAX_HOLD_TIME",
+    "OPTION_NAMES",
+    "RuntimeOptions",
     "SymbolicParams",
 ]
 
@@ -34,6 +30,8 @@ MIN_PARAM = 1.0e-6
 """Lower bound on every parameter (``HQSYM_MIN_PARAM`` of the C runtime)."""
 MAX_PARAM = 1.0e4
 """Upper bound on every parameter (``HQSYM_MAX_PARAM`` of the C runtime)."""
+MAX_HOLD_TIME = 10.0
+"""Upper bound on ``hold_time`` and ``stale_time`` [s] (``HQSYM_MAX_HOLD_TIME``)."""
 MAX_STATE = 1.0e6
 """Bound on ``|z_i|`` and ``|b1_i|`` [m/s^2] (``HQSYM_MAX_STATE``): the runtime clips the state
 there when no box is set, so it never commits a state it would itself reject."""
@@ -314,51 +312,11 @@ RESERVED_NAMES: frozenset[str] = frozenset(
 """Names a design's own parameter may not take (runtime options, :class:`Params` attributes)."""
 
 
-def assumption4_margin(law: PositionLaw, P: Any) -> Any:
-    """``g - (sup|ubar0| + sqrt(3) K)`` for ``P`` (symbolic or numeric): Assumption 4 holds when it
-    is > 0. The one formula that Python (:func:`check_assumption4`) and C (the generated
-    ``<prefix>_params_valid``) both evaluate."""
-    return P.g - (law.ubar0_sup(P) + math.sqrt(3.0) * P.K)
-
-
-def check_assumption4(
-    params: Params, law: PositionLaw, reference: ReferenceSource | None = None
-) -> float:
-    """Check the sufficient condition for Assumption 4 (thrust never zero) and return its margin.
-
-    Reference-free part: ``sup|ubar0| + sqrt(3) K < g``; with a reference, ``+ max|ad|`` too.
-    ``sup|ubar0|`` is the law's (symbolic) :meth:`~hqsym.position_law.PositionLaw.ubar0_sup`,
-    evaluated by CasADi exactly as the generated C evaluates it. Returns
-    ``g - (sup|ubar0| + sqrt(3) K [+ max|ad|])`` > 0; raises :class:`ValueError` naming the terms
-    when it fails.
-    """
-    import casadi as ca
-
-    names = params.names
-    p = ca.SX.sym("params", len(names))
-    P = SymbolicParams(p, names)
-    f = ca.Function("assumption4", [p], [law.ubar0_sup(P), assumption4_margin(law, P)])
-    sup_dm, margin_dm = f(params.to_vector())
-    ubar_sup, margin = float(sup_dm), float(margin_dm)
-    what = f"sup|ubar0| + sqrt(3) K = {ubar_sup:.6g} + {math.sqrt(3.0) * params.K:.6g}"
-    total = params.g - margin
-    if reference is not None:
-        ad_max = reference.bounds().ad_max
-        margin -= ad_max
-        total += ad_max
-        what += f" + max|ad| = ... + {ad_max:.6g}"
-    if not margin > 0:
-        raise ValueError(
-            f"Assumption 4 violated: {what} = {total:.6g} must be < g = {params.g:.6g} "
-            f"(law {law.name}: lower L, K or the reference's acceleration)"
-        )
-    return margin
-
-
 def disturbance_rules(P: Any, sat: Any) -> list[tuple[str, Any]]:
     """The rules of the declared disturbance bound and the boxes, as ``(text, condition)`` for
     ``P`` symbolic (CasADi) and ``sat`` the design's integral saturation: the one formula that
-    ``Design.check_params``, :func:`check_disturbance_bound` and the generated C evaluate."""
+    ``Design.check_params``, :func:`hqsym.design.check_disturbance_bound` and the generated C
+    evaluate."""
     import casadi as ca
 
     return [
@@ -376,19 +334,38 @@ def disturbance_rules(P: Any, sat: Any) -> list[tuple[str, Any]]:
     ]
 
 
-def check_disturbance_bound(params: Params, b_max: float, design: Any = None) -> None:
-    """Check a declared disturbance bound ``b_max`` on ``|b_i|``: Assumption 3 (``< K``) and the
-    boxes ``z_max``, ``b1_max`` against it, by the rules of ``design`` (default: the paper's)."""
-    if isinstance(b_max, (bool, np.bool_)) or not isinstance(
-        b_max, (int, float, np.floating, np.integer)
-    ):
-        raise ValueError(f"b_max = {b_max!r}: must be a real number")
-    if not math.isfinite(float(b_max)) or b_max < 0:
-        raise ValueError(f"b_max = {b_max!r}: must be finite and >= 0")
-    from hqsym.design import default_design
+@dataclass(frozen=True)
+class RuntimeOptions:
+    """Runtime options beyond the law's gains (``hqsym_params_t`` tail); 0 disables a limit."""
 
-    d = design if design is not None else default_design()
-    d.check_params(params.replace(b_max=float(b_max)))
+    thrust_max: float = 0.0
+    """thrust limit [N] (voids the certificate when active)"""
+    rate_max: float = 0.0
+    """per-axis body-rate limit [rad/s] (voids the certificate when active)"""
+    stale_time: float = 0.0
+    """a measurement repeated bit for bit for this long is a stuck sensor: ``ERR_STALE`` [s]
+    (0 = off, the default: a noise-free simulation at rest repeats legitimately)"""
+    hold_time: float = 0.1
+    """time a rejected call holds the last accepted command [s]"""
+    fallback_thrust_ratio: float = 0.9
+    """level-fallback thrust / (m g) [-]"""
+
+    def __post_init__(self) -> None:
+        for name, hi in (("thrust_max", MAX_PARAM), ("rate_max", MAX_PARAM),
+                         ("stale_time", MAX_HOLD_TIME), ("hold_time", MAX_HOLD_TIME),
+                         ("fallback_thrust_ratio", 2.0)):  # fmt: skip
+            raw = getattr(self, name)
+            try:
+                v = _real(name, raw)
+            except ValueError as exc:
+                raise ValueError(str(exc).replace("parameter ", "runtime option ", 1)) from None
+            if not 0 <= v <= hi:
+                raise ValueError(f"runtime option {name} = {raw!r}: must lie in [0, {hi:g}]")
+            object.__setattr__(self, name, v)
+
+
+OPTION_NAMES: tuple[str, ...] = tuple(f.name for f in fields(RuntimeOptions))
+"""Runtime options in ``hqsym_params_t`` order (after the law's parameters)."""
 
 
 class SymbolicParams:

@@ -20,11 +20,14 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 
-from hqsym.params import PARAM_NAMES, Parameter, SymbolicParams
+from hqsym.params import PARAM_NAMES, Parameter, Params, SymbolicParams
+
+if TYPE_CHECKING:
+    from hqsym.reference import ReferenceSource
 
 __all__ = [
     "ALGEBRAIC",
@@ -33,6 +36,8 @@ __all__ = [
     "PositionLaw",
     "SaturatedPD",
     "Saturation",
+    "assumption4_margin",
+    "check_assumption4",
     "log_cosh",
 ]
 
@@ -184,3 +189,44 @@ class SaturatedPD(PositionLaw):
         # d/ds int_0^s Sat_L = Sat_L(s): grad_p0 = kp Sat_L(s), grad_v0 = kv Sat_L(s) + kp v0
         sat = self.saturation.sat(self._s(p0, v0, P), P.L)
         return P.kp * sat, P.kv * sat + P.kp * v0
+
+
+def assumption4_margin(law: PositionLaw, P: Any) -> Any:
+    """``g - (sup|ubar0| + sqrt(3) K)`` for ``P`` (symbolic or numeric): Assumption 4 holds when it
+    is > 0. The one formula that Python (:func:`check_assumption4`) and C (the generated
+    ``<prefix>_params_valid``) both evaluate."""
+    return P.g - (law.ubar0_sup(P) + math.sqrt(3.0) * P.K)
+
+
+def check_assumption4(
+    params: Params, law: PositionLaw, reference: ReferenceSource | None = None
+) -> float:
+    """Check the sufficient condition for Assumption 4 (thrust never zero) and return its margin.
+
+    Reference-free part: ``sup|ubar0| + sqrt(3) K < g``; with a reference, ``+ max|ad|`` too.
+    ``sup|ubar0|`` is the law's (symbolic) :meth:`PositionLaw.ubar0_sup`,
+    evaluated by CasADi exactly as the generated C evaluates it. Returns
+    ``g - (sup|ubar0| + sqrt(3) K [+ max|ad|])`` > 0; raises :class:`ValueError` naming the terms
+    when it fails.
+    """
+    import casadi as ca
+
+    names = params.names
+    p = ca.SX.sym("params", len(names))
+    P = SymbolicParams(p, names)
+    f = ca.Function("assumption4", [p], [law.ubar0_sup(P), assumption4_margin(law, P)])
+    sup_dm, margin_dm = f(params.to_vector())
+    ubar_sup, margin = float(sup_dm), float(margin_dm)
+    what = f"sup|ubar0| + sqrt(3) K = {ubar_sup:.6g} + {math.sqrt(3.0) * params.K:.6g}"
+    total = params.g - margin
+    if reference is not None:
+        ad_max = reference.bounds().ad_max
+        margin -= ad_max
+        total += ad_max
+        what += f" + max|ad| = ... + {ad_max:.6g}"
+    if not margin > 0:
+        raise ValueError(
+            f"Assumption 4 violated: {what} = {total:.6g} must be < g = {params.g:.6g} "
+            f"(law {law.name}: lower L, K or the reference's acceleration)"
+        )
+    return margin

@@ -10,13 +10,21 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from hqsym.controller import RUNTIME_LAW_OUTPUTS, ControllerSpec, build_controller
 from hqsym.fastcall import FastFunction
-from hqsym.params import MAX_STATE, Params, _real
+from hqsym.params import (  # re-exported: their home is hqsym.params
+    MAX_HOLD_TIME,
+    MAX_PARAM,
+    MAX_STATE,
+    MIN_PARAM,
+    OPTION_NAMES,
+    Params,
+    RuntimeOptions,
+)
 
 __all__ = [
     "DT_MAX",
@@ -54,9 +62,6 @@ MAX_VELOCITY = 1.0e3
 MAX_ACCELERATION = 1.0e3
 MAX_JERK = 1.0e4
 MAX_RATE = 1.0e3
-MIN_PARAM = 1.0e-6
-MAX_PARAM = 1.0e4
-MAX_HOLD_TIME = 10.0
 MU_MIN = 1.0e-3
 ONE_PLUS_C_MIN = 1.0e-4
 LIMITED_THRUST = 1
@@ -90,40 +95,6 @@ class Fallback(enum.IntEnum):
     NONE = 0
     HOLD = 1
     LEVEL = 2
-
-
-@dataclass(frozen=True)
-class RuntimeOptions:
-    """Runtime options beyond the law's gains (``hqsym_params_t`` tail); 0 disables a limit."""
-
-    thrust_max: float = 0.0
-    """thrust limit [N] (voids the certificate when active)"""
-    rate_max: float = 0.0
-    """per-axis body-rate limit [rad/s] (voids the certificate when active)"""
-    stale_time: float = 0.0
-    """a measurement repeated bit for bit for this long is a stuck sensor: ``ERR_STALE`` [s]
-    (0 = off, the default: a noise-free simulation at rest repeats legitimately)"""
-    hold_time: float = 0.1
-    """time a rejected call holds the last accepted command [s]"""
-    fallback_thrust_ratio: float = 0.9
-    """level-fallback thrust / (m g) [-]"""
-
-    def __post_init__(self) -> None:
-        for name, hi in (("thrust_max", MAX_PARAM), ("rate_max", MAX_PARAM),
-                         ("stale_time", MAX_HOLD_TIME), ("hold_time", MAX_HOLD_TIME),
-                         ("fallback_thrust_ratio", 2.0)):  # fmt: skip
-            raw = getattr(self, name)
-            try:
-                v = _real(name, raw)
-            except ValueError as exc:
-                raise ValueError(str(exc).replace("parameter ", "runtime option ", 1)) from None
-            if not 0 <= v <= hi:
-                raise ValueError(f"runtime option {name} = {raw!r}: must lie in [0, {hi:g}]")
-            object.__setattr__(self, name, v)
-
-
-OPTION_NAMES: tuple[str, ...] = tuple(f.name for f in fields(RuntimeOptions))
-"""Runtime options in ``hqsym_params_t`` order (after the law's parameters)."""
 
 
 @dataclass

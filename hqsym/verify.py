@@ -37,7 +37,8 @@ from hqsym import so3
 from hqsym.certificate import certificate_function, closed_loop_field
 from hqsym.design import Design, default_design
 from hqsym.evaluate import evaluate_mapped
-from hqsym.params import Params, SymbolicParams, assumption4_margin
+from hqsym.params import Params, SymbolicParams
+from hqsym.position_law import assumption4_margin
 from hqsym.reference import Circle, Figure8, Hover, ReferenceSource
 
 __all__ = ["SAMPLE_REFERENCES", "Report", "Row", "sample_law_inputs", "verify"]

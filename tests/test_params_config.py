@@ -10,8 +10,8 @@ import pytest
 
 from hqsym.cli import main
 from hqsym.config import ConfigError, load_config, parse_config
-from hqsym.params import GAIN_NAMES, PARAM_NAMES, Params, check_assumption4
-from hqsym.position_law import SaturatedPD
+from hqsym.params import GAIN_NAMES, PARAM_NAMES, Params
+from hqsym.position_law import SaturatedPD, check_assumption4
 from hqsym.reference import Circle
 
 

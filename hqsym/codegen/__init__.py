@@ -42,7 +42,7 @@ from hqsym.controller import (
     STATE_LAYOUT,
     ControllerSpec,
 )
-from hqsym.design import Design, default_design
+from hqsym.design import Design, DesignError, default_design
 from hqsym.params import PARAM_DOCS
 from hqsym.plant import PLANT_LAYOUT, plant_step_function
 from hqsym.reference import REF_LAYOUT
@@ -50,6 +50,7 @@ from hqsym.reference import REF_LAYOUT
 __all__ = [
     "FunctionSpec",
     "GENERATED_FUNCTIONS",
+    "GenerateError",
     "GeneratedFile",
     "MANIFEST",
     "as_design",
@@ -489,7 +490,7 @@ build (the header maps the public name onto it, so mixing precisions fails to li
 
 
 def _runtime_files(ctx: _Context) -> list[GeneratedFile]:
-    from hqsym.step import OPTION_NAMES, RuntimeOptions
+    from hqsym.params import OPTION_NAMES, RuntimeOptions
 
     d = ctx.design
     defaults = d.default_params()
@@ -595,6 +596,12 @@ def render(
     (:data:`MANIFEST`)."""
     d = as_design(design)
     ctx = _context(d, Path(out_dir) if out_dir is not None else None)
+    for precision in d.precisions:  # the defaults become <prefix>_params_default in each one
+        try:
+            d.check_params(d.default_params(), precision)
+        except ValueError as exc:
+            raise GenerateError(f"design {d.prefix!r}: its defaults fail in {precision}: "
+                                f"{exc}") from None  # fmt: skip
     if crazyflie and "float32" not in d.precisions:
         from hqsym.codegen.crazyflie import render_crazyflie
 
@@ -663,6 +670,49 @@ def _options(
     return {"crazyflie": on, "crazyflie_config": cfg if on else None}
 
 
+class GenerateError(DesignError):
+    """The output folder cannot be written or checked as asked (a symlink, a folder where a file
+    belongs, ...); the message names the path, in one line."""
+
+
+def _safe_target(out: Path, name: str) -> Path:
+    """``out/name``, refusing a symlink or a non-regular file at it or at any folder between
+    ``out`` (included) and it: a generated file is never written through a link or outside
+    ``out``."""
+    rel = Path(name)
+    if rel.is_absolute() or ".." in rel.parts:
+        raise GenerateError(f"{name}: not a path inside the output folder")
+    path = out
+    for part in (None, *rel.parts):
+        if part is not None:
+            path = path / part
+        if path.is_symlink():
+            raise GenerateError(f"{path}: a symbolic link; hqsym generate writes only regular "
+                                "files inside --out (remove the link)")  # fmt: skip
+        if path.exists():
+            want_dir = path != out / rel
+            if want_dir and not path.is_dir():
+                raise GenerateError(f"{path}: not a folder; remove it to regenerate")
+            if not want_dir and not path.is_file():
+                raise GenerateError(f"{path}: not a regular file; remove it to regenerate")
+    return out / rel
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path``, then rename it over ``path``: a reader
+    sees the old file or the new one, never a part."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def generate(
     out_dir: str | Path,
     design: Design | ControllerSpec | None = None,
@@ -673,16 +723,17 @@ def generate(
     ``crazyflie=None`` keeps the options the folder's manifest records (off for a new folder);
     ``crazyflie_config`` (relative to the current folder) sets the adapter's tuned gains.
     Files the previous manifest lists that this design no longer emits are removed when they
-    are unchanged."""
+    are unchanged. Every file is written atomically; a symlink or a non-regular file in the way
+    raises :class:`GenerateError` before anything is written."""
     out = Path(out_dir)
     files = render(design, out, **_options(out, crazyflie, crazyflie_config))
+    targets = [_safe_target(out, f.name) for f in files]  # every check before any write
     old = _recorded_files(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for f in files:
-        path = out / f.name
+    for f, path in zip(files, targets, strict=True):
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(f.text.encode("utf-8"))
+        _write_atomic(path, f.text.encode("utf-8"))
         paths.append(path)
     names = {f.name for f in files}
     for name, digest in old.items():
@@ -745,6 +796,9 @@ def check(
     diff: list[str] = []
     for name in sorted(names):
         path = out / name
+        if path.is_symlink() or (path.exists() and not path.is_file()):
+            raise GenerateError(f"{path}: not a regular file (a folder or a link where hqsym "
+                                "generates a file); remove it and regenerate")  # fmt: skip
         old = path.read_text(encoding="utf-8", errors="replace") if path.exists() else ""
         new = fresh.get(name, "")
         if old != new:

@@ -87,7 +87,7 @@ def _camel(name: str) -> str:
 def param_entries(design: Design) -> tuple[ParamEntry, ...]:
     """Every PARAM entry of the design's adapter, in order: the law's parameters (the design's
     own included), hqsym's runtime options, the adapter's parameters."""
-    from hqsym.step import OPTION_NAMES
+    from hqsym.params import OPTION_NAMES
 
     entries = [ParamEntry(LAW_PARAM_NAMES.get(n, _camel(n)), f"law.{n}")
                for n in (*design.param_names, *OPTION_NAMES)]  # fmt: skip

@@ -1,0 +1,213 @@
+"""Trust boundary: what a user writes or points hqsym at cannot make it pass what it did not check,
+write where it was not asked to, or generate C that its own float32 runtime rejects."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hqsym import codegen
+from hqsym.design import Design, default_design
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "hqsym.cli", *args], capture_output=True,
+                          text=True, cwd=cwd)  # fmt: skip
+
+
+def _one_line(proc: subprocess.CompletedProcess[str], code: int = 2) -> str:
+    assert proc.returncode == code, (proc.returncode, proc.stdout[-500:], proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    return lines[0]
+
+
+# ---------------------------------------------------------------- design files ------------
+
+
+@pytest.mark.parametrize(
+    "body,expect",
+    [("import sys\nsys.exit(0)\n", "sys.exit(0)"),
+     ("import sys\nsys.exit()\n", "sys.exit(None)"),
+     ("raise KeyboardInterrupt\n", "KeyboardInterrupt"),
+     ("raise GeneratorExit('bye')\n", "GeneratorExit: bye")],
+)  # fmt: skip
+def test_no_exit_while_importing_a_design_passes_for_a_result(
+    tmp_path: Path, body: str, expect: str
+) -> None:
+    """A design that exits or raises a BaseException at import: every command that loads it
+    says so in one line, exit 2 (before: verify and generate --check exited 0, silently)."""
+    (tmp_path / "d.py").write_text(body)
+    (tmp_path / "out").mkdir()
+    for args in (["verify", "--design", "d.py"], ["generate", "--design", "d.py", "--check",
+                 "--out", "out"], ["generate", "--design", "d.py", "--out", "g"],
+                 ["simulate", "paper", "--design", "d.py", "--out", "s"]):  # fmt: skip
+        line = _one_line(_cli(*args, cwd=tmp_path))
+        assert "d.py" in line and expect in line, (args, line)
+    assert not (tmp_path / "g").exists()
+
+
+def test_a_design_imports_a_module_beside_it(tmp_path: Path) -> None:
+    (tmp_path / "mylaws.py").write_text(
+        textwrap.dedent("""
+        from hqsym.position_law import SaturatedPD
+        class MyLaw(SaturatedPD):
+            name = "my_law"
+    """)
+    )
+    (tmp_path / "d.py").write_text(
+        textwrap.dedent("""
+        from mylaws import MyLaw
+        from hqsym.controller import ControllerSpec
+        from hqsym.design import Design
+        DESIGN = Design(spec=ControllerSpec(law=MyLaw()), prefix="mine")
+    """)
+    )
+    proc = _cli("generate", "--design", "d.py", "--out", "out", "--no-verify", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "mylaws" not in sys.modules  # the folder left the import path after loading
+    assert str(tmp_path) not in sys.path
+
+
+# ---------------------------------------------------------------- generate owns its folder -
+
+
+def test_generate_never_writes_through_a_symlink(tmp_path: Path) -> None:
+    outside = tmp_path / "precious.c"
+    outside.write_text("/* mine */\n")
+    out = tmp_path / "out"
+    codegen.generate(out)
+    (out / "hqsym_runtime.c").unlink()
+    (out / "hqsym_runtime.c").symlink_to(outside)
+    line = _one_line(_cli("generate", "--out", str(out), "--no-verify"))
+    assert "hqsym_runtime.c" in line and "symbolic link" in line
+    assert outside.read_text() == "/* mine */\n"
+    # a folder where a file belongs: generate and --check say so, exit 2
+    (out / "hqsym_runtime.c").unlink()
+    (out / "hqsym_runtime.c").mkdir()
+    assert "hqsym_runtime.c" in _one_line(_cli("generate", "--out", str(out), "--no-verify"))
+    assert "hqsym_runtime.c" in _one_line(_cli("generate", "--check", "--out", str(out)))
+
+
+def test_a_users_design_without_out_lands_beside_its_file(tmp_path: Path) -> None:
+    (tmp_path / "d.py").write_text(
+        'from hqsym.design import Design\nDESIGN = Design(prefix="own")\n'
+    )
+    before = sorted(p.name for p in (ROOT / "generated").iterdir())
+    proc = _cli("generate", "--design", str(tmp_path / "d.py"), "--no-verify", cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "own_generated" / "own_runtime.c").is_file()
+    assert sorted(p.name for p in (ROOT / "generated").iterdir()) == before
+
+
+def test_regenerating_with_fewer_precisions_removes_the_others(tmp_path: Path) -> None:
+    both = Design(prefix="prec")
+    f32 = Design(prefix="prec", precisions=("float32",))
+    out = tmp_path / "out"
+    codegen.generate(out, both)
+    assert (out / "prec_control_law.c").is_file()
+    codegen.generate(out, f32)
+    assert not (out / "prec_control_law.c").exists() and (out / "prec_control_law_f32.c").exists()
+    assert codegen.check(out, f32) == ""
+    # a file the manifest lists that is gone: --check reports it
+    (out / "prec_control_law_f32.c").unlink()
+    assert "prec_control_law_f32.c" in codegen.check(out, f32)
+
+
+# ---------------------------------------------------------------- defaults in every precision
+
+
+@pytest.mark.parametrize(
+    "defaults,name",
+    [({"b_max": 0.99999999, "z_max": 20.0}, "b_max"), ({"b_max": 1e-300}, "b_max")],
+)
+def test_defaults_invalid_in_float32_are_refused(
+    tmp_path: Path, defaults: dict[str, float], name: str
+) -> None:
+    """Valid in double, not in float32: generate refuses, naming the parameter (before: the
+    first generated, then the float32 init returned ERR_PARAM; the second broke the float32
+    build with -Werror=overflow)."""
+    (tmp_path / "d.py").write_text(
+        f"from hqsym.design import Design\nDESIGN = Design(prefix='f', defaults={defaults!r})\n"
+    )
+    line = _one_line(_cli("generate", "--design", "d.py", "--out", "o", cwd=tmp_path))
+    assert name in line and "float32" in line
+    Design(prefix="f", defaults=defaults).check_params(
+        Design(prefix="f", defaults=defaults).default_params()
+    )  # valid in double
+    only_double = Design(prefix="f", defaults=defaults, precisions=("double",))
+    assert codegen.render(only_double)  # a double-only design is not held to float32
+
+
+def test_python_float32_rules_agree_with_the_float32_init() -> None:
+    """check_params(precision="float32") accepts exactly what the compiled float32 init accepts,
+    on parameter sets placed at the rules' boundaries (where rounding decides)."""
+    from hqsym.runtime import CController
+
+    d = default_design()
+    rng = np.random.default_rng(7)
+    base = d.default_params()
+    disagree = []
+    n_rejected = 0
+    for _ in range(400):
+        K = float(rng.choice([1.0, 0.7, 2.5]))
+        b_max = float(K * (1 - 10.0 ** rng.uniform(-9, -5)) if rng.random() < 0.5
+                      else K * rng.uniform(0, 1))  # fmt: skip
+        z_max = float(rng.choice([0.0, 20.0, float(np.arctanh(min(b_max / K, 0.999999)) * K)]))
+        b1_max = float(rng.choice([0.0, b_max * (1 + 1e-8), b_max * 2 + 1e-3]))
+        p = base.replace(K=K, b_max=b_max, z_max=z_max, b1_max=b1_max)
+        try:
+            d.check_params(p)
+        except ValueError:
+            continue  # invalid already in double
+        try:
+            d.check_params(p, "float32")
+            python_ok = True
+        except ValueError:
+            python_ok = False
+            n_rejected += 1
+        try:
+            CController(p, variant="float32")
+            c_ok = True
+        except ValueError:
+            c_ok = False
+        if python_ok != c_ok:
+            disagree.append((p.K, p.b_max, p.z_max, p.b1_max, python_ok, c_ok))
+    assert disagree == []
+    assert n_rejected > 20  # the sample reaches the float32 boundary
+
+
+# ---------------------------------------------------------------- generate runs verify ----
+
+BROKEN = """
+import casadi as ca
+from hqsym.controller import ControllerSpec
+from hqsym.design import Design
+from hqsym.position_law import SaturatedPD
+
+
+class Broken(SaturatedPD):
+    name = "broken"
+
+    def Vbar0(self, p0, v0, P):
+        return -super().Vbar0(p0, v0, P)  # not positive definite
+
+
+DESIGN = Design(spec=ControllerSpec(law=Broken()), prefix="broken")
+"""
+
+
+def test_generate_refuses_a_design_verify_rejects(tmp_path: Path) -> None:
+    (tmp_path / "b.py").write_text(BROKEN)
+    line = _one_line(_cli("generate", "--design", "b.py", "--out", "o", cwd=tmp_path), code=1)
+    assert "fails verify" in line and "--no-verify" in line
+    assert not (tmp_path / "o").exists()
+    proc = _cli("generate", "--design", "b.py", "--out", "o", "--no-verify", cwd=tmp_path)
+    assert proc.returncode == 0 and (tmp_path / "o" / "broken_runtime.c").is_file()
