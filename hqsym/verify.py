@@ -59,6 +59,14 @@ class Row:
     passed: bool
     samples: int
     note: str = ""
+    counterexample: dict[str, Any] | None = None
+    """the worst input found (sampled or searched): every input of the row, and the parameters"""
+
+
+def _short(x: Any) -> str:
+    if isinstance(x, list):
+        return "[" + ", ".join(f"{v:.4g}" for v in x) + "]"
+    return f"{x:.4g}" if isinstance(x, float) else str(x)
 
 
 @dataclass
@@ -86,6 +94,10 @@ class Report:
         def clean(x: Any) -> Any:
             if isinstance(x, float) and not math.isfinite(x):
                 return None
+            if isinstance(x, dict):
+                return {k: clean(v) for k, v in x.items()}
+            if isinstance(x, list):
+                return [clean(v) for v in x]
             return x
 
         data = asdict(self)
@@ -107,6 +119,14 @@ class Report:
                 f"{'PASS' if r.passed else 'FAIL':<6} {r.formula} [{r.scale}]; n = {r.samples}"
                 + (f"; {r.note}" if r.note else "")
             )
+            if r.counterexample is not None:
+                ce = r.counterexample
+                shown = ", ".join(
+                    f"{k} = {_short(ce[k])}"
+                    for k in ("p0", "v0", "q", "z", "h", "b1", "b")
+                    if k in ce
+                )
+                lines.append(f"{'':<22} worst at {shown}")
         lines += [
             "",
             "The position-law rows sample Assumption 2 (a weak-Lyapunov check): they do not prove "
@@ -182,6 +202,78 @@ def _conj(q: np.ndarray) -> np.ndarray:
     return np.asarray(q * np.array([1.0, -1, -1, -1]), dtype=float)
 
 
+SEARCH_STARTS = 24
+"""Fixed low-discrepancy starts of every search, beside the worst samples: the search does not
+depend on the sample's luck (a small ``-n`` or an unlucky seed)."""
+SEARCH_WORST = 8
+"""Worst samples each search also starts from."""
+
+
+def _minimize(
+    margin: ca.SX,
+    x: ca.SX,
+    fixed: list[ca.SX],
+    values: list[np.ndarray],
+    starts: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    iters: int = 300,
+) -> tuple[float, np.ndarray]:
+    """The smallest ``margin(x; fixed = values)`` found in the box ``[lo, hi]`` by descent from
+    every start at once: each start takes normalised steps along CasADi's exact gradient, its
+    step length growing by 1.5 after a decrease and halving otherwise (a derivative-based local
+    search, vectorised over the starts); returns the best value and its ``x``."""
+    m = len(starts)
+    fg = ca.Function("margin", [x, *fixed], [margin, ca.gradient(margin, x)]).map(m)
+    vals = [np.tile(np.asarray(v, float).reshape(-1, 1), (1, m)) for v in values]
+
+    def evaluate(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        f, g = fg(Y.T, *vals)
+        fv, gv = np.asarray(f, float).ravel(), np.asarray(g, float).T
+        bad = ~(np.isfinite(fv) & np.all(np.isfinite(gv), axis=1))
+        fv[bad], gv[bad] = np.inf, 0.0
+        return fv, gv
+
+    Y = np.clip(np.asarray(starts, float), lo, hi)
+    with np.errstate(all="ignore"):
+        F, G = evaluate(Y)
+        step = 0.1 * (1.0 + np.linalg.norm(Y, axis=1))
+        for _ in range(iters):
+            gn = np.linalg.norm(G, axis=1, keepdims=True)
+            C = np.clip(Y - step[:, None] * G / np.where(gn > 0, gn, 1.0), lo, hi)
+            Fc, Gc = evaluate(C)
+            better = Fc < F
+            Y[better], F[better], G[better] = C[better], Fc[better], Gc[better]
+            step = np.where(better, step * 1.5, step * 0.5)
+            if np.all(step < 1e-12 * (1.0 + np.linalg.norm(Y, axis=1))):
+                break
+    k = int(np.argmin(F))
+    return float(F[k]), Y[k].copy()
+
+
+def _halton(n: int, dim: int) -> np.ndarray:
+    """The first ``n`` points of the Halton sequence in ``[0, 1)^dim`` (deterministic)."""
+    primes = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37][:dim]
+    out = np.zeros((n, dim))
+    for j, b in enumerate(primes):
+        for i in range(n):
+            f, k, r = 1.0, i + 1, 0.0
+            while k > 0:
+                f /= b
+                r += f * (k % b)
+                k //= b
+            out[i, j] = r
+    return out
+
+
+def _law_starts(n: int) -> np.ndarray:
+    """``n`` fixed ``(p0, v0)`` starts: Halton directions in R^6 at radii 1e-2 to 1e3."""
+    u = _halton(n, 7)
+    d = np.tan(np.pi * (u[:, :6] - 0.5))  # Cauchy-like: every direction, heavy tails
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return np.asarray(d * 10.0 ** (-2 + 5 * u[:, 6:7]), float)
+
+
 class _Checker:
     def __init__(self, design: Design, params: Params, n: int, seed: int) -> None:
         self.design = design
@@ -214,6 +306,7 @@ class _Checker:
         self.b_declared = self.rng.uniform(-params.b_max, params.b_max, (n, 3))
         self.cert = certificate_function(self.spec)
         self.field = closed_loop_field(self.spec)
+        self._f32_ratio = np.zeros(0)
 
     def _flow(self, state: np.ndarray) -> np.ndarray:
         """``state`` with ``h`` flipped where ``h eta1 < -delta``: flow-set states (10b)."""
@@ -242,8 +335,76 @@ class _Checker:
         # AD of V and the law's own rounding: ~1e-15 relative is measured for the paper's law;
         # 1e-9 leaves six decades for other laws and still fails a sign error (percents)
         err = self._identity_errors(self.cert)
-        return self._row("lyapunov_identity", "|Vdot - rhs|, rhs = -kV0 kz W0 - k kq |eps1|^2",
-                         "max(1, |rhs|)", 1e-9, err, "Vdot by forward AD")  # fmt: skip
+        found, example = self._lyapunov_search(err, self.inside, self.b, identity=True)
+        row = self._row("lyapunov_identity", "|Vdot - rhs|, rhs = -kV0 kz W0 - k kq |eps1|^2",
+                        "max(1, |rhs|)", 1e-9, np.r_[err, found],
+                        "Vdot by forward AD; sampled, then searched")  # fmt: skip
+        row.counterexample = example
+        return row
+
+    def _example(self, ref: np.ndarray, meas: np.ndarray, state: np.ndarray,
+                 b: np.ndarray | None) -> dict[str, Any]:  # fmt: skip
+        """One input of the Lyapunov rows, every field named (positions relative to the
+        reference as p0, v0, and as given)."""
+        names = ("pd", "vd", "ad", "jd", "qd", "wd")
+        cuts = (0, 3, 6, 9, 12, 16, 19)
+        out: dict[str, Any] = {
+            "p0": [float(a) for a in meas[0:3] - ref[0:3]],
+            "v0": [float(a) for a in meas[3:6] - ref[3:6]],
+            "q": [float(a) for a in meas[6:10] / np.linalg.norm(meas[6:10])],
+            "z": [float(a) for a in state[0:3]],
+            "h": float(state[3]),
+            "b1": [float(a) for a in state[4:7]],
+            "reference": {
+                k: [float(a) for a in ref[cuts[i] : cuts[i + 1]]] for i, k in enumerate(names)
+            },  # fmt: skip
+            "params": self.params.as_dict(),
+        }
+        if b is not None:
+            out["b"] = [float(a) for a in b]
+        return out
+
+    def _worst_example(self, err: np.ndarray) -> dict[str, Any]:
+        """The sampled input (of ``self.ref``, ``self.meas``, ``self.state``) where ``err`` is
+        largest."""
+        e = np.asarray(err, float)
+        k = int(np.nanargmax(e)) if np.any(np.isfinite(e)) else 0
+        return self._example(self.ref[k], self.meas[k], self.state[k], None)
+
+    def _lyapunov_search(self, err: np.ndarray, states: np.ndarray, b: np.ndarray,
+                         identity: bool) -> tuple[float, dict[str, Any]]:  # fmt: skip
+        """Search near the worst samples for a larger identity residual (``identity``) or a
+        larger excess of the inequality ``Vdot <= rhs`` on and beyond the boxes; returns the
+        worst row value found and the input that gives it (the worst sample's if the search
+        found nothing worse)."""
+        P = self.params
+        i = int(np.argmax(err))
+        ref_i, h_i = self.ref[i], float(states[i, 3])
+        y = ca.SX.sym("y", 19)  # p, v, q (any norm), z, b1, b
+        ref, h = ca.SX.sym("ref", 19), ca.SX.sym("h")
+        pvec = ca.SX.sym("p", len(self.pvec))
+        meas = ca.vertcat(y[0:6], y[6:10] / ca.norm_2(y[6:10]))
+        state = ca.vertcat(y[10:13], h, y[13:16])
+        vdot, rhs, _ = self.cert(ref, meas, state, pvec, y[16:19])
+        r = (vdot - rhs) / ca.fmax(1, ca.fabs(rhs))
+        margin = -r * r if identity else -r
+        worst = np.argsort(-err)[:SEARCH_WORST]
+        starts = np.hstack([self.meas[worst], states[worst][:, [0, 1, 2, 4, 5, 6]], b[worst]])
+        span = 1e3 + np.abs(ref_i[0:6])
+        K = P.K
+        zb = (0.99 if identity else 3.0) * (P.z_max if P.z_max > 0 else 10 * K)
+        bb = (0.99 if identity else 3.0) * (P.b1_max if P.b1_max > 0 else 10 * K)
+        bt = 0.9 * K if identity else P.b_max
+        hi = np.r_[span, np.full(4, 2.0), np.full(3, zb), np.full(3, bb), np.full(3, bt)]
+        lo = np.r_[-span, np.full(4, -2.0), -hi[10:19]]
+        best, yb = _minimize(margin, y, [ref, h, pvec], [ref_i, np.array([h_i]), self.pvec],
+                             starts, lo, hi, iters=120)  # fmt: skip
+        found = math.sqrt(max(0.0, -best)) if identity else max(0.0, -best)
+        if found > float(err[i]):
+            meas_b = np.r_[yb[0:6], yb[6:10] / np.linalg.norm(yb[6:10])]
+            state_b = np.r_[yb[10:13], h_i, yb[13:16]]
+            return found, self._example(ref_i, meas_b, state_b, yb[16:19])
+        return found, self._example(self.ref[i], self.meas[i], states[i], b[i])
 
     def self_test(self) -> Row:
         def broken(e: dict[str, ca.SX]) -> tuple[ca.SX, ca.SX]:
@@ -278,8 +439,11 @@ class _Checker:
         cert = evaluate_mapped(self.cert, ref, meas, state, self.pvec, b)
         rhs = cert["rhs"][:, 0]
         err = np.abs(vdot_fd - rhs) / np.maximum(1.0, np.abs(rhs))
-        return self._row("lyapunov_fd", "|dV/dt by central differences along the flow - rhs|",
-                         "max(1, |rhs|)", 1e-6, err, "Richardson, s = 1e-3/(1+|Xdot|)")  # fmt: skip
+        row = self._row("lyapunov_fd", "|dV/dt by central differences along the flow - rhs|",
+                        "max(1, |rhs|)", 1e-6, err, "Richardson, s = 1e-3/(1+|Xdot|)")  # fmt: skip
+        k = int(np.nanargmax(err)) if np.any(np.isfinite(err)) else 0
+        row.counterexample = self._example(ref[k], meas[k], state[k], b[k])
+        return row
 
     def lyapunov_boundary(self) -> Row | None:
         # the projection onto the boxes turns the identity into dV/dt <= rhs: the dropped terms
@@ -294,10 +458,15 @@ class _Checker:
         scale = np.maximum(1.0, np.abs(rhs))
         excess = np.maximum(0.0, vdot - rhs) / scale
         dropped = int(np.sum(rhs - vdot > 1e-9 * scale))
-        return self._row("lyapunov_boundary", "max(0, Vdot - rhs), z and b1 on and beyond their "
-                         "boxes", "max(1, |rhs|)", 1e-9, excess,
-                         f"|b_i| <= b_max = {P.b_max:g}; the projection drops a term in "
-                         f"{dropped} of {len(rhs)} states")  # fmt: skip
+        signed = (vdot - rhs) / scale
+        found, example = self._lyapunov_search(signed, self.boundary, self.b_declared,
+                                               identity=False)  # fmt: skip
+        row = self._row("lyapunov_boundary", "max(0, Vdot - rhs), z and b1 on and beyond their "
+                        "boxes", "max(1, |rhs|)", 1e-9, np.r_[excess, found],
+                        f"|b_i| <= b_max = {P.b_max:g}; the projection drops a term in "
+                        f"{dropped} of {len(rhs)} states; sampled, then searched")  # fmt: skip
+        row.counterexample = example
+        return row
 
     # ---- the position law (Assumption 2, sampled) ----
 
@@ -326,25 +495,68 @@ class _Checker:
         sup_val = float(r["o4"][0, 0])
         V_origin = float(F(np.zeros(3), np.zeros(3), self.pvec)[1])
         rows = []
-        # Vbar0 > 0 away from the origin and = 0 at it: a sign test (worst = -min Vbar0)
-        neg = np.r_[abs(V_origin), np.maximum(0.0, -Vb)]
-        rows.append(Row("vbar0_positive", "Vbar0(0,0) = 0 and Vbar0 > 0 at every sample",
-                        "-", 0.0, float(np.max(neg)),
-                        bool(V_origin == 0.0 and np.all(Vb > 0)), len(Vb) + 1,
-                        f"samples log-uniform in 1e-6 <= |(p0, v0)| <= 1e3; "
-                        f"min Vbar0 = {np.min(Vb):.3g}"))  # fmt: skip
+        x = ca.vertcat(p0, v0)
+        nx2 = ca.dot(x, x)
+        G_sym = grad
+        scale_sym = 1 + ca.norm_2(G_sym) * ca.norm_2(ca.vertcat(v0, u))
+        starts_fixed = _law_starts(SEARCH_STARTS)
+        lo, hi = np.full(6, -1e3), np.full(6, 1e3)
+
+        def search(margin: ca.SX, sample_margin: np.ndarray) -> tuple[float, np.ndarray]:
+            worst = np.argsort(sample_margin)[:SEARCH_WORST]
+            starts = np.vstack([np.hstack([P0, V0])[worst], starts_fixed])
+            return _minimize(margin, ca.vertcat(p0, v0), [p], [self.pvec], starts, lo, hi)
+
+        def example(xv: np.ndarray) -> dict[str, Any]:
+            return {"p0": [float(a) for a in xv[:3]], "v0": [float(a) for a in xv[3:]],
+                    "params": self.params.as_dict()}  # fmt: skip
+
+        # Vbar0 > 0 away from the origin and = 0 at it: a sign test on Vbar0 / |x|^2, sampled
+        # and searched (worst = -min Vbar0 / |x|^2)
+        X6 = np.hstack([P0, V0])
+        m_samples = Vb / np.sum(X6**2, axis=1)
+        m_search, x_search = search(V / nx2, m_samples)
+        i = int(np.argmin(m_samples))
+        worst_x = x_search if m_search < m_samples[i] else X6[i]
+        m_min = min(m_search, float(m_samples[i]))
+        rows.append(Row("vbar0_positive", "Vbar0(0,0) = 0 and Vbar0 > 0 at every sample and "
+                        "search point", "|(p0, v0)|^2", 0.0,
+                        max(abs(V_origin), max(0.0, -m_min)),
+                        bool(V_origin == 0.0 and m_min > 0), len(Vb) + 1,
+                        f"samples log-uniform in 1e-6 <= |(p0, v0)| <= 1e3, then a gradient "
+                        f"descent from {SEARCH_WORST + SEARCH_STARTS} starts; min "
+                        f"Vbar0/|x|^2 = {m_min:.3g}",
+                        example(worst_x)))  # fmt: skip
         # W0 = -<grad Vbar0, [v0; ubar0]> >= 0, up to the rounding of the inner product
         scale = 1 + np.linalg.norm(G, axis=1) * np.linalg.norm(np.hstack([V0, U]), axis=1)
-        rows.append(self._row("w0_nonnegative", "max(0, -W0)", "1 + |grad Vbar0| |[v0; ubar0]|",
-                              1e-12, np.maximum(0.0, -W) / scale))  # fmt: skip
-        excess = np.maximum(0.0, np.linalg.norm(U, axis=1) - sup_val) / max(sup_val, 1e-300)
-        rows.append(self._row("ubar0_within_sup", "max(0, |ubar0| - ubar0_sup)", "ubar0_sup",
-                              1e-12, excess, f"ubar0_sup = {sup_val:.6g}"))  # fmt: skip
+        w_samples = W / scale
+        w_search, xw = search(W0 / scale_sym, w_samples)
+        i = int(np.argmin(w_samples))
+        worst_x = xw if w_search < w_samples[i] else X6[i]
+        excess = np.r_[np.maximum(0.0, -w_samples), max(0.0, -w_search)]
+        row = self._row("w0_nonnegative", "max(0, -W0) at every sample and search point",
+                        "1 + |grad Vbar0| |[v0; ubar0]|", 1e-12, excess,
+                        f"min W0/scale = {min(w_search, float(w_samples[i])):.3g}")  # fmt: skip
+        row.counterexample = example(worst_x)
+        rows.append(row)
+        sup_fn = ca.Function("sup", [p], [sup])
+        sup_val = float(sup_fn(self.pvec))
+        u_samples = (sup_val - np.linalg.norm(U, axis=1)) / max(sup_val, 1e-300)
+        u_search, xu = search((sup - ca.norm_2(u)) / ca.fmax(sup, 1e-300), u_samples)
+        i = int(np.argmin(u_samples))
+        worst_x = xu if u_search < u_samples[i] else X6[i]
+        excess = np.r_[np.maximum(0.0, -u_samples), max(0.0, -u_search)]
+        row = self._row("ubar0_within_sup", "max(0, |ubar0| - ubar0_sup) at every sample and "
+                        "search point", "ubar0_sup", 1e-12, excess,
+                        f"ubar0_sup = {sup_val:.6g}")  # fmt: skip
+        row.counterexample = example(worst_x)
+        rows.append(row)
         Fm = ca.Function("a4", [p], [assumption4_margin(law, P)])
         margin = float(Fm(self.pvec))
         rows.append(Row("assumption4", "ubar0_sup + sqrt(3) K < g (margin = g - lhs)", "g", 0.0,
                         -margin / self.params.g, margin > 0, 1,
-                        f"margin {margin:.6g} m/s^2 at the default parameters"))  # fmt: skip
+                        f"margin {margin:.6g} m/s^2 at the default parameters",
+                        {"params": self.params.as_dict()}))  # fmt: skip
         closed = law.gradients(p0, v0, P)
         if closed is not None:
             ad = ca.vertcat(ca.gradient(V, p0), ca.gradient(V, v0))
@@ -353,6 +565,7 @@ class _Checker:
             err = np.max(np.abs(rg["o0"] - rg["o1"]) / (1 + np.abs(rg["o1"])), axis=1)
             rows.append(self._row("closed_form_gradient", "|closed-form grad Vbar0 - AD|",
                                   "1 + |AD|", 1e-12, err))  # fmt: skip
+            rows[-1].counterexample = example(X6[int(np.argmax(err))])
         return rows
 
     # ---- q0, omega01 and D_v0 R(q0) ----
@@ -415,6 +628,10 @@ class _Checker:
             ),  # fmt: skip
         ]
         rows.append(self._q0_optimal(ref, full))
+        for row, e in zip(rows, (err_w, err_d, None), strict=True):
+            if e is not None:
+                k = int(np.nanargmax(e)) if np.any(np.isfinite(e)) else 0
+                row.counterexample = self._example(ref[k], meas[k], state[k], None)
         return rows
 
     def _q0_optimal(self, ref: np.ndarray, full: dict[str, np.ndarray]) -> Row:
@@ -467,6 +684,7 @@ class _Checker:
                 # same expression graph, same operation order: bit-identical in practice
                 rows.append(self._row("c_double", "||C double - symbolic||", "||symbolic||",
                                       1e-12, err))  # fmt: skip
+                rows[-1].counterexample = self._worst_example(err)
                 jt = evaluate_mapped(self.F.jump_test, self.ref, self.meas, self.state,
                                      self.pvec)["jump"][:, 0]  # fmt: skip
                 jc = (self.state[:, 3] * c["eta1"][:, 0] <= -self.params.delta).astype(float)
@@ -474,6 +692,7 @@ class _Checker:
                                       "count", 0.0, np.array([np.sum(jc != jt)])))  # fmt: skip
             if "float32" in self.design.precisions:
                 rows.append(self._float32(S))
+                rows[-1].counterexample = self._worst_example(self._f32_ratio)
         except RuntimeError as exc:  # no compiler, or the build failed
             rows.append(Row("c_build", "the design's C builds", "-", 0.0, math.inf, False, 0,
                             str(exc).splitlines()[0]))  # fmt: skip
@@ -499,6 +718,7 @@ class _Checker:
         beta = U32 * np.linalg.norm(np.einsum("nij,nj->ni", np.abs(Jn), np.abs(X)), axis=1) / norm
         err = np.linalg.norm(F32 - S, axis=1) / norm
         ratio = err / (2 * beta + 32 * U32)
+        self._f32_ratio = ratio
         return self._row("c_float32", "||C float32 - symbolic|| / (2 beta + 32 u)",
                          "||symbolic||", 1.0, ratio,
                          f"max relative error {np.max(err):.3g}")  # fmt: skip

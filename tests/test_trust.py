@@ -211,3 +211,64 @@ def test_generate_refuses_a_design_verify_rejects(tmp_path: Path) -> None:
     assert not (tmp_path / "o").exists()
     proc = _cli("generate", "--design", "b.py", "--out", "o", "--no-verify", cwd=tmp_path)
     assert proc.returncode == 0 and (tmp_path / "o" / "broken_runtime.c").is_file()
+
+
+# ---------------------------------------------------------------- verify searches ---------
+
+SUBTLE = ROOT / "tests" / "data" / "subtle_vbar0.py"
+
+
+def test_verify_searches_and_catches_the_subtle_vbar0_at_small_n() -> None:
+    """Vbar0 with kv/2 |v0|^2 where kp/2 belongs: W0 < 0 only in a thin part of the space.
+    Sampling alone caught it in 4 of these 40 runs; with the search every run fails
+    w0_nonnegative, whatever n and seed."""
+    from hqsym.design import load_design
+    from hqsym.verify import verify
+
+    d = load_design(SUBTLE)
+    for n in (20, 50):
+        for seed in range(20):
+            assert "w0_nonnegative" in verify(d, n=n, seed=seed, compiled=False).failed(), (n, s)
+
+
+def _subtle_w0(p0: np.ndarray, v0: np.ndarray, kp: float, kv: float, L: float) -> float:
+    """W0 = -<grad Vbar0, [v0; ubar0]> of the subtle law, in numpy, the gradient by central
+    differences: independent of CasADi and of verify."""
+
+    def vbar(x: np.ndarray) -> float:
+        s = kp * x[:3] + kv * x[3:]
+        y = np.abs(s / L)
+        logcosh = y + np.log1p(np.exp(-2 * y)) - np.log(2.0)
+        return float(np.sum(L**2 * logcosh) + kv / 2 * x[3:] @ x[3:])
+
+    x = np.r_[p0, v0]
+    grad = np.zeros(6)
+    for i in range(6):
+        h = 1e-6 * max(1.0, abs(x[i]))
+        e = np.zeros(6)
+        e[i] = h
+        grad[i] = (vbar(x + e) - vbar(x - e)) / (2 * h)
+    u = -L * np.tanh((kp * p0 + kv * v0) / L)
+    return float(-grad @ np.r_[v0, u])
+
+
+def test_the_counterexample_really_violates_w0(tmp_path: Path) -> None:
+    import json
+
+    out = tmp_path / "v.json"
+    proc = _cli("verify", "--design", str(SUBTLE), "-n", "50", "--json", str(out))
+    assert proc.returncode == 1
+    assert "w0_nonnegative" in proc.stdout and "worst at p0 = [" in proc.stdout
+    rows = {r["name"]: r for r in json.loads(out.read_text())["rows"]}
+    ce = rows["w0_nonnegative"]["counterexample"]
+    P = ce["params"]
+    w0 = _subtle_w0(np.array(ce["p0"]), np.array(ce["v0"]), P["kp"], P["kv"], P["L"])
+    assert w0 < -1e-6, w0
+    # every Lyapunov row names its worst state with every input
+    for name in ("lyapunov_identity", "lyapunov_boundary"):
+        ce = rows[name]["counterexample"]
+        assert {"p0", "v0", "z", "h", "b1", "q", "reference", "params"} <= set(ce)
+
+
+def test_verify_rejects_a_negative_seed() -> None:
+    assert "--seed -1" in _one_line(_cli("verify", "--seed", "-1"))
