@@ -69,7 +69,8 @@ def test_the_manifest_records_every_file_and_the_options() -> None:
     import json
 
     data = json.loads((GEN / codegen.MANIFEST).read_text())
-    assert data["options"] == {"crazyflie": True} and data["prefix"] == "hqsym"
+    assert data["options"] == {"crazyflie": True, "crazyflie_config": None}
+    assert data["prefix"] == "hqsym"
     assert data["design_hash"] == default_design().digest()
     files = {p.relative_to(GEN).as_posix(): p for p in GEN.rglob("*") if p.is_file()
              and p.name != codegen.MANIFEST
