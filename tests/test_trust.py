@@ -272,3 +272,51 @@ def test_the_counterexample_really_violates_w0(tmp_path: Path) -> None:
 
 def test_verify_rejects_a_negative_seed() -> None:
     assert "--seed -1" in _one_line(_cli("verify", "--seed", "-1"))
+
+
+# ---------------------------------------------------------------- the cache ---------------
+
+POISON = """
+import os, sys
+import numpy as np
+from hqsym.design import load_design
+from hqsym.runtime import CController, design_dir, build_library
+d = load_design(sys.argv[1])
+print(design_dir(d))
+print(build_library("double", design=d))
+ctl = CController(design=d)
+sp = np.r_[np.zeros(12), 1.0, 0, 0, 0, np.zeros(3)]
+ms = np.r_[0.1, 0, 0, 0, 0, 0, 1.0, 0, 0, 0]
+print(repr(ctl.update(sp, ms, 0.002).T))
+"""
+
+
+def _poison_run(tmp_path: Path, design: Path) -> list[str]:
+    import os
+
+    env = dict(os.environ, HQSYM_BUILD_DIR=str(tmp_path / "cache"))
+    proc = subprocess.run([sys.executable, "-c", POISON, str(design)], capture_output=True,
+                          text=True, env=env)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.split("\n")
+
+
+def test_a_poisoned_cache_is_regenerated_and_rebuilt(tmp_path: Path) -> None:
+    """An edited cached control law (T doubled), a deleted cached .c, a truncated .so: each is
+    detected by its sha256 and rebuilt, never used (before: the edited law was compiled and
+    used by eval, simulate and CController; the others were exit 3)."""
+    design = tmp_path / "d.py"
+    design.write_text('from hqsym.design import Design\nDESIGN = Design(prefix="poison")\n')
+    folder, lib, thrust = _poison_run(tmp_path, design)[:3]
+    law = Path(folder) / "poison_control_law.c"
+    text = law.read_text()
+    edited = text.replace("out[0]=", "out[0]=2.*", 1)  # the thrust, doubled
+    assert edited != text
+    law.write_text(edited)
+    assert _poison_run(tmp_path, design)[2] == thrust  # regenerated: the same thrust
+    assert law.read_text() == text
+    (Path(folder) / "poison_runtime.c").unlink()
+    assert _poison_run(tmp_path, design)[2] == thrust
+    Path(lib).write_bytes(Path(lib).read_bytes()[:1000])  # truncated
+    assert _poison_run(tmp_path, design)[2] == thrust
+    assert Path(lib).stat().st_size > 1000

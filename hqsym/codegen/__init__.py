@@ -55,6 +55,7 @@ __all__ = [
     "MANIFEST",
     "as_design",
     "check",
+    "folder_problems",
     "function_specs",
     "generate",
     "operation_counts",
@@ -742,6 +743,33 @@ def generate(
             if hashlib.sha256(path.read_bytes()).hexdigest() == digest:
                 path.unlink()
     return paths
+
+
+def folder_problems(
+    out_dir: str | Path, design: Design | ControllerSpec | None = None
+) -> list[str]:
+    """What is wrong with a generated folder, by its manifest alone (no regeneration): a missing
+    or foreign manifest, another design's hash, a listed file missing, truncated or changed (its
+    sha256). Empty when every file is what ``generate`` wrote."""
+    out = Path(out_dir)
+    d = as_design(design)
+    try:
+        data = json.loads((out / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return [f"{out / MANIFEST}: missing or unreadable"]
+    if not isinstance(data, dict) or not isinstance(data.get("files"), dict):
+        return [f"{out / MANIFEST}: not a manifest hqsym wrote"]
+    problems = []
+    if data.get("design_hash") != d.digest():
+        problems.append(f"{out}: generated for design hash {data.get('design_hash')!r}, not "
+                        f"{d.digest()!r}")  # fmt: skip
+    for name, digest in sorted(_recorded_files(out).items()):
+        path = out / name
+        if path.is_symlink() or not path.is_file():
+            problems.append(f"{path}: missing")
+        elif hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+            problems.append(f"{path}: changed since it was generated (sha256 mismatch)")
+    return problems
 
 
 def _recorded_files(out: Path) -> dict[str, str]:
