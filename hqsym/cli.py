@@ -10,8 +10,10 @@ and the rule (row and column, configuration key), never a traceback.
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import os
+import re
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -52,6 +54,25 @@ def _out_dir(flag: str, value: str) -> Path:
     if not os.access(path, os.W_OK | os.X_OK):
         raise UsageError(f"{flag} {value}: not writable")
     return path
+
+
+def _check_out_dir(flag: str, value: str) -> None:
+    """As :func:`_out_dir`, without creating anything: the folder exists, or the nearest
+    existing folder above it is writable."""
+    path = Path(value)
+    if path.exists():
+        if not path.is_dir():
+            raise UsageError(f"{flag} {value}: exists and is not a folder")
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise UsageError(f"{flag} {value}: not writable")
+        return
+    parent = path.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(f"{flag} {value}: cannot create it ({parent} is not a folder)")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {value}: cannot create it ({parent} is not writable)")
 
 
 def _out_file(flag: str, value: str | None) -> None:
@@ -189,6 +210,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
             return 1
         print(f"hqsym generate: {args.out} is up to date", file=sys.stderr)
         return 0
+    _check_out_dir("--out", args.out)  # arguments before the work
     if not args.no_verify:
         from hqsym.verify import verify
 
@@ -241,14 +263,16 @@ def _cmd_embedded(args: argparse.Namespace) -> int:
     from hqsym import embedded
 
     design = _design(args)
+    _out_file("--json", args.json)
+    _out_file("--docs", args.docs)
+    if args.work:
+        _out_dir("--work", args.work)
     missing = embedded.missing_tools()
     if missing:
         raise UsageError(
             f"missing {', '.join(missing)}; on Debian: apt-get install gcc-arm-none-eabi "
             "libnewlib-arm-none-eabi qemu-system-arm"
         )
-    _out_file("--json", args.json)
-    _out_file("--docs", args.docs)
     say = _progress("embedded")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.work) if args.work else Path(tmp)
@@ -459,7 +483,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
     try:
         result = tune(vehicle, scenarios, design, budget=args.budget, seed=args.seed,
-                      workers=args.workers, dask=args.dask, weights=weights, space=space,
+                      workers=args.workers, dask=_dask_client("--dask", args.dask),
+                      weights=weights, space=space,
                       progress=bar)  # fmt: skip
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -513,7 +538,8 @@ def _study(args: argparse.Namespace, design: Design, out: Path) -> dict[str, Any
 
         result = studies.global_study(out, n=args.n, duration=args.duration,
                                       workers=args.workers, progress=bar,
-                                      dask=args.dask, design=design)  # fmt: skip
+                                      dask=_dask_client("--dask", args.dask),
+                                      design=design)  # fmt: skip
     elif args.study == "disturbance":
         say("disturbance: 120 s with b, then beyond K")
         result = studies.disturbance_study(out, design=design)
@@ -546,12 +572,11 @@ def _study(args: argparse.Namespace, design: Design, out: Path) -> dict[str, Any
 def _cmd_demo(args: argparse.Namespace) -> int:
     import tempfile
     import time
-    from pathlib import Path
 
     from hqsym import codegen, runtime
     from hqsym.experiments import format_summary, run_paper
 
-    out = Path(args.out)
+    out = _out_dir("--out", args.out)  # before any work
     t0 = time.perf_counter()
 
     def step(i: int, text: str) -> None:
@@ -762,6 +787,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = args.func
+    if sys.stdout is None or not _fd_open(sys.stdout):
+        print(f"hqsym {args.command}: error: stdout is closed; redirect it to a file or "
+              "/dev/null", file=sys.stderr)  # fmt: skip
+        return EXIT_USAGE
     try:
         return func(args)
     except (ConfigError, InputError, UsageError, DesignError) as exc:
@@ -778,6 +807,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         _progress_done()
         print(f"hqsym {args.command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        if exc.errno not in _USER_ERRNOS:
+            raise
+        _progress_done()  # a full disk, a quota, a file-size limit, a read-only folder
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"hqsym {args.command}: error: {where}{exc.strerror}", file=sys.stderr)
+        return EXIT_USAGE
     except Exception as exc:  # the boundary: anything else is a bug, said in one line
         _progress_done()
         if args.debug:
@@ -786,6 +822,51 @@ def main(argv: Sequence[str] | None = None) -> int:
               "this is a bug in hqsym: rerun with --debug for the traceback and report it",
               file=sys.stderr)  # fmt: skip
         return EXIT_BUG
+
+
+_USER_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES,
+                          errno.EPERM})  # fmt: skip
+"""OSErrors that are the environment's, not a bug: said in one line, exit 2."""
+
+
+DASK_TIMEOUT = 10.0
+"""Seconds to reach a Dask scheduler before it is a one-line error."""
+_DASK_ADDRESS = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx|inproc)://)?[A-Za-z0-9_.\-\[\]:]+:\d{1,5}")
+
+
+def _dask_client(flag: str, address: str | None) -> Any:
+    """A connected ``distributed.Client`` for ``--dask ADDRESS`` (None without it), or a
+    one-line error: a malformed address at once, an unreachable scheduler after
+    :data:`DASK_TIMEOUT` seconds."""
+    if address is None:
+        return None
+    if not _DASK_ADDRESS.fullmatch(address):
+        raise UsageError(f"{flag} {address}: not a scheduler address (tcp://HOST:PORT)")
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UsageError(f"{flag}: needs dask.distributed (pip install 'hqsym[cluster]')") from None
+    try:
+        return Client(address, timeout=DASK_TIMEOUT)  # type: ignore[no-untyped-call]
+    except (OSError, TimeoutError) as exc:
+        raise UsageError(f"{flag} {address}: cannot reach the scheduler within "
+                         f"{DASK_TIMEOUT:g} s ({type(exc).__name__})") from None  # fmt: skip
+
+
+def _fd_open(stream: Any) -> bool:
+    """False when ``stream`` is closed or its file descriptor is (``hqsym ... >&-``); a stream
+    without a descriptor (a test's capture, a StringIO) counts as open."""
+    if getattr(stream, "closed", False):
+        return False
+    try:
+        fd = stream.fileno()
+    except (OSError, ValueError, AttributeError):
+        return True
+    try:
+        os.fstat(fd)
+    except OSError:
+        return False
+    return True
 
 
 def _one_line(exc: BaseException) -> str:

@@ -239,6 +239,9 @@ def load_config(
         raise ConfigError(f"config file {str(path)!r}: {exc.strerror}") from None
     try:
         data = tomllib.loads(raw.decode("utf-8-sig"))  # a byte-order mark is accepted
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"config file {str(path)!r}: malformed TOML: {exc}") from None
+    except (ValueError, UnicodeDecodeError) as exc:  # TOMLDecodeError, 4,300-digit ints
+        raise ConfigError(f"config file {str(path)!r}: malformed TOML: "
+                          f"{' '.join(str(exc).split())}") from None  # fmt: skip
+    except RecursionError:
+        raise ConfigError(f"config file {str(path)!r}: nested too deeply") from None
     return parse_config(data, law, design)

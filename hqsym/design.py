@@ -351,6 +351,10 @@ def _kind(x: Any) -> str:
     return type(x).__name__
 
 
+_RESERVED_PREFIXES = frozenset({"casadi"})
+"""Prefixes whose symbols would collide with what the generated code uses."""
+
+
 def check_prefix(prefix: Any, where: str) -> None:
     """Raise :class:`DesignError` unless ``prefix`` is a usable C identifier prefix."""
     if not isinstance(prefix, str) or not _PREFIX.fullmatch(prefix):
@@ -358,6 +362,9 @@ def check_prefix(prefix: Any, where: str) -> None:
             f"{where}: prefix {prefix!r} is not a C identifier prefix (lowercase letters, digits "
             "and _, starting with a letter, at most 31 characters)"
         )
+    if prefix in _RESERVED_PREFIXES:
+        raise DesignError(f"{where}: prefix {prefix!r} is reserved: the generated code's own "
+                          f"helpers use it ({prefix}_sq, ...); choose another")  # fmt: skip
     if prefix in _C_KEYWORDS or prefix.endswith("_") or "__" in prefix:
         raise DesignError(f"{where}: prefix {prefix!r} is a C keyword or has a trailing or "
                           "double underscore")  # fmt: skip
@@ -477,6 +484,10 @@ def _import_file(path: Path, where: str) -> Any:
         sys.modules.pop(name, None)
         raise DesignError(f"{where}: importing it called sys.exit({exc.code!r}); a design file "
                           "must define DESIGN, not exit") from None  # fmt: skip
+    except DesignError as exc:  # hqsym's own check of what the file built: name the file
+        sys.modules.pop(name, None)
+        text = str(exc).removeprefix("design: ")
+        raise DesignError(f"{where}: {text}") from None
     except BaseException as exc:  # KeyboardInterrupt, GeneratorExit, ... and every Exception
         sys.modules.pop(name, None)
         text = f"{exc}".splitlines()[0] if f"{exc}" else ""
@@ -518,8 +529,12 @@ def _load_toml(path: Path) -> Design:
         data = tomllib.loads(text)
     except UnicodeDecodeError:
         raise DesignError(f"{where}: not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise DesignError(f"{where}: malformed TOML: {exc}") from None
+    except ValueError as exc:  # TOMLDecodeError, 4,300-digit ints
+        raise DesignError(f"{where}: malformed TOML: {' '.join(str(exc).split())}") from None
+    except RecursionError:
+        raise DesignError(f"{where}: nested too deeply") from None
+    except OSError as exc:
+        raise DesignError(f"{where}: {exc.strerror}") from None
     table = data.get("design")
     if not isinstance(table, dict):
         raise DesignError(f"{where}: no [design] table")

@@ -114,6 +114,9 @@ BAD_TOML = {
     "radius 1e300": ('[reference]\nkind = "circle"\nradius = 1e300', "beyond the runtime's bound"),
     "yaw_rate 1e308": ('[reference]\nkind = "hover"\nyaw_rate = 1e308', "|wd| reaches"),
     "not UTF-8": ("kp = 'é'", "malformed TOML"),
+    "5,000-digit integer": ("kp = " + "1" * 5000, "4300 digits"),
+    "nested 3,000 deep": ("a = " + "[" * 3000 + "]" * 3000, "nested too deeply"),
+    "inline tables 2,000 deep": ("a = " + "{b = " * 2000 + "1" + "}" * 2000, "nested too deeply"),
 }
 
 
@@ -150,6 +153,12 @@ def test_bad_arguments_exit_2_before_any_work(tmp_path: Path, capsys) -> None:
         (["simulate", "paper", "--out", str(afile / "sub")], "cannot create"),
         (["generate", "--out", str(afile)], "not a folder"),
         (["generate", "--out", str(afile / "sub")], "cannot create"),
+        (["verify", "--seed", "-1"], "--seed -1"),
+        (["embedded", "--work", str(afile)], "not a folder"),
+        (["demo", "--out", str(afile)], "not a folder"),
+        (["study", "global", "--dask", "x"], "not a scheduler address"),
+        (["tune", "--vehicle", "crazyflie", "--scenarios", "step", "--dask", "x",
+          "--out", str(tmp_path / "t.toml")], "not a scheduler address"),
         (["study", "rate", "--out", str(afile)], "not a folder"),
         (["bench", "--json", str(tmp_path / "missing" / "b.json")], "does not exist"),
         (["bench", "--rounds", "2"], "--rounds"),

@@ -320,3 +320,28 @@ def test_a_poisoned_cache_is_regenerated_and_rebuilt(tmp_path: Path) -> None:
     Path(lib).write_bytes(Path(lib).read_bytes()[:1000])  # truncated
     assert _poison_run(tmp_path, design)[2] == thrust
     assert Path(lib).stat().st_size > 1000
+
+
+def test_the_casadi_prefix_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "d.py").write_text('from hqsym.design import Design\nDESIGN = Design(prefix="casadi")\n')
+    line = _one_line(_cli("generate", "--design", "d.py", cwd=tmp_path))
+    assert "d.py" in line and "'casadi' is reserved" in line
+
+
+def test_a_closed_stdout_is_one_line() -> None:
+    proc = subprocess.run(f"{sys.executable} -m hqsym.cli verify -n 10 >&-", shell=True,
+                          capture_output=True, text=True)  # fmt: skip
+    assert "stdout is closed" in _one_line(proc)
+
+
+def test_a_full_disk_is_one_line(tmp_path: Path) -> None:
+    """/dev/full: every write fails with ENOSPC; simulate says so in one line, exit 2 (before:
+    exit 3, and a truncated CSV)."""
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full")
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "paper_h0_plus.csv").symlink_to("/dev/full")
+    proc = _cli("simulate", "paper", "--duration", "1", "--out", str(out))
+    line = _one_line(proc)
+    assert "No space left on device" in line or "paper_h0_plus.csv" in line
