@@ -228,7 +228,7 @@ def test_verify_searches_and_catches_the_subtle_vbar0_at_small_n() -> None:
     d = load_design(SUBTLE)
     for n in (20, 50):
         for seed in range(20):
-            assert "w0_nonnegative" in verify(d, n=n, seed=seed, compiled=False).failed(), (n, s)
+            assert "w0_nonnegative" in verify(d, n=n, seed=seed, compiled=False).failed(), (n, seed)
 
 
 def _subtle_w0(p0: np.ndarray, v0: np.ndarray, kp: float, kv: float, L: float) -> float:
@@ -323,7 +323,9 @@ def test_a_poisoned_cache_is_regenerated_and_rebuilt(tmp_path: Path) -> None:
 
 
 def test_the_casadi_prefix_is_refused(tmp_path: Path) -> None:
-    (tmp_path / "d.py").write_text('from hqsym.design import Design\nDESIGN = Design(prefix="casadi")\n')
+    (tmp_path / "d.py").write_text(
+        'from hqsym.design import Design\nDESIGN = Design(prefix="casadi")\n'
+    )
     line = _one_line(_cli("generate", "--design", "d.py", cwd=tmp_path))
     assert "d.py" in line and "'casadi' is reserved" in line
 
