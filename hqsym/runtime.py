@@ -25,11 +25,20 @@ from typing import Any, Literal
 
 import numpy as np
 
+from hqsym import step
 from hqsym.codegen import GENERATED_FUNCTIONS, RUNTIME_API, rename
 from hqsym.controller import DIAGNOSTIC_OUTPUTS
 from hqsym.design import Design, DesignError, default_design
 from hqsym.params import Params
-from hqsym.step import OPTION_NAMES, Fallback, RuntimeOptions, Status, StepOutput
+from hqsym.step import (
+    OPTION_NAMES,
+    Fallback,
+    RuntimeOptions,
+    Status,
+    StepOutput,
+    _real_array,
+    _real_scalar,
+)
 from hqsym.vehicle import Vehicle
 
 __all__ = [
@@ -229,44 +238,6 @@ def compile_cached(
 # ---- argument checks: nothing reaches C unless it has the shape and type C expects ----
 
 
-def _real_array(name: str, value: Any, shape: tuple[int, ...], finite: bool) -> np.ndarray:
-    """``value`` as a float64 array of exactly ``shape`` (``-1``: any length), else
-    :class:`ValueError` naming ``name``. ``finite`` also rejects NaN and Inf (the stateless
-    entries); the runtime's ``update`` validates non-finite values itself and reports a status."""
-    if isinstance(value, (str, bytes)) or value is None:
-        raise ValueError(f"{name}: expected an array of real numbers, got {type(value).__name__}")
-    try:
-        arr = np.asarray(value)
-    except Exception as exc:  # ragged nested sequences and the like
-        raise ValueError(f"{name}: not an array of real numbers ({exc})") from None
-    if arr.dtype.kind not in "fiu":
-        raise ValueError(f"{name}: expected real numbers, got dtype {arr.dtype}")
-    if arr.ndim != len(shape) or any(
-        s not in (-1, n) for s, n in zip(shape, arr.shape, strict=True)
-    ):
-        want = " x ".join("N" if s == -1 else str(s) for s in shape)
-        got = " x ".join(str(n) for n in arr.shape) or "a scalar"
-        raise ValueError(f"{name}: expected shape {want}, got {got}")
-    out = arr.astype(float)
-    if finite and not np.all(np.isfinite(out)):
-        bad = np.argwhere(~np.isfinite(out))[0]
-        where = f" (row {bad[0]})" if out.ndim == 2 else ""
-        raise ValueError(f"{name}: NaN or Inf at index {tuple(int(i) for i in bad)}{where}")
-    return out
-
-
-def _real_scalar(name: str, value: Any) -> float:
-    """A real scalar (numpy scalars accepted; NaN and Inf pass: the runtime rejects them)."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(
-        value, (int, float, np.integer, np.floating)
-    ):
-        raise ValueError(f"{name}: expected a real number, got {type(value).__name__}")
-    try:
-        return float(value)
-    except OverflowError:
-        return math.inf if value > 0 else -math.inf
-
-
 # ---- ctypes mirrors of the public structs (sizes checked against the library at load) ----
 
 
@@ -455,6 +426,7 @@ def law_eval(
     if not ref.shape[0] == meas.shape[0] == state.shape[0]:
         raise ValueError(f"ref, meas, state: {ref.shape[0]}, {meas.shape[0]} and "
                          f"{state.shape[0]} rows; they must be equal")  # fmt: skip
+    ref, meas = _law_inputs(ref, meas, state)
     names = ["T", "omega", "zdot", "b1dot", "eta1", "mu_norm", "one_plus_c"]
     dnames = ["q0", "mu", "omega01", "DvR", "omega1_star"]
     n = ref.shape[0]
@@ -487,6 +459,56 @@ def law_eval(
             res[k] = diag[:, at : at + size].astype(float)
             at += size
     return res
+
+
+_BOUNDS: tuple[tuple[str, int, int, float], ...] = (
+    ("ref", 0, 3, step.MAX_POSITION), ("ref", 3, 6, step.MAX_VELOCITY),
+    ("ref", 6, 9, step.MAX_ACCELERATION), ("ref", 9, 12, step.MAX_JERK),
+    ("ref", 16, 19, step.MAX_RATE), ("meas", 0, 3, step.MAX_POSITION),
+    ("meas", 3, 6, step.MAX_VELOCITY), ("state", 0, 3, step.MAX_STATE),
+    ("state", 4, 7, step.MAX_STATE),
+)  # fmt: skip
+"""The runtime's input bounds, per column range of law_eval's arrays."""
+
+
+def _law_inputs(
+    ref: np.ndarray, meas: np.ndarray, state: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The runtime's input rules for the stateless law (as ``update`` and eval apply them): every
+    component within its bound, ``h = +1`` or ``-1``, each quaternion within
+    ``QUAT_NORM_TOL`` of unit norm and normalised (scaled first, so no norm overflows); a
+    :class:`ValueError` names the first row and column that breaks one. Returns ``ref`` and
+    ``meas`` with unit quaternions."""
+    arrays = {"ref": ref, "meas": meas, "state": state}
+    for name, a, b, bound in _BOUNDS:
+        bad = np.argwhere(np.abs(arrays[name][:, a:b]) > bound)
+        if len(bad):
+            r, c = bad[0]
+            value = float(arrays[name][r, a + c])
+            raise ValueError(f"{name}: row {r}, column {a + c}: |{value!r}| "
+                             f"is beyond the runtime's bound {bound:g}")  # fmt: skip
+    h = state[:, 3]
+    bad_h = np.flatnonzero((h != 1.0) & (h != -1.0))
+    if len(bad_h):
+        raise ValueError(f"state: row {bad_h[0]}, column 3: h = {float(h[bad_h[0]])!r}; must be "
+                         "+1 or -1")  # fmt: skip
+    out = []
+    for name, arr, cols in (("ref", ref, slice(12, 16)), ("meas", meas, slice(6, 10))):
+        q = arr[:, cols]
+        scale = np.max(np.abs(q), axis=1, keepdims=True)
+        with np.errstate(all="ignore"):
+            unit = q / scale
+            norm = scale[:, 0] * np.linalg.norm(unit, axis=1)
+        off = np.flatnonzero(~(np.abs(norm - 1.0) <= step.QUAT_NORM_TOL))
+        if len(off):
+            r = off[0]
+            raise ValueError(f"{name}: row {r}: the quaternion's norm is {float(norm[r])!r}; it "
+                             "must be "
+                             f"within {step.QUAT_NORM_TOL:g} of 1")  # fmt: skip
+        fixed = arr.copy()
+        fixed[:, cols] = unit / np.linalg.norm(unit, axis=1, keepdims=True)
+        out.append(fixed)
+    return out[0], out[1]
 
 
 class CController:
@@ -636,9 +658,17 @@ class CController:
         """The params vector as the generated functions see it."""
         return np.array(self._ctl.law_params[:], dtype=float)
 
-    def status_text(self, status: Status) -> str:
-        """The C library's text for a status."""
-        text: bytes = self._lib.c.status_str(int(status))
+    def status_text(self, status: Status | int) -> str:
+        """The C library's text for a status; :class:`ValueError` for an unknown one."""
+        if isinstance(status, bool) or not isinstance(status, (int, np.integer)):
+            raise ValueError(f"status: expected a Status, got {type(status).__name__}")
+        try:
+            known = Status(int(status))
+        except ValueError:
+            raise ValueError(
+                f"status {status!r}: not a hqsym status (0-{len(Status) - 1})"
+            ) from None
+        text: bytes = self._lib.c.status_str(int(known))
         return text.decode()
 
 
@@ -662,7 +692,10 @@ class CLee:
         for name, value in gains.items():
             if name not in ("m", "g", "kx", "kv", "kR", "kw"):
                 raise ValueError(f"unknown Lee gain {name!r}")
-            setattr(self._prm, name, value)
+            v = _real_scalar(name, value)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"Lee gain {name} = {value!r}: must be finite and > 0")
+            setattr(self._prm, name, v)
         self._sp = self._lib.s["setpoint"]()
         self._ms = self._lib.s["measurement"]()
         self._out = self._lib.lee_output()
@@ -697,7 +730,10 @@ class CLee:
     ) -> tuple[Status, float, np.ndarray]:
         """Torque variant: ``(status, T [N], torque [N m])``."""
         self._load(setpoint, measurement)
-        w = (self._lib.real * 3)(*_real_array("w_meas", w_meas, (3,), finite=False).tolist())
+        w_arr = _real_array("w_meas", w_meas, (3,), finite=False)
+        if not np.all(np.isfinite(w_arr)):  # the C baseline does not look: the binding does
+            return Status.ERR_MEASUREMENT, 0.0, np.zeros(3)
+        w = (self._lib.real * 3)(*w_arr.tolist())
         st = self._lib.c.lee_update_torque(ctypes.byref(self._prm), ctypes.byref(self._sp),
                                                    ctypes.byref(self._ms), w,
                                                    ctypes.byref(self._out))  # fmt: skip

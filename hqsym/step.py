@@ -11,6 +11,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -193,6 +194,50 @@ def _clamp(x: float, lim: float) -> tuple[float, bool]:
     return x, False
 
 
+# ---- argument checks, shared by the bindings and this mirror ----
+
+
+def _real_array(name: str, value: Any, shape: tuple[int, ...], finite: bool) -> np.ndarray:
+    """``value`` as a float64 array of exactly ``shape`` (``-1``: any length), else
+    :class:`ValueError` naming ``name``. ``finite`` also rejects NaN and Inf (the stateless
+    entries); the runtime's ``update`` validates non-finite values itself and reports a status."""
+    if isinstance(value, (str, bytes)) or value is None:
+        raise ValueError(f"{name}: expected an array of real numbers, got {type(value).__name__}")
+    if isinstance(value, np.ma.MaskedArray):
+        raise ValueError(f"{name}: a masked array; fill or drop the masked values first (a mask "
+                         "is not something the controller can use)")  # fmt: skip
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # ragged nested sequences and the like
+        raise ValueError(f"{name}: not an array of real numbers ({exc})") from None
+    if arr.dtype.kind not in "fiu":
+        raise ValueError(f"{name}: expected real numbers, got dtype {arr.dtype}")
+    if arr.ndim != len(shape) or any(
+        s not in (-1, n) for s, n in zip(shape, arr.shape, strict=True)
+    ):
+        want = " x ".join("N" if s == -1 else str(s) for s in shape)
+        got = " x ".join(str(n) for n in arr.shape) or "a scalar"
+        raise ValueError(f"{name}: expected shape {want}, got {got}")
+    out = arr.astype(float)
+    if finite and not np.all(np.isfinite(out)):
+        bad = np.argwhere(~np.isfinite(out))[0]
+        where = f" (row {bad[0]})" if out.ndim == 2 else ""
+        raise ValueError(f"{name}: NaN or Inf at index {tuple(int(i) for i in bad)}{where}")
+    return out
+
+
+def _real_scalar(name: str, value: Any) -> float:
+    """A real scalar (numpy scalars accepted; NaN and Inf pass: the runtime rejects them)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.integer, np.floating)
+    ):
+        raise ValueError(f"{name}: expected a real number, got {type(value).__name__}")
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
+
+
 class ReferenceController:
     """The C ``hqsym_update`` in Python, on the symbolic (double) law.
 
@@ -373,17 +418,20 @@ class ReferenceController:
     def update(self, setpoint: np.ndarray, measurement: np.ndarray, dt: float) -> StepOutput:
         """One control step: ``setpoint[19] = [pd, vd, ad, jd, qd, wd]``, ``measurement[10] =
         [p, v, q]``, ``dt`` [s] the period until the next call."""
+        # exactly CController's argument checks: a wrong shape or type is a ValueError
+        raw_sp = _real_array("setpoint", setpoint, (19,), finite=False)
+        raw_ms = _real_array("measurement", measurement, (10,), finite=False)
+        dt = _real_scalar("dt", dt)
         self._mon.n_updates += 1
         st, opt = self._st, self.options
-        dt = float(dt)
-        raw_sp, raw_ms = np.asarray(setpoint, dtype=float), np.asarray(measurement, dtype=float)
         status, ref, meas = self._validate(raw_sp, raw_ms, dt)
         if status != Status.OK:
             return self._reject(raw_ms, dt, status)
         quat_warn = _norm_warn(raw_sp[12:16]) or _norm_warn(raw_ms[6:10])
         mon = self._mon  # a stuck sensor: the same measurement, bit for bit, for stale_time
         if opt.stale_time > 0:
-            if np.array_equal(mon.last_meas, raw_ms):
+            # bit for bit, as the C runtime compares (+0.0 and -0.0 differ; NaN repeats)
+            if mon.last_meas.tobytes() == raw_ms.tobytes():
                 mon.stale_timer += dt
             else:
                 mon.last_meas, mon.stale_timer = raw_ms.copy(), 0.0

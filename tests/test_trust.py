@@ -347,3 +347,85 @@ def test_a_full_disk_is_one_line(tmp_path: Path) -> None:
     proc = _cli("simulate", "paper", "--duration", "1", "--out", str(out))
     line = _one_line(proc)
     assert "No space left on device" in line or "paper_h0_plus.csv" in line
+
+
+# ---------------------------------------------------------------- the bindings (child process)
+
+BINDINGS = r"""
+import numpy as np
+from hqsym.runtime import CController, CLee, law_eval
+from hqsym.step import ReferenceController, RuntimeOptions, Status
+from hqsym.params import Params
+
+SP = np.r_[np.zeros(12), 1.0, 0, 0, 0, np.zeros(3)]
+MS = np.r_[0.1, 0, 0, 0, 0, 0, 1.0, 0, 0, 0]
+
+def refuses(fn, *words):
+    try:
+        fn()
+    except ValueError as exc:
+        for w in words:
+            assert w in str(exc), (w, str(exc))
+        return
+    raise AssertionError(f"accepted: {words}")
+
+# 1. ReferenceController validates exactly as CController does
+for make in (CController, ReferenceController):
+    c = make()
+    refuses(lambda: c.update(SP, MS, "0.002"), "dt")
+    refuses(lambda: c.update(SP, MS, True), "dt")
+    refuses(lambda: c.update(SP.astype(str), MS, 0.002), "setpoint")
+    refuses(lambda: c.update(SP + 0j, MS, 0.002), "setpoint", "complex")
+    refuses(lambda: c.update(SP[:5], MS, 0.002), "setpoint", "shape")
+    refuses(lambda: c.update(np.ma.masked_array(SP), MS, 0.002), "setpoint", "masked")
+    refuses(lambda: c.update(SP, np.ma.masked_array(MS, mask=[1] + [0] * 9), 0.002),
+            "measurement", "masked")
+    assert c.monitor["n_updates"] == 0  # no refused call counts
+
+# 2. the stale check compares bits: alternating +0.0 / -0.0 is a moving sensor, in both
+for make in (CController, ReferenceController):
+    c = make(options=RuntimeOptions(stale_time=0.01))
+    for k in range(40):
+        ms = MS.copy()
+        ms[1] = 0.0 if k % 2 else -0.0
+        assert c.update(SP, ms, 0.002).status == Status.OK, (make.__name__, k)
+
+# 3. law_eval refuses what the runtime refuses, normalises a near-unit quaternion
+ref, meas, state = SP[None, :], MS[None, :], np.r_[0, 0, 0, 1.0, 0, 0, 0][None, :]
+p = Params()
+base = law_eval(ref, meas, state, p, "double")["T"][0, 0]
+for what, r, m, s, words in [
+    ("q = 0", ref, np.r_[MS[:6], 0, 0, 0, 0][None, :], state, ("meas", "norm")),
+    ("|q| = 2", ref, np.r_[MS[:6], 2.0, 0, 0, 0][None, :], state, ("meas", "norm")),
+    ("|qd| = 0.5", np.r_[SP[:12], 0.5, 0, 0, 0, SP[16:]][None, :], meas, state, ("ref", "norm")),
+    ("h = 0.5", ref, meas, np.r_[0, 0, 0, 0.5, 0, 0, 0][None, :], ("state", "h = 0.5")),
+    ("p = 1e200", ref, np.r_[1e200, MS[1:]][None, :], state, ("meas", "bound")),
+    ("z = 1e7", ref, meas, np.r_[1e7, 0, 0, 1.0, 0, 0, 0][None, :], ("state", "bound")),
+]:
+    refuses(lambda: law_eval(r, m, s, p, "double"), *words)
+q = np.r_[MS[:6], 1.05, 0, 0, 0][None, :]
+assert law_eval(ref, q, state, p, "double")["T"][0, 0] == base
+big = np.r_[MS[:6], 1e308, 1e308, 1e308, 1e308][None, :]
+refuses(lambda: law_eval(ref, big, state, p, "double"), "norm")  # 2e308: no overflow, refused
+
+# 4. CLee: a NaN gyro is a rejected measurement; m <= 0 is refused
+lee = CLee()
+st, T, tau = lee.update_torque(SP, MS, np.array([np.nan, 0, 0]))
+assert st == Status.ERR_MEASUREMENT and np.all(np.isfinite(tau))
+refuses(lambda: CLee(m=-1.0), "m")
+refuses(lambda: CLee(m=0.0), "m")
+refuses(lambda: CLee(kx=float("nan")), "kx")
+
+# 5. status_text refuses an unknown status
+c = CController()
+assert c.status_text(Status.ERR_DT)
+refuses(lambda: c.status_text(2**40), "not a hqsym status")
+refuses(lambda: c.status_text(-1), "not a hqsym status")
+print("OK")
+"""
+
+
+def test_the_bindings_refuse_what_the_runtime_refuses() -> None:
+    """In a child process (a binding that misbehaves can crash its interpreter)."""
+    proc = subprocess.run([sys.executable, "-c", BINDINGS], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout.strip() == "OK", proc.stderr[-3000:]
