@@ -41,8 +41,20 @@ def import_graph() -> dict[str, set[str]]:
                     mod = node.module or ""
                 found.add(mod)
                 found |= {f"{mod}.{a.name}" for a in node.names}
+        found = {_canonical(m) for m in found}
         graph[name] = {m for m in found if m in modules and m != name}
     return graph
+
+
+def _canonical(module: str) -> str:
+    """A flat name (``hqsym.design``) as the module it names (``hqsym.designs.design``)."""
+    from hqsym import MOVED
+
+    head, _, rest = module.partition(".")
+    first, _, tail = rest.partition(".")
+    if head == "hqsym" and first in MOVED:
+        return ".".join(["hqsym", MOVED[first], first] + ([tail] if tail else []))
+    return module
 
 
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -84,7 +96,7 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_no_import_cycle_in_the_package() -> None:
     graph = import_graph()
-    assert len(graph) > 20 and "hqsym.design" in graph
+    assert len(graph) > 20 and "hqsym.designs.design" in graph
     assert cycles(graph) == []
 
 

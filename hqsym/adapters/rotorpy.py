@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from hqsym.params import Params
-from hqsym.reference import yaw_attitude
-from hqsym.runtime import CController, Variant
-from hqsym.step import RuntimeOptions, Status
+from hqsym.bindings.runtime import CController, Variant
+from hqsym.bindings.step import RuntimeOptions, Status
+from hqsym.symbolic.params import Params
+from hqsym.symbolic.reference import yaw_attitude
 
 __all__ = ["F", "HybridCTBR", "enu_to_paper_quat", "paper_to_enu_rates"]
 

@@ -36,16 +36,16 @@ import numpy as np
 
 from hqsym import __version__
 from hqsym.codegen.lowering import HELPERS, lower_to_float32
-from hqsym.controller import (
+from hqsym.designs.design import Design, DesignError, default_design
+from hqsym.symbolic.controller import (
     MEAS_LAYOUT,
     RUNTIME_LAW_OUTPUTS,
     STATE_LAYOUT,
     ControllerSpec,
 )
-from hqsym.design import Design, DesignError, default_design
-from hqsym.params import PARAM_DOCS
-from hqsym.plant import PLANT_LAYOUT, plant_step_function
-from hqsym.reference import REF_LAYOUT
+from hqsym.symbolic.params import PARAM_DOCS
+from hqsym.symbolic.plant import PLANT_LAYOUT, plant_step_function
+from hqsym.symbolic.reference import REF_LAYOUT
 
 __all__ = [
     "FunctionSpec",
@@ -491,7 +491,7 @@ build (the header maps the public name onto it, so mixing precisions fails to li
 
 
 def _runtime_files(ctx: _Context) -> list[GeneratedFile]:
-    from hqsym.params import OPTION_NAMES, RuntimeOptions
+    from hqsym.symbolic.params import OPTION_NAMES, RuntimeOptions
 
     d = ctx.design
     defaults = d.default_params()

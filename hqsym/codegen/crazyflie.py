@@ -25,10 +25,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hqsym.design import Design
+from hqsym.designs.design import Design
 
 if TYPE_CHECKING:
-    from hqsym.vehicle import Vehicle
+    from hqsym.designs.vehicle import Vehicle
 
 __all__ = [
     "ADAPTER_PARAMS",
@@ -87,7 +87,7 @@ def _camel(name: str) -> str:
 def param_entries(design: Design) -> tuple[ParamEntry, ...]:
     """Every PARAM entry of the design's adapter, in order: the law's parameters (the design's
     own included), hqsym's runtime options, the adapter's parameters."""
-    from hqsym.params import OPTION_NAMES
+    from hqsym.symbolic.params import OPTION_NAMES
 
     entries = [ParamEntry(LAW_PARAM_NAMES.get(n, _camel(n)), f"law.{n}")
                for n in (*design.param_names, *OPTION_NAMES)]  # fmt: skip
@@ -105,7 +105,7 @@ def param_entries(design: Design) -> tuple[ParamEntry, ...]:
 
 
 def _vehicle() -> Vehicle:
-    from hqsym.vehicle import preset
+    from hqsym.designs.vehicle import preset
 
     return preset("crazyflie")
 
@@ -129,7 +129,7 @@ def law_defaults(design: Design, config: str | Path | None = None) -> dict[str, 
     (:func:`tuned_config`; its runtime options are not taken), the controller's mass (the
     vehicle's) and the stale time. Raises :class:`CrazyflieError` for a configuration that
     does not load for the design."""
-    from hqsym.config import ConfigError, load_config
+    from hqsym.designs.config import ConfigError, load_config
 
     out: dict[str, float] = {}
     path = tuned_config(design, config)

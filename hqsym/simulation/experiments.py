@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from hqsym import so3
-from hqsym.design import Design, default_design
-from hqsym.params import Params
+from hqsym.designs.design import Design, default_design
 from hqsym.sim import Scenario, first_time_below, paper_scenario, position_error, save_results
 from hqsym.sim import simulate as run_sim
+from hqsym.symbolic import so3
+from hqsym.symbolic.params import Params
 
 __all__ = ["PaperRun", "euler_angles", "format_summary", "run_paper", "yaw_error"]
 

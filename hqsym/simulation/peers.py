@@ -32,11 +32,11 @@ from typing import Any
 
 import numpy as np
 
-from hqsym import firmware
+from hqsym.bindings.runtime import REQUIRED_CFLAGS, source_dirs
 from hqsym.codegen.crazyflie import param_entries
-from hqsym.design import default_design
-from hqsym.runtime import REQUIRED_CFLAGS, source_dirs
-from hqsym.vehicle import Vehicle, preset
+from hqsym.designs.design import default_design
+from hqsym.designs.vehicle import Vehicle, preset
+from hqsym.tools import firmware
 
 __all__ = [
     "CONTROLLERS",

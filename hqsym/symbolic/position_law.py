@@ -24,10 +24,10 @@ from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 
-from hqsym.params import PARAM_NAMES, Parameter, Params, SymbolicParams
+from hqsym.symbolic.params import PARAM_NAMES, Parameter, Params, SymbolicParams
 
 if TYPE_CHECKING:
-    from hqsym.reference import ReferenceSource
+    from hqsym.symbolic.reference import ReferenceSource
 
 __all__ = [
     "ALGEBRAIC",

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from hqsym.controller import RUNTIME_LAW_OUTPUTS, ControllerSpec, build_controller
-from hqsym.fastcall import FastFunction
-from hqsym.params import (  # re-exported: their home is hqsym.params
+from hqsym.symbolic.controller import RUNTIME_LAW_OUTPUTS, ControllerSpec, build_controller
+from hqsym.symbolic.fastcall import FastFunction
+from hqsym.symbolic.params import (  # re-exported: their home is hqsym.params
     MAX_HOLD_TIME,
     MAX_PARAM,
     MAX_STATE,
@@ -267,7 +267,7 @@ class ReferenceController:
         options, kept when ``None``), keeping the state and the fault monitor; z and b1 are
         clipped to boxes that shrank below them. A rejected set returns ``ERR_PARAM`` and
         changes nothing."""
-        from hqsym.design import Design
+        from hqsym.designs.design import Design
 
         try:
             Design(spec=self._spec if self._spec is not None else ControllerSpec()).check_params(

@@ -27,11 +27,12 @@ from typing import Any
 
 import numpy as np
 
-from hqsym import firmware, so3
+from hqsym.bindings.runtime import REQUIRED_CFLAGS, design_dir, source_dirs
 from hqsym.codegen import rename
-from hqsym.design import Design, DesignError, default_design
-from hqsym.runtime import REQUIRED_CFLAGS, design_dir, source_dirs
+from hqsym.designs.design import Design, DesignError, default_design
 from hqsym.sim import Kick, paper_scenario, simulate
+from hqsym.symbolic import so3
+from hqsym.tools import firmware
 
 __all__ = [
     "CHECK_TICKS",
@@ -451,7 +452,7 @@ class EmbeddedReport:
 
     def to_json(self) -> str:
         """As JSON."""
-        from hqsym.jsonout import dumps
+        from hqsym.bindings.jsonout import dumps
 
         return dumps(asdict(self))
 
@@ -488,8 +489,8 @@ def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
     gradient, algebraic saturations) and the firmware-flags comparison with the firmware's Lee
     (:func:`firmware_report_fields`: skipped, in one line, without ``$CRAZYFLIE_FIRMWARE_DIR``)
     are measured beside the paper's design only."""
-    from hqsym.runtime import CController
-    from hqsym.step import ReferenceController
+    from hqsym.bindings.runtime import CController
+    from hqsym.bindings.step import ReferenceController
 
     missing = missing_tools()
     if missing:
@@ -554,8 +555,8 @@ def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
     lee_n = int(statistics.median(run.lee_instructions[i] for i in lee_ok))
     lee_c = int(statistics.median(run.lee_cycles[i] for i in lee_ok))
     breakdown = dict(sorted(run.by_function[median_i].items(), key=lambda kv: -kv[1]))
-    from hqsym.controller import ControllerSpec
-    from hqsym.position_law import ALGEBRAIC, SaturatedPD
+    from hqsym.symbolic.controller import ControllerSpec
+    from hqsym.symbolic.position_law import ALGEBRAIC, SaturatedPD
 
     option_specs = {
         "ad_gradient": ControllerSpec(gradient="ad"),

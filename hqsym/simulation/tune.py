@@ -34,11 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from hqsym.design import Design, default_design
-from hqsym.params import Params
-from hqsym.scenario import FlightScenario, fly, metrics
+from hqsym.designs.design import Design, default_design
+from hqsym.designs.vehicle import Vehicle
+from hqsym.simulation.scenario import FlightScenario, fly, metrics
 from hqsym.studies import _design_path, _load
-from hqsym.vehicle import Vehicle
+from hqsym.symbolic.params import Params
 
 __all__ = ["DEFAULT_SPACE", "TuneResult", "Weights", "feasible", "objective", "tune"]
 
@@ -92,7 +92,7 @@ def _mu_bound(params: Params, design: Design, scenarios: Sequence[FlightScenario
     """``g + sup|ubar0| + sqrt(3) K + max|ad|`` [m/s^2]: the largest ``|mu|`` of the law."""
     import casadi as ca
 
-    from hqsym.params import SymbolicParams
+    from hqsym.symbolic.params import SymbolicParams
 
     p = ca.SX.sym("p", len(design.param_names))
     sup = float(ca.Function("sup", [p], [design.law.ubar0_sup(SymbolicParams(
@@ -111,7 +111,7 @@ def feasible(
     except ValueError as exc:
         return str(exc)
     if "float32" in design.precisions:
-        from hqsym.runtime import CController
+        from hqsym.bindings.runtime import CController
 
         try:
             CController(params, variant="float32", design=design)
@@ -291,7 +291,7 @@ def tune(
         after=_flights(best, d, flights),
         names=names,
     )
-    from hqsym.verify import verify
+    from hqsym.verification.verify import verify
 
     rep = verify(d, n=verify_n, params=best)
     result.verify_passed = rep.passed
@@ -365,7 +365,7 @@ def write_report(
 ) -> list[Path]:
     """The configuration ``out``, and beside it ``<stem>_report.md``, ``<stem>_report.json`` and
     one figure per scenario (``<stem>_<scenario>.png``: before and after)."""
-    from hqsym.jsonout import dumps
+    from hqsym.bindings.jsonout import dumps
 
     files = [out]
     out.write_text(config_text(result, design, vehicle, command))

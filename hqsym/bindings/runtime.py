@@ -25,12 +25,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from hqsym import step
-from hqsym.codegen import GENERATED_FUNCTIONS, RUNTIME_API, rename
-from hqsym.controller import DIAGNOSTIC_OUTPUTS
-from hqsym.design import Design, DesignError, default_design
-from hqsym.params import Params
-from hqsym.step import (
+from hqsym.bindings import step
+from hqsym.bindings.step import (
     OPTION_NAMES,
     Fallback,
     RuntimeOptions,
@@ -39,7 +35,11 @@ from hqsym.step import (
     _real_array,
     _real_scalar,
 )
-from hqsym.vehicle import Vehicle
+from hqsym.codegen import GENERATED_FUNCTIONS, RUNTIME_API, rename
+from hqsym.designs.design import Design, DesignError, default_design
+from hqsym.designs.vehicle import Vehicle
+from hqsym.symbolic.controller import DIAGNOSTIC_OUTPUTS
+from hqsym.symbolic.params import Params
 
 __all__ = [
     "COMPILE_FLAGS",
@@ -87,7 +87,7 @@ _TOOL_HEADERS = ("baselines/lee.h", "baselines/rotation.h", "sim/hqsym_sim.h",
 
 def source_dirs() -> tuple[Path, Path]:
     """``(generated, c_runtime)`` folders: the checkout's, else the installed package's copy."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1]  # the hqsym package
     for base in (here.parent, here / "_csrc"):
         gen, rt = base / "generated", base / "c_runtime"
         if (gen / "hqsym_runtime.c").is_file() and (rt / "baselines" / "lee.c").is_file():
@@ -118,7 +118,7 @@ def cache_dir() -> Path:
 @functools.lru_cache(maxsize=1)
 def _generator_fingerprint() -> str:
     """Short hash of hqsym's Python sources and C templates (what generates a design's folder)."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1]  # the hqsym package
     key = hashlib.sha256()
     templates = [q for q in (here / "codegen" / "templates").rglob("*") if q.is_file()]
     for path in sorted([*here.rglob("*.py"), *templates]):

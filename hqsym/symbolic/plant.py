@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from hqsym import so3
-from hqsym.params import PARAM_NAMES, SymbolicParams
+from hqsym.symbolic import so3
+from hqsym.symbolic.params import PARAM_NAMES, SymbolicParams
 
 __all__ = [
     "PLANT_LAYOUT",

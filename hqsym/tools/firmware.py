@@ -31,7 +31,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Literal
 
-from hqsym.runtime import cache_dir, compiler
+from hqsym.bindings.runtime import cache_dir, compiler
 
 __all__ = [
     "AUTOCONF",

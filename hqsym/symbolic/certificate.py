@@ -17,9 +17,15 @@ from collections.abc import Callable
 
 import casadi as ca
 
-from hqsym import so3
-from hqsym.controller import IN_NAMES, ControllerSpec, _inputs, build_controller, law_expressions
-from hqsym.params import SymbolicParams
+from hqsym.symbolic import so3
+from hqsym.symbolic.controller import (
+    IN_NAMES,
+    ControllerSpec,
+    _inputs,
+    build_controller,
+    law_expressions,
+)
+from hqsym.symbolic.params import SymbolicParams
 
 __all__ = ["LawOverride", "certificate_function", "closed_loop_field"]
 

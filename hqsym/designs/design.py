@@ -38,8 +38,8 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
-from hqsym.controller import ControllerFunctions, ControllerSpec, _c_text, build_controller
-from hqsym.params import (
+from hqsym.symbolic.controller import ControllerFunctions, ControllerSpec, _c_text, build_controller
+from hqsym.symbolic.params import (
     PARAM_NAMES,
     PARAM_UNITS,
     Parameter,
@@ -49,7 +49,7 @@ from hqsym.params import (
     disturbance_rules,
     param_bounds,
 )
-from hqsym.position_law import (
+from hqsym.symbolic.position_law import (
     SATURATIONS,
     PositionLaw,
     SaturatedPD,
@@ -255,7 +255,7 @@ class Design:
         rounded (``b_max = 0.99999999`` against ``K = 1``), is named."""
         vec = self.vector(params)
         if precision == "float32":
-            from hqsym.float32 import Float32Error, evaluate_float32, to_float32
+            from hqsym.symbolic.float32 import Float32Error, evaluate_float32, to_float32
 
             names = self.param_names
             try:

@@ -51,14 +51,14 @@ from typing import Any
 
 import numpy as np
 
-from hqsym import so3
-from hqsym.config import ConfigError, _reference
-from hqsym.design import Design, default_design
-from hqsym.params import Params
-from hqsym.reference import Circle, Hover, ReferenceSource
+from hqsym.bindings.step import RuntimeOptions
+from hqsym.designs.config import ConfigError, _reference
+from hqsym.designs.design import Design, default_design
+from hqsym.designs.vehicle import CRAZYFLIE, Vehicle, VehicleError, parse_vehicle
 from hqsym.sim import MAX_DURATION, Fault, Scenario, first_time_below, position_error, simulate
-from hqsym.step import RuntimeOptions
-from hqsym.vehicle import CRAZYFLIE, Vehicle, VehicleError, parse_vehicle
+from hqsym.symbolic import so3
+from hqsym.symbolic.params import Params
+from hqsym.symbolic.reference import Circle, Hover, ReferenceSource
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -398,7 +398,7 @@ def write_outputs(
     title: str,
 ) -> list[Path]:
     """Figures (``<name>.png``), the CSV of the run and its JSON summary into ``out``."""
-    from hqsym.jsonout import dumps
+    from hqsym.bindings.jsonout import dumps
     from hqsym.sim import save_results
 
     out.mkdir(parents=True, exist_ok=True)

@@ -33,13 +33,13 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from hqsym import so3
-from hqsym.certificate import certificate_function, closed_loop_field
-from hqsym.design import Design, default_design
+from hqsym.designs.design import Design, default_design
 from hqsym.evaluate import evaluate_mapped
-from hqsym.params import Params, SymbolicParams
-from hqsym.position_law import assumption4_margin
-from hqsym.reference import Circle, Figure8, Hover, ReferenceSource
+from hqsym.symbolic import so3
+from hqsym.symbolic.certificate import certificate_function, closed_loop_field
+from hqsym.symbolic.params import Params, SymbolicParams
+from hqsym.symbolic.position_law import assumption4_margin
+from hqsym.symbolic.reference import Circle, Figure8, Hover, ReferenceSource
 
 __all__ = ["SAMPLE_REFERENCES", "Report", "Row", "sample_law_inputs", "verify"]
 
@@ -669,7 +669,7 @@ class _Checker:
     # ---- the generated C ----
 
     def compiled(self) -> list[Row]:
-        from hqsym.runtime import law_eval
+        from hqsym.bindings.runtime import law_eval
 
         names = ("T", "omega", "zdot", "b1dot", "eta1")
         sym = evaluate_mapped(self.F.law, self.ref, self.meas, self.state, self.pvec)
@@ -699,7 +699,7 @@ class _Checker:
         return rows
 
     def _float32(self, S: np.ndarray) -> Row:
-        from hqsym.runtime import law_eval
+        from hqsym.bindings.runtime import law_eval
 
         names = ("T", "omega", "zdot", "b1dot", "eta1")
         f = law_eval(self.ref, self.meas, self.state, self.params, "float32", self.design)

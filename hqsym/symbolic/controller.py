@@ -33,10 +33,10 @@ from typing import Literal
 
 import casadi as ca
 
-from hqsym import so3
-from hqsym.params import PARAM_NAMES, SymbolicParams
-from hqsym.position_law import TANH, PositionLaw, SaturatedPD, Saturation
-from hqsym.reference import REF_LAYOUT
+from hqsym.symbolic import so3
+from hqsym.symbolic.params import PARAM_NAMES, SymbolicParams
+from hqsym.symbolic.position_law import TANH, PositionLaw, SaturatedPD, Saturation
+from hqsym.symbolic.reference import REF_LAYOUT
 
 __all__ = [
     "DIAGNOSTIC_OUTPUTS",

@@ -31,13 +31,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hqsym.controller import ControllerSpec
-from hqsym.params import OPTION_NAMES, Params, RuntimeOptions
-from hqsym.position_law import PositionLaw, check_assumption4
-from hqsym.reference import Circle, Figure8, Hover, ReferenceSource
+from hqsym.symbolic.controller import ControllerSpec
+from hqsym.symbolic.params import OPTION_NAMES, Params, RuntimeOptions
+from hqsym.symbolic.position_law import PositionLaw, check_assumption4
+from hqsym.symbolic.reference import Circle, Figure8, Hover, ReferenceSource
 
 if TYPE_CHECKING:  # pragma: no cover
-    from hqsym.design import Design
+    from hqsym.designs.design import Design
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -113,7 +113,7 @@ def _check_reference_bounds(source: ReferenceSource) -> None:
     """Reject a reference the runtime would reject on every call: its position, velocity,
     acceleration, jerk and rate, sampled at 601 instants over 60 s, must stay within the runtime's
     bounds (``hqsym_runtime.h``)."""
-    from hqsym.step import MAX_ACCELERATION, MAX_JERK, MAX_POSITION, MAX_RATE, MAX_VELOCITY
+    from hqsym.bindings.step import MAX_ACCELERATION, MAX_JERK, MAX_POSITION, MAX_RATE, MAX_VELOCITY
 
     limits = (("pd", 0, MAX_POSITION, "m"), ("vd", 3, MAX_VELOCITY, "m/s"),
               ("ad", 6, MAX_ACCELERATION, "m/s^2"), ("jd", 9, MAX_JERK, "m/s^3"),
@@ -189,7 +189,7 @@ def parse_config(
     Assumption 4 for the design's law (or ``law``), with ``max|ad|`` of the reference when one is
     given. A ``[design]`` table is the design file's and is ignored here.
     """
-    from hqsym.design import Design, default_design
+    from hqsym.designs.design import Design, default_design
 
     if design is None:
         design = Design(spec=ControllerSpec(law=law)) if law is not None else default_design()

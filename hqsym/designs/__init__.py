@@ -1,0 +1,3 @@
+"""What defines one generated controller (a design), its configuration files, and the vehicles it
+flies.
+"""

@@ -1,0 +1,1 @@
+"""``hqsym verify``: the derivative-correctness certificate of a design."""
