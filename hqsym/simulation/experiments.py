@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from hqsym.sim import simulate as run_sim
 from hqsym.symbolic import so3
 from hqsym.symbolic.params import Params
 
-__all__ = ["PaperRun", "euler_angles", "format_summary", "run_paper", "yaw_error"]
+__all__ = ["PaperRun", "euler_angles", "fig5", "fig6", "format_summary", "run_paper", "yaw_error"]
 
 
 @dataclass(frozen=True)
@@ -71,35 +72,68 @@ def _summary(res: dict[str, np.ndarray], h0: float) -> PaperRun:
     )
 
 
-def _figures(runs: dict[float, dict[str, np.ndarray]], out: Path) -> list[Path]:
+def _figures(
+    runs: dict[float, dict[str, np.ndarray]], out: Path, design: Design | None = None
+) -> list[Path]:
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for fig, name in ((fig5(runs, design), "fig5_euler_angles.png"),
+                      (fig6(runs, design), "fig6_position_error.png")):  # fmt: skip
+        fig.savefig(out / name, dpi=120)
+        plt.close(fig)
+        paths.append(out / name)
+    return paths
+
+
+_COLORS = {1.0: "tab:blue", -1.0: "tab:red"}
+
+
+def _named(design: Design | None) -> str:
+    return "" if design is None or design.is_default else f" (design {design.prefix})"
+
+
+def fig5(runs: dict[float, dict[str, np.ndarray]], design: Design | None = None) -> Any:
+    """The paper's Fig. 5 (Euler angles of both runs, the reference yaw under them) as a
+    matplotlib figure; the legend sits beside the axes, over no data."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colors = {1.0: "tab:blue", -1.0: "tab:red"}
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    named, colors = _named(design), _COLORS
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     for h0, res in runs.items():
         e = euler_angles(res["q"])
         ed = euler_angles(res["qd"])
         for i, name in enumerate(("roll", "pitch", "yaw")):
-            axes[i].plot(res["t"], e[:, i], color=colors[h0], label=f"h(0) = {h0:+.0f}")
-            if i == 2:
-                axes[i].plot(res["t"], ed[:, 2], "k--", lw=1, label="reference" if h0 > 0 else None)
+            if i == 2 and h0 == next(iter(runs)):  # the reference under the curves, wide and pale
+                axes[i].plot(res["t"], ed[:, 2], color="0.75", lw=5, zorder=1, label="reference")
+            axes[i].plot(res["t"], e[:, i], color=colors[h0], lw=1.3, zorder=2,
+                         label=f"h(0) = {h0:+.0f}")  # fmt: skip
             axes[i].set_ylabel(f"{name} [deg]")
-    axes[0].legend(loc="upper right")
-    axes[2].legend(loc="upper right")  # the reference yaw is drawn (and named) here
+    handles, labels = axes[2].get_legend_handles_labels()
+    # the legend beside the axes, where it covers no data
+    fig.legend(handles, labels, loc="center left", bbox_to_anchor=(0.80, 0.5), frameon=False)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(
-        "Fig. 5: Euler angles, initial yaw 179 deg from the reference\n"
+        f"Fig. 5: Euler angles, initial yaw 179 deg from the reference{named}\n"
         "(yaw unwrapped: the h(0) = -1 run turns the other way and ends 360 deg above)"
     )
-    fig.tight_layout()
-    p5 = out / "fig5_euler_angles.png"
-    fig.savefig(p5, dpi=120)
-    plt.close(fig)
+    fig.tight_layout(rect=(0, 0, 0.80, 1))
+    return fig
 
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+
+def fig6(runs: dict[float, dict[str, np.ndarray]], design: Design | None = None) -> Any:
+    """The paper's Fig. 6 (position error of both runs, log scale fitted to every point to the
+    end of the run) as a matplotlib figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    named, colors = _named(design), _COLORS
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for h0, res in runs.items():
         err = res["p"] - res["pd"]
         norm = np.linalg.norm(err, axis=1)
@@ -112,19 +146,16 @@ def _figures(runs: dict[float, dict[str, np.ndarray]], out: Path) -> list[Path]:
     axes[0].axhline(0.01, color="gray", lw=0.8, ls="--", label="1 cm")
     positive = np.concatenate([np.linalg.norm(r["p"] - r["pd"], axis=1) for r in runs.values()])
     positive = positive[positive > 0]
-    if positive.size:
-        axes[0].set_ylim(bottom=max(float(positive.min()), 1e-3 * float(positive.max()), 1e-9))
+    if positive.size:  # every point of both curves inside, to the end of the run
+        axes[0].set_ylim(0.5 * float(positive.min()), 2.0 * max(float(positive.max()), 0.01))
     axes[0].set_ylabel("|p - pd| [m]")
-    axes[0].legend()
     axes[1].set_ylabel("p - pd [m]")
     axes[1].set_xlabel("time [s]")
-    axes[1].legend(ncol=2, fontsize=8)
-    fig.suptitle("Fig. 6: position error")
+    for ax in axes:
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False)
+    fig.suptitle(f"Fig. 6: position error{named}")
     fig.tight_layout()
-    p6 = out / "fig6_position_error.png"
-    fig.savefig(p6, dpi=120)
-    plt.close(fig)
-    return [p5, p6]
+    return fig
 
 
 def run_paper(
@@ -150,7 +181,7 @@ def run_paper(
         runs[h0] = res
         files.append(save_results(res, sc, out / f"paper_h0_{'plus' if h0 > 0 else 'minus'}.csv"))
         summaries.append(_summary(res, h0))
-    files += _figures(runs, out)
+    files += _figures(runs, out, d)
     return summaries, files
 
 
