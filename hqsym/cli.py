@@ -115,36 +115,20 @@ def _progress_done() -> None:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from hqsym import evaluate, tableio
+    from hqsym import evaluate
 
-    try:  # the arguments first: formats, the input, the output, before any work
-        tableio.format_of(args.input)
-        if args.output is not None:
-            tableio.format_of(args.output)
-    except tableio.FormatError as exc:
-        raise UsageError(str(exc)) from None
-    try:
-        with open(args.input, "rb"):
-            pass
-    except OSError as exc:
-        raise UsageError(f"{args.input}: {exc.strerror}") from None
-    if args.output is not None:
-        _out_file("--output", args.output)
-        if tableio.same_file(args.input, args.output):
-            raise UsageError(f"--output {args.output}: is the input file {args.input}; "
-                             "write elsewhere")  # fmt: skip
     design = _design(args)
     cfg = load_config(args.config, design=design)
     try:
-        sys.stdout.flush()  # eval writes bytes, after any text already written
-        out = getattr(sys.stdout, "buffer", None)
-        evaluate.eval_path(args.input, args.output, cfg.params, backend=args.backend,
-                           design=design, diagnostics=not args.no_diagnostics,
-                           stdout=out if out is not None else _TextSink(sys.stdout))  # fmt: skip
-    except (evaluate.InputFileError, tableio.FormatError) as exc:
+        with open(args.input, "rb") as src:
+            sys.stdout.flush()  # eval writes bytes, after any text already written
+            out = getattr(sys.stdout, "buffer", None)
+            sink = out if out is not None else _TextSink(sys.stdout)
+            evaluate.eval_file(src, sink, cfg.params, backend=args.backend, design=design,
+                               diagnostics=not args.no_diagnostics)  # fmt: skip
+            (out if out is not None else sys.stdout).flush()
+    except evaluate.EncodingError as exc:
         raise UsageError(f"{args.input}: {exc}") from None
-    except tableio.OutputError as exc:
-        raise UsageError(str(exc)) from None
     except BrokenPipeError:  # the reader went away (`| head`): not an input error
         raise
     except OSError as exc:
@@ -311,8 +295,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from hqsym import tableio
-    from hqsym.scenario import ScenarioError, load_scenario
+    from dataclasses import replace
+
+    from hqsym.experiments import format_summary, run_paper
+    from hqsym.scenario import ScenarioError, fly, load_scenario, metrics, write_outputs
     from hqsym.sim import MAX_DURATION
 
     if args.duration is not None:
@@ -324,17 +310,6 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     design = _design(args)
     cfg = load_config(args.config, design=design)
     out = _out_dir("--out", args.out)
-    with tableio.writing(args.format):
-        return _simulate(args, scenario, design, cfg, out)
-
-
-def _simulate(args: argparse.Namespace, scenario: Any, design: Design, cfg: Any, out: Path) -> int:
-    """``hqsym simulate`` once its arguments are checked."""
-    from dataclasses import replace
-
-    from hqsym.experiments import format_summary, run_paper
-    from hqsym.scenario import fly, metrics, write_outputs
-
     say = _progress("simulate")
     if scenario is None:
         duration = 30.0 if args.duration is None else args.duration
@@ -499,7 +474,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    from hqsym import tableio
+
+    from hqsym import studies
     from hqsym.sim import MAX_DURATION
 
     if not 1 <= args.n <= 1_000_000:
@@ -507,26 +483,9 @@ def _cmd_study(args: argparse.Namespace) -> int:
     _duration("--duration", args.duration, 0.01, MAX_DURATION)
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise UsageError(f"--workers {args.workers}: must lie in [1, 1024]")
-    if args.study == "peers" and args.format != "csv":
-        raise UsageError(f"--format {args.format}: study peers writes its tables as CSV only")
     design = _design(args)
     out = _out_dir("--out", args.out)
-    with tableio.writing(args.format):
-        result = _study(args, design, out)
-    from hqsym.jsonout import dumps
-
-    text = dumps(result)
-    (out / f"{args.study}_summary.json").write_text(text + "\n")
-    sys.stdout.write(text + "\n")
-    return 0
-
-
-def _study(args: argparse.Namespace, design: Design, out: Path) -> dict[str, Any]:
-    """The study ``hqsym study`` names, once its arguments are checked; returns its summary."""
-    from hqsym import studies
-
     say = _progress("study")
-    result: dict[str, Any]
     if args.study == "noise":
         say("noise: three feedbacks from two starts")
         result = studies.noise_study(out, design=design)
@@ -566,7 +525,12 @@ def _study(args: argparse.Namespace, design: Design, out: Path) -> dict[str, Any
         say("rate: the paper's scenario at 11 controller rates")
         result = studies.rate_study(out, design=design)
     _progress_done()
-    return result
+    from hqsym.jsonout import dumps
+
+    text = dumps(result)
+    (out / f"{args.study}_summary.json").write_text(text + "\n")
+    sys.stdout.write(text + "\n")
+    return 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -620,13 +584,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     design_help = ("the design: a .py file with DESIGN = ControllerSpec(...) or Design(...), or a "
                    ".toml file with a [design] table (default: the paper's design)")  # fmt: skip
-    ev = sub.add_parser("eval", help="evaluate the control law on the rows of a table (CSV, "
-                        "Parquet or Arrow)")  # fmt: skip
-    ev.add_argument("input", metavar="INPUT",
-                    help="a .csv, .parquet or .arrow file (Arrow IPC, file or stream format)")
-    ev.add_argument("--output", "-o", metavar="FILE", default=None,
-                    help="write the results here, atomically, in the format of its extension "
-                    "(.csv, .parquet, .arrow; default: CSV on stdout)")  # fmt: skip
+    ev = sub.add_parser("eval", help="evaluate the control law on the rows of a CSV file")
+    ev.add_argument("input", metavar="INPUT.csv")
     ev.add_argument("--design", metavar="FILE", default=None, help=design_help)
     ev.add_argument("--backend", default="symbolic", choices=sorted(BACKENDS),
                     help="symbolic: the CasADi model; c, c-f32: the generated C law entry "
@@ -713,9 +672,6 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--duration", type=float, default=None, metavar="S",
                      help="simulated seconds, 0.01 to 600 (default: the scenario's; paper: "
                      "30)")  # fmt: skip
-    sim.add_argument("--format", default="csv", choices=["csv", "parquet", "arrow"],
-                     help="the results' tables: CSV, Parquet or Arrow IPC (default: "
-                     "csv)")  # fmt: skip
     sim.set_defaults(func=_cmd_simulate)
     st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate, lee, peers")
     st.add_argument("study", choices=["noise", "global", "disturbance", "rate", "lee", "peers"])
@@ -739,9 +695,6 @@ def _parser() -> argparse.ArgumentParser:
                     "hqsym tune; default: the adapter's defaults)")  # fmt: skip
     st.add_argument("--dask", metavar="ADDRESS", default=None,
                     help="global: the Dask scheduler to run on (hqsym[cluster])")  # fmt: skip
-    st.add_argument("--format", default="csv", choices=["csv", "parquet", "arrow"],
-                    help="the study's tables: CSV, Parquet or Arrow IPC (default: "
-                    "csv)")  # fmt: skip
     st.set_defaults(func=_cmd_study)
     tn = sub.add_parser("tune", help="find gains for a design on a vehicle over scenarios "
                         "(differential evolution; docs/studies.md)")  # fmt: skip

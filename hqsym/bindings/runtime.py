@@ -506,7 +506,10 @@ def _law_inputs(
                              "must be "
                              f"within {step.QUAT_NORM_TOL:g} of 1")  # fmt: skip
         fixed = arr.copy()
-        fixed[:, cols] = unit / np.linalg.norm(unit, axis=1, keepdims=True)
+        # normalised where it is not unit already (to 4 ulp): a unit quaternion keeps its bits,
+        # so the C and the symbolic backends see the same input
+        redo = np.abs(norm - 1.0) > 4 * np.finfo(float).eps
+        fixed[redo, cols] = (unit / np.linalg.norm(unit, axis=1, keepdims=True))[redo]
         out.append(fixed)
     return out[0], out[1]
 
