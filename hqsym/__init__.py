@@ -38,11 +38,12 @@ MOVED: dict[str, str] = {
     "controller": "symbolic", "certificate": "symbolic", "plant": "symbolic",
     "fastcall": "symbolic", "float32": "symbolic",
     "design": "designs", "config": "designs", "vehicle": "designs",
-    "runtime": "bindings", "step": "bindings", "jsonout": "bindings",
+    "runtime": "bindings", "step": "bindings", "jsonout": "bindings", "evaluate": "bindings",
+    "csvio": "bindings", "tableio": "bindings",
     "verify": "verification",
-    "experiments": "simulation", "tune": "simulation", "scenario": "simulation",
-    "peers": "simulation",
-    "embedded": "tools", "firmware": "tools",
+    "sim": "simulation", "studies": "simulation", "experiments": "simulation",
+    "tune": "simulation", "scenario": "simulation", "peers": "simulation",
+    "embedded": "tools", "firmware": "tools", "bench": "tools", "prove": "tools",
 }  # fmt: skip
 """Flat module name -> the subpackage that holds it (``hqsym.<name>`` still imports)."""
 

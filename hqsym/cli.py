@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from hqsym import __version__
-from hqsym.config import ConfigError, load_config
-from hqsym.design import Design, DesignError, load_design
+from hqsym.designs.config import ConfigError, load_config
+from hqsym.designs.design import Design, DesignError, load_design
 
 __all__ = ["UsageError", "main"]
 
@@ -115,7 +115,7 @@ def _progress_done() -> None:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from hqsym import evaluate
+    from hqsym.bindings import evaluate
 
     design = _design(args)
     cfg = load_config(args.config, design=design)
@@ -196,7 +196,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         return 0
     _check_out_dir("--out", args.out)  # arguments before the work
     if not args.no_verify:
-        from hqsym.verify import verify
+        from hqsym.verification.verify import verify
 
         quick = verify(design, n=QUICK_VERIFY_STATES, compiled=False)
         if not quick.passed:
@@ -224,7 +224,7 @@ def _design_flag(args: argparse.Namespace) -> str:
 def _cmd_verify(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from hqsym.verify import verify
+    from hqsym.verification.verify import verify
 
     if args.n < 10:
         raise UsageError(f"-n {args.n}: at least 10 states")
@@ -244,7 +244,7 @@ def _cmd_embedded(args: argparse.Namespace) -> int:
     import tempfile
     from pathlib import Path
 
-    from hqsym import embedded
+    from hqsym.tools import embedded
 
     design = _design(args)
     _out_file("--json", args.json)
@@ -275,8 +275,8 @@ def _cmd_embedded(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from hqsym import bench
-    from hqsym.embedded import update_benchmarks_doc
+    from hqsym.tools import bench
+    from hqsym.tools.embedded import update_benchmarks_doc
 
     design = _design(args)
     if args.rounds < 3:
@@ -297,9 +297,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from hqsym.experiments import format_summary, run_paper
-    from hqsym.scenario import ScenarioError, fly, load_scenario, metrics, write_outputs
-    from hqsym.sim import MAX_DURATION
+    from hqsym.simulation.experiments import format_summary, run_paper
+    from hqsym.simulation.scenario import ScenarioError, fly, load_scenario, metrics, write_outputs
+    from hqsym.simulation.sim import MAX_DURATION
 
     if args.duration is not None:
         _duration("--duration", args.duration, 0.01, MAX_DURATION)
@@ -359,7 +359,7 @@ def _format_metrics(summary: dict[str, Any]) -> str:
 
 def _load_toml(flag: str, path: str) -> dict[str, Any]:
     """A TOML file for a flag, or a one-line error."""
-    from hqsym.config import tomllib  # type: ignore[attr-defined]
+    from hqsym.designs.config import tomllib  # type: ignore[attr-defined]
 
     try:
         raw = Path(path).read_bytes()
@@ -378,7 +378,7 @@ def _tune_settings(path: str | None) -> tuple[Any, dict[str, tuple[float, float]
     """``[tune.weights]`` and ``[tune.space]`` of a settings file."""
     from dataclasses import fields
 
-    from hqsym.tune import Weights
+    from hqsym.simulation.tune import Weights
 
     if path is None:
         return Weights(), None
@@ -411,7 +411,7 @@ def _tune_settings(path: str | None) -> tuple[Any, dict[str, tuple[float, float]
 
 
 def _vehicle(value: str) -> Any:
-    from hqsym.vehicle import VehicleError, parse_vehicle, preset
+    from hqsym.designs.vehicle import VehicleError, parse_vehicle, preset
 
     try:
         if not value.endswith(".toml"):
@@ -425,8 +425,8 @@ def _vehicle(value: str) -> Any:
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    from hqsym.scenario import ScenarioError, load_scenario
-    from hqsym.tune import tune, write_report
+    from hqsym.simulation.scenario import ScenarioError, load_scenario
+    from hqsym.simulation.tune import tune, write_report
 
     if not 10 <= args.budget <= 1_000_000:
         raise UsageError(f"--budget {args.budget}: must lie in [10, 1000000] evaluations")
@@ -475,8 +475,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
 def _cmd_study(args: argparse.Namespace) -> int:
 
-    from hqsym import studies
-    from hqsym.sim import MAX_DURATION
+    from hqsym.simulation import studies
+    from hqsym.simulation.sim import MAX_DURATION
 
     if not 1 <= args.n <= 1_000_000:
         raise UsageError(f"-n {args.n}: must lie in [1, 1000000]")
@@ -506,8 +506,8 @@ def _cmd_study(args: argparse.Namespace) -> int:
         say("lee: hybrid and Lee from 180 deg")
         result = studies.lee_comparison(out, design=design)
     elif args.study == "peers":
-        from hqsym.firmware import FirmwareError
-        from hqsym.peers import peers_study
+        from hqsym.simulation.peers import peers_study
+        from hqsym.tools.firmware import FirmwareError
 
         if args.design is not None:
             raise UsageError("--design: study peers flies the Crazyflie adapter, which is built "
@@ -525,7 +525,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
         say("rate: the paper's scenario at 11 controller rates")
         result = studies.rate_study(out, design=design)
     _progress_done()
-    from hqsym.jsonout import dumps
+    from hqsym.bindings.jsonout import dumps
 
     text = dumps(result)
     (out / f"{args.study}_summary.json").write_text(text + "\n")
@@ -537,8 +537,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     import tempfile
     import time
 
-    from hqsym import codegen, runtime
-    from hqsym.experiments import format_summary, run_paper
+    from hqsym import codegen
+    from hqsym.bindings import runtime
+    from hqsym.simulation.experiments import format_summary, run_paper
 
     out = _out_dir("--out", args.out)  # before any work
     t0 = time.perf_counter()
@@ -570,7 +571,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from hqsym.evaluate import BACKENDS
+    from hqsym.bindings.evaluate import BACKENDS
 
     parser = _Parser(
         prog="hqsym",
@@ -735,7 +736,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status (0 success, 2 user error)."""
-    from hqsym.evaluate import InputError
+    from hqsym.bindings.evaluate import InputError
 
     parser = _parser()
     args = parser.parse_args(argv)

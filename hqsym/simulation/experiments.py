@@ -15,8 +15,14 @@ from typing import Any
 import numpy as np
 
 from hqsym.designs.design import Design, default_design
-from hqsym.sim import Scenario, first_time_below, paper_scenario, position_error, save_results
-from hqsym.sim import simulate as run_sim
+from hqsym.simulation.sim import (
+    Scenario,
+    first_time_below,
+    paper_scenario,
+    position_error,
+    save_results,
+)
+from hqsym.simulation.sim import simulate as run_sim
 from hqsym.symbolic import so3
 from hqsym.symbolic.params import Params
 

@@ -55,7 +55,14 @@ from hqsym.bindings.step import RuntimeOptions
 from hqsym.designs.config import ConfigError, _reference
 from hqsym.designs.design import Design, default_design
 from hqsym.designs.vehicle import CRAZYFLIE, Vehicle, VehicleError, parse_vehicle
-from hqsym.sim import MAX_DURATION, Fault, Scenario, first_time_below, position_error, simulate
+from hqsym.simulation.sim import (
+    MAX_DURATION,
+    Fault,
+    Scenario,
+    first_time_below,
+    position_error,
+    simulate,
+)
 from hqsym.symbolic import so3
 from hqsym.symbolic.params import Params
 from hqsym.symbolic.reference import Circle, Hover, ReferenceSource
@@ -399,7 +406,7 @@ def write_outputs(
 ) -> list[Path]:
     """Figures (``<name>.png``), the CSV of the run and its JSON summary into ``out``."""
     from hqsym.bindings.jsonout import dumps
-    from hqsym.sim import save_results
+    from hqsym.simulation.sim import save_results
 
     out.mkdir(parents=True, exist_ok=True)
     stem = sc.name.replace("/", "_")

@@ -37,7 +37,7 @@ import numpy as np
 from hqsym.designs.design import Design, default_design
 from hqsym.designs.vehicle import Vehicle
 from hqsym.simulation.scenario import FlightScenario, fly, metrics
-from hqsym.studies import _design_path, _load
+from hqsym.simulation.studies import _design_path, _load
 from hqsym.symbolic.params import Params
 
 __all__ = ["DEFAULT_SPACE", "TuneResult", "Weights", "feasible", "objective", "tune"]

@@ -30,7 +30,7 @@ import numpy as np
 from hqsym.bindings.runtime import REQUIRED_CFLAGS, design_dir, source_dirs
 from hqsym.codegen import rename
 from hqsym.designs.design import Design, DesignError, default_design
-from hqsym.sim import Kick, paper_scenario, simulate
+from hqsym.simulation.sim import Kick, paper_scenario, simulate
 from hqsym.symbolic import so3
 from hqsym.tools import firmware
 

@@ -33,8 +33,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from hqsym.bindings.evaluate import evaluate_mapped
 from hqsym.designs.design import Design, default_design
-from hqsym.evaluate import evaluate_mapped
 from hqsym.symbolic import so3
 from hqsym.symbolic.certificate import certificate_function, closed_loop_field
 from hqsym.symbolic.params import Params, SymbolicParams

@@ -30,13 +30,13 @@ from typing import Any
 
 import numpy as np
 
+from hqsym.bindings.runtime import REQUIRED_CFLAGS, compiler, design_dir, source_dirs
+from hqsym.bindings.step import ReferenceController
 from hqsym.codegen import rename
-from hqsym.controller import ControllerSpec, build_controller
-from hqsym.design import Design, DesignError, default_design
-from hqsym.fastcall import FastFunction
-from hqsym.reference import Circle
-from hqsym.runtime import REQUIRED_CFLAGS, compiler, design_dir, source_dirs
-from hqsym.step import ReferenceController
+from hqsym.designs.design import Design, DesignError, default_design
+from hqsym.symbolic.controller import ControllerSpec, build_controller
+from hqsym.symbolic.fastcall import FastFunction
+from hqsym.symbolic.reference import Circle
 
 __all__ = ["FLAG_SETS", "IMPLS", "TARGETS", "BenchResult", "Spread", "format_table", "run"]
 
@@ -264,7 +264,7 @@ def run(
             res.ratios["law_vs_lee_ir"] = {"value": res.ir["law"] / lee,
                                            "target": TARGETS["law_vs_lee_ir"]}  # fmt: skip
             if des.is_default:
-                from hqsym.position_law import ALGEBRAIC, SaturatedPD
+                from hqsym.symbolic.position_law import ALGEBRAIC, SaturatedPD
 
                 lean = Design(
                     ControllerSpec(law=SaturatedPD(ALGEBRAIC), integral_saturation=ALGEBRAIC),
@@ -303,7 +303,7 @@ def run(
                                   "python_reference_step": ref_step}, len(rows),
                                  max(3, rounds // 6))  # fmt: skip
     say("timing the simulations")
-    from hqsym.sim import paper_scenario, simulate
+    from hqsym.simulation.sim import paper_scenario, simulate
 
     sc = paper_scenario(duration=30.0, design=des, params=P)
     short = paper_scenario(duration=3.0, design=des, params=P)
@@ -332,8 +332,8 @@ def _eval_rates(des: Design, params: Any, rounds: int, n: int = 100_000) -> dict
     import tempfile
     from pathlib import Path
 
-    from hqsym import evaluate
-    from hqsym.verify import sample_law_inputs
+    from hqsym.bindings import evaluate
+    from hqsym.verification.verify import sample_law_inputs
 
     ref, meas, state, _ = sample_law_inputs(np.random.default_rng(3), n, params.K)
     state[:, 0:3] *= 0.1

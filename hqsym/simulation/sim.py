@@ -16,14 +16,14 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from hqsym import so3
-from hqsym.design import Design, default_design
-from hqsym.fastcall import FastFunction
-from hqsym.params import Params
-from hqsym.plant import plant_step_function
-from hqsym.reference import Circle, ReferenceSource
-from hqsym.step import ReferenceController, RuntimeOptions
-from hqsym.vehicle import Vehicle
+from hqsym.bindings.step import ReferenceController, RuntimeOptions
+from hqsym.designs.design import Design, default_design
+from hqsym.designs.vehicle import Vehicle
+from hqsym.symbolic import so3
+from hqsym.symbolic.fastcall import FastFunction
+from hqsym.symbolic.params import Params
+from hqsym.symbolic.plant import plant_step_function
+from hqsym.symbolic.reference import Circle, ReferenceSource
 
 __all__ = [
     "Fault",
@@ -223,11 +223,11 @@ def make_controller(
     if kind == "symbolic":
         return ReferenceController(params, options, spec=(design or default_design()).spec)
     if kind in ("c", "c-f32"):
-        from hqsym.runtime import CController
+        from hqsym.bindings.runtime import CController
 
         return CController(params, options, "float32" if kind == "c-f32" else "double", design)
     if kind == "lee":
-        from hqsym.runtime import CLee
+        from hqsym.bindings.runtime import CLee
 
         return CLee(design=design, m=params.m, g=params.g, kx=params.kp * params.m,
                     kv=params.kv * params.m, kR=params.kq)  # fmt: skip
@@ -316,7 +316,7 @@ def simulate(sc: Scenario, controller: str | Any = "symbolic") -> dict[str, np.n
     if sc.model == "rigid" or controller == "lee-torque":
         return _simulate_rigid(sc, controller, inp, x)
     if isinstance(controller, str) and controller in ("c", "c-f32", "lee"):
-        from hqsym.runtime import sim_run
+        from hqsym.bindings.runtime import sim_run
 
         ctl = _controller(controller, sc)
         log = sim_run(ctl, inp.setpoints, x, np.asarray(sc.b, dtype=float), inp.n_sim,
@@ -337,7 +337,7 @@ def _simulate_vehicle(
     """A vehicle with motors, the whole loop in C: the compiled runtime (``"c"`` or ``"c-f32"``,
     or a :class:`~hqsym.runtime.CController`), the adapter's body-rate loop with the vehicle's
     gain and inertia, the mixer, the motors and the rigid body (``hqsym_vehicle_run``)."""
-    from hqsym.runtime import CController, vehicle_run
+    from hqsym.bindings.runtime import CController, vehicle_run
 
     assert sc.vehicle is not None
     if isinstance(controller, str) and controller not in ("c", "c-f32"):
@@ -413,11 +413,11 @@ def _simulate_rigid(
     sc: Scenario, controller: str | Any, inp: _Inputs, x10: np.ndarray
 ) -> dict[str, np.ndarray]:
     """The rigid-body model; ``"lee-torque"`` drives the torque directly."""
-    from hqsym.plant import rigid_step_function
+    from hqsym.symbolic.plant import rigid_step_function
 
     torque = controller == "lee-torque"
     if torque:
-        from hqsym.runtime import CLee
+        from hqsym.bindings.runtime import CLee
 
         P = sc.params
         ctl: Any = CLee(m=P.m, g=P.g, kx=P.kp * P.m, kv=P.kv * P.m,
@@ -447,7 +447,7 @@ def _column_names(key: str, n: int) -> list[str]:
     if n == 4:
         return [f"{key}_{a}" for a in "wxyz"]
     if key == "ref" and n == 19:
-        from hqsym.reference import REF_LAYOUT
+        from hqsym.symbolic.reference import REF_LAYOUT
 
         out: list[str] = []
         for name, k, _ in REF_LAYOUT:
@@ -482,7 +482,7 @@ def save_results(res: dict[str, np.ndarray], sc: Describable, path: str | Path) 
     else:
         path = path.with_suffix(".npz")
         np.savez_compressed(path, **res)  # type: ignore[arg-type,unused-ignore]
-    from hqsym.jsonout import dumps
+    from hqsym.bindings.jsonout import dumps
 
     path.with_suffix(".json").write_text(dumps(sc.describe()))
     return path
@@ -493,7 +493,7 @@ def true_attitude_error(
 ) -> np.ndarray:
     """Attitude error against ``q0`` [rad], ``2 acos|eta1|``, evaluated on the TRUE state (the
     logged ``eta1`` is the controller's, from the noisy measurement)."""
-    from hqsym.evaluate import evaluate_mapped
+    from hqsym.bindings.evaluate import evaluate_mapped
 
     d = design if design is not None else default_design()
     params = params if params is not None else d.default_params()

@@ -141,7 +141,7 @@ class CsvIO:
 
 
 def _build() -> Path:
-    from hqsym import runtime
+    from hqsym.bindings import runtime
 
     _, rt = runtime.source_dirs()
     here = rt / "evalio"
@@ -154,7 +154,7 @@ def _build() -> Path:
 def load() -> CsvIO | None:
     """The C CSV library, built on first use; ``None`` when the machine has no C compiler (eval
     then parses and formats in Python, with the same results, more slowly)."""
-    from hqsym import runtime
+    from hqsym.bindings import runtime
 
     try:
         runtime.compiler()

@@ -17,16 +17,16 @@ from typing import BinaryIO, Protocol
 import casadi as ca
 import numpy as np
 
-from hqsym.controller import DIAGNOSTIC_OUTPUTS
-from hqsym.design import Design, default_design
-from hqsym.params import MAX_STATE, Params
-from hqsym.step import (
+from hqsym.bindings.step import (
     MAX_ACCELERATION,
     MAX_JERK,
     MAX_POSITION,
     MAX_RATE,
     MAX_VELOCITY,
 )
+from hqsym.designs.design import Design, default_design
+from hqsym.symbolic.controller import DIAGNOSTIC_OUTPUTS
+from hqsym.symbolic.params import MAX_STATE, Params
 
 __all__ = [
     "BACKENDS",
@@ -339,7 +339,7 @@ def _c_backend(variant: str) -> Backend:
     def run(
         batch: LawBatch, params: Params, design: Design, diagnostics: bool
     ) -> dict[str, np.ndarray]:
-        from hqsym.runtime import law_eval
+        from hqsym.bindings.runtime import law_eval
 
         return law_eval(batch.ref, batch.meas, batch.state, params, variant, design,  # type: ignore[arg-type]
                         diagnostics=diagnostics)  # fmt: skip
@@ -447,7 +447,7 @@ def _python_text(table: np.ndarray, flag: np.ndarray) -> str:
 
 def _table_pieces(table: np.ndarray, flag: np.ndarray) -> list[bytes] | list[memoryview]:
     """:func:`format_table_bytes` in consecutive pieces (no copy to join them)."""
-    from hqsym import csvio
+    from hqsym.bindings import csvio
 
     io_lib = csvio.load()
     if io_lib is None:
@@ -545,7 +545,7 @@ def eval_file(
     written before the first chunk has passed; an error in a later chunk leaves the rows of the
     chunks before it written.
     """
-    from hqsym import csvio
+    from hqsym.bindings import csvio
 
     io_lib = csvio.load()
     size = CHUNK_BYTES if chunk_bytes is None else chunk_bytes

@@ -28,9 +28,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from hqsym.design import Design, default_design, load_design
-from hqsym.reference import Hover
-from hqsym.sim import (
+from hqsym.designs.design import Design, default_design, load_design
+from hqsym.simulation.sim import (
     Scenario,
     angle_travelled,
     first_time_below,
@@ -39,6 +38,7 @@ from hqsym.sim import (
     simulate,
     true_attitude_error,
 )
+from hqsym.symbolic.reference import Hover
 
 __all__ = [
     "LAWS",
@@ -327,7 +327,7 @@ def disturbance_study(
     # the same with the estimate started at the true bias: b1 need not converge to b (Theorem 1
     # leaves b1 - b free); when it does not, the feed-forward error -1/2 R0^T Gamma^T D_v0 R (b1 -
     # b) on the moving reference leaves a small periodic residual in p0 and z
-    from hqsym.runtime import CController
+    from hqsym.bindings.runtime import CController
 
     informed = CController(sc.params, sc.options, "double" if _c(sc) == "c" else "float32",
                            design=sc.design)  # fmt: skip
