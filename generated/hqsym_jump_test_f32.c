@@ -28,168 +28,225 @@
 #include <math.h>
 
 static float casadi_sq(float x) { return x * x; }
+/* tanh without libm (hqsym/codegen/tanh.py), within 1 ulp of the correctly rounded value
+ * (docs/runtime.md): x itself below 2^-12; below 9/16, [1/2] Pade in s = x^2; below 145/16, about the nearest c = j/8 (y = |x| - c exact, |y| <= 1/16): T + (1 - T^2) t / (1 + T t), T = tanh c in two parts, t = tanh y by its Taylor series to y^5; beyond, +-1; NaN stays NaN */
+static const float hq_tanh_tab[68][3] = { /* T_hi, T_lo, 1 - T^2 at c = j/8, j >= 5 */
+    {0x1.1bf47ep-1f, 0x1.5771f2p-26f, 0x1.6284c4p-1f},
+    {0x1.45323ep-1f, 0x1.54bc8ap-27f, 0x1.3173b2p-1f},
+    {0x1.68665p-1f, 0x1.718402p-26f, 0x1.02500ap-1f},
+    {0x1.85efacp-1f, -0x1.5d618ep-26f, 0x1.ae0dcp-2f},
+    {0x1.9e5cb6p-1f, -0x1.16eca6p-27f, 0x1.615002p-2f},
+    {0x1.b2523cp-1f, -0x1.253484p-27f, 0x1.1f2514p-2f},
+    {0x1.c278a6p-1f, -0x1.ab6372p-26f, 0x1.cea744p-3f},
+    {0x1.cf6f98p-1f, -0x1.e482a2p-27f, 0x1.721652p-3f},
+    {0x1.d9c6fap-1f, 0x1.fcc39p-26f, 0x1.265e34p-3f},
+    {0x1.e1fbfap-1f, -0x1.03995cp-26f, 0x1.d22ca2p-4f},
+    {0x1.e8789ep-1f, 0x1.9d81bcp-26f, 0x1.6fcfa6p-4f},
+    {0x1.ed9506p-1f, -0x1.e43c2cp-29f, 0x1.2162c2p-4f},
+    {0x1.f1994ep-1f, -0x1.1b607p-30f, 0x1.c65b1cp-5f},
+    {0x1.f4bfd6p-1f, 0x1.85bfa4p-26f, 0x1.64108ap-5f},
+    {0x1.f73776p-1f, 0x1.65545cp-26f, 0x1.16a7fcp-5f},
+    {0x1.f92582p-1f, 0x1.829c7p-27f, 0x1.b3afe2p-6f},
+    {0x1.faa794p-1f, -0x1.691428p-26f, 0x1.5452p-6f},
+    {0x1.fbd50ap-1f, -0x1.46147p-27f, 0x1.09a7a6p-6f},
+    {0x1.fcc04cp-1f, 0x1.b79b8ap-26f, 0x1.9e87dp-7f},
+    {0x1.fd77d2p-1f, -0x1.dcbeap-26f, 0x1.434a52p-7f},
+    {0x1.fe06ecp-1f, -0x1.f2efbep-26f, 0x1.f81bd8p-8f},
+    {0x1.fe767ap-1f, -0x1.45958cp-26f, 0x1.88ef68p-8f},
+    {0x1.fecd6cp-1f, -0x1.02b9dap-26f, 0x1.3238b8p-8f},
+    {0x1.ff112cp-1f, 0x1.8ea41ep-27f, 0x1.dd37d2p-9f},
+    {0x1.ff45f6p-1f, 0x1.a6c268p-26f, 0x1.73cecp-9f},
+    {0x1.ff6f18p-1f, -0x1.62ae24p-27f, 0x1.21a7aep-9f},
+    {0x1.ff8f22p-1f, -0x1.92aacep-28f, 0x1.c34706p-10f},
+    {0x1.ffa818p-1f, -0x1.eebe98p-26f, 0x1.5f85aep-10f},
+    {0x1.ffbb88p-1f, -0x1.7c1d1p-28f, 0x1.11ce6ep-10f},
+    {0x1.ffcaacp-1f, 0x1.f90732p-28f, 0x1.aa87dp-11f},
+    {0x1.ffd678p-1f, -0x1.e612ap-27f, 0x1.4c3652p-11f},
+    {0x1.ffdfa8p-1f, -0x1.bd58dp-26f, 0x1.02bec8p-11f},
+    {0x1.ffe6cep-1f, 0x1.5a259cp-26f, 0x1.930b44p-12f},
+    {0x1.ffec62p-1f, -0x1.b0cb8cp-26f, 0x1.39e782p-12f},
+    {0x1.fff0b8p-1f, 0x1.1d7374p-28f, 0x1.e8f43ep-13f},
+    {0x1.fff41ap-1f, -0x1.32e41ep-26f, 0x1.7ccec2p-13f},
+    {0x1.fff6bcp-1f, -0x1.6f867p-26f, 0x1.28944ap-13f},
+    {0x1.fff8c8p-1f, 0x1.c6dc34p-29f, 0x1.cdf5a2p-14f},
+    {0x1.fffa6p-1f, 0x1.b52ed6p-26f, 0x1.67c76p-14f},
+    {0x1.fffbap-1f, -0x1.a07c2ep-26f, 0x1.1832dcp-14f},
+    {0x1.fffc98p-1f, -0x1.c987f2p-26f, 0x1.b470eep-15f},
+    {0x1.fffd58p-1f, 0x1.80a412p-28f, 0x1.53e714p-15f},
+    {0x1.fffdeep-1f, 0x1.1f006ap-26f, 0x1.08b7b8p-15f},
+    {0x1.fffe64p-1f, -0x1.5076b2p-27f, 0x1.9c5378p-16f},
+    {0x1.fffebep-1f, 0x1.c167b4p-26f, 0x1.411ee8p-16f},
+    {0x1.ffff06p-1f, -0x1.72ce6ep-29f, 0x1.f42dep-17f},
+    {0x1.ffff3ep-1f, -0x1.8aae34p-26f, 0x1.858a64p-17f},
+    {0x1.ffff68p-1f, 0x1.3fb26ep-27f, 0x1.2f5ffap-17f},
+    {0x1.ffff8ap-1f, -0x1.13baap-28f, 0x1.d889a6p-18f},
+    {0x1.ffffa4p-1f, -0x1.bb1efap-34f, 0x1.700356p-18f},
+    {0x1.ffffb8p-1f, 0x1.640478p-27f, 0x1.1e9be8p-18f},
+    {0x1.ffffc8p-1f, 0x1.93a878p-28f, 0x1.be6c4p-19f},
+    {0x1.ffffd4p-1f, 0x1.14cfeap-26f, 0x1.5bacb2p-19f},
+    {0x1.ffffdep-1f, 0x1.3b052p-28f, 0x1.0ec4f2p-19f},
+    {0x1.ffffe6p-1f, -0x1.700feap-27f, 0x1.a5c034p-20f},
+    {0x1.ffffecp-1f, -0x1.0eb872p-26f, 0x1.4875bcp-20f},
+    {0x1.fffffp-1f, 0x1.8f7e9ep-32f, 0x1.ff9c18p-21f},
+    {0x1.fffff4p-1f, -0x1.ce2666p-27f, 0x1.8e712ep-21f},
+    {0x1.fffff6p-1f, 0x1.362c3cp-27f, 0x1.364e9cp-21f},
+    {0x1.fffff8p-1f, 0x1.caa47ep-27f, 0x1.e355b4p-22f},
+    {0x1.fffffap-1f, 0x1.e50522p-29f, 0x1.786beap-22f},
+    {0x1.fffffcp-1f, -0x1.294262p-26f, 0x1.25284ap-22f},
+    {0x1.fffffcp-1f, 0x1.bb0538p-27f, 0x1.c89f58p-23f},
+    {0x1.fffffep-1f, -0x1.8e78c2p-26f, 0x1.639e3p-23f},
+    {0x1.fffffep-1f, -0x1.4f49d2p-28f, 0x1.14f49cp-23f},
+    {0x1.fffffep-1f, 0x1.42745ep-27f, 0x1.af62e8p-24f},
+    {0x1.fffffep-1f, 0x1.60126ap-26f, 0x1.4ff6cap-24f},
+    {0x1.fffffep-1f, 0x1.f4b3aep-26f, 0x1.05a628p-24f}
+};
+static inline float hq_tanh(float x) {
+  const float a = fabsf(x);
+  if (a < 0x1.2p-1f) {
+    const float s = x * x;
+    if (a < 0x1p-12f) {
+      return x; /* tanh x rounds to x; and -0 stays -0 */
+    }
+    return x + x * s * ((-0x1.555556p-2f + s * (-0x1.e573acp-7f)) / (0x1p+0f + s * (0x1.c71c72p-2f + s * (0x1.041042p-6f))));
+  }
+  if (a < 0x1.22p+3f) {
+    const int j = (int)(a * 0x1p+3f + 0x1p-1f);
+    const float y = a - (float)j * 0x1p-3f;
+    const float y2 = y * y;
+    const float t = y + y * y2 * (-0x1.555556p-2f + y2 * (0x1.111112p-3f));
+    const float* e = hq_tanh_tab[j - 5];
+    const float r = e[0] + (e[1] + e[2] * t / (0x1p+0f + e[0] * t));
+    return x < 0 ? -r : r;
+  }
+  return a >= 0x1.22p+3f ? (x < 0 ? -0x1p+0f : 0x1p+0f) : x + x; /* +-1; NaN stays NaN */
+}
 
 static int hqsym_jump_test_f32_body(const float* const* arg, float* const* res) {
-  float a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  float a12, a13, a14, a15;
-  a00=arg[2][3];
-  a01=arg[1][6];
-  a02=arg[0][6];
-  a03=arg[3][4];
-  a04=arg[3][2];
-  a05=arg[1][0];
-  a06=arg[0][0];
-  a05=(a05-a06);
-  a05=(a04*a05);
-  a06=arg[3][3];
-  a07=arg[1][3];
-  a08=arg[0][3];
-  a07=(a07-a08);
-  a07=(a06*a07);
-  a05=(a05+a07);
-  a05=(a05/a03);
-  a05=tanhf(a05);
-  a05=(a03*a05);
-  a07=arg[3][10];
-  a08=arg[2][0];
-  a08=(a08/a07);
-  a08=tanhf(a08);
-  a08=(a07*a08);
-  a05=(a05+a08);
-  a02=(a02-a05);
-  a05=casadi_sq(a02);
-  a08=arg[0][7];
-  a09=arg[1][1];
-  a10=arg[0][1];
-  a09=(a09-a10);
-  a09=(a04*a09);
-  a10=arg[1][4];
-  a11=arg[0][4];
-  a10=(a10-a11);
-  a10=(a06*a10);
-  a09=(a09+a10);
-  a09=(a09/a03);
-  a09=tanhf(a09);
-  a09=(a03*a09);
-  a10=arg[2][1];
-  a10=(a10/a07);
-  a10=tanhf(a10);
-  a10=(a07*a10);
-  a09=(a09+a10);
-  a08=(a08-a09);
-  a09=casadi_sq(a08);
-  a05=(a05+a09);
-  a09=arg[0][8];
-  a10=arg[1][2];
-  a11=arg[0][2];
-  a10=(a10-a11);
-  a04=(a04*a10);
-  a10=arg[1][5];
-  a11=arg[0][5];
-  a10=(a10-a11);
-  a06=(a06*a10);
-  a04=(a04+a06);
-  a04=(a04/a03);
-  a04=tanhf(a04);
-  a03=(a03*a04);
-  a04=arg[2][2];
-  a04=(a04/a07);
-  a04=tanhf(a04);
-  a07=(a07*a04);
-  a03=(a03+a07);
-  a07=arg[3][1];
-  a03=(a03+a07);
-  a09=(a09-a03);
-  a03=casadi_sq(a09);
-  a05=(a05+a03);
-  a05=sqrtf(a05);
-  a03=arg[0][13];
-  a07=arg[0][15];
-  a04=(a03*a07);
-  a06=arg[0][12];
-  a10=arg[0][14];
-  a11=(a06*a10);
-  a04=(a04+a11);
+  float a00, a01, a02, a03, a04, a05, a06, a07, a08, a09;
+  a00=(arg[0][12]*arg[0][14]);
+  a01=(arg[0][13]*arg[0][15]);
+  a00=(a01+a00);
+  a00=(2.f*a00);
+  a01=(arg[1][3]-arg[0][3]);
+  a01=(arg[3][3]*a01);
+  a02=(arg[1][0]-arg[0][0]);
+  a02=(arg[3][2]*a02);
+  a01=(a02+a01);
+  a01=(a01/arg[3][4]);
+  a01=hq_tanh(a01);
+  a01=(arg[3][4]*a01);
+  a02=(arg[2][0]/arg[3][10]);
+  a02=hq_tanh(a02);
+  a02=(arg[3][10]*a02);
+  a01=(a01+a02);
+  a01=(arg[0][6]-a01);
+  a02=(a00*a01);
+  a03=(arg[1][1]-arg[0][1]);
+  a03=(arg[3][2]*a03);
+  a04=(arg[1][4]-arg[0][4]);
+  a04=(arg[3][3]*a04);
+  a03=(a03+a04);
+  a03=(a03/arg[3][4]);
+  a03=hq_tanh(a03);
+  a03=(arg[3][4]*a03);
+  a04=(arg[2][1]/arg[3][10]);
+  a04=hq_tanh(a04);
+  a04=(arg[3][10]*a04);
+  a03=(a03+a04);
+  a03=(arg[0][7]-a03);
+  a04=(arg[0][12]*arg[0][13]);
+  a05=(arg[0][14]*arg[0][15]);
+  a04=(a05-a04);
   a04=(2.f*a04);
-  a11=(a04*a02);
-  a12=(a10*a07);
-  a13=(a06*a03);
-  a12=(a12-a13);
-  a12=(2.f*a12);
-  a13=(a12*a08);
-  a11=(a11+a13);
-  a13=1.f;
-  a14=casadi_sq(a03);
-  a15=casadi_sq(a10);
-  a14=(a14+a15);
-  a14=(2.f*a14);
-  a13=(a13-a14);
-  a14=(a13*a09);
-  a11=(a11+a14);
-  a05=(a05-a11);
-  a11=(a05*a06);
-  a14=(a13*a08);
-  a15=(a12*a09);
-  a14=(a14-a15);
-  a15=(a14*a03);
-  a11=(a11-a15);
-  a09=(a04*a09);
-  a13=(a13*a02);
-  a09=(a09-a13);
-  a13=(a09*a10);
-  a11=(a11-a13);
-  a12=(a12*a02);
-  a04=(a04*a08);
-  a12=(a12-a04);
-  a04=(a12*a07);
-  a11=(a11-a04);
-  a04=casadi_sq(a05);
-  a08=casadi_sq(a14);
-  a04=(a04+a08);
-  a08=casadi_sq(a09);
-  a04=(a04+a08);
-  a08=casadi_sq(a12);
-  a04=(a04+a08);
-  a04=sqrtf(a04);
-  a11=(a11/a04);
-  a01=(a01*a11);
-  a11=arg[1][7];
-  a08=(a05*a03);
-  a02=(a06*a14);
-  a08=(a08+a02);
-  a02=(a09*a07);
-  a08=(a08+a02);
-  a02=(a12*a10);
-  a08=(a08-a02);
-  a08=(a08/a04);
-  a11=(a11*a08);
-  a01=(a01+a11);
-  a11=arg[1][8];
-  a08=(a05*a10);
-  a02=(a06*a09);
-  a08=(a08+a02);
-  a02=(a12*a03);
-  a08=(a08+a02);
-  a02=(a14*a07);
-  a08=(a08-a02);
-  a08=(a08/a04);
-  a11=(a11*a08);
-  a01=(a01+a11);
-  a11=arg[1][9];
-  a05=(a05*a07);
-  a06=(a06*a12);
+  a05=(a04*a03);
+  a02=(a02+a05);
+  a05=casadi_sq(arg[0][13]);
+  a06=casadi_sq(arg[0][14]);
   a05=(a05+a06);
-  a14=(a14*a10);
-  a05=(a05+a14);
-  a09=(a09*a03);
-  a05=(a05-a09);
-  a05=(a05/a04);
-  a11=(a11*a05);
-  a01=(a01+a11);
-  a00=(a00*a01);
+  a05=(2.f*a05);
+  a05=(1.f-a05);
+  a06=(arg[1][5]-arg[0][5]);
+  a06=(arg[3][3]*a06);
+  a07=(arg[1][2]-arg[0][2]);
+  a07=(arg[3][2]*a07);
+  a06=(a07+a06);
+  a06=(a06/arg[3][4]);
+  a06=hq_tanh(a06);
+  a06=(arg[3][4]*a06);
+  a07=(arg[2][2]/arg[3][10]);
+  a07=hq_tanh(a07);
+  a07=(arg[3][10]*a07);
+  a06=(a06+a07);
+  a06=(a06+arg[3][1]);
+  a06=(arg[0][8]-a06);
+  a07=(a05*a06);
+  a02=(a02+a07);
+  a07=casadi_sq(a03);
+  a08=casadi_sq(a01);
+  a07=(a08+a07);
+  a08=casadi_sq(a06);
+  a07=(a07+a08);
+  a07=sqrtf(a07);
+  a02=(a07-a02);
+  a07=casadi_sq(a02);
+  a08=(a04*a06);
+  a09=(a05*a03);
+  a08=(a09-a08);
+  a09=casadi_sq(a08);
+  a07=(a07+a09);
+  a05=(a05*a01);
+  a06=(a00*a06);
+  a05=(a06-a05);
+  a06=casadi_sq(a05);
+  a06=(a07+a06);
+  a00=(a00*a03);
+  a01=(a04*a01);
+  a00=(a01-a00);
+  a01=casadi_sq(a00);
+  a01=(a06+a01);
+  a01=sqrtf(a01);
+  a03=(arg[0][12]*a08);
+  a04=(a02*arg[0][13]);
+  a03=(a04+a03);
+  a04=(a05*arg[0][15]);
+  a03=(a03+a04);
+  a04=(a00*arg[0][14]);
+  a03=(a03-a04);
+  a03=(a03/a01);
+  a03=(arg[1][7]*a03);
+  a04=(a02*arg[0][12]);
+  a06=(a08*arg[0][13]);
+  a04=(a04-a06);
+  a06=(a05*arg[0][14]);
+  a04=(a04-a06);
+  a06=(a00*arg[0][15]);
+  a04=(a04-a06);
+  a04=(a04/a01);
+  a04=(arg[1][6]*a04);
+  a03=(a04+a03);
+  a04=(arg[0][12]*a05);
+  a06=(a02*arg[0][14]);
+  a04=(a06+a04);
+  a06=(a00*arg[0][13]);
+  a04=(a04+a06);
+  a06=(a08*arg[0][15]);
+  a04=(a04-a06);
+  a04=(a04/a01);
+  a04=(arg[1][8]*a04);
+  a03=(a03+a04);
+  a00=(arg[0][12]*a00);
+  a02=(a02*arg[0][15]);
+  a00=(a02+a00);
+  a02=(a08*arg[0][14]);
+  a00=(a00+a02);
+  a02=(a05*arg[0][13]);
+  a00=(a00-a02);
+  a00=(a00/a01);
+  a00=(arg[1][9]*a00);
+  a00=(a03+a00);
+  a00=(arg[2][3]*a00);
   res[0][0]=a00;
-  a01=arg[3][11];
-  a01=(-a01);
+  a01=(-arg[3][11]);
   a00=(a00<=a01);
   res[1][0]=a00;
   return 0;

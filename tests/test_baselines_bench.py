@@ -69,18 +69,24 @@ def test_bench_reports_every_implementation() -> None:
             assert res.ir[impl] > 100, impl
         for name, target in TARGETS.items():
             assert res.ratios[name]["target"] == target
-        assert res.ratios["update_vs_lee_ir"]["value"] == pytest.approx(
+        assert res.ratios["update_vs_lee_ir_O2"]["value"] == pytest.approx(
             res.ir["update"] / res.ir["lee_rate"]
+        )
+        assert res.ratios["update_vs_lee_ir_O3"]["value"] == pytest.approx(
+            res.ir_O3["update"] / res.ir_O3["lee_rate"]
         )
         assert res.ratios["law_vs_lee_ir"]["value"] == pytest.approx(
             res.ir["law"] / res.ir["lee_rate"]
         )
-        assert res.ir_breakdown["law"] > 0 and res.ir_breakdown["libm"] > 0
+        # the update calls no libm any more (the saturation's tanh is generated inline)
+        assert res.ir_breakdown["law"] > 0 and res.ir_breakdown["libm"] == 0
     else:
         assert any("valgrind" in n for n in res.notes)
     data = json.loads(res.to_json())
     assert (
-        data["rounds"] == 3 and "update_vs_lee_ir" in data["ratios"] or not shutil.which("valgrind")
+        data["rounds"] == 3
+        and "update_vs_lee_ir_O2" in data["ratios"]
+        or not shutil.which("valgrind")
     )
     table = format_table(res)
     assert "vs Lee (same build)" in table and "hqsym_update" in table

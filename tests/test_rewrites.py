@@ -17,6 +17,8 @@ The forms replaced, rebuilt here from their definitions (the law before the rewr
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -173,3 +175,145 @@ def test_jump_tick_equals_the_two_evaluation_path(
         got = np.r_[out.T, out.omega, out.zdot, out.b1dot]
         want = np.r_[two["T"][i], two["omega"][i], two["zdot"][i], two["b1dot"][i]]
         assert np.linalg.norm(got - want) <= tol * (1 + np.linalg.norm(want)), i
+
+
+# ---- Performance, second step: the statement schedule and the inline tanh ----
+
+
+def _canonical(body) -> tuple[set[tuple], dict[str, tuple]]:
+    """Every value of a parsed body as a hash-consed key (its statement with the loads and
+    constants it reads written in, and the keys of the values it reads), and each store's key:
+    two bodies with the same keys compute the same operations on the same operands."""
+    import re
+
+    from hqsym.codegen.schedule import is_leaf
+
+    keys: list[tuple] = []
+    for expr, deps in zip(body.exprs, body.deps, strict=True):
+        parts, rest = [], []
+        for d in deps:
+            if not is_leaf(body, d):  # an operation: by its key
+                rest.append(keys[d])
+                parts.append("{" + str(len(rest) - 1) + "}")
+            else:  # a load or a constant: by its text
+                parts.append(body.exprs[d])
+        pieces = re.split(r"\{(\d+)\}", expr)  # text, operand, text, ...
+        text = "".join(t if i % 2 == 0 else parts[int(t)] for i, t in enumerate(pieces))
+        keys.append((text, tuple(rest)))
+    ops = {k for v, k in enumerate(keys) if not is_leaf(body, v)}
+    return ops, {t: keys[v] for t, v in body.stores}
+
+
+def _casadi_bodies():
+    from hqsym import codegen
+    from hqsym.designs.design import default_design
+
+    d = default_design()
+    for fs in codegen.function_specs(d):
+        F = fs.build(d)
+        body = codegen._BODY_SIGNATURE.sub(
+            "static int f(const casadi_real* const* arg, casadi_real* const* res) {",
+            codegen._casadi_body(F),
+        )
+        yield fs.name, codegen._NULL_WRITE.sub("", codegen._NULL_READ.sub(r"arg[\1][\2]", body))
+
+
+def test_scheduled_bodies_are_the_same_statements() -> None:
+    """hqsym.codegen.schedule reorders CasADi's statements and writes loads and constants into
+    their users: every generated body computes exactly the operations CasADi's does, on the
+    same operands, and stores the same values (hash-consed, so shared values count once)."""
+    from hqsym.codegen.schedule import parse_body, schedule_body
+
+    for name, body in _casadi_bodies():
+        before = _canonical(parse_body(body))
+        after = _canonical(parse_body(schedule_body(body)))
+        assert before == after, name
+
+
+def _compiled_law(tmp: Path, real: str, schedule: bool) -> object:
+    import ctypes
+    import shutil
+    import subprocess
+
+    from hqsym import codegen
+    from hqsym.designs.design import default_design
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    d = default_design()
+    fs = codegen.function_specs(d)[0]
+    F = fs.build(d)
+    ctx = codegen._context(d, None)
+    sfx = "_f32" if real == "float" else ""
+    saved = codegen.SCHEDULE
+    try:
+        codegen.SCHEDULE = schedule
+        src = codegen._c_source(fs, F, real, sfx, codegen._stamp(fs, ctx, real, F), "hqsym")
+    finally:
+        codegen.SCHEDULE = saved
+    gen = Path(__file__).resolve().parents[1] / "generated"
+    path = tmp / f"law_{real}_{int(schedule)}.c"
+    path.write_text(src)
+    so = path.with_suffix(".so")
+    proc = subprocess.run([cc, "-std=c99", "-O2", "-fPIC", "-shared", "-ffp-contract=off",
+                           "-fno-math-errno", f"-I{gen}", str(path), "-o", str(so), "-lm"],
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    return ctypes.CDLL(str(so))
+
+
+def _run_law(lib, real: str, entry: str, rows) -> np.ndarray:
+    import ctypes
+
+    ctype, dtype = (ctypes.c_float, np.float32) if real == "float" else (ctypes.c_double, float)
+    sfx = "_f32" if real == "float" else ""
+    P = ctypes.POINTER(ctype)
+    out = np.zeros((len(rows[0]), 16), dtype=dtype)
+    offs = [0, 1, 4, 7, 10, 13, 14, 15]
+    for i in range(len(rows[0])):
+        args = [np.ascontiguousarray(x[i], dtype=dtype) for x in rows]
+        o = out[i]
+        if entry == "flat":
+            getattr(lib, f"hqsym_control_law_flat{sfx}")(*[a.ctypes.data_as(P) for a in args],
+                                                       o.ctypes.data_as(P))  # fmt: skip
+        else:
+            arr = (P * 4)(*[a.ctypes.data_as(P) for a in args])
+            res = (P * 8)(*[ctypes.cast(o.ctypes.data + o.itemsize * k, P) for k in offs])
+            getattr(lib, f"hqsym_control_law{sfx}")(arr, res)
+    return out
+
+
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_scheduled_law_is_bit_identical(tmp_path: Path, rng: np.random.Generator,
+                                        params: Params, real: str) -> None:  # fmt: skip
+    """The law compiled from the scheduled body equals the one compiled in CasADi's order, bit
+    for bit, through both entries (the same IEEE operations on the same operands)."""
+    refs, meas, states = _inside(rng, params, 300)
+    rows = (refs, meas, states, np.tile(params.to_vector(), (len(refs), 1)))
+    libs = {s: _compiled_law(tmp_path, real, s) for s in (False, True)}
+    for entry in ("flat", "table"):
+        a, b = (_run_law(libs[s], real, entry, rows) for s in (False, True))
+        assert a.tobytes() == b.tobytes(), entry
+
+
+def test_inline_tanh_law_equals_the_symbolic_law(tmp_path: Path, rng: np.random.Generator,
+                                                 params: Params) -> None:  # fmt: skip
+    """The flat entry (hqsym's inline tanh, what update calls) against CasADi's evaluation of
+    the symbolic law, and against the pointer-table entry (libm's tanh, as CasADi): values to
+    1e-12 normwise; the pointer-table entry is CasADi's bit for bit. The symbolic law itself is
+    unchanged (its Jacobians are CasADi's, untouched); only the C evaluation of tanh differs,
+    within 1 ulp (tests/test_tanh.py)."""
+    refs, meas, states = random_law_inputs(rng, 1000)
+    pv = params.to_vector()
+    rows = (refs, meas, states, np.tile(pv, (len(refs), 1)))
+    lib = _compiled_law(tmp_path, "double", True)
+    flat, table = _run_law(lib, "double", "flat", rows), _run_law(lib, "double", "table", rows)
+    F = build_controller().control_law
+    sym = np.array([np.concatenate([np.ravel(np.array(o)) for o in F(refs[i], meas[i], states[i],
+                                                                      pv)])
+                    for i in range(len(refs))])  # fmt: skip
+    assert table.tobytes() == sym.tobytes()
+    err = np.linalg.norm(flat - sym, axis=1) / np.linalg.norm(sym, axis=1)
+    assert err.max() <= 1e-12, err.max()
+    assert np.mean(np.all(flat == sym, axis=1)) > 0.2  # mostly the same bits

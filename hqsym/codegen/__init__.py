@@ -6,7 +6,11 @@ precisions, ``double`` and a really-single-precision ``float`` variant
 ``<prefix>_control_law_f32``), and a "do not edit" stamp carrying the hqsym and CasADi versions,
 the design hash, the design file (relative to the output folder, with its content hash), the
 input/output and parameter layout with units and the operation count. CasADi's runtime
-boilerplate is not emitted: each file has exactly one entry point.
+boilerplate is not emitted: each file has exactly one entry point. Each body is CasADi's statements,
+reordered with the loads and constants written in (:mod:`hqsym.codegen.schedule`: the same
+operations, bit for bit); the law's flat entry, which the runtime's update calls, evaluates ``tanh``
+with hqsym's own inline function (:mod:`hqsym.codegen.tanh`, within 1 ulp; see
+:func:`_uses_hq_tanh` for which functions keep libm's).
 
 Beside the generated functions the folder receives the runtime rendered with the design's names
 and parameters (``<prefix>_runtime.h`` / ``.c``, from :mod:`hqsym.codegen.templates`), the
@@ -36,6 +40,8 @@ import numpy as np
 
 from hqsym import __version__
 from hqsym.codegen.lowering import HELPERS, lower_to_float32
+from hqsym.codegen.schedule import schedule_body
+from hqsym.codegen.tanh import TANH_NAME, tanh_source
 from hqsym.designs.design import Design, DesignError, default_design
 from hqsym.symbolic.controller import (
     MEAS_LAYOUT,
@@ -296,6 +302,17 @@ _BODY_SIGNATURE = re.compile(
 )
 
 
+def _uses_hq_tanh(name: str, real: str, flat_body: bool) -> bool:
+    """Whether a body calls hqsym's inline tanh (:mod:`hqsym.codegen.tanh`) or libm's: never the
+    parameter rules (Python replays them with the C library's functions, bit for bit); in float32
+    every other function; in double only the flat entry the runtime's update calls, so that the
+    double evaluation entries (``hqsym eval``, ``hqsym_law_eval``, the diagnostics) stay
+    bit-identical to CasADi's evaluation of the symbolic model, which calls libm."""
+    if name in LIBM_TANH_FUNCTIONS:
+        return False
+    return real == "float" or flat_body
+
+
 def _c_source(
     fs: FunctionSpec, F: ca.Function, real: str, suffix: str, stamp: str, prefix: str
 ) -> str:
@@ -310,49 +327,71 @@ def _c_source(
         raise RuntimeError(f"{fs.name}: unexpected CasADi body signature")
     # one test and branch less per input read and per output write
     body = _NULL_WRITE.sub("", _NULL_READ.sub(r"arg[\1][\2]", body))
+    if SCHEDULE:  # the same statements, in an order with short live ranges (schedule.py)
+        body = schedule_body(body)
+    has_tanh = re.search(r"\btanh\(", body) is not None
     flat = fs.name in FLAT_FUNCTIONS
+    bodies: list[tuple[str, bool]] = []  # (text, calls hq_tanh)
+    # the pointer-table body of its own: when not flat, or when it differs from the flat one
+    # (double: libm's tanh there, hqsym's in the flat one)
+    own_body = not flat or (has_tanh and _uses_hq_tanh(fs.name, real, False)
+                            != _uses_hq_tanh(fs.name, real, True))  # fmt: skip
+    if own_body:
+        bodies.append((body, has_tanh and _uses_hq_tanh(fs.name, real, False)))
     if flat:  # one body, with a pointer per input and one output array: fewer live pointers
         offsets = np.cumsum([0] + [F.numel_out(i) for i in range(F.n_out())]).tolist()
         names = [n for n, _ in fs.inputs]
-        body = body.replace(
+        fb = body.replace(
             f"static int {sym}_body(const casadi_real* const* arg, casadi_real* const* res) {{",
             f"static int {sym}_flat_body("
             + ", ".join(f"const casadi_real* {n}" for n in names)
             + ", casadi_real* out) {",
         )
-        body = re.sub(r"\barg\[(\d+)\]\[", lambda m: f"{names[int(m.group(1))]}[", body)
-        body = re.sub(r"\bres\[(\d+)\]\[(\d+)\]",
-                      lambda m: f"out[{offsets[int(m.group(1))] + int(m.group(2))}]",
-                      body)  # fmt: skip
-        if re.search(r"\b(arg|res)\[", body):
+        fb = re.sub(r"\barg\[(\d+)\]\[", lambda m: f"{names[int(m.group(1))]}[", fb)
+        fb = re.sub(r"\bres\[(\d+)\]\[(\d+)\]",
+                    lambda m: f"out[{offsets[int(m.group(1))] + int(m.group(2))}]",
+                    fb)  # fmt: skip
+        if re.search(r"\b(arg|res)\[", fb):
             raise RuntimeError(f"{fs.name}: a pointer-table access left in the flat body")
-    helpers = sorted(set(re.findall(r"\bcasadi_(sq|sign|fabs|fmin|fmax)\(", body)))
-    unknown = set(re.findall(r"\bcasadi_(\w+)\(", body)) - set(helpers)
+        bodies.append((fb, has_tanh and _uses_hq_tanh(fs.name, real, True)))
+    text = "".join(b for b, _ in bodies)
+    helpers = sorted(set(re.findall(r"\bcasadi_(sq|sign|fabs|fmin|fmax)\(", text)))
+    unknown = set(re.findall(r"\bcasadi_(\w+)\(", text)) - set(helpers)
     if unknown:
         raise RuntimeError(f"{fs.name}: CasADi helpers without a lowering: {sorted(unknown)}")
     helper_src = "".join(HELPERS[real][h] for h in helpers)
+    out_bodies = []
+    for b, fast in bodies:
+        if fast:  # hqsym's tanh: no libm call (and no spills around one) in the law
+            b = re.sub(r"\btanh\(", f"{TANH_NAME}(", b)
+        if real == "float":
+            b = lower_to_float32(b)
+        out_bodies.append(b.replace("casadi_real", real))
     if real == "float":
-        body = lower_to_float32(body)
         helper_src = lower_to_float32(helper_src)
-    body = body.replace("casadi_real", real)
     helper_src = helper_src.replace("casadi_real", real)
+    if any(fast for _, fast in bodies):
+        helper_src += tanh_source(real)
     if flat:
         fsym = f"{prefix}_{fs.name}_flat{suffix}"
-        names = [n for n, _ in fs.inputs]
         n_total = offsets[-1]
-        copies = "".join(
-            f"  memcpy(res[{i}], out + {offsets[i]}, {F.numel_out(i)} * sizeof({real}));\n"
-            for i in range(F.n_out())
-        )
         params = ", ".join(f"const {real}* {n}" for n in names)
-        entries = (
-            f"\nint {fsym}({params}, {real}* out) {{\n"
-            f"  return {sym}_flat_body({', '.join(names)}, out);\n}}\n"
-            f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"
-            f"  {real} out[{n_total}];\n"
-            f"  (void){fsym}(" + ", ".join(f"arg[{i}]" for i in range(len(names))) + ", out);\n"
-            + copies + "  return 0;\n}\n"
-        )  # fmt: skip
+        entries = (f"\nint {fsym}({params}, {real}* out) {{\n"
+                   f"  return {sym}_flat_body({', '.join(names)}, out);\n}}\n")  # fmt: skip
+        if own_body:
+            entries += (f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"
+                        f"  return {sym}_body(arg, res);\n}}\n")  # fmt: skip
+        else:
+            copies = "".join(
+                f"  memcpy(res[{i}], out + {offsets[i]}, {F.numel_out(i)} * sizeof({real}));\n"
+                for i in range(F.n_out())
+            )
+            entries += (
+                f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"
+                f"  {real} out[{n_total}];\n"
+                f"  (void){fsym}(" + ", ".join(f"arg[{i}]" for i in range(len(names))) + ", out);\n"
+                + copies + "  return 0;\n}\n"
+            )  # fmt: skip
         includes = "\n#include <math.h>\n#include <string.h>\n\n"
     else:
         entries = (f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"
@@ -364,7 +403,7 @@ def _c_source(
         + includes
         + helper_src
         + ("\n" if helper_src else "")
-        + body
+        + "\n".join(out_bodies)
         + entries
     )
 
@@ -372,7 +411,18 @@ def _c_source(
 FLAT_FUNCTIONS: tuple[str, ...] = ("control_law",)
 """Generated functions that also get ``<prefix>_<name>_flat[_f32](in..., out)``: one pointer per
 input and the outputs concatenated (what the runtime calls: no pointer tables to fill, and fewer
-live pointers in the body); ``<prefix>_<name>`` copies from it into ``res``."""
+live pointers in the body); ``<prefix>_<name>`` copies from it into ``res`` (in double it has a
+body of its own, with libm's tanh: see :func:`_uses_hq_tanh`)."""
+
+
+SCHEDULE = True
+"""Reorder every generated body for short live ranges (:mod:`hqsym.codegen.schedule`); the tests
+turn it off to compare against CasADi's order."""
+
+LIBM_TANH_FUNCTIONS: tuple[str, ...] = ("params_valid",)
+"""Generated functions that always keep libm's ``tanh``: the parameter rules, which Python's
+``Design.check_params`` replays with the C library's functions and must agree with bit for bit
+(on a rule's boundary). See :func:`_uses_hq_tanh` for the others."""
 
 
 def _header_name(prefix: str, suffix: str) -> str:
@@ -419,8 +469,10 @@ def _header(fns: list[tuple[FunctionSpec, ca.Function]], ctx: _Context, real: st
             flat = f"{ctx.prefix}_{fs.name}_flat{suffix}"
             n_out = sum(F.numel_out(i) for i in range(F.n_out()))
             args = ", ".join(f"const {real}* {n}" for n, _ in fs.inputs)
+            tanh_note = (" with hqsym's inline tanh (within 1 ulp; the entry above calls "
+                         "libm's, as CasADi)" if real == "double" else "")  # fmt: skip
             out.append(f"/* the same with one pointer per input and the outputs concatenated in "
-                       f"out[{n_out}] (what the runtime calls) */")  # fmt: skip
+                       f"out[{n_out}] (what the runtime's update calls){tanh_note} */")  # fmt: skip
             out.append(f"#define {up}_FLAT_N_OUT {n_out}")
             out.append(f"int {flat}({args}, {real}* out);")
         out.append("")

@@ -3,7 +3,9 @@
 * **Instruction counts** (callgrind, when valgrind is installed): instructions per call of
   ``hqsym_update``, the law alone (in-flight states: ``z != 0``, both ``h``), a rejected call and
   the Lee baseline, built with the same compiler and flags (``-O2``). These are exact and
-  repeatable; the ratios ``update_vs_lee_ir`` and ``law_vs_lee_ir`` carry their targets. For the
+  repeatable; the ratios ``update_vs_lee_ir_O2`` and ``law_vs_lee_ir`` carry their targets, and
+  ``update_vs_lee_ir_O3`` the same update and Lee built with plain ``-O3`` (CMake's Release
+  default, without ``-march=native``). For the
   paper's design the algebraic-saturation variant (the lean embedded design's law) is measured too
   (``lean_update_vs_lee_ir``). A breakdown says where the instructions of an update go.
 * **Time**: ``c_runtime/bench/bench_update.c`` runs the implementations in interleaved rounds (A B
@@ -44,11 +46,15 @@ FLAG_SETS: dict[str, list[str]] = {"-O2": ["-O2"], "-O3 -march=native": ["-O3", 
 IMPLS: tuple[str, ...] = ("update", "law", "lee_rate", "lee_torque", "rejected")
 """The C harness's implementations (``bench_update time|ir``)."""
 TARGETS: dict[str, float] = {
-    "update_vs_lee_ir": 1.8,
+    "update_vs_lee_ir_O2": 1.5,
+    "update_vs_lee_ir_O3": 2.0,
     "law_vs_lee_ir": 1.35,
     "lean_update_vs_lee_ir": 1.5,
 }
-"""Issue 11's targets for the x86-64 instruction ratios (``-O2``, double)."""
+"""Targets for the x86-64 instruction ratios (double; ``-O2`` unless the name says ``O3``, plain
+``-O3``): issue 11's, and Performance, second step's for the update."""
+O3_FLAGS: list[str] = ["-O3"]
+"""The flags of ``update_vs_lee_ir_O3`` (both sides): CMake's Release default."""
 _FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", *REQUIRED_CFLAGS]
 _BENCH_SOURCES = ("bench/bench_update.c", "baselines/lee.c")
 _BENCH_HEADERS = ("baselines/lee.h", "baselines/rotation.h", "examples/paper_circle.h")
@@ -84,7 +90,10 @@ class BenchResult:
     ir_breakdown: dict[str, float] = field(default_factory=dict)
     """instructions of one update by part (law, libm, validation, lifting, integration, ...)"""
     ratios: dict[str, dict[str, float]] = field(default_factory=dict)
-    """``update_vs_lee_ir``, ``law_vs_lee_ir``, ``lean_update_vs_lee_ir``: value and target"""
+    """``update_vs_lee_ir_O2``, ``update_vs_lee_ir_O3``, ``law_vs_lee_ir``,
+    ``lean_update_vs_lee_ir``: value and target"""
+    ir_O3: dict[str, float] = field(default_factory=dict)
+    """callgrind instructions per call of ``update`` and ``lee_rate`` built with plain ``-O3``"""
     python_ns: dict[str, Spread] = field(default_factory=dict)
     sim_ms_per_s: dict[str, Spread] = field(default_factory=dict)
     """milliseconds of wall time per simulated second"""
@@ -259,8 +268,20 @@ def run(
                              f"inlined: {n_split:,.0f} instructions instead of "
                              f"{res.ir['update']:,.0f}")  # fmt: skip
             lee = res.ir["lee_rate"]
-            res.ratios["update_vs_lee_ir"] = {"value": res.ir["update"] / lee,
-                                              "target": TARGETS["update_vs_lee_ir"]}  # fmt: skip
+            res.ratios["update_vs_lee_ir_O2"] = {
+                "value": res.ir["update"] / lee,
+                "target": TARGETS["update_vs_lee_ir_O2"],
+            }
+            say("counting instructions at -O3 (callgrind)")
+            exe_o3 = _build(work, O3_FLAGS, False, des, "O3")
+            res.ir_O3 = {impl: round(_callgrind(exe_o3, impl)[0], 1)
+                         for impl in ("update", "lee_rate")}  # fmt: skip
+            res.ratios["update_vs_lee_ir_O3"] = {
+                "value": res.ir_O3["update"] / res.ir_O3["lee_rate"],
+                "target": TARGETS["update_vs_lee_ir_O3"]}  # fmt: skip
+            res.notes.append(f"built with plain {' '.join(O3_FLAGS)} (both sides): hqsym_update "
+                             f"{res.ir_O3['update']:,.0f} instructions, Lee "
+                             f"{res.ir_O3['lee_rate']:,.0f}")  # fmt: skip
             res.ratios["law_vs_lee_ir"] = {"value": res.ir["law"] / lee,
                                            "target": TARGETS["law_vs_lee_ir"]}  # fmt: skip
             if des.is_default:

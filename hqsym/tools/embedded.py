@@ -38,6 +38,7 @@ __all__ = [
     "CHECK_TICKS",
     "FIRMWARE_LEE_TARGET",
     "LEE_SOURCES",
+    "M4F_TARGETS",
     "M4_FLAGS",
     "REPLAY_TICKS",
     "TICK_WORDS",
@@ -70,6 +71,14 @@ CFLAGS = [*M4_FLAGS, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedanti
           "-DHQSYM_FLOAT32"]  # fmt: skip
 """What ``hqsym embedded`` compiles with: the M4F ABI, -O2 and the flags the CMake targets carry
 (``c_runtime/cmake/hqsym_design.cmake``)."""
+M4F_TARGETS: dict[str, float] = {
+    "typical_vs_lee": 1.25,
+    "jump_vs_typical": 1.1,
+    "rejected_vs_typical": 0.2,
+}
+"""Targets of the M4F instruction ratios (Performance, second step): the typical update against
+the project's Lee rate step, the worst jump tick against the typical update, the median rejected
+call against the typical update; each is reported with its target beside it."""
 TOOLS = ("arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm", "qemu-system-arm")
 DOUBLE_LIBM = {"sqrt", "tanh", "exp", "log", "log1p", "fabs", "sin", "cos", "atan2", "pow",
                "expm1", "atanh", "floor", "ceil"}  # fmt: skip
@@ -415,11 +424,11 @@ class EmbeddedReport:
     lee_cycles: int = 0
     """estimated cycles of the median Lee rate step"""
     m4f_typical_vs_lee: dict[str, float] = field(default_factory=dict)
-    """typical update / Lee rate step, instructions: ``{"value", "target"}`` (target 1.6)"""
+    """typical update / Lee rate step, instructions: ``{"value", "target"}`` (target 1.25)"""
     m4f_jump_vs_typical: dict[str, float] = field(default_factory=dict)
-    """worst jump tick / typical update, instructions (target 1.15)"""
+    """worst jump tick / typical update, instructions (target 1.1)"""
     m4f_rejected_vs_typical: dict[str, float] = field(default_factory=dict)
-    """median rejected call / typical update, instructions (target 0.3)"""
+    """median rejected call / typical update, instructions (target 0.2)"""
     options: dict[str, dict[str, int]] = field(default_factory=dict)
     """the same measurements for the code-generation options: ``closed_form_gradient``
     (``ad_gradient``: ``ControllerSpec(gradient="ad")``; the default takes the law's closed-form
@@ -594,9 +603,12 @@ def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
         instructions_jump=jump_n,
         lee_instructions=lee_n,
         lee_cycles=lee_c,
-        m4f_typical_vs_lee={"value": typical / lee_n, "target": 1.6},
-        m4f_jump_vs_typical={"value": jump_n / typical, "target": 1.15},
-        m4f_rejected_vs_typical={"value": rej_n / typical, "target": 0.3},
+        m4f_typical_vs_lee={"value": typical / lee_n, "target": M4F_TARGETS["typical_vs_lee"]},
+        m4f_jump_vs_typical={"value": jump_n / typical, "target": M4F_TARGETS["jump_vs_typical"]},
+        m4f_rejected_vs_typical={
+            "value": rej_n / typical,
+            "target": M4F_TARGETS["rejected_vs_typical"],
+        },
         **fw_fields,
     )
 
@@ -648,7 +660,7 @@ ICOUNT_SHIFT = 10
 SYSTICK_HZ = 25_000_000
 """The mps2-an386's processor clock, SysTick's source: 25.6 SysTick ticks per instruction."""
 FIRMWARE_LEE_TARGET = 0.75
-"""Target of ``m4f_adapter_vs_firmware_lee``."""
+"""Target of ``m4f_adapter_vs_firmware_lee`` (Performance, second step)."""
 TICK_WORDS = 41
 """Words per recorded tick (``HQSYM_CF_TICK_WORDS``, c_runtime/embedded/cf_ticks.h)."""
 _RATE_DIVIDER = 2  # RATE_MAIN_LOOP / RATE_500_HZ: a tick computes when tick % 2 == 0

@@ -12,6 +12,8 @@
 #ifdef HQSYM_FLOAT32
 #include "hqsym_generated_f32.h"
 #define HQ_LAW hqsym_control_law_flat_f32
+#define HQ_LAW_TABLE hqsym_control_law_f32
+#define HQ_LAW_TABLE_N_OUT HQSYM_CONTROL_LAW_F32_N_OUT
 #define HQ_LAW_N_OUT HQSYM_CONTROL_LAW_F32_FLAT_N_OUT
 #define HQ_PARAMS_VALID hqsym_params_valid_f32
 #define HQ_R(x) x##f
@@ -20,6 +22,8 @@
 #else
 #include "hqsym_generated.h"
 #define HQ_LAW hqsym_control_law_flat
+#define HQ_LAW_TABLE hqsym_control_law
+#define HQ_LAW_TABLE_N_OUT HQSYM_CONTROL_LAW_N_OUT
 #define HQ_LAW_N_OUT HQSYM_CONTROL_LAW_FLAT_N_OUT
 #define HQ_PARAMS_VALID hqsym_params_valid
 #define HQ_R(x) x
@@ -28,11 +32,20 @@
 #endif
 
 #if HQSYM_N_REF != 19 || HQSYM_N_MEAS != 10 || HQSYM_N_STATE != 7 || HQSYM_N_LAW != 16 || \
-    HQ_LAW_N_OUT != HQSYM_N_LAW
+    HQ_LAW_N_OUT != HQSYM_N_LAW || HQ_LAW_TABLE_N_OUT != 8
 #error "generated layout does not match the runtime (regenerate with hqsym generate)"
 #endif
 
 #define HQ_MAGIC 0x48515359u /* "HQSY" */
+
+/* the small helpers of the update path: inlined (gcc and clang keep some of them out of line at
+ * -O3 otherwise, for a call and its spills on every update); out of line when the build asks for
+ * no inlining (-fno-inline, -O0: hqsym bench's per-function breakdown) */
+#if defined(__GNUC__) && !defined(__NO_INLINE__)
+#define HQ_INLINE inline __attribute__((always_inline))
+#else
+#define HQ_INLINE inline
+#endif
 
 typedef hqsym_real real;
 
@@ -42,21 +55,21 @@ typedef hqsym_real real;
  * -ffast-math / -ffinite-math-only cannot fold it away as they fold isfinite() and NaN tests. */
 #ifdef HQSYM_FLOAT32
 typedef uint32_t bits_t;
-#define HQ_ABS_MASK 0x7fffffffu
 #define HQ_INF_BITS 0x7f800000u
 #else
 typedef uint64_t bits_t;
-#define HQ_ABS_MASK 0x7fffffffffffffffu
 #define HQ_INF_BITS 0x7ff0000000000000u
 #endif
 
-static bits_t abs_bits(real x) {
+/* the bits of |x| shifted left by one (the sign shifted out): compared with those of a bound,
+ * one shift and one compare per value (on ARM the shift is part of the compare) */
+static HQ_INLINE bits_t abs_bits(real x) {
     bits_t u;
     memcpy(&u, &x, sizeof(u));
-    return u & HQ_ABS_MASK;
+    return (bits_t)(u << 1);
 }
 
-static int finite1(real x) { return abs_bits(x) < HQ_INF_BITS; }
+static HQ_INLINE int finite1(real x) { return abs_bits(x) < (bits_t)(HQ_INF_BITS << 1); }
 
 static int finite_all(const real *x, int n) {
     int i;
@@ -65,25 +78,28 @@ static int finite_all(const real *x, int n) {
         const bits_t a = abs_bits(x[i]);
         worst = a > worst ? a : worst;
     }
-    return worst < HQ_INF_BITS;
+    return worst < (bits_t)(HQ_INF_BITS << 1);
 }
 
-/* finite and |x_i| <= bound for the three entries of x (bound finite, >= 0) */
-static int bounded3(const real *x, real bound) {
-    bits_t a = abs_bits(x[0]);
-    const bits_t b = abs_bits(x[1]);
-    const bits_t c = abs_bits(x[2]);
-    a = a > b ? a : b;
-    a = a > c ? a : c;
-    return a <= abs_bits(bound);
+/* finite and |x_i| <= bound for the three entries of x (b2 = abs_bits(bound), bound finite,
+ * >= 0); with dst, x is also copied there (each value loaded once, for its bits and the copy) */
+static HQ_INLINE int bounded3(real *dst, const real *x, bits_t b2) {
+    if (dst != NULL) {
+        dst[0] = x[0];
+        dst[1] = x[1];
+        dst[2] = x[2];
+    }
+    return abs_bits(x[0]) <= b2 && abs_bits(x[1]) <= b2 && abs_bits(x[2]) <= b2;
 }
 
 /* finite sum of squares: NaN or Inf in q makes it NaN or Inf (a square is never -Inf) */
-static real norm2_4(const real *q) { return q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]; }
+static HQ_INLINE real norm2_4(const real *q) {
+    return q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+}
 
 /* 1 when q is finite and |q| is within HQSYM_QUAT_NORM_TOL of 1 (2 when beyond
  * HQSYM_QUAT_NORM_WARN); writes q / |q| into out (one square root, one division) */
-static int unit_quaternion(const real *q, real *out) {
+static HQ_INLINE int unit_quaternion(const real *q, real *out) {
     const real n2 = norm2_4(q);
     real n, inv;
     if (!finite1(n2)) { /* a non-finite entry, or |q| far beyond the tolerance */
@@ -102,7 +118,7 @@ static int unit_quaternion(const real *q, real *out) {
 }
 
 /* notes section 7: keep the sign consistent with the previous accepted quaternion */
-static void lift(real *q, const real *q_prev) {
+static HQ_INLINE void lift(real *q, const real *q_prev) {
     real d = q_prev[0] * q[0] + q_prev[1] * q[1] + q_prev[2] * q[2] + q_prev[3] * q[3];
     int i;
     if (d < 0) {
@@ -127,15 +143,11 @@ static real clamp(real x, real lim, uint32_t *hit, uint32_t bit) {
     return x;
 }
 
-/* |x| <= box (box > 0, x finite) */
-static real clip(real x, real box, uint32_t *hit, uint32_t bit) {
-    if (x > box) {
+/* |x| <= box (box > 0, x finite): one compare when x is inside */
+static HQ_INLINE real clip(real x, real box, uint32_t *hit, uint32_t bit) {
+    if (HQ_FABS(x) > box) {
         *hit |= bit;
-        return box;
-    }
-    if (x < -box) {
-        *hit |= bit;
-        return -box;
+        return x > 0 ? box : -box;
     }
     return x;
 }
@@ -150,7 +162,7 @@ typedef char hq_state_layout_check[(offsetof(hqsym_state_t, h) == 3 * sizeof(rea
 
 /* the projection onto |x| <= box of the symbolic law (hqsym.controller.project_box): the
  * outward flow is removed on and beyond the boundary; box = 0 is off */
-static real project(real x, real xdot, real box) {
+static HQ_INLINE real project(real x, real xdot, real box) {
     return (box > 0 && HQ_FABS(x) >= box && x * xdot > 0) ? 0 : xdot;
 }
 
@@ -293,10 +305,27 @@ hqsym_status_t hqsym_law_eval(const hqsym_real ref[19], const hqsym_real meas[10
                               const hqsym_real params[HQSYM_N_LAW_PARAMS],
                               hqsym_real out[HQSYM_N_LAW_OUT]) {
     real law[HQSYM_N_LAW];
+    const real *arg[4];
+    real *res[8];
     if (ref == NULL || meas == NULL || state == NULL || params == NULL || out == NULL) {
         return HQSYM_ERR_NULL;
     }
-    eval_law(ref, meas, state, params, law);
+    /* the pointer-table entry: in double it evaluates tanh with libm, as CasADi does, so this
+     * stateless law is bit-identical to the symbolic model's evaluation (the flat entry that
+     * update calls uses hqsym's inline tanh, within 1 ulp: docs/runtime.md) */
+    arg[0] = ref;
+    arg[1] = meas;
+    arg[2] = state;
+    arg[3] = params;
+    res[0] = law + HQSYM_LAW_T;
+    res[1] = law + HQSYM_LAW_OMEGA_A;
+    res[2] = law + HQSYM_LAW_OMEGA_H;
+    res[3] = law + HQSYM_LAW_ZDOT;
+    res[4] = law + HQSYM_LAW_B1DOT_H;
+    res[5] = law + HQSYM_LAW_ETA1;
+    res[6] = law + HQSYM_LAW_MU_NORM;
+    res[7] = law + HQSYM_LAW_ONE_PLUS_C;
+    (void)HQ_LAW_TABLE(arg, res);
     out[0] = law[HQSYM_LAW_T];
     at_h(law, state[HQSYM_STATE_H], state + HQSYM_STATE_B1, params[HQSYM_P_b1_max], out + 1,
          out + 7);
@@ -323,19 +352,26 @@ hqsym_status_t hqsym_law_eval_batch(uint32_t n, const hqsym_real *ref, const hqs
     return HQSYM_OK;
 }
 
-/* validate and normalise into the generated layouts (ref, meas), then lift */
+/* validate and normalise into the generated layouts (ref, meas), then lift. Every bound is one
+ * compare of the value's bits (mag2): the first failing check decides the status, in the order
+ * of docs/runtime.md */
 static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpoint_t *sp,
                                const hqsym_measurement_t *ms, real dt, real *ref, real *meas,
                                uint32_t *limited) {
     const hqsym_state_t *st = &self->state;
+    const bits_t vel = abs_bits((real)HQSYM_MAX_VELOCITY);
+    const bits_t pos = abs_bits((real)HQSYM_MAX_POSITION);
     int unit;
     /* 0 < dt <= HQSYM_DT_MAX: the bit compare also rejects NaN and Inf */
     if (!(abs_bits(dt) <= abs_bits((real)HQSYM_DT_MAX)) || !(dt > 0)) {
         return HQSYM_ERR_DT;
     }
-    if (!bounded3(sp->pd, (real)HQSYM_MAX_POSITION) || !bounded3(sp->vd, (real)HQSYM_MAX_VELOCITY) ||
-        !bounded3(sp->ad, (real)HQSYM_MAX_ACCELERATION) ||
-        !bounded3(sp->jd, (real)HQSYM_MAX_JERK) || !bounded3(sp->wd, (real)HQSYM_MAX_RATE)) {
+    /* checked and copied into the generated layouts: pd vd ad jd (qd) wd, p v (q) */
+    if (!bounded3(ref + HQSYM_REF_PD, sp->pd, pos) ||
+        !bounded3(ref + HQSYM_REF_VD, sp->vd, vel) ||
+        !bounded3(ref + HQSYM_REF_AD, sp->ad, abs_bits((real)HQSYM_MAX_ACCELERATION)) ||
+        !bounded3(ref + HQSYM_REF_JD, sp->jd, abs_bits((real)HQSYM_MAX_JERK)) ||
+        !bounded3(ref + HQSYM_REF_WD, sp->wd, abs_bits((real)HQSYM_MAX_RATE))) {
         return HQSYM_ERR_SETPOINT;
     }
     unit = unit_quaternion(sp->qd, ref + HQSYM_REF_QD);
@@ -343,7 +379,7 @@ static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpo
         return HQSYM_ERR_SETPOINT_QUAT;
     }
     *limited |= unit == 2 ? HQSYM_LIMITED_QUAT : 0u;
-    if (!bounded3(ms->p, (real)HQSYM_MAX_POSITION) || !bounded3(ms->v, (real)HQSYM_MAX_VELOCITY)) {
+    if (!bounded3(meas + HQSYM_MEAS_P, ms->p, pos) || !bounded3(meas + HQSYM_MEAS_V, ms->v, vel)) {
         return HQSYM_ERR_MEASUREMENT;
     }
     unit = unit_quaternion(ms->q, meas + HQSYM_MEAS_Q);
@@ -351,16 +387,14 @@ static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpo
         return HQSYM_ERR_MEASUREMENT_QUAT;
     }
     *limited |= unit == 2 ? HQSYM_LIMITED_QUAT : 0u;
-    if (!finite1(st->h) || !(st->h == HQ_R(1.0) || st->h == HQ_R(-1.0)) ||
-        !bounded3(st->z, (real)HQSYM_MAX_STATE) || !bounded3(st->b1, (real)HQSYM_MAX_STATE) ||
-        (st->has_prev != 0 && st->has_prev != 1) ||
+    /* h exactly +1 or -1: |h| has the bits of 1 (NaN and Inf do not); z and b1 are read in place
+     * by the law (the state struct begins with its layout) */
+    if (abs_bits(st->h) != abs_bits(HQ_R(1.0)) ||
+        !bounded3(NULL, st->z, abs_bits((real)HQSYM_MAX_STATE)) ||
+        !bounded3(NULL, st->b1, abs_bits((real)HQSYM_MAX_STATE)) || (uint32_t)st->has_prev > 1u ||
         (st->has_prev == 1 && !finite1(norm2_4(st->q_prev) + norm2_4(st->qd_prev)))) {
         return HQSYM_ERR_STATE;
     }
-    /* the structs have the generated layouts' order: pd vd ad jd (qd) wd, p v (q) */
-    memcpy(ref, sp->pd, (size_t)HQSYM_REF_QD * sizeof(real));
-    memcpy(ref + HQSYM_REF_WD, sp->wd, sizeof(sp->wd));
-    memcpy(meas, ms->p, (size_t)HQSYM_MEAS_Q * sizeof(real));
     if (st->has_prev) {
         lift(ref + HQSYM_REF_QD, st->qd_prev);
         lift(meas + HQSYM_MEAS_Q, st->q_prev);
@@ -376,11 +410,9 @@ static hqsym_status_t law_guards(const real *law) {
          * outputs are far below the largest finite value (the input bounds keep every
          * intermediate finite in float32), so a sum of finite outputs cannot overflow. The
          * common case: all finite, then only the singular set is left to test */
-        real sum = 0;
-        int i;
-        for (i = 0; i < HQSYM_N_LAW; ++i) {
-            sum += law[i];
-        }
+        const real sum = law[0] + law[1] + law[2] + law[3] + law[4] + law[5] + law[6] + law[7] +
+                         law[8] + law[9] + law[10] + law[11] + law[12] + law[13] + law[14] +
+                         law[15]; /* one chain: nothing for a vectoriser to shuffle */
         if (finite1(sum)) {
             return (law[HQSYM_LAW_MU_NORM] > (real)HQSYM_MU_MIN &&
                     law[HQSYM_LAW_ONE_PLUS_C] > (real)HQSYM_ONE_PLUS_C_MIN)
@@ -480,7 +512,6 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
     hqsym_status_t status;
     uint32_t limited = 0;
     uint32_t jumped = 0;
-    int i;
 
     if (self == NULL || out == NULL) {
         return HQSYM_ERR_NULL;
@@ -525,24 +556,30 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
         h = -h;
         jumped = 1;
     }
-    at_h(law, h, st->b1, p->b1_max, omega, b1dot);
-    /* 5. forward Euler over dt (computed before committing anything), clipped to the boxes the
-     * law projects onto; HQSYM_MAX_STATE when a box is off, so the committed state always passes
-     * validation (no self-inflicted HQSYM_ERR_STATE) */
-    z_box = p->z_max > 0 ? p->z_max : (real)HQSYM_MAX_STATE;
-    b1_box = p->b1_max > 0 ? p->b1_max : (real)HQSYM_MAX_STATE;
-    for (i = 0; i < 3; ++i) {
-        z_next[i] = st->z[i] + dt * law[HQSYM_LAW_ZDOT + i];
-        b1_next[i] = st->b1[i] + dt * b1dot[i];
-    }
+    /* the law at h (at_h), and 5. forward Euler over dt (computed before committing anything) */
+    b1dot[0] = project(st->b1[0], h * law[HQSYM_LAW_B1DOT_H + 0], p->b1_max);
+    b1dot[1] = project(st->b1[1], h * law[HQSYM_LAW_B1DOT_H + 1], p->b1_max);
+    b1dot[2] = project(st->b1[2], h * law[HQSYM_LAW_B1DOT_H + 2], p->b1_max);
+    z_next[0] = st->z[0] + dt * law[HQSYM_LAW_ZDOT + 0];
+    z_next[1] = st->z[1] + dt * law[HQSYM_LAW_ZDOT + 1];
+    z_next[2] = st->z[2] + dt * law[HQSYM_LAW_ZDOT + 2];
+    b1_next[0] = st->b1[0] + dt * b1dot[0];
+    b1_next[1] = st->b1[1] + dt * b1dot[1];
+    b1_next[2] = st->b1[2] + dt * b1dot[2];
     if (!finite1(z_next[0] + z_next[1] + z_next[2] + b1_next[0] + b1_next[1] + b1_next[2])) {
         return reject(self, measurement, dt, out, HQSYM_ERR_NUMERIC);
     }
-    /* accepted: commit the state */
-    for (i = 0; i < 3; ++i) {
-        st->z[i] = clip(z_next[i], z_box, &limited, HQSYM_LIMITED_Z);
-        st->b1[i] = clip(b1_next[i], b1_box, &limited, HQSYM_LIMITED_B1);
-    }
+    /* accepted: commit the state, clipped to the boxes the law projects onto (HQSYM_MAX_STATE
+     * when a box is off, so the committed state always passes validation: no self-inflicted
+     * HQSYM_ERR_STATE) */
+    z_box = p->z_max > 0 ? p->z_max : (real)HQSYM_MAX_STATE;
+    b1_box = p->b1_max > 0 ? p->b1_max : (real)HQSYM_MAX_STATE;
+    st->z[0] = clip(z_next[0], z_box, &limited, HQSYM_LIMITED_Z);
+    st->z[1] = clip(z_next[1], z_box, &limited, HQSYM_LIMITED_Z);
+    st->z[2] = clip(z_next[2], z_box, &limited, HQSYM_LIMITED_Z);
+    st->b1[0] = clip(b1_next[0], b1_box, &limited, HQSYM_LIMITED_B1);
+    st->b1[1] = clip(b1_next[1], b1_box, &limited, HQSYM_LIMITED_B1);
+    st->b1[2] = clip(b1_next[2], b1_box, &limited, HQSYM_LIMITED_B1);
     st->h = h;
     memcpy(st->q_prev, meas + HQSYM_MEAS_Q, sizeof(st->q_prev));
     memcpy(st->qd_prev, ref + HQSYM_REF_QD, sizeof(st->qd_prev));
@@ -553,13 +590,19 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
         out->T = p->thrust_max;
         limited |= HQSYM_LIMITED_THRUST;
     }
-    for (i = 0; i < 3; ++i) {
-        out->omega[i] = p->rate_max > 0
-                            ? clamp(omega[i], p->rate_max, &limited, HQSYM_LIMITED_RATE)
-                            : omega[i];
-        out->zdot[i] = law[HQSYM_LAW_ZDOT + i];
-        out->b1dot[i] = b1dot[i];
+    omega[0] = law[HQSYM_LAW_OMEGA_A + 0] + h * law[HQSYM_LAW_OMEGA_H + 0];
+    omega[1] = law[HQSYM_LAW_OMEGA_A + 1] + h * law[HQSYM_LAW_OMEGA_H + 1];
+    omega[2] = law[HQSYM_LAW_OMEGA_A + 2] + h * law[HQSYM_LAW_OMEGA_H + 2];
+    if (p->rate_max > 0) {
+        omega[0] = clamp(omega[0], p->rate_max, &limited, HQSYM_LIMITED_RATE);
+        omega[1] = clamp(omega[1], p->rate_max, &limited, HQSYM_LIMITED_RATE);
+        omega[2] = clamp(omega[2], p->rate_max, &limited, HQSYM_LIMITED_RATE);
     }
+    mon = &self->monitor;
+    memcpy(out->omega, omega, sizeof(out->omega));
+    memcpy(mon->last_omega, omega, sizeof(mon->last_omega));
+    memcpy(out->zdot, law + HQSYM_LAW_ZDOT, sizeof(out->zdot));
+    memcpy(out->b1dot, b1dot, sizeof(out->b1dot));
     out->eta1 = law[HQSYM_LAW_ETA1];
     out->h = h;
     out->jumped = jumped;
@@ -567,7 +610,6 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
     out->fallback = HQSYM_FALLBACK_NONE;
     out->status = HQSYM_OK;
     /* fault monitor */
-    mon = &self->monitor;
     mon->n_accepted++;
     mon->n_jumps += jumped;
     mon->rejection_streak = 0;
@@ -575,7 +617,6 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
     mon->last_status = HQSYM_OK;
     mon->hold_timer = 0;
     mon->last_T = out->T;
-    memcpy(mon->last_omega, out->omega, sizeof(out->omega));
     mon->last_dt = dt;
     out->jump_count = mon->n_jumps;
     return HQSYM_OK;

@@ -229,8 +229,8 @@ static void latch_hold(hqsym_cf_t *self, const state_t *state, int entering) {
 
 static void make_setpoint(const hqsym_cf_t *self, hqsym_cf_kind_t kind, const setpoint_t *sp,
                           hqsym_setpoint_t *out) {
-    memset(out, 0, sizeof(*out));
-    if (kind == HQSYM_CF_HOLD) {
+    if (kind == HQSYM_CF_HOLD) { /* the other kinds write every field below */
+        memset(out, 0, sizeof(*out));
         if (self->hold_latched) {
             to_hq(self->hold_p[0], self->hold_p[1], self->hold_p[2], out->pd);
             yaw_to_hq(self->hold_yaw, out->qd);
