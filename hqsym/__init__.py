@@ -39,7 +39,7 @@ MOVED: dict[str, str] = {
     "fastcall": "symbolic", "float32": "symbolic",
     "design": "designs", "config": "designs", "vehicle": "designs",
     "runtime": "bindings", "step": "bindings", "jsonout": "bindings", "evaluate": "bindings",
-    "csvio": "bindings", "tableio": "bindings",
+    "tableio": "bindings",
     "verify": "verification",
     "sim": "simulation", "studies": "simulation", "experiments": "simulation",
     "tune": "simulation", "scenario": "simulation", "peers": "simulation",

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from hqsym import __version__
+from hqsym.bindings import tableio
 from hqsym.designs.config import ConfigError, load_config
 from hqsym.designs.design import Design, DesignError, load_design
 
@@ -115,25 +116,55 @@ def _progress_done() -> None:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from hqsym.bindings import evaluate
+    from hqsym.bindings import evaluate, tableio
 
+    try:  # the arguments first: the input, its format, the output, before any work
+        tableio.format_of(args.input)
+    except tableio.FormatError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        with open(args.input, "rb"):
+            pass
+    except OSError as exc:
+        raise UsageError(f"{args.input}: {exc.strerror}") from None
+    if args.output is not None:
+        _out_file("--output", args.output)
+        try:
+            tableio.format_of(args.output)
+        except tableio.FormatError as exc:
+            raise UsageError(f"--output {exc}") from None
+        if tableio.same_file(args.input, args.output):
+            raise UsageError(f"--output {args.output}: is the input file {args.input}; "
+                             "write elsewhere")  # fmt: skip
+    elif _stdout_is(args.input):
+        raise UsageError(f"the standard output is the input file {args.input} (1<> or >>); "
+                         "write elsewhere, or use --output")  # fmt: skip
     design = _design(args)
     cfg = load_config(args.config, design=design)
     try:
-        with open(args.input, "rb") as src:
-            sys.stdout.flush()  # eval writes bytes, after any text already written
-            out = getattr(sys.stdout, "buffer", None)
-            sink = out if out is not None else _TextSink(sys.stdout)
-            evaluate.eval_file(src, sink, cfg.params, backend=args.backend, design=design,
-                               diagnostics=not args.no_diagnostics)  # fmt: skip
-            (out if out is not None else sys.stdout).flush()
-    except evaluate.EncodingError as exc:
+        sys.stdout.flush()  # eval writes bytes, after any text already written
+        out = getattr(sys.stdout, "buffer", None)
+        evaluate.eval_path(args.input, args.output, cfg.params, backend=args.backend,
+                           design=design, diagnostics=not args.no_diagnostics,
+                           stdout=out if out is not None else _TextSink(sys.stdout))  # fmt: skip
+    except (evaluate.InputFileError, tableio.FormatError) as exc:
         raise UsageError(f"{args.input}: {exc}") from None
-    except BrokenPipeError:  # the reader went away (`| head`): not an input error
-        raise
-    except OSError as exc:
-        raise UsageError(f"{args.input}: {exc.strerror}") from None
-    return 0
+    except tableio.OutputError as exc:
+        raise UsageError(str(exc)) from None
+    except tableio.SameFileError as exc:  # (checked again as eval starts)
+        raise UsageError(str(exc)) from None
+    return 0  # any other OSError (the cache, say) names its own file (main)
+
+
+def _stdout_is(path: str) -> bool:
+    """Whether the standard output is the file ``path``."""
+    from hqsym.bindings import tableio
+
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        return False
+    return tableio.same_file_fd(path, fd)
 
 
 class _TextSink:
@@ -222,7 +253,6 @@ def _design_flag(args: argparse.Namespace) -> str:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
-    from pathlib import Path
 
     from hqsym.verification.verify import verify
 
@@ -236,7 +266,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     _progress_done()
     sys.stdout.write(report.format_table())
     if args.json:
-        Path(args.json).write_text(report.to_json() + "\n")
+        tableio.write_atomic(args.json, report.to_json() + "\n")
     return 0 if report.passed else 1
 
 
@@ -266,7 +296,7 @@ def _cmd_embedded(args: argparse.Namespace) -> int:
     text = embedded.format_report(report)
     sys.stdout.write(text)
     if args.json:
-        Path(args.json).write_text(report.to_json() + "\n")
+        tableio.write_atomic(args.json, report.to_json() + "\n")
     if args.docs:
         embedded.update_benchmarks_doc(Path(args.docs), text, section="embedded")
     return 0 if report.exit_code == 0 and report.statuses_match_host else 1
@@ -281,24 +311,27 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     design = _design(args)
     if args.rounds < 3:
         raise UsageError(f"--rounds {args.rounds}: at least 3")
+    if not 1 <= args.eval_rows <= 100_000_000:
+        raise UsageError(f"--eval-rows {args.eval_rows}: must lie in [1, 100000000]")
+    if args.docs and args.only != "all":
+        raise UsageError(f"--docs: the host section needs every benchmark (not --only {args.only})")
     _out_file("--json", args.json)
     _out_file("--docs", args.docs)
-    result = bench.run(design, rounds=args.rounds, progress=_progress("bench"))
+    result = bench.run(design, rounds=args.rounds, progress=_progress("bench"),
+                       eval_rows=args.eval_rows, only=args.only)  # fmt: skip
     _progress_done()
     text = bench.format_table(result)
     sys.stdout.write(text)
     if args.json:
-        Path(args.json).write_text(result.to_json() + "\n")
+        tableio.write_atomic(args.json, result.to_json() + "\n")
     if args.docs:
         update_benchmarks_doc(Path(args.docs), text, section="host")
     return 0
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
-    from hqsym.simulation.experiments import format_summary, run_paper
-    from hqsym.simulation.scenario import ScenarioError, fly, load_scenario, metrics, write_outputs
+    from hqsym.bindings import tableio
+    from hqsym.simulation.scenario import ScenarioError, load_scenario
     from hqsym.simulation.sim import MAX_DURATION
 
     if args.duration is not None:
@@ -310,6 +343,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     design = _design(args)
     cfg = load_config(args.config, design=design)
     out = _out_dir("--out", args.out)
+    with tableio.writing(args.format):
+        return _simulate(args, scenario, design, cfg, out)
+
+
+def _simulate(args: argparse.Namespace, scenario: Any, design: Design, cfg: Any, out: Path) -> int:
+    """``hqsym simulate`` once its arguments are checked."""
+    from dataclasses import replace
+
+    from hqsym.simulation.experiments import format_summary, run_paper
+    from hqsym.simulation.scenario import fly, metrics, write_outputs
+
     say = _progress("simulate")
     if scenario is None:
         duration = 30.0 if args.duration is None else args.duration
@@ -474,8 +518,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-
-    from hqsym.simulation import studies
+    from hqsym.bindings import tableio
     from hqsym.simulation.sim import MAX_DURATION
 
     if not 1 <= args.n <= 1_000_000:
@@ -483,9 +526,26 @@ def _cmd_study(args: argparse.Namespace) -> int:
     _duration("--duration", args.duration, 0.01, MAX_DURATION)
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise UsageError(f"--workers {args.workers}: must lie in [1, 1024]")
+    if args.study == "peers" and args.format != "csv":
+        raise UsageError(f"--format {args.format}: study peers writes its tables as CSV only")
     design = _design(args)
     out = _out_dir("--out", args.out)
+    with tableio.writing(args.format):
+        result = _study(args, design, out)
+    from hqsym.bindings.jsonout import dumps
+
+    text = dumps(result)
+    tableio.write_atomic(out / f"{args.study}_summary.json", text + "\n")
+    sys.stdout.write(text + "\n")
+    return 0
+
+
+def _study(args: argparse.Namespace, design: Design, out: Path) -> dict[str, Any]:
+    """The study ``hqsym study`` names, once its arguments are checked; returns its summary."""
+    from hqsym.simulation import studies
+
     say = _progress("study")
+    result: dict[str, Any]
     if args.study == "noise":
         say("noise: three feedbacks from two starts")
         result = studies.noise_study(out, design=design)
@@ -525,12 +585,7 @@ def _cmd_study(args: argparse.Namespace) -> int:
         say("rate: the paper's scenario at 11 controller rates")
         result = studies.rate_study(out, design=design)
     _progress_done()
-    from hqsym.bindings.jsonout import dumps
-
-    text = dumps(result)
-    (out / f"{args.study}_summary.json").write_text(text + "\n")
-    sys.stdout.write(text + "\n")
-    return 0
+    return result
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -585,8 +640,13 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     design_help = ("the design: a .py file with DESIGN = ControllerSpec(...) or Design(...), or a "
                    ".toml file with a [design] table (default: the paper's design)")  # fmt: skip
-    ev = sub.add_parser("eval", help="evaluate the control law on the rows of a CSV file")
-    ev.add_argument("input", metavar="INPUT.csv")
+    ev = sub.add_parser("eval", help="evaluate the control law on the rows of a table (CSV, "
+                        "Parquet or Arrow)")  # fmt: skip
+    ev.add_argument("input", metavar="INPUT", help="a .csv, .parquet or .arrow file (Arrow IPC, "
+                    "file or stream format)")  # fmt: skip
+    ev.add_argument("--output", "-o", metavar="FILE", default=None,
+                    help="write the results here, atomically, in the format of its extension "
+                    "(.csv, .parquet, .arrow; default: CSV on stdout)")  # fmt: skip
     ev.add_argument("--design", metavar="FILE", default=None, help=design_help)
     ev.add_argument("--backend", default="symbolic", choices=sorted(BACKENDS),
                     help="symbolic: the CasADi model; c, c-f32: the generated C law entry "
@@ -644,6 +704,11 @@ def _parser() -> argparse.ArgumentParser:
                     help="interleaved timing rounds (default: 30)")  # fmt: skip
     bn.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     bn.add_argument("--docs", metavar="FILE", help="update the host section of this markdown file")
+    bn.add_argument("--only", default="all", choices=["all", "eval"],
+                    help="eval: only hqsym eval's throughput and its stages (default: "
+                    "all)")  # fmt: skip
+    bn.add_argument("--eval-rows", type=int, default=100_000, metavar="N",
+                    help="rows in hqsym eval's benchmark file (default: 100000)")  # fmt: skip
     bn.set_defaults(func=_cmd_bench)
     sim = sub.add_parser("simulate", help="fly a scenario and write figures, CSV and a JSON "
                          "summary (docs/studies.md)")  # fmt: skip
@@ -673,6 +738,9 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--duration", type=float, default=None, metavar="S",
                      help="simulated seconds, 0.01 to 600 (default: the scenario's; paper: "
                      "30)")  # fmt: skip
+    sim.add_argument("--format", default="csv", choices=["csv", "parquet", "arrow"],
+                     help="the results' tables: CSV, Parquet or Arrow IPC (default: "
+                     "csv)")  # fmt: skip
     sim.set_defaults(func=_cmd_simulate)
     st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate, lee, peers")
     st.add_argument("study", choices=["noise", "global", "disturbance", "rate", "lee", "peers"])
@@ -696,6 +764,9 @@ def _parser() -> argparse.ArgumentParser:
                     "hqsym tune; default: the adapter's defaults)")  # fmt: skip
     st.add_argument("--dask", metavar="ADDRESS", default=None,
                     help="global: the Dask scheduler to run on (hqsym[cluster])")  # fmt: skip
+    st.add_argument("--format", default="csv", choices=["csv", "parquet", "arrow"],
+                    help="the study's tables: CSV, Parquet or Arrow IPC (default: "
+                    "csv)")  # fmt: skip
     st.set_defaults(func=_cmd_study)
     tn = sub.add_parser("tune", help="find gains for a design on a vehicle over scenarios "
                         "(differential evolution; docs/studies.md)")  # fmt: skip
@@ -737,6 +808,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status (0 success, 2 user error)."""
     from hqsym.bindings.evaluate import InputError
+    from hqsym.bindings.runtime import CacheError
+    from hqsym.bindings.tableio import OutputError
 
     parser = _parser()
     args = parser.parse_args(argv)
@@ -747,7 +820,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         return func(args)
-    except (ConfigError, InputError, UsageError, DesignError) as exc:
+    except (ConfigError, InputError, UsageError, DesignError, OutputError, CacheError) as exc:
         _progress_done()
         print(f"hqsym {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE

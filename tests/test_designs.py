@@ -368,7 +368,9 @@ def test_bad_designs_exit_2_with_one_line(tmp_path: Path, suffix: str, key: str)
     text, message = (BAD_PY if suffix == ".py" else BAD_TOML)[key]
     path = tmp_path / f"design{suffix}"
     path.write_text(text)
-    commands = (["generate", "--out", str(tmp_path / "g")], ["verify"], ["eval", "x.csv"],
+    rows = tmp_path / "x.csv"  # a readable input, so the design is what fails
+    rows.write_text("p0x\n0\n")
+    commands = (["generate", "--out", str(tmp_path / "g")], ["verify"], ["eval", str(rows)],
                 ["bench"], ["embedded"], ["study", "rate", "--out", str(tmp_path)])  # fmt: skip
     for cmd in commands:
         proc = _cli(*cmd[:1], "--design", str(path), *cmd[1:])

@@ -1,5 +1,5 @@
-"""libFuzzer over hqsym_init/hqsym_update (issue 6) and over eval's CSV parser and formatter
-(issue 12), with ASan and UBSan.
+"""libFuzzer over hqsym_init/hqsym_update (issue 6), with ASan and UBSan. (Eval's CSV parser and
+formatter are polars' now; their Python side is fuzzed in tests/test_eval_reader.py.)
 
 Runs the committed regression inputs, then fuzzes each target for ``HQSYM_FUZZ_SECONDS``
 (default 10; CI sets 30 per variant). Skipped, with the reason shown, only when clang or its
@@ -71,17 +71,3 @@ def test_fuzzer_runs_clean(tmp_path: Path, variant: str) -> None:
     proc = subprocess.run([str(exe), *map(str, regressions)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-3000:]
     _fuzz_clean(exe, FUZZ / "seeds", tmp_path)
-
-
-@pytest.mark.skipif(CLANG is None, reason="clang is not installed (.ci/run installs it)")
-def test_csv_fuzzer_runs_clean(tmp_path: Path) -> None:
-    """Every value the parser accepts, and every bit pattern, formats to text that reads back to
-    the same bits; no input crashes the parser."""
-    exe = tmp_path / "fuzz_csvio"
-    evalio = ROOT / "c_runtime" / "evalio"
-    cmd = [CLANG, "-std=c99", "-g", "-O1", "-Wall", "-Wextra", "-Werror", "-pedantic",
-           "-ffp-contract=off", "-fsanitize=fuzzer,address,undefined",
-           "-fno-sanitize-recover=all", f"-I{evalio}", str(FUZZ / "fuzz_csvio.c"),
-           str(evalio / "csvio.c"), "-o", str(exe)]  # fmt: skip
-    _compile(cmd)
-    _fuzz_clean(exe, FUZZ / "csvio_seeds", tmp_path)

@@ -3,6 +3,7 @@ write where it was not asked to, or generate C that its own float32 runtime reje
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -337,16 +338,44 @@ def test_a_closed_stdout_is_one_line() -> None:
 
 
 def test_a_full_disk_is_one_line(tmp_path: Path) -> None:
-    """/dev/full: every write fails with ENOSPC; simulate says so in one line, exit 2 (before:
-    exit 3, and a truncated CSV)."""
-    if not Path("/dev/full").exists():
-        pytest.skip("no /dev/full")
+    """A file-size limit (``ulimit -f``; a full disk fails the same way): simulate says so in one
+    line naming the file, exit 2, and leaves no partial file (before: exit 3, and a truncated
+    CSV). Every file is written atomically: a temporary file beside it, renamed when complete."""
     out = tmp_path / "o"
-    out.mkdir()
-    (out / "paper_h0_plus.csv").symlink_to("/dev/full")
-    proc = _cli("simulate", "paper", "--duration", "1", "--out", str(out))
+    proc = subprocess.run(f"ulimit -f 8; {sys.executable} -m hqsym.cli simulate paper "
+                          f"--duration 1 --out {out}", shell=True, capture_output=True,
+                          text=True)  # fmt: skip
     line = _one_line(proc)
-    assert "No space left on device" in line or "paper_h0_plus.csv" in line
+    assert "paper_h0_plus.csv" in line and "File too large" in line, line
+    assert list(out.iterdir()) == []  # neither the CSV nor its temporary file
+
+
+@pytest.mark.parametrize("command", [["verify", "-n", "10", "--json"],
+                                     ["simulate", "paper", "--duration", "0.5", "--out"]])  # fmt: skip
+def test_named_outputs_replace_their_file_never_write_through_it(
+    tmp_path: Path, command: list[str]
+) -> None:
+    """``--json FILE`` and the files under ``--out``: a symbolic link at the name is replaced by
+    the new file, its target left alone; a previous file survives a failed run whole."""
+    target = tmp_path / "target.txt"
+    target.write_text("keep me\n")
+    if command[0] == "verify":
+        link = tmp_path / "report.json"
+        arg = link
+    else:
+        (tmp_path / "out").mkdir()
+        link = tmp_path / "out" / "paper_h0_plus.csv"
+        arg = tmp_path / "out"
+    link.symlink_to(target)
+    proc = _cli(*command, str(arg))
+    assert proc.returncode == 0, proc.stderr
+    assert target.read_text() == "keep me\n" and not link.is_symlink() and link.stat().st_size > 100
+    before = link.read_bytes()
+    proc = subprocess.run(f"ulimit -f 1; {sys.executable} -m hqsym.cli {' '.join(command)} {arg}",
+                          shell=True, capture_output=True, text=True)  # fmt: skip
+    assert "File too large" in _one_line(proc)
+    assert link.read_bytes() == before
+    assert not [p for p in link.parent.iterdir() if p.name.startswith(".")]
 
 
 # ---------------------------------------------------------------- the bindings (child process)
@@ -429,3 +458,147 @@ def test_the_bindings_refuse_what_the_runtime_refuses() -> None:
     """In a child process (a binding that misbehaves can crash its interpreter)."""
     proc = subprocess.run([sys.executable, "-c", BINDINGS], capture_output=True, text=True)
     assert proc.returncode == 0 and proc.stdout.strip() == "OK", proc.stderr[-3000:]
+
+
+# ---------------------------------------------------------------- eval: what it reads ----------
+
+
+def _law_rows(n: int, seed: int = 3) -> list[list[float]]:
+    from tests.conftest import random_law_inputs
+
+    refs, meas, states = random_law_inputs(np.random.default_rng(seed), n)
+    return np.hstack([refs, meas, states]).tolist()
+
+
+def _eval_bytes(data: bytes, **kw: object) -> bytes:
+    import io
+
+    from hqsym import evaluate
+    from hqsym.params import Params
+
+    out = io.BytesIO()
+    evaluate.eval_file(io.BytesIO(data), out, Params(), backend="c", **kw)  # type: ignore[arg-type]
+    return out.getvalue()
+
+
+def _csv_text(header: list[str], rows: list[list[str]], end: str = "\n") -> str:
+    return end.join([",".join(header)] + [",".join(r) for r in rows]) + end
+
+
+def test_eval_reads_cr_only_line_ends_as_the_csv_module_does(tmp_path: Path) -> None:
+    """A file with ``\\r`` alone as its line end (old Mac, some exporters) gives the same output
+    as the ``\\n`` file, through the chunked reader and the CLI (before: exit 3)."""
+    from hqsym.evaluate import INPUT_COLUMNS
+
+    rows = [[repr(v) for v in r] for r in _law_rows(40)]
+    lf = _csv_text(list(INPUT_COLUMNS), rows).encode()
+    cr = _csv_text(list(INPUT_COLUMNS), rows, "\r").encode()
+    want = _eval_bytes(lf)
+    assert want.count(b"\n") == 41
+    for chunk in (None, 1_500, 400):
+        assert _eval_bytes(cr, chunk_bytes=chunk) == want, chunk
+    (tmp_path / "cr.csv").write_bytes(cr)
+    proc = subprocess.run([sys.executable, "-m", "hqsym.cli", "eval", "--backend", "c",
+                           str(tmp_path / "cr.csv")], capture_output=True)  # fmt: skip
+    assert proc.returncode == 0 and proc.stdout == want, proc.stderr
+
+
+@pytest.mark.parametrize("cell", ["\u0661", "\uff11", "\u00a00.5", "0.5\u00a0", "1\u20095",
+                                  "\u06f2.5", "0.5\u3000", "1 5"])  # fmt: skip
+def test_eval_refuses_non_ascii_digits_and_spaces_inside_numbers(cell: str) -> None:
+    """Python's ``float`` reads ``'\\u0661'`` (Arabic-Indic one) and ``'\\uff11'`` (full-width
+    one) and strips a no-break space; the input format is plain ASCII decimals: each is refused,
+    naming the row and column, whether the chunk reaches polars or the exact parser. ASCII
+    spaces and tabs around a number stay allowed."""
+    from hqsym.evaluate import INPUT_COLUMNS, InputError
+
+    rows = [[repr(v) for v in r] for r in _law_rows(5)]
+    k = INPUT_COLUMNS.index("v_y")
+    rows[3][k] = cell
+    data = _csv_text(list(INPUT_COLUMNS), rows).encode()
+    with pytest.raises(InputError, match=r"row 4, column v_y: .* not a (plain decimal )?number"):
+        _eval_bytes(data)
+    padded = [r.copy() for r in rows]
+    padded[3][k] = " \t0.5 "
+    plain = [r.copy() for r in rows]
+    plain[3][k] = "0.5"
+    assert _eval_bytes(_csv_text(list(INPUT_COLUMNS), padded).encode()) == _eval_bytes(
+        _csv_text(list(INPUT_COLUMNS), plain).encode()
+    )
+
+
+def test_eval_cuts_chunks_at_record_boundaries_not_inside_quotes() -> None:
+    """A quoted cell of an ignored column holding line ends (``\\n``, ``\\r\\n``, ``\\r``) and
+    doubled quotes: at every chunk size from 60 bytes up, so that a chunk boundary falls at every
+    byte of every such cell, the output equals the one-chunk output (before: rejected when the
+    boundary fell inside the cell)."""
+    from hqsym.evaluate import INPUT_COLUMNS
+
+    header = ["note", *INPUT_COLUMNS]
+    notes = ['"one\nline, two"', '"a ""quoted""\r\nword"', "plain", '"cr\ronly"', '""', '"\n"']
+    rows = [[notes[i % len(notes)], *(repr(v) for v in r)] for i, r in enumerate(_law_rows(12))]
+    data = _csv_text(header, rows).encode()
+    want = _eval_bytes(data)
+    assert want.count(b"\n") == 13
+    for chunk in range(60, 1_400, 7):
+        assert _eval_bytes(data, chunk_bytes=chunk) == want, chunk
+
+
+@pytest.mark.parametrize("scale", [1e308, 1.7976931348623157e308, 1e-300, 5e-324, 3.0])
+def test_every_finite_nonzero_quaternion_normalises(scale: float) -> None:
+    """``q = scale (1, 1, 1, 1)`` normalises to ``(1, 1, 1, 1)/2`` exactly, for every finite
+    ``scale``: the components are scaled by the largest before squaring (before: 1e308 overflowed
+    and gave a silently wrong result); the output equals the unit quaternion's bit for bit."""
+    from hqsym.evaluate import INPUT_COLUMNS
+
+    rows = _law_rows(4)
+    unit = [r.copy() for r in rows]
+    big = [r.copy() for r in rows]
+    for name in ("qd", "q"):
+        k = INPUT_COLUMNS.index(f"{name}_w")
+        for r_unit, r_big in zip(unit, big, strict=True):
+            r_unit[k : k + 4] = [0.5] * 4
+            r_big[k : k + 4] = [scale] * 4
+    text = [_csv_text(list(INPUT_COLUMNS), [[repr(v) for v in r] for r in t]) for t in (unit, big)]
+    assert _eval_bytes(text[1].encode()) == _eval_bytes(text[0].encode())
+
+
+def test_eval_refuses_a_stdout_that_is_its_input(tmp_path: Path) -> None:
+    """``hqsym eval in.csv 1<>in.csv`` and ``>> in.csv``: exit 2, one line, before anything is
+    read or written; the input is unchanged (before: destroyed)."""
+    from hqsym.evaluate import INPUT_COLUMNS
+
+    src = tmp_path / "in.csv"
+    data = _csv_text(list(INPUT_COLUMNS), [[repr(v) for v in r] for r in _law_rows(3)]).encode()
+    src.write_bytes(data)
+    for redirect in ("1<>", ">>"):
+        proc = subprocess.run(f"{sys.executable} -m hqsym.cli eval {src} {redirect}{src}",
+                              shell=True, capture_output=True, text=True)  # fmt: skip
+        assert "standard output is the input file" in _one_line(proc)
+        assert src.read_bytes() == data
+
+
+def test_eval_errors_name_the_file_that_failed(tmp_path: Path) -> None:
+    """A cache that cannot be written names the cache, not the input (before: the input was
+    blamed); an unreadable input names the input; a failed stdout names the standard output."""
+    from hqsym.evaluate import INPUT_COLUMNS
+
+    src = tmp_path / "in.csv"
+    src.write_text(_csv_text(list(INPUT_COLUMNS), [[repr(v) for v in r] for r in _law_rows(3)]))
+    blocker = tmp_path / "cache-is-a-file"
+    blocker.write_text("")
+    design = ROOT / "tests" / "data" / "subtle_vbar0.py"  # any design not yet in that cache
+    proc = subprocess.run([sys.executable, "-m", "hqsym.cli", "eval", "--backend", "c",
+                           "--design", str(design), str(src)], capture_output=True, text=True,
+                          env={**os.environ, "HQSYM_BUILD_DIR": str(blocker)})  # fmt: skip
+    line = _one_line(proc)
+    assert str(blocker) in line and "build cache" in line and str(src) not in line, line
+    folder = tmp_path / "a-folder.csv"
+    folder.mkdir()
+    line = _one_line(_cli("eval", str(folder)))
+    assert str(folder) in line and "Is a directory" in line, line
+    if Path("/dev/full").exists():
+        proc = subprocess.run(f"{sys.executable} -m hqsym.cli eval {src} > /dev/full",
+                              shell=True, capture_output=True, text=True)  # fmt: skip
+        line = _one_line(proc)
+        assert "<stdout>" in line and "No space left" in line and str(src) not in line, line

@@ -1,22 +1,36 @@
-"""Stateless batch evaluation of the control law and its CSV format (``hqsym eval``).
+"""Stateless batch evaluation of the control law and its table formats (``hqsym eval``).
 
 Rows are independent: the law is evaluated at the given ``h``, without lifting, jumping or
 integrating. Quaternions are normalised before use. The same columns and errors serve every backend.
+
+Files are CSV, Parquet or Arrow IPC, in and out (:func:`eval_path`). A CSV is read by polars a
+chunk at a time, and any chunk polars cannot read plainly, or whose values fail a check, is read
+again by the exact parser (:func:`parse_csv`), whose messages name the row and column. Parquet and
+Arrow are read and written by pyarrow, CSV written by polars: every value the shortest decimal that
+reads back to the same double. Reading, the law, formatting and writing overlap on threads.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import itertools
 import math
+import os
+import queue
 import re
-from collections.abc import Callable, Iterable
+import sys
+import threading
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import BinaryIO, Protocol
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, BinaryIO, Protocol
 
 import casadi as ca
 import numpy as np
 
+from hqsym.bindings import tableio
 from hqsym.bindings.step import (
     MAX_ACCELERATION,
     MAX_JERK,
@@ -24,12 +38,17 @@ from hqsym.bindings.step import (
     MAX_RATE,
     MAX_VELOCITY,
 )
+from hqsym.bindings.tableio import TableFormat
 from hqsym.designs.design import Design, default_design
 from hqsym.symbolic.controller import DIAGNOSTIC_OUTPUTS
 from hqsym.symbolic.params import MAX_STATE, Params
 
+if TYPE_CHECKING:
+    import polars as pl
+
 __all__ = [
     "BACKENDS",
+    "BATCH_ROWS",
     "CHUNK_BYTES",
     "MAX_LINE_BYTES",
     "ByteSink",
@@ -40,8 +59,10 @@ __all__ = [
     "OUTPUT_COLUMNS",
     "EncodingError",
     "InputError",
+    "InputFileError",
     "LawBatch",
     "eval_file",
+    "eval_path",
     "evaluate_batch",
     "evaluate_mapped",
     "format_csv",
@@ -49,6 +70,8 @@ __all__ = [
     "format_rows",
     "format_rows_bytes",
     "format_table_bytes",
+    "output_columns",
+    "output_frame",
     "parse_csv",
 ]
 
@@ -129,8 +152,13 @@ class LawBatch:
         return int(self.ref.shape[0])
 
 
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
-"""A plain decimal number: ``1_0_5`` (Python reads it as 105), ``0x1p3`` and words are not."""
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+"""A plain decimal number of ASCII digits: ``1_0_5`` (Python reads it as 105), ``0x1p3``,
+words and other scripts' digits (``\u0661``, ``\uff11``, which Python reads too) are not."""
+
+_BLANKS = " \t"
+"""What may pad a cell (ASCII space and tab): a no-break or any other Unicode space is not
+stripped, so that a cell holding one is refused as not a plain number."""
 
 _BOUNDS: tuple[tuple[str, float, str], ...] = (
     ("pd", MAX_POSITION, "setpoint not finite or beyond its bounds: |pd_i| <= 1e5 m"),
@@ -152,8 +180,8 @@ def _unit_rows(q: np.ndarray) -> np.ndarray:
     entry); rows of zeros give NaN (the callers reject them first)."""
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.max(np.abs(q), axis=1, keepdims=True)
-        n = scale * np.sqrt(np.sum((q / scale) ** 2, axis=1, keepdims=True))
-        out: np.ndarray = q / n
+        s = q / scale  # every entry in [-1, 1], the largest +-1: the squares cannot overflow
+        out: np.ndarray = s / np.sqrt(np.sum(s * s, axis=1, keepdims=True))
     return out
 
 
@@ -181,36 +209,45 @@ _NOT_NUMERIC = str.maketrans("", "", "0123456789.eE+-, \t")
 """Deletes every character a plain decimal number may hold: what is left is not one."""
 
 
+_BOUND_AT: tuple[tuple[int, float, str], ...] = tuple(
+    (INPUT_COLUMNS.index(f"{g}_x"), b, t) for g, b, t in _BOUNDS
+)
+""":data:`_BOUNDS` by the index of each group's first column."""
+_QD, _Q, _H = INPUT_COLUMNS.index("qd_w"), INPUT_COLUMNS.index("q_w"), INPUT_COLUMNS.index("h")
+
+
 def _checked(data: np.ndarray) -> LawBatch | None:
     """The rows of ``data`` ``(N, 36)`` (input columns in :data:`INPUT_COLUMNS` order) as a batch,
     quaternions normalised, when every check of :func:`parse_csv` passes on the whole array;
     ``None`` otherwise (the exact parser then reports the first failing row)."""
     if not np.all(np.isfinite(data)):
         return None
-    for group, bound, _ in _BOUNDS:
-        k = INPUT_COLUMNS.index(f"{group}_x")
+    for k, bound, _ in _BOUND_AT:
         if np.any(np.abs(data[:, k : k + 3]) > bound):
             return None
-    h = data[:, INPUT_COLUMNS.index("h")]
+    h = data[:, _H]
     if not np.all((h == 1.0) | (h == -1.0)):
         return None
-    for name in ("qd_w", "q_w"):
-        k = INPUT_COLUMNS.index(name)
-        q = data[:, k : k + 4]
-        if not np.all(np.any(q != 0, axis=1)):
+    for k in (_QD, _Q):
+        if not np.all(np.any(data[:, k : k + 4] != 0, axis=1)):
             return None
-        data[:, k : k + 4] = _unit_rows(q)
+    for k in (_QD, _Q):
+        data[:, k : k + 4] = _unit_rows(data[:, k : k + 4])
     return LawBatch(data[:, :19], data[:, 19:29], data[:, 29:36])
+
+
+_LINE_END = re.compile(r"\r\n|\r|\n")
+"""A line end as the csv module reads one."""
 
 
 def _fast_parse(text: str) -> LawBatch | None:
     """The common case on whole arrays: unquoted cells, every check passing. ``None`` when
     anything is unusual or wrong; :func:`parse_csv` then parses row by row and reports the exact
     row and column."""
-    lines = text.splitlines()
+    lines = _LINE_END.split(text)  # the csv module's line ends only (splitlines has more)
     if not lines or '"' in text:
         return None
-    header = [h.strip() for h in lines[0].split(",")]
+    header = [h.strip(_BLANKS) for h in lines[0].split(",")]
     if len(set(header)) != len(header) or any(c not in header for c in INPUT_COLUMNS):
         return None
     index = {name: i for i, name in enumerate(header)}
@@ -233,6 +270,35 @@ def _fast_parse(text: str) -> LawBatch | None:
     return _checked(data)
 
 
+def _header_index(header: Sequence[str]) -> dict[str, int]:
+    """Column name -> position in ``header``, once each input column is there exactly once:
+    :class:`InputError` (row 0) for a duplicate name or missing columns."""
+    seen: set[str] = set()
+    for name in header:
+        if name in seen and name:
+            raise InputError(0, name, "duplicate column")
+        seen.add(name)
+    index = {name: i for i, name in enumerate(header)}
+    missing = [c for c in INPUT_COLUMNS if c not in index]
+    if missing:
+        raise InputError(0, ",".join(missing), "missing column(s)")
+    return index
+
+
+def _check_values(values: np.ndarray, r: int, h_text: str) -> None:
+    """The checks of one row's values (``(36,)``, :data:`INPUT_COLUMNS` order) once every cell is
+    a finite number: the runtime's bounds, ``h`` (its cell was ``h_text``), non-zero quaternions;
+    normalises the quaternions in place. :class:`InputError` names row ``r`` and the column."""
+    for start, bound, words in _BOUND_AT:
+        for k in range(start, start + 3):
+            if abs(values[k]) > bound:
+                raise InputError(r, INPUT_COLUMNS[k], f"{values[k]:g}: {words}")
+    if values[_H] not in (1.0, -1.0):
+        raise InputError(r, "h", f"{h_text!r} must be +1 or -1")
+    values[_QD : _QD + 4] = _normalise(values[_QD : _QD + 4], _cols("qd", _WXYZ), r)
+    values[_Q : _Q + 4] = _normalise(values[_Q : _Q + 4], _cols("q", _WXYZ), r)
+
+
 def parse_csv(text: str, row_offset: int = 0) -> LawBatch:
     """Parse the ``hqsym eval`` input format; raises :class:`InputError` naming row and column.
 
@@ -244,32 +310,24 @@ def parse_csv(text: str, row_offset: int = 0) -> LawBatch:
     runtime would accept only norms within 0.1 of 1). A header without rows is a valid, empty
     batch: the output is the header line alone, exit 0. ``row_offset`` numbers the rows of a
     chunk of a longer file (its header repeated) after the rows before it.
+
+    This is the exact parser: :func:`eval_file` reads the common case faster (polars) and hands
+    anything unusual or wrong to this function, so that the messages are these.
     """
     if text.startswith("\ufeff"):
         text = text[1:]
     fast = _fast_parse(text)
     if fast is not None:
         return fast
-    reader = csv.reader(io.StringIO(text))
+    reader = csv.reader(io.StringIO(text, newline=""))  # any line end: \n, \r\n or \r alone
     try:
-        header = [h.strip() for h in next(reader)]
+        header = [h.strip(_BLANKS) for h in next(reader)]
     except StopIteration:
         raise InputError(0, "-", "empty input, expected a header row") from None
     except csv.Error as exc:
         raise InputError(0, "-", f"malformed CSV ({exc})") from None
-    seen: set[str] = set()
-    for name in header:
-        if name in seen and name:
-            raise InputError(0, name, "duplicate column")
-        seen.add(name)
-    index = {name: i for i, name in enumerate(header)}
-    missing = [c for c in INPUT_COLUMNS if c not in index]
-    if missing:
-        raise InputError(0, ",".join(missing), "missing column(s)")
+    index = _header_index(header)
     cols = [index[c] for c in INPUT_COLUMNS]
-    bounds = [(INPUT_COLUMNS.index(f"{g}_x"), b, t) for g, b, t in _BOUNDS]
-    qd_i, q_i = INPUT_COLUMNS.index("qd_w"), INPUT_COLUMNS.index("q_w")
-    h_i = INPUT_COLUMNS.index("h")
     rows: list[np.ndarray] = []
     r = row_offset
     while True:
@@ -279,27 +337,20 @@ def parse_csv(text: str, row_offset: int = 0) -> LawBatch:
             break
         except csv.Error as exc:  # e.g. a cell beyond the field size limit
             raise InputError(r + 1, "-", f"malformed CSV ({exc})") from None
-        if not line or all(not cell.strip() for cell in line):
+        if not line or all(not cell.strip(_BLANKS) for cell in line):
             continue
         r += 1
         if len(line) != len(header):
             raise InputError(r, "-", f"{len(line)} cells, the header has {len(header)}")
         values = np.empty(len(INPUT_COLUMNS))
         for k, i in enumerate(cols):
-            cell = line[i].strip()
+            cell = line[i].strip(_BLANKS)
             if not _NUMBER.fullmatch(cell):
                 raise InputError(r, INPUT_COLUMNS[k], _bad_cell(cell))
             values[k] = float(cell)
             if not math.isfinite(values[k]):  # e.g. 1e999
                 raise InputError(r, INPUT_COLUMNS[k], f"{cell!r} is not finite")
-        for start, bound, words in bounds:
-            for k in range(start, start + 3):
-                if abs(values[k]) > bound:
-                    raise InputError(r, INPUT_COLUMNS[k], f"{values[k]:g}: {words}")
-        if values[h_i] not in (1.0, -1.0):
-            raise InputError(r, "h", f"{line[index['h']].strip()!r} must be +1 or -1")
-        values[qd_i : qd_i + 4] = _normalise(values[qd_i : qd_i + 4], _cols("qd", _WXYZ), r)
-        values[q_i : q_i + 4] = _normalise(values[q_i : q_i + 4], _cols("q", _WXYZ), r)
+        _check_values(values, r, line[index["h"]].strip(_BLANKS))
         rows.append(values)
     data = np.array(rows, dtype=float).reshape(-1, len(INPUT_COLUMNS))
     return LawBatch(data[:, :19], data[:, 19:29], data[:, 29:36])
@@ -398,6 +449,11 @@ def evaluate_batch(
     return res
 
 
+def output_columns(diagnostics: bool = True) -> tuple[str, ...]:
+    """The output columns: :data:`OUTPUT_COLUMNS`, then :data:`DIAGNOSTIC_COLUMNS`."""
+    return OUTPUT_COLUMNS + (DIAGNOSTIC_COLUMNS if diagnostics else ())
+
+
 def format_csv(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> str:
     """Format :func:`evaluate_batch` results: :data:`OUTPUT_COLUMNS` then diagnostics."""
     return format_header(diagnostics) + format_rows(res, n, diagnostics)
@@ -405,91 +461,93 @@ def format_csv(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> 
 
 def format_header(diagnostics: bool = True) -> str:
     """The header line of :func:`format_csv`."""
-    cols = list(OUTPUT_COLUMNS) + (list(DIAGNOSTIC_COLUMNS) if diagnostics else [])
-    return ",".join(cols) + "\n"
-
-
-def _table(res: dict[str, np.ndarray], n: int, diagnostics: bool) -> np.ndarray:
-    """The output values of ``n`` rows as one ``(n, K)`` array, in :func:`format_header`'s column
-    order (``jump`` as 0.0 or 1.0)."""
-    groups = ["T", "omega", "zdot", "b1dot", "eta1", "jump"]
-    blocks = [np.asarray(res[g], dtype=float).reshape(n, -1) for g in groups]
-    blocks[-1] = (blocks[-1] != 0).astype(float)
-    if diagnostics:
-        for g in (name for name, _, _ in DIAGNOSTIC_OUTPUTS):
-            arr = np.asarray(res[g], dtype=float).reshape(n, -1)
-            if g == "DvR":  # stored column-major (9x3 -> 27); printed row-major DvR_i_j
-                arr = arr.reshape(n, 3, 9).transpose(0, 2, 1).reshape(n, 27)
-            blocks.append(arr)
-    return np.hstack(blocks)
+    return ",".join(output_columns(diagnostics)) + "\n"
 
 
 _JUMP = len(OUTPUT_COLUMNS) - 1
-"""Index of the ``jump`` column, written as ``0`` or ``1``."""
+"""Index of the ``jump`` column, an integer (0 or 1)."""
 
 
-def _flags(table: np.ndarray) -> np.ndarray:
-    """The integer-column flags of a :func:`_table`: ``jump`` only."""
-    flag = np.zeros(table.shape[1], dtype=np.uint8)
-    flag[_JUMP] = 1
-    return flag
+def _frame(columns: np.ndarray, names: Sequence[str], integer: Iterable[int] = ()) -> pl.DataFrame:
+    """``columns`` ``(K, N)`` (one row per column) as a polars frame of float64 columns
+    ``names``, those at ``integer`` as Int64."""
+    import polars as pl
+
+    ints = [names[j] for j in integer]
+    if np.shape(columns)[1] == 0:
+        return pl.DataFrame(schema={n: pl.Int64 if n in ints else pl.Float64 for n in names})
+    cols = np.asarray(columns, dtype=np.float64)
+    frame = pl.DataFrame([pl.Series(name, cols[j]) for j, name in enumerate(names)])
+    return frame.with_columns(pl.col(ints).cast(pl.Int64)) if ints else frame
 
 
-def _python_text(table: np.ndarray, flag: np.ndarray) -> str:
-    """The rows of ``table`` as CSV lines, in Python: a flagged column as ``0``/``1``, every
-    other value as its ``repr``."""
-    lines = []
-    for row in np.asarray(table, dtype=float).tolist():
-        cells = [("1" if x else "0") if f else repr(x) for x, f in zip(row, flag, strict=True)]
-        lines.append(",".join(cells) + "\n")
-    return "".join(lines)
+def _output_columns_array(res: dict[str, np.ndarray], n: int, diagnostics: bool) -> np.ndarray:
+    """The output values of ``n`` rows, one row per column of :func:`output_columns` (``(K, n)``;
+    ``jump`` as 0.0 or 1.0), built block by block."""
+    groups = ["T", "omega", "zdot", "b1dot", "eta1", "jump"]
+    if diagnostics:
+        groups += [name for name, _, _ in DIAGNOSTIC_OUTPUTS]
+    blocks = [np.asarray(res[g], dtype=float).reshape(n, -1) for g in groups]
+    out = np.empty((sum(b.shape[1] for b in blocks), n))
+    at = 0
+    for g, block in zip(groups, blocks, strict=True):
+        if g == "DvR":  # stored column-major (9x3 -> 27); written row-major DvR_i_j
+            block = block.reshape(n, 3, 9).transpose(0, 2, 1).reshape(n, 27)
+        k = block.shape[1]
+        out[at : at + k] = block.T
+        if g == "jump":
+            out[at] = out[at] != 0
+        at += k
+    return out
 
 
-def _table_pieces(table: np.ndarray, flag: np.ndarray) -> list[bytes] | list[memoryview]:
-    """:func:`format_table_bytes` in consecutive pieces (no copy to join them)."""
-    from hqsym.bindings import csvio
+def output_frame(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> pl.DataFrame:
+    """:func:`evaluate_batch` results of ``n`` rows as a polars frame: :func:`output_columns`,
+    float64 except ``jump`` (Int64, 0 or 1). The same frame is written as CSV, Parquet or Arrow."""
+    names = output_columns(diagnostics)
+    if n == 0:
+        return _frame(np.zeros((len(names), 0)), names, [_JUMP])
+    return _frame(_output_columns_array(res, n, diagnostics), names, [_JUMP])
 
-    io_lib = csvio.load()
-    if io_lib is None:
-        return [_python_text(table, flag).encode()]
-    return io_lib.format_views(table, flag)
+
+def _csv_bytes(frame: pl.DataFrame) -> bytes:
+    """The rows of ``frame`` as CSV lines (no header): every float as the shortest decimal that
+    reads back to the same double, integers as integers."""
+    buf = io.BytesIO()
+    frame.write_csv(buf, include_header=False, quote_style="never")  # (numbers need no quotes)
+    return buf.getvalue()
 
 
 def format_rows(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> str:
-    """The data lines of :func:`format_csv` (every value as its shortest round-trip repr), in
-    Python; :func:`format_rows_bytes` writes the same bytes faster."""
-    if n == 0:
-        return ""
-    table = _table(res, n, diagnostics)
-    return _python_text(table, _flags(table))
-
-
-def _format_pieces(
-    res: dict[str, np.ndarray], n: int, diagnostics: bool
-) -> list[bytes] | list[memoryview]:
-    """:func:`format_rows_bytes` in consecutive pieces (no copy to join them)."""
-    if n == 0:
-        return []
-    table = _table(res, n, diagnostics)
-    return _table_pieces(table, _flags(table))
+    """The data lines of :func:`format_csv`: each value as the shortest decimal that reads back to
+    the same double (``jump`` as 0 or 1), the bytes ``hqsym eval`` writes."""
+    return format_rows_bytes(res, n, diagnostics).decode("ascii")
 
 
 def format_rows_bytes(res: dict[str, np.ndarray], n: int, diagnostics: bool = True) -> bytes:
-    """:func:`format_rows` as UTF-8 bytes, written by the C formatter when it is available
-    (identical output, about ten times faster)."""
-    return b"".join(_format_pieces(res, n, diagnostics))
+    """:func:`format_rows` as bytes."""
+    return _csv_bytes(output_frame(res, n, diagnostics)) if n else b""
 
 
 def format_table_bytes(table: np.ndarray, flag: np.ndarray) -> bytes:
-    """The rows of ``table`` ``(N, K)`` as CSV lines: a column with ``flag`` set as ``0``/``1``,
-    every other value as its ``repr`` (by the C formatter when it is available)."""
-    return b"".join(_table_pieces(table, flag))
+    """The rows of ``table`` ``(N, K)`` as CSV lines: a column with ``flag`` set as an integer,
+    every other value as the shortest decimal that reads back to the same double."""
+    arr = np.asarray(table)
+    if arr.dtype.kind not in "fiu" or arr.ndim != 2:
+        raise ValueError(f"table: expected N x K real numbers, got {arr.dtype} {arr.shape}")
+    flags = np.asarray(flag)
+    if flags.shape != (arr.shape[1],):
+        raise ValueError(f"flag: expected {arr.shape[1]} entries, got shape {flags.shape}")
+    names = [f"c{j}" for j in range(arr.shape[1])]
+    return _csv_bytes(_frame(arr.T, names, np.flatnonzero(flags).tolist())) if len(arr) else b""
 
 
-CHUNK_BYTES = 8 << 20
-"""[bytes] Input :func:`eval_file` reads, parses, evaluates and writes at a time (about 11,000
-rows of full-precision numbers): a file of any length runs in bounded memory."""
+CHUNK_BYTES = 4 << 20
+"""[bytes] CSV input :func:`eval_file` reads, parses, evaluates and writes at a time (about
+5,600 rows of full-precision numbers): a file of any length runs in bounded memory."""
 
+BATCH_ROWS = 4096
+"""Rows of a Parquet or Arrow input evaluated at a time (larger record batches are sliced)."""
 
 MAX_LINE_BYTES = 32 << 20
 """[bytes] The longest line :func:`eval_file` reads (the exact parser's cells are at most 131,072
@@ -504,7 +562,12 @@ class ByteSink(Protocol):
         ...
 
 
-class EncodingError(ValueError):
+class InputFileError(ValueError):
+    """The input file cannot be read as its format (not UTF-8 text, not a Parquet or Arrow file,
+    corrupt data); the CLI names the file before the message."""
+
+
+class EncodingError(InputFileError):
     """The input is not UTF-8 text; ``offset`` is the first bad byte's position in the file."""
 
     def __init__(self, byte: int, offset: int) -> None:
@@ -525,6 +588,554 @@ def _decode(data: bytes, at: int, bom: bool = False) -> str:
         raise EncodingError(data[skip + exc.start], at + skip + exc.start) from None
 
 
+# ---- reading: CSV by polars, with the exact parser for anything unusual; Parquet and Arrow
+
+
+@dataclass(frozen=True)
+class _CsvLayout:
+    """How polars reads the data lines of a CSV whose header has ``len(names)`` cells."""
+
+    names: list[str]
+    """A unique name per cell (``c0``, ``c1``, ...): the header's own may repeat or be blank."""
+    schema: dict[str, Any]
+    """Float64 for the input columns, String for the ignored ones."""
+    order: list[str]
+    """The names of the input columns' cells, in :data:`INPUT_COLUMNS` order."""
+
+    @classmethod
+    def of(cls, cells: Sequence[str], columns: Sequence[str] = INPUT_COLUMNS) -> _CsvLayout:
+        """The layout of a header of ``cells`` (stripped, each of ``columns`` once)."""
+        import polars as pl
+
+        names = [f"c{i}" for i in range(len(cells))]
+        index = {c: i for i, c in enumerate(cells)}
+        order = [names[index[c]] for c in columns]
+        wanted = set(order)
+        schema = {n: pl.Float64 if n in wanted else pl.String for n in names}
+        return cls(names, schema, order)
+
+
+_BLANK_LINE = re.compile(rb"(?m)^\r?\n")
+"""An empty line (the exact parser skips it without a row number)."""
+
+
+def _fast_csv(data: bytes, at: int, layout: _CsvLayout) -> LawBatch | None:
+    """The data lines ``data`` (whole lines; found at offset ``at`` of the file) read by polars
+    and checked on whole arrays (:func:`_checked`); ``None`` when anything is unusual or wrong
+    (:func:`parse_csv` then reads the same text). Raises :class:`EncodingError` for bytes that
+    are not UTF-8, as the exact path would.
+
+    Only plain cells reach polars: no quote (the csv module's quoting rules differ), no NUL byte,
+    no carriage return outside a CRLF line end. Polars' number grammar lies within the exact
+    parser's, it reads every number to the same double, and a cell it cannot read or an extra
+    cell fails the read; a missing or empty cell leaves a null (NaN here), which the checks
+    refuse. Empty lines, which the exact parser skips without a row number, read as rows of nulls:
+    when the checks fail and the chunk has empty lines, they are dropped and the chunk read again.
+    """
+    if b'"' in data or b"\x00" in data:
+        return None
+    if b"\r" in data and data.count(b"\r") != data.count(b"\r\n"):
+        return None
+    if not data.isascii():  # (the exact parser alone decides what non-ASCII text means)
+        _decode(data, at)
+        return None
+    batch = _polars_batch(data, layout)
+    if batch is None and (b"\n\n" in data or b"\n\r\n" in data or data[:1] in (b"\n", b"\r")):
+        batch = _polars_batch(_BLANK_LINE.sub(b"", data), layout)
+    return batch
+
+
+def _polars_batch(data: bytes, layout: _CsvLayout) -> LawBatch | None:
+    """``data`` read by polars and checked (:func:`_fast_csv`), or ``None``."""
+    values = _polars_values(data, layout)
+    return _checked(values) if values is not None else None
+
+
+def _polars_values(data: bytes, layout: _CsvLayout) -> np.ndarray | None:
+    """The numbers of the lines ``data`` (no header; ``layout``'s columns, in its order) read by
+    polars, ``(N, len(layout.order))`` float64 (NaN for an empty or missing cell), or ``None``
+    when polars cannot read them (a cell that is not a number, an extra cell, ...)."""
+    import polars as pl
+
+    if not data:
+        return np.zeros((0, len(layout.order)))
+    try:
+        # every column, the ignored ones as text: with a projection polars would not notice an
+        # extra cell after the last column it reads
+        frame = pl.read_csv(data, has_header=False, schema=layout.schema, quote_char=None,
+                            raise_if_empty=False)  # fmt: skip
+    except pl.exceptions.PolarsError:
+        return None
+    values: np.ndarray = frame.select(layout.order).to_numpy(writable=True)
+    return values if values.dtype == np.float64 else None
+
+
+_QUOTE_OR_LINE_END = re.compile(rb'["\r\n]')
+
+
+def _record_ends(data: bytes, first: bool = False) -> Iterator[int]:
+    """The offsets just after each record's end in ``data`` (which starts at a record's start),
+    as the csv module reads them: a line end (``\n``, ``\r\n`` or ``\r``) outside quotes. A
+    quote opens a quoted cell only at a cell's start; inside, ``""`` is a quote and a line end is
+    the cell's. With ``first``, only the first offset is wanted (the scan stops there)."""
+    if b'"' not in data:  # the common case: every line end is a record's end
+        if first:
+            ends = [i for i in (data.find(b"\n"), data.find(b"\r")) if i >= 0]
+            if ends:
+                i = min(ends)
+                yield i + (2 if data[i : i + 2] == b"\r\n" else 1)
+            return
+        for m in _LINE_END_BYTES.finditer(data):
+            yield m.end()
+        return
+    quoted, skip = False, -1
+    for m in _QUOTE_OR_LINE_END.finditer(data):
+        i = m.start()
+        if i == skip:  # the second quote of a doubled one, or the \n of a \r\n
+            continue
+        c = data[i]
+        if quoted:
+            if c == 0x22:  # '"'
+                if data[i + 1 : i + 2] == b'"':
+                    skip = i + 1
+                else:
+                    quoted = False
+        elif c == 0x22:
+            quoted = i == 0 or data[i - 1] in b",\r\n"
+        else:
+            end = i + (2 if data[i : i + 2] == b"\r\n" else 1)
+            skip = end - 1 if end == i + 2 else -1
+            yield end
+            if first:
+                return
+
+
+_LINE_END_BYTES = re.compile(rb"\r\n|\r|\n")
+
+
+def _last_record_end(data: bytes) -> int:
+    """The offset after the last record's end in ``data`` (0 when none ends there). A ``\r`` at
+    the very end counts as one; its ``\n`` may come in the next block (a blank line, skipped)."""
+    if b'"' not in data:
+        return max(data.rfind(b"\n"), data.rfind(b"\r")) + 1
+    ends = list(_record_ends(data))
+    return ends[-1] if ends else 0
+
+
+def _read_header(src: BinaryIO, block: int = 1 << 16) -> tuple[bytes, bytes]:
+    """The first record of a CSV (its header, with its line end, if any) and the bytes read after
+    it; :class:`InputError` when it is longer than :data:`MAX_LINE_BYTES`."""
+    data = b""
+    while True:
+        more = src.read(block)
+        data += more
+        end = next(_record_ends(data, first=True), None)
+        if end is not None and (end < len(data) or not more or data[end - 1 : end] == b"\n"):
+            return data[:end], data[end:]
+        if not more:
+            return data, b""
+        if len(data) > MAX_LINE_BYTES:  # junk without line ends, or a header of absurd width
+            _decode(data[: MAX_LINE_BYTES - 3], 0, bom=True)  # (a character may be cut at the end)
+            raise InputError(0, "-", f"header line longer than {MAX_LINE_BYTES:,} bytes")
+
+
+_Chunk = tuple[int, LawBatch]
+"""The rows before a batch in the file, and the batch."""
+
+
+def _csv_chunks(
+    src: BinaryIO, header: str, at: int, size: int, carry: bytes = b""
+) -> Iterator[_Chunk]:
+    """The data lines of a CSV after its ``header`` record (``at`` bytes; ``carry``, the bytes
+    read after it, then the rest of ``src``), read ``size`` bytes at a time and cut after the last
+    record's end (:func:`_record_ends`: a line end inside quotes is not one): each chunk read by
+    polars and checked on whole arrays, or, when anything is unusual or wrong, by
+    :func:`parse_csv`, which raises :class:`InputError` naming the first bad row (over the whole
+    file) and column."""
+    cells = [c.strip(_BLANKS) for c in next(csv.reader([header]))]
+    layout = _CsvLayout.of(cells)
+    offset = 0
+    while True:
+        block = src.read(size)
+        data = carry + block
+        if block:  # cut after the last record's end; the rest waits for the next read
+            cut = _last_record_end(data)
+            data, carry = data[:cut], data[cut:]
+        else:
+            carry = b""
+        if data:
+            batch = _fast_csv(data, at, layout)
+            if batch is None:
+                batch = parse_csv(header + _decode(data, at), row_offset=offset)
+            yield offset, batch
+            offset += batch.n
+            at += len(data)
+        if len(carry) > MAX_LINE_BYTES:  # memory stays bounded whatever the input
+            raise InputError(offset + 1, "-", f"line longer than {MAX_LINE_BYTES:,} bytes")
+        if not block:
+            return
+
+
+def _cell_text(value: Any) -> str:
+    """A Parquet or Arrow value as CSV would show it (the messages name it as the CSV path
+    does): an integer as itself, a float as its repr."""
+    if isinstance(value, (bool, np.bool_)):
+        return str(bool(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    return str(value)
+
+
+def _column_values(column: Any) -> np.ndarray:
+    """A pyarrow column's values as float64: NaN where null, and everywhere when the column is not
+    numeric (float or integer; :func:`_array_error` then names the row and the type)."""
+    import pyarrow as pa
+
+    kind = column.type
+    if pa.types.is_dictionary(kind):
+        column, kind = column.dictionary_decode(), kind.value_type
+    if not (pa.types.is_floating(kind) or pa.types.is_integer(kind)):
+        return np.full(len(column), np.nan)
+    values = np.asarray(column.to_numpy(zero_copy_only=False), dtype=np.float64)
+    if column.null_count:
+        values = np.where(column.is_null().to_numpy(zero_copy_only=False), np.nan, values)
+    return values
+
+
+def _array_error(data: np.ndarray, columns: list[Any], r: int, row: int) -> InputError:
+    """The error of row ``r`` of a batch (``row`` over the file), in the exact parser's order:
+    its cells in :data:`INPUT_COLUMNS` order (a null, not a number, not finite), then the checks
+    of :func:`_check_values`."""
+    for k, name in enumerate(INPUT_COLUMNS):
+        column = columns[k]
+        value = column[r].as_py()
+        if value is None:
+            return InputError(row, name, "null (a missing value) is not a number")
+        if not np.isfinite(data[r, k]):
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                return InputError(row, name, f"{_cell_text(value)!r} is not finite")
+            shown = repr(value if not isinstance(value, str) or len(value) <= 40
+                         else value[:40] + "...")  # fmt: skip
+            return InputError(row, name, f"{shown} is not a number (a column of {column.type}; "
+                              "expected float or integer)")  # fmt: skip
+    values = data[r].copy()
+    try:
+        _check_values(values, row, _cell_text(columns[_H][r].as_py()))
+    except InputError as exc:
+        return exc
+    raise AssertionError(f"row {row}: flagged, but every check passes")  # pragma: no cover
+
+
+def _table_batch(batch: Any, offset: int) -> LawBatch:
+    """The input columns of a pyarrow record batch as a checked batch; :class:`InputError` names
+    the first bad row (``offset`` rows before it) and column."""
+    columns = [batch.column(name) for name in INPUT_COLUMNS]
+    data = np.empty((batch.num_rows, len(INPUT_COLUMNS)))
+    for k, column in enumerate(columns):
+        data[:, k] = _column_values(column)
+    checked = _checked(data.copy())
+    if checked is not None:
+        return checked
+    with np.errstate(invalid="ignore"):
+        bad = ~np.all(np.isfinite(data), axis=1)
+        for k, bound, _ in _BOUND_AT:
+            bad |= np.any(np.abs(data[:, k : k + 3]) > bound, axis=1)
+        bad |= (data[:, _H] != 1.0) & (data[:, _H] != -1.0)
+        for k in (_QD, _Q):
+            bad |= ~np.any(data[:, k : k + 4] != 0, axis=1)
+    r = int(np.argmax(bad))
+    raise _array_error(data, columns, r, offset + r + 1)
+
+
+def _table_chunks(src: BinaryIO, fmt: TableFormat) -> Iterator[_Chunk]:
+    """The rows of a Parquet or Arrow IPC file (file or stream format), :data:`BATCH_ROWS` at a
+    time, only the input columns read; :class:`InputFileError` when it is not such a file."""
+    import pyarrow as pa
+
+    word = {"parquet": "Parquet", "arrow": "Arrow IPC"}[fmt]
+    try:
+        if fmt == "parquet":
+            import pyarrow.parquet as pq
+
+            pfile = pq.ParquetFile(src)
+            _header_index(pfile.schema_arrow.names)  # the checks of a CSV's header
+            batches: Iterator[Any] = pfile.iter_batches(batch_size=BATCH_ROWS,
+                                                        columns=list(INPUT_COLUMNS))  # fmt: skip
+        else:
+            batches = _ipc_batches(src)
+            first = next(batches)
+            _header_index(first.schema.names)
+            batches = itertools.chain([first], batches)
+        offset = 0
+        for batch in batches:
+            for start in range(0, batch.num_rows, BATCH_ROWS):
+                part = batch.slice(start, BATCH_ROWS)
+                yield offset, _table_batch(part, offset)
+                offset += part.num_rows
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError, pa.ArrowTypeError) as exc:
+        raise InputFileError(f"not a readable {word} file ({_one_line(exc)})") from None
+    except OSError as exc:  # pyarrow's own (corrupt data: no errno), not the system's
+        if exc.errno is not None:
+            raise
+        raise InputFileError(f"not a readable {word} file ({_one_line(exc)})") from None
+
+
+def _ipc_batches(src: BinaryIO) -> Iterator[Any]:
+    """The record batches of an Arrow IPC file, or of an IPC stream; first a batch of no rows with
+    the schema, so that the header is checked before any row is read."""
+    import pyarrow as pa
+
+    try:
+        reader: Any = pa.ipc.open_file(src)
+    except pa.ArrowInvalid:  # not the file format: perhaps the stream format
+        reader = None
+    if reader is not None:
+        yield _empty(reader.schema)
+        for i in range(reader.num_record_batches):
+            yield reader.get_batch(i)
+        return
+    src.seek(0)
+    stream: Any = pa.ipc.open_stream(src)
+    yield _empty(stream.schema)
+    yield from stream
+
+
+def _empty(schema: Any) -> Any:
+    import pyarrow as pa
+
+    return pa.RecordBatch.from_arrays([pa.array([], type=f.type) for f in schema], schema=schema)
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 200 else text[:200] + " ..."
+
+
+# ---- writing: CSV by polars; Parquet and Arrow IPC by pyarrow
+
+
+PARQUET_ROW_GROUP = 16_384
+"""Rows per row group of a Parquet output (chunks are gathered until there are this many): few
+row groups keep the footer, which the writer holds until the end, small."""
+
+
+class _Gate:
+    """A sink for pyarrow's writers that drops every write once :meth:`shut` (after an error:
+    no footer is added to what was written)."""
+
+    def __init__(self, sink: ByteSink) -> None:
+        self._sink: ByteSink | None = sink
+        self._at = 0
+        self.closed = False
+        """A file-like object for pyarrow: never closed by it (the caller owns the sink)."""
+
+    def write(self, data: bytes | memoryview, /) -> int:
+        """Write ``data`` to the sink (nothing once shut)."""
+        n = len(data) if self._sink is None else self._sink.write(data)
+        self._at += n
+        return n
+
+    def tell(self) -> int:
+        """The bytes written so far."""
+        return self._at
+
+    def writable(self) -> bool:
+        """True."""
+        return True
+
+    def flush(self) -> None:
+        """Nothing to flush: the sink's writes are its own."""
+
+    def close(self) -> None:
+        """Nothing to close: the sink is the caller's."""
+
+    def shut(self) -> None:
+        """Drop every later write."""
+        self._sink = None
+
+
+class _Writer:
+    """Writes the output frames of one evaluation, in order, to a binary sink: :meth:`prepare`
+    (formatting, on any thread) then :meth:`emit` (writing, in order); :meth:`close` at the end,
+    or :meth:`abort` after an error."""
+
+    def __init__(self, sink: ByteSink, fmt: TableFormat, diagnostics: bool) -> None:
+        self.sink, self.fmt, self.diagnostics = sink, fmt, diagnostics
+        self.started = False
+        self._arrow: Any = None
+        self._gate = _Gate(sink)
+        self._pending: list[Any] = []
+
+    def prepare(self, frame: pl.DataFrame) -> Any:
+        """The rows of ``frame`` ready to write: CSV lines, or an Arrow table."""
+        return _csv_bytes(frame) if self.fmt == "csv" else frame.to_arrow()
+
+    def emit(self, prepared: Any) -> None:
+        """Write what :meth:`prepare` made (the header or schema before the first)."""
+        if self.fmt == "csv":
+            if not self.started:
+                self.sink.write(format_header(self.diagnostics).encode())
+            self.sink.write(prepared)
+        elif self.fmt == "parquet":
+            self._pending.append(prepared)
+            if sum(t.num_rows for t in self._pending) >= PARQUET_ROW_GROUP:
+                self._flush_rows()
+        else:
+            self._table_writer(prepared.schema).write_table(prepared)
+        self.started = True
+
+    def _flush_rows(self) -> None:
+        """The gathered Parquet chunks as one row group."""
+        if self._pending:
+            import pyarrow as pa
+
+            table = pa.concat_tables(self._pending)
+            self._pending = []
+            self._table_writer(table.schema).write_table(table, row_group_size=table.num_rows)
+
+    def _table_writer(self, schema: Any) -> Any:
+        if self._arrow is None:
+            import pyarrow as pa
+
+            out = pa.PythonFile(self._gate, mode="w")
+            if self.fmt == "parquet":
+                import pyarrow.parquet as pq
+
+                self._arrow = pq.ParquetWriter(out, schema)
+            else:
+                self._arrow = pa.ipc.new_file(out, schema)
+        return self._arrow
+
+    def close(self) -> None:
+        """Finish the file: the CSV header alone, or an empty table, when no row was written."""
+        if not self.started:
+            self.emit(self.prepare(output_frame({}, 0, self.diagnostics)))
+        self._flush_rows()
+        if self._arrow is not None:
+            self._arrow.close()
+            self._arrow = None
+
+    def abort(self) -> None:
+        """After an error: write nothing more (a Parquet or Arrow output gets no footer)."""
+        self._gate.shut()
+        self._pending = []
+        if self._arrow is not None:
+            try:
+                self._arrow.close()  # into the shut gate: releases pyarrow's writer
+            except Exception:  # nothing more is written either way
+                pass
+            self._arrow = None
+
+
+# ---- the pipeline: a reader thread, the law in the caller's thread, formatting threads and a
+# writer thread
+
+_END = object()
+
+FORMAT_THREADS = max(1, min(4, os.cpu_count() or 1))
+"""Threads formatting output chunks at once (each chunk on one; written in order)."""
+
+
+def _pipeline(
+    chunks: Iterator[_Chunk],
+    law: Callable[[int, LawBatch], pl.DataFrame],
+    writer: _Writer,
+    depth: int = 2,
+) -> int:
+    """Run ``chunks`` (reading and checking) on a thread, ``law`` on each chunk in the caller's
+    thread, the formatting of its output on a pool of :data:`FORMAT_THREADS` and the writing on
+    one more thread; at most ``depth`` chunks wait between two stages (memory stays bounded);
+    returns the number of rows.
+
+    Chunks are written in order. The first error (a bad row, a failed write) stops the reading;
+    the chunks before it are written first (unless the error is the writer's own), then it is
+    raised. polars, pyarrow and the C law release the GIL, so the stages overlap on the cores."""
+    to_law: queue.Queue[Any] = queue.Queue(depth)
+    to_write: queue.Queue[Any] = queue.Queue(depth + FORMAT_THREADS)
+    stop = threading.Event()
+    failed: list[BaseException] = []
+
+    def put(q: queue.Queue[Any], item: Any) -> bool:
+        """``q.put(item)`` unless the pipeline stops first."""
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def read() -> None:
+        try:
+            for item in chunks:
+                if not put(to_law, item):
+                    return
+            put(to_law, _END)
+        except BaseException as exc:  # handed to the caller's thread, raised there
+            put(to_law, ("error", exc))
+
+    def write() -> None:
+        while True:
+            item = to_write.get()
+            if item is _END:
+                return
+            if failed:
+                continue  # drain: the caller stops at its next chunk
+            try:
+                writer.emit(item.result())
+            except BaseException as exc:
+                failed.append(exc)
+                stop.set()
+
+    pool = ThreadPoolExecutor(FORMAT_THREADS, thread_name_prefix="hqsym-eval-format")
+    reader = threading.Thread(target=read, name="hqsym-eval-read", daemon=True)
+    out = threading.Thread(target=write, name="hqsym-eval-write", daemon=True)
+    reader.start()
+    out.start()
+    rows = 0
+    error: BaseException | None = None
+    try:
+        while not failed:
+            item = to_law.get()
+            if item is _END:
+                break
+            if isinstance(item, tuple) and len(item) == 2 and item[0] == "error":
+                error = item[1]
+                break
+            offset, batch = item
+            if batch.n:
+                frame = law(offset, batch)
+                if not put(to_write, pool.submit(writer.prepare, frame)):
+                    break
+            rows = offset + batch.n
+    except BaseException as exc:
+        error = exc
+    finally:
+        stop.set()
+        while reader.is_alive():  # unblock the reader, then let it finish its chunk
+            try:
+                to_law.get(timeout=0.05)
+            except queue.Empty:
+                pass
+        reader.join()
+        to_write.put(_END)  # the writer writes what it was given, then stops
+        out.join()
+        pool.shutdown()
+    if failed:
+        error = failed[0]
+    if error is not None:
+        writer.abort()
+        raise error
+    try:
+        writer.close()
+    except BaseException:
+        writer.abort()
+        raise
+    return rows
+
+
 def eval_file(
     src: BinaryIO,
     dst: ByteSink,
@@ -533,63 +1144,173 @@ def eval_file(
     design: Design | None = None,
     diagnostics: bool = True,
     chunk_bytes: int | None = None,
+    input_format: TableFormat = "csv",
+    output_format: TableFormat = "csv",
 ) -> int:
-    """``hqsym eval`` from the open binary file ``src`` to ``dst``: the output header, then the
-    rows in chunks of about ``chunk_bytes`` of input (default :data:`CHUNK_BYTES`); returns the
-    number of data rows.
+    """``hqsym eval`` from the open binary file ``src`` to ``dst``: the rows evaluated in chunks
+    (a CSV input about ``chunk_bytes`` at a time, default :data:`CHUNK_BYTES`; a Parquet or Arrow
+    input :data:`BATCH_ROWS` rows at a time), reading, the law, formatting and writing overlapped
+    on threads (:func:`_pipeline`); returns the number of data rows.
 
-    Each chunk is parsed by the C parser (:mod:`hqsym.csvio`) and checked on whole arrays; a
-    chunk where anything is unusual or wrong is parsed again by :func:`parse_csv`, which accepts
-    what it can and raises :class:`InputError` naming the first bad row (numbered over the whole
-    file) and column. Raises :class:`EncodingError` for input that is not UTF-8. Nothing is
-    written before the first chunk has passed; an error in a later chunk leaves the rows of the
-    chunks before it written.
+    A CSV chunk is read by polars and checked on whole arrays; a chunk where anything is unusual
+    or wrong is parsed again by :func:`parse_csv`, which accepts what it can and raises
+    :class:`InputError` naming the first bad row (numbered over the whole file) and column.
+    Parquet and Arrow inputs must hold the input columns as float or integer columns, without
+    nulls; their errors name the row and column as the CSV path does. Raises
+    :class:`EncodingError` for CSV input that is not UTF-8 and :class:`InputFileError` for a file
+    that is not the format named. The output is a CSV (the header, then the rows: every value the
+    shortest decimal that reads back to the same double), a Parquet or an Arrow IPC file of the
+    same columns (float64, ``jump`` Int64). Nothing is written before the first chunk has passed;
+    an error in a later chunk leaves the rows of the chunks before it written (a Parquet or Arrow
+    output then lacks its footer: :func:`eval_path` writes none of it).
     """
-    from hqsym.bindings import csvio
-
-    io_lib = csvio.load()
     size = CHUNK_BYTES if chunk_bytes is None else chunk_bytes
     if size < 1:
         raise ValueError(f"chunk_bytes: expected a positive size, got {size}")
-    head = src.readline(MAX_LINE_BYTES + 1)
-    if len(head) > MAX_LINE_BYTES:  # junk without line ends, or a header of absurd width
-        _decode(head[: MAX_LINE_BYTES - 3], 0, bom=True)  # (a character may be cut at the end)
-        raise InputError(0, "-", f"header line longer than {MAX_LINE_BYTES:,} bytes")
-    header = _decode(head, 0, bom=True)
+    for name, fmt in (("input_format", input_format), ("output_format", output_format)):
+        if fmt not in tableio.FORMATS:
+            raise ValueError(f"{name}: {fmt!r}; expected one of {', '.join(tableio.FORMATS)}")
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; available: {sorted(BACKENDS)}")
+    if input_format == "csv":
+        head, rest = _read_header(src)
+        header = _decode(head, 0, bom=True)
+        try:
+            parse_csv(header)  # the header's own errors (and a file without one)
+        except InputError:
+            _decode(rest + src.read(size), len(head))  # binary junk is reported as such
+            raise
+        chunks = _csv_chunks(src, header, len(head), size, carry=rest)
+    else:
+        chunks = _table_chunks(src, input_format)
+
+    def law(offset: int, batch: LawBatch) -> pl.DataFrame:
+        res = evaluate_batch(batch, params, backend=backend, design=design, row_offset=offset,
+                             diagnostics=diagnostics)  # fmt: skip
+        return output_frame(res, batch.n, diagnostics)
+
+    return _pipeline(chunks, law, _Writer(dst, output_format, diagnostics))
+
+
+class _StdoutSink:
+    """The standard output, every write checked: a short write is continued (a buffered stream
+    returns one at a file size limit; the next write then fails), a failed one (other than a closed
+    pipe) raises :class:`hqsym.tableio.OutputError` naming the standard output."""
+
+    def __init__(self, stream: ByteSink) -> None:
+        self._stream = stream
+
+    def write(self, data: bytes | memoryview, /) -> int:
+        view = memoryview(data).cast("B")
+        done = 0
+        try:
+            while done < len(view):
+                n = self._stream.write(view[done:])
+                if not n or n < 0:
+                    raise OSError(0, f"short write ({done} of {len(view)} bytes)")
+                done += n
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise tableio.OutputError("<stdout>", exc.strerror or str(exc), _CUT) from None
+        return done
+
+
+_CUT = "the output stops there, incomplete"
+"""What an :class:`hqsym.tableio.OutputError` on stdout says of the output."""
+
+
+def _is_file(sink: Any, path: str | Path) -> bool:
+    """Whether ``sink`` writes to the file ``path`` (by its file descriptor, if it has one)."""
     try:
-        parse_csv(header)  # the header's own errors (and a file without one)
-    except InputError:
-        _decode(src.read(size), len(head))  # binary junk is reported as such, not as a header
-        raise
-    cells = [c.strip() for c in next(csv.reader([header]))]
-    col_of_cell = [INPUT_COLUMNS.index(c) if c in INPUT_COLUMNS else -1 for c in cells]
-    offset, at, carry, started = 0, len(head), b"", False
-    while True:
-        block = src.read(size)
-        data = carry + block
-        if block:  # cut after the last line end; the rest waits for the next read
-            cut = max(data.rfind(b"\n"), data.rfind(b"\r")) + 1
-            data, carry = data[:cut], data[cut:]
-        else:
-            carry = b""
-        if data:
-            arr = io_lib.parse(data, col_of_cell, len(INPUT_COLUMNS)) if io_lib else None
-            batch = _checked(arr) if arr is not None else None
-            if batch is None:
-                batch = parse_csv(header + _decode(data, at), row_offset=offset)
-            if batch.n:
-                res = evaluate_batch(batch, params, backend=backend, design=design,
-                                     row_offset=offset, diagnostics=diagnostics)  # fmt: skip
-                if not started:  # nothing is written before the first chunk is known good
-                    dst.write(format_header(diagnostics).encode())
-                    started = True
-                for piece in _format_pieces(res, batch.n, diagnostics):
-                    dst.write(piece)
-            offset += batch.n
-            at += len(data)
-        if len(carry) > MAX_LINE_BYTES:  # memory stays bounded whatever the input
-            raise InputError(offset + 1, "-", f"line longer than {MAX_LINE_BYTES:,} bytes")
-        if not block:
-            if not started:
-                dst.write(format_header(diagnostics).encode())
-            return offset
+        fd = sink.fileno()
+    except (AttributeError, OSError, ValueError):
+        return False
+    return isinstance(fd, int) and tableio.same_file_fd(path, fd)
+
+
+class _Source:
+    """The input file, its read errors raised as :class:`InputFileError` (the CLI names the input
+    file: an error elsewhere, in the cache or on the output, names its own file)."""
+
+    def __init__(self, raw: BinaryIO) -> None:
+        self._raw = raw
+
+    def read(self, n: int = -1, /) -> bytes:
+        try:
+            return self._raw.read(n)
+        except OSError as exc:
+            raise InputFileError(f"cannot read it ({exc.strerror or exc})") from None
+
+    def seek(self, offset: int, whence: int = 0, /) -> int:
+        return self._raw.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._raw.tell()
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return self._raw.seekable()
+
+    @property
+    def closed(self) -> bool:
+        return self._raw.closed
+
+    def close(self) -> None:
+        """Nothing: the file is :func:`eval_path`'s to close."""
+
+
+def eval_path(
+    input: str | Path,
+    output: str | Path | None,
+    params: Params,
+    backend: str = "symbolic",
+    design: Design | None = None,
+    diagnostics: bool = True,
+    stdout: ByteSink | None = None,
+) -> int:
+    """:func:`eval_file` from the file ``input`` to the file ``output`` (``None``: CSV on
+    ``stdout``, default ``sys.stdout.buffer``), each format taken from the file's extension
+    (``.csv``, ``.parquet``, ``.arrow``; :class:`hqsym.tableio.FormatError` for any other);
+    returns the number of rows.
+
+    ``output`` is written atomically (a temporary file in its folder, renamed onto it once
+    complete; nothing is left there on an error) and every write is checked
+    (:class:`hqsym.tableio.OutputError` names the file). An ``output`` that is ``input`` itself
+    (same device and inode), or a standard output that is, is refused with
+    :class:`hqsym.tableio.SameFileError` before anything is read.
+    """
+    in_fmt = tableio.format_of(input)
+    out_fmt = tableio.format_of(output) if output is not None else "csv"
+    if output is not None and tableio.same_file(input, output):
+        raise tableio.SameFileError(f"--output {output}: is the input file {input}; "
+                                    "write elsewhere")  # fmt: skip
+    sink = stdout if stdout is not None else sys.stdout.buffer
+    if output is None and _is_file(sink, input):
+        raise tableio.SameFileError(f"the standard output is the input file {input}; "
+                                    "write elsewhere")  # fmt: skip
+    try:
+        opened = open(input, "rb")
+    except OSError as exc:
+        raise InputFileError(f"cannot open it ({exc.strerror or exc})") from None
+    with opened as raw:
+        src: BinaryIO = _Source(raw)  # type: ignore[assignment]
+        if output is None:
+            out = _StdoutSink(sink)
+            rows = eval_file(src, out, params, backend=backend, design=design,
+                             diagnostics=diagnostics, input_format=in_fmt)  # fmt: skip
+            flush = getattr(sink, "flush", None)
+            if flush is not None:
+                try:
+                    flush()
+                except BrokenPipeError:
+                    raise
+                except OSError as exc:
+                    raise tableio.OutputError("<stdout>", exc.strerror or str(exc), _CUT) from None
+            return rows
+        with tableio.AtomicFile(output) as atomic:
+            return eval_file(src, atomic, params, backend=backend, design=design,
+                             diagnostics=diagnostics, input_format=in_fmt,
+                             output_format=out_fmt)  # fmt: skip

@@ -11,6 +11,7 @@ carries the C sources (``hqsym/_csrc``). :class:`CController` wraps ``<prefix>_i
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import hashlib
@@ -19,7 +20,7 @@ import os
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Literal
 
@@ -49,6 +50,7 @@ __all__ = [
     "CLee",
     "Variant",
     "build_library",
+    "CacheError",
     "cache_dir",
     "compile_cached",
     "compiler",
@@ -106,6 +108,23 @@ def compiler() -> str:
     raise RuntimeError("hqsym: no C compiler found (set CC or install gcc)")
 
 
+class CacheError(Exception):
+    """The build cache (:func:`cache_dir`) cannot be written: a full disk, a read-only folder, a
+    file where a folder belongs. The message names the cache folder."""
+
+
+@contextlib.contextmanager
+def _cache_writes(where: Path) -> Iterator[None]:
+    """Raise any :class:`OSError` of the block as :class:`CacheError` naming ``where``."""
+    try:
+        yield
+    except OSError as exc:
+        reason = exc.strerror or str(exc) or type(exc).__name__
+        name = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(where) else ""
+        raise CacheError(f"{where}: cannot write hqsym's build cache{name}: {reason}; free space "
+                         "there or set HQSYM_BUILD_DIR to a writable folder") from None  # fmt: skip
+
+
 def cache_dir() -> Path:
     """Where hqsym keeps built libraries and generated design folders: ``$HQSYM_BUILD_DIR``,
     else ``$XDG_CACHE_HOME/hqsym`` (``~/.cache/hqsym``)."""
@@ -147,13 +166,20 @@ def design_dir(design: Design | None = None) -> Path:
             return out
         # an edited, truncated or incomplete cached folder: regenerate it, never use it
         shutil.rmtree(out, ignore_errors=True)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=".gen-"))
-    codegen.generate(tmp, d)
-    try:
-        os.replace(tmp, out)  # atomic: concurrent builders never see a partial folder
-    except OSError:  # another process won the race
-        shutil.rmtree(tmp, ignore_errors=True)
+    with _cache_writes(cache_dir()):
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=".gen-"))
+        try:
+            codegen.generate(tmp, d)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        try:
+            os.replace(tmp, out)  # atomic: concurrent builders never see a partial folder
+        except OSError:  # another process won the race
+            shutil.rmtree(tmp, ignore_errors=True)
+            if not out.is_dir():
+                raise
     return out
 
 
@@ -217,6 +243,21 @@ def compile_cached(
         if hashlib.sha256(out.read_bytes()).hexdigest() == seal.read_text().strip():
             return out
     # missing, truncated or corrupt (its sha256 no longer the one recorded at build): rebuild
+    with _cache_writes(out_dir):
+        return _compile_into(out, seal, cc, staged, flags, args, what)
+
+
+def _compile_into(
+    out: Path,
+    seal: Path,
+    cc: str,
+    staged: dict[str, str],
+    flags: list[str],
+    args: Callable[[Path], list[str]],
+    what: str,
+) -> Path:
+    """The build of :func:`compile_cached`: ``out`` and its ``seal``, renamed into place."""
+    out_dir = out.parent
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out_dir, prefix=".build-") as work:
         stage = Path(work)

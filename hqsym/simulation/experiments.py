@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from hqsym.bindings import tableio
 from hqsym.designs.design import Design, default_design
 from hqsym.simulation.sim import (
     Scenario,
@@ -86,7 +87,8 @@ def _figures(
     paths = []
     for fig, name in ((fig5(runs, design), "fig5_euler_angles.png"),
                       (fig6(runs, design), "fig6_position_error.png")):  # fmt: skip
-        fig.savefig(out / name, dpi=120)
+        with tableio.replacing(out / name) as tmp:  # atomically: never a half-written figure
+            fig.savefig(tmp, dpi=120)
         plt.close(fig)
         paths.append(out / name)
     return paths

@@ -23,6 +23,7 @@ in yaw; 20 s).
 from __future__ import annotations
 
 import csv
+import io
 import math
 import subprocess
 from collections.abc import Callable, Mapping, Sequence
@@ -32,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from hqsym.bindings import tableio
 from hqsym.bindings.runtime import REQUIRED_CFLAGS, source_dirs
 from hqsym.codegen.crazyflie import param_entries
 from hqsym.designs.design import default_design
@@ -130,7 +132,7 @@ def write_vehicle(vehicle: Vehicle, path: Path) -> Path:
         values = value if isinstance(value, (list, tuple)) else [value]
         lines.append(" ".join([name, *(repr(v) for v in values)]))
     lines.append(f"gyro_range {vehicle.gyro_range!r}")
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    tableio.write_atomic(path, "\n".join(lines) + "\n")
     return path
 
 
@@ -271,7 +273,8 @@ def _figures(
 
     def save(fig: Any, name: str) -> None:
         fig.tight_layout()
-        fig.savefig(out / name, dpi=110)
+        with tableio.replacing(out / name) as tmp:
+            fig.savefig(tmp, dpi=110)
         plt.close(fig)
         written.append(name)
 
@@ -367,11 +370,12 @@ def peers_study(
         trace = traces_dir / f"{flight.label}.csv"
         rows.append(fly(exe, flight, vehicle_files[flight.lag], trace, params, duration))
         traces[flight] = _read_trace(trace)
-    with (out / "peers_table.csv").open("w", newline="", encoding="utf-8") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    (out / "peers_table.md").write_text(format_markdown(rows), encoding="utf-8")
+    table = io.StringIO(newline="")
+    writer = csv.DictWriter(table, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    tableio.write_atomic(out / "peers_table.csv", table.getvalue())
+    tableio.write_atomic(out / "peers_table.md", format_markdown(rows))
     say("peers: figures")
     figures = _figures(out, traces, controllers, lags)
     return {

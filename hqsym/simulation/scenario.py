@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from hqsym.bindings import tableio
 from hqsym.bindings.step import RuntimeOptions
 from hqsym.designs.config import ConfigError, _reference
 from hqsym.designs.design import Design, default_design
@@ -412,7 +413,7 @@ def write_outputs(
     stem = sc.name.replace("/", "_")
     csv = save_results(res, sc, out / f"{stem}.csv")
     js = out / f"{stem}_summary.json"
-    js.write_text(dumps(summary) + "\n")
+    tableio.write_atomic(js, dumps(summary) + "\n")
     png = _figure(sc, res, out / f"{stem}.png", title)
     return [csv, csv.with_suffix(".json"), js, png]
 
@@ -453,6 +454,7 @@ def _figure(sc: FlightScenario, res: dict[str, np.ndarray], path: Path, title: s
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with tableio.replacing(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
     return path

@@ -16,7 +16,9 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from hqsym.bindings import tableio
 from hqsym.bindings.step import ReferenceController, RuntimeOptions
+from hqsym.bindings.tableio import TableFormat
 from hqsym.designs.design import Design, default_design
 from hqsym.designs.vehicle import Vehicle
 from hqsym.symbolic import so3
@@ -464,27 +466,46 @@ class Describable(Protocol):
         ...
 
 
-def save_results(res: dict[str, np.ndarray], sc: Describable, path: str | Path) -> Path:
-    """Write ``res`` as ``path.npz`` (or ``.csv``) with ``path.json`` (the scenario) beside it."""
+def save_results(
+    res: dict[str, np.ndarray],
+    sc: Describable,
+    path: str | Path,
+    fmt: TableFormat | None = None,
+) -> Path:
+    """Write ``res`` as a table, one column per component (``path`` ending in ``.csv``,
+    ``.parquet`` or ``.arrow``), or else as ``path.npz``, with ``path.json`` (the scenario) beside
+    it; returns the path written.
+
+    A table is written in ``fmt``, ``path``'s extension changed to match; without ``fmt``, a
+    ``.csv`` path is written in :func:`hqsym.tableio.current_format` (what ``--format`` chose:
+    a ``.csv`` path becomes ``.parquet`` or ``.arrow``), any other in its own format. Every value
+    is a float64, exactly (CSV: its shortest repr)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix == ".csv":
+    if path.suffix in tableio.EXTENSIONS:
+        if fmt is None:
+            fmt = tableio.current_format() if path.suffix == ".csv" else tableio.format_of(path)
+        path = tableio.with_format(path, fmt)
         cols, data = [], []
         for key, arr in res.items():
             a = np.asarray(arr, dtype=float).reshape(len(res["t"]), -1)
             cols += _column_names(key, a.shape[1])
             data.append(a)
         table = np.hstack(data)
-        # repr round-trips each double exactly; one join per row is several times faster than
-        # np.savetxt's per-cell formatting
-        lines = [",".join(cols)] + [",".join(map(repr, row)) for row in table.tolist()]
-        path.write_text("\n".join(lines) + "\n")
+        if fmt == "csv":
+            # repr round-trips each double exactly; one join per row is several times faster
+            # than np.savetxt's per-cell formatting
+            lines = [",".join(cols)] + [",".join(map(repr, row)) for row in table.tolist()]
+            tableio.write_atomic(path, "\n".join(lines) + "\n")
+        else:
+            tableio.write_table(path, {c: table[:, j] for j, c in enumerate(cols)}, fmt)
     else:
         path = path.with_suffix(".npz")
-        np.savez_compressed(path, **res)  # type: ignore[arg-type,unused-ignore]
+        with tableio.replacing(path) as tmp:
+            np.savez_compressed(tmp, **res)  # type: ignore[arg-type,unused-ignore]
     from hqsym.bindings.jsonout import dumps
 
-    path.with_suffix(".json").write_text(dumps(sc.describe()))
+    tableio.write_atomic(path.with_suffix(".json"), dumps(sc.describe()))
     return path
 
 

@@ -17,6 +17,7 @@ Attitude errors are measured against ``q0`` on the true state (``2 acos|eta1|``)
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 from collections.abc import Callable
@@ -102,12 +103,28 @@ def _marks(n: int, k: int) -> tuple[int, int]:
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
+    """A study's table, one row per dict: CSV at ``path``, or Parquet or Arrow beside it (the
+    extension changed) when :func:`hqsym.tableio.writing` chose that format; returns the path."""
+    from hqsym.bindings import tableio
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    return path
+    fmt = tableio.current_format()
+    if fmt != "csv":
+        columns = {name: [row[name] for row in rows] for name in rows[0]}
+        return tableio.write_table(tableio.with_format(path, fmt), columns, fmt)
+    text = io.StringIO(newline="")
+    w = csv.DictWriter(text, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    return tableio.write_atomic(path, text.getvalue())
+
+
+def _save(fig: Any, path: Path) -> None:
+    """``fig`` as the PNG ``path``, atomically (:func:`hqsym.tableio.replacing`)."""
+    from hqsym.bindings import tableio
+
+    with tableio.replacing(path) as tmp:
+        fig.savefig(tmp, dpi=120)
 
 
 # ---------------------------------------------------------------------------- noise
@@ -184,7 +201,7 @@ def noise_study(
     axes[1].set_ylabel("attitude error vs q0 [deg]")
     axes[1].set_xlabel("time [s]")
     fig.tight_layout()
-    fig.savefig(out / "noise_chattering.png", dpi=120)
+    _save(fig, out / "noise_chattering.png")
     plt.close(fig)
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for k, law in enumerate(LAWS):
@@ -201,7 +218,7 @@ def noise_study(
     axes[1].set_ylabel("angle travelled [deg]")
     axes[1].set_xlabel("time [s]")
     fig.tight_layout()
-    fig.savefig(out / "noise_unwinding.png", dpi=120)
+    _save(fig, out / "noise_unwinding.png")
     plt.close(fig)
     return {"rows": rows, "files": sorted(str(p) for p in out.glob("noise_*"))}
 
@@ -293,7 +310,7 @@ def global_study(
     ax.set_ylabel("runs")
     ax.set_title(f"{len(settle)} of {n} random initial states converged within {duration:g} s")
     fig.tight_layout()
-    fig.savefig(out / "global_settling_histogram.png", dpi=120)
+    _save(fig, out / "global_settling_histogram.png")
     plt.close(fig)
     worst = sorted(rows, key=lambda r: -(r["settling_time_s"] if r["converged"] else math.inf))
     return {
@@ -354,7 +371,7 @@ def disturbance_study(
     axes[2].set_xlabel("time [s]")
     axes[2].legend()
     fig.tight_layout()
-    fig.savefig(out / "disturbance_rejection.png", dpi=120)
+    _save(fig, out / "disturbance_rejection.png")
     plt.close(fig)
     t = res["t"]
     summary = {
@@ -420,7 +437,7 @@ def rate_study(
     ax.set_title(f"Controller rate: slowest that converges without jumps = {slowest} Hz")
     ax.legend(ncol=2, fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "rate_study.png", dpi=120)
+    _save(fig, out / "rate_study.png")
     plt.close(fig)
     return {"rows": rows, "slowest_rate_hz": slowest}
 
@@ -485,6 +502,6 @@ def lee_comparison(
     for ax in axes[1]:
         ax.set_xlabel("time [s]")
     fig.tight_layout()
-    fig.savefig(out / "lee_comparison.png", dpi=120)
+    _save(fig, out / "lee_comparison.png")
     plt.close(fig)
     return {"rows": rows}

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from hqsym.bindings import tableio
 from hqsym.designs.design import Design, default_design
 from hqsym.designs.vehicle import Vehicle
 from hqsym.simulation.scenario import FlightScenario, fly, metrics
@@ -368,11 +369,11 @@ def write_report(
     from hqsym.bindings.jsonout import dumps
 
     files = [out]
-    out.write_text(config_text(result, design, vehicle, command))
+    tableio.write_atomic(out, config_text(result, design, vehicle, command))
     md = out.with_name(out.stem + "_report.md")
-    md.write_text(report_text(result, design, vehicle))
+    tableio.write_atomic(md, report_text(result, design, vehicle))
     js = out.with_name(out.stem + "_report.json")
-    js.write_text(dumps({"design": design.prefix, "vehicle": asdict(vehicle),
+    tableio.write_atomic(js, dumps({"design": design.prefix, "vehicle": asdict(vehicle),
                          "objective_before": result.objective_before,
                          "objective": result.objective, "evaluations": result.evaluations,
                          "params": result.params.as_dict(), "tuned": list(result.names),
@@ -406,7 +407,8 @@ def write_report(
                      + ("" if design.is_default else f" (design {design.prefix})"))  # fmt: skip
         fig.tight_layout()
         path = out.with_name(f"{out.stem}_{sc.name}.png")
-        fig.savefig(path, dpi=110)
+        with tableio.replacing(path) as tmp:
+            fig.savefig(tmp, dpi=110)
         plt.close(fig)
         files.append(path)
     return files

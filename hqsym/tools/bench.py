@@ -14,6 +14,11 @@
   taken per round, so drift of the shared machine cancels.
 * **Python**: the CasADi function (plain call and buffer path) and the Python reference step,
   interleaved the same way; and the simulations, as milliseconds per simulated second.
+* **hqsym eval**: rows per second end to end, file to file (``hqsym eval IN.csv --output
+  OUT.csv``), per backend, with and without the diagnostics; and, for the C backend with the
+  diagnostics, each stage alone (read and check, the law, format and write), so that the end to
+  end figure can be read against its parts. ``only="eval"`` (``hqsym bench --only eval``) runs
+  just these.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -98,8 +103,13 @@ class BenchResult:
     sim_ms_per_s: dict[str, Spread] = field(default_factory=dict)
     """milliseconds of wall time per simulated second"""
     eval_rows_per_s: dict[str, Spread] = field(default_factory=dict)
-    """``hqsym eval`` in process, file text in to CSV text out (parse, evaluate, format), with
-    and without the diagnostic columns; targets: 100,000 (C) and 20,000 (symbolic)"""
+    """``hqsym eval`` in process, file in to file out (read, evaluate, write, overlapped on
+    threads), with and without the diagnostic columns; targets: 200,000 (C) and 20,000
+    (symbolic) on 2 cores"""
+    eval_stages_rows_per_s: dict[str, Spread] = field(default_factory=dict)
+    """The stages of ``hqsym eval --backend c`` with the diagnostics, each alone in one thread of
+    Python (polars may use more): ``read`` (parse and check), ``law`` (the C law and diagnostics,
+    the output table), ``write`` (format and write)"""
     flags: dict[str, str] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
@@ -227,10 +237,11 @@ def run(
     rounds: int = 30,
     progress: Callable[[str], None] | None = None,
     eval_rows: int = 100_000,
+    only: Literal["all", "eval"] = "all",
 ) -> BenchResult:
     """Build and run every benchmark for ``design`` (default: the paper's; it must emit both
-    precisions); ``rounds`` >= 3 interleaved rounds per timing; ``eval_rows`` rows in the eval
-    file. Returns the figures."""
+    precisions), or with ``only="eval"`` just ``hqsym eval``'s; ``rounds`` >= 3 interleaved rounds
+    per timing; ``eval_rows`` rows in the eval file. Returns the figures."""
     des = design if design is not None else default_design()
     if set(des.precisions) != {"double", "float32"}:
         where = str(des.source.path) if des.source is not None else f"design {des.prefix}"
@@ -238,8 +249,15 @@ def run(
                           "compares double and float32 (emit both)")  # fmt: skip
     if rounds < 3:
         raise ValueError(f"rounds = {rounds}: at least 3")
+    if only not in ("all", "eval"):
+        raise ValueError(f"only = {only!r}: 'all' or 'eval'")
+    if eval_rows < 1:
+        raise ValueError(f"eval_rows = {eval_rows}: at least 1")
     say = progress if progress is not None else (lambda _s: None)
     res = BenchResult(design=f"{des.prefix} ({des.digest()})", rounds=rounds)
+    if only == "eval":
+        _eval_bench(res, des, des.default_params(), rounds, eval_rows, say)
+        return res
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         exes: dict[tuple[str, bool], Path] = {}
@@ -337,8 +355,7 @@ def run(
         t0 = time.perf_counter()
         simulate(short, "symbolic")
         py_runs.append((time.perf_counter() - t0) * 1e3 / 3.0)
-    say(f"timing hqsym eval ({eval_rows:,} rows, file to file)")
-    res.eval_rows_per_s = _eval_rates(des, P, max(3, rounds // 10), eval_rows)
+    _eval_bench(res, des, P, rounds, eval_rows, say)
     res.sim_ms_per_s = {
         "paper scenario, whole loop in C": Spread.of(c_runs),
         "paper scenario, Python loop + reference step": Spread.of(py_runs),
@@ -346,13 +363,22 @@ def run(
     return res
 
 
-def _eval_rates(des: Design, params: Any, rounds: int, n: int = 100_000) -> dict[str, Spread]:
-    """``hqsym eval``'s rows per second end to end, from a file of ``n`` rows of full-precision
-    (17-digit) numbers to an output file, per backend, with and without the diagnostics;
-    interleaved rounds after a warm-up (library builds and loads)."""
+def _eval_bench(res: BenchResult, des: Design, params: Any, rounds: int, rows: int,
+                say: Callable[[str], None]) -> None:  # fmt: skip
+    """``hqsym eval``'s figures into ``res``: end to end per backend, then its stages."""
     import tempfile
-    from pathlib import Path
 
+    with tempfile.TemporaryDirectory(prefix="hqsym-bench-") as tmp:
+        src = _eval_input(des, params, rows, Path(tmp))
+        say(f"timing hqsym eval ({rows:,} rows, file to file)")
+        res.eval_rows_per_s = _eval_rates(des, params, max(3, rounds // 10), src)
+        if "double" in des.precisions:
+            say("timing hqsym eval's stages alone (c, diagnostics)")
+            res.eval_stages_rows_per_s = _eval_stages(des, params, max(3, rounds // 10), src)
+
+
+def _eval_input(des: Design, params: Any, n: int, folder: Path) -> Path:
+    """A CSV of ``n`` rows of full-precision (17-digit) numbers, the law defined on each."""
     from hqsym.bindings import evaluate
     from hqsym.verification.verify import sample_law_inputs
 
@@ -360,29 +386,74 @@ def _eval_rates(des: Design, params: Any, rounds: int, n: int = 100_000) -> dict
     state[:, 0:3] *= 0.1
     meas[:, 3:6] = np.clip(meas[:, 3:6], -900, 900)
     table = np.hstack([ref, meas, state])
+    src = folder / "in.csv"
+    with open(src, "wb") as fh:
+        fh.write((",".join(evaluate.INPUT_COLUMNS) + "\n").encode())
+        fh.write(evaluate.format_table_bytes(table, np.zeros(table.shape[1])))
+    return src
+
+
+def _eval_rates(des: Design, params: Any, rounds: int, src: Path) -> dict[str, Spread]:
+    """``hqsym eval``'s rows per second end to end, from the file ``src`` to an output file
+    (written as ``--output`` writes it: atomically), per backend, with and without the
+    diagnostics; interleaved rounds after a warm-up (library builds and loads)."""
+    from hqsym.bindings import evaluate
+
     backends = ["symbolic"] + (["c"] if "double" in des.precisions else [])
     per: dict[str, list[float]] = {}
-    with tempfile.TemporaryDirectory(prefix="hqsym-bench-") as tmp:
-        src, dst = Path(tmp) / "in.csv", Path(tmp) / "out.csv"
-        with open(src, "wb") as fh:
-            fh.write((",".join(evaluate.INPUT_COLUMNS) + "\n").encode())
-            flag = np.zeros(table.shape[1], dtype=np.uint8)
-            fh.write(evaluate.format_table_bytes(table, flag))
+    dst = src.with_name("out.csv")
 
-        def run(backend: str, diag: bool) -> float:
+    def run(backend: str, diag: bool) -> float:
+        t0 = time.perf_counter()
+        rows = evaluate.eval_path(src, dst, params, backend=backend, design=des,
+                                  diagnostics=diag)  # fmt: skip
+        return rows / (time.perf_counter() - t0)
+
+    for backend in backends:  # warm-up
+        run(backend, True)
+    for _ in range(rounds):
+        for backend in backends:
+            for diag in (True, False):
+                key = f"{backend}{'' if diag else ', no diagnostics'}"
+                per.setdefault(key, []).append(run(backend, diag))
+    return {k: Spread.of(v) for k, v in per.items()}
+
+
+def _eval_stages(des: Design, params: Any, rounds: int, src: Path) -> dict[str, Spread]:
+    """Each stage of ``hqsym eval --backend c`` (diagnostics on) alone, in rows per second:
+    ``read`` (the file read, parsed and checked, chunk by chunk), ``law`` (the law and the
+    diagnostics on those chunks, and the output tables), ``write`` (those tables formatted and
+    written to a file); interleaved rounds."""
+    from hqsym.bindings import evaluate
+
+    def read() -> list[Any]:
+        with open(src, "rb") as fh:
+            head = fh.readline()
+            return list(evaluate._csv_chunks(fh, head.decode(), len(head), evaluate.CHUNK_BYTES))
+
+    chunks = read()
+    n = sum(b.n for _, b in chunks)
+
+    def law() -> list[Any]:
+        return [evaluate.output_frame(evaluate.evaluate_batch(b, params, backend="c", design=des,
+                                                              row_offset=off), b.n)
+                for off, b in chunks]  # fmt: skip
+
+    frames = law()
+
+    def write() -> None:
+        with open(src.with_name("stages.csv"), "wb") as fh:
+            out = evaluate._Writer(fh, "csv", True)
+            for frame in frames:
+                out.emit(out.prepare(frame))
+            out.close()
+
+    per: dict[str, list[float]] = {"read": [], "law": [], "write": []}
+    for _ in range(rounds):
+        for key, fn in (("read", read), ("law", law), ("write", write)):
             t0 = time.perf_counter()
-            with open(src, "rb") as fin, open(dst, "wb") as fout:
-                rows = evaluate.eval_file(fin, fout, params, backend=backend, design=des,
-                                          diagnostics=diag)  # fmt: skip
-            return rows / (time.perf_counter() - t0)
-
-        for backend in backends:  # warm-up
-            run(backend, True)
-        for _ in range(rounds):
-            for backend in backends:
-                for diag in (True, False):
-                    key = f"{backend}{'' if diag else ', no diagnostics'}"
-                    per.setdefault(key, []).append(run(backend, diag))
+            fn()
+            per[key].append(n / (time.perf_counter() - t0))
     return {k: Spread.of(v) for k, v in per.items()}
 
 
@@ -424,26 +495,33 @@ def format_table(r: BenchResult) -> str:
         lines += ["", f"Where the instructions of one update go ({total:,.0f}): {parts}.", ""]
     for note in r.notes:
         lines += [f"Note: {note}", ""]
-    lines += ["**Time per call** [ns], and the per-round ratio to the Lee rate step of the same "
-              "build:", "", "| call | precision | flags | ns / call | vs Lee (same build) |",
-              "|---|---|---|---|---|"]  # fmt: skip
-    for key, s in r.ns.items():
-        impl, precision, flags = key.rsplit("_", 2)
-        ratio = r.ns_ratio_vs_lee[key]
-        lines.append(f"| {_LABELS.get(impl, impl)} | {precision} | {_FLAG_LABELS[flags]} | "
-                     f"{_fmt(s)} | {_fmt(ratio, 2)} |")  # fmt: skip
-    lines += ["", "| Python path | us / call |", "|---|---|"]
-    for key, s in r.python_ns.items():
-        us = Spread(s.median / 1e3, s.low / 1e3, s.high / 1e3, s.rounds)
-        lines.append(f"| {key.replace('_', ' ')} | {_fmt(us, 1)} |")
-    lines += ["", "| simulation | ms per simulated second |", "|---|---|"]
-    for key, s in r.sim_ms_per_s.items():
-        lines.append(f"| {key} | {_fmt(s, 2)} |")
+    if r.ns:
+        lines += ["**Time per call** [ns], and the per-round ratio to the Lee rate step of the "
+                  "same build:", "", "| call | precision | flags | ns / call | vs Lee (same build) "
+                  "|", "|---|---|---|---|---|"]  # fmt: skip
+        for key, s in r.ns.items():
+            impl, precision, flags = key.rsplit("_", 2)
+            ratio = r.ns_ratio_vs_lee[key]
+            lines.append(f"| {_LABELS.get(impl, impl)} | {precision} | {_FLAG_LABELS[flags]} | "
+                         f"{_fmt(s)} | {_fmt(ratio, 2)} |")  # fmt: skip
+    if r.python_ns:
+        lines += ["", "| Python path | us / call |", "|---|---|"]
+        for key, s in r.python_ns.items():
+            us = Spread(s.median / 1e3, s.low / 1e3, s.high / 1e3, s.rounds)
+            lines.append(f"| {key.replace('_', ' ')} | {_fmt(us, 1)} |")
+    if r.sim_ms_per_s:
+        lines += ["", "| simulation | ms per simulated second |", "|---|---|"]
+        for key, s in r.sim_ms_per_s.items():
+            lines.append(f"| {key} | {_fmt(s, 2)} |")
     if r.eval_rows_per_s:
         head = "| `hqsym eval`, file in to file out (17-digit numbers) | rows / s | target |"
         lines += ["", head, "|---|---|---|"]
         for key, s in r.eval_rows_per_s.items():
-            target = "100,000" if key.startswith("c") else "20,000"
+            target = "200,000" if key.startswith("c") else "20,000"
             lines.append(f"| {key} | {_fmt(s)} | {target} |")
+    if r.eval_stages_rows_per_s:
+        parts = ", ".join(f"{k} {_fmt(s)}" for k, s in r.eval_stages_rows_per_s.items())
+        lines += ["", f"`hqsym eval --backend c` (diagnostics), each stage alone [rows / s]: "
+                  f"{parts}."]  # fmt: skip
     lines.append("")
     return "\n".join(lines)

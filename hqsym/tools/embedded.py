@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from hqsym.bindings import tableio
 from hqsym.bindings.runtime import REQUIRED_CFLAGS, design_dir, source_dirs
 from hqsym.codegen import rename
 from hqsym.designs.design import Design, DesignError, default_design
@@ -1223,4 +1224,4 @@ def update_benchmarks_doc(path: Path, table: str, section: str = "embedded") -> 
         text = pre + body + "\n" + rest.split(end, 1)[1].lstrip("\n")
     else:
         text = text.rstrip("\n") + f"\n\n## {_TITLES[section]}\n\n" + body
-    path.write_text(text)
+    tableio.write_atomic(path, text)
