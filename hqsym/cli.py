@@ -625,6 +625,39 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_docs(args: argparse.Namespace) -> int:
+    from hqsym.tools import docs
+
+    root = Path(args.root) if args.root else docs.default_root()
+    if not (root / "docs").is_dir() or not (root / "README.md").is_file():
+        raise UsageError(f"--root {root}: no README.md and docs/ (run from a checkout)")
+    data = Path(args.data) if args.data else root / "docs" / "data"
+    if args.check and args.refresh:
+        raise UsageError("--check and --refresh: choose one (a refresh rewrites the docs)")
+    unknown = [n for n in args.refresh or [] if n not in docs.REFRESH]
+    if unknown:
+        raise UsageError(f"--refresh {unknown[0]}: not a snapshot ({', '.join(docs.REFRESH)})")
+    try:
+        if args.refresh:
+            say = _progress("docs")
+            for path in docs.refresh(args.refresh, data, progress=say):
+                print(f"wrote {path}", file=sys.stderr)
+            _progress_done()
+        if args.check:
+            found = docs.check(root, data)
+            for m in found:
+                print(m)
+            return 1 if found else 0
+        written, problems = docs.fill(root, data)
+    except docs.DocsError as exc:
+        raise UsageError(str(exc)) from None
+    for path in written:
+        print(f"wrote {path}", file=sys.stderr)
+    for m in problems:
+        print(m)
+    return 1 if problems else 0
+
+
 def _parser() -> argparse.ArgumentParser:
     from hqsym.bindings.evaluate import BACKENDS
 
@@ -799,6 +832,21 @@ def _parser() -> argparse.ArgumentParser:
         help="folder for the CSV and figures (default: out/demo)",
     )
     demo.set_defaults(func=_cmd_demo)
+    dc = sub.add_parser("docs", help="fill the measured figures of README.md and docs/*.md from "
+                        "the JSON of recorded runs (docs/data/), or --check them (README.md, "
+                        "Development)")  # fmt: skip
+    dc.add_argument("--check", action="store_true",
+                    help="change nothing; exit 1 with one line per figure that differs from its "
+                    "JSON (file:line, key, doc text, JSON value)")  # fmt: skip
+    dc.add_argument("--data", metavar="DIR", default=None,
+                    help="the snapshots' folder (default: docs/data)")  # fmt: skip
+    dc.add_argument("--root", metavar="DIR", default=None,
+                    help="the checkout (default: the one holding this package)")  # fmt: skip
+    dc.add_argument("--refresh", nargs="+", metavar="NAME", default=None,
+                    help="first run these snapshots' commands again and store their JSON: "
+                    "bench, embedded, demo, simulate_paper, study_noise, study_global, "
+                    "study_disturbance, study_rate, study_lee, study_peers")  # fmt: skip
+    dc.set_defaults(func=_cmd_docs)
     for cmd in sub.choices.values():  # --debug after the command too
         cmd.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                          help=debug_help)  # fmt: skip

@@ -1,0 +1,686 @@
+"""Docs that cannot go stale: the measured figures of README.md and docs/*.md from the JSON of runs.
+
+The markdown marks each figure that a run measures or a stamp records, and :func:`check` compares
+it with its source; :func:`fill` rewrites it. Two kinds of marks:
+
+- a **span**, on one line: ``<!-- hqsym: KEY -->1.40<!-- /hqsym -->``. ``KEY`` is
+  ``SOURCE.PATH`` with an optional scale and format: ``bench.ratios.update_vs_lee_ir_O2.value:.2f``,
+  ``simulate_paper.rows.0.error_final*1e3:.3f``, ``embedded.flash_bytes/1024:.1f``. The path walks
+  dict keys and list indices, separated by dots; a key with other characters is bracketed
+  (``bench.eval_rows_per_s[c, no diagnostics].median:,.0f``). The format is Python's format spec
+  (default: ``str`` for integers, ``{:g}`` for floats; a list is written as ```a`, `b```). A
+  span written between backticks is an example, not a mark.
+- a **block**, whole lines: ``<!-- hqsym NAME: begin -->`` ... ``<!-- hqsym NAME: end -->``, the
+  lines between written by the renderer ``NAME`` of :data:`BLOCKS` (the tables ``hqsym bench``
+  and ``hqsym embedded`` print, the paper's summary, the tune report's tables, the peers table).
+
+The sources (:func:`load_sources`):
+
+- ``stamp``: the stamps of the generated C (``generated/*.c``): ``stamp.<file stem>.operations``
+  (the operation count), ``stamp.<file stem>.libm`` (the libm functions the file calls);
+- ``tune_crazyflie``: the shipped tune report, ``hqsym/tuned/crazyflie_report.json``;
+- every snapshot ``docs/data/<name>.json`` (:data:`REFRESH`): the JSON of one recorded run with the
+  command that produced it, when, and the machine's load; ``<name>.PATH`` addresses its result,
+  ``<name>.derived.PATH`` the figures :data:`DERIVED` computes from it (ratios, percentages).
+
+``hqsym docs --refresh NAME`` runs the command again and stores its snapshot; ``hqsym docs``
+rewrites the marks; ``hqsym docs --check`` exits 1 with one line per mark that differs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hqsym.bindings import tableio
+
+__all__ = [
+    "BLOCKS",
+    "DERIVED",
+    "REFRESH",
+    "DocsError",
+    "Mismatch",
+    "Refresh",
+    "check",
+    "default_root",
+    "doc_files",
+    "fill",
+    "load_sources",
+    "lookup",
+    "refresh",
+    "render_value",
+]
+
+SNAPSHOT_VERSION = 1
+"""The layout of a ``docs/data/*.json`` snapshot: version, command, recorded, wall_s, machine and
+result."""
+
+_SNAPSHOT_FIELDS = ("version", "command", "recorded", "wall_s", "machine")
+SPAN = re.compile(r"<!-- hqsym: (?P<key>[^>]*?) -->(?P<text>.*?)<!-- /hqsym -->")
+"""An inline mark: the key (with scale and format) and the text the doc holds."""
+BLOCK_BEGIN = re.compile(r"^<!-- hqsym (?P<name>[a-z0-9_-]+): begin -->$")
+"""The first line of a block; its last is ``<!-- hqsym NAME: end -->``."""
+_KEY = re.compile(
+    r"(?P<path>[A-Za-z0-9_]+(?:\.[A-Za-z0-9_+-]+|\[[^\]]+\])*)"
+    r"(?:(?P<op>[*/])(?P<factor>[0-9.eE+-]+))?(?::(?P<fmt>.*))?$"
+)
+_SEGMENT = re.compile(r"\.?([A-Za-z0-9_+-]+)|\[([^\]]+)\]")
+_OPS = re.compile(r"^ \* operations: (\d+) ", re.M)
+_LIBM = ("sqrt", "tanh", "exp", "expm1", "log", "log1p", "fabs", "atan2", "sin", "cos", "pow")
+
+
+class DocsError(Exception):
+    """A user error: no docs folder, an unreadable or malformed snapshot, an unknown name."""
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    """One mark whose text is not what its source gives."""
+
+    file: str
+    line: int
+    key: str
+    doc: str
+    data: str
+
+    def __str__(self) -> str:
+        return f"{self.file}:{self.line}: {self.key}: doc {self.doc!r}, data {self.data!r}"
+
+
+# ------------------------------------------------------------------------------- sources
+
+
+def default_root() -> Path:
+    """The checkout holding this package (README.md and docs/ beside ``hqsym/``), else the current
+    folder."""
+    here = Path(__file__).resolve().parents[2]
+    return here if (here / "docs").is_dir() and (here / "README.md").is_file() else Path.cwd()
+
+
+def doc_files(root: Path) -> list[Path]:
+    """README.md and docs/*.md under ``root``, in that order."""
+    return [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+
+
+def stamps(generated: Path) -> dict[str, dict[str, Any]]:
+    """The operation count and the libm calls of each generated C file (``{stem: {...}}``)."""
+    out: dict[str, dict[str, Any]] = {}
+    for path in sorted(generated.glob("*.c")):
+        text = path.read_text()
+        entry: dict[str, Any] = {}
+        ops = _OPS.search(text)
+        if ops:
+            entry["operations"] = int(ops.group(1))
+        code = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
+        names = [f"{f}{s}" for f in _LIBM for s in ("f", "")]
+        entry["libm"] = [n for n in names if re.search(rf"\b{n}\(", code)]
+        out[path.stem] = entry
+    return out
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise DocsError(f"{path}: {exc}") from None
+
+
+def load_sources(root: Path, data: Path | None = None) -> dict[str, Any]:
+    """Every source the marks may name (see the module's docstring); ``data`` defaults to
+    ``root/docs/data``."""
+    folder = data if data is not None else root / "docs" / "data"
+    if not folder.is_dir():
+        raise DocsError(f"--data {folder}: not a folder")
+    sources: dict[str, Any] = {"stamp": stamps(root / "generated")}
+    tuned = root / "hqsym" / "tuned" / "crazyflie_report.json"
+    if tuned.is_file():
+        sources["tune_crazyflie"] = _read_json(tuned)
+    for path in sorted(folder.glob("*.json")):
+        snap = _read_json(path)
+        if not isinstance(snap, dict) or "result" not in snap or "command" not in snap:
+            raise DocsError(f"{path}: not a snapshot (no command and result; hqsym docs --refresh)")
+        result = snap["result"]
+        if isinstance(result, dict) and path.stem in DERIVED:
+            result = {**result, "derived": DERIVED[path.stem](result)}
+        sources[path.stem] = {**snap, **({"result": result})}
+    return sources
+
+
+def lookup(sources: Mapping[str, Any], path: str) -> Any:
+    """The value at ``path`` (``SOURCE.a.b[c d].0``); a snapshot's path starts in its result
+    (``SOURCE.command`` and ``SOURCE.recorded`` name the snapshot's own fields). Raises KeyError
+    with the first segment that is missing."""
+    segs = [a or b for a, b in _SEGMENT.findall(path)]
+    if not segs or segs[0] not in sources:
+        raise KeyError(f"no source {segs[0] if segs else path!r}")
+    node = sources[segs[0]]
+    if isinstance(node, dict) and "result" in node and "command" in node:
+        node = node if len(segs) > 1 and segs[1] in _SNAPSHOT_FIELDS else node["result"]
+    for seg in segs[1:]:
+        if (
+            isinstance(node, list)
+            and seg.lstrip("-").isdigit()
+            and -len(node) <= int(seg) < len(node)
+        ):
+            node = node[int(seg)]
+        elif isinstance(node, dict) and seg in node:
+            node = node[seg]
+        else:
+            raise KeyError(f"no {seg!r} in {path}")
+    return node
+
+
+def render_value(value: Any, fmt: str | None = None) -> str:
+    """``value`` as the doc writes it: ``format(value, fmt)``, or by default ``str`` for an
+    integer or text, ``{:g}`` for a float, ```a`, `b``` for a list. An exponent is written
+    short: ``:.1e`` gives ``6.9e-3``."""
+    if fmt:
+        text = format(value, fmt)
+        if fmt.endswith("e"):  # 6.9e-3, not 6.9e-03
+            text = re.sub(
+                r"e([+-])0*(\d)", lambda m: "e" + m.group(1).lstrip("+") + m.group(2), text
+            )
+        return text
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, list):
+        return ", ".join(f"`{v}`" for v in value)
+    return str(value)
+
+
+def span_value(sources: Mapping[str, Any], key: str) -> str:
+    """The text a span with ``key`` must hold; KeyError or ValueError when it cannot be made."""
+    m = _KEY.match(key.strip())
+    if not m:
+        raise ValueError(f"malformed key {key!r}")
+    value = lookup(sources, m.group("path"))
+    if m.group("op"):
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            raise ValueError(f"{m.group('path')} is not a number")
+        factor = float(m.group("factor"))
+        value = value * factor if m.group("op") == "*" else value / factor
+    return render_value(value, m.group("fmt"))
+
+
+# -------------------------------------------------------------------------------- derived
+
+
+def _embedded_derived(r: dict[str, Any]) -> dict[str, Any]:
+    mhz = 168.0  # the Crazyflie's STM32F405
+    out = {
+        "flash_kib": r["flash_bytes"] / 1024,
+        "us_typical": r["cycles_typical"] / mhz,
+        "us_jump": r["cycles_jump"] / mhz,
+        "us_rejected": r["cycles_rejected"] / mhz,
+        "us_lee": r["lee_cycles"] / mhz,
+        "idle_500hz_percent": 100.0 * (1 - r["cycles_jump"] * 500 / (mhz * 1e6)),
+    }
+    for key in ("m4f_typical_vs_lee", "m4f_jump_vs_typical", "m4f_rejected_vs_typical"):
+        v = r.get(key) or {}
+        if "value" in v:
+            out[key + "_met"] = _met(v["value"], v["target"])
+    ratio = r.get("m4f_adapter_vs_firmware_lee")
+    if ratio is not None:
+        out["m4f_adapter_vs_firmware_lee_met"] = _met(
+            ratio, r["m4f_adapter_vs_firmware_lee_target"]
+        )
+    return out
+
+
+def _met(value: float, target: float) -> str:
+    return "met" if value <= target else "not met"
+
+
+def _bench_derived(r: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key in ("update_vs_lee_ir_O2", "update_vs_lee_ir_O3", "law_vs_lee_ir"):
+        if key in r.get("ratios", {}):
+            v = r["ratios"][key]
+            out[key + "_met"] = _met(v["value"], v["target"])
+    if "update" in r.get("ir_O3", {}):
+        target = r["ratios"]["update_vs_lee_ir_O3"]["target"]
+        out["O3_update_for_target"] = target * r["ir_O3"]["lee_rate"]
+        out["O3_update_excess"] = r["ir_O3"]["update"] - out["O3_update_for_target"]
+    return out
+
+
+def _demo_derived(r: dict[str, Any]) -> dict[str, Any]:
+    return {"warm_minus_reported_s": r["warm_wall_s"] - r["warm_reported_s"]}
+
+
+DERIVED: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
+    "embedded": _embedded_derived,
+    "bench": _bench_derived,
+    "demo": _demo_derived,
+}
+"""Figures computed from a snapshot's result, under ``<name>.derived``."""
+
+
+# --------------------------------------------------------------------------------- blocks
+
+
+def _result(sources: Mapping[str, Any], name: str) -> Any:
+    if name not in sources:
+        raise KeyError(f"no source {name!r}")
+    snap = sources[name]
+    return snap["result"] if isinstance(snap, dict) and "result" in snap else snap
+
+
+def _block_embedded(sources: Mapping[str, Any]) -> str:
+    from hqsym.tools.embedded import EmbeddedReport, format_report
+
+    return format_report(EmbeddedReport(**_fields(EmbeddedReport, _result(sources, "embedded"))))
+
+
+def _fields(cls: Any, result: Mapping[str, Any]) -> dict[str, Any]:
+    """The entries of ``result`` that are fields of the dataclass ``cls`` (a snapshot may carry
+    more, e.g. ``derived``, or a newer run's)."""
+    from dataclasses import fields
+
+    names = {f.name for f in fields(cls)}
+    return {k: v for k, v in result.items() if k in names}
+
+
+def _block_host(sources: Mapping[str, Any]) -> str:
+    from hqsym.tools.bench import BenchResult, Spread, format_table
+
+    r = _fields(BenchResult, _result(sources, "bench"))
+    spreads = ("ns", "ns_ratio_vs_lee", "python_ns", "sim_ms_per_s", "eval_rows_per_s",
+               "eval_stages_rows_per_s")  # fmt: skip
+    for key in spreads:
+        r[key] = {k: Spread(**v) for k, v in r.get(key, {}).items()}
+    return format_table(BenchResult(**r))
+
+
+def _block_m4f_timing(sources: Mapping[str, Any]) -> str:
+    r = _result(sources, "embedded")
+    d = r["derived"]
+    rows = [
+        ("`hqsym_update`, typical tick (median)", r["instructions_typical"],
+         r["cycles_typical"], d["us_typical"]),
+        ("`hqsym_update`, jump tick (one law evaluation: the law is affine in `h`)",
+         r["instructions_jump"], r["cycles_jump"], d["us_jump"]),
+        ("`hqsym_update`, rejected call (instructions: the worst; cycles: the median)",
+         r["instructions_rejected"], r["cycles_rejected"], d["us_rejected"]),
+        ("Lee rate step (`c_runtime/baselines/lee.c`, float32, same flags)",
+         r["lee_instructions"], r["lee_cycles"], d["us_lee"]),
+    ]  # fmt: skip
+    lines = ["| call | instructions | estimated cycles | at 168 MHz |", "|---|---|---|---|"]
+    lines += [f"| {a} | {b:,} | {c:,} | {us:.1f} us |" for a, b, c, us in rows]
+    return "\n".join(lines) + "\n"
+
+
+def _block_paper(sources: Mapping[str, Any]) -> str:
+    from hqsym.simulation.experiments import PaperRun, format_summary
+
+    return format_summary([PaperRun(**row) for row in _result(sources, "simulate_paper")["rows"]])
+
+
+def _block_tune(sources: Mapping[str, Any]) -> str:
+    from hqsym.designs.design import default_design
+    from hqsym.designs.vehicle import preset
+    from hqsym.simulation.tune import TuneResult, report_text
+    from hqsym.symbolic.params import Params
+
+    r = _result(sources, "tune_crazyflie")
+    design = default_design()
+    result = TuneResult(params=Params(**r["params"]), objective=r["objective"],
+                        objective_before=r["objective_before"], evaluations=r["evaluations"],
+                        before=r["before"], after=r["after"], names=tuple(r["tuned"]),
+                        verify_passed=r["verify_passed"],
+                        verify_failed_rows=r["verify_failed_rows"])  # fmt: skip
+    text = report_text(result, design, preset(r["vehicle"]["name"]))
+    return text.split("\n\n", 2)[2]  # the tables, without the title and the objective line
+
+
+def _block_peers(sources: Mapping[str, Any]) -> str:
+    from hqsym.simulation.peers import format_markdown
+
+    rows = [{k: math.nan if v is None else v for k, v in row.items()}  # strict JSON: NaN -> null
+            for row in _result(sources, "study_peers")["rows"]]  # fmt: skip
+    return format_markdown(rows)
+
+
+_NOISE_START = {"180deg": "180 deg", "unwind": "`h eta1 = -0.9`"}
+_NOISE_LAW = {"discontinuous": "discontinuous (`h = sign(eta1)`)", "continuous": "continuous (`h` "
+              "fixed)"}  # fmt: skip
+
+
+def _block_noise(sources: Mapping[str, Any]) -> str:
+    rows = _result(sources, "study_noise")["rows"]
+    lines = ["| start | feedback | delta | jumps | time to 10 deg [s] | rotation to get within "
+             "10 deg [deg] |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        start = _NOISE_START.get(r["start"], r["start"])
+        law = _NOISE_LAW.get(r["law"], r["law"])
+        cells = [start, law, _delta(r["delta"]), str(r["jumps"]), _time(r["time_to_10deg_s"]),
+                 f"{r['angle_travelled_deg']:.0f}"]  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _delta(d: float) -> str:
+    """0.5, 1e-6, 1 - 1e-6: the hysteresis as the paper's discussion writes it."""
+    if 0 < 1 - d < 1e-3:
+        return "1 - " + render_value(1 - d, ".0e")
+    return render_value(d, ".0e") if 0 < d < 1e-3 else f"{d:g}"
+
+
+def _time(t: float | None) -> str:
+    return "never" if t is None or not math.isfinite(t) else f"{t:.2f}"
+
+
+def _block_lee(sources: Mapping[str, Any]) -> str:
+    rows = _result(sources, "study_lee")["rows"]
+    by = {(r["case"], r["model"], r["controller"]): r for r in rows}
+    cases = list(dict.fromkeys((r["case"], r["model"]) for r in rows))
+    lines = ["| case | model | hybrid: time to 10 deg [s] | Lee: time to 10 deg [s] | "
+             "Lee final error [deg] |", "|---|---|---|---|---|"]  # fmt: skip
+    for case, model in cases:
+        hy, lee = by[(case, model, "hybrid")], by[(case, model, "lee")]
+        label = case.replace("180deg", "180 deg").replace("+noise", " + noise 0.05")
+        cells = [label, model, _time(hy["time_to_10deg_s"]), _time(lee["time_to_10deg_s"]),
+                 f"{lee['final_error_deg']:.1f}"]  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+BLOCKS: dict[str, Callable[[Mapping[str, Any]], str]] = {
+    "embedded": _block_embedded,
+    "host": _block_host,
+    "m4f-timing": _block_m4f_timing,
+    "paper": _block_paper,
+    "tune-crazyflie": _block_tune,
+    "peers": _block_peers,
+    "noise": _block_noise,
+    "lee": _block_lee,
+}
+"""Block renderers by name: the markdown between ``<!-- hqsym NAME: begin -->`` and ``end``."""
+
+
+# ----------------------------------------------------------------------- check and fill
+
+
+@dataclass
+class _Mark:
+    line: int
+    key: str
+    doc: str
+    data: str | None
+    problem: str | None = None
+
+
+def _process(text: str, sources: Mapping[str, Any]) -> tuple[str, list[_Mark]]:
+    """The text with every mark filled from ``sources`` (a mark that cannot be made is kept as
+    it is) and the marks with what they hold and should hold."""
+    lines = text.split("\n")
+    out: list[str] = []
+    marks: list[_Mark] = []
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        begin = BLOCK_BEGIN.match(line)
+        if begin:
+            name = begin.group("name")
+            end = f"<!-- hqsym {name}: end -->"
+            try:
+                j = next(k for k in range(i + 1, len(lines)) if lines[k] == end)
+            except StopIteration:
+                marks.append(_Mark(i + 1, f"block {name}", line, None, f"no {end!r} line"))
+                out.append(line)
+                i += 1
+                continue
+            doc = "\n".join(lines[i + 1 : j]) + "\n"
+            try:
+                if name not in BLOCKS:
+                    raise KeyError(f"no block renderer {name!r}")
+                want: str | None = BLOCKS[name](sources)
+                problem = None
+            except (KeyError, ValueError, TypeError, IndexError) as exc:
+                want, problem = None, _why(exc)
+            if want is not None and not want.endswith("\n"):
+                want += "\n"
+            marks.append(_Mark(i + 1, f"block {name}", doc, want, problem))
+            out.append(line)
+            out += (want if want is not None else doc)[:-1].split("\n") if j > i + 1 or want else []
+            out.append(end)
+            i = j + 1
+            continue
+        if "<!-- hqsym:" in line or "<!-- /hqsym" in line:
+            line = _spans(line, i + 1, sources, marks)
+        out.append(line)
+        i += 1
+    return "\n".join(out), marks
+
+
+def _spans(line: str, number: int, sources: Mapping[str, Any], marks: list[_Mark]) -> str:
+    pieces: list[str] = []
+    pos = 0
+    for m in SPAN.finditer(line):
+        if line[m.start() - 1 : m.start()] == "`" and line[m.end() : m.end() + 1] == "`":
+            continue  # an example in inline code, not a mark
+        pieces.append(line[pos : m.start()])
+        key, doc = m.group("key"), m.group("text")
+        try:
+            want: str | None = span_value(sources, key)
+            problem = None
+        except (KeyError, ValueError, TypeError, IndexError) as exc:
+            want, problem = None, _why(exc)
+        marks.append(_Mark(number, key, doc, want, problem))
+        pieces.append(f"<!-- hqsym: {key} -->{want if want is not None else doc}<!-- /hqsym -->")
+        pos = m.end()
+    rest = line[pos:]
+    if SPAN.sub("", rest).count("<!-- hqsym:") or SPAN.sub("", rest).count("<!-- /hqsym"):
+        marks.append(_Mark(number, "span", rest, None, "unterminated span (a span is on one line)"))
+    pieces.append(rest)
+    return "".join(pieces)
+
+
+def _why(exc: BaseException) -> str:
+    return str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+
+
+def _first_difference(doc: str, data: str) -> tuple[int, str, str]:
+    a, b = doc.split("\n"), data.split("\n")
+    for k in range(max(len(a), len(b))):
+        x = a[k] if k < len(a) else "<no line>"
+        y = b[k] if k < len(b) else "<no line>"
+        if x != y:
+            return k, x, y
+    return 0, "", ""
+
+
+def _mismatches(path: Path, root: Path, marks: list[_Mark]) -> list[Mismatch]:
+    rel = str(path.relative_to(root)) if path.is_relative_to(root) else str(path)
+    out = []
+    for mk in marks:
+        if mk.problem is not None:
+            out.append(Mismatch(rel, mk.line, mk.key, mk.doc.strip()[:80], f"<{mk.problem}>"))
+        elif mk.data != mk.doc:
+            if mk.key.startswith("block "):
+                k, x, y = _first_difference(mk.doc, mk.data or "")
+                out.append(Mismatch(rel, mk.line + 1 + k, mk.key, x, y))
+            else:
+                out.append(Mismatch(rel, mk.line, mk.key, mk.doc, mk.data or ""))
+    return out
+
+
+def check(root: Path, data: Path | None = None, files: Sequence[Path] | None = None
+          ) -> list[Mismatch]:  # fmt: skip
+    """Every mark of ``files`` (default: README.md and docs/*.md) whose text differs from its
+    source, or whose source is missing; empty when the docs agree with the data."""
+    sources = load_sources(root, data)
+    found: list[Mismatch] = []
+    for path in files if files is not None else doc_files(root):
+        _, marks = _process(path.read_text(), sources)
+        found += _mismatches(path, root, marks)
+    return found
+
+
+def fill(root: Path, data: Path | None = None, files: Sequence[Path] | None = None
+         ) -> tuple[list[Path], list[Mismatch]]:  # fmt: skip
+    """Rewrite every mark from its source (atomically, only the files that change); returns the
+    files written and the marks that could not be made (missing source or key)."""
+    sources = load_sources(root, data)
+    written: list[Path] = []
+    problems: list[Mismatch] = []
+    for path in files if files is not None else doc_files(root):
+        text = path.read_text()
+        new, marks = _process(text, sources)
+        problems += [m for m in _mismatches(path, root, marks) if m.data.startswith("<")]
+        if new != text:
+            tableio.write_atomic(path, new)
+            written.append(path)
+    return written, problems
+
+
+def marks(root: Path, data: Path | None = None) -> Iterator[tuple[str, int, str, str | None]]:
+    """Every mark of the docs: ``(file, line, key, value from the data)``."""
+    sources = load_sources(root, data)
+    for path in doc_files(root):
+        _, found = _process(path.read_text(), sources)
+        for mk in found:
+            yield str(path.relative_to(root)), mk.line, mk.key, mk.data
+
+
+# -------------------------------------------------------------------------------- refresh
+
+
+@dataclass(frozen=True)
+class Refresh:
+    """How one snapshot is made: the command (as a user types it) and the runner."""
+
+    command: str
+    run: Callable[[Path], Any]
+    """makes the run in a scratch folder and returns its result"""
+    needs: str = ""
+    """what it needs beyond the package (shown by ``--help`` and in errors)"""
+
+
+def _hqsym(args: Sequence[str], cwd: Path, env: Mapping[str, str] | None = None
+           ) -> subprocess.CompletedProcess[str]:  # fmt: skip
+    proc = subprocess.run([sys.executable, "-m", "hqsym.cli", *args], cwd=cwd, text=True,
+                          capture_output=True, env=dict(env) if env is not None else None,
+                          check=False)  # fmt: skip
+    if proc.returncode != 0:
+        tail = (proc.stderr.strip().splitlines() or ["(no message)"])[-1]
+        raise DocsError(f"hqsym {' '.join(args)} exited {proc.returncode}: {tail}")
+    return proc
+
+
+def _json_run(args: list[str], out_name: str) -> Callable[[Path], Any]:
+    def run(tmp: Path) -> Any:
+        _hqsym([*args, str(tmp / out_name)], tmp)
+        return _read_json(tmp / out_name)
+
+    return run
+
+
+def _study_run(study: str) -> Callable[[Path], Any]:
+    def run(tmp: Path) -> Any:
+        _hqsym(["study", study, "--out", str(tmp / "out")], tmp)
+        summary = _read_json(tmp / "out" / f"{study}_summary.json")
+        if isinstance(summary, dict):  # the scratch folder's file names change on every run
+            summary.pop("files", None)
+        return summary
+
+    return run
+
+
+def _paper_run(tmp: Path) -> Any:
+    from dataclasses import asdict
+
+    from hqsym.simulation.experiments import run_paper
+
+    rows, _ = run_paper(tmp / "out")
+    return {"rows": [asdict(r) for r in rows]}
+
+
+_STEP = re.compile(r"^\[(\d)/4\] (.*) \(([0-9.]+) s\)$")
+
+
+def _demo_run(tmp: Path) -> Any:
+    """``hqsym demo`` twice: with an empty build cache (the C runtime compiled) and again warm;
+    the wall time of each process and the times the demo itself reports per step."""
+    env = {**os.environ, "HQSYM_BUILD_DIR": str(tmp / "cache")}
+    result: dict[str, Any] = {}
+    for label in ("cold", "warm"):
+        t0 = time.perf_counter()
+        proc = _hqsym(["demo", "--out", str(tmp / label)], tmp, env)
+        wall = time.perf_counter() - t0
+        steps = [{"step": int(m.group(1)), "text": m.group(2).replace(str(tmp), "DIR"),
+                  "t_s": float(m.group(3))}
+                 for m in map(_STEP.match, proc.stderr.splitlines()) if m]  # fmt: skip
+        result[f"{label}_wall_s"] = wall
+        result[f"{label}_reported_s"] = steps[-1]["t_s"] if steps else math.nan
+        result[f"{label}_steps"] = steps
+    result["summary"] = proc.stdout
+    return result
+
+
+REFRESH: dict[str, Refresh] = {
+    "bench": Refresh("hqsym bench --json bench.json", _json_run(["bench", "--json"], "bench.json"),
+                     "valgrind (callgrind), gcc"),
+    "embedded": Refresh("hqsym embedded --json embedded.json",
+                        _json_run(["embedded", "--json"], "embedded.json"),
+                        "arm-none-eabi-gcc with newlib, qemu-system-arm; CRAZYFLIE_FIRMWARE_DIR "
+                        "for the firmware-Lee comparison"),
+    "demo": Refresh("hqsym demo --out DIR (twice: an empty HQSYM_BUILD_DIR, then warm)",
+                    _demo_run),
+    "simulate_paper": Refresh("hqsym simulate paper --out DIR (the rows it prints, by "
+                              "hqsym.simulation.experiments.run_paper)", _paper_run),
+    **{f"study_{s}": Refresh(f"hqsym study {s} --out DIR ({s}_summary.json)", _study_run(s),
+                             "CRAZYFLIE_FIRMWARE_DIR" if s == "peers" else "")
+       for s in ("noise", "global", "disturbance", "rate", "lee", "peers")},
+}  # fmt: skip
+"""Every snapshot ``docs/data/<name>.json`` and how ``--refresh`` makes it again."""
+
+
+def _machine() -> dict[str, Any]:
+    import platform
+
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
+    return {"cpus": os.cpu_count(), "load_1_5_15": [round(x, 2) for x in load],
+            "platform": platform.platform(), "python": platform.python_version()}  # fmt: skip
+
+
+def refresh(names: Sequence[str], data: Path,
+            progress: Callable[[str], None] | None = None) -> list[Path]:  # fmt: skip
+    """Run the command of each snapshot in ``names`` (:data:`REFRESH`) and store its result with
+    the command, the time and the machine's load in ``data/<name>.json``; returns the files."""
+    unknown = [n for n in names if n not in REFRESH]
+    if unknown:
+        raise DocsError(f"--refresh {unknown[0]}: not a snapshot ({', '.join(REFRESH)})")
+    data.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name in names:
+        spec = REFRESH[name]
+        if progress:
+            progress(f"{name}: {spec.command}")
+        before = _machine()
+        t0 = time.perf_counter()
+        with tempfile.TemporaryDirectory() as tmp:
+            result = spec.run(Path(tmp))
+        wall = time.perf_counter() - t0
+        snap = {"version": SNAPSHOT_VERSION, "command": spec.command,
+                "recorded": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "wall_s": wall,
+                "machine": {**before, "load_1_5_15_after": _machine()["load_1_5_15"]},
+                "result": result}  # fmt: skip
+        from hqsym.bindings.jsonout import dumps
+
+        path = data / f"{name}.json"
+        tableio.write_atomic(path, dumps(snap) + "\n")
+        written.append(path)
+    return written
