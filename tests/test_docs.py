@@ -231,13 +231,18 @@ def test_user_errors_exit_2_in_one_line(tmp_path: Path, capsys: pytest.CaptureFi
 
 
 def test_refresh_records_the_command_and_the_result(tmp_path: Path) -> None:
-    """A quick snapshot made for real: the paper's experiment, in process."""
-    data = tmp_path / "data"
-    (path,) = docs.refresh(["simulate_paper"], data)
+    """A quick snapshot made for real by ``hqsym docs --refresh``: the paper's experiment, in
+    process; deterministic, so the docs still agree afterwards."""
+    root = _copy_tree(tmp_path)
+    path = root / "docs" / "data" / "simulate_paper.json"
+    committed = json.loads(path.read_text())
+    path.unlink()
+    assert main(["docs", "--root", str(root), "--refresh", "simulate_paper"]) == 0
     snap = json.loads(path.read_text())
-    assert snap["command"].startswith("hqsym simulate paper")
+    assert snap["command"].startswith("hqsym simulate paper") and snap["wall_s"] > 0
+    assert snap["recorded"] >= committed["recorded"]
     rows = snap["result"]["rows"]
     assert [r["h0"] for r in rows] == [1.0, -1.0] and all(r["jumps"] == 0 for r in rows)
     assert 7.0 < rows[0]["time_to_1cm"] < 7.7 and 0.1e-3 < rows[0]["error_final"] < 0.2e-3
-    committed = json.loads((ROOT / "docs/data/simulate_paper.json").read_text())["result"]
-    assert rows == committed["rows"]  # deterministic: the same bits as the committed snapshot
+    assert rows == committed["result"]["rows"]  # the same bits as the committed snapshot
+    assert docs.check(root) == []
