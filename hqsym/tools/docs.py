@@ -249,6 +249,8 @@ def _bench_derived(r: dict[str, Any]) -> dict[str, Any]:
         if key in r.get("ratios", {}):
             v = r["ratios"][key]
             out[key + "_met"] = _met(v["value"], v["target"])
+    if "update" in r.get("ir", {}) and "law" in r.get("ir_breakdown", {}):
+        out["runtime_ir"] = r["ir"]["update"] - r["ir_breakdown"]["law"]
     if "update" in r.get("ir_O3", {}):
         target = r["ratios"]["update_vs_lee_ir_O3"]["target"]
         out["O3_update_for_target"] = target * r["ir_O3"]["lee_rate"]
