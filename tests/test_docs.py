@@ -116,14 +116,10 @@ def test_a_regenerated_op_count_fails_the_check_until_docs_runs(tmp_path: Path,
     law = root / "generated" / "hqsym_control_law.c"
     law.write_text(law.read_text().replace(" * operations: 623 (", " * operations: 641 (", 1))
     found = docs.check(root)
-    lines = _span_lines(root / "README.md", "stamp.hqsym_control_law.operations")
-    runtime = _span_lines(root / "docs/runtime.md", "stamp.hqsym_control_law.operations")
-    want = {
-        f"README.md:{n}: stamp.hqsym_control_law.operations: doc '623', data '641'"
-        for n, _ in lines
-    }
-    want |= {f"docs/runtime.md:{n}: stamp.hqsym_control_law.operations: doc '623', data '641'"
-             for n, _ in runtime}  # fmt: skip
+    key = "stamp.hqsym_control_law.operations"
+    want = {f"{path.relative_to(root)}:{n}: {key}: doc '623', data '641'"
+            for path in docs.doc_files(root) for n, _ in _span_lines(path, key)}  # fmt: skip
+    assert {w.split(":")[0] for w in want} >= {"README.md", "docs/runtime.md", "docs/benchmarks.md"}
     assert {str(m) for m in found} == want and len(want) >= 2
     assert main(["docs", "--check", "--root", str(root)]) == 1
     assert sorted(capsys.readouterr().out.splitlines()) == sorted(want)
