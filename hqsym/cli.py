@@ -845,7 +845,8 @@ def _parser() -> argparse.ArgumentParser:
     dc.add_argument("--refresh", nargs="+", metavar="NAME", default=None,
                     help="first run these snapshots' commands again and store their JSON: "
                     "bench, embedded, demo, simulate_paper, study_noise, study_global, "
-                    "study_disturbance, study_rate, study_lee, study_peers")  # fmt: skip
+                    "study_disturbance, study_rate, study_lee, study_peers, "
+                    "study_peers_paper_gains")  # fmt: skip
     dc.set_defaults(func=_cmd_docs)
     for cmd in sub.choices.values():  # --debug after the command too
         cmd.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,

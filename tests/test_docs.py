@@ -192,7 +192,7 @@ def test_a_missing_key_or_source_is_reported(tmp_path: Path) -> None:
 
 
 def test_render_value_and_lookup() -> None:
-    result = {"a": [1.5, {"b c": 1234567.0}], "e": 0.006869, "l": ["sqrtf"]}
+    result = {"a": [1.5, {"b c": 1234567.0}], "e": 0.006869, "l": ["sqrtf"], "t": None}
     src = {"s": {"version": 1, "command": "hqsym x", "recorded": "t", "machine": {"cpus": 2},
                  "result": result}}  # fmt: skip
     assert docs.span_value(src, "s.a.0") == "1.5"
@@ -203,6 +203,10 @@ def test_render_value_and_lookup() -> None:
     assert docs.span_value(src, "s.l") == "`sqrtf`"
     assert docs.span_value(src, "s.command") == "hqsym x"
     assert docs.span_value(src, "s.machine.cpus") == "2"
+    assert docs.span_value(src, "s.t:.2f|never") == "never"  # a NaN of the run
+    assert docs.span_value(src, "s.e*1e3:.1f|never") == "6.9"
+    with pytest.raises(TypeError):
+        docs.span_value(src, "s.t:.2f")  # a null without its text is a problem, not "None"
     with pytest.raises(KeyError):
         docs.span_value(src, "s.a.7")
     with pytest.raises(KeyError):

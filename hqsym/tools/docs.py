@@ -8,8 +8,10 @@ it with its source; :func:`fill` rewrites it. Two kinds of marks:
   ``simulate_paper.rows.0.error_final*1e3:.3f``, ``embedded.flash_bytes/1024:.1f``. The path walks
   dict keys and list indices, separated by dots; a key with other characters is bracketed
   (``bench.eval_rows_per_s[c, no diagnostics].median:,.0f``). The format is Python's format spec
-  (default: ``str`` for integers, ``{:g}`` for floats; a list is written as ```a`, `b```). A
-  span written between backticks is an example, not a mark.
+  (default: ``str`` for integers, ``{:g}`` for floats; a list is written as ```a`, `b```);
+  ``|TEXT`` at the end is the text for a null value, a NaN of the run
+  (``study_peers.rows.2.t_within_5cm_s:.2f|never``).
+  A span written between backticks is an example, not a mark.
 - a **block**, whole lines: ``<!-- hqsym NAME: begin -->`` ... ``<!-- hqsym NAME: end -->``, the
   lines between written by the renderer ``NAME`` of :data:`BLOCKS` (the tables ``hqsym bench``
   and ``hqsym embedded`` print, the paper's summary, the tune report's tables, the peers table).
@@ -19,9 +21,11 @@ The sources (:func:`load_sources`):
 - ``stamp``: the stamps of the generated C (``generated/*.c``): ``stamp.<file stem>.operations``
   (the operation count), ``stamp.<file stem>.libm`` (the libm functions the file calls);
 - ``tune_crazyflie``: the shipped tune report, ``hqsym/tuned/crazyflie_report.json``;
-- every snapshot ``docs/data/<name>.json`` (:data:`REFRESH`): the JSON of one recorded run with the
-  command that produced it, when, and the machine's load; ``<name>.PATH`` addresses its result,
-  ``<name>.derived.PATH`` the figures :data:`DERIVED` computes from it (ratios, percentages).
+- every snapshot ``docs/data/<name>.json`` (:data:`REFRESH` lists them and their commands): the
+  JSON of one recorded run with the command that produced it, when, its wall time and the
+  machine's load; ``<name>.PATH`` addresses its result (``<name>.command``, ``.recorded``,
+  ``.wall_s``, ``.machine`` the snapshot's own fields), ``<name>.derived.PATH`` the figures
+  :data:`DERIVED` computes from it (ratios, percentages, met or not met).
 
 ``hqsym docs --refresh NAME`` runs the command again and stores its snapshot; ``hqsym docs``
 rewrites the marks; ``hqsym docs --check`` exits 1 with one line per mark that differs.
@@ -72,7 +76,7 @@ BLOCK_BEGIN = re.compile(r"^<!-- hqsym (?P<name>[a-z0-9_-]+): begin -->$")
 """The first line of a block; its last is ``<!-- hqsym NAME: end -->``."""
 _KEY = re.compile(
     r"(?P<path>[A-Za-z0-9_]+(?:\.[A-Za-z0-9_+-]+|\[[^\]]+\])*)"
-    r"(?:(?P<op>[*/])(?P<factor>[0-9.eE+-]+))?(?::(?P<fmt>.*))?$"
+    r"(?:(?P<op>[*/])(?P<factor>[0-9.eE+-]+))?(?::(?P<fmt>[^|]*))?(?:\|(?P<null>.*))?$"
 )
 _SEGMENT = re.compile(r"\.?([A-Za-z0-9_+-]+)|\[([^\]]+)\]")
 _OPS = re.compile(r"^ \* operations: (\d+) ", re.M)
@@ -158,8 +162,8 @@ def load_sources(root: Path, data: Path | None = None) -> dict[str, Any]:
 
 def lookup(sources: Mapping[str, Any], path: str) -> Any:
     """The value at ``path`` (``SOURCE.a.b[c d].0``); a snapshot's path starts in its result
-    (``SOURCE.command`` and ``SOURCE.recorded`` name the snapshot's own fields). Raises KeyError
-    with the first segment that is missing."""
+    (``SOURCE.command``, ``.recorded``, ``.wall_s``, ``.machine`` name the snapshot's own
+    fields). Raises KeyError with the first segment that is missing."""
     segs = [a or b for a, b in _SEGMENT.findall(path)]
     if not segs or segs[0] not in sources:
         raise KeyError(f"no source {segs[0] if segs else path!r}")
@@ -206,6 +210,8 @@ def span_value(sources: Mapping[str, Any], key: str) -> str:
     if not m:
         raise ValueError(f"malformed key {key!r}")
     value = lookup(sources, m.group("path"))
+    if value is None and m.group("null") is not None:  # strict JSON writes NaN as null
+        return m.group("null")
     if m.group("op"):
         if not isinstance(value, (int, float)) or isinstance(value, bool):
             raise ValueError(f"{m.group('path')} is not a number")
@@ -601,6 +607,19 @@ def _study_run(study: str) -> Callable[[Path], Any]:
     return run
 
 
+def _peers_paper_gains_run(tmp: Path) -> Any:
+    """``hqsym study peers`` with the paper's gains on the Crazyflie's mass (the adapter's
+    shipped defaults are the tuned gains)."""
+    from hqsym.designs.vehicle import preset
+
+    config = tmp / "paper-gains.toml"
+    mass = preset("crazyflie").mass
+    config.write_text(f"m = {mass!r}  # the Crazyflie's; every other value the paper's\n")
+    _hqsym(["study", "peers", "--config", str(config), "--out", str(tmp / "out")], tmp)
+    summary = _read_json(tmp / "out" / "peers_summary.json")
+    return summary
+
+
 def _paper_run(tmp: Path) -> Any:
     from dataclasses import asdict
 
@@ -646,6 +665,11 @@ REFRESH: dict[str, Refresh] = {
     **{f"study_{s}": Refresh(f"hqsym study {s} --out DIR ({s}_summary.json)", _study_run(s),
                              "CRAZYFLIE_FIRMWARE_DIR" if s == "peers" else "")
        for s in ("noise", "global", "disturbance", "rate", "lee", "peers")},
+    "study_peers_paper_gains": Refresh("hqsym study peers --config paper-gains.toml --out DIR "
+                                       "(paper-gains.toml: m = the crazyflie vehicle's mass, "
+                                       "every other parameter the paper's)",
+                                       _peers_paper_gains_run,
+                                       "CRAZYFLIE_FIRMWARE_DIR"),
 }  # fmt: skip
 """Every snapshot ``docs/data/<name>.json`` and how ``--refresh`` makes it again."""
 
