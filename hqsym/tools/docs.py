@@ -327,6 +327,8 @@ def _block_m4f_timing(sources: Mapping[str, Any]) -> str:
     ]  # fmt: skip
     lines = ["| call | instructions | estimated cycles | at 168 MHz |", "|---|---|---|---|"]
     lines += [f"| {a} | {b:,} | {c:,} | {us:.1f} us |" for a, b, c, us in rows]
+    worst = f"| `hqsym_update`, worst accepted tick | {r['instructions_worst']:,} | - | - |"
+    lines.insert(4, worst)
     return "\n".join(lines) + "\n"
 
 
