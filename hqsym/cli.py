@@ -15,14 +15,18 @@ import math
 import os
 import re
 import sys
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from hqsym import __version__
-from hqsym.bindings import tableio
-from hqsym.designs.config import ConfigError, load_config
-from hqsym.designs.design import Design, DesignError, load_design
+_START = time.perf_counter()
+"""When the command started (the demo reports its time from here: the imports included)."""
+
+from hqsym import __version__  # noqa: E402
+from hqsym.bindings import tableio  # noqa: E402
+from hqsym.designs.config import ConfigError, load_config  # noqa: E402
+from hqsym.designs.design import Design, DesignError, load_design  # noqa: E402
 
 __all__ = ["UsageError", "main"]
 
@@ -99,20 +103,105 @@ def _design(args: argparse.Namespace) -> Design:
     return load_design(args.design)
 
 
-def _progress(command: str) -> Callable[[str], None]:
-    """A one-line progress report on a terminal (stderr); silent when stderr is piped."""
-    tty = sys.stderr.isatty()
+class Progress:
+    """Progress of one command on stderr. On a terminal, one line redrawn in place (a bar for
+    counted steps); when stderr is piped or a file, one plain line per phase (and one per quarter
+    of a counted phase), never a carriage return; nothing with ``--quiet``.
 
-    def say(text: str) -> None:
-        if tty:
-            print(f"\rhqsym {command}: {text:<60}", end="", file=sys.stderr, flush=True)
+    A command creates it once its arguments are checked, so an error found before any work is the
+    only line on stderr; :meth:`done` clears the terminal line before an error or the results,
+    so a later error is the last line."""
 
-    return say
+    def __init__(self, command: str, quiet: bool = False, stream: Any = None) -> None:
+        self.command = command
+        self.stream = stream if stream is not None else sys.stderr
+        self.quiet = quiet or self.stream is None
+        try:
+            self.tty = bool(self.stream.isatty()) if not self.quiet else False
+        except (AttributeError, ValueError, OSError):
+            self.tty = False
+        self._t0 = time.perf_counter()
+        self._shown = False  # a terminal line is on screen
+        self._phase = ""
+        self._quarter = -1
+        self._lazy = False
+
+    def _write(self, text: str) -> None:
+        try:
+            self.stream.write(text)
+            self.stream.flush()
+        except (OSError, ValueError):  # a closed stderr never stops the work
+            self.quiet = True
+
+    def __call__(self, text: str) -> None:
+        """A new phase, ``text``."""
+        self.phase(text)
+
+    def phase(self, text: str, lazy: bool = False) -> None:
+        """A new phase: its own line when piped, the terminal line otherwise. ``lazy``: shown at
+        its first :meth:`step` (for work that still checks its arguments first)."""
+        if self.quiet:
+            return
+        self._phase, self._quarter = text, -1
+        self._lazy = lazy
+        if lazy:
+            return
+        elapsed = time.perf_counter() - self._t0
+        if self.tty:
+            self._write(f"\r\x1b[2Khqsym {self.command}: {text} [{elapsed:.0f} s]")
+            self._shown = True
+        else:
+            self._write(f"hqsym {self.command}: {text} [{elapsed:.1f} s]\n")
+
+    def step(self, done: int, total: int) -> None:
+        """``done`` of ``total`` steps of the current phase: a bar on a terminal; a line at each
+        quarter when piped."""
+        if self.quiet or total <= 0:
+            return
+        if self._lazy:
+            self.phase(self._phase)
+        frac = min(max(done / total, 0.0), 1.0)
+        elapsed = time.perf_counter() - self._t0
+        if self.tty:
+            filled = int(30 * frac)
+            bar = "#" * filled + "." * (30 - filled)
+            self._write(f"\r\x1b[2Khqsym {self.command}: {self._phase} [{bar}] {done}/{total} "
+                        f"[{elapsed:.0f} s]")  # fmt: skip
+            self._shown = True
+            return
+        quarter = int(4 * frac)
+        if quarter > self._quarter and quarter > 0:
+            self._quarter = quarter
+            self._write(f"hqsym {self.command}: {self._phase}: {done}/{total} "
+                        f"[{elapsed:.1f} s]\n")  # fmt: skip
+
+    def done(self) -> None:
+        """Clear the terminal line (nothing to do when piped)."""
+        if self._shown and not self.quiet:
+            self._write("\r\x1b[2K")
+        self._shown = False
+
+
+_CURRENT: list[Progress] = []
+"""The running command's reporter (so that :func:`main` can clear it before an error)."""
+
+
+def _progress(command: str, args: argparse.Namespace | None = None) -> Progress:
+    """The progress reporter of ``command`` (``--quiet`` in ``args`` silences it); created once
+    the command's arguments are checked."""
+    quiet = bool(getattr(args, "quiet", False)) if args is not None else False
+    reporter = Progress(command, quiet=quiet)
+    _CURRENT[:] = [reporter]
+    return reporter
 
 
 def _progress_done() -> None:
-    if sys.stderr.isatty():
-        print("\r" + " " * 80 + "\r", end="", file=sys.stderr, flush=True)
+    for reporter in _CURRENT:
+        reporter.done()
+
+
+EVAL_PROGRESS_BYTES = 64 << 20
+"""[bytes] ``hqsym eval`` reports progress on inputs of this size and more (a few seconds)."""
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
@@ -140,13 +229,25 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         raise UsageError(f"the standard output is the input file {args.input} (1<> or >>); "
                          "write elsewhere, or use --output")  # fmt: skip
     design = _design(args)
+    _check_precision(design, args.backend, "--backend")
     cfg = load_config(args.config, design=design)
+    size = os.stat(args.input).st_size
+    progress = None
+    if size >= EVAL_PROGRESS_BYTES:  # a large file: progress by the megabytes read
+        say = _progress("eval", args)
+        say(f"{args.input} ({size / 1e6:,.0f} MB) -> {args.output or 'stdout'}")
+
+        def progress(done: int) -> None:
+            say.step(done // 1_000_000, max(size // 1_000_000, 1))
+
     try:
         sys.stdout.flush()  # eval writes bytes, after any text already written
         out = getattr(sys.stdout, "buffer", None)
         evaluate.eval_path(args.input, args.output, cfg.params, backend=args.backend,
                            design=design, diagnostics=not args.no_diagnostics,
-                           stdout=out if out is not None else _TextSink(sys.stdout))  # fmt: skip
+                           stdout=out if out is not None else _TextSink(sys.stdout),
+                           progress=progress)  # fmt: skip
+        _progress_done()
     except (evaluate.InputFileError, tableio.FormatError) as exc:
         raise UsageError(f"{args.input}: {exc}") from None
     except tableio.OutputError as exc:
@@ -262,7 +363,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         raise UsageError(f"--seed {args.seed}: must be in [0, 2^63)")
     design = _design(args)
     _out_file("--json", args.json)
-    report = verify(design, n=args.n, seed=args.seed, progress=_progress("verify"))
+    report = verify(design, n=args.n, seed=args.seed, progress=_progress("verify", args))
     _progress_done()
     sys.stdout.write(report.format_table())
     if args.json:
@@ -287,11 +388,10 @@ def _cmd_embedded(args: argparse.Namespace) -> int:
             f"missing {', '.join(missing)}; on Debian: apt-get install gcc-arm-none-eabi "
             "libnewlib-arm-none-eabi qemu-system-arm"
         )
-    say = _progress("embedded")
+    say = _progress("embedded", args)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.work) if args.work else Path(tmp)
-        say("building the M4F image, running it under QEMU with an instruction trace")
-        report = embedded.measure(work, design)
+        report = embedded.measure(work, design, progress=say)
     _progress_done()
     text = embedded.format_report(report)
     sys.stdout.write(text)
@@ -317,7 +417,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         raise UsageError(f"--docs: the host section needs every benchmark (not --only {args.only})")
     _out_file("--json", args.json)
     _out_file("--docs", args.docs)
-    result = bench.run(design, rounds=args.rounds, progress=_progress("bench"),
+    result = bench.run(design, rounds=args.rounds, progress=_progress("bench", args),
                        eval_rows=args.eval_rows, only=args.only)  # fmt: skip
     _progress_done()
     text = bench.format_table(result)
@@ -341,10 +441,21 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
     design = _design(args)
+    _check_precision(design, args.controller, "--controller")
     cfg = load_config(args.config, design=design)
     out = _out_dir("--out", args.out)
     with tableio.writing(args.format):
         return _simulate(args, scenario, design, cfg, out)
+
+
+def _check_precision(design: Design, backend: str, flag: str) -> None:
+    """The C backends ``c`` and ``c-f32`` need the design to emit double and float32 C."""
+    variant = {"c": "double", "c-f32": "float32"}.get(backend)
+    if variant is not None and variant not in design.precisions:
+        where = str(design.source.path) if design.source is not None else f"design {design.prefix}"
+        other = "c-f32" if variant == "double" else "c"
+        raise UsageError(f"{where}: emits {', '.join(design.precisions)} only, not {variant} "
+                         f"(use {flag} {other})")  # fmt: skip
 
 
 def _simulate(args: argparse.Namespace, scenario: Any, design: Design, cfg: Any, out: Path) -> int:
@@ -354,7 +465,7 @@ def _simulate(args: argparse.Namespace, scenario: Any, design: Design, cfg: Any,
     from hqsym.simulation.experiments import format_summary, run_paper
     from hqsym.simulation.scenario import fly, metrics, write_outputs
 
-    say = _progress("simulate")
+    say = _progress("simulate", args)
     if scenario is None:
         duration = 30.0 if args.duration is None else args.duration
         say(f"simulating {duration:g} s twice (h(0) = +1 and -1)")
@@ -494,17 +605,16 @@ def _cmd_tune(args: argparse.Namespace) -> int:
                          "(e.g. crazyflie)")  # fmt: skip
     weights, space = _tune_settings(args.settings)
     design = _design(args)
-    say = _progress("tune")
-
-    def bar(done: int, total: int) -> None:
-        filled = int(40 * done / total)
-        say(f"[{'#' * filled}{'.' * (40 - filled)}] {done}/{total} evaluations")
+    dask = _dask_client("--dask", args.dask)
+    say = _progress("tune", args)
+    say.phase(f"differential evolution over {len(scenarios)} scenario(s), budget {args.budget} "
+              "evaluations", lazy=True)  # fmt: skip
 
     try:
         result = tune(vehicle, scenarios, design, budget=args.budget, seed=args.seed,
-                      workers=args.workers, dask=_dask_client("--dask", args.dask),
+                      workers=args.workers, dask=dask,
                       weights=weights, space=space,
-                      progress=bar)  # fmt: skip
+                      progress=say.step)  # fmt: skip
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     say("writing the configuration, the report and the figures")
@@ -544,21 +654,17 @@ def _study(args: argparse.Namespace, design: Design, out: Path) -> dict[str, Any
     """The study ``hqsym study`` names, once its arguments are checked; returns its summary."""
     from hqsym.simulation import studies
 
-    say = _progress("study")
+    say = _progress("study", args)
     result: dict[str, Any]
     if args.study == "noise":
         say("noise: three feedbacks from two starts")
         result = studies.noise_study(out, design=design)
     elif args.study == "global":
-
-        def bar(done: int, total: int) -> None:
-            filled = int(40 * done / total)
-            say(f"[{'#' * filled}{'.' * (40 - filled)}] {done}/{total}")
-
+        dask = _dask_client("--dask", args.dask)
+        say.phase(f"global: {args.n} starts, {args.duration:g} s each", lazy=True)
         result = studies.global_study(out, n=args.n, duration=args.duration,
-                                      workers=args.workers, progress=bar,
-                                      dask=_dask_client("--dask", args.dask),
-                                      design=design)  # fmt: skip
+                                      workers=args.workers, progress=say.step,
+                                      dask=dask, design=design)  # fmt: skip
     elif args.study == "disturbance":
         say("disturbance: 120 s with b, then beyond K")
         result = studies.disturbance_study(out, design=design)
@@ -589,40 +695,90 @@ def _study(args: argparse.Namespace, design: Design, out: Path) -> dict[str, Any
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    import tempfile
-    import time
+    import json
 
     from hqsym import codegen
     from hqsym.bindings import runtime
     from hqsym.simulation.experiments import format_summary, run_paper
 
     out = _out_dir("--out", args.out)  # before any work
-    t0 = time.perf_counter()
-
-    def step(i: int, text: str) -> None:
-        print(f"[{i}/4] {text} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
-
     design = _design(args)
-    if design.is_default:
+    say = _progress("demo", args)
+    checked: list[str] = []
+
+    def check_generated() -> None:
+        """The committed generated/ regenerated in memory and compared (while the figures are
+        drawn in a child process)."""
         gen_dir, _ = runtime.source_dirs()
-        with tempfile.TemporaryDirectory() as tmp:
-            paths = codegen.generate(tmp)
-            stale = codegen.check(gen_dir)
+        stale = codegen.check(gen_dir)
         if stale:
             raise UsageError(f"{gen_dir} differs from freshly generated code; run `hqsym generate`")
-        step(1, f"regenerated the C code: {len(paths)} files, identical to {gen_dir}")
+        manifest = json.loads((gen_dir / codegen.MANIFEST).read_text(encoding="utf-8"))
+        checked.append(f"regenerated the C code: {len(manifest['files'])} files, identical to "
+                       f"{gen_dir}")  # fmt: skip
+
+    if design.is_default:
+        say("building the C runtime")
     else:
-        gen_dir = runtime.design_dir(design)
-        step(1, f"generated design {design.prefix} ({design.digest()}) into {gen_dir}")
+        say(f"generating design {design.prefix} ({design.digest()}) and building its runtime")
     lib = runtime.build_library("double", design=design)
-    step(2, f"built the C runtime: {lib}")
-    rows, files = run_paper(out, controller="c", design=design)
-    step(3, "simulated the paper's experiment, h(0) = +1 and -1, compiled controller in the loop")
-    for path in files:
-        print(f"      wrote {path}", file=sys.stderr)
-    step(4, "summary")
+    say("simulating the paper's experiment, h(0) = +1 and -1; writing tables and figures"
+        + ("; regenerating the C code" if design.is_default else ""))  # fmt: skip
+    rows, files = run_paper(out, controller="c", design=design,
+                            meanwhile=check_generated if design.is_default else None)  # fmt: skip
+    from dataclasses import asdict
+
+    from hqsym.bindings.jsonout import dumps
+
+    elapsed = time.perf_counter() - _START
+    summary = out / "demo_summary.json"
+    tableio.write_atomic(summary, dumps({"command": "hqsym demo", "elapsed_s": elapsed,
+                                         "runs": [asdict(r) for r in rows],
+                                         "files": [p.name for p in files]}) + "\n")  # fmt: skip
+    say.done()
+    if not say.quiet:
+        for line in [f"built the C runtime: {lib}", *checked,
+                     *(f"wrote {p}" for p in [*files, summary])]:  # fmt: skip
+            print(line, file=sys.stderr)
+        print(f"hqsym demo: done in {elapsed:.1f} s (since the command started)", file=sys.stderr)
     sys.stdout.write(format_summary(rows))
     return 0
+
+
+DOCS: dict[str, str] = {
+    "eval": "README.md, section `hqsym eval`",
+    "generate": "README.md, section Code generation and the C runtime; docs/designs.md",
+    "verify": "docs/designs.md (what verify proves, samples and searches)",
+    "embedded": "docs/benchmarks.md (the M4F figures), docs/firmware.md",
+    "bench": "docs/benchmarks.md",
+    "simulate": "docs/studies.md",
+    "study": "docs/studies.md",
+    "tune": "docs/studies.md (tuning), docs/firmware.md (the tuned adapter)",
+    "demo": "README.md, section Quick start",
+    "prove": "docs/runtime.md, section Proof",
+}
+"""The document each subcommand's ``--help`` names (a test checks that each exists)."""
+
+
+def _eval_epilog() -> str:
+    """``hqsym eval --help``'s columns, formats and where the output goes."""
+    from textwrap import fill
+
+    from hqsym.bindings.evaluate import INPUT_COLUMNS, output_columns
+
+    def cols(names: Sequence[str]) -> str:
+        return fill(" ".join(names), width=88, initial_indent="  ", subsequent_indent="  ")
+
+    return (
+        "formats: the extension of INPUT and of --output chooses: .csv (UTF-8, a header row),\n"
+        ".parquet, .arrow (Arrow IPC, file or stream format). Output goes to --output (written\n"
+        "atomically), else to stdout as CSV. Values round-trip exactly (CSV: the shortest "
+        "decimal).\n\ninput columns (any order, each once; others ignored):\n"
+        + cols(INPUT_COLUMNS)
+        + "\n\noutput columns (--no-diagnostics: up to jump):\n"
+        + cols(output_columns(True))
+        + "\n\nbad input: exit 2, one line naming the row and column."
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -701,7 +857,7 @@ def _parser() -> argparse.ArgumentParser:
                         "vs the Lee baseline, in one run")  # fmt: skip
     bn.add_argument("--design", metavar="FILE", default=None, help=design_help)
     bn.add_argument("--rounds", type=int, default=30,
-                    help="interleaved timing rounds (default: 30)")  # fmt: skip
+                    help="interleaved timing rounds, at least 3 (default: 30)")  # fmt: skip
     bn.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     bn.add_argument("--docs", metavar="FILE", help="update the host section of this markdown file")
     bn.add_argument("--only", default="all", choices=["all", "eval"],
@@ -799,9 +955,18 @@ def _parser() -> argparse.ArgumentParser:
         help="folder for the CSV and figures (default: out/demo)",
     )
     demo.set_defaults(func=_cmd_demo)
+    helps = {a.dest: a.help for a in sub._choices_actions}
+    for name, cmd in sub.choices.items():  # each command's help names its documentation
+        doc = DOCS.get(name)
+        if doc is not None:
+            cmd.description = f"{helps.get(name) or name}. Documentation: {doc}."
+    ev.formatter_class = argparse.RawDescriptionHelpFormatter
+    ev.epilog = _eval_epilog()
     for cmd in sub.choices.values():  # --debug after the command too
         cmd.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                          help=debug_help)  # fmt: skip
+        cmd.add_argument("--quiet", "-q", action="store_true",
+                         help="no progress on stderr (errors are still reported)")  # fmt: skip
     return parser
 
 

@@ -425,5 +425,8 @@ def test_a_failed_table_write_in_simulate_is_one_line(
     monkeypatch.setattr(tableio.AtomicFile, "write", full)
     out = tmp_path / "sim"
     argv = ["simulate", "paper", "--duration", "0.2", "--format", "parquet", "--out", str(out)]
-    _one_line_exit_2(capsys, argv, "paper_h0_plus.parquet", "No space left")
+    assert main(argv) == 2
+    lines = capsys.readouterr().err.strip().splitlines()  # the error after the work started: last
+    assert lines[0].startswith("hqsym simulate: simulating") and len(lines) == 2, lines
+    assert "paper_h0_plus.parquet" in lines[-1] and "No space left" in lines[-1], lines
     assert not list(out.glob("*.parquet")) and not list(out.glob(".*.part"))

@@ -83,8 +83,9 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "hqsym.cli", "demo", "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    for i in range(1, 5):
-        assert f"[{i}/4]" in proc.stderr
+    for words in ("built the C runtime", "regenerated the C code", "identical to",
+                  "fig5_euler_angles.png", "hqsym demo: done in "):  # fmt: skip
+        assert words in proc.stderr, words
     assert "| +1 |" in proc.stdout and (tmp_path / "fig6_position_error.png").is_file()
 
 

@@ -30,6 +30,16 @@ def _one_line(proc: subprocess.CompletedProcess[str], code: int = 2) -> str:
     return lines[0]
 
 
+def _last_line(proc: subprocess.CompletedProcess[str], code: int = 2) -> str:
+    """An error found once the work has started: the last stderr line, after progress lines
+    only (``hqsym CMD: ...``, never a traceback or another error)."""
+    assert proc.returncode == code, (proc.returncode, proc.stdout[-500:], proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert lines and "Traceback" not in proc.stderr, proc.stderr
+    assert all(ln.startswith("hqsym ") and ": error: " not in ln for ln in lines[:-1]), lines
+    return lines[-1]
+
+
 # ---------------------------------------------------------------- design files ------------
 
 
@@ -345,13 +355,14 @@ def test_a_full_disk_is_one_line(tmp_path: Path) -> None:
     proc = subprocess.run(f"ulimit -f 8; {sys.executable} -m hqsym.cli simulate paper "
                           f"--duration 1 --out {out}", shell=True, capture_output=True,
                           text=True)  # fmt: skip
-    line = _one_line(proc)
+    line = _last_line(proc)
     assert "paper_h0_plus.csv" in line and "File too large" in line, line
     assert list(out.iterdir()) == []  # neither the CSV nor its temporary file
 
 
 @pytest.mark.parametrize("command", [["verify", "-n", "10", "--json"],
-                                     ["simulate", "paper", "--duration", "0.5", "--out"]])  # fmt: skip
+                                     ["simulate", "paper", "--duration", "0.5",
+                                      "--out"]])  # fmt: skip
 def test_named_outputs_replace_their_file_never_write_through_it(
     tmp_path: Path, command: list[str]
 ) -> None:
@@ -373,7 +384,7 @@ def test_named_outputs_replace_their_file_never_write_through_it(
     before = link.read_bytes()
     proc = subprocess.run(f"ulimit -f 1; {sys.executable} -m hqsym.cli {' '.join(command)} {arg}",
                           shell=True, capture_output=True, text=True)  # fmt: skip
-    assert "File too large" in _one_line(proc)
+    assert "File too large" in _last_line(proc)
     assert link.read_bytes() == before
     assert not [p for p in link.parent.iterdir() if p.name.startswith(".")]
 

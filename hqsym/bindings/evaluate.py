@@ -636,9 +636,8 @@ def _fast_csv(data: bytes, at: int, layout: _CsvLayout) -> LawBatch | None:
         return None
     if b"\r" in data and data.count(b"\r") != data.count(b"\r\n"):
         return None
-    if not data.isascii():  # (the exact parser alone decides what non-ASCII text means)
+    if not data.isascii():  # (polars reads no number with a non-ASCII character in it)
         _decode(data, at)
-        return None
     batch = _polars_batch(data, layout)
     if batch is None and (b"\n\n" in data or b"\n\r\n" in data or data[:1] in (b"\n", b"\r")):
         batch = _polars_batch(_BLANK_LINE.sub(b"", data), layout)
@@ -722,7 +721,7 @@ def _last_record_end(data: bytes) -> int:
     return ends[-1] if ends else 0
 
 
-def _read_header(src: BinaryIO, block: int = 1 << 16) -> tuple[bytes, bytes]:
+def _read_header(src: BinaryIO, block: int) -> tuple[bytes, bytes]:
     """The first record of a CSV (its header, with its line end, if any) and the bytes read after
     it; :class:`InputError` when it is longer than :data:`MAX_LINE_BYTES`."""
     data = b""
@@ -761,8 +760,12 @@ def _csv_chunks(
         if block:  # cut after the last record's end; the rest waits for the next read
             cut = _last_record_end(data)
             data, carry = data[:cut], data[cut:]
-        else:
-            carry = b""
+        else:  # the end: the last line needs no line end, unless it is beyond the bound
+            cut = _last_record_end(data)
+            if len(data) - cut > MAX_LINE_BYTES:
+                data, carry = data[:cut], data[cut:]
+            else:
+                carry = b""
         if data:
             batch = _fast_csv(data, at, layout)
             if batch is None:
@@ -1173,7 +1176,7 @@ def eval_file(
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; available: {sorted(BACKENDS)}")
     if input_format == "csv":
-        head, rest = _read_header(src)
+        head, rest = _read_header(src, min(size, 1 << 16))
         header = _decode(head, 0, bom=True)
         try:
             parse_csv(header)  # the header's own errors (and a file without one)
@@ -1233,14 +1236,18 @@ class _Source:
     """The input file, its read errors raised as :class:`InputFileError` (the CLI names the input
     file: an error elsewhere, in the cache or on the output, names its own file)."""
 
-    def __init__(self, raw: BinaryIO) -> None:
+    def __init__(self, raw: BinaryIO, progress: Callable[[int], None] | None = None) -> None:
         self._raw = raw
+        self._progress = progress
 
     def read(self, n: int = -1, /) -> bytes:
         try:
-            return self._raw.read(n)
+            data = self._raw.read(n)
         except OSError as exc:
             raise InputFileError(f"cannot read it ({exc.strerror or exc})") from None
+        if self._progress is not None:
+            self._progress(self._raw.tell())
+        return data
 
     def seek(self, offset: int, whence: int = 0, /) -> int:
         return self._raw.seek(offset, whence)
@@ -1270,6 +1277,7 @@ def eval_path(
     design: Design | None = None,
     diagnostics: bool = True,
     stdout: ByteSink | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> int:
     """:func:`eval_file` from the file ``input`` to the file ``output`` (``None``: CSV on
     ``stdout``, default ``sys.stdout.buffer``), each format taken from the file's extension
@@ -1280,7 +1288,8 @@ def eval_path(
     complete; nothing is left there on an error) and every write is checked
     (:class:`hqsym.tableio.OutputError` names the file). An ``output`` that is ``input`` itself
     (same device and inode), or a standard output that is, is refused with
-    :class:`hqsym.tableio.SameFileError` before anything is read.
+    :class:`hqsym.tableio.SameFileError` before anything is read. ``progress`` is called with the
+    bytes of ``input`` read so far after each read (on the reading thread).
     """
     in_fmt = tableio.format_of(input)
     out_fmt = tableio.format_of(output) if output is not None else "csv"
@@ -1296,7 +1305,7 @@ def eval_path(
     except OSError as exc:
         raise InputFileError(f"cannot open it ({exc.strerror or exc})") from None
     with opened as raw:
-        src: BinaryIO = _Source(raw)  # type: ignore[assignment]
+        src: BinaryIO = _Source(raw, progress)  # type: ignore[assignment]
         if output is None:
             out = _StdoutSink(sink)
             rows = eval_file(src, out, params, backend=backend, design=design,

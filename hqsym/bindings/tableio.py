@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import io
 import os
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
@@ -279,15 +280,28 @@ def with_format(path: str | Path, fmt: TableFormat) -> Path:
 def write_table(
     path: str | Path,
     columns: Mapping[str, np.ndarray | Sequence[Any]],
-    fmt: Literal["parquet", "arrow"],
+    fmt: TableFormat,
 ) -> Path:
-    """Write ``columns`` (name -> values, all the same length; numbers, booleans or text) as a
-    Parquet or Arrow IPC file at ``path``, atomically; returns ``path``. Floats are stored as
-    float64, exactly."""
+    """Write ``columns`` (name -> values, all the same length; numbers, booleans or text; a
+    CSV takes numeric arrays only) as a CSV, Parquet or Arrow IPC file at ``path``, atomically;
+    returns ``path``. Floats are stored as float64, exactly; in a CSV, as the shortest decimal
+    that reads back to the same double (polars' writer, the one ``hqsym eval`` uses)."""
+    if fmt not in FORMATS:
+        raise FormatError(f"write_table: {fmt!r}; expected one of {', '.join(FORMATS)}")
+    if fmt == "csv":
+        import polars as pl
+
+        if not all(isinstance(v, np.ndarray) and v.dtype.kind in "fiu" for v in columns.values()):
+            raise FormatError("write_table: a CSV table takes numeric arrays only")
+
+        frame = pl.DataFrame([pl.Series(name, v) for name, v in columns.items()])
+        buf = io.BytesIO()
+        frame.write_csv(buf, quote_style="necessary")
+        with AtomicFile(path) as out:
+            out.write(buf.getbuffer())
+        return Path(path)
     import pyarrow as pa
 
-    if fmt not in ("parquet", "arrow"):
-        raise FormatError(f"write_table: {fmt!r} is not a binary table format")
     table = pa.table({name: _arrow_array(v) for name, v in columns.items()})
     with AtomicFile(path) as out:
         sink = pa.PythonFile(out, mode="w")

@@ -7,7 +7,9 @@ with ``h(0) = -1``, writes ``fig5_euler_angles.png``, ``fig6_position_error.png`
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -82,14 +84,11 @@ def _summary(res: dict[str, np.ndarray], h0: float) -> PaperRun:
 def _figures(
     runs: dict[float, dict[str, np.ndarray]], out: Path, design: Design | None = None
 ) -> list[Path]:
-    import matplotlib.pyplot as plt
-
     paths = []
     for fig, name in ((fig5(runs, design), "fig5_euler_angles.png"),
                       (fig6(runs, design), "fig6_position_error.png")):  # fmt: skip
         with tableio.replacing(out / name) as tmp:  # atomically: never a half-written figure
             fig.savefig(tmp, dpi=120)
-        plt.close(fig)
         paths.append(out / name)
     return paths
 
@@ -104,13 +103,11 @@ def _named(design: Design | None) -> str:
 def fig5(runs: dict[float, dict[str, np.ndarray]], design: Design | None = None) -> Any:
     """The paper's Fig. 5 (Euler angles of both runs, the reference yaw under them) as a
     matplotlib figure; the legend sits beside the axes, over no data."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # (no pyplot: no global figure registry, no GUI)
 
     named, colors = _named(design), _COLORS
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    fig = Figure(figsize=(9, 7))
+    axes = fig.subplots(3, 1, sharex=True)
     for h0, res in runs.items():
         e = euler_angles(res["q"])
         ed = euler_angles(res["qd"])
@@ -128,20 +125,19 @@ def fig5(runs: dict[float, dict[str, np.ndarray]], design: Design | None = None)
         f"Fig. 5: Euler angles, initial yaw 179 deg from the reference{named}\n"
         "(yaw unwrapped: the h(0) = -1 run turns the other way and ends 360 deg above)"
     )
-    fig.tight_layout(rect=(0, 0, 0.80, 1))
+    # fixed margins (tight_layout measured every label: half a second a figure)
+    fig.subplots_adjust(left=0.09, right=0.79, bottom=0.08, top=0.89, hspace=0.12)
     return fig
 
 
 def fig6(runs: dict[float, dict[str, np.ndarray]], design: Design | None = None) -> Any:
     """The paper's Fig. 6 (position error of both runs, log scale fitted to every point to the
     end of the run) as a matplotlib figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     named, colors = _named(design), _COLORS
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig = Figure(figsize=(9, 6))
+    axes = fig.subplots(2, 1, sharex=True)
     for h0, res in runs.items():
         err = res["p"] - res["pd"]
         norm = np.linalg.norm(err, axis=1)
@@ -162,7 +158,7 @@ def fig6(runs: dict[float, dict[str, np.ndarray]], design: Design | None = None)
     for ax in axes:
         ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False)
     fig.suptitle(f"Fig. 6: position error{named}")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.09, right=0.80, bottom=0.09, top=0.93, hspace=0.12)
     return fig
 
 
@@ -172,25 +168,66 @@ def run_paper(
     duration: float = 30.0,
     design: Design | None = None,
     params: Params | None = None,
+    meanwhile: Callable[[], None] | None = None,
 ) -> tuple[list[PaperRun], list[Path]]:
     """Both runs of the experiment with ``design`` (default: the paper's) at ``params`` (default:
-    the design's defaults); returns the summaries and the files written."""
+    the design's defaults); returns the summaries and the files written.
+
+    The figures are drawn in a child process (forked, where the platform forks) while this one
+    writes the tables and then calls ``meanwhile`` (the demo checks the generated code there):
+    matplotlib's import and drawing take most of the time, and a second core does them."""
     d = design if design is not None else default_design()
     prm = params if params is not None else d.default_params()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     runs: dict[float, dict[str, np.ndarray]] = {}
-    files: list[Path] = []
+    scenarios: dict[float, Scenario] = {}
     summaries = []
     # Lee has no logic variable: its h(0) = -1 run would repeat the first one
     for h0 in (1.0,) if controller == "lee" else (1.0, -1.0):
-        sc: Scenario = paper_scenario(h0=h0, duration=duration, design=d, params=prm)
-        res = run_sim(sc, controller)
-        runs[h0] = res
-        files.append(save_results(res, sc, out / f"paper_h0_{'plus' if h0 > 0 else 'minus'}.csv"))
-        summaries.append(_summary(res, h0))
-    files += _figures(runs, out, d)
-    return summaries, files
+        scenarios[h0] = paper_scenario(h0=h0, duration=duration, design=d, params=prm)
+        runs[h0] = run_sim(scenarios[h0], controller)
+        summaries.append(_summary(runs[h0], h0))
+    with _background(_figures, runs, out, d) as figures:
+        files = [save_results(runs[h0], sc, out / f"paper_h0_{'plus' if h0 > 0 else 'minus'}.csv")
+                 for h0, sc in scenarios.items()]  # fmt: skip
+        if meanwhile is not None:
+            meanwhile()
+    return summaries, files + figures.result()
+
+
+class _Pending:
+    """The result of a call made by :func:`_background`."""
+
+    def __init__(self, future: Any = None, value: Any = None) -> None:
+        self._future, self._value = future, value
+
+    def result(self) -> Any:
+        """The call's return value (its exception raised here)."""
+        return self._future.result() if self._future is not None else self._value
+
+
+@contextlib.contextmanager
+def _background(fn: Callable[..., Any], *args: Any) -> Iterator[_Pending]:
+    """``fn(*args)`` in a forked child process while the block runs (in this process, after the
+    block, where fork is unavailable); the block's end waits for the child."""
+    import multiprocessing
+
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pending = _Pending()
+        yield pending
+        pending._value = fn(*args)
+        return
+    import sys
+    from concurrent.futures import ProcessPoolExecutor
+
+    for stream in (sys.stdout, sys.stderr):  # the child must not write what is buffered here
+        if stream is not None:
+            stream.flush()
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as pool:
+        pending = _Pending(pool.submit(fn, *args))
+        yield pending
+        pending.result()  # (the block's error, if any, wins: this line is not reached)
 
 
 def format_summary(rows: list[PaperRun]) -> str:

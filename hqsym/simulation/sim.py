@@ -479,7 +479,7 @@ def save_results(
     A table is written in ``fmt``, ``path``'s extension changed to match; without ``fmt``, a
     ``.csv`` path is written in :func:`hqsym.tableio.current_format` (what ``--format`` chose:
     a ``.csv`` path becomes ``.parquet`` or ``.arrow``), any other in its own format. Every value
-    is a float64, exactly (CSV: its shortest repr)."""
+    is a float64, exactly (CSV: the shortest decimal that reads back to it)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix in tableio.EXTENSIONS:
@@ -492,13 +492,7 @@ def save_results(
             cols += _column_names(key, a.shape[1])
             data.append(a)
         table = np.hstack(data)
-        if fmt == "csv":
-            # repr round-trips each double exactly; one join per row is several times faster
-            # than np.savetxt's per-cell formatting
-            lines = [",".join(cols)] + [",".join(map(repr, row)) for row in table.tolist()]
-            tableio.write_atomic(path, "\n".join(lines) + "\n")
-        else:
-            tableio.write_table(path, {c: table[:, j] for j, c in enumerate(cols)}, fmt)
+        tableio.write_table(path, {c: table[:, j] for j, c in enumerate(cols)}, fmt)
     else:
         path = path.with_suffix(".npz")
         with tableio.replacing(path) as tmp:

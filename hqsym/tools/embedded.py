@@ -21,6 +21,7 @@ import shutil
 import statistics
 import struct
 import subprocess
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -493,7 +494,11 @@ def _ulps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
+def measure(
+    work_dir: Path,
+    design: Design | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> EmbeddedReport:
     """Build, run and measure ``design`` (default: the paper's; it must emit float32); raises
     :class:`RuntimeError` when a tool is missing. The code-generation options (closed-form
     gradient, algebraic saturations) and the firmware-flags comparison with the firmware's Lee
@@ -511,9 +516,13 @@ def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
         raise DesignError(f"{where}: emits {', '.join(d.precisions)} only; the M4F build needs "
                           "float32 (add it to the design's precisions)")  # fmt: skip
     p = d.prefix
+    say = progress if progress is not None else (lambda _text: None)
+    say("making the test vectors and building the M4F image")
     vectors = make_vectors(d)
     image = build_image(work_dir, vectors, gen_dir=design_dir(d), prefix=p)
+    say(f"running {len(vectors)} vectors under QEMU with an instruction trace")
     run = run_image(image, count_instructions=True)
+    say("the same vectors on the host (float32 C and the symbolic model)")
     # host expectations: float32 C (same code, host libm) and the symbolic double model
     prm = d.default_params()
     host = CController(prm, variant="float32", design=d)
@@ -576,6 +585,7 @@ def measure(work_dir: Path, design: Design | None = None) -> EmbeddedReport:
     }  # fmt: skip
     options = ({k: _variant(work_dir / k, vectors, sp) for k, sp in option_specs.items()}
                if d.is_default else {})  # fmt: skip
+    say("the adapter against the firmware's own Lee on the recorded ticks")
     fw_fields = firmware_report_fields(work_dir / "firmware", d)
     return EmbeddedReport(
         flash_bytes=sum(s["text"] + s["rodata"] for s in sizes.values()),
