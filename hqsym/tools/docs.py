@@ -264,14 +264,9 @@ def _bench_derived(r: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _demo_derived(r: dict[str, Any]) -> dict[str, Any]:
-    return {"warm_minus_reported_s": r["warm_wall_s"] - r["warm_reported_s"]}
-
-
 DERIVED: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "embedded": _embedded_derived,
     "bench": _bench_derived,
-    "demo": _demo_derived,
 }
 """Figures computed from a snapshot's result, under ``<name>.derived``."""
 
@@ -631,24 +626,22 @@ def _paper_run(tmp: Path) -> Any:
     return {"rows": [asdict(r) for r in rows]}
 
 
-_STEP = re.compile(r"^\[(\d)/4\] (.*) \(([0-9.]+) s\)$")
-
-
 def _demo_run(tmp: Path) -> Any:
     """``hqsym demo`` twice: with an empty build cache (the C runtime compiled) and again warm;
-    the wall time of each process and the times the demo itself reports per step."""
+    the wall time of each process, the time the demo reports itself (``elapsed_s`` of its
+    ``demo_summary.json``: since the command started) and its stderr lines."""
     env = {**os.environ, "HQSYM_BUILD_DIR": str(tmp / "cache")}
     result: dict[str, Any] = {}
     for label in ("cold", "warm"):
+        out = tmp / label
         t0 = time.perf_counter()
-        proc = _hqsym(["demo", "--out", str(tmp / label)], tmp, env)
+        proc = _hqsym(["demo", "--out", str(out)], tmp, env)
         wall = time.perf_counter() - t0
-        steps = [{"step": int(m.group(1)), "text": m.group(2).replace(str(tmp), "DIR"),
-                  "t_s": float(m.group(3))}
-                 for m in map(_STEP.match, proc.stderr.splitlines()) if m]  # fmt: skip
+        summary = out / "demo_summary.json"
+        reported = _read_json(summary).get("elapsed_s") if summary.is_file() else None
         result[f"{label}_wall_s"] = wall
-        result[f"{label}_reported_s"] = steps[-1]["t_s"] if steps else math.nan
-        result[f"{label}_steps"] = steps
+        result[f"{label}_reported_s"] = reported
+        result[f"{label}_stderr"] = proc.stderr.replace(str(tmp), "DIR").splitlines()
     result["summary"] = proc.stdout
     return result
 
