@@ -189,6 +189,13 @@ def test_a_missing_key_or_source_is_reported(tmp_path: Path) -> None:
     assert any(f.startswith("docs/extra.md:3: span: ") and "unterminated" in f for f in found)
     assert not any("docs/extra.md:2" in f for f in found)
     assert any(f.startswith("README.md:") and "no source 'demo'" in f for f in found)
+    # hqsym docs leaves what it cannot make as it is, says so and exits 1
+    before = {p: p.read_text() for p in docs.doc_files(root)}
+    written, problems = docs.fill(root)
+    assert written == [] and all(m.missing for m in problems)
+    assert {m.line for m in problems if m.file == "docs/extra.md"} == {1, 3}
+    assert {p: p.read_text() for p in docs.doc_files(root)} == before
+    assert main(["docs", "--root", str(root)]) == 1
 
 
 def test_render_value_and_lookup() -> None:

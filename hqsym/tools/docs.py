@@ -61,8 +61,11 @@ __all__ = [
     "fill",
     "load_sources",
     "lookup",
+    "marks",
     "refresh",
     "render_value",
+    "span_value",
+    "stamps",
 ]
 
 SNAPSHOT_VERSION = 1
@@ -96,6 +99,9 @@ class Mismatch:
     key: str
     doc: str
     data: str
+    """what the source gives, or ``<why it cannot be made>`` when :attr:`missing`"""
+    missing: bool = False
+    """the source, the key or the renderer is missing (or a value cannot be formatted)"""
 
     def __str__(self) -> str:
         return f"{self.file}:{self.line}: {self.key}: doc {self.doc!r}, data {self.data!r}"
@@ -512,7 +518,8 @@ def _mismatches(path: Path, root: Path, marks: list[_Mark]) -> list[Mismatch]:
     out = []
     for mk in marks:
         if mk.problem is not None:
-            out.append(Mismatch(rel, mk.line, mk.key, mk.doc.strip()[:80], f"<{mk.problem}>"))
+            out.append(Mismatch(rel, mk.line, mk.key, mk.doc.strip()[:80], f"<{mk.problem}>",
+                                missing=True))  # fmt: skip
         elif mk.data != mk.doc:
             if mk.key.startswith("block "):
                 k, x, y = _first_difference(mk.doc, mk.data or "")
@@ -544,7 +551,7 @@ def fill(root: Path, data: Path | None = None, files: Sequence[Path] | None = No
     for path in files if files is not None else doc_files(root):
         text = path.read_text()
         new, marks = _process(text, sources)
-        problems += [m for m in _mismatches(path, root, marks) if m.data.startswith("<")]
+        problems += [m for m in _mismatches(path, root, marks) if m.missing]
         if new != text:
             tableio.write_atomic(path, new)
             written.append(path)
