@@ -748,6 +748,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_docs(args: argparse.Namespace) -> int:
     from hqsym.tools import docs
 
+    if args.design is not None:
+        raise UsageError("--design: hqsym docs writes the figures of the committed paper's design "
+                         "(generated/ and docs/data/), not of a user's")  # fmt: skip
     root = Path(args.root) if args.root else docs.default_root()
     if not (root / "docs").is_dir() or not (root / "README.md").is_file():
         raise UsageError(f"--root {root}: no README.md and docs/ (run from a checkout)")
@@ -992,6 +995,8 @@ def _parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=_cmd_demo)
     dc = sub.add_parser("docs", help="fill the measured figures of README.md and docs/*.md from "
                         "the JSON of recorded runs (docs/data/), or --check them")  # fmt: skip
+    dc.add_argument("--design", metavar="FILE", default=None,
+                    help="not taken: the docs are of the committed paper's design")  # fmt: skip
     dc.add_argument("--check", action="store_true",
                     help="change nothing; exit 1 with one line per figure that differs from its "
                     "JSON (file:line, key, doc text, JSON value)")  # fmt: skip

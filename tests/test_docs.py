@@ -227,6 +227,9 @@ def test_user_errors_exit_2_in_one_line(tmp_path: Path, capsys: pytest.CaptureFi
     assert main(["docs", "--check", "--data", str(tmp_path / "none")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not a folder" in err
+    assert main(["docs", "--check", "--design", "examples/designs/blended_pd.py"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--design: hqsym docs writes the figures" in err
     assert main(["docs", "--refresh", "nonsense"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--refresh nonsense: not a snapshot" in err

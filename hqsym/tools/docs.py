@@ -648,7 +648,8 @@ def _demo_run(tmp: Path) -> Any:
         reported = _read_json(summary).get("elapsed_s") if summary.is_file() else None
         result[f"{label}_wall_s"] = wall
         result[f"{label}_reported_s"] = reported
-        result[f"{label}_stderr"] = proc.stderr.replace(str(tmp), "DIR").splitlines()
+        text = proc.stderr.replace(str(tmp), "DIR").replace(str(default_root()), ".")
+        result[f"{label}_stderr"] = text.splitlines()  # no machine's paths in the record
     result["summary"] = proc.stdout
     return result
 
