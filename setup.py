@@ -1,6 +1,7 @@
 """Build hook: the wheel carries the C sources (generated/ and c_runtime/) as hqsym/_csrc, so an
 installed hqsym can build its C runtime on first use (hqsym.runtime.build_library)."""
 
+import atexit
 import shutil
 import tempfile
 from pathlib import Path
@@ -54,8 +55,11 @@ class BuildPyWithCSources(build_py):
 
 
 # setuptools' intermediate build folder lives outside the checkout: `pip install .` leaves no
-# build/ beside the sources (where it would mix with CMake build folders)
-BUILD_BASE = Path(tempfile.gettempdir()) / "hqsym-setuptools-build"
+# build/ beside the sources (where it would mix with CMake build folders). A fresh folder per build,
+# removed at exit: a shared one would let files of another checkout (or an older build) with newer
+# mtimes into the wheel, since build_py copies only sources newer than what is there
+BUILD_BASE = Path(tempfile.mkdtemp(prefix="hqsym-setuptools-build-"))
+atexit.register(shutil.rmtree, BUILD_BASE, ignore_errors=True)
 
 setup(
     cmdclass={"build_py": BuildPyWithCSources}, options={"build": {"build_base": str(BUILD_BASE)}}

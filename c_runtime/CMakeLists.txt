@@ -13,7 +13,7 @@ cmake_minimum_required(VERSION 3.16)
 project(hqsym_runtime VERSION 0.1.0 LANGUAGES C)
 
 # An empty build type means optimised: Release (-O3 on the host; -O2 on the M4F, set by
-# embedded/arm-none-eabi.cmake, the level `hqsym embedded` measures). MinSizeRel gives -Os.
+# cmake/arm-none-eabi.cmake, the level `hqsym embedded` measures). MinSizeRel gives -Os.
 # (top level only: inside a parent project the parent's build type stands)
 get_property(HQSYM_MULTI_CONFIG GLOBAL PROPERTY GENERATOR_IS_MULTI_CONFIG)
 if(CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR AND NOT HQSYM_MULTI_CONFIG
@@ -69,7 +69,7 @@ endif()
 if(HQSYM_BUILD_TESTS AND HQSYM_OWN)
   enable_testing()
   foreach(suffix "" "_f32")
-    add_executable(hqsym_test_runtime${suffix} tests/test_runtime.c)
+    add_executable(hqsym_test_runtime${suffix} tools/tests/test_runtime.c)
     target_link_libraries(hqsym_test_runtime${suffix} PRIVATE hqsym_runtime${suffix})
     target_compile_options(hqsym_test_runtime${suffix} PRIVATE ${HQSYM_WARNINGS})
     add_test(NAME runtime${suffix} COMMAND hqsym_test_runtime${suffix})

@@ -106,8 +106,14 @@ def test_wheel_carries_sources_and_builds_the_c_backend(tmp_path: Path) -> None:
         assert "hqsym/_csrc/c_runtime/CMakePresets.json" in names
         assert "hqsym/_csrc/c_runtime/cmake/hqsymConfig.cmake.in" in names
         for module in ("codegen/__init__.py", "codegen/lowering.py", "adapters/rotorpy.py",
-                       "studies.py", "embedded.py"):  # fmt: skip
+                       "simulation/studies.py", "tools/embedded.py",
+                       "bindings/tableio.py"):  # fmt: skip
             assert f"hqsym/{module}" in names, module
+        # exactly this checkout's modules: no flat module of an older layout, no other build's
+        ours = {f"hqsym/{p.relative_to(ROOT / 'hqsym').as_posix()}"
+                for p in (ROOT / "hqsym").rglob("*.py")}  # fmt: skip
+        assert {n for n in names if n.startswith("hqsym/") and n.endswith(".py")} == ours
+        assert "hqsym/_csrc/c_runtime/tools/baselines/lee.c" in names
         zf.extractall(site)
     csv_path = str(ROOT / "examples" / "paper_circle.csv")
     code = (

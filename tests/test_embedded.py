@@ -128,7 +128,7 @@ def test_toolchain_file_one_line_build(tmp_path: Path) -> None:
     import subprocess
 
     root = Path(__file__).resolve().parents[1]
-    tc = root / "c_runtime" / "embedded" / "arm-none-eabi.cmake"
+    tc = root / "c_runtime" / "cmake" / "arm-none-eabi.cmake"
     cmd = ["cmake", "-S", str(root / "c_runtime"), "-B", str(tmp_path),
            f"-DCMAKE_TOOLCHAIN_FILE={tc}"]  # fmt: skip
     cfg = subprocess.run(cmd, capture_output=True, text=True)

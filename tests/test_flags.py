@@ -2,8 +2,8 @@
 
 * Under ``-ffast-math`` (and ``-ffinite-math-only``), NaN and +-Inf in every input field, every
   parameter, ``dt`` and ``h`` are rejected with the state bit-for-bit unchanged
-  (``c_runtime/tests/test_flags.c``); the harness also shows that a plain ``isfinite()`` is folded
-  away under the same flags, so the test has teeth.
+  (``c_runtime/tools/tests/test_flags.c``); the harness also shows that a plain ``isfinite()``
+  is folded away under the same flags, so the test has teeth.
 * A stand-in law that returns NaN or Inf in each of its 16 outputs in turn: every call rejected.
 * Every check of docs/runtime.md's table, one input each (NaN, +-Inf and beyond-bound values in
   every field, bad ``dt``, quaternion norms, the stuck sensor, each corrupted state field, the
@@ -23,7 +23,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 GEN = ROOT / "generated"
-TESTS = ROOT / "c_runtime" / "tests"
+TESTS = ROOT / "c_runtime" / "tools" / "tests"
 CC = shutil.which("gcc") or shutil.which("cc")
 pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler on PATH")
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]

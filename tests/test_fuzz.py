@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FUZZ = ROOT / "c_runtime" / "fuzz"
+FUZZ = ROOT / "c_runtime" / "tools" / "fuzz"
 CLANG = shutil.which("clang")
 
 

@@ -180,3 +180,22 @@ def test_the_user_facing_names_keep_importing() -> None:
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_c_runtime_keeps_firmware_code_apart_from_host_tools() -> None:
+    """``c_runtime/``: what a firmware build uses (CMake, the toolchain file, the umbrella header,
+    the examples, the licence notice) never refers to ``c_runtime/tools/``, and every C file of
+    the host tools lies under ``tools/``. The libraries a design's CMake builds take their sources
+    from the generated folder alone."""
+    rt = ROOT / "c_runtime"
+    firmware = [p for p in rt.rglob("*") if p.is_file() and "tools" not in p.relative_to(rt).parts]
+    top = {"CMakeLists.txt", "CMakePresets.json", "cmake", "include", "examples", "integrations"}
+    assert firmware and {p.relative_to(rt).parts[0] for p in firmware} <= top
+    for path in firmware:  # the code (the top CMakeLists adds the host tests from tools/ itself)
+        if path.suffix in (".c", ".h", ".cmake", ".in", ".json"):
+            assert "tools/" not in path.read_text(encoding="utf-8"), path
+    design_cmake = (rt / "cmake" / "hqsym_design.cmake").read_text(encoding="utf-8")
+    assert "tools" not in design_cmake and "${dir}/${f}" in design_cmake
+    tools = {p.relative_to(rt / "tools").parts[0] for p in (rt / "tools").rglob("*.c")}
+    assert tools == {"baselines", "bench", "crazyflie_sitl", "embedded", "evalio", "fuzz", "sim",
+                     "tests"}  # fmt: skip

@@ -1,8 +1,8 @@
 """Vehicles (issue 17, item 1): the presets' values are the firmware's, and the simulated motors
 saturate and lag as the vehicle says, against values computed by hand here.
 
-The C chain (``c_runtime/sim/hqsym_vehicle.c``) is called through ctypes from the compiled tool
-library: mixer, battery compensation, cap, thrust model, and the RK4 step with the motor lag.
+The C chain (``c_runtime/tools/sim/hqsym_vehicle.c``) is called through ctypes from the compiled
+tool library: mixer, battery compensation, cap, thrust model, and the RK4 step with the motor lag.
 """
 
 from __future__ import annotations

@@ -80,11 +80,11 @@ COMPILE_FLAGS: tuple[str, ...] = (
 )
 """The flags of every shared library hqsym builds (with :data:`REQUIRED_CFLAGS`)."""
 # hqsym's own C beside the runtime, compiled with the design's names
-_TOOL_SOURCES = ("baselines/lee.c", "sim/hqsym_sim.c", "sim/hqsym_vehicle.c",
-                 "sim/hqsym_vehicle_sim.c", "evalio/hqsym_eval_batch.c")  # fmt: skip
-_TOOL_HEADERS = ("baselines/lee.h", "baselines/rotation.h", "sim/hqsym_sim.h",
-                 "sim/hqsym_vehicle.h", "sim/hqsym_vehicle_sim.h",
-                 "evalio/hqsym_eval_batch.h")  # fmt: skip
+_TOOL_SOURCES = ("tools/baselines/lee.c", "tools/sim/hqsym_sim.c", "tools/sim/hqsym_vehicle.c",
+                 "tools/sim/hqsym_vehicle_sim.c", "tools/evalio/hqsym_eval_batch.c")  # fmt: skip
+_TOOL_HEADERS = ("tools/baselines/lee.h", "tools/baselines/rotation.h", "tools/sim/hqsym_sim.h",
+                 "tools/sim/hqsym_vehicle.h", "tools/sim/hqsym_vehicle_sim.h",
+                 "tools/evalio/hqsym_eval_batch.h")  # fmt: skip
 
 
 def source_dirs() -> tuple[Path, Path]:
@@ -92,7 +92,7 @@ def source_dirs() -> tuple[Path, Path]:
     here = Path(__file__).resolve().parents[1]  # the hqsym package
     for base in (here.parent, here / "_csrc"):
         gen, rt = base / "generated", base / "c_runtime"
-        if (gen / "hqsym_runtime.c").is_file() and (rt / "baselines" / "lee.c").is_file():
+        if (gen / "hqsym_runtime.c").is_file() and (rt / "tools" / "baselines" / "lee.c").is_file():
             return gen, rt
     raise FileNotFoundError(
         "hqsym: C sources not found (neither a checkout's generated/ and c_runtime/ nor the "
@@ -717,7 +717,7 @@ class CController:
 
 
 class CLee:
-    """The Lee geometric baseline (``c_runtime/baselines/lee.c``) through the same binding.
+    """The Lee geometric baseline (``c_runtime/tools/baselines/lee.c``) through the same binding.
 
     ``update(setpoint, measurement, dt)`` returns a :class:`~hqsym.step.StepOutput` with the
     rate-command variant's ``T`` and ``omega``; :meth:`update_torque` gives the firmware's torque
@@ -785,9 +785,9 @@ class CLee:
 
 
 SIM_LOG_WIDTH = 26
-"""Columns of a batch-simulation log row (``c_runtime/sim/hqsym_sim.h``)."""
+"""Columns of a batch-simulation log row (``c_runtime/tools/sim/hqsym_sim.h``)."""
 VEHICLE_LOG_WIDTH = 37
-"""Columns of a vehicle-simulation log row (``c_runtime/sim/hqsym_vehicle_sim.h``)."""
+"""Columns of a vehicle-simulation log row (``c_runtime/tools/sim/hqsym_vehicle_sim.h``)."""
 FAULT_NAN_POSITION = 1
 """Sensor fault bit: the position estimate is NaN (``HQSYM_FAULT_NAN_POSITION``)."""
 FAULT_FROZEN = 2
@@ -795,7 +795,7 @@ FAULT_FROZEN = 2
 
 
 def vehicle_struct() -> type[ctypes.Structure]:
-    """The ctypes twin of ``hqsym_vehicle_t`` (``c_runtime/sim/hqsym_vehicle.h``)."""
+    """The ctypes twin of ``hqsym_vehicle_t`` (``c_runtime/tools/sim/hqsym_vehicle.h``)."""
     d, f = ctypes.c_double, ctypes.c_float
     return type(
         "VehicleT",

@@ -193,7 +193,7 @@ class Vehicle:
                          [c * s for s in self.rotor_directions]])  # fmt: skip
 
     def c_fields(self) -> dict[str, Any]:
-        """The fields of ``hqsym_vehicle_t`` (``c_runtime/sim/hqsym_vehicle.h``), by name; the
+        """The fields of ``hqsym_vehicle_t`` (``c_runtime/tools/sim/hqsym_vehicle.h``), by name; the
         float32 ones computed as the firmware computes them."""
         f32 = np.float32
         arm_part = f32(0.25) / (f32(0.707106781) * f32(self.arm_length))

@@ -22,6 +22,7 @@ in yaw; 20 s).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
@@ -143,13 +144,13 @@ def build_sitl(fw: Path | None = None) -> Path:
     :class:`hqsym.firmware.FirmwareError` when the firmware is missing or a build fails."""
     base = fw if fw is not None else firmware.require_firmware_dir()
     gen, rt = source_dirs()
-    sitl = rt / "integrations" / "crazyflie" / "sitl"
+    sitl = rt / "tools" / "crazyflie_sitl"
     cf = gen / "crazyflie"  # the paper's adapter, rendered by `hqsym generate --crazyflie`
     ours = [sitl / "cf_peers.c", sitl / "cf_fullstate.c", cf / "hqsym_crazyflie.c",
             cf / "controller_hqsym.c", gen / "hqsym_runtime.c", gen / "hqsym_control_law_f32.c",
-            gen / "hqsym_params_valid_f32.c", rt / "sim" / "hqsym_vehicle.c"]  # fmt: skip
+            gen / "hqsym_params_valid_f32.c", rt / "tools" / "sim" / "hqsym_vehicle.c"]  # fmt: skip
     flags = [*_OUR_FLAGS, *firmware.include_flags(base),
-             *(f"-I{d}" for d in (gen, cf, sitl, rt / "sim"))]  # fmt: skip
+             *(f"-I{d}" for d in (gen, cf, sitl, rt / "tools" / "sim"))]  # fmt: skip
     objects = firmware.compile_objects(firmware.PEER_SOURCES, "host", fw=base)
     objects += firmware.compile_objects(ours, "host", fw=base, flags=flags)
     return firmware.link_executable("cf_peers", objects, "host")
@@ -197,14 +198,15 @@ def fly(
            "--yaw-offset", repr(float(flight.yaw_offset))]  # fmt: skip
     if duration is not None:
         cmd += ["--duration", repr(float(duration))]
-    if csv_path is not None:
-        cmd += ["--csv", str(csv_path)]
     if flight.controller == "hqsym":
         for name, value in _check_params(hqsym_params).items():
             cmd += ["--param", f"{name}={value!r}"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"hqsym: {' '.join(cmd)} failed: {proc.stderr.strip()}")
+    with contextlib.ExitStack() as stack:
+        if csv_path is not None:  # the SITL writes a temporary file, renamed once it succeeds
+            cmd += ["--csv", str(stack.enter_context(tableio.replacing(csv_path)))]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            raise RuntimeError(f"hqsym: {' '.join(cmd)} failed: {proc.stderr.strip()}")
     summary = _parse_summary(proc.stdout)
     row: dict[str, Any] = {"controller": flight.controller, "scenario": flight.scenario,
                            "yaw_offset_deg": float(flight.yaw_offset),

@@ -8,10 +8,10 @@
   default, without ``-march=native``). For the
   paper's design the algebraic-saturation variant (the lean embedded design's law) is measured too
   (``lean_update_vs_lee_ir``). A breakdown says where the instructions of an update go.
-* **Time**: ``c_runtime/bench/bench_update.c`` runs the implementations in interleaved rounds (A B
-  C D E A B C ...), at ``-O2`` and at ``-O3 -march=native`` (each against a Lee built with the same
-  flags); each figure is the median over the rounds with its min-max spread, and each ratio is
-  taken per round, so drift of the shared machine cancels.
+* **Time**: ``c_runtime/tools/bench/bench_update.c`` runs the implementations in interleaved
+  rounds (A B C D E A B C ...), at ``-O2`` and at ``-O3 -march=native`` (each against a Lee built
+  with the same flags); each figure is the median over the rounds with its min-max spread, and
+  each ratio is taken per round, so drift of the shared machine cancels.
 * **Python**: the CasADi function (plain call and buffer path) and the Python reference step,
   interleaved the same way; and the simulations, as milliseconds per simulated second.
 * **hqsym eval**: rows per second end to end, file to file (``hqsym eval IN.csv --output
@@ -61,8 +61,8 @@ TARGETS: dict[str, float] = {
 O3_FLAGS: list[str] = ["-O3"]
 """The flags of ``update_vs_lee_ir_O3`` (both sides): CMake's Release default."""
 _FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", *REQUIRED_CFLAGS]
-_BENCH_SOURCES = ("bench/bench_update.c", "baselines/lee.c")
-_BENCH_HEADERS = ("baselines/lee.h", "baselines/rotation.h", "examples/paper_circle.h")
+_BENCH_SOURCES = ("tools/bench/bench_update.c", "tools/baselines/lee.c")
+_BENCH_HEADERS = ("tools/baselines/lee.h", "tools/baselines/rotation.h", "examples/paper_circle.h")
 
 
 @dataclass

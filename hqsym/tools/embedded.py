@@ -2,7 +2,8 @@
 
 :func:`make_vectors` produces a few hundred update calls (tracking from 179 deg, a spin that forces
 a jump, rejected inputs, a reset with ``h = -1``) from the symbolic model; :func:`build_image`
-compiles the runtime, the float32 generated law and ``c_runtime/embedded`` into a bare-metal image;
+compiles the runtime, the float32 generated law and ``c_runtime/tools/embedded`` into a
+bare-metal image;
 :func:`run_image` runs it under QEMU with semihosting and parses the exact (hex) outputs;
 :func:`measure` adds flash, RAM, stack, symbol and instruction-count figures.
 
@@ -66,7 +67,7 @@ __all__ = [
 ]
 
 M4_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
-"""The Cortex-M4F ABI flags (as in ``c_runtime/embedded/arm-none-eabi.cmake``)."""
+"""The Cortex-M4F ABI flags (as in ``c_runtime/cmake/arm-none-eabi.cmake``)."""
 CFLAGS = [*M4_FLAGS, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic",
           "-Wdouble-promotion", "-ffunction-sections", "-fdata-sections", "-fstack-usage",
           *REQUIRED_CFLAGS,
@@ -171,13 +172,13 @@ def build_image(
     ``out_dir/<prefix>_m4.elf``."""
     gen, rt = source_dirs()
     gen = gen_dir if gen_dir is not None else gen
-    emb = rt / "embedded"
+    emb = rt / "tools" / "embedded"
     out_dir.mkdir(parents=True, exist_ok=True)
     _write_vectors(out_dir / f"{prefix}_vectors.h", vectors, prefix)
     harness = out_dir / f"{prefix}_test_image.c"
     harness.write_text(rename((emb / "test_image.c").read_text(encoding="utf-8"), prefix))
     for name in ("lee.c", "lee.h", "rotation.h"):  # the Lee baseline, renamed to the design
-        text = (rt / "baselines" / name).read_text(encoding="utf-8")
+        text = (rt / "tools" / "baselines" / name).read_text(encoding="utf-8")
         (out_dir / name).write_text(rename(text, prefix))
     inc = [f"-I{gen}", f"-I{emb}", f"-I{out_dir}"]
     sources = {
@@ -673,7 +674,7 @@ SYSTICK_HZ = 25_000_000
 FIRMWARE_LEE_TARGET = 0.75
 """Target of ``m4f_adapter_vs_firmware_lee`` (Performance, second step)."""
 TICK_WORDS = 41
-"""Words per recorded tick (``HQSYM_CF_TICK_WORDS``, c_runtime/embedded/cf_ticks.h)."""
+"""Words per recorded tick (``HQSYM_CF_TICK_WORDS``, c_runtime/tools/embedded/cf_ticks.h)."""
 _RATE_DIVIDER = 2  # RATE_MAIN_LOOP / RATE_500_HZ: a tick computes when tick % 2 == 0
 
 
@@ -700,7 +701,7 @@ def _require_adapter(gen: Path) -> dict[str, Path]:
 
 @dataclass
 class CfRecording:
-    """Stabilizer ticks recorded on the host (``c_runtime/embedded/cf_record.c``) and the host
+    """Stabilizer ticks recorded on the host (``c_runtime/tools/embedded/cf_record.c``) and the host
     build's commands on them."""
 
     ticks: np.ndarray
@@ -733,7 +734,7 @@ def record_ticks(n_ticks: int = REPLAY_TICKS, fw: Path | None = None) -> CfRecor
     :class:`hqsym.firmware.FirmwareError` without the firmware or on a failed build."""
     base = fw if fw is not None else firmware.require_firmware_dir()
     gen, rt = source_dirs()
-    emb = rt / "embedded"
+    emb = rt / "tools" / "embedded"
     flags = [*HOST_ADAPTER_FLAGS, *firmware.include_flags(base),
              *(f"-I{d}" for d in (gen, gen / "crazyflie", emb))]  # fmt: skip
     objects = firmware.compile_objects(LEE_SOURCES, "host", fw=base)
@@ -792,7 +793,7 @@ def build_cf_replay(
     the test image. Objects and the image are cached (:func:`hqsym.firmware.compile_objects`)."""
     base = fw if fw is not None else firmware.require_firmware_dir()
     gen, rt = source_dirs()
-    emb = rt / "embedded"
+    emb = rt / "tools" / "embedded"
     sources = _require_adapter(gen)
     out_dir.mkdir(parents=True, exist_ok=True)
     _write_cf_ticks(out_dir / "hqsym_cf_ticks.h", ticks)

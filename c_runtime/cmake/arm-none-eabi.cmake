@@ -2,7 +2,7 @@
 #   cmake -S c_runtime --preset m4f && cmake --build build-m4f   # libhqsym_runtime_f32.a
 # or, without presets (CMake resolves a relative toolchain path against the build folder, so give
 # an absolute one):
-#   cmake -S c_runtime -B build-m4f -DCMAKE_TOOLCHAIN_FILE="$PWD/c_runtime/embedded/arm-none-eabi.cmake"
+#   cmake -S c_runtime -B build-m4f -DCMAKE_TOOLCHAIN_FILE="$PWD/c_runtime/cmake/arm-none-eabi.cmake"
 set(CMAKE_SYSTEM_NAME Generic)
 set(CMAKE_SYSTEM_PROCESSOR arm)
 set(CMAKE_C_COMPILER arm-none-eabi-gcc)

@@ -3,7 +3,8 @@
  * station sends (int16 position [mm], velocity [mm/s], acceleration [mm/s^2], a 32-bit compressed
  * quaternion, int16 body rates [mrad/s]) and what the firmware's commander makes of it
  * (fullStateDecoder of src/modules/src/crtp_commander_generic.c, reproduced here, not compiled:
- * it needs the CRTP stack). Host tool for the SITL; licence MIT (../NOTICE.md).
+ * it needs the CRTP stack). Host tool for the SITL;
+ * licence MIT (c_runtime/integrations/crazyflie/NOTICE.md).
  *
  * Encoding: each value is multiplied by 1000 and rounded to the nearest integer (halves away from
  * zero), then saturated to the int16 range; the quaternion {x, y, z, w} is normalised and

@@ -1,4 +1,5 @@
-/* The full-state setpoint packet: see cf_fullstate.h. Licence: MIT (../NOTICE.md). */
+/* The full-state setpoint packet: see cf_fullstate.h.
+ * Licence: MIT (c_runtime/integrations/crazyflie/NOTICE.md). */
 #include "cf_fullstate.h"
 
 #include <math.h>

@@ -2,7 +2,8 @@
  * Host SITL of the peers study: hqsym's out-of-tree controller or one of the firmware's own
  * controllers (Lee, Mellinger, Brescianini, PID, compiled from CRAZYFLIE_FIRMWARE_DIR), flown
  * as the firmware's stabilizer flies them, on hqsym's quadrotor with real actuators
- * (c_runtime/sim/hqsym_vehicle.c). Licence: MIT (../NOTICE.md); linked with the firmware's
+ * (c_runtime/tools/sim/hqsym_vehicle.c). Licence: MIT
+ * (c_runtime/integrations/crazyflie/NOTICE.md); linked with the firmware's
  * GPL-3.0 objects, the executable is covered by the GPL-3.0 (it is built, never distributed).
  *
  * Every 1 kHz tick, as stabilizer.c does:
