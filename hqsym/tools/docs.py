@@ -323,7 +323,7 @@ def _block_m4f_timing(sources: Mapping[str, Any]) -> str:
          r["instructions_jump"], r["cycles_jump"], d["us_jump"]),
         ("`hqsym_update`, rejected call (instructions: the worst; cycles: the median)",
          r["instructions_rejected"], r["cycles_rejected"], d["us_rejected"]),
-        ("Lee rate step (`c_runtime/baselines/lee.c`, float32, same flags)",
+        ("Lee rate step (`c_runtime/tools/baselines/lee.c`, float32, same flags)",
          r["lee_instructions"], r["lee_cycles"], d["us_lee"]),
     ]  # fmt: skip
     lines = ["| call | instructions | estimated cycles | at 168 MHz |", "|---|---|---|---|"]
