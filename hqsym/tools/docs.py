@@ -56,6 +56,7 @@ __all__ = [
     "Mismatch",
     "Refresh",
     "check",
+    "code_version",
     "default_root",
     "doc_files",
     "fill",
@@ -69,10 +70,10 @@ __all__ = [
 ]
 
 SNAPSHOT_VERSION = 1
-"""The layout of a ``docs/data/*.json`` snapshot: version, command, recorded, wall_s, machine and
-result."""
+"""The layout of a ``docs/data/*.json`` snapshot: version, command, code (:func:`code_version`),
+recorded, wall_s, machine and result."""
 
-_SNAPSHOT_FIELDS = ("version", "command", "recorded", "wall_s", "machine")
+_SNAPSHOT_FIELDS = ("version", "command", "code", "recorded", "wall_s", "machine")
 SPAN = re.compile(r"<!-- hqsym: (?P<key>[^>]*?) -->(?P<text>.*?)<!-- /hqsym -->")
 """An inline mark: the key (with scale and format) and the text the doc holds."""
 BLOCK_BEGIN = re.compile(r"^<!-- hqsym (?P<name>[a-z0-9_-]+): begin -->$")
@@ -685,15 +686,35 @@ def _machine() -> dict[str, Any]:
             "platform": platform.platform(), "python": platform.python_version()}  # fmt: skip
 
 
+def code_version() -> str:
+    """The code a snapshot comes from: hqsym's version and its checkout's commit (``with
+    uncommitted changes`` when the tracked files differ from it); the version alone outside
+    a git checkout."""
+    from hqsym import __version__
+
+    root = default_root()
+    try:
+        git = ["git", "-C", str(root)]
+        head = subprocess.run([*git, "rev-parse", "--short=12", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()  # fmt: skip
+        status = [*git, "status", "--porcelain", "--untracked-files=no"]
+        dirty = subprocess.run(status, capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return f"hqsym {__version__}"
+    return f"hqsym {__version__}, commit {head}" + (" with uncommitted changes" if dirty else "")
+
+
 def refresh(names: Sequence[str], data: Path,
             progress: Callable[[str], None] | None = None) -> list[Path]:  # fmt: skip
     """Run the command of each snapshot in ``names`` (:data:`REFRESH`) and store its result with
-    the command, the time and the machine's load in ``data/<name>.json``; returns the files."""
+    the command, the code's version, the time and the machine's load in ``data/<name>.json``;
+    returns the files."""
     unknown = [n for n in names if n not in REFRESH]
     if unknown:
         raise DocsError(f"--refresh {unknown[0]}: not a snapshot ({', '.join(REFRESH)})")
     data.mkdir(parents=True, exist_ok=True)
     written = []
+    code = code_version()
     for name in names:
         spec = REFRESH[name]
         if progress:
@@ -703,7 +724,7 @@ def refresh(names: Sequence[str], data: Path,
         with tempfile.TemporaryDirectory() as tmp:
             result = spec.run(Path(tmp))
         wall = time.perf_counter() - t0
-        snap = {"version": SNAPSHOT_VERSION, "command": spec.command,
+        snap = {"version": SNAPSHOT_VERSION, "command": spec.command, "code": code,
                 "recorded": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "wall_s": wall,
                 "machine": {**before, "load_1_5_15_after": _machine()["load_1_5_15"]},
                 "result": result}  # fmt: skip
