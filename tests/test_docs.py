@@ -61,6 +61,8 @@ def test_every_snapshot_records_its_command() -> None:
         snap = json.loads(path.read_text())
         assert path.stem in docs.REFRESH, path
         assert snap["command"].startswith("hqsym "), path
+        assert re.fullmatch(r"hqsym \S+(, commit [0-9a-f]{12}( with uncommitted changes)?)?",
+                            snap["code"]), path  # fmt: skip
         assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", snap["recorded"]), path
         assert snap["machine"]["cpus"] >= 1 and snap["result"], path
     names = {p.stem for p in (ROOT / "docs" / "data").glob("*.json")}
