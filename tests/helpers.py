@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from hqsym.controller import ControllerSpec, build_controller
 from hqsym.evaluate import evaluate_mapped
@@ -41,3 +42,21 @@ def normwise_rel(a: np.ndarray, b: np.ndarray) -> float:
     nb = float(np.linalg.norm(b))
     d = float(np.linalg.norm(np.asarray(a) - np.asarray(b)))
     return d / nb if nb > 0 else d
+
+
+def one_line_exit_2(capsys: pytest.CaptureFixture[str], argv: list[str], *words: str) -> str:
+    """Run the CLI in-process: exit status 2, exactly one stderr line (no traceback) holding each
+    of ``words``; returns that line."""
+    from hqsym.cli import main
+
+    try:
+        rc = main(argv)
+    except SystemExit as exc:  # argparse's own errors exit through SystemExit
+        rc = int(exc.code or 0)
+    err = capsys.readouterr().err
+    assert rc == 2, (argv, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    return lines[0]

@@ -16,6 +16,7 @@ from hqsym import cli
 from hqsym.cli import main
 from hqsym.evaluate import INPUT_COLUMNS
 from tests.conftest import random_law_inputs
+from tests.helpers import one_line_exit_2
 
 HEADER = ",".join(INPUT_COLUMNS)
 
@@ -27,20 +28,6 @@ def _row(rng: np.random.Generator) -> list[str]:
 
 def _csv(rng: np.random.Generator, n: int = 2) -> str:
     return HEADER + "\n" + "\n".join(",".join(_row(rng)) for _ in range(n)) + "\n"
-
-
-def _one_line_exit_2(capsys: pytest.CaptureFixture[str], argv: list[str], *words: str) -> str:
-    try:
-        rc = main(argv)
-    except SystemExit as exc:  # argparse's own errors exit through SystemExit
-        rc = int(exc.code or 0)
-    err = capsys.readouterr().err
-    assert rc == 2, (argv, err)
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, err
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    return lines[0]
 
 
 def _bad_csvs(rng: np.random.Generator) -> dict[str, tuple[bytes, tuple[str, ...]]]:
@@ -78,7 +65,7 @@ def test_bad_csvs_exit_2_with_one_line(tmp_path: Path, capsys, rng) -> None:
         path = tmp_path / "in.csv"
         path.write_bytes(data)
         for backend in ("symbolic", "c"):
-            line = _one_line_exit_2(capsys, ["eval", "--backend", backend, str(path)], *words)
+            line = one_line_exit_2(capsys, ["eval", "--backend", backend, str(path)], *words)
             assert str(path) in line or "row" in line or "header" in line, (name, line)
 
 
@@ -125,7 +112,7 @@ def test_bad_toml_exit_2_with_one_line(tmp_path: Path, capsys, name: str) -> Non
     text, word = BAD_TOML[name]
     cfg = tmp_path / "c.toml"
     cfg.write_bytes(text.encode("latin-1" if name == "not UTF-8" else "utf-8"))
-    _one_line_exit_2(capsys, ["simulate", "paper", "--config", str(cfg), "--duration", "1",
+    one_line_exit_2(capsys, ["simulate", "paper", "--config", str(cfg), "--duration", "1",
                               "--out", str(tmp_path / "o")], word)  # fmt: skip
     assert not (tmp_path / "o" / "paper_h0_plus.csv").exists()
 
@@ -170,7 +157,7 @@ def test_bad_arguments_exit_2_before_any_work(tmp_path: Path, capsys) -> None:
         (["frobnicate"], "invalid choice"),
     ]  # fmt: skip
     for argv, word in cases:
-        _one_line_exit_2(capsys, argv, word)
+        one_line_exit_2(capsys, argv, word)
     assert not list(tmp_path.glob("missing*"))
 
 

@@ -24,6 +24,7 @@ from hqsym import evaluate, tableio
 from hqsym.cli import main
 from hqsym.evaluate import INPUT_COLUMNS, output_columns
 from tests.conftest import random_law_inputs
+from tests.helpers import one_line_exit_2
 
 HEADER = ",".join(INPUT_COLUMNS)
 
@@ -71,17 +72,6 @@ def _bits(frame: pl.DataFrame) -> np.ndarray:
     return np.column_stack([frame[c].cast(pl.Float64).to_numpy() for c in frame.columns]).view(
         np.int64
     )
-
-
-def _one_line_exit_2(capsys: pytest.CaptureFixture[str], argv: list[str], *words: str) -> str:
-    rc = main(argv)
-    err = capsys.readouterr().err
-    assert rc == 2, (argv, err)
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err, err
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-    return lines[0]
 
 
 def test_every_format_in_and_out_gives_the_same_bits(
@@ -172,14 +162,14 @@ def test_binary_inputs_refuse_like_csv(tmp_path: Path, capsys, rng: np.random.Ge
         cols[column] = arr
     src = _write_binary(tmp_path / f"in{ext}", pa.table(cols))
     out = tmp_path / "out.csv"
-    line = _one_line_exit_2(capsys, ["eval", "--backend", "c", str(src), "-o", str(out)],
+    line = one_line_exit_2(capsys, ["eval", "--backend", "c", str(src), "-o", str(out)],
                             f"row 1234, column {column}: ", words)  # fmt: skip
     assert not out.exists() and not list(tmp_path.glob(".*.part"))
     if value is not None:  # the same row as CSV: the same message
         csv_table = table.copy()
         csv_table[1_233, k] = value
         csv = _write_csv(tmp_path / "in.csv", csv_table)
-        assert _one_line_exit_2(capsys, ["eval", "--backend", "c", str(csv)]) == line
+        assert one_line_exit_2(capsys, ["eval", "--backend", "c", str(csv)]) == line
 
 
 @pytest.mark.parametrize("ext", [".parquet", ".arrow"])
@@ -197,10 +187,10 @@ def test_binary_inputs_refuse_types_and_bad_headers(tmp_path: Path, capsys, ext:
     for change, words in cases:
         cols = {**_columns(table), **change}
         src = _write_binary(tmp_path / f"in{ext}", pa.table(cols))
-        _one_line_exit_2(capsys, ["eval", str(src)], *words)
+        one_line_exit_2(capsys, ["eval", str(src)], *words)
     cols = _columns(table)
     del cols["b1_y"]
-    _one_line_exit_2(capsys, ["eval", str(_write_binary(tmp_path / f"in{ext}", pa.table(cols)))],
+    one_line_exit_2(capsys, ["eval", str(_write_binary(tmp_path / f"in{ext}", pa.table(cols)))],
                      "header, column b1_y: missing column(s)")  # fmt: skip
     # float32 and integer columns are numbers: read exactly (float32 -> float64 is exact)
     cols = _columns(table)
@@ -213,7 +203,7 @@ def test_binary_inputs_refuse_types_and_bad_headers(tmp_path: Path, capsys, ext:
     for data in (_write_csv(tmp_path / "t.csv", table).read_bytes(), good[: len(good) // 2],
                  good[: len(good) // 2] + good[-200:], bytes(range(256)) * 20, b""):  # fmt: skip
         bad.write_bytes(data)
-        _one_line_exit_2(capsys, ["eval", str(bad)], str(bad), "not a readable")
+        one_line_exit_2(capsys, ["eval", str(bad)], str(bad), "not a readable")
     # an empty file of the right schema: the header alone / an empty table
     src = _write_binary(tmp_path / f"empty{ext}", pa.table(_columns(table[:0])))
     assert main(["eval", str(src)]) == 0
@@ -225,14 +215,14 @@ def test_unknown_extensions_and_arguments_before_any_work(
 ) -> None:
     src = _write_csv(tmp_path / "in.csv", _inputs(rng, 3))
     (tmp_path / "in.txt").write_text(src.read_text())
-    _one_line_exit_2(capsys, ["eval", str(tmp_path / "in.txt")], "in.txt", "unknown table format",
+    one_line_exit_2(capsys, ["eval", str(tmp_path / "in.txt")], "in.txt", "unknown table format",
                      "'.txt'")  # fmt: skip
-    _one_line_exit_2(capsys, ["eval", str(src), "--output", str(tmp_path / "o.json")], "o.json",
+    one_line_exit_2(capsys, ["eval", str(src), "--output", str(tmp_path / "o.json")], "o.json",
                      "unknown table format")  # fmt: skip
-    _one_line_exit_2(capsys, ["eval", str(src), "-o", str(tmp_path / "noext")], "extension none")
-    _one_line_exit_2(capsys, ["eval", str(src), "-o", str(tmp_path / "no" / "o.csv")],
+    one_line_exit_2(capsys, ["eval", str(src), "-o", str(tmp_path / "noext")], "extension none")
+    one_line_exit_2(capsys, ["eval", str(src), "-o", str(tmp_path / "no" / "o.csv")],
                      "does not exist")  # fmt: skip
-    _one_line_exit_2(capsys, ["eval", str(src), "-o", str(tmp_path)], "is a folder")
+    one_line_exit_2(capsys, ["eval", str(src), "-o", str(tmp_path)], "is a folder")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.csv", "in.txt"]
 
 
@@ -246,7 +236,7 @@ def test_output_refuses_its_own_input(tmp_path: Path, capsys, rng: np.random.Gen
     (tmp_path / "sub").mkdir()
     for other in (str(src), str(tmp_path / "sub" / ".." / "in.csv"), str(tmp_path / "hard.csv"),
                   str(tmp_path / "soft.csv")):  # fmt: skip
-        _one_line_exit_2(capsys, ["eval", str(src), "--output", other], "is the input file")
+        one_line_exit_2(capsys, ["eval", str(src), "--output", other], "is the input file")
     assert src.read_bytes() == before
 
 
@@ -264,7 +254,7 @@ def test_output_is_written_atomically(tmp_path: Path, capsys, rng: np.random.Gen
     for ext in (".csv", ".parquet", ".arrow"):
         out = tmp_path / f"out{ext}"
         out.write_bytes(b"previous")
-        _one_line_exit_2(capsys, ["eval", "--backend", "c", str(bad), "-o", str(out)],
+        one_line_exit_2(capsys, ["eval", "--backend", "c", str(bad), "-o", str(out)],
                          "row 50, column pd_x")  # fmt: skip
         assert out.read_bytes() == b"previous"
         assert main(["eval", "--backend", "c", str(good), "-o", str(out)]) == 0
@@ -384,9 +374,9 @@ def test_bench_json_carries_eval_rows_per_second(tmp_path: Path, capsys) -> None
     assert all(r["median"] > 0 and r["rounds"] == 3 for r in rates.values())
     assert set(data["eval_stages_rows_per_s"]) == {"read", "law", "write"}
     assert "rows / s" in capsys.readouterr().out
-    _one_line_exit_2(capsys, ["bench", "--only", "eval", "--docs", str(tmp_path / "b.md")],
+    one_line_exit_2(capsys, ["bench", "--only", "eval", "--docs", str(tmp_path / "b.md")],
                      "--docs")  # fmt: skip
-    _one_line_exit_2(capsys, ["bench", "--eval-rows", "0"], "--eval-rows")
+    one_line_exit_2(capsys, ["bench", "--eval-rows", "0"], "--eval-rows")
 
 
 def test_simulate_and_study_write_the_format_asked(tmp_path: Path, capsys) -> None:
@@ -411,7 +401,7 @@ def test_simulate_and_study_write_the_format_asked(tmp_path: Path, capsys) -> No
     rows = _read(study / "global_study.arrow")
     assert rows.height == 2 and "index" in rows.columns
     assert not (study / "global_study.csv").exists()
-    _one_line_exit_2(capsys, ["study", "peers", "--format", "arrow", "--out",
+    one_line_exit_2(capsys, ["study", "peers", "--format", "arrow", "--out",
                               str(tmp_path / "p")], "--format", "CSV only")  # fmt: skip
     assert not (tmp_path / "p").exists()
 
