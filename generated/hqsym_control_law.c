@@ -193,6 +193,9 @@ static const double hq_tanh_tab[148][3] = { /* T_hi, T_lo, 1 - T^2 at c = j/8, j
     {0x1.fffffffffffffp-1, 0x1.bceea52a399fap-55, 0x1.2188ad6ae3303p-53}
 };
 static inline double hq_tanh(double x) {
+  if (x != x) {
+    return x; /* NaN stays NaN (first, so that no analyser carries it on) */
+  }
   const double a = fabs(x);
   if (a < 0x1.2p-1) {
     const double s = x * x;

@@ -108,6 +108,9 @@ static const float hq_tanh_tab[68][3] = { /* T_hi, T_lo, 1 - T^2 at c = j/8, j >
     {0x1.fffffep-1f, 0x1.f4b3aep-26f, 0x1.05a628p-24f}
 };
 static inline float hq_tanh(float x) {
+  if (x != x) {
+    return x; /* NaN stays NaN (first, so that no analyser carries it on) */
+  }
   const float a = fabsf(x);
   if (a < 0x1.2p-1f) {
     const float s = x * x;

@@ -302,6 +302,44 @@ def _cmd_embedded(args: argparse.Namespace) -> int:
     return 0 if report.exit_code == 0 and report.statuses_match_host else 1
 
 
+def _cmd_prove(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from hqsym.tools import prove
+
+    precisions: tuple[Any, ...] = (
+        ("double", "float32") if args.precision == "both" else (args.precision,)
+    )
+    entries = None
+    if args.entries is not None:
+        entries = [e for e in (x.strip() for x in args.entries.split(",")) if e]
+        unknown = [e for e in entries if e not in prove.entry_names()]
+        if unknown or not entries:
+            raise UsageError(f"--entries {args.entries}: each one of "
+                             f"{', '.join(prove.entry_names())}")  # fmt: skip
+    if args.jobs is not None and not 1 <= args.jobs <= 64:
+        raise UsageError(f"--jobs {args.jobs}: must lie in [1, 64]")
+    _out_file("--json", args.json)
+    if args.work:
+        _out_dir("--work", args.work)
+    design = _design(args)
+    missing = prove.missing_tools(misra=args.misra)
+    if missing:
+        raise UsageError(f"{', '.join(missing)} not found; on Debian: apt-get install "
+                         "frama-c-base cppcheck")  # fmt: skip
+    try:
+        report = prove.prove(design, precisions, entries, misra=args.misra, jobs=args.jobs,
+                             work=Path(args.work) if args.work else None,
+                             progress=_progress("prove"))  # fmt: skip
+    except prove.ProveError as exc:
+        raise UsageError(str(exc)) from None
+    _progress_done()
+    sys.stdout.write(prove.format_report(report))
+    if args.json:
+        tableio.write_atomic(args.json, report.to_json() + "\n")
+    return 0 if report.passed else 1
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -697,6 +735,22 @@ def _parser() -> argparse.ArgumentParser:
                      "markdown file (e.g. docs/benchmarks.md)")  # fmt: skip
     emb.add_argument("--work", metavar="DIR", help="keep the build in DIR")
     emb.set_defaults(func=_cmd_embedded)
+    prv = sub.add_parser("prove", help="Frama-C EVA over the generated C: no undefined "
+                         "behaviour, no non-finite value, for every input the runtime accepts "
+                         "(docs/runtime.md)")  # fmt: skip
+    prv.add_argument("--design", metavar="FILE", default=None, help=design_help)
+    prv.add_argument("--precision", default="both", choices=["double", "float32", "both"],
+                     help="the variants to analyse (default: both)")  # fmt: skip
+    prv.add_argument("--json", metavar="FILE", help="also write the report as JSON")
+    prv.add_argument("--entries", metavar="E[,E...]", default=None,
+                     help="only these entry points (default: all; docs/runtime.md lists "
+                     "them)")  # fmt: skip
+    prv.add_argument("--misra", action="store_true",
+                     help="also run cppcheck's MISRA C:2012 addon and count by rule")  # fmt: skip
+    prv.add_argument("--jobs", type=int, default=None,
+                     help="Frama-C runs in parallel (default: all cores)")  # fmt: skip
+    prv.add_argument("--work", metavar="DIR", help="keep the drivers, logs and CSVs in DIR")
+    prv.set_defaults(func=_cmd_prove)
     bn = sub.add_parser("bench", help="host benchmarks: ns per update, C vs CasADi vs Python "
                         "vs the Lee baseline, in one run")  # fmt: skip
     bn.add_argument("--design", metavar="FILE", default=None, help=design_help)

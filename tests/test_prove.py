@@ -1,0 +1,135 @@
+"""``hqsym prove``: the EVA drivers use the runtime's own bounds, the justified list parses, a
+reduced run reports its counts, and a deliberately broken runtime is caught.
+
+The full run (every entry, both precisions) is CI's (``.ci/run``); the runs here are the short
+entries of one precision. Frama-C is ``apt-get install frama-c-base`` (``.ci/run`` installs it).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from hqsym.bindings import step
+from hqsym.bindings.runtime import design_dir
+from hqsym.cli import main
+from hqsym.designs.design import default_design
+from hqsym.tools import prove
+
+needs_frama_c = pytest.mark.skipif(
+    shutil.which("frama-c") is None, reason="frama-c not installed (apt-get install frama-c-base)"
+)
+
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "runtime.md"
+
+
+def _header_defines() -> dict[str, float]:
+    """The bounds of the generated runtime header, read independently of prove.py."""
+    text = (design_dir() / "hqsym_runtime.h").read_text()
+    out = {}
+    for field, define in prove.BOUND_DEFINES.items():
+        m = re.search(rf"#define HQSYM_{define} (\S+)", text)
+        assert m, define
+        out[field] = float(m.group(1))
+    return out
+
+
+def test_driver_bounds_equal_the_runtime_header() -> None:
+    """The driver's bounds are the header's defines, never narrower, and the header's equal
+    the Python mirror's (hqsym.step)."""
+    header = _header_defines()
+    bounds = prove.runtime_bounds(design_dir() / "hqsym_runtime.h")
+    source = prove.driver_source(default_design(), bounds)
+    in_driver = prove.driver_bounds(source)
+    for key in ("position", "velocity", "acceleration", "jerk", "rate", "quat_norm_tol",
+                "dt_max", "max_state", "max_param", "max_hold_time"):  # fmt: skip
+        assert in_driver[key] == header[key], key
+    assert header["position"] == step.MAX_POSITION and header["velocity"] == step.MAX_VELOCITY
+    assert header["acceleration"] == step.MAX_ACCELERATION and header["jerk"] == step.MAX_JERK
+    assert header["rate"] == step.MAX_RATE and header["dt_max"] == step.DT_MAX
+    assert header["quat_norm_tol"] == step.QUAT_NORM_TOL
+    # the accepted set of the driver: dt from the smallest positive value to DT_MAX, the
+    # quaternion components over [-(1 + tol), 1 + tol]
+    assert "*dt = RANGE(POS_MIN, B_DT);" in source
+    assert "prv_within4(sp->qd, B_QUAT);" in source and "prv_within4(ms->q, B_QUAT);" in source
+
+
+def test_a_missing_bound_is_an_error(tmp_path: Path) -> None:
+    text = (design_dir() / "hqsym_runtime.h").read_text()
+    bad = tmp_path / "hqsym_runtime.h"
+    bad.write_text(text.replace("#define HQSYM_MAX_JERK", "#define HQSYM_MAX_JERK_GONE"))
+    with pytest.raises(prove.ProveError, match="MAX_JERK"):
+        prove.runtime_bounds(bad)
+
+
+def test_the_justified_list_parses() -> None:
+    """docs/runtime.md's list is machine-readable: known entries, positive counts, a cause each
+    explained in the causes table."""
+    text = DOCS.read_text()
+    rows = prove.parse_justified(text)
+    assert rows, "docs/runtime.md has no prove-justified block"
+    for r in rows:
+        assert r.entry in prove.entry_names() and r.count > 0, r
+        for cause in r.cause.split(","):
+            assert f"| {cause} |" in text, f"cause {cause} is not explained"
+    with pytest.raises(prove.ProveError, match="row 1"):
+        prove.parse_justified("```prove-justified\nupdate double x.c\n```\n")
+
+
+def test_cli_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                 monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    assert main(["prove", "--entries", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--entries nope" in err
+    monkeypatch.setenv("PATH", str(tmp_path))  # no frama-c
+    assert main(["prove", "--precision", "double"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "frama-c" in err and "apt-get install" in err
+
+
+@needs_frama_c
+def test_prove_json_reports_the_counts(tmp_path: Path) -> None:
+    """A reduced run (two ub entries, double): no undefined behaviour, the checks proven,
+    coverage with every unreached statement explained."""
+    out = tmp_path / "prove.json"
+    rc = main(["prove", "--precision", "double", "--entries", "init,set_logic", "--json",
+               str(out)])  # fmt: skip
+    report = json.loads(out.read_text())
+    assert rc == 0 and report["passed"], report["totals"]
+    assert [e["entry"] for e in report["entries"]] == ["init", "set_logic"]
+    for e in report["entries"]:
+        assert e["status"] == "ok" and e["alarms"]["undefined_behaviour"] == 0
+        assert e["checks"]["proven"] >= 1 and e["checks"]["unproven"] == 0
+        assert "-warn-special-float" in e["eva_options"]
+        assert e["eva_options"][e["eva_options"].index("-warn-special-float") + 1] == "none"
+        assert 50.0 < e["coverage"]["percent"] <= 100.0
+        assert all(u["reason"] for u in e["coverage"]["unreached"])
+        assert e["seconds"] > 0
+    assert report["bounds"]["position"] == step.MAX_POSITION
+
+
+@needs_frama_c
+def test_a_broken_runtime_is_caught(tmp_path: Path) -> None:
+    """Self-test: a copy of the runtime whose set_logic reads an uninitialised variable is
+    reported (undefined behaviour), and the run fails."""
+    folder = tmp_path / "generated"
+    shutil.copytree(design_dir(), folder, ignore=shutil.ignore_patterns("crazyflie"))
+    runtime = folder / "hqsym_runtime.c"
+    text = runtime.read_text()
+    head = re.search(r"hqsym_status_t hqsym_set_logic\([^)]*\)\s*\{\n", text)
+    assert head, "hqsym_set_logic not found in the runtime"
+    broken = (
+        "    int hq_broken[1];\n    if (hq_broken[0] == 1) {\n        return HQSYM_OK;\n    }\n"
+    )
+    runtime.write_text(text[: head.end()] + broken + text[head.end() :])
+    report = prove.prove(default_design(), ("double",), ["set_logic"], folder=folder,
+                         misra=False, justified=[])  # fmt: skip
+    (entry,) = report.entries
+    assert entry.status == "ok", entry.reason
+    assert entry.undefined_behaviour >= 1 and not report.passed
+    assert any(a.kind == "initialization" and a.function == "hqsym_set_logic"
+               for a in entry.alarms), entry.alarms  # fmt: skip
