@@ -351,7 +351,8 @@ def test_a_full_disk_is_one_line(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    "command", [["verify", "-n", "10", "--json"], ["simulate", "paper", "--duration", "0.5", "--out"]]
+    "command",
+    [["verify", "-n", "10", "--json"], ["simulate", "paper", "--duration", "0.5", "--out"]],
 )
 def test_named_outputs_replace_their_file_never_write_through_it(
     tmp_path: Path, command: list[str]
