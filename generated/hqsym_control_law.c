@@ -194,10 +194,13 @@ static const double hq_tanh_tab[148][3] = { /* T_hi, T_lo, 1 - T^2 at c = j/8, j
 };
 static inline double hq_tanh(double x) {
   if (x != x) {
-    return x; /* NaN stays NaN (first, so that no analyser carries it on) */
+    return x * 0.0; /* NaN stays NaN; tested first, so that no analyser carries NaN on,
+     * and written x * 0 so that one that cannot decide x != x still sees a bounded result */
   }
   const double a = fabs(x);
   if (a < 0x1.2p-1) {
+    /* a = |x| exactly; an interval analysis does not relate a to x: stated */
+    /*@ admit -0x1.2p-1 < x < 0x1.2p-1; */
     const double s = x * x;
     if (a < 0x1p-27) {
       return x; /* tanh x rounds to x; and -0 stays -0 */
@@ -205,8 +208,12 @@ static inline double hq_tanh(double x) {
     return x + x * s * ((-0x1.5555555555555p-2 + s * (-0x1.5f15f15f15f16p-6 + s * (-0x1.001001001001p-12 + s * (-0x1.2eb177e905d76p-26)))) / (0x1p+0 + s * (0x1.db6db6db6db6ep-2 + s * (0x1.9219219219219p-6 + s * (0x1.0bb3a3f46dd28p-12)))));
   }
   if (a < 0x1.31p+4) {
+    /*@ admit -0x1.31p+4 < x < 0x1.31p+4; */
     const int j = (int)(a * 0x1p+3 + 0x1p-1);
     const double y = a - (double)j * 0x1p-3;
+    /* j is the nearest cell: y is exact and |y| <= 1/16 (docs/runtime.md, the tanh bound; an
+     * interval analysis does not relate j to a, so the generator states it) */
+    /*@ admit -0x1p-4 <= y <= 0x1p-4; */
     const double y2 = y * y;
     const double t = y + y * y2 * (-0x1.5555555555555p-2 + y2 * (0x1.1111111111111p-3 + y2 * (-0x1.ba1ba1ba1ba1cp-5 + y2 * (0x1.664f4882c10fap-6 + y2 * (-0x1.226e355e6c23dp-7)))));
     const double* e = hq_tanh_tab[j - 5];

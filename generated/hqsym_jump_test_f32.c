@@ -102,10 +102,13 @@ static const float hq_tanh_tab[68][3] = { /* T_hi, T_lo, 1 - T^2 at c = j/8, j >
 };
 static inline float hq_tanh(float x) {
   if (x != x) {
-    return x; /* NaN stays NaN (first, so that no analyser carries it on) */
+    return x * 0.0f; /* NaN stays NaN; tested first, so that no analyser carries NaN on,
+     * and written x * 0 so that one that cannot decide x != x still sees a bounded result */
   }
   const float a = fabsf(x);
   if (a < 0x1.2p-1f) {
+    /* a = |x| exactly; an interval analysis does not relate a to x: stated */
+    /*@ admit -0x1.2p-1f < x < 0x1.2p-1f; */
     const float s = x * x;
     if (a < 0x1p-12f) {
       return x; /* tanh x rounds to x; and -0 stays -0 */
@@ -113,8 +116,12 @@ static inline float hq_tanh(float x) {
     return x + x * s * ((-0x1.555556p-2f + s * (-0x1.e573acp-7f)) / (0x1p+0f + s * (0x1.c71c72p-2f + s * (0x1.041042p-6f))));
   }
   if (a < 0x1.22p+3f) {
+    /*@ admit -0x1.22p+3f < x < 0x1.22p+3f; */
     const int j = (int)(a * 0x1p+3f + 0x1p-1f);
     const float y = a - (float)j * 0x1p-3f;
+    /* j is the nearest cell: y is exact and |y| <= 1/16 (docs/runtime.md, the tanh bound; an
+     * interval analysis does not relate j to a, so the generator states it) */
+    /*@ admit -0x1p-4f <= y <= 0x1p-4f; */
     const float y2 = y * y;
     const float t = y + y * y2 * (-0x1.555556p-2f + y2 * (0x1.111112p-3f));
     const float* e = hq_tanh_tab[j - 5];

@@ -101,6 +101,12 @@ CONTRACT_KINDS = frozenset({"assigns clause", "from clause", "postcondition", "t
 """Properties of library specifications that Frama-C considers without proving: not alarms."""
 CHECK_KINDS = frozenset({"user check", "check", "assertion", "user assertion"})
 """The driver's own annotations."""
+HYPOTHESIS_KIND = "user hypothesis"
+"""The report plugin's kind of an ACSL ``admit``: a property EVA assumes without proving it."""
+ADMITTED_FUNCTIONS = re.compile(r"hq_tanh(_[0-9]+)?")
+"""The functions where the code generator states an ``admit`` (hqsym/codegen/tanh.py: the cell
+bound ``|y| <= 1/16`` of the inline tanh, proven in docs/runtime.md); an ``admit`` anywhere
+else fails the run (it would be an unchecked assumption)."""
 BOUND_DEFINES: dict[str, str] = {
     "position": "MAX_POSITION",
     "velocity": "MAX_VELOCITY",
@@ -824,6 +830,8 @@ class EntryResult:
     statements_reached: int = 0
     unreached: list[Unreached] = field(default_factory=list)
     unreached_functions: list[str] = field(default_factory=list)
+    hypotheses: list[Alarm] = field(default_factory=list)
+    """The generator's ACSL ``admit``s EVA reached and assumed (class ``hypothesis``)."""
 
     @property
     def undefined_behaviour(self) -> int:
@@ -859,6 +867,8 @@ class EntryResult:
                        "non_finite": self.non_finite, "by_kind": self.by_kind(),
                        "list": [asdict(a) for a in self.alarms]},
             "checks": {"proven": self.checks_proven, "unproven": self.checks_unproven},
+            "hypotheses": {"count": len(self.hypotheses),
+                           "list": [asdict(a) for a in self.hypotheses]},
             "coverage": {"statements": self.statements, "reached": self.statements_reached,
                          "percent": round(self.coverage, 1),
                          "unreached_functions": self.unreached_functions,
@@ -944,6 +954,7 @@ def _totals(entries: Sequence[EntryResult]) -> dict[str, Any]:
     return {"undefined_behaviour": sum(e.undefined_behaviour for e in run),
             "non_finite": sum(e.non_finite for e in run),
             "checks_unproven": sum(e.checks_unproven for e in run),
+            "hypotheses": sum(len(e.hypotheses) for e in run),
             "entries_run": len(run),
             "entries_skipped": sum(e.status == "skipped" for e in entries),
             "entries_failed": sum(e.status == "error" for e in entries)}  # fmt: skip
@@ -1160,9 +1171,12 @@ def _parse_metrics(log_text: str) -> tuple[set[str], set[str]]:
     return reached, unreached
 
 
-def _csv_alarms(path: Path, driver: str, mode: Mode) -> tuple[list[Alarm], int]:
-    """``(alarms, checks proven)`` from the report plugin's CSV."""
+def _csv_alarms(path: Path, driver: str, mode: Mode) -> tuple[list[Alarm], int, list[Alarm]]:
+    """``(alarms, checks proven, hypotheses)`` from the report plugin's CSV: an ``admit`` of
+    the generator (:data:`ADMITTED_FUNCTIONS`) is a hypothesis, any other is an unproven
+    check."""
     alarms: list[Alarm] = []
+    hypotheses: list[Alarm] = []
     proven = 0
     lines = path.read_text(encoding="utf-8").splitlines()
     for row in lines[1:]:
@@ -1177,6 +1191,15 @@ def _csv_alarms(path: Path, driver: str, mode: Mode) -> tuple[list[Alarm], int]:
             elif status not in ("Dead",):
                 alarms.append(Alarm(base, int(line or 0), function, kind, "check", status, prop))
             continue
+        if kind == HYPOTHESIS_KIND:
+            if status.startswith("Dead"):
+                continue
+            if ADMITTED_FUNCTIONS.fullmatch(function):
+                hypotheses.append(Alarm(base, int(line or 0), function, kind, "hypothesis",
+                                        status, prop))  # fmt: skip
+            else:
+                alarms.append(Alarm(base, int(line or 0), function, kind, "check", status, prop))
+            continue
         if (status.startswith(("Valid", "Considered valid")) or status.startswith("Dead")
                 or kind in CONTRACT_KINDS):  # fmt: skip
             continue
@@ -1185,7 +1208,7 @@ def _csv_alarms(path: Path, driver: str, mode: Mode) -> tuple[list[Alarm], int]:
         finite_mode = mode == "finite"
         klass = "non-finite" if kind in NON_FINITE_KINDS and finite_mode else "undefined behaviour"
         alarms.append(Alarm(base, int(line or 0), function, kind, klass, status, prop))
-    return alarms, proven
+    return alarms, proven, hypotheses
 
 
 def _run_entry(s: _Setup, entry: Entry, precision: Precision,
@@ -1247,7 +1270,9 @@ def _run_entry(s: _Setup, entry: Entry, precision: Precision,
         result.reason = (f"EVA found no terminating path through {entry.function} or degenerated "
                          f"(log: {log})")  # fmt: skip
         return result
-    result.alarms, result.checks_proven = _csv_alarms(csv, driver.name, entry.mode)
+    result.alarms, result.checks_proven, result.hypotheses = _csv_alarms(
+        csv, driver.name, entry.mode
+    )
     _coverage(result, entry, json.loads(out_json.read_text(encoding="utf-8")), log_text,
               {p.name for p in files[2:]})  # fmt: skip
     return result
@@ -1525,6 +1550,8 @@ def format_report(report: ProveReport) -> str:
     lines.append(f"{verdict}: {_totals(report.entries)['undefined_behaviour']} undefined-behaviour "
                  f"alarms, {_totals(report.entries)['non_finite']} non-finite alarms "
                  f"({len(report.unjustified)} groups unjustified), "
-                 f"{_totals(report.entries)['checks_unproven']} unproven checks; "
+                 f"{_totals(report.entries)['checks_unproven']} unproven checks, "
+                 f"{_totals(report.entries)['hypotheses']} hypotheses of the generator "
+                 "(docs/runtime.md); "
                  f"{report.seconds:.0f} s")  # fmt: skip
     return "\n".join(lines) + "\n"

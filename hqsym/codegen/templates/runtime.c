@@ -106,7 +106,10 @@ static HQ_INLINE int unit_quaternion(const real *q, real *out) {
         return 0;
     }
     n = HQ_SQRT(n2);
-    if (!(HQ_FABS(n - HQ_R(1.0)) <= (real)HQSYM_QUAT_NORM_TOL)) {
+    /* |n - 1| <= tol, as two compares on n - 1 (the same result for every n, NaN included), so
+     * that an analyser bounds n itself (0.9 <= n <= 1.1: 1 / n below cannot overflow) */
+    if (!((n - HQ_R(1.0)) >= -(real)HQSYM_QUAT_NORM_TOL &&
+          (n - HQ_R(1.0)) <= (real)HQSYM_QUAT_NORM_TOL)) {
         return 0;
     }
     inv = HQ_R(1.0) / n;
