@@ -41,77 +41,77 @@ static float casadi_fabs(float x) { return fabsf(x); }
 static float casadi_sq(float x) { return x * x; }
 /* tanh without libm (hqsym/codegen/tanh.py), within 1 ulp of the correctly rounded value
  * (docs/runtime.md): x itself below 2^-12; below 9/16, [1/2] Pade in s = x^2; below 145/16, about the nearest c = j/8 (y = |x| - c exact, |y| <= 1/16): T + (1 - T^2) t / (1 + T t), T = tanh c in two parts, t = tanh y by its Taylor series to y^5; beyond, +-1; NaN stays NaN */
-static const float hq_tanh_tab[68][3] = { /* T_hi, T_lo, 1 - T^2 at c = j/8, j >= 5 */
-    {0x1.1bf47ep-1f, 0x1.5771f2p-26f, 0x1.6284c4p-1f},
-    {0x1.45323ep-1f, 0x1.54bc8ap-27f, 0x1.3173b2p-1f},
-    {0x1.68665p-1f, 0x1.718402p-26f, 0x1.02500ap-1f},
-    {0x1.85efacp-1f, -0x1.5d618ep-26f, 0x1.ae0dcp-2f},
-    {0x1.9e5cb6p-1f, -0x1.16eca6p-27f, 0x1.615002p-2f},
-    {0x1.b2523cp-1f, -0x1.253484p-27f, 0x1.1f2514p-2f},
-    {0x1.c278a6p-1f, -0x1.ab6372p-26f, 0x1.cea744p-3f},
-    {0x1.cf6f98p-1f, -0x1.e482a2p-27f, 0x1.721652p-3f},
-    {0x1.d9c6fap-1f, 0x1.fcc39p-26f, 0x1.265e34p-3f},
-    {0x1.e1fbfap-1f, -0x1.03995cp-26f, 0x1.d22ca2p-4f},
-    {0x1.e8789ep-1f, 0x1.9d81bcp-26f, 0x1.6fcfa6p-4f},
-    {0x1.ed9506p-1f, -0x1.e43c2cp-29f, 0x1.2162c2p-4f},
-    {0x1.f1994ep-1f, -0x1.1b607p-30f, 0x1.c65b1cp-5f},
-    {0x1.f4bfd6p-1f, 0x1.85bfa4p-26f, 0x1.64108ap-5f},
-    {0x1.f73776p-1f, 0x1.65545cp-26f, 0x1.16a7fcp-5f},
-    {0x1.f92582p-1f, 0x1.829c7p-27f, 0x1.b3afe2p-6f},
-    {0x1.faa794p-1f, -0x1.691428p-26f, 0x1.5452p-6f},
-    {0x1.fbd50ap-1f, -0x1.46147p-27f, 0x1.09a7a6p-6f},
-    {0x1.fcc04cp-1f, 0x1.b79b8ap-26f, 0x1.9e87dp-7f},
-    {0x1.fd77d2p-1f, -0x1.dcbeap-26f, 0x1.434a52p-7f},
-    {0x1.fe06ecp-1f, -0x1.f2efbep-26f, 0x1.f81bd8p-8f},
-    {0x1.fe767ap-1f, -0x1.45958cp-26f, 0x1.88ef68p-8f},
-    {0x1.fecd6cp-1f, -0x1.02b9dap-26f, 0x1.3238b8p-8f},
-    {0x1.ff112cp-1f, 0x1.8ea41ep-27f, 0x1.dd37d2p-9f},
-    {0x1.ff45f6p-1f, 0x1.a6c268p-26f, 0x1.73cecp-9f},
-    {0x1.ff6f18p-1f, -0x1.62ae24p-27f, 0x1.21a7aep-9f},
-    {0x1.ff8f22p-1f, -0x1.92aacep-28f, 0x1.c34706p-10f},
-    {0x1.ffa818p-1f, -0x1.eebe98p-26f, 0x1.5f85aep-10f},
-    {0x1.ffbb88p-1f, -0x1.7c1d1p-28f, 0x1.11ce6ep-10f},
-    {0x1.ffcaacp-1f, 0x1.f90732p-28f, 0x1.aa87dp-11f},
-    {0x1.ffd678p-1f, -0x1.e612ap-27f, 0x1.4c3652p-11f},
-    {0x1.ffdfa8p-1f, -0x1.bd58dp-26f, 0x1.02bec8p-11f},
-    {0x1.ffe6cep-1f, 0x1.5a259cp-26f, 0x1.930b44p-12f},
-    {0x1.ffec62p-1f, -0x1.b0cb8cp-26f, 0x1.39e782p-12f},
-    {0x1.fff0b8p-1f, 0x1.1d7374p-28f, 0x1.e8f43ep-13f},
-    {0x1.fff41ap-1f, -0x1.32e41ep-26f, 0x1.7ccec2p-13f},
-    {0x1.fff6bcp-1f, -0x1.6f867p-26f, 0x1.28944ap-13f},
-    {0x1.fff8c8p-1f, 0x1.c6dc34p-29f, 0x1.cdf5a2p-14f},
-    {0x1.fffa6p-1f, 0x1.b52ed6p-26f, 0x1.67c76p-14f},
-    {0x1.fffbap-1f, -0x1.a07c2ep-26f, 0x1.1832dcp-14f},
-    {0x1.fffc98p-1f, -0x1.c987f2p-26f, 0x1.b470eep-15f},
-    {0x1.fffd58p-1f, 0x1.80a412p-28f, 0x1.53e714p-15f},
-    {0x1.fffdeep-1f, 0x1.1f006ap-26f, 0x1.08b7b8p-15f},
-    {0x1.fffe64p-1f, -0x1.5076b2p-27f, 0x1.9c5378p-16f},
-    {0x1.fffebep-1f, 0x1.c167b4p-26f, 0x1.411ee8p-16f},
-    {0x1.ffff06p-1f, -0x1.72ce6ep-29f, 0x1.f42dep-17f},
-    {0x1.ffff3ep-1f, -0x1.8aae34p-26f, 0x1.858a64p-17f},
-    {0x1.ffff68p-1f, 0x1.3fb26ep-27f, 0x1.2f5ffap-17f},
-    {0x1.ffff8ap-1f, -0x1.13baap-28f, 0x1.d889a6p-18f},
-    {0x1.ffffa4p-1f, -0x1.bb1efap-34f, 0x1.700356p-18f},
-    {0x1.ffffb8p-1f, 0x1.640478p-27f, 0x1.1e9be8p-18f},
-    {0x1.ffffc8p-1f, 0x1.93a878p-28f, 0x1.be6c4p-19f},
-    {0x1.ffffd4p-1f, 0x1.14cfeap-26f, 0x1.5bacb2p-19f},
-    {0x1.ffffdep-1f, 0x1.3b052p-28f, 0x1.0ec4f2p-19f},
-    {0x1.ffffe6p-1f, -0x1.700feap-27f, 0x1.a5c034p-20f},
-    {0x1.ffffecp-1f, -0x1.0eb872p-26f, 0x1.4875bcp-20f},
-    {0x1.fffffp-1f, 0x1.8f7e9ep-32f, 0x1.ff9c18p-21f},
-    {0x1.fffff4p-1f, -0x1.ce2666p-27f, 0x1.8e712ep-21f},
-    {0x1.fffff6p-1f, 0x1.362c3cp-27f, 0x1.364e9cp-21f},
-    {0x1.fffff8p-1f, 0x1.caa47ep-27f, 0x1.e355b4p-22f},
-    {0x1.fffffap-1f, 0x1.e50522p-29f, 0x1.786beap-22f},
-    {0x1.fffffcp-1f, -0x1.294262p-26f, 0x1.25284ap-22f},
-    {0x1.fffffcp-1f, 0x1.bb0538p-27f, 0x1.c89f58p-23f},
-    {0x1.fffffep-1f, -0x1.8e78c2p-26f, 0x1.639e3p-23f},
-    {0x1.fffffep-1f, -0x1.4f49d2p-28f, 0x1.14f49cp-23f},
-    {0x1.fffffep-1f, 0x1.42745ep-27f, 0x1.af62e8p-24f},
-    {0x1.fffffep-1f, 0x1.60126ap-26f, 0x1.4ff6cap-24f},
-    {0x1.fffffep-1f, 0x1.f4b3aep-26f, 0x1.05a628p-24f}
-};
 static inline float hq_tanh(float x) {
+  static const float hq_tanh_tab[68][3] = { /* T_hi, T_lo, 1 - T^2 at c = j/8, j >= 5 */
+      {0x1.1bf47ep-1f, 0x1.5771f2p-26f, 0x1.6284c4p-1f},
+      {0x1.45323ep-1f, 0x1.54bc8ap-27f, 0x1.3173b2p-1f},
+      {0x1.68665p-1f, 0x1.718402p-26f, 0x1.02500ap-1f},
+      {0x1.85efacp-1f, -0x1.5d618ep-26f, 0x1.ae0dcp-2f},
+      {0x1.9e5cb6p-1f, -0x1.16eca6p-27f, 0x1.615002p-2f},
+      {0x1.b2523cp-1f, -0x1.253484p-27f, 0x1.1f2514p-2f},
+      {0x1.c278a6p-1f, -0x1.ab6372p-26f, 0x1.cea744p-3f},
+      {0x1.cf6f98p-1f, -0x1.e482a2p-27f, 0x1.721652p-3f},
+      {0x1.d9c6fap-1f, 0x1.fcc39p-26f, 0x1.265e34p-3f},
+      {0x1.e1fbfap-1f, -0x1.03995cp-26f, 0x1.d22ca2p-4f},
+      {0x1.e8789ep-1f, 0x1.9d81bcp-26f, 0x1.6fcfa6p-4f},
+      {0x1.ed9506p-1f, -0x1.e43c2cp-29f, 0x1.2162c2p-4f},
+      {0x1.f1994ep-1f, -0x1.1b607p-30f, 0x1.c65b1cp-5f},
+      {0x1.f4bfd6p-1f, 0x1.85bfa4p-26f, 0x1.64108ap-5f},
+      {0x1.f73776p-1f, 0x1.65545cp-26f, 0x1.16a7fcp-5f},
+      {0x1.f92582p-1f, 0x1.829c7p-27f, 0x1.b3afe2p-6f},
+      {0x1.faa794p-1f, -0x1.691428p-26f, 0x1.5452p-6f},
+      {0x1.fbd50ap-1f, -0x1.46147p-27f, 0x1.09a7a6p-6f},
+      {0x1.fcc04cp-1f, 0x1.b79b8ap-26f, 0x1.9e87dp-7f},
+      {0x1.fd77d2p-1f, -0x1.dcbeap-26f, 0x1.434a52p-7f},
+      {0x1.fe06ecp-1f, -0x1.f2efbep-26f, 0x1.f81bd8p-8f},
+      {0x1.fe767ap-1f, -0x1.45958cp-26f, 0x1.88ef68p-8f},
+      {0x1.fecd6cp-1f, -0x1.02b9dap-26f, 0x1.3238b8p-8f},
+      {0x1.ff112cp-1f, 0x1.8ea41ep-27f, 0x1.dd37d2p-9f},
+      {0x1.ff45f6p-1f, 0x1.a6c268p-26f, 0x1.73cecp-9f},
+      {0x1.ff6f18p-1f, -0x1.62ae24p-27f, 0x1.21a7aep-9f},
+      {0x1.ff8f22p-1f, -0x1.92aacep-28f, 0x1.c34706p-10f},
+      {0x1.ffa818p-1f, -0x1.eebe98p-26f, 0x1.5f85aep-10f},
+      {0x1.ffbb88p-1f, -0x1.7c1d1p-28f, 0x1.11ce6ep-10f},
+      {0x1.ffcaacp-1f, 0x1.f90732p-28f, 0x1.aa87dp-11f},
+      {0x1.ffd678p-1f, -0x1.e612ap-27f, 0x1.4c3652p-11f},
+      {0x1.ffdfa8p-1f, -0x1.bd58dp-26f, 0x1.02bec8p-11f},
+      {0x1.ffe6cep-1f, 0x1.5a259cp-26f, 0x1.930b44p-12f},
+      {0x1.ffec62p-1f, -0x1.b0cb8cp-26f, 0x1.39e782p-12f},
+      {0x1.fff0b8p-1f, 0x1.1d7374p-28f, 0x1.e8f43ep-13f},
+      {0x1.fff41ap-1f, -0x1.32e41ep-26f, 0x1.7ccec2p-13f},
+      {0x1.fff6bcp-1f, -0x1.6f867p-26f, 0x1.28944ap-13f},
+      {0x1.fff8c8p-1f, 0x1.c6dc34p-29f, 0x1.cdf5a2p-14f},
+      {0x1.fffa6p-1f, 0x1.b52ed6p-26f, 0x1.67c76p-14f},
+      {0x1.fffbap-1f, -0x1.a07c2ep-26f, 0x1.1832dcp-14f},
+      {0x1.fffc98p-1f, -0x1.c987f2p-26f, 0x1.b470eep-15f},
+      {0x1.fffd58p-1f, 0x1.80a412p-28f, 0x1.53e714p-15f},
+      {0x1.fffdeep-1f, 0x1.1f006ap-26f, 0x1.08b7b8p-15f},
+      {0x1.fffe64p-1f, -0x1.5076b2p-27f, 0x1.9c5378p-16f},
+      {0x1.fffebep-1f, 0x1.c167b4p-26f, 0x1.411ee8p-16f},
+      {0x1.ffff06p-1f, -0x1.72ce6ep-29f, 0x1.f42dep-17f},
+      {0x1.ffff3ep-1f, -0x1.8aae34p-26f, 0x1.858a64p-17f},
+      {0x1.ffff68p-1f, 0x1.3fb26ep-27f, 0x1.2f5ffap-17f},
+      {0x1.ffff8ap-1f, -0x1.13baap-28f, 0x1.d889a6p-18f},
+      {0x1.ffffa4p-1f, -0x1.bb1efap-34f, 0x1.700356p-18f},
+      {0x1.ffffb8p-1f, 0x1.640478p-27f, 0x1.1e9be8p-18f},
+      {0x1.ffffc8p-1f, 0x1.93a878p-28f, 0x1.be6c4p-19f},
+      {0x1.ffffd4p-1f, 0x1.14cfeap-26f, 0x1.5bacb2p-19f},
+      {0x1.ffffdep-1f, 0x1.3b052p-28f, 0x1.0ec4f2p-19f},
+      {0x1.ffffe6p-1f, -0x1.700feap-27f, 0x1.a5c034p-20f},
+      {0x1.ffffecp-1f, -0x1.0eb872p-26f, 0x1.4875bcp-20f},
+      {0x1.fffffp-1f, 0x1.8f7e9ep-32f, 0x1.ff9c18p-21f},
+      {0x1.fffff4p-1f, -0x1.ce2666p-27f, 0x1.8e712ep-21f},
+      {0x1.fffff6p-1f, 0x1.362c3cp-27f, 0x1.364e9cp-21f},
+      {0x1.fffff8p-1f, 0x1.caa47ep-27f, 0x1.e355b4p-22f},
+      {0x1.fffffap-1f, 0x1.e50522p-29f, 0x1.786beap-22f},
+      {0x1.fffffcp-1f, -0x1.294262p-26f, 0x1.25284ap-22f},
+      {0x1.fffffcp-1f, 0x1.bb0538p-27f, 0x1.c89f58p-23f},
+      {0x1.fffffep-1f, -0x1.8e78c2p-26f, 0x1.639e3p-23f},
+      {0x1.fffffep-1f, -0x1.4f49d2p-28f, 0x1.14f49cp-23f},
+      {0x1.fffffep-1f, 0x1.42745ep-27f, 0x1.af62e8p-24f},
+      {0x1.fffffep-1f, 0x1.60126ap-26f, 0x1.4ff6cap-24f},
+      {0x1.fffffep-1f, 0x1.f4b3aep-26f, 0x1.05a628p-24f}
+  };
   if (x != x) {
     return x * 0.0f; /* NaN stays NaN; tested first, so that no analyser carries NaN on,
      * and written x * 0 so that one that cannot decide x != x still sees a bounded result */
@@ -124,22 +124,23 @@ static inline float hq_tanh(float x) {
     if (a < 0x1p-12f) {
       return x; /* tanh x rounds to x; and -0 stays -0 */
     }
-    return x + x * s * ((-0x1.555556p-2f + s * (-0x1.e573acp-7f)) / (0x1p+0f + s * (0x1.c71c72p-2f + s * (0x1.041042p-6f))));
+    return x + ((x * s) * ((-0x1.555556p-2f + (s * (-0x1.e573acp-7f))) / (0x1p+0f + (s * (0x1.c71c72p-2f + (s * (0x1.041042p-6f)))))));
   }
   if (a < 0x1.22p+3f) {
     /*@ admit -0x1.22p+3f < x < 0x1.22p+3f; */
-    const int j = (int)(a * 0x1p+3f + 0x1p-1f);
-    const float y = a - (float)j * 0x1p-3f;
+    const float u = (a * 0x1p+3f) + 0x1p-1f;
+    const int j = (int)u;
+    const float y = a - ((float)j * 0x1p-3f);
     /* j is the nearest cell: y is exact and |y| <= 1/16 (docs/runtime.md, the tanh bound; an
      * interval analysis does not relate j to a, so the generator states it) */
     /*@ admit -0x1p-4f <= y <= 0x1p-4f; */
     const float y2 = y * y;
-    const float t = y + y * y2 * (-0x1.555556p-2f + y2 * (0x1.111112p-3f));
+    const float t = y + ((y * y2) * (-0x1.555556p-2f + (y2 * (0x1.111112p-3f))));
     const float* e = hq_tanh_tab[j - 5];
-    const float r = e[0] + (e[1] + e[2] * t / (0x1p+0f + e[0] * t));
-    return x < 0 ? -r : r;
+    const float r = e[0] + (e[1] + ((e[2] * t) / (0x1p+0f + (e[0] * t))));
+    return (x < 0.0f) ? -r : r;
   }
-  return a >= 0x1.22p+3f ? (x < 0 ? -0x1p+0f : 0x1p+0f) : x + x; /* +-1; NaN stays NaN */
+  return (a >= 0x1.22p+3f) ? ((x < 0.0f) ? -0x1p+0f : 0x1p+0f) : (x + x); /* +-1 */
 }
 
 static int hqsym_control_law_f32_flat_body(const float* ref, const float* meas, const float* state, const float* params, float* out) {
@@ -797,13 +798,13 @@ int hqsym_control_law_flat_f32(const float* ref, const float* meas, const float*
 int hqsym_control_law_f32(const float* const* arg, float* const* res) {
   float out[16];
   (void)hqsym_control_law_flat_f32(arg[0], arg[1], arg[2], arg[3], out);
-  memcpy(res[0], out + 0, 1 * sizeof(float));
-  memcpy(res[1], out + 1, 3 * sizeof(float));
-  memcpy(res[2], out + 4, 3 * sizeof(float));
-  memcpy(res[3], out + 7, 3 * sizeof(float));
-  memcpy(res[4], out + 10, 3 * sizeof(float));
-  memcpy(res[5], out + 13, 1 * sizeof(float));
-  memcpy(res[6], out + 14, 1 * sizeof(float));
-  memcpy(res[7], out + 15, 1 * sizeof(float));
+  (void)memcpy(res[0], &out[0], sizeof(float));
+  (void)memcpy(res[1], &out[1], 3u * sizeof(float));
+  (void)memcpy(res[2], &out[4], 3u * sizeof(float));
+  (void)memcpy(res[3], &out[7], 3u * sizeof(float));
+  (void)memcpy(res[4], &out[10], 3u * sizeof(float));
+  (void)memcpy(res[5], &out[13], sizeof(float));
+  (void)memcpy(res[6], &out[14], sizeof(float));
+  (void)memcpy(res[7], &out[15], sizeof(float));
   return 0;
 }

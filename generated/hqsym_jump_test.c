@@ -155,7 +155,7 @@ static int hqsym_jump_test_body(const double* const* arg, double* const* res) {
   a00=(arg[2][3]*a00);
   res[0][0]=a00;
   a01=(-arg[3][11]);
-  a00=(a00<=a01);
+  a00=((a00<=a01) ? 1. : 0.);
   res[1][0]=a00;
   return 0;
 }

@@ -302,6 +302,27 @@ _BODY_SIGNATURE = re.compile(
 )
 
 
+_STATEMENT = re.compile(r"^(\s*a\d+=)\((.*)\);$", re.MULTILINE)
+_INT_BRANCH = re.compile(r"(?<=[?:])(-?\d+)(?=:|$)")
+_BOOLEAN_OP = re.compile(r"<=|>=|==|!=|&&|\|\||<|>|^!")
+
+
+def _boolean_values(body: str) -> str:
+    """MISRA C:2012 rule 10.3 in CasADi's statements, the same values: a comparison or a
+    logical operation stored in a floating temporary is written ``((c) ? 1. : 0.)`` (C gives
+    the int 0 or 1, converted), and an integer branch of ``c?x:0`` a floating literal."""
+
+    def fix(m: re.Match[str]) -> str:
+        lhs, expr = m.group(1), m.group(2)
+        if "?" in expr:
+            return f"{lhs}({_INT_BRANCH.sub(lambda b: b.group(1) + '.', expr)});"
+        if _BOOLEAN_OP.search(expr):
+            return f"{lhs}(({expr}) ? 1. : 0.);"
+        return m.group(0)
+
+    return _STATEMENT.sub(fix, body)
+
+
 def _uses_hq_tanh(name: str, real: str, flat_body: bool) -> bool:
     """Whether a body calls hqsym's inline tanh (:mod:`hqsym.codegen.tanh`) or libm's: never the
     parameter rules (Python replays them with the C library's functions, bit for bit); in float32
@@ -329,6 +350,8 @@ def _c_source(
     body = _NULL_WRITE.sub("", _NULL_READ.sub(r"arg[\1][\2]", body))
     if SCHEDULE:  # the same statements, in an order with short live ranges (schedule.py)
         body = schedule_body(body)
+    if fs.name not in FLAT_FUNCTIONS:  # not in update's law: measured +1 % instructions at -O2
+        body = _boolean_values(body)
     has_tanh = re.search(r"\btanh\(", body) is not None
     flat = fs.name in FLAT_FUNCTIONS
     bodies: list[tuple[str, bool]] = []  # (text, calls hq_tanh)
@@ -383,7 +406,9 @@ def _c_source(
                         f"  return {sym}_body(arg, res);\n}}\n")  # fmt: skip
         else:
             copies = "".join(
-                f"  memcpy(res[{i}], out + {offsets[i]}, {F.numel_out(i)} * sizeof({real}));\n"
+                f"  (void)memcpy(res[{i}], &out[{offsets[i]}], "
+                + (f"{F.numel_out(i)}u * " if F.numel_out(i) != 1 else "")
+                + f"sizeof({real}));\n"
                 for i in range(F.n_out())
             )
             entries += (

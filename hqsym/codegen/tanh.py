@@ -165,7 +165,7 @@ def _horner(var: str, coefs: list[str]) -> str:
     """c0 + var * (c1 + var * (...)) as C text."""
     text = coefs[-1]
     for c in reversed(coefs[:-1]):
-        text = f"{c} + {var} * ({text})"
+        text = f"{c} + ({var} * ({text}))"
     return text
 
 
@@ -184,10 +184,10 @@ def tanh_source(real: str) -> str:
     c = [L(v) for v in prm["c"]]
     table: list[tuple[float, float, float]] = prm["table"]
     fabs = "fabsf" if real == "float" else "fabs"
-    rows = ",\n".join(f"    {{{L(hi)}, {L(lo)}, {L(s)}}}" for hi, lo, s in table)
+    rows = ",\n".join(f"      {{{L(hi)}, {L(lo)}, {L(s)}}}" for hi, lo, s in table)
     n = len(table)
     big = L(prm["large"])
-    pade = f"({_horner('s', p)}) / ({one} + s * ({_horner('s', q)}))"
+    pade = f"({_horner('s', p)}) / ({one} + (s * ({_horner('s', q)})))"
     series = _horner("y2", c)
     large = _LARGE[real]
     note = (f"[{_PADE[real][0]}/{_PADE[real][1]}] Pade in s = x^2; below {large.numerator}/"
@@ -199,9 +199,9 @@ def tanh_source(real: str) -> str:
         "value\n"
         f" * (docs/runtime.md): x itself below 2^{-27 if real == 'double' else -12}; below 9/16, "
         f"{note}; NaN stays NaN */\n"
-        f"static const {real} hq_tanh_tab[{n}][3] = {{ /* T_hi, T_lo, 1 - T^2 at c = j/8, j >= "
-        f"{prm['j0']} */\n{rows}\n}};\n"
         f"static inline {real} {TANH_NAME}({real} x) {{\n"
+        f"  static const {real} hq_tanh_tab[{n}][3] = {{ /* T_hi, T_lo, 1 - T^2 at c = j/8, "
+        f"j >= {prm['j0']} */\n{rows}\n  }};\n"
         "  if (x != x) {\n"
         f"    return x * {L(0.0)}; /* NaN stays NaN; tested first, so that no analyser carries "
         "NaN on,\n     * and written x * 0 so that one that cannot decide x != x still sees "
@@ -215,22 +215,23 @@ def tanh_source(real: str) -> str:
         f"    if (a < {L(prm['tiny'])}) {{\n"
         "      return x; /* tanh x rounds to x; and -0 stays -0 */\n"
         "    }\n"
-        f"    return x + x * s * ({pade});\n"
+        f"    return x + ((x * s) * ({pade}));\n"
         "  }\n"
         f"  if (a < {big}) {{\n"
         f"    /*@ admit -{big} < x < {big}; */\n"
-        f"    const int j = (int)(a * {L(8.0)} + {half});\n"
-        f"    const {real} y = a - ({real})j * {L(0.125)};\n"
+        f"    const {real} u = (a * {L(8.0)}) + {half};\n"
+        "    const int j = (int)u;\n"
+        f"    const {real} y = a - (({real})j * {L(0.125)});\n"
         "    /* j is the nearest cell: y is exact and |y| <= 1/16 (docs/runtime.md, the tanh "
         "bound; an\n     * interval analysis does not relate j to a, so the generator states "
         "it) */\n"
         f"    /*@ admit {L(-0.0625)} <= y <= {L(0.0625)}; */\n"
         f"    const {real} y2 = y * y;\n"
-        f"    const {real} t = y + y * y2 * ({series});\n"
+        f"    const {real} t = y + ((y * y2) * ({series}));\n"
         f"    const {real}* e = hq_tanh_tab[j - {prm['j0']}];\n"
-        f"    const {real} r = e[0] + (e[1] + e[2] * t / ({one} + e[0] * t));\n"
-        "    return x < 0 ? -r : r;\n"
+        f"    const {real} r = e[0] + (e[1] + ((e[2] * t) / ({one} + (e[0] * t))));\n"
+        f"    return (x < {L(0.0)}) ? -r : r;\n"
         "  }\n"
-        f"  return a >= {big} ? (x < 0 ? -{one} : {one}) : x + x; /* +-1; NaN stays NaN */\n"
+        f"  return (a >= {big}) ? ((x < {L(0.0)}) ? -{one} : {one}) : (x + x); /* +-1 */\n"
         "}\n"
     )

@@ -65,7 +65,7 @@ typedef uint64_t bits_t;
  * one shift and one compare per value (on ARM the shift is part of the compare) */
 static HQ_INLINE bits_t abs_bits(real x) {
     bits_t u;
-    memcpy(&u, &x, sizeof(u));
+    (void)memcpy(&u, &x, sizeof(u));
     return (bits_t)(u << 1);
 }
 
@@ -76,7 +76,7 @@ static int finite_all(const real *x, int n) {
     bits_t worst = 0;
     for (i = 0; i < n; ++i) {
         const bits_t a = abs_bits(x[i]);
-        worst = a > worst ? a : worst;
+        worst = (a > worst) ? a : worst;
     }
     return worst < (bits_t)(HQ_INF_BITS << 1);
 }
@@ -89,12 +89,12 @@ static HQ_INLINE int bounded3(real *dst, const real *x, bits_t b2) {
         dst[1] = x[1];
         dst[2] = x[2];
     }
-    return abs_bits(x[0]) <= b2 && abs_bits(x[1]) <= b2 && abs_bits(x[2]) <= b2;
+    return (abs_bits(x[0]) <= b2) && (abs_bits(x[1]) <= b2) && (abs_bits(x[2]) <= b2);
 }
 
 /* finite sum of squares: NaN or Inf in q makes it NaN or Inf (a square is never -Inf) */
 static HQ_INLINE real norm2_4(const real *q) {
-    return q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+    return (q[0] * q[0]) + (q[1] * q[1]) + (q[2] * q[2]) + (q[3] * q[3]);
 }
 
 /* 1 when q is finite and |q| is within HQSYM_QUAT_NORM_TOL of 1 (2 when beyond
@@ -122,9 +122,9 @@ static HQ_INLINE int unit_quaternion(const real *q, real *out) {
 
 /* notes section 7: keep the sign consistent with the previous accepted quaternion */
 static HQ_INLINE void lift(real *q, const real *q_prev) {
-    real d = q_prev[0] * q[0] + q_prev[1] * q[1] + q_prev[2] * q[2] + q_prev[3] * q[3];
+    real d = (q_prev[0] * q[0]) + (q_prev[1] * q[1]) + (q_prev[2] * q[2]) + (q_prev[3] * q[3]);
     int i;
-    if (d < 0) {
+    if (d < HQ_R(0.0)) {
         for (i = 0; i < 4; ++i) {
             q[i] = -q[i];
         }
@@ -133,7 +133,7 @@ static HQ_INLINE void lift(real *q, const real *q_prev) {
 
 /* |x| <= lim when lim > 0 (x finite) */
 static real clamp(real x, real lim, uint32_t *hit, uint32_t bit) {
-    if (lim > 0) {
+    if (lim > HQ_R(0.0)) {
         if (x > lim) {
             *hit |= bit;
             return lim;
@@ -150,7 +150,7 @@ static real clamp(real x, real lim, uint32_t *hit, uint32_t bit) {
 static HQ_INLINE real clip(real x, real box, uint32_t *hit, uint32_t bit) {
     if (HQ_FABS(x) > box) {
         *hit |= bit;
-        return x > 0 ? box : -box;
+        return (x > HQ_R(0.0)) ? box : -box;
     }
     return x;
 }
@@ -166,7 +166,7 @@ typedef char hq_state_layout_check[(offsetof(hqsym_state_t, h) == 3 * sizeof(rea
 /* the projection onto |x| <= box of the symbolic law (hqsym.controller.project_box): the
  * outward flow is removed on and beyond the boundary; box = 0 is off */
 static HQ_INLINE real project(real x, real xdot, real box) {
-    return (box > 0 && HQ_FABS(x) >= box && x * xdot > 0) ? 0 : xdot;
+    return ((box > HQ_R(0.0)) && (HQ_FABS(x) >= box) && ((x * xdot) > HQ_R(0.0))) ? HQ_R(0.0) : xdot;
 }
 
 /* the design's defaults, generated from its Python defaults (hqsym.design.Design) */
@@ -174,7 +174,7 @@ void hqsym_params_default(hqsym_params_t *params) {
     if (params == NULL) {
         return;
     }
-    memset(params, 0, sizeof(*params));
+    (void)memset(params, 0, sizeof(*params));
 @PARAM_DEFAULTS@
 }
 
@@ -184,7 +184,9 @@ static void law_vector(const hqsym_params_t *params, real *vec) {
 }
 
 /* lo <= x <= hi and x finite (by its bits) */
-static int in_range(real x, real lo, real hi) { return finite1(x) && x >= lo && x <= hi; }
+static int in_range(real x, real lo, real hi) {
+    return (finite1(x) != 0) && (x >= lo) && (x <= hi);
+}
 
 static int params_valid(const hqsym_params_t *p) {
     real vec[HQSYM_N_LAW_PARAMS];
@@ -216,10 +218,10 @@ static int params_valid(const hqsym_params_t *p) {
 }
 
 hqsym_status_t hqsym_init(hqsym_controller_t *self, const hqsym_params_t *params) {
-    if (self == NULL || params == NULL) {
+    if ((self == NULL) || (params == NULL)) {
         return HQSYM_ERR_NULL;
     }
-    memset(self, 0, sizeof(*self));
+    (void)memset(self, 0, sizeof(*self));
     if (!params_valid(params)) {
         return HQSYM_ERR_PARAM;
     }
@@ -233,7 +235,7 @@ hqsym_status_t hqsym_set_params(hqsym_controller_t *self, const hqsym_params_t *
     real z_box, b1_box;
     uint32_t unused = 0;
     int i;
-    if (self == NULL || params == NULL) {
+    if ((self == NULL) || (params == NULL)) {
         return HQSYM_ERR_NULL;
     }
     if (self->magic != HQ_MAGIC) {
@@ -245,13 +247,13 @@ hqsym_status_t hqsym_set_params(hqsym_controller_t *self, const hqsym_params_t *
     self->params = *params;
     law_vector(params, self->law_params);
     /* the state is kept; only a box that shrank below it clips it (as the next step would) */
-    z_box = params->z_max > 0 ? params->z_max : (real)HQSYM_MAX_STATE;
-    b1_box = params->b1_max > 0 ? params->b1_max : (real)HQSYM_MAX_STATE;
+    z_box = (params->z_max > HQ_R(0.0)) ? params->z_max : (real)HQSYM_MAX_STATE;
+    b1_box = (params->b1_max > HQ_R(0.0)) ? params->b1_max : (real)HQSYM_MAX_STATE;
     for (i = 0; i < 3; ++i) {
-        if (finite1(self->state.z[i])) {
+        if (finite1(self->state.z[i]) != 0) {
             self->state.z[i] = clip(self->state.z[i], z_box, &unused, 0u);
         }
-        if (finite1(self->state.b1[i])) {
+        if (finite1(self->state.b1[i]) != 0) {
             self->state.b1[i] = clip(self->state.b1[i], b1_box, &unused, 0u);
         }
     }
@@ -265,8 +267,8 @@ hqsym_status_t hqsym_reset(hqsym_controller_t *self) {
     if (self->magic != HQ_MAGIC) {
         return HQSYM_ERR_NOT_INITIALIZED;
     }
-    memset(&self->state, 0, sizeof(self->state));
-    memset(&self->monitor, 0, sizeof(self->monitor));
+    (void)memset(&self->state, 0, sizeof(self->state));
+    (void)memset(&self->monitor, 0, sizeof(self->monitor));
     self->state.h = HQ_R(1.0);
     return HQSYM_OK;
 }
@@ -278,7 +280,7 @@ hqsym_status_t hqsym_set_logic(hqsym_controller_t *self, hqsym_real h) {
     if (self->magic != HQ_MAGIC) {
         return HQSYM_ERR_NOT_INITIALIZED;
     }
-    if (!finite1(h) || !(h == HQ_R(1.0) || h == HQ_R(-1.0))) {
+    if (!finite1(h) || !((h == HQ_R(1.0)) || (h == HQ_R(-1.0)))) {
         return HQSYM_ERR_STATE;
     }
     self->state.h = h;
@@ -298,7 +300,7 @@ static void at_h(const real *law, real h, const real *b1, real b1_max, real omeg
                  real b1dot[3]) {
     int i;
     for (i = 0; i < 3; ++i) {
-        omega[i] = law[HQSYM_LAW_OMEGA_A + i] + h * law[HQSYM_LAW_OMEGA_H + i];
+        omega[i] = law[HQSYM_LAW_OMEGA_A + i] + (h * law[HQSYM_LAW_OMEGA_H + i]);
         b1dot[i] = project(b1[i], h * law[HQSYM_LAW_B1DOT_H + i], b1_max);
     }
 }
@@ -310,7 +312,7 @@ hqsym_status_t hqsym_law_eval(const hqsym_real ref[19], const hqsym_real meas[10
     real law[HQSYM_N_LAW];
     const real *arg[4];
     real *res[8];
-    if (ref == NULL || meas == NULL || state == NULL || params == NULL || out == NULL) {
+    if ((ref == NULL) || (meas == NULL) || (state == NULL) || (params == NULL) || (out == NULL)) {
         return HQSYM_ERR_NULL;
     }
     /* the pointer-table entry: in double it evaluates tanh with libm, as CasADi does, so this
@@ -320,19 +322,19 @@ hqsym_status_t hqsym_law_eval(const hqsym_real ref[19], const hqsym_real meas[10
     arg[1] = meas;
     arg[2] = state;
     arg[3] = params;
-    res[0] = law + HQSYM_LAW_T;
-    res[1] = law + HQSYM_LAW_OMEGA_A;
-    res[2] = law + HQSYM_LAW_OMEGA_H;
-    res[3] = law + HQSYM_LAW_ZDOT;
-    res[4] = law + HQSYM_LAW_B1DOT_H;
-    res[5] = law + HQSYM_LAW_ETA1;
-    res[6] = law + HQSYM_LAW_MU_NORM;
-    res[7] = law + HQSYM_LAW_ONE_PLUS_C;
+    res[0] = &law[HQSYM_LAW_T];
+    res[1] = &law[HQSYM_LAW_OMEGA_A];
+    res[2] = &law[HQSYM_LAW_OMEGA_H];
+    res[3] = &law[HQSYM_LAW_ZDOT];
+    res[4] = &law[HQSYM_LAW_B1DOT_H];
+    res[5] = &law[HQSYM_LAW_ETA1];
+    res[6] = &law[HQSYM_LAW_MU_NORM];
+    res[7] = &law[HQSYM_LAW_ONE_PLUS_C];
     (void)HQ_LAW_TABLE(arg, res);
     out[0] = law[HQSYM_LAW_T];
-    at_h(law, state[HQSYM_STATE_H], state + HQSYM_STATE_B1, params[HQSYM_P_b1_max], out + 1,
-         out + 7);
-    memcpy(out + 4, law + HQSYM_LAW_ZDOT, 3 * sizeof(real));
+    at_h(law, state[HQSYM_STATE_H], &state[HQSYM_STATE_B1], params[HQSYM_P_b1_max], &out[1],
+         &out[7]);
+    (void)memcpy(&out[4], &law[HQSYM_LAW_ZDOT], 3u * sizeof(real));
     out[10] = law[HQSYM_LAW_ETA1];
     out[11] = law[HQSYM_LAW_MU_NORM];
     out[12] = law[HQSYM_LAW_ONE_PLUS_C];
@@ -344,13 +346,13 @@ hqsym_status_t hqsym_law_eval_batch(uint32_t n, const hqsym_real *ref, const hqs
                                     const hqsym_real params[HQSYM_N_LAW_PARAMS],
                                     hqsym_real *out) {
     uint32_t i;
-    if (ref == NULL || meas == NULL || state == NULL || params == NULL || out == NULL) {
+    if ((ref == NULL) || (meas == NULL) || (state == NULL) || (params == NULL) || (out == NULL)) {
         return HQSYM_ERR_NULL;
     }
     for (i = 0; i < n; ++i) {
-        (void)hqsym_law_eval(ref + (size_t)i * HQSYM_N_REF, meas + (size_t)i * HQSYM_N_MEAS,
-                             state + (size_t)i * HQSYM_N_STATE, params,
-                             out + (size_t)i * HQSYM_N_LAW_OUT);
+        (void)hqsym_law_eval(ref + (size_t)i * (size_t)HQSYM_N_REF, meas + (size_t)i * (size_t)HQSYM_N_MEAS,
+                             state + (size_t)i * (size_t)HQSYM_N_STATE, params,
+                             out + (size_t)i * (size_t)HQSYM_N_LAW_OUT);
     }
     return HQSYM_OK;
 }
@@ -366,41 +368,41 @@ static hqsym_status_t validate(const hqsym_controller_t *self, const hqsym_setpo
     const bits_t pos = abs_bits((real)HQSYM_MAX_POSITION);
     int unit;
     /* 0 < dt <= HQSYM_DT_MAX: the bit compare also rejects NaN and Inf */
-    if (!(abs_bits(dt) <= abs_bits((real)HQSYM_DT_MAX)) || !(dt > 0)) {
+    if (!(abs_bits(dt) <= abs_bits((real)HQSYM_DT_MAX)) || !(dt > HQ_R(0.0))) {
         return HQSYM_ERR_DT;
     }
     /* checked and copied into the generated layouts: pd vd ad jd (qd) wd, p v (q) */
-    if (!bounded3(ref + HQSYM_REF_PD, sp->pd, pos) ||
-        !bounded3(ref + HQSYM_REF_VD, sp->vd, vel) ||
-        !bounded3(ref + HQSYM_REF_AD, sp->ad, abs_bits((real)HQSYM_MAX_ACCELERATION)) ||
-        !bounded3(ref + HQSYM_REF_JD, sp->jd, abs_bits((real)HQSYM_MAX_JERK)) ||
-        !bounded3(ref + HQSYM_REF_WD, sp->wd, abs_bits((real)HQSYM_MAX_RATE))) {
+    if (!bounded3(&ref[HQSYM_REF_PD], sp->pd, pos) ||
+        !bounded3(&ref[HQSYM_REF_VD], sp->vd, vel) ||
+        !bounded3(&ref[HQSYM_REF_AD], sp->ad, abs_bits((real)HQSYM_MAX_ACCELERATION)) ||
+        !bounded3(&ref[HQSYM_REF_JD], sp->jd, abs_bits((real)HQSYM_MAX_JERK)) ||
+        !bounded3(&ref[HQSYM_REF_WD], sp->wd, abs_bits((real)HQSYM_MAX_RATE))) {
         return HQSYM_ERR_SETPOINT;
     }
-    unit = unit_quaternion(sp->qd, ref + HQSYM_REF_QD);
+    unit = unit_quaternion(sp->qd, &ref[HQSYM_REF_QD]);
     if (!unit) {
         return HQSYM_ERR_SETPOINT_QUAT;
     }
-    *limited |= unit == 2 ? HQSYM_LIMITED_QUAT : 0u;
-    if (!bounded3(meas + HQSYM_MEAS_P, ms->p, pos) || !bounded3(meas + HQSYM_MEAS_V, ms->v, vel)) {
+    *limited |= (unit == 2) ? HQSYM_LIMITED_QUAT : 0u;
+    if (!bounded3(&meas[HQSYM_MEAS_P], ms->p, pos) || !bounded3(&meas[HQSYM_MEAS_V], ms->v, vel)) {
         return HQSYM_ERR_MEASUREMENT;
     }
-    unit = unit_quaternion(ms->q, meas + HQSYM_MEAS_Q);
+    unit = unit_quaternion(ms->q, &meas[HQSYM_MEAS_Q]);
     if (!unit) {
         return HQSYM_ERR_MEASUREMENT_QUAT;
     }
-    *limited |= unit == 2 ? HQSYM_LIMITED_QUAT : 0u;
+    *limited |= (unit == 2) ? HQSYM_LIMITED_QUAT : 0u;
     /* h exactly +1 or -1: |h| has the bits of 1 (NaN and Inf do not); z and b1 are read in place
      * by the law (the state struct begins with its layout) */
     if (abs_bits(st->h) != abs_bits(HQ_R(1.0)) ||
         !bounded3(NULL, st->z, abs_bits((real)HQSYM_MAX_STATE)) ||
         !bounded3(NULL, st->b1, abs_bits((real)HQSYM_MAX_STATE)) || (uint32_t)st->has_prev > 1u ||
-        (st->has_prev == 1 && !finite1(norm2_4(st->q_prev) + norm2_4(st->qd_prev)))) {
+        ((st->has_prev == 1) && !finite1(norm2_4(st->q_prev) + norm2_4(st->qd_prev)))) {
         return HQSYM_ERR_STATE;
     }
-    if (st->has_prev) {
-        lift(ref + HQSYM_REF_QD, st->qd_prev);
-        lift(meas + HQSYM_MEAS_Q, st->q_prev);
+    if (st->has_prev != 0) {
+        lift(&ref[HQSYM_REF_QD], st->qd_prev);
+        lift(&meas[HQSYM_MEAS_Q], st->q_prev);
     }
     return HQSYM_OK;
 }
@@ -416,9 +418,9 @@ static hqsym_status_t law_guards(const real *law) {
         const real sum = law[0] + law[1] + law[2] + law[3] + law[4] + law[5] + law[6] + law[7] +
                          law[8] + law[9] + law[10] + law[11] + law[12] + law[13] + law[14] +
                          law[15]; /* one chain: nothing for a vectoriser to shuffle */
-        if (finite1(sum)) {
-            return (law[HQSYM_LAW_MU_NORM] > (real)HQSYM_MU_MIN &&
-                    law[HQSYM_LAW_ONE_PLUS_C] > (real)HQSYM_ONE_PLUS_C_MIN)
+        if (finite1(sum) != 0) {
+            return ((law[HQSYM_LAW_MU_NORM] > (real)HQSYM_MU_MIN) &&
+                    (law[HQSYM_LAW_ONE_PLUS_C] > (real)HQSYM_ONE_PLUS_C_MIN))
                        ? HQSYM_OK
                        : HQSYM_ERR_SINGULAR;
         }
@@ -444,24 +446,24 @@ static void safe_output(hqsym_controller_t *self, const hqsym_measurement_t *ms,
     hqsym_monitor_t *mon = &self->monitor;
     const hqsym_params_t *p = &self->params;
     real q[4];
-    memset(out, 0, sizeof(*out));
-    if (mon->n_accepted > 0 && mon->hold_timer < p->hold_time) {
+    (void)memset(out, 0, sizeof(*out));
+    if ((mon->n_accepted > 0u) && (mon->hold_timer < p->hold_time)) {
         out->fallback = HQSYM_FALLBACK_HOLD;
         out->T = mon->last_T;
-        memcpy(out->omega, mon->last_omega, sizeof(out->omega));
+        (void)memcpy(out->omega, mon->last_omega, sizeof(out->omega));
     } else {
         out->fallback = HQSYM_FALLBACK_LEVEL;
         out->T = p->fallback_thrust_ratio * p->m * p->g;
-        if (ms != NULL && unit_quaternion(ms->q, q)) {
+        if ((ms != NULL) && (unit_quaternion(ms->q, q) != 0)) {
             /* b = R(q)^T e3 (world down in body axes); omega = kq e3 x b levels the body. Its
              * magnitude s = sin(tilt) vanishes upside down, so beyond 90 deg the magnitude is
              * 2 - s along the same axis (continuous at 90 deg, 2 kq at 180 deg), and about
              * body x when the axis is undefined (exactly inverted) */
-            const real bx = HQ_R(2.0) * (q[1] * q[3] - q[0] * q[2]);
-            const real by = HQ_R(2.0) * (q[2] * q[3] + q[0] * q[1]);
-            const real bz = q[0] * q[0] - q[1] * q[1] - q[2] * q[2] + q[3] * q[3];
-            const real s = HQ_SQRT(bx * bx + by * by);
-            if (!(bz < 0)) {
+            const real bx = HQ_R(2.0) * ((q[1] * q[3]) - (q[0] * q[2]));
+            const real by = HQ_R(2.0) * ((q[2] * q[3]) + (q[0] * q[1]));
+            const real bz = (q[0] * q[0]) - (q[1] * q[1]) - (q[2] * q[2]) + (q[3] * q[3]);
+            const real s = HQ_SQRT((bx * bx) + (by * by));
+            if (!(bz < HQ_R(0.0))) {
                 out->omega[0] = -p->kq * by;
                 out->omega[1] = p->kq * bx;
             } else if (s > (real)1e-6) {
@@ -476,9 +478,10 @@ static void safe_output(hqsym_controller_t *self, const hqsym_measurement_t *ms,
         }
     }
     /* time advances while holding; an invalid dt counts as the last accepted period */
-    mon->hold_timer += (finite1(dt) && dt > 0 && dt <= (real)HQSYM_DT_MAX) ? dt : mon->last_dt;
+    mon->hold_timer += ((finite1(dt) != 0) && (dt > HQ_R(0.0)) && (dt <= (real)HQSYM_DT_MAX)) ? dt : mon->last_dt;
     /* a corrupted h is not repeated: the output reports 0 (no valid logic value) */
-    out->h = (finite1(self->state.h) && (self->state.h == HQ_R(1.0) || self->state.h == HQ_R(-1.0)))
+    out->h = ((finite1(self->state.h) != 0) &&
+              ((self->state.h == HQ_R(1.0)) || (self->state.h == HQ_R(-1.0))))
                  ? self->state.h
                  : 0;
     out->jump_count = mon->n_jumps;
@@ -516,16 +519,16 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
     uint32_t limited = 0;
     uint32_t jumped = 0;
 
-    if (self == NULL || out == NULL) {
+    if ((self == NULL) || (out == NULL)) {
         return HQSYM_ERR_NULL;
     }
     if (self->magic != HQ_MAGIC) {
-        memset(out, 0, sizeof(*out));
+        (void)memset(out, 0, sizeof(*out));
         out->status = HQSYM_ERR_NOT_INITIALIZED;
         return HQSYM_ERR_NOT_INITIALIZED;
     }
     self->monitor.n_updates++;
-    if (setpoint == NULL || measurement == NULL) {
+    if ((setpoint == NULL) || (measurement == NULL)) {
         return reject(self, measurement, dt, out, HQSYM_ERR_NULL);
     }
     st = &self->state;
@@ -540,7 +543,7 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
         if (memcmp(self->monitor.last_meas, measurement, sizeof(self->monitor.last_meas)) == 0) {
             self->monitor.stale_timer += dt;
         } else {
-            memcpy(self->monitor.last_meas, measurement, sizeof(self->monitor.last_meas));
+            (void)memcpy(self->monitor.last_meas, measurement, sizeof(self->monitor.last_meas));
             self->monitor.stale_timer = 0;
         }
         if (self->monitor.stale_timer >= p->stale_time) {
@@ -555,28 +558,28 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
         return reject(self, measurement, dt, out, status);
     }
     h = st->h;
-    if (h * law[HQSYM_LAW_ETA1] <= -p->delta) {
+    if ((h * law[HQSYM_LAW_ETA1]) <= -p->delta) {
         h = -h;
         jumped = 1;
     }
     /* the law at h (at_h), and 5. forward Euler over dt (computed before committing anything) */
-    b1dot[0] = project(st->b1[0], h * law[HQSYM_LAW_B1DOT_H + 0], p->b1_max);
+    b1dot[0] = project(st->b1[0], h * law[HQSYM_LAW_B1DOT_H], p->b1_max);
     b1dot[1] = project(st->b1[1], h * law[HQSYM_LAW_B1DOT_H + 1], p->b1_max);
     b1dot[2] = project(st->b1[2], h * law[HQSYM_LAW_B1DOT_H + 2], p->b1_max);
-    z_next[0] = st->z[0] + dt * law[HQSYM_LAW_ZDOT + 0];
-    z_next[1] = st->z[1] + dt * law[HQSYM_LAW_ZDOT + 1];
-    z_next[2] = st->z[2] + dt * law[HQSYM_LAW_ZDOT + 2];
-    b1_next[0] = st->b1[0] + dt * b1dot[0];
-    b1_next[1] = st->b1[1] + dt * b1dot[1];
-    b1_next[2] = st->b1[2] + dt * b1dot[2];
+    z_next[0] = st->z[0] + (dt * law[HQSYM_LAW_ZDOT]);
+    z_next[1] = st->z[1] + (dt * law[HQSYM_LAW_ZDOT + 1]);
+    z_next[2] = st->z[2] + (dt * law[HQSYM_LAW_ZDOT + 2]);
+    b1_next[0] = st->b1[0] + (dt * b1dot[0]);
+    b1_next[1] = st->b1[1] + (dt * b1dot[1]);
+    b1_next[2] = st->b1[2] + (dt * b1dot[2]);
     if (!finite1(z_next[0] + z_next[1] + z_next[2] + b1_next[0] + b1_next[1] + b1_next[2])) {
         return reject(self, measurement, dt, out, HQSYM_ERR_NUMERIC);
     }
     /* accepted: commit the state, clipped to the boxes the law projects onto (HQSYM_MAX_STATE
      * when a box is off, so the committed state always passes validation: no self-inflicted
      * HQSYM_ERR_STATE) */
-    z_box = p->z_max > 0 ? p->z_max : (real)HQSYM_MAX_STATE;
-    b1_box = p->b1_max > 0 ? p->b1_max : (real)HQSYM_MAX_STATE;
+    z_box = (p->z_max > HQ_R(0.0)) ? p->z_max : (real)HQSYM_MAX_STATE;
+    b1_box = (p->b1_max > HQ_R(0.0)) ? p->b1_max : (real)HQSYM_MAX_STATE;
     st->z[0] = clip(z_next[0], z_box, &limited, HQSYM_LIMITED_Z);
     st->z[1] = clip(z_next[1], z_box, &limited, HQSYM_LIMITED_Z);
     st->z[2] = clip(z_next[2], z_box, &limited, HQSYM_LIMITED_Z);
@@ -584,28 +587,28 @@ hqsym_status_t hqsym_update(hqsym_controller_t *self, const hqsym_setpoint_t *se
     st->b1[1] = clip(b1_next[1], b1_box, &limited, HQSYM_LIMITED_B1);
     st->b1[2] = clip(b1_next[2], b1_box, &limited, HQSYM_LIMITED_B1);
     st->h = h;
-    memcpy(st->q_prev, meas + HQSYM_MEAS_Q, sizeof(st->q_prev));
-    memcpy(st->qd_prev, ref + HQSYM_REF_QD, sizeof(st->qd_prev));
+    (void)memcpy(st->q_prev, &meas[HQSYM_MEAS_Q], sizeof(st->q_prev));
+    (void)memcpy(st->qd_prev, &ref[HQSYM_REF_QD], sizeof(st->qd_prev));
     st->has_prev = 1;
     /* 4. outputs (limits clip the command only, never the state) */
     out->T = law[HQSYM_LAW_T];
-    if (p->thrust_max > 0 && out->T > p->thrust_max) {
+    if ((p->thrust_max > HQ_R(0.0)) && (out->T > p->thrust_max)) {
         out->T = p->thrust_max;
         limited |= HQSYM_LIMITED_THRUST;
     }
-    omega[0] = law[HQSYM_LAW_OMEGA_A + 0] + h * law[HQSYM_LAW_OMEGA_H + 0];
-    omega[1] = law[HQSYM_LAW_OMEGA_A + 1] + h * law[HQSYM_LAW_OMEGA_H + 1];
-    omega[2] = law[HQSYM_LAW_OMEGA_A + 2] + h * law[HQSYM_LAW_OMEGA_H + 2];
+    omega[0] = law[HQSYM_LAW_OMEGA_A] + (h * law[HQSYM_LAW_OMEGA_H]);
+    omega[1] = law[HQSYM_LAW_OMEGA_A + 1] + (h * law[HQSYM_LAW_OMEGA_H + 1]);
+    omega[2] = law[HQSYM_LAW_OMEGA_A + 2] + (h * law[HQSYM_LAW_OMEGA_H + 2]);
     if (p->rate_max > 0) {
         omega[0] = clamp(omega[0], p->rate_max, &limited, HQSYM_LIMITED_RATE);
         omega[1] = clamp(omega[1], p->rate_max, &limited, HQSYM_LIMITED_RATE);
         omega[2] = clamp(omega[2], p->rate_max, &limited, HQSYM_LIMITED_RATE);
     }
     mon = &self->monitor;
-    memcpy(out->omega, omega, sizeof(out->omega));
-    memcpy(mon->last_omega, omega, sizeof(mon->last_omega));
-    memcpy(out->zdot, law + HQSYM_LAW_ZDOT, sizeof(out->zdot));
-    memcpy(out->b1dot, b1dot, sizeof(out->b1dot));
+    (void)memcpy(out->omega, omega, sizeof(out->omega));
+    (void)memcpy(mon->last_omega, omega, sizeof(mon->last_omega));
+    (void)memcpy(out->zdot, &law[HQSYM_LAW_ZDOT], sizeof(out->zdot));
+    (void)memcpy(out->b1dot, b1dot, sizeof(out->b1dot));
     out->eta1 = law[HQSYM_LAW_ETA1];
     out->h = h;
     out->jumped = jumped;
@@ -654,6 +657,7 @@ const char *hqsym_status_str(hqsym_status_t status) {
     case HQSYM_ERR_STALE:
         return "measurement repeated bit for bit for stale_time (stuck sensor)";
     case HQSYM_N_STATUS:
+    default:
         break;
     }
     return "unknown status";
