@@ -30,7 +30,16 @@
 static double casadi_sq(double x) { return x * x; }
 
 static int hqsym_jump_test_body(const double* const* arg, double* const* res) {
-  double a00, a01, a02, a03, a04, a05, a06, a07, a08, a09;
+  double a00;
+  double a01;
+  double a02;
+  double a03;
+  double a04;
+  double a05;
+  double a06;
+  double a07;
+  double a08;
+  double a09;
   a00=(arg[0][12]*arg[0][14]);
   a01=(arg[0][13]*arg[0][15]);
   a00=(a01+a00);

@@ -133,7 +133,16 @@ static inline float hq_tanh(float x) {
 }
 
 static int hqsym_jump_test_f32_body(const float* const* arg, float* const* res) {
-  float a00, a01, a02, a03, a04, a05, a06, a07, a08, a09;
+  float a00;
+  float a01;
+  float a02;
+  float a03;
+  float a04;
+  float a05;
+  float a06;
+  float a07;
+  float a08;
+  float a09;
   a00=(arg[0][12]*arg[0][14]);
   a01=(arg[0][13]*arg[0][15]);
   a00=(a01+a00);

@@ -33,7 +33,9 @@
 #include <math.h>
 
 static int hqsym_params_valid_body(const double* const* arg, double* const* res) {
-  double a00, a01, a02;
+  double a00;
+  double a01;
+  double a02;
   a00=((arg[0][13]<=1000000.) ? 1. : 0.);
   a01=((arg[0][14]<arg[0][13]) ? 1. : 0.);
   a00=((a01&&a00) ? 1. : 0.);

@@ -33,7 +33,9 @@
 #include <math.h>
 
 static int hqsym_params_valid_f32_body(const float* const* arg, float* const* res) {
-  float a00, a01, a02;
+  float a00;
+  float a01;
+  float a02;
   a00=((arg[0][13]<=1000000.f) ? 1.f : 0.f);
   a01=((arg[0][14]<arg[0][13]) ? 1.f : 0.f);
   a00=((a01&&a00) ? 1.f : 0.f);

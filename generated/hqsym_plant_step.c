@@ -30,9 +30,34 @@
 static double casadi_sq(double x) { return x * x; }
 
 static int hqsym_plant_step_body(const double* const* arg, double* const* res) {
-  double a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  double a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  double a24, a25, a26, a27;
+  double a00;
+  double a01;
+  double a02;
+  double a03;
+  double a04;
+  double a05;
+  double a06;
+  double a07;
+  double a08;
+  double a09;
+  double a10;
+  double a11;
+  double a12;
+  double a13;
+  double a14;
+  double a15;
+  double a16;
+  double a17;
+  double a18;
+  double a19;
+  double a20;
+  double a21;
+  double a22;
+  double a23;
+  double a24;
+  double a25;
+  double a26;
+  double a27;
   a00=(arg[0][7]*arg[1][2]);
   a01=(arg[0][6]*arg[1][3]);
   a00=(a01+a00);

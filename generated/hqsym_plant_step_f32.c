@@ -30,9 +30,34 @@
 static float casadi_sq(float x) { return x * x; }
 
 static int hqsym_plant_step_f32_body(const float* const* arg, float* const* res) {
-  float a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  float a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  float a24, a25, a26, a27;
+  float a00;
+  float a01;
+  float a02;
+  float a03;
+  float a04;
+  float a05;
+  float a06;
+  float a07;
+  float a08;
+  float a09;
+  float a10;
+  float a11;
+  float a12;
+  float a13;
+  float a14;
+  float a15;
+  float a16;
+  float a17;
+  float a18;
+  float a19;
+  float a20;
+  float a21;
+  float a22;
+  float a23;
+  float a24;
+  float a25;
+  float a26;
+  float a27;
   a00=(arg[0][7]*arg[1][2]);
   a01=(arg[0][6]*arg[1][3]);
   a00=(a01+a00);

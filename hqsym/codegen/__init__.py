@@ -302,6 +302,7 @@ _BODY_SIGNATURE = re.compile(
 )
 
 
+_DECLARATIONS = re.compile(r"^(\s*)casadi_real (a\d+(?:, a\d+)+);\n", re.MULTILINE)
 _STATEMENT = re.compile(r"^(\s*a\d+=)\((.*)\);$", re.MULTILINE)
 _INT_BRANCH = re.compile(r"(?<=[?:])(-?\d+)(?=:|$)")
 _BOOLEAN_OP = re.compile(r"<=|>=|==|!=|&&|\|\||<|>|^!")
@@ -352,6 +353,9 @@ def _c_source(
         body = schedule_body(body)
     if fs.name not in FLAT_FUNCTIONS:  # not in update's law: measured +1 % instructions at -O2
         body = _boolean_values(body)
+    body = _DECLARATIONS.sub(  # one declaration a line (MISRA C:2012 rule 12.3)
+        lambda m: "".join(f"{m.group(1)}casadi_real {v};\n" for v in m.group(2).split(", ")), body
+    )
     has_tanh = re.search(r"\btanh\(", body) is not None
     flat = fs.name in FLAT_FUNCTIONS
     bodies: list[tuple[str, bool]] = []  # (text, calls hq_tanh)

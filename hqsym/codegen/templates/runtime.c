@@ -101,7 +101,8 @@ static HQ_INLINE real norm2_4(const real *q) {
  * HQSYM_QUAT_NORM_WARN); writes q / |q| into out (one square root, one division) */
 static HQ_INLINE int unit_quaternion(const real *q, real *out) {
     const real n2 = norm2_4(q);
-    real n, inv;
+    real n;
+    real inv;
     if (!finite1(n2)) { /* a non-finite entry, or |q| far beyond the tolerance */
         return 0;
     }
@@ -232,7 +233,8 @@ hqsym_status_t hqsym_init(hqsym_controller_t *self, const hqsym_params_t *params
 }
 
 hqsym_status_t hqsym_set_params(hqsym_controller_t *self, const hqsym_params_t *params) {
-    real z_box, b1_box;
+    real z_box;
+    real b1_box;
     uint32_t unused = 0;
     int i;
     if ((self == NULL) || (params == NULL)) {
@@ -350,9 +352,9 @@ hqsym_status_t hqsym_law_eval_batch(uint32_t n, const hqsym_real *ref, const hqs
         return HQSYM_ERR_NULL;
     }
     for (i = 0; i < n; ++i) {
-        (void)hqsym_law_eval(ref + (size_t)i * (size_t)HQSYM_N_REF, meas + (size_t)i * (size_t)HQSYM_N_MEAS,
-                             state + (size_t)i * (size_t)HQSYM_N_STATE, params,
-                             out + (size_t)i * (size_t)HQSYM_N_LAW_OUT);
+        (void)hqsym_law_eval(&ref[(size_t)i * (size_t)HQSYM_N_REF], &meas[(size_t)i * (size_t)HQSYM_N_MEAS],
+                             &state[(size_t)i * (size_t)HQSYM_N_STATE], params,
+                             &out[(size_t)i * (size_t)HQSYM_N_LAW_OUT]);
     }
     return HQSYM_OK;
 }

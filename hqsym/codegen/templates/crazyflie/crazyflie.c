@@ -14,12 +14,14 @@
 /* finite by the bit pattern (independent of -ffast-math) */
 static int finite_f(float x) {
     uint32_t u;
-    memcpy(&u, &x, sizeof(u));
+    (void)memcpy(&u, &x, sizeof(u));
     return (u & 0x7f800000u) != 0x7f800000u;
 }
 
 /* lo <= x <= hi, x finite (the comparisons run on a finite value) */
-static int in_range_f(float x, float lo, float hi) { return finite_f(x) && x >= lo && x <= hi; }
+static int in_range_f(float x, float lo, float hi) {
+    return (finite_f(x) != 0) && (x >= lo) && (x <= hi);
+}
 
 /* v_hq = M v_cf, M = diag(1, -1, -1) */
 static void to_hq(float x, float y, float z, hqsym_real out[3]) {
@@ -45,7 +47,8 @@ static void yaw_to_hq(float yaw, hqsym_real out[4]) {
 }
 
 static float yaw_of(const quaternion_t *q) {
-    return atan2f(2.0f * (q->w * q->z + q->x * q->y), 1.0f - 2.0f * (q->y * q->y + q->z * q->z));
+    return atan2f(2.0f * ((q->w * q->z) + (q->x * q->y)),
+                  1.0f - (2.0f * ((q->y * q->y) + (q->z * q->z))));
 }
 
 /* ---------------------------------------------------------------- parameters ---------- */
@@ -69,7 +72,7 @@ const char *hqsym_cf_param_name(uint32_t i) { return i < N_PARAMS ? PARAMS[i].na
 
 float *hqsym_cf_param(hqsym_cf_t *self, const char *name) {
     uint32_t i;
-    if (self == NULL || name == NULL) {
+    if ((self == NULL) || (name == NULL)) {
         return NULL;
     }
     for (i = 0; i < N_PARAMS; ++i) {
@@ -90,11 +93,11 @@ static int cf_params_valid(const hqsym_cf_params_t *p) {
         }
     }
     /* a rigid body's principal moments: none above the sum of the other two */
-    if (p->J[0] > p->J[1] + p->J[2] || p->J[1] > p->J[0] + p->J[2] ||
-        p->J[2] > p->J[0] + p->J[1]) {
+    if ((p->J[0] > (p->J[1] + p->J[2])) || (p->J[1] > (p->J[0] + p->J[2])) ||
+        (p->J[2] > (p->J[0] + p->J[1]))) {
         return 0;
     }
-    return p->h0 == 1.0f || p->h0 == -1.0f;
+    return (p->h0 == 1.0f) || (p->h0 == -1.0f);
 }
 
 hqsym_status_t hqsym_cf_check(const hqsym_cf_config_t *config) {
@@ -113,15 +116,18 @@ void hqsym_cf_defaults(hqsym_cf_t *self) {
     if (self == NULL) {
         return;
     }
-    memset(self, 0, sizeof(*self));
+    (void)memset(self, 0, sizeof(*self));
     c = &self->staged;
     hqsym_params_default(&c->law);
 @LAW_DEFAULTS@
     c->cf.J[0] = HQSYM_CF_JXX;
     c->cf.J[1] = HQSYM_CF_JYY;
     c->cf.J[2] = HQSYM_CF_JZZ;
-    c->cf.kw[0] = c->cf.kw[1] = c->cf.kw[2] = HQSYM_CF_KW;
-    c->cf.tau_max[0] = c->cf.tau_max[1] = HQSYM_CF_TAU_MAX_XY;
+    c->cf.kw[0] = HQSYM_CF_KW;
+    c->cf.kw[1] = HQSYM_CF_KW;
+    c->cf.kw[2] = HQSYM_CF_KW;
+    c->cf.tau_max[0] = HQSYM_CF_TAU_MAX_XY;
+    c->cf.tau_max[1] = HQSYM_CF_TAU_MAX_XY;
     c->cf.tau_max[2] = HQSYM_CF_TAU_MAX_Z;
     c->cf.h0 = 1.0f;
     self->applied = *c;
@@ -197,8 +203,8 @@ static hqsym_cf_kind_t kind_of(const setpoint_t *sp) {
     if (sp->mode.z == modeDisable) {
         return HQSYM_CF_IDLE;
     }
-    if (sp->mode.x == modeAbs && sp->mode.y == modeAbs && sp->mode.z == modeAbs) {
-        return sp->mode.quat == modeAbs ? HQSYM_CF_FULL_STATE : HQSYM_CF_POSITION;
+    if ((sp->mode.x == modeAbs) && (sp->mode.y == modeAbs) && (sp->mode.z == modeAbs)) {
+        return (sp->mode.quat == modeAbs) ? HQSYM_CF_FULL_STATE : HQSYM_CF_POSITION;
     }
     return HQSYM_CF_HOLD;
 }
@@ -207,10 +213,12 @@ static hqsym_cf_kind_t kind_of(const setpoint_t *sp) {
 static void latch_hold(hqsym_cf_t *self, const state_t *state, int entering) {
     const quaternion_t *q = &state->attitudeQuaternion;
     float yaw;
-    if (entering) {
+    if (entering != 0) {
         self->hold_latched = 0;
-    } else if (self->hold_latched) {
+    } else if (self->hold_latched != 0U) {
         return;
+    } else {
+        /* not latched yet: latch below */
     }
     yaw = yaw_of(q);
     if (finite_f(state->position.x) && finite_f(state->position.y) &&
@@ -230,8 +238,8 @@ static void latch_hold(hqsym_cf_t *self, const state_t *state, int entering) {
 static void make_setpoint(const hqsym_cf_t *self, hqsym_cf_kind_t kind, const setpoint_t *sp,
                           hqsym_setpoint_t *out) {
     if (kind == HQSYM_CF_HOLD) { /* the other kinds write every field below */
-        memset(out, 0, sizeof(*out));
-        if (self->hold_latched) {
+        (void)memset(out, 0, sizeof(*out));
+        if (self->hold_latched != 0U) {
             to_hq(self->hold_p[0], self->hold_p[1], self->hold_p[2], out->pd);
             yaw_to_hq(self->hold_yaw, out->qd);
         } else { /* nothing latched yet: a setpoint hqsym rejects (HQSYM_ERR_SETPOINT) */
@@ -274,8 +282,8 @@ static void rate_loop(hqsym_cf_t *self, const hqsym_real w[3]) {
     const hqsym_cf_params_t *p = &self->applied.cf;
     const float *J = p->J;
     const hqsym_real Jw[3] = {J[0] * w[0], J[1] * w[1], J[2] * w[2]};
-    const hqsym_real gyro[3] = {w[1] * Jw[2] - w[2] * Jw[1], w[2] * Jw[0] - w[0] * Jw[2],
-                                w[0] * Jw[1] - w[1] * Jw[0]};
+    const hqsym_real gyro[3] = {(w[1] * Jw[2]) - (w[2] * Jw[1]), (w[2] * Jw[0]) - (w[0] * Jw[2]),
+                                (w[0] * Jw[1]) - (w[1] * Jw[0])};
     hqsym_real tau[3];
     int i;
     for (i = 0; i < 3; ++i) {
@@ -286,6 +294,8 @@ static void rate_loop(hqsym_cf_t *self, const hqsym_real w[3]) {
         } else if (tau[i] < -p->tau_max[i]) {
             tau[i] = -p->tau_max[i];
             self->faults |= HQSYM_CF_FAULT_TORQUE;
+        } else {
+            /* within the limit */
         }
     }
     self->torque[0] = tau[0];
@@ -301,19 +311,19 @@ void hqsym_cf_update(hqsym_cf_t *self, control_t *control, const setpoint_t *set
     hqsym_real dt;
     hqsym_cf_kind_t kind;
 
-    if (self == NULL || control == NULL || setpoint == NULL || sensors == NULL || state == NULL) {
+    if ((self == NULL) || (control == NULL) || (setpoint == NULL) || (sensors == NULL) || (state == NULL)) {
         return;
     }
     control->controlMode = controlModeForceTorque;
     if (!RATE_DO_EXECUTE(RATE_500_HZ, tick)) {
         return; /* the stabilizer holds the last command between 500 Hz ticks */
     }
-    dt = self->has_tick ? (hqsym_real)(uint32_t)(tick - self->last_tick) / (hqsym_real)RATE_MAIN_LOOP
+    dt = (self->has_tick != 0U) ? (hqsym_real)(uint32_t)(tick - self->last_tick) / (hqsym_real)RATE_MAIN_LOOP
                         : 1.0f / (hqsym_real)RATE_500_HZ;
     self->last_tick = tick;
     self->has_tick = 1;
     self->faults = 0;
-    if (self->pending) {
+    if (self->pending != 0U) {
         (void)hqsym_cf_apply_staged(self);
     }
 
@@ -324,9 +334,11 @@ void hqsym_cf_update(hqsym_cf_t *self, control_t *control, const setpoint_t *set
         }
         self->kind = (uint8_t)kind;
         self->thrust = 0.0f;
-        memset(self->torque, 0, sizeof(self->torque));
+        (void)memset(self->torque, 0, sizeof(self->torque));
         control->thrustSi = 0.0f;
-        control->torqueX = control->torqueY = control->torqueZ = 0.0f;
+        control->torqueX = 0.0f;
+        control->torqueY = 0.0f;
+        control->torqueZ = 0.0f;
         return;
     }
     if (kind == HQSYM_CF_HOLD) {
@@ -350,14 +362,14 @@ void hqsym_cf_update(hqsym_cf_t *self, control_t *control, const setpoint_t *set
     }
     self->jumps = self->out.jump_count;
 
-    if (gyro_to_hq(sensors, w)) {
+    if (gyro_to_hq(sensors, w) != 0) {
         self->gyro_fault_streak = 0;
         rate_loop(self, w);
     } else {
         self->faults |= HQSYM_CF_FAULT_GYRO;
         self->n_gyro_faults++;
         self->gyro_fault_streak++;
-        memset(self->torque, 0, sizeof(self->torque)); /* no rate loop without a gyro: coast */
+        (void)memset(self->torque, 0, sizeof(self->torque)); /* no rate loop without a gyro: coast */
     }
     control->thrustSi = self->thrust;
     control->torqueX = self->torque[0];
