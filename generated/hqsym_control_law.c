@@ -921,6 +921,16 @@ static int hqsym_control_law_body(const double* const* arg, double* const* res) 
   return 0;
 }
 
+
+/* the singular set (docs/runtime.md): every output 0, so that update's law_guards rejects
+ * with HQSYM_ERR_SINGULAR (1 + c = 0) */
+static int hq_singular(double* out) {
+  int i;
+  for (i = 0; i < 16; ++i) {
+    out[i] = 0.;
+  }
+  return 1;
+}
 static int hqsym_control_law_flat_body(const double* ref, const double* meas, const double* state, const double* params, double* out) {
   double a00;
   double a01;
@@ -1022,6 +1032,9 @@ static int hqsym_control_law_flat_body(const double* ref, const double* meas, co
   a16=casadi_sq(a15);
   a05=(a05+a16);
   a05=sqrt(a05);
+  if (!(a05 > 1.0e-3)) { /* |mu| <= HQSYM_MU_MIN */
+    return hq_singular(out);
+  }
   out[14]=a05;
   a16=(params[0]*a05);
   out[0]=a16;
@@ -1258,6 +1271,9 @@ static int hqsym_control_law_flat_body(const double* ref, const double* meas, co
   a24=(a24+a34);
   a34=casadi_sq(a14);
   a24=(a24+a34);
+  if (!(a24 > 1.0e-10)) { /* |u_t|^2 = 2 |mu|^2 (1 + c): the runtime rejects (1 + c < HQSYM_ONE_PLUS_C_MIN) */
+    return hq_singular(out);
+  }
   a34=(2./a24);
   a23=(a34*a23);
   a40=casadi_sq(ref[15]);

@@ -465,10 +465,10 @@ static hqsym_status_t law_guards(const real *law) {
                          law[8] + law[9] + law[10] + law[11] + law[12] + law[13] + law[14] +
                          law[15]; /* one chain: nothing for a vectoriser to shuffle */
         if (finite1(sum) != 0) {
-            return ((law[HQSYM_LAW_MU_NORM] > (real)HQSYM_MU_MIN) &&
-                    (law[HQSYM_LAW_ONE_PLUS_C] > (real)HQSYM_ONE_PLUS_C_MIN))
-                       ? HQSYM_OK
-                       : HQSYM_ERR_SINGULAR;
+            /* |mu| > HQSYM_MU_MIN here: below it the generated law returns every output 0 (its
+             * first guard, before it divides by |mu|), and 1 + c = 0 rejects */
+            return (law[HQSYM_LAW_ONE_PLUS_C] > (real)HQSYM_ONE_PLUS_C_MIN) ? HQSYM_OK
+                                                                            : HQSYM_ERR_SINGULAR;
         }
     }
     if (!finite1(law[HQSYM_LAW_MU_NORM])) {

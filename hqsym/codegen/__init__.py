@@ -302,6 +302,86 @@ _BODY_SIGNATURE = re.compile(
 )
 
 
+MU_MIN_LITERAL = re.search(
+    r"^#define HQSYM_MU_MIN (\S+)$",
+    (Path(__file__).parent / "templates" / "runtime.h").read_text(encoding="utf-8"),
+    re.MULTILINE,
+)
+"""``HQSYM_MU_MIN`` of the runtime template: the law's own early return uses the same literal."""
+U2_MIN = "1.0e-10"
+"""The early return of the flat law below ``|u_t|^2 = 2 |mu|^2 (1 + c)`` = this: implied by the
+runtime's rejection (docs/runtime.md, "the singular set first"): with ``|mu| > HQSYM_MU_MIN``,
+``1 + c <= U2_MIN / (2 HQSYM_MU_MIN^2) = 5e-5`` (plus the rounding, below 1e-6), below
+``HQSYM_ONE_PLUS_C_MIN``."""
+_SQRT_STMT = re.compile(r"^  (a\d+)=sqrt\((a\d+)\);$", re.MULTILINE)
+
+
+def _reads(line: str, var: str) -> bool:
+    """Whether the statement ``line`` reads ``var`` on its right-hand side."""
+    lhs, eq, rhs = line.partition("=")
+    return bool(eq) and re.search(rf"\b{var}\b", rhs) is not None
+
+
+def _first_reader(lines: list[str], var: str, after: int = 0) -> int:
+    """The first statement after ``after`` that reads ``var`` into another variable (the
+    definition of ``var`` is complete there)."""
+    for i in range(after, len(lines)):
+        if _reads(lines[i], var) and not lines[i].lstrip().startswith(f"{var}="):
+            return i
+    raise RuntimeError(f"{var} is never read")
+
+
+def _singular_guards(fb: str, name: str, mu_at: int, n_out: int) -> str:
+    """The flat law returns (all outputs 0: the runtime's ``law_guards`` rejects with
+    ``HQSYM_ERR_SINGULAR``, as it did) before it divides on the singular set: ``|mu| <=
+    HQSYM_MU_MIN`` before the first use of ``|mu|``, and ``|u_t|^2 <= U2_MIN`` (``u_t`` the
+    unnormalised quaternion of the smallest rotation, hqsym.controller) before its first use,
+    when the law has that form (two ``sqrt``: ``|mu|`` and ``|u_t|``, the second of a sum of
+    four squares). Each guard is one compare, on a value the law computes anyway; only update
+    calls this entry (``law_eval`` and ``hqsym eval`` keep their own body)."""
+    if MU_MIN_LITERAL is None:
+        raise RuntimeError("templates/runtime.h: no HQSYM_MU_MIN")
+    lines = fb.split("\n")
+    store = re.compile(rf"^  out\[{mu_at}\]=(a\d+);$")
+    at = [i for i, ln in enumerate(lines) if store.match(ln)]
+    if len(at) != 1:
+        raise RuntimeError(f"{name}: mu_norm is not stored once in the flat body")
+    mu = store.match(lines[at[0]]).group(1)  # type: ignore[union-attr]
+    definitions = [i for i in range(at[0]) if lines[i].startswith(f"  {mu}=")]
+    first = _first_reader(lines, mu, definitions[-1] + 1)
+    ret = "    return hq_singular(out);\n  }"
+    guards = {first: f"  if (!({mu} > {MU_MIN_LITERAL.group(1)})) {{ /* |mu| <= HQSYM_MU_MIN */\n"
+                     + ret}  # fmt: skip
+    sqrts = [(i, m.group(1), m.group(2)) for i, ln in enumerate(lines)
+             if (m := _SQRT_STMT.match(ln))]  # fmt: skip
+    others = [s for s in sqrts if s[1] != mu]
+    if len(sqrts) == 2 and len(others) == 1:
+        i_sqrt, _, u2 = others[0]
+        starts = [i for i in range(i_sqrt) if lines[i].startswith(f"  {u2}=casadi_sq(")]
+        defs = [i for i in range(starts[-1] if starts else i_sqrt, i_sqrt)
+                if lines[i].startswith(f"  {u2}=")]  # fmt: skip
+        terms = [i for i in defs if re.match(rf"^  {u2}=\({u2}\+a\d+\);$", lines[i])]
+        if starts and len(terms) == 3 and len(defs) == 4:
+            at_u2 = _first_reader(lines, u2, defs[-1] + 1)
+            guards[at_u2] = (
+                f"  if (!({u2} > {U2_MIN})) {{ /* |u_t|^2 = 2 |mu|^2 (1 + c): the runtime "
+                "rejects (1 + c < HQSYM_ONE_PLUS_C_MIN) */\n" + ret
+            )
+    out = []
+    for i, ln in enumerate(lines):
+        if i in guards:
+            out.append(guards[i])
+        out.append(ln)
+    text = "\n".join(out)
+    helper = (
+        "\n/* the singular set (docs/runtime.md): every output 0, so that update's law_guards "
+        "rejects\n * with HQSYM_ERR_SINGULAR (1 + c = 0) */\n"
+        f"static int hq_singular(casadi_real* out) {{\n  int i;\n"
+        f"  for (i = 0; i < {n_out}; ++i) {{\n    out[i] = 0.;\n  }}\n  return 1;\n}}\n"
+    )
+    return helper + text
+
+
 _DECLARATIONS = re.compile(r"^(\s*)casadi_real (a\d+(?:, a\d+)+);\n", re.MULTILINE)
 _STATEMENT = re.compile(r"^(\s*a\d+=)\((.*)\);$", re.MULTILINE)
 _INT_BRANCH = re.compile(r"(?<=[?:])(-?\d+)(?=:|$)")
@@ -361,8 +441,13 @@ def _c_source(
     bodies: list[tuple[str, bool]] = []  # (text, calls hq_tanh)
     # the pointer-table body of its own: when not flat, or when it differs from the flat one
     # (double: libm's tanh there, hqsym's in the flat one)
-    own_body = not flat or (has_tanh and _uses_hq_tanh(fs.name, real, False)
-                            != _uses_hq_tanh(fs.name, real, True))  # fmt: skip
+    # (double: libm's tanh there, hqsym's in the flat one), or when the flat one returns early
+    # on the singular set (_singular_guards: the evaluation entries keep every output there)
+    own_body = (
+        not flat
+        or fs.name in FLAT_FUNCTIONS
+        or (has_tanh and _uses_hq_tanh(fs.name, real, False) != _uses_hq_tanh(fs.name, real, True))
+    )
     if own_body:
         bodies.append((body, has_tanh and _uses_hq_tanh(fs.name, real, False)))
     if flat:  # one body, with a pointer per input and one output array: fewer live pointers
@@ -380,6 +465,9 @@ def _c_source(
                     fb)  # fmt: skip
         if re.search(r"\b(arg|res)\[", fb):
             raise RuntimeError(f"{fs.name}: a pointer-table access left in the flat body")
+        names_out = [F.name_out(i) for i in range(F.n_out())]
+        if "mu_norm" in names_out:
+            fb = _singular_guards(fb, fs.name, offsets[names_out.index("mu_norm")], offsets[-1])
         bodies.append((fb, has_tanh and _uses_hq_tanh(fs.name, real, True)))
     text = "".join(b for b, _ in bodies)
     helpers = sorted(set(re.findall(r"\bcasadi_(sq|sign|fabs|fmin|fmax)\(", text)))
