@@ -235,8 +235,8 @@ static int in_range(real x, real lo, real hi) {
 
 static int params_valid(const hqsym_params_t *p) {
     real vec[HQSYM_N_LAW_PARAMS];
-    real valid = 0;
-    real rule = 0;
+    real valid = HQ_R(0.0);
+    real rule = HQ_R(0.0);
     const real *arg[1];
     real *res[2];
     law_vector(p, vec);

@@ -431,8 +431,6 @@ def _c_source(
     body = _NULL_WRITE.sub("", _NULL_READ.sub(r"arg[\1][\2]", body))
     if SCHEDULE:  # the same statements, in an order with short live ranges (schedule.py)
         body = schedule_body(body)
-    if fs.name not in FLAT_FUNCTIONS:  # not in update's law: measured +1 % instructions at -O2
-        body = _boolean_values(body)
     body = _DECLARATIONS.sub(  # one declaration a line (MISRA C:2012 rule 12.3)
         lambda m: "".join(f"{m.group(1)}casadi_real {v};\n" for v in m.group(2).split(", ")), body
     )
@@ -448,8 +446,8 @@ def _c_source(
         or fs.name in FLAT_FUNCTIONS
         or (has_tanh and _uses_hq_tanh(fs.name, real, False) != _uses_hq_tanh(fs.name, real, True))
     )
-    if own_body:
-        bodies.append((body, has_tanh and _uses_hq_tanh(fs.name, real, False)))
+    if own_body:  # MISRA 10.3 (_boolean_values) but in update's flat law: +1 % instructions there
+        bodies.append((_boolean_values(body), has_tanh and _uses_hq_tanh(fs.name, real, False)))
     if flat:  # one body, with a pointer per input and one output array: fewer live pointers
         offsets = np.cumsum([0] + [F.numel_out(i) for i in range(F.n_out())]).tolist()
         names = [n for n, _ in fs.inputs]

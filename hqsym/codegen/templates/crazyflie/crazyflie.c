@@ -318,8 +318,9 @@ void hqsym_cf_update(hqsym_cf_t *self, control_t *control, const setpoint_t *set
     if (!RATE_DO_EXECUTE(RATE_500_HZ, tick)) {
         return; /* the stabilizer holds the last command between 500 Hz ticks */
     }
-    dt = (self->has_tick != 0U) ? (hqsym_real)(uint32_t)(tick - self->last_tick) / (hqsym_real)RATE_MAIN_LOOP
-                        : 1.0f / (hqsym_real)RATE_500_HZ;
+    dt = (self->has_tick != 0U)
+             ? ((hqsym_real)(uint32_t)(tick - self->last_tick) / (hqsym_real)RATE_MAIN_LOOP)
+             : (1.0f / (hqsym_real)RATE_500_HZ);
     self->last_tick = tick;
     self->has_tick = 1;
     self->faults = 0;
