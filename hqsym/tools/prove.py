@@ -11,6 +11,8 @@ entry point and precision:
   integer overflow, a float-to-int conversion out of range, a libc precondition, ...) and
   *non-finite* (an operation that may produce NaN or an infinity);
 * the driver's own ``check`` annotations (``+-Inf`` in any one input field is rejected);
+* the hypotheses: the code generator's ACSL ``admit``s (only ``hq_tanh``'s, what an interval
+  analysis cannot relate: :data:`ADMITTED_FUNCTIONS`; any other fails the run);
 * statement coverage: which statements EVA reached, and each unreached statement with why;
 * the EVA options (the same list for every entry of a mode, :func:`eva_options`) and the time.
 
@@ -24,8 +26,8 @@ Two kinds of entries (:data:`ENTRIES`):
   ``params_valid``, ``update_any``, ``set_logic``, ``law_eval``, ``cf_update``).
 
 The verdict (:attr:`ProveReport.passed`, ``hqsym prove`` exits 1 otherwise): no undefined-behaviour
-alarm, every check proven, and every non-finite alarm inside the justified list of
-``docs/runtime.md`` (the fenced ``prove-justified`` block: per entry, precision, file, function,
+alarm, every check proven, no ``admit`` outside ``hq_tanh``, and every non-finite alarm inside
+the justified list of ``docs/runtime.md`` (the fenced ``prove-justified`` block: per entry, precision, file, function,
 the number of alarms measured there and their cause; :func:`parse_justified`). The MISRA C:2012
 part (:func:`run_misra`) runs cppcheck's MISRA addon over the same C and counts by rule.
 """
@@ -831,7 +833,8 @@ class EntryResult:
     unreached: list[Unreached] = field(default_factory=list)
     unreached_functions: list[str] = field(default_factory=list)
     hypotheses: list[Alarm] = field(default_factory=list)
-    """The generator's ACSL ``admit``s EVA reached and assumed (class ``hypothesis``)."""
+    """The generator's ACSL ``admit``s in the analysed files (class ``hypothesis``): EVA assumes
+    each where it reaches it."""
 
     @property
     def undefined_behaviour(self) -> int:
