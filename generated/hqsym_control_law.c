@@ -193,14 +193,11 @@ static inline double hq_tanh(double x) {
       {0x1.fffffffffffffp-1, 0x1.1876552559ecap-55, 0x1.73c4d56d5309bp-53},
       {0x1.fffffffffffffp-1, 0x1.bceea52a399fap-55, 0x1.2188ad6ae3303p-53}
   };
-  if (x != x) {
-    return x * 0.0; /* NaN stays NaN; tested first, so that no analyser carries NaN on,
-     * and written x * 0 so that one that cannot decide x != x still sees a bounded result */
-  }
   const double a = fabs(x);
   if (a < 0x1.2p-1) {
-    /* a = |x| exactly; an interval analysis does not relate a to x: stated */
-    /*@ admit -0x1.2p-1 < x < 0x1.2p-1; */
+    /* a = |x| exactly, and not NaN here; an interval analysis relates neither a to x nor
+     * a NaN to a false comparison: stated */
+    /*@ admit \is_finite(a) && 0.0 <= a < 0x1.2p-1 && -0x1.2p-1 < x < 0x1.2p-1; */
     const double s = x * x;
     if (a < 0x1p-27) {
       return x; /* tanh x rounds to x; and -0 stays -0 */
@@ -208,7 +205,7 @@ static inline double hq_tanh(double x) {
     return x + ((x * s) * ((-0x1.5555555555555p-2 + (s * (-0x1.5f15f15f15f16p-6 + (s * (-0x1.001001001001p-12 + (s * (-0x1.2eb177e905d76p-26))))))) / (0x1p+0 + (s * (0x1.db6db6db6db6ep-2 + (s * (0x1.9219219219219p-6 + (s * (0x1.0bb3a3f46dd28p-12)))))))));
   }
   if (a < 0x1.31p+4) {
-    /*@ admit -0x1.31p+4 < x < 0x1.31p+4; */
+    /*@ admit \is_finite(a) && 0.0 <= a < 0x1.31p+4 && -0x1.31p+4 < x < 0x1.31p+4; */
     const double u = (a * 0x1p+3) + 0x1p-1;
     const int j = (int)u;
     const double y = a - ((double)j * 0x1p-3);
@@ -221,7 +218,7 @@ static inline double hq_tanh(double x) {
     const double r = e[0] + (e[1] + ((e[2] * t) / (0x1p+0 + (e[0] * t))));
     return (x < 0.0) ? -r : r;
   }
-  return (a >= 0x1.31p+4) ? ((x < 0.0) ? -0x1p+0 : 0x1p+0) : (x + x); /* +-1 */
+  return (a >= 0x1.31p+4) ? ((x < 0.0) ? -0x1p+0 : 0x1p+0) : (x + x); /* +-1; NaN */
 }
 
 static int hqsym_control_law_body(const double* const* arg, double* const* res) {

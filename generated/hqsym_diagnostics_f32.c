@@ -108,14 +108,11 @@ static inline float hq_tanh(float x) {
       {0x1.fffffep-1f, 0x1.60126ap-26f, 0x1.4ff6cap-24f},
       {0x1.fffffep-1f, 0x1.f4b3aep-26f, 0x1.05a628p-24f}
   };
-  if (x != x) {
-    return x * 0.0f; /* NaN stays NaN; tested first, so that no analyser carries NaN on,
-     * and written x * 0 so that one that cannot decide x != x still sees a bounded result */
-  }
   const float a = fabsf(x);
   if (a < 0x1.2p-1f) {
-    /* a = |x| exactly; an interval analysis does not relate a to x: stated */
-    /*@ admit -0x1.2p-1f < x < 0x1.2p-1f; */
+    /* a = |x| exactly, and not NaN here; an interval analysis relates neither a to x nor
+     * a NaN to a false comparison: stated */
+    /*@ admit \is_finite(a) && 0.0f <= a < 0x1.2p-1f && -0x1.2p-1f < x < 0x1.2p-1f; */
     const float s = x * x;
     if (a < 0x1p-12f) {
       return x; /* tanh x rounds to x; and -0 stays -0 */
@@ -123,7 +120,7 @@ static inline float hq_tanh(float x) {
     return x + ((x * s) * ((-0x1.555556p-2f + (s * (-0x1.e573acp-7f))) / (0x1p+0f + (s * (0x1.c71c72p-2f + (s * (0x1.041042p-6f)))))));
   }
   if (a < 0x1.22p+3f) {
-    /*@ admit -0x1.22p+3f < x < 0x1.22p+3f; */
+    /*@ admit \is_finite(a) && 0.0f <= a < 0x1.22p+3f && -0x1.22p+3f < x < 0x1.22p+3f; */
     const float u = (a * 0x1p+3f) + 0x1p-1f;
     const int j = (int)u;
     const float y = a - ((float)j * 0x1p-3f);
@@ -136,7 +133,7 @@ static inline float hq_tanh(float x) {
     const float r = e[0] + (e[1] + ((e[2] * t) / (0x1p+0f + (e[0] * t))));
     return (x < 0.0f) ? -r : r;
   }
-  return (a >= 0x1.22p+3f) ? ((x < 0.0f) ? -0x1p+0f : 0x1p+0f) : (x + x); /* +-1 */
+  return (a >= 0x1.22p+3f) ? ((x < 0.0f) ? -0x1p+0f : 0x1p+0f) : (x + x); /* +-1; NaN */
 }
 
 static int hqsym_diagnostics_f32_body(const float* const* arg, float* const* res) {

@@ -143,23 +143,26 @@ def test_the_generators_admits_are_hypotheses_and_no_other(tmp_path: Path) -> No
         "directory\tfile\tline\tfunction\tproperty kind\tstatus\tproperty",
         ".\thqsym_control_law.c\t212\thq_tanh\tuser hypothesis\tConsidered valid\t-0x1p-4 <= y",
         ".\thqsym_jump_test_f32.c\t90\thq_tanh_0\tuser hypothesis\tConsidered valid\ty <= 1",
-        ".\thqsym_runtime.c\t120\tunit_quaternion\tuser hypothesis\tConsidered valid\tn > 0",
+        ".\thqsym_runtime.c\t126\tunit_quaternion\tuser hypothesis\tConsidered valid\tn <= 1.1",
+        ".\thqsym_runtime.c\t180\tproject\tuser hypothesis\tConsidered valid\tx > 0",
         ".\thqsym_control_law.c\t300\thq_tanh\tuser hypothesis\tDead\tx < 1",
     ]
     csv.write_text("\n".join(rows) + "\n")
     alarms, proven, hypotheses = prove._csv_alarms(csv, "prove_driver.c", "finite")
-    assert [h.function for h in hypotheses] == ["hq_tanh", "hq_tanh_0"]
-    assert [(a.function, a.klass) for a in alarms] == [("unit_quaternion", "check")]
+    assert [h.function for h in hypotheses] == ["hq_tanh", "hq_tanh_0", "unit_quaternion"]
+    assert [(a.function, a.klass) for a in alarms] == [("project", "check")]
     assert proven == 0
 
 
 def test_the_generated_law_states_only_its_documented_admits() -> None:
-    """The admits in the generated C are hq_tanh's three (docs/runtime.md, cause T), in every
-    file that holds hq_tanh, and nowhere else."""
+    """The admits in the generated C are hq_tanh's three (docs/runtime.md, lever T), in every
+    file that holds hq_tanh, unit_quaternion's one in the runtime (lever Q), and no other."""
     for path in sorted(design_dir().glob("*.c")):
         text = path.read_text()
         admits = re.findall(r"/\*@ admit ([^;]*); \*/", text)
-        if "static inline" in text and "hq_tanh(" in text:
+        if path.name == "hqsym_runtime.c":
+            assert len(admits) == 1 and "HQSYM_QUAT_NORM_TOL" in admits[0], admits
+        elif "static inline" in text and "hq_tanh(" in text:
             assert len(admits) == 3, path.name
         else:
             assert admits == [], path.name

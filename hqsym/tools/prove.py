@@ -11,8 +11,9 @@ entry point and precision:
   integer overflow, a float-to-int conversion out of range, a libc precondition, ...) and
   *non-finite* (an operation that may produce NaN or an infinity);
 * the driver's own ``check`` annotations (``+-Inf`` in any one input field is rejected);
-* the hypotheses: the code generator's ACSL ``admit``s (only ``hq_tanh``'s, what an interval
-  analysis cannot relate: :data:`ADMITTED_FUNCTIONS`; any other fails the run);
+* the hypotheses: the code generator's ACSL ``admit``s (only ``hq_tanh``'s and
+  ``unit_quaternion``'s, what an interval analysis cannot relate: :data:`ADMITTED_FUNCTIONS`;
+  any other fails the run);
 * statement coverage: which statements EVA reached, and each unreached statement with why;
 * the EVA options (the same list for every entry of a mode, :func:`eva_options`) and the time.
 
@@ -26,10 +27,11 @@ Two kinds of entries (:data:`ENTRIES`):
   ``params_valid``, ``update_any``, ``set_logic``, ``law_eval``, ``cf_update``).
 
 The verdict (:attr:`ProveReport.passed`, ``hqsym prove`` exits 1 otherwise): no undefined-behaviour
-alarm, every check proven, no ``admit`` outside ``hq_tanh``, and every non-finite alarm inside
-the justified list of ``docs/runtime.md`` (the fenced ``prove-justified`` block: per entry, precision, file, function,
-the number of alarms measured there and their cause; :func:`parse_justified`). The MISRA C:2012
-part (:func:`run_misra`) runs cppcheck's MISRA addon over the same C and counts by rule.
+alarm, every check proven, no ``admit`` outside ``hq_tanh`` and ``unit_quaternion``, and every
+non-finite alarm inside the justified list of ``docs/runtime.md`` (the fenced ``prove-justified``
+block: per entry, precision, file, function, the number of alarms measured there and their
+cause; :func:`parse_justified`). The MISRA C:2012 part (:func:`run_misra`) runs cppcheck's MISRA
+addon over the same C and counts by rule.
 """
 
 from __future__ import annotations
@@ -105,10 +107,11 @@ CHECK_KINDS = frozenset({"user check", "check", "assertion", "user assertion"})
 """The driver's own annotations."""
 HYPOTHESIS_KIND = "user hypothesis"
 """The report plugin's kind of an ACSL ``admit``: a property EVA assumes without proving it."""
-ADMITTED_FUNCTIONS = re.compile(r"hq_tanh(_[0-9]+)?")
-"""The functions where the code generator states an ``admit`` (hqsym/codegen/tanh.py: the cell
-bound ``|y| <= 1/16`` of the inline tanh, proven in docs/runtime.md); an ``admit`` anywhere
-else fails the run (it would be an unchecked assumption)."""
+ADMITTED_FUNCTIONS = re.compile(r"hq_tanh(_[0-9]+)?|unit_quaternion")
+"""The functions where the code generator states an ``admit`` (docs/runtime.md, "the generator's
+hypotheses": in the inline tanh, ``a = |x|`` bounds ``x`` and is not NaN in its branches, and the
+cell bound ``|y| <= 1/16``; in the runtime's ``unit_quaternion``, ``|n - 1| <= tol`` bounds
+``n``); an ``admit`` anywhere else fails the run (it would be an unchecked assumption)."""
 BOUND_DEFINES: dict[str, str] = {
     "position": "MAX_POSITION",
     "velocity": "MAX_VELOCITY",

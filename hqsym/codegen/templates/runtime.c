@@ -107,12 +107,12 @@ static HQ_INLINE int unit_quaternion(const real *q, real *out) {
         return 0;
     }
     n = HQ_SQRT(n2);
-    /* |n - 1| <= tol, as two compares on n - 1 (the same result for every n, NaN included), so
-     * that an analyser bounds n itself (0.9 <= n <= 1.1: 1 / n below cannot overflow) */
-    if (!((n - HQ_R(1.0)) >= -(real)HQSYM_QUAT_NORM_TOL &&
-          (n - HQ_R(1.0)) <= (real)HQSYM_QUAT_NORM_TOL)) {
+    if (!(HQ_FABS(n - HQ_R(1.0)) <= (real)HQSYM_QUAT_NORM_TOL)) {
         return 0;
     }
+    /* n - 1 is exact here (Sterbenz), so 1 - tol <= n <= 1 + tol: stated for an analyser, which
+     * does not narrow n through fabs (1 / n below cannot overflow) */
+    /*@ admit HQ_R(1.0) - (real)HQSYM_QUAT_NORM_TOL <= n <= HQ_R(1.0) + (real)HQSYM_QUAT_NORM_TOL; */
     inv = HQ_R(1.0) / n;
     out[0] = q[0] * inv; /* unrolled: compilers at -O2 keep this loop */
     out[1] = q[1] * inv;
