@@ -462,7 +462,8 @@ def test_embedded_measures_a_user_design(tmp_path: Path) -> None:
     assert r.exit_code == 0 and r.statuses_match_host
     assert r.max_rel_error_vs_double < 1e-4  # docs/designs.md: float32 bound ~1e-5
     assert r.double_symbols == [] and r.heap_symbols == []
-    assert any(k.startswith("lean_control_law_f32") for k in r.breakdown_typical)
+    # the law's flat entry (its body inlined into lean_control_law_flat_f32 or not)
+    assert any(k.startswith("lean_control_law") for k in r.breakdown_typical)
     with pytest.raises(DesignError, match="emits double only"):
         embedded.measure(tmp_path, Design(default_design().spec, prefix="dbl",
                                           precisions=("double",)))  # fmt: skip
