@@ -42,183 +42,240 @@ static double casadi_fabs(double x) { return fabs(x); }
 static double casadi_sq(double x) { return x * x; }
 /* tanh without libm (hqsym/codegen/tanh.py), within 1 ulp of the correctly rounded value
  * (docs/runtime.md): x itself below 2^-27; below 9/16, [3/3] Pade in s = x^2; below 305/16, about the nearest c = j/8 (y = |x| - c exact, |y| <= 1/16): T + (1 - T^2) t / (1 + T t), T = tanh c in two parts, t = tanh y by its Taylor series to y^11; beyond, +-1; NaN stays NaN */
-static const double hq_tanh_tab[148][3] = { /* T_hi, T_lo, 1 - T^2 at c = j/8, j >= 5 */
-    {0x1.1bf47eabb8f95p-1, 0x1.2221cd286d06p-55, 0x1.6284c3374f815p-1},
-    {0x1.45323e552f228p-1, 0x1.39d5832bf78fbp-56, 0x1.3173b1efa6ef5p-1},
-    {0x1.686650b8c2015p-1, 0x1.9fa72eaddbf64p-57, 0x1.02500a09f8d6ep-1},
-    {0x1.85efab514f394p-1, 0x1.5618caf8a4f11p-55, 0x1.ae0dc0f990c45p-2},
-    {0x1.9e5cb5ba44d69p-1, 0x1.7077d97de80bdp-56, 0x1.615002a66a779p-2},
-    {0x1.b2523bb6b2deep-1, 0x1.3b6dd4e6b805ap-56, 0x1.1f25131e3a8cp-2},
-    {0x1.c278a52a4e478p-1, -0x1.33e1519ca472fp-55, 0x1.cea744f805278p-3},
-    {0x1.cf6f9786df577p-1, 0x1.834edd51ae31ep-55, 0x1.72165282c6f72p-3},
-    {0x1.d9c6fafe61c78p-1, 0x1.478491cdd4ae2p-55, 0x1.265e33ad862f4p-3},
-    {0x1.e1fbf97e33527p-1, -0x1.f8e008ea19093p-56, 0x1.d22ca1c24a139p-4},
-    {0x1.e8789ecec0ddap-1, 0x1.7e1eab8804de2p-55, 0x1.6fcfa6d9f1693p-4},
-    {0x1.ed9505e1bc3d4p-1, -0x1.661de681e0bedp-56, 0x1.2162c262e051bp-4},
-    {0x1.f1994df724fc8p-1, 0x1.a807b9bfbce1ep-56, 0x1.c65b1bc0c9d5dp-5},
-    {0x1.f4bfd6c2dfd1ep-1, 0x1.317fd15ea24bbp-56, 0x1.64108aa4d5fe3p-5},
-    {0x1.f73776b2aa2dbp-1, 0x1.6f5a4f15330efp-55, 0x1.16a7fc4d7b907p-5},
-    {0x1.f9258260a71c2p-1, -0x1.c47c0e1b448e9p-56, 0x1.b3afe1fba5c7bp-6},
-    {0x1.faa7934b75ebdp-1, 0x1.aaf95f2c25183p-62, 0x1.545200830a434p-6},
-    {0x1.fbd509ae7ae3ep-1, 0x1.9696536212641p-55, 0x1.09a7a5dc88713p-6},
-    {0x1.fcc04cdbcdc4cp-1, -0x1.0c4608246dd7dp-55, 0x1.9e87d088d26a1p-7},
-    {0x1.fd77d111a0bp-1, -0x1.df50f574f4805p-57, 0x1.434a517bbc5f4p-7},
-    {0x1.fe06eb0688212p-1, 0x1.04beec232acfcp-55, 0x1.f81bd88762252p-8},
-    {0x1.fe76795d353ap-1, 0x1.5ace83f582f4p-55, 0x1.88ef67211da0bp-8},
-    {0x1.fecd6b7ea3128p-1, 0x1.b989950b37e25p-58, 0x1.3238b786138p-8},
-    {0x1.ff112c63a9077p-1, 0x1.dd386dfa2fce9p-56, 0x1.dd37d19b22b21p-9},
-    {0x1.ff45f6d36133bp-1, -0x1.eb77cbd10e471p-57, 0x1.73cec093032dfp-9},
-    {0x1.ff6f17a754772p-1, 0x1.ab2a4af36d491p-59, 0x1.21a7ae3bc0d76p-9},
-    {0x1.ff8f21cdaaa63p-1, -0x1.cdcc19c75491ap-58, 0x1.c3470628813f1p-10},
-    {0x1.ffa81708a0b42p-1, 0x1.6857246c19dc6p-57, 0x1.5f85ad510b691p-10},
-    {0x1.ffbb87d07c5dfp-1, -0x1.a7f06755d5cb8p-58, 0x1.11ce6dfcddc1p-10},
-    {0x1.ffcaac3f20e66p-1, -0x1.17aa45074b7ddp-56, 0x1.aa87cf66470c5p-11},
-    {0x1.ffd677867b57fp-1, 0x1.fba90a0575772p-55, 0x1.4c365225e497ap-11},
-    {0x1.ffdfa72153983p-1, 0x1.dce38e4a4fd45p-55, 0x1.02bec8b634601p-11},
-    {0x1.ffe6cead12cddp-1, -0x1.5e0615fc05792p-55, 0x1.930b442456a1ap-12},
-    {0x1.ffec61279a3a4p-1, 0x1.fb7793991ca3ep-55, 0x1.39e782819fc19p-12},
-    {0x1.fff0b823ae6e6p-1, 0x1.5339fc782c835p-56, 0x1.e8f43e32479bdp-13},
-    {0x1.fff419668df11p-1, 0x1.a800b7186cb57p-56, 0x1.7ccec13a9e846p-13},
-    {0x1.fff6bb483cc79p-1, 0x1.991dd2330733dp-58, 0x1.2894492c1ef9cp-13},
-    {0x1.fff8c81c6dc34p-1, -0x1.bd986837c49f7p-57, 0x1.cdf5a2e4d7481p-14},
-    {0x1.fffa60da976aap-1, 0x1.7a99926c36d0bp-55, 0x1.67c7607efd52p-14},
-    {0x1.fffb9f2fc1e91p-1, 0x1.c6ff489c15417p-55, 0x1.1832dcd3cdae3p-14},
-    {0x1.fffc971b3c075p-1, -0x1.032235fa0e8a5p-56, 0x1.b470edf17093ap-15},
-    {0x1.fffd583014825p-1, 0x1.43254f5626af6p-57, 0x1.53e71416c3dcp-15},
-    {0x1.fffdee8f80351p-1, 0x1.bdf129e9498afp-55, 0x1.08b7b70730519p-15},
-    {0x1.fffe63abe253cp-1, -0x1.122cec4a8d9aap-56, 0x1.9c5377a48b5aep-16},
-    {0x1.fffebee0b3dap-1, -0x1.ea7eec0a70d11p-55, 0x1.411ee77227774p-16},
-    {0x1.ffff05e8d3192p-1, -0x1.b5a824232e239p-55, 0x1.f42ddfa52ac73p-17},
-    {0x1.ffff3d3aa8e64p-1, -0x1.c101986bbebe9p-55, 0x1.858a641bb5f6fp-17},
-    {0x1.ffff684fec9b9p-1, -0x1.99dc6e0dd88eep-57, 0x1.2f5ff9d84b362p-17},
-    {0x1.ffff89dd88ac1p-1, 0x1.8bacf20cacafcp-55, 0x1.d889a6cbdc9ffp-18},
-    {0x1.ffffa3ff22708p-1, 0x1.bb4fb24ef6e53p-56, 0x1.7003552d52e5ap-18},
-    {0x1.ffffb859011e1p-1, 0x1.3a747e0bc8dbp-55, 0x1.1e9be7799e07ep-18},
-    {0x1.ffffc832750f2p-1, -0x1.29717fa82502dp-56, 0x1.be6c3f3325207p-19},
-    {0x1.ffffd48a67f5p-1, 0x1.e022c957cd234p-55, 0x1.5bacb19655cbap-19},
-    {0x1.ffffde2760a41p-1, 0x1.bd199f302a22dp-55, 0x1.0ec4f1ec2796dp-19},
-    {0x1.ffffe5a3fc05bp-1, 0x1.7502766acd1b5p-55, 0x1.a5c034c95b389p-20},
-    {0x1.ffffeb78a3c73p-1, 0x1.ca5af79411c48p-56, 0x1.4875bcf70ec79p-20},
-    {0x1.fffff0031efd4p-1, -0x1.26935a8beaae1p-55, 0x1.ff9c185bb1f9p-21},
-    {0x1.fffff38c76668p-1, 0x1.ae016b204d28dp-55, 0x1.8e712e56e0a4ep-21},
-    {0x1.fffff64d8b0f1p-1, -0x1.422220fd5eb61p-58, 0x1.364e9b2dcf23fp-21},
-    {0x1.fffff872a91f8p-1, 0x1.a43b839b4eb63p-55, 0x1.e355b48dcf33p-22},
-    {0x1.fffffa1e50522p-1, -0x1.e86b27d1d5c93p-56, 0x1.786be94f77046p-22},
-    {0x1.fffffb6b5ecf3p-1, 0x1.326c479d9e8c5p-58, 0x1.25284ae4246dbp-22},
-    {0x1.fffffc6ec14dfp-1, 0x1.0e5b03d22c5a8p-55, 0x1.c89f576ea741dp-23},
-    {0x1.fffffd38c39fp-1, 0x1.5984ff48dda05p-56, 0x1.639e2f87a66cep-23},
-    {0x1.fffffdd616c5bp-1, 0x1.7fb5e13bdf669p-56, 0x1.14f49c90b01bdp-23},
-    {0x1.fffffe509d179p-1, -0x1.046cdac60a2b9p-56, 0x1.af62e7bc4d4d8p-24},
-    {0x1.fffffeb00934fp-1, -0x1.682b9b57905fbp-55, 0x1.4ff6caa766b91p-24},
-    {0x1.fffffefa59d78p-1, -0x1.df75af12fa18fp-56, 0x1.05a62840e3dccp-24},
-    {0x1.ffffff343a3e1p-1, 0x1.6fd7d0f114cafp-55, 0x1.978b838367a45p-25},
-    {0x1.ffffff614d446p-1, 0x1.d7b1395df2e0ep-57, 0x1.3d65770b200f6p-25},
-    {0x1.ffffff8467de6p-1, -0x1.9fe959d08c37ep-55, 0x1.ee60865e530aep-26},
-    {0x1.ffffff9fbea41p-1, -0x1.d28c2e104e8b2p-56, 0x1.81056faa634bdp-26},
-    {0x1.ffffffb5094a4p-1, 0x1.bfe0b873da96ap-55, 0x1.2bdad6ce0e65bp-26},
-    {0x1.ffffffc59e429p-1, 0x1.dce0e8a2248b9p-55, 0x1.d30deb29c304ap-27},
-    {0x1.ffffffd2883fp-1, -0x1.6fe697aa6930dp-57, 0x1.6bbe07fb5891p-27},
-    {0x1.ffffffdc96f35p-1, 0x1.54a515b0b44b4p-55, 0x1.1b48654b9f942p-27},
-    {0x1.ffffffe46c21ep-1, 0x1.4b2baafa8c2e8p-56, 0x1.b93de1cab8719p-28},
-    {0x1.ffffffea85c5p-1, 0x1.865157349ea79p-57, 0x1.57a3afe065ca6p-28},
-    {0x1.ffffffef45f95p-1, -0x1.c9eb431216314p-56, 0x1.0ba06b34de485p-28},
-    {0x1.fffffff2f9279p-1, 0x1.eee4a5133d9a7p-55, 0x1.a0db0d03401c3p-29},
-    {0x1.fffffff5dad1ep-1, 0x1.9eaef7ffb04cep-58, 0x1.44a5c3e2dda88p-29},
-    {0x1.fffffff819506p-1, 0x1.78d1ef92bc32ap-55, 0x1.f9abe6834738cp-30},
-    {0x1.fffffff9d8bb1p-1, -0x1.d247df7d663b1p-55, 0x1.89d13dcfea0b6p-30},
-    {0x1.fffffffb352ddp-1, 0x1.05799f8a2cd4dp-59, 0x1.32b48bee38f1fp-30},
-    {0x1.fffffffc448dp-1, 0x1.0628cfeb70767p-56, 0x1.ddb97ef81971bp-31},
-    {0x1.fffffffd17e54p-1, -0x1.5d3444c3fbf9fp-55, 0x1.740d62b95a2e1p-31},
-    {0x1.fffffffdbc7dap-1, 0x1.ae28ee7a41f93p-56, 0x1.21c12e513316ap-31},
-    {0x1.fffffffe3cad8p-1, 0x1.bd873fdf5e788p-57, 0x1.c3527e41b1d53p-32},
-    {0x1.fffffffea0828p-1, 0x1.fc30ebd1a52b6p-55, 0x1.5f7d780ec3aa6p-32},
-    {0x1.fffffffeee426p-1, -0x1.ba9678d377e19p-56, 0x1.11bda374e3c42p-32},
-    {0x1.ffffffff2acf8p-1, -0x1.4382ec1f5b127p-55, 0x1.aa610a1bbe9c1p-33},
-    {0x1.ffffffff59f7cp-1, 0x1.c068ebadaead9p-56, 0x1.4c1078fe2679fp-33},
-    {0x1.ffffffff7eb1bp-1, -0x1.481e33111f2aep-55, 0x1.029caa40d0f08p-33},
-    {0x1.ffffffff9b4bep-1, 0x1.4888fc7dd3437p-58, 0x1.92d07d6ec669dp-34},
-    {0x1.ffffffffb1927p-1, -0x1.17ee9c1be124ap-55, 0x1.39b6517ed1badp-34},
-    {0x1.ffffffffc2eb9p-1, 0x1.6e883ca81457fp-58, 0x1.e8a37a45c1e7ep-35},
-    {0x1.ffffffffd06e5p-1, 0x1.462dbfe43764dp-55, 0x1.7c8d573a3655ep-35},
-    {0x1.ffffffffdaf4p-1, 0x1.77e890a5e1459p-55, 0x1.285fd102e3325p-35},
-    {0x1.ffffffffe325ep-1, -0x1.ec966a7590879p-58, 0x1.cda20f64a651fp-36},
-    {0x1.ffffffffe987bp-1, -0x1.53800003eb7d6p-56, 0x1.67852a6ff81cep-36},
-    {0x1.ffffffffee801p-1, 0x1.886c3e337af5bp-55, 0x1.17fe9de4ebaa3p-36},
-    {0x1.fffffffff25f1p-1, -0x1.7395212c5406fp-55, 0x1.b41eb9ca8ac84p-37},
-    {0x1.fffffffff562dp-1, -0x1.1d68aedc44715p-55, 0x1.53a68eb453e8ep-37},
-    {0x1.fffffffff7bbdp-1, 0x1.acf13472073c9p-55, 0x1.0885298763a45p-37},
-    {0x1.fffffffff98ffp-1, -0x1.6e85c56ecb55ep-57, 0x1.9c045ba16ec49p-38},
-    {0x1.fffffffffafc8p-1, -0x1.11f58e137a343p-55, 0x1.40e111f58c814p-38},
-    {0x1.fffffffffc186p-1, 0x1.5ae3daa451f83p-55, 0x1.f3cd4a3848cf7p-39},
-    {0x1.fffffffffcf58p-1, 0x1.fc5257d898dd9p-57, 0x1.853f01d6d2ebcp-39},
-    {0x1.fffffffffda1bp-1, 0x1.6a9857f15d733p-55, 0x1.2f252acf4f69dp-39},
-    {0x1.fffffffffe27dp-1, 0x1.08f55fdf5747ep-56, 0x1.d82dee153f679p-40},
-    {0x1.fffffffffe904p-1, 0x1.0b19d14b69479p-55, 0x1.6fbbd398ba4e5p-40},
-    {0x1.fffffffffee1ap-1, -0x1.0aebadfe7b033p-55, 0x1.1e642baeb7a9dp-40},
-    {0x1.ffffffffff20fp-1, 0x1.53c4fb8833c61p-55, 0x1.be1561d8235d3p-41},
-    {0x1.ffffffffff525p-1, -0x1.205788e8e4ef4p-55, 0x1.5b6902bc470c4p-41},
-    {0x1.ffffffffff78bp-1, 0x1.f92a78022264cp-55, 0x1.0e9036ac3fcb3p-41},
-    {0x1.ffffffffff96ap-1, 0x1.1f3d538340ee1p-55, 0x1.a56e0c2ac7a09p-42},
-    {0x1.ffffffffffadfp-1, 0x1.485fdebb1334dp-56, 0x1.4835bd010a0d2p-42},
-    {0x1.ffffffffffc02p-1, -0x1.c3211959040fdp-55, 0x1.ff3864232b00ap-43},
-    {0x1.ffffffffffce4p-1, -0x1.1c2a6ec72263ep-55, 0x1.8e23854dd8d0fp-43},
-    {0x1.ffffffffffd94p-1, -0x1.21e24d3afdc18p-56, 0x1.36121e24d3a42p-43},
-    {0x1.ffffffffffe1dp-1, 0x1.109f8c288a6bcp-58, 0x1.e2f77b039ead7p-44},
-    {0x1.ffffffffffe88p-1, -0x1.1431aa4fa1d1ap-56, 0x1.7822863549eb9p-44},
-    {0x1.ffffffffffedbp-1, 0x1.0dd4380a978b1p-57, 0x1.24ef22bc7f515p-44},
-    {0x1.fffffffffff1cp-1, -0x1.193dd859009dbp-56, 0x1.c8464f761639dp-45},
-    {0x1.fffffffffff4ep-1, 0x1.4e4ed89781e33p-55, 0x1.6358d893b43b3p-45},
-    {0x1.fffffffffff76p-1, -0x1.7d378daf838afp-55, 0x1.14be9bc6d7bf7p-45},
-    {0x1.fffffffffff94p-1, 0x1.e26c5c15c98a6p-56, 0x1.af0ec9d1f5186p-46},
-    {0x1.fffffffffffacp-1, 0x1.2ae0e2289cff3p-57, 0x1.4fb547c775d7p-46},
-    {0x1.fffffffffffbfp-1, -0x1.7322ef4a1b117p-55, 0x1.057322ef4a1ap-46},
-    {0x1.fffffffffffcdp-1, 0x1.87e9fe91291a1p-57, 0x1.973c0b00b76a3p-47},
-    {0x1.fffffffffffd8p-1, 0x1.6c36b175976edp-55, 0x1.3d27929d14d06p-47},
-    {0x1.fffffffffffe1p-1, 0x1.ffe1129d56f11p-57, 0x1.ee001eed62a82p-48},
-    {0x1.fffffffffffe8p-1, -0x1.74b66f2ff2b3cp-58, 0x1.80ba5b3797f8dp-48},
-    {0x1.fffffffffffedp-1, 0x1.17e8893894862p-55, 0x1.2ba05ddb1dad9p-48},
-    {0x1.ffffffffffff1p-1, 0x1.a9a511bd24012p-55, 0x1.d2b2d77216df9p-49},
-    {0x1.ffffffffffff5p-1, -0x1.6ee334b3e1b84p-55, 0x1.6b7719a59f0d8p-49},
-    {0x1.ffffffffffff7p-1, 0x1.3bb61ce95b2fcp-56, 0x1.1b11278c5a932p-49},
-    {0x1.ffffffffffff9p-1, 0x1.c60a5c49a5257p-57, 0x1.b8e7d68ed96b4p-50},
-    {0x1.ffffffffffffbp-1, -0x1.760ad08982973p-55, 0x1.5760ad0898295p-50},
-    {0x1.ffffffffffffcp-1, -0x1.6d875fbbc0c4dp-56, 0x1.0b6c3afdde061p-50},
-    {0x1.ffffffffffffdp-1, -0x1.044e18dff7af5p-55, 0x1.a089c31bfef5dp-51},
-    {0x1.ffffffffffffdp-1, 0x1.dccc571ea20c3p-55, 0x1.4466751c2bbe7p-51},
-    {0x1.ffffffffffffep-1, 0x1.adad4c877b1eep-59, 0x1.f9494acde2137p-52},
-    {0x1.ffffffffffffep-1, 0x1.d9ee380d67eaep-55, 0x1.898471fca6054p-52},
-    {0x1.fffffffffffffp-1, -0x1.93c5e6b874c05p-56, 0x1.3278bcd70e98p-52},
-    {0x1.fffffffffffffp-1, 0x1.151d4ce7f09c7p-57, 0x1.dd5c566301ec7p-53},
-    {0x1.fffffffffffffp-1, 0x1.1876552559ecap-55, 0x1.73c4d56d5309bp-53},
-    {0x1.fffffffffffffp-1, 0x1.bceea52a399fap-55, 0x1.2188ad6ae3303p-53}
-};
 static inline double hq_tanh(double x) {
+  static const double hq_tanh_tab[148][3] = { /* T_hi, T_lo, 1 - T^2 at c = j/8, j >= 5 */
+      {0x1.1bf47eabb8f95p-1, 0x1.2221cd286d06p-55, 0x1.6284c3374f815p-1},
+      {0x1.45323e552f228p-1, 0x1.39d5832bf78fbp-56, 0x1.3173b1efa6ef5p-1},
+      {0x1.686650b8c2015p-1, 0x1.9fa72eaddbf64p-57, 0x1.02500a09f8d6ep-1},
+      {0x1.85efab514f394p-1, 0x1.5618caf8a4f11p-55, 0x1.ae0dc0f990c45p-2},
+      {0x1.9e5cb5ba44d69p-1, 0x1.7077d97de80bdp-56, 0x1.615002a66a779p-2},
+      {0x1.b2523bb6b2deep-1, 0x1.3b6dd4e6b805ap-56, 0x1.1f25131e3a8cp-2},
+      {0x1.c278a52a4e478p-1, -0x1.33e1519ca472fp-55, 0x1.cea744f805278p-3},
+      {0x1.cf6f9786df577p-1, 0x1.834edd51ae31ep-55, 0x1.72165282c6f72p-3},
+      {0x1.d9c6fafe61c78p-1, 0x1.478491cdd4ae2p-55, 0x1.265e33ad862f4p-3},
+      {0x1.e1fbf97e33527p-1, -0x1.f8e008ea19093p-56, 0x1.d22ca1c24a139p-4},
+      {0x1.e8789ecec0ddap-1, 0x1.7e1eab8804de2p-55, 0x1.6fcfa6d9f1693p-4},
+      {0x1.ed9505e1bc3d4p-1, -0x1.661de681e0bedp-56, 0x1.2162c262e051bp-4},
+      {0x1.f1994df724fc8p-1, 0x1.a807b9bfbce1ep-56, 0x1.c65b1bc0c9d5dp-5},
+      {0x1.f4bfd6c2dfd1ep-1, 0x1.317fd15ea24bbp-56, 0x1.64108aa4d5fe3p-5},
+      {0x1.f73776b2aa2dbp-1, 0x1.6f5a4f15330efp-55, 0x1.16a7fc4d7b907p-5},
+      {0x1.f9258260a71c2p-1, -0x1.c47c0e1b448e9p-56, 0x1.b3afe1fba5c7bp-6},
+      {0x1.faa7934b75ebdp-1, 0x1.aaf95f2c25183p-62, 0x1.545200830a434p-6},
+      {0x1.fbd509ae7ae3ep-1, 0x1.9696536212641p-55, 0x1.09a7a5dc88713p-6},
+      {0x1.fcc04cdbcdc4cp-1, -0x1.0c4608246dd7dp-55, 0x1.9e87d088d26a1p-7},
+      {0x1.fd77d111a0bp-1, -0x1.df50f574f4805p-57, 0x1.434a517bbc5f4p-7},
+      {0x1.fe06eb0688212p-1, 0x1.04beec232acfcp-55, 0x1.f81bd88762252p-8},
+      {0x1.fe76795d353ap-1, 0x1.5ace83f582f4p-55, 0x1.88ef67211da0bp-8},
+      {0x1.fecd6b7ea3128p-1, 0x1.b989950b37e25p-58, 0x1.3238b786138p-8},
+      {0x1.ff112c63a9077p-1, 0x1.dd386dfa2fce9p-56, 0x1.dd37d19b22b21p-9},
+      {0x1.ff45f6d36133bp-1, -0x1.eb77cbd10e471p-57, 0x1.73cec093032dfp-9},
+      {0x1.ff6f17a754772p-1, 0x1.ab2a4af36d491p-59, 0x1.21a7ae3bc0d76p-9},
+      {0x1.ff8f21cdaaa63p-1, -0x1.cdcc19c75491ap-58, 0x1.c3470628813f1p-10},
+      {0x1.ffa81708a0b42p-1, 0x1.6857246c19dc6p-57, 0x1.5f85ad510b691p-10},
+      {0x1.ffbb87d07c5dfp-1, -0x1.a7f06755d5cb8p-58, 0x1.11ce6dfcddc1p-10},
+      {0x1.ffcaac3f20e66p-1, -0x1.17aa45074b7ddp-56, 0x1.aa87cf66470c5p-11},
+      {0x1.ffd677867b57fp-1, 0x1.fba90a0575772p-55, 0x1.4c365225e497ap-11},
+      {0x1.ffdfa72153983p-1, 0x1.dce38e4a4fd45p-55, 0x1.02bec8b634601p-11},
+      {0x1.ffe6cead12cddp-1, -0x1.5e0615fc05792p-55, 0x1.930b442456a1ap-12},
+      {0x1.ffec61279a3a4p-1, 0x1.fb7793991ca3ep-55, 0x1.39e782819fc19p-12},
+      {0x1.fff0b823ae6e6p-1, 0x1.5339fc782c835p-56, 0x1.e8f43e32479bdp-13},
+      {0x1.fff419668df11p-1, 0x1.a800b7186cb57p-56, 0x1.7ccec13a9e846p-13},
+      {0x1.fff6bb483cc79p-1, 0x1.991dd2330733dp-58, 0x1.2894492c1ef9cp-13},
+      {0x1.fff8c81c6dc34p-1, -0x1.bd986837c49f7p-57, 0x1.cdf5a2e4d7481p-14},
+      {0x1.fffa60da976aap-1, 0x1.7a99926c36d0bp-55, 0x1.67c7607efd52p-14},
+      {0x1.fffb9f2fc1e91p-1, 0x1.c6ff489c15417p-55, 0x1.1832dcd3cdae3p-14},
+      {0x1.fffc971b3c075p-1, -0x1.032235fa0e8a5p-56, 0x1.b470edf17093ap-15},
+      {0x1.fffd583014825p-1, 0x1.43254f5626af6p-57, 0x1.53e71416c3dcp-15},
+      {0x1.fffdee8f80351p-1, 0x1.bdf129e9498afp-55, 0x1.08b7b70730519p-15},
+      {0x1.fffe63abe253cp-1, -0x1.122cec4a8d9aap-56, 0x1.9c5377a48b5aep-16},
+      {0x1.fffebee0b3dap-1, -0x1.ea7eec0a70d11p-55, 0x1.411ee77227774p-16},
+      {0x1.ffff05e8d3192p-1, -0x1.b5a824232e239p-55, 0x1.f42ddfa52ac73p-17},
+      {0x1.ffff3d3aa8e64p-1, -0x1.c101986bbebe9p-55, 0x1.858a641bb5f6fp-17},
+      {0x1.ffff684fec9b9p-1, -0x1.99dc6e0dd88eep-57, 0x1.2f5ff9d84b362p-17},
+      {0x1.ffff89dd88ac1p-1, 0x1.8bacf20cacafcp-55, 0x1.d889a6cbdc9ffp-18},
+      {0x1.ffffa3ff22708p-1, 0x1.bb4fb24ef6e53p-56, 0x1.7003552d52e5ap-18},
+      {0x1.ffffb859011e1p-1, 0x1.3a747e0bc8dbp-55, 0x1.1e9be7799e07ep-18},
+      {0x1.ffffc832750f2p-1, -0x1.29717fa82502dp-56, 0x1.be6c3f3325207p-19},
+      {0x1.ffffd48a67f5p-1, 0x1.e022c957cd234p-55, 0x1.5bacb19655cbap-19},
+      {0x1.ffffde2760a41p-1, 0x1.bd199f302a22dp-55, 0x1.0ec4f1ec2796dp-19},
+      {0x1.ffffe5a3fc05bp-1, 0x1.7502766acd1b5p-55, 0x1.a5c034c95b389p-20},
+      {0x1.ffffeb78a3c73p-1, 0x1.ca5af79411c48p-56, 0x1.4875bcf70ec79p-20},
+      {0x1.fffff0031efd4p-1, -0x1.26935a8beaae1p-55, 0x1.ff9c185bb1f9p-21},
+      {0x1.fffff38c76668p-1, 0x1.ae016b204d28dp-55, 0x1.8e712e56e0a4ep-21},
+      {0x1.fffff64d8b0f1p-1, -0x1.422220fd5eb61p-58, 0x1.364e9b2dcf23fp-21},
+      {0x1.fffff872a91f8p-1, 0x1.a43b839b4eb63p-55, 0x1.e355b48dcf33p-22},
+      {0x1.fffffa1e50522p-1, -0x1.e86b27d1d5c93p-56, 0x1.786be94f77046p-22},
+      {0x1.fffffb6b5ecf3p-1, 0x1.326c479d9e8c5p-58, 0x1.25284ae4246dbp-22},
+      {0x1.fffffc6ec14dfp-1, 0x1.0e5b03d22c5a8p-55, 0x1.c89f576ea741dp-23},
+      {0x1.fffffd38c39fp-1, 0x1.5984ff48dda05p-56, 0x1.639e2f87a66cep-23},
+      {0x1.fffffdd616c5bp-1, 0x1.7fb5e13bdf669p-56, 0x1.14f49c90b01bdp-23},
+      {0x1.fffffe509d179p-1, -0x1.046cdac60a2b9p-56, 0x1.af62e7bc4d4d8p-24},
+      {0x1.fffffeb00934fp-1, -0x1.682b9b57905fbp-55, 0x1.4ff6caa766b91p-24},
+      {0x1.fffffefa59d78p-1, -0x1.df75af12fa18fp-56, 0x1.05a62840e3dccp-24},
+      {0x1.ffffff343a3e1p-1, 0x1.6fd7d0f114cafp-55, 0x1.978b838367a45p-25},
+      {0x1.ffffff614d446p-1, 0x1.d7b1395df2e0ep-57, 0x1.3d65770b200f6p-25},
+      {0x1.ffffff8467de6p-1, -0x1.9fe959d08c37ep-55, 0x1.ee60865e530aep-26},
+      {0x1.ffffff9fbea41p-1, -0x1.d28c2e104e8b2p-56, 0x1.81056faa634bdp-26},
+      {0x1.ffffffb5094a4p-1, 0x1.bfe0b873da96ap-55, 0x1.2bdad6ce0e65bp-26},
+      {0x1.ffffffc59e429p-1, 0x1.dce0e8a2248b9p-55, 0x1.d30deb29c304ap-27},
+      {0x1.ffffffd2883fp-1, -0x1.6fe697aa6930dp-57, 0x1.6bbe07fb5891p-27},
+      {0x1.ffffffdc96f35p-1, 0x1.54a515b0b44b4p-55, 0x1.1b48654b9f942p-27},
+      {0x1.ffffffe46c21ep-1, 0x1.4b2baafa8c2e8p-56, 0x1.b93de1cab8719p-28},
+      {0x1.ffffffea85c5p-1, 0x1.865157349ea79p-57, 0x1.57a3afe065ca6p-28},
+      {0x1.ffffffef45f95p-1, -0x1.c9eb431216314p-56, 0x1.0ba06b34de485p-28},
+      {0x1.fffffff2f9279p-1, 0x1.eee4a5133d9a7p-55, 0x1.a0db0d03401c3p-29},
+      {0x1.fffffff5dad1ep-1, 0x1.9eaef7ffb04cep-58, 0x1.44a5c3e2dda88p-29},
+      {0x1.fffffff819506p-1, 0x1.78d1ef92bc32ap-55, 0x1.f9abe6834738cp-30},
+      {0x1.fffffff9d8bb1p-1, -0x1.d247df7d663b1p-55, 0x1.89d13dcfea0b6p-30},
+      {0x1.fffffffb352ddp-1, 0x1.05799f8a2cd4dp-59, 0x1.32b48bee38f1fp-30},
+      {0x1.fffffffc448dp-1, 0x1.0628cfeb70767p-56, 0x1.ddb97ef81971bp-31},
+      {0x1.fffffffd17e54p-1, -0x1.5d3444c3fbf9fp-55, 0x1.740d62b95a2e1p-31},
+      {0x1.fffffffdbc7dap-1, 0x1.ae28ee7a41f93p-56, 0x1.21c12e513316ap-31},
+      {0x1.fffffffe3cad8p-1, 0x1.bd873fdf5e788p-57, 0x1.c3527e41b1d53p-32},
+      {0x1.fffffffea0828p-1, 0x1.fc30ebd1a52b6p-55, 0x1.5f7d780ec3aa6p-32},
+      {0x1.fffffffeee426p-1, -0x1.ba9678d377e19p-56, 0x1.11bda374e3c42p-32},
+      {0x1.ffffffff2acf8p-1, -0x1.4382ec1f5b127p-55, 0x1.aa610a1bbe9c1p-33},
+      {0x1.ffffffff59f7cp-1, 0x1.c068ebadaead9p-56, 0x1.4c1078fe2679fp-33},
+      {0x1.ffffffff7eb1bp-1, -0x1.481e33111f2aep-55, 0x1.029caa40d0f08p-33},
+      {0x1.ffffffff9b4bep-1, 0x1.4888fc7dd3437p-58, 0x1.92d07d6ec669dp-34},
+      {0x1.ffffffffb1927p-1, -0x1.17ee9c1be124ap-55, 0x1.39b6517ed1badp-34},
+      {0x1.ffffffffc2eb9p-1, 0x1.6e883ca81457fp-58, 0x1.e8a37a45c1e7ep-35},
+      {0x1.ffffffffd06e5p-1, 0x1.462dbfe43764dp-55, 0x1.7c8d573a3655ep-35},
+      {0x1.ffffffffdaf4p-1, 0x1.77e890a5e1459p-55, 0x1.285fd102e3325p-35},
+      {0x1.ffffffffe325ep-1, -0x1.ec966a7590879p-58, 0x1.cda20f64a651fp-36},
+      {0x1.ffffffffe987bp-1, -0x1.53800003eb7d6p-56, 0x1.67852a6ff81cep-36},
+      {0x1.ffffffffee801p-1, 0x1.886c3e337af5bp-55, 0x1.17fe9de4ebaa3p-36},
+      {0x1.fffffffff25f1p-1, -0x1.7395212c5406fp-55, 0x1.b41eb9ca8ac84p-37},
+      {0x1.fffffffff562dp-1, -0x1.1d68aedc44715p-55, 0x1.53a68eb453e8ep-37},
+      {0x1.fffffffff7bbdp-1, 0x1.acf13472073c9p-55, 0x1.0885298763a45p-37},
+      {0x1.fffffffff98ffp-1, -0x1.6e85c56ecb55ep-57, 0x1.9c045ba16ec49p-38},
+      {0x1.fffffffffafc8p-1, -0x1.11f58e137a343p-55, 0x1.40e111f58c814p-38},
+      {0x1.fffffffffc186p-1, 0x1.5ae3daa451f83p-55, 0x1.f3cd4a3848cf7p-39},
+      {0x1.fffffffffcf58p-1, 0x1.fc5257d898dd9p-57, 0x1.853f01d6d2ebcp-39},
+      {0x1.fffffffffda1bp-1, 0x1.6a9857f15d733p-55, 0x1.2f252acf4f69dp-39},
+      {0x1.fffffffffe27dp-1, 0x1.08f55fdf5747ep-56, 0x1.d82dee153f679p-40},
+      {0x1.fffffffffe904p-1, 0x1.0b19d14b69479p-55, 0x1.6fbbd398ba4e5p-40},
+      {0x1.fffffffffee1ap-1, -0x1.0aebadfe7b033p-55, 0x1.1e642baeb7a9dp-40},
+      {0x1.ffffffffff20fp-1, 0x1.53c4fb8833c61p-55, 0x1.be1561d8235d3p-41},
+      {0x1.ffffffffff525p-1, -0x1.205788e8e4ef4p-55, 0x1.5b6902bc470c4p-41},
+      {0x1.ffffffffff78bp-1, 0x1.f92a78022264cp-55, 0x1.0e9036ac3fcb3p-41},
+      {0x1.ffffffffff96ap-1, 0x1.1f3d538340ee1p-55, 0x1.a56e0c2ac7a09p-42},
+      {0x1.ffffffffffadfp-1, 0x1.485fdebb1334dp-56, 0x1.4835bd010a0d2p-42},
+      {0x1.ffffffffffc02p-1, -0x1.c3211959040fdp-55, 0x1.ff3864232b00ap-43},
+      {0x1.ffffffffffce4p-1, -0x1.1c2a6ec72263ep-55, 0x1.8e23854dd8d0fp-43},
+      {0x1.ffffffffffd94p-1, -0x1.21e24d3afdc18p-56, 0x1.36121e24d3a42p-43},
+      {0x1.ffffffffffe1dp-1, 0x1.109f8c288a6bcp-58, 0x1.e2f77b039ead7p-44},
+      {0x1.ffffffffffe88p-1, -0x1.1431aa4fa1d1ap-56, 0x1.7822863549eb9p-44},
+      {0x1.ffffffffffedbp-1, 0x1.0dd4380a978b1p-57, 0x1.24ef22bc7f515p-44},
+      {0x1.fffffffffff1cp-1, -0x1.193dd859009dbp-56, 0x1.c8464f761639dp-45},
+      {0x1.fffffffffff4ep-1, 0x1.4e4ed89781e33p-55, 0x1.6358d893b43b3p-45},
+      {0x1.fffffffffff76p-1, -0x1.7d378daf838afp-55, 0x1.14be9bc6d7bf7p-45},
+      {0x1.fffffffffff94p-1, 0x1.e26c5c15c98a6p-56, 0x1.af0ec9d1f5186p-46},
+      {0x1.fffffffffffacp-1, 0x1.2ae0e2289cff3p-57, 0x1.4fb547c775d7p-46},
+      {0x1.fffffffffffbfp-1, -0x1.7322ef4a1b117p-55, 0x1.057322ef4a1ap-46},
+      {0x1.fffffffffffcdp-1, 0x1.87e9fe91291a1p-57, 0x1.973c0b00b76a3p-47},
+      {0x1.fffffffffffd8p-1, 0x1.6c36b175976edp-55, 0x1.3d27929d14d06p-47},
+      {0x1.fffffffffffe1p-1, 0x1.ffe1129d56f11p-57, 0x1.ee001eed62a82p-48},
+      {0x1.fffffffffffe8p-1, -0x1.74b66f2ff2b3cp-58, 0x1.80ba5b3797f8dp-48},
+      {0x1.fffffffffffedp-1, 0x1.17e8893894862p-55, 0x1.2ba05ddb1dad9p-48},
+      {0x1.ffffffffffff1p-1, 0x1.a9a511bd24012p-55, 0x1.d2b2d77216df9p-49},
+      {0x1.ffffffffffff5p-1, -0x1.6ee334b3e1b84p-55, 0x1.6b7719a59f0d8p-49},
+      {0x1.ffffffffffff7p-1, 0x1.3bb61ce95b2fcp-56, 0x1.1b11278c5a932p-49},
+      {0x1.ffffffffffff9p-1, 0x1.c60a5c49a5257p-57, 0x1.b8e7d68ed96b4p-50},
+      {0x1.ffffffffffffbp-1, -0x1.760ad08982973p-55, 0x1.5760ad0898295p-50},
+      {0x1.ffffffffffffcp-1, -0x1.6d875fbbc0c4dp-56, 0x1.0b6c3afdde061p-50},
+      {0x1.ffffffffffffdp-1, -0x1.044e18dff7af5p-55, 0x1.a089c31bfef5dp-51},
+      {0x1.ffffffffffffdp-1, 0x1.dccc571ea20c3p-55, 0x1.4466751c2bbe7p-51},
+      {0x1.ffffffffffffep-1, 0x1.adad4c877b1eep-59, 0x1.f9494acde2137p-52},
+      {0x1.ffffffffffffep-1, 0x1.d9ee380d67eaep-55, 0x1.898471fca6054p-52},
+      {0x1.fffffffffffffp-1, -0x1.93c5e6b874c05p-56, 0x1.3278bcd70e98p-52},
+      {0x1.fffffffffffffp-1, 0x1.151d4ce7f09c7p-57, 0x1.dd5c566301ec7p-53},
+      {0x1.fffffffffffffp-1, 0x1.1876552559ecap-55, 0x1.73c4d56d5309bp-53},
+      {0x1.fffffffffffffp-1, 0x1.bceea52a399fap-55, 0x1.2188ad6ae3303p-53}
+  };
   const double a = fabs(x);
   if (a < 0x1.2p-1) {
+    /* a = |x| exactly, and not NaN here; an interval analysis relates neither a to x nor
+     * a NaN to a false comparison: stated */
+    /*@ admit \is_finite(a) && 0.0 <= a < 0x1.2p-1 && -0x1.2p-1 < x < 0x1.2p-1; */
     const double s = x * x;
     if (a < 0x1p-27) {
       return x; /* tanh x rounds to x; and -0 stays -0 */
     }
-    return x + x * s * ((-0x1.5555555555555p-2 + s * (-0x1.5f15f15f15f16p-6 + s * (-0x1.001001001001p-12 + s * (-0x1.2eb177e905d76p-26)))) / (0x1p+0 + s * (0x1.db6db6db6db6ep-2 + s * (0x1.9219219219219p-6 + s * (0x1.0bb3a3f46dd28p-12)))));
+    return x + ((x * s) * ((-0x1.5555555555555p-2 + (s * (-0x1.5f15f15f15f16p-6 + (s * (-0x1.001001001001p-12 + (s * (-0x1.2eb177e905d76p-26))))))) / (0x1p+0 + (s * (0x1.db6db6db6db6ep-2 + (s * (0x1.9219219219219p-6 + (s * (0x1.0bb3a3f46dd28p-12)))))))));
   }
   if (a < 0x1.31p+4) {
-    const int j = (int)(a * 0x1p+3 + 0x1p-1);
-    const double y = a - (double)j * 0x1p-3;
+    /*@ admit \is_finite(a) && 0.0 <= a < 0x1.31p+4 && -0x1.31p+4 < x < 0x1.31p+4; */
+    const double u = (a * 0x1p+3) + 0x1p-1;
+    const int j = (int)u;
+    const double y = a - ((double)j * 0x1p-3);
+    /* j is the nearest cell: y is exact and |y| <= 1/16 (docs/runtime.md, the tanh bound; an
+     * interval analysis does not relate j to a, so the generator states it) */
+    /*@ admit -0x1p-4 <= y <= 0x1p-4; */
     const double y2 = y * y;
-    const double t = y + y * y2 * (-0x1.5555555555555p-2 + y2 * (0x1.1111111111111p-3 + y2 * (-0x1.ba1ba1ba1ba1cp-5 + y2 * (0x1.664f4882c10fap-6 + y2 * (-0x1.226e355e6c23dp-7)))));
+    const double t = y + ((y * y2) * (-0x1.5555555555555p-2 + (y2 * (0x1.1111111111111p-3 + (y2 * (-0x1.ba1ba1ba1ba1cp-5 + (y2 * (0x1.664f4882c10fap-6 + (y2 * (-0x1.226e355e6c23dp-7))))))))));
     const double* e = hq_tanh_tab[j - 5];
-    const double r = e[0] + (e[1] + e[2] * t / (0x1p+0 + e[0] * t));
-    return x < 0 ? -r : r;
+    const double r = e[0] + (e[1] + ((e[2] * t) / (0x1p+0 + (e[0] * t))));
+    return (x < 0.0) ? -r : r;
   }
-  return a >= 0x1.31p+4 ? (x < 0 ? -0x1p+0 : 0x1p+0) : x + x; /* +-1; NaN stays NaN */
+  return (a >= 0x1.31p+4) ? ((x < 0.0) ? -0x1p+0 : 0x1p+0) : (x + x); /* +-1; NaN */
 }
 
 static int hqsym_control_law_body(const double* const* arg, double* const* res) {
-  double a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  double a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  double a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
-  double a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
-  double a48, a49, a50, a51, a52, a53;
+  double a00;
+  double a01;
+  double a02;
+  double a03;
+  double a04;
+  double a05;
+  double a06;
+  double a07;
+  double a08;
+  double a09;
+  double a10;
+  double a11;
+  double a12;
+  double a13;
+  double a14;
+  double a15;
+  double a16;
+  double a17;
+  double a18;
+  double a19;
+  double a20;
+  double a21;
+  double a22;
+  double a23;
+  double a24;
+  double a25;
+  double a26;
+  double a27;
+  double a28;
+  double a29;
+  double a30;
+  double a31;
+  double a32;
+  double a33;
+  double a34;
+  double a35;
+  double a36;
+  double a37;
+  double a38;
+  double a39;
+  double a40;
+  double a41;
+  double a42;
+  double a43;
+  double a44;
+  double a45;
+  double a46;
+  double a47;
+  double a48;
+  double a49;
+  double a50;
+  double a51;
+  double a52;
+  double a53;
   a00=(arg[1][1]-arg[0][1]);
   a00=(arg[3][2]*a00);
   a01=(arg[1][4]-arg[0][4]);
@@ -269,23 +326,23 @@ static int hqsym_control_law_body(const double* const* arg, double* const* res) 
   a16=(arg[3][0]*a05);
   res[0][0]=a16;
   a16=casadi_fabs(arg[2][1]);
-  a16=(arg[3][12]<=a16);
-  a17=(0.<arg[3][12]);
-  a16=(a17&&a16);
+  a16=((arg[3][12]<=a16) ? 1. : 0.);
+  a17=((0.<arg[3][12]) ? 1. : 0.);
+  a16=((a17&&a16) ? 1. : 0.);
   a02=(arg[3][3]*a02);
   a01=(arg[3][2]*a01);
   a02=(a02+a01);
   a18=(arg[3][6]*a02);
   a19=(arg[2][1]*a18);
-  a19=(0.<a19);
-  a16=(a16&&a19);
-  a16=(!a16);
+  a19=((0.<a19) ? 1. : 0.);
+  a16=((a16&&a19) ? 1. : 0.);
+  a16=((!a16) ? 1. : 0.);
   a19=(a18/arg[3][10]);
   a03=casadi_sq(a03);
   a03=(1.-a03);
   a03=(a03*a19);
   a03=(arg[3][10]*a03);
-  a03=(a16?a03:0);
+  a03=(a16?a03:0.);
   a19=(arg[1][6]*arg[1][7]);
   a20=(arg[1][8]*arg[1][9]);
   a19=(a20-a19);
@@ -360,18 +417,18 @@ static int hqsym_control_law_body(const double* const* arg, double* const* res) 
   a07=(a08+a07);
   a08=(arg[3][6]*a07);
   a28=(arg[2][0]*a08);
-  a28=(0.<a28);
+  a28=((0.<a28) ? 1. : 0.);
   a29=casadi_fabs(arg[2][0]);
-  a29=(arg[3][12]<=a29);
-  a29=(a17&&a29);
-  a28=(a29&&a28);
-  a28=(!a28);
+  a29=((arg[3][12]<=a29) ? 1. : 0.);
+  a29=((a17&&a29) ? 1. : 0.);
+  a28=((a29&&a28) ? 1. : 0.);
+  a28=((!a28) ? 1. : 0.);
   a29=(a08/arg[3][10]);
   a09=casadi_sq(a09);
   a09=(1.-a09);
   a09=(a09*a29);
   a09=(arg[3][10]*a09);
-  a09=(a28?a09:0);
+  a09=(a28?a09:0.);
   a09=(a26+a09);
   a09=(arg[0][9]-a09);
   a26=(arg[0][14]*arg[0][15]);
@@ -427,18 +484,18 @@ static int hqsym_control_law_body(const double* const* arg, double* const* res) 
   a11=(a13+a11);
   a13=(arg[3][6]*a11);
   a37=(arg[2][2]*a13);
-  a37=(0.<a37);
+  a37=((0.<a37) ? 1. : 0.);
   a38=casadi_fabs(arg[2][2]);
-  a38=(arg[3][12]<=a38);
-  a17=(a17&&a38);
-  a17=(a17&&a37);
-  a17=(!a17);
+  a38=((arg[3][12]<=a38) ? 1. : 0.);
+  a17=((a17&&a38) ? 1. : 0.);
+  a17=((a17&&a37) ? 1. : 0.);
+  a17=((!a17) ? 1. : 0.);
   a37=(a13/arg[3][10]);
   a14=casadi_sq(a14);
   a14=(1.-a14);
   a14=(a14*a37);
   a14=(arg[3][10]*a14);
-  a14=(a17?a14:0);
+  a14=(a17?a14:0.);
   a14=(a36+a14);
   a14=(arg[0][11]-a14);
   a36=(a32*a14);
@@ -715,11 +772,11 @@ static int hqsym_control_law_body(const double* const* arg, double* const* res) 
   a02=(a07+a02);
   a02=(-a02);
   res[2][2]=a02;
-  a02=(a28?a08:0);
+  a02=(a28?a08:0.);
   res[3][0]=a02;
-  a02=(a16?a18:0);
+  a02=(a16?a18:0.);
   res[3][1]=a02;
-  a02=(a17?a13:0);
+  a02=(a17?a13:0.);
   res[3][2]=a02;
   a02=(a49*a23);
   a07=(a52*a29);
@@ -861,12 +918,71 @@ static int hqsym_control_law_body(const double* const* arg, double* const* res) 
   return 0;
 }
 
+
+/* the singular set (docs/runtime.md): every output 0, so that update's law_guards rejects
+ * with HQSYM_ERR_SINGULAR (1 + c = 0) */
+static int hq_singular(double* out) {
+  int i;
+  for (i = 0; i < 16; ++i) {
+    out[i] = 0.;
+  }
+  return 1;
+}
 static int hqsym_control_law_flat_body(const double* ref, const double* meas, const double* state, const double* params, double* out) {
-  double a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  double a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  double a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
-  double a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
-  double a48, a49, a50, a51, a52, a53;
+  double a00;
+  double a01;
+  double a02;
+  double a03;
+  double a04;
+  double a05;
+  double a06;
+  double a07;
+  double a08;
+  double a09;
+  double a10;
+  double a11;
+  double a12;
+  double a13;
+  double a14;
+  double a15;
+  double a16;
+  double a17;
+  double a18;
+  double a19;
+  double a20;
+  double a21;
+  double a22;
+  double a23;
+  double a24;
+  double a25;
+  double a26;
+  double a27;
+  double a28;
+  double a29;
+  double a30;
+  double a31;
+  double a32;
+  double a33;
+  double a34;
+  double a35;
+  double a36;
+  double a37;
+  double a38;
+  double a39;
+  double a40;
+  double a41;
+  double a42;
+  double a43;
+  double a44;
+  double a45;
+  double a46;
+  double a47;
+  double a48;
+  double a49;
+  double a50;
+  double a51;
+  double a52;
+  double a53;
   a00=(meas[1]-ref[1]);
   a00=(params[2]*a00);
   a01=(meas[4]-ref[4]);
@@ -913,6 +1029,9 @@ static int hqsym_control_law_flat_body(const double* ref, const double* meas, co
   a16=casadi_sq(a15);
   a05=(a05+a16);
   a05=sqrt(a05);
+  if (!(a05 > 1.0e-3)) { /* |mu| <= HQSYM_MU_MIN */
+    return hq_singular(out);
+  }
   out[14]=a05;
   a16=(params[0]*a05);
   out[0]=a16;
@@ -1149,6 +1268,9 @@ static int hqsym_control_law_flat_body(const double* ref, const double* meas, co
   a24=(a24+a34);
   a34=casadi_sq(a14);
   a24=(a24+a34);
+  if (!(a24 > 1.0e-10)) { /* |u_t|^2 = 2 |mu|^2 (1 + c): the runtime rejects (1 + c < HQSYM_ONE_PLUS_C_MIN) */
+    return hq_singular(out);
+  }
   a34=(2./a24);
   a23=(a34*a23);
   a40=casadi_sq(ref[15]);

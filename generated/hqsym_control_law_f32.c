@@ -41,103 +41,867 @@ static float casadi_fabs(float x) { return fabsf(x); }
 static float casadi_sq(float x) { return x * x; }
 /* tanh without libm (hqsym/codegen/tanh.py), within 1 ulp of the correctly rounded value
  * (docs/runtime.md): x itself below 2^-12; below 9/16, [1/2] Pade in s = x^2; below 145/16, about the nearest c = j/8 (y = |x| - c exact, |y| <= 1/16): T + (1 - T^2) t / (1 + T t), T = tanh c in two parts, t = tanh y by its Taylor series to y^5; beyond, +-1; NaN stays NaN */
-static const float hq_tanh_tab[68][3] = { /* T_hi, T_lo, 1 - T^2 at c = j/8, j >= 5 */
-    {0x1.1bf47ep-1f, 0x1.5771f2p-26f, 0x1.6284c4p-1f},
-    {0x1.45323ep-1f, 0x1.54bc8ap-27f, 0x1.3173b2p-1f},
-    {0x1.68665p-1f, 0x1.718402p-26f, 0x1.02500ap-1f},
-    {0x1.85efacp-1f, -0x1.5d618ep-26f, 0x1.ae0dcp-2f},
-    {0x1.9e5cb6p-1f, -0x1.16eca6p-27f, 0x1.615002p-2f},
-    {0x1.b2523cp-1f, -0x1.253484p-27f, 0x1.1f2514p-2f},
-    {0x1.c278a6p-1f, -0x1.ab6372p-26f, 0x1.cea744p-3f},
-    {0x1.cf6f98p-1f, -0x1.e482a2p-27f, 0x1.721652p-3f},
-    {0x1.d9c6fap-1f, 0x1.fcc39p-26f, 0x1.265e34p-3f},
-    {0x1.e1fbfap-1f, -0x1.03995cp-26f, 0x1.d22ca2p-4f},
-    {0x1.e8789ep-1f, 0x1.9d81bcp-26f, 0x1.6fcfa6p-4f},
-    {0x1.ed9506p-1f, -0x1.e43c2cp-29f, 0x1.2162c2p-4f},
-    {0x1.f1994ep-1f, -0x1.1b607p-30f, 0x1.c65b1cp-5f},
-    {0x1.f4bfd6p-1f, 0x1.85bfa4p-26f, 0x1.64108ap-5f},
-    {0x1.f73776p-1f, 0x1.65545cp-26f, 0x1.16a7fcp-5f},
-    {0x1.f92582p-1f, 0x1.829c7p-27f, 0x1.b3afe2p-6f},
-    {0x1.faa794p-1f, -0x1.691428p-26f, 0x1.5452p-6f},
-    {0x1.fbd50ap-1f, -0x1.46147p-27f, 0x1.09a7a6p-6f},
-    {0x1.fcc04cp-1f, 0x1.b79b8ap-26f, 0x1.9e87dp-7f},
-    {0x1.fd77d2p-1f, -0x1.dcbeap-26f, 0x1.434a52p-7f},
-    {0x1.fe06ecp-1f, -0x1.f2efbep-26f, 0x1.f81bd8p-8f},
-    {0x1.fe767ap-1f, -0x1.45958cp-26f, 0x1.88ef68p-8f},
-    {0x1.fecd6cp-1f, -0x1.02b9dap-26f, 0x1.3238b8p-8f},
-    {0x1.ff112cp-1f, 0x1.8ea41ep-27f, 0x1.dd37d2p-9f},
-    {0x1.ff45f6p-1f, 0x1.a6c268p-26f, 0x1.73cecp-9f},
-    {0x1.ff6f18p-1f, -0x1.62ae24p-27f, 0x1.21a7aep-9f},
-    {0x1.ff8f22p-1f, -0x1.92aacep-28f, 0x1.c34706p-10f},
-    {0x1.ffa818p-1f, -0x1.eebe98p-26f, 0x1.5f85aep-10f},
-    {0x1.ffbb88p-1f, -0x1.7c1d1p-28f, 0x1.11ce6ep-10f},
-    {0x1.ffcaacp-1f, 0x1.f90732p-28f, 0x1.aa87dp-11f},
-    {0x1.ffd678p-1f, -0x1.e612ap-27f, 0x1.4c3652p-11f},
-    {0x1.ffdfa8p-1f, -0x1.bd58dp-26f, 0x1.02bec8p-11f},
-    {0x1.ffe6cep-1f, 0x1.5a259cp-26f, 0x1.930b44p-12f},
-    {0x1.ffec62p-1f, -0x1.b0cb8cp-26f, 0x1.39e782p-12f},
-    {0x1.fff0b8p-1f, 0x1.1d7374p-28f, 0x1.e8f43ep-13f},
-    {0x1.fff41ap-1f, -0x1.32e41ep-26f, 0x1.7ccec2p-13f},
-    {0x1.fff6bcp-1f, -0x1.6f867p-26f, 0x1.28944ap-13f},
-    {0x1.fff8c8p-1f, 0x1.c6dc34p-29f, 0x1.cdf5a2p-14f},
-    {0x1.fffa6p-1f, 0x1.b52ed6p-26f, 0x1.67c76p-14f},
-    {0x1.fffbap-1f, -0x1.a07c2ep-26f, 0x1.1832dcp-14f},
-    {0x1.fffc98p-1f, -0x1.c987f2p-26f, 0x1.b470eep-15f},
-    {0x1.fffd58p-1f, 0x1.80a412p-28f, 0x1.53e714p-15f},
-    {0x1.fffdeep-1f, 0x1.1f006ap-26f, 0x1.08b7b8p-15f},
-    {0x1.fffe64p-1f, -0x1.5076b2p-27f, 0x1.9c5378p-16f},
-    {0x1.fffebep-1f, 0x1.c167b4p-26f, 0x1.411ee8p-16f},
-    {0x1.ffff06p-1f, -0x1.72ce6ep-29f, 0x1.f42dep-17f},
-    {0x1.ffff3ep-1f, -0x1.8aae34p-26f, 0x1.858a64p-17f},
-    {0x1.ffff68p-1f, 0x1.3fb26ep-27f, 0x1.2f5ffap-17f},
-    {0x1.ffff8ap-1f, -0x1.13baap-28f, 0x1.d889a6p-18f},
-    {0x1.ffffa4p-1f, -0x1.bb1efap-34f, 0x1.700356p-18f},
-    {0x1.ffffb8p-1f, 0x1.640478p-27f, 0x1.1e9be8p-18f},
-    {0x1.ffffc8p-1f, 0x1.93a878p-28f, 0x1.be6c4p-19f},
-    {0x1.ffffd4p-1f, 0x1.14cfeap-26f, 0x1.5bacb2p-19f},
-    {0x1.ffffdep-1f, 0x1.3b052p-28f, 0x1.0ec4f2p-19f},
-    {0x1.ffffe6p-1f, -0x1.700feap-27f, 0x1.a5c034p-20f},
-    {0x1.ffffecp-1f, -0x1.0eb872p-26f, 0x1.4875bcp-20f},
-    {0x1.fffffp-1f, 0x1.8f7e9ep-32f, 0x1.ff9c18p-21f},
-    {0x1.fffff4p-1f, -0x1.ce2666p-27f, 0x1.8e712ep-21f},
-    {0x1.fffff6p-1f, 0x1.362c3cp-27f, 0x1.364e9cp-21f},
-    {0x1.fffff8p-1f, 0x1.caa47ep-27f, 0x1.e355b4p-22f},
-    {0x1.fffffap-1f, 0x1.e50522p-29f, 0x1.786beap-22f},
-    {0x1.fffffcp-1f, -0x1.294262p-26f, 0x1.25284ap-22f},
-    {0x1.fffffcp-1f, 0x1.bb0538p-27f, 0x1.c89f58p-23f},
-    {0x1.fffffep-1f, -0x1.8e78c2p-26f, 0x1.639e3p-23f},
-    {0x1.fffffep-1f, -0x1.4f49d2p-28f, 0x1.14f49cp-23f},
-    {0x1.fffffep-1f, 0x1.42745ep-27f, 0x1.af62e8p-24f},
-    {0x1.fffffep-1f, 0x1.60126ap-26f, 0x1.4ff6cap-24f},
-    {0x1.fffffep-1f, 0x1.f4b3aep-26f, 0x1.05a628p-24f}
-};
 static inline float hq_tanh(float x) {
+  static const float hq_tanh_tab[68][3] = { /* T_hi, T_lo, 1 - T^2 at c = j/8, j >= 5 */
+      {0x1.1bf47ep-1f, 0x1.5771f2p-26f, 0x1.6284c4p-1f},
+      {0x1.45323ep-1f, 0x1.54bc8ap-27f, 0x1.3173b2p-1f},
+      {0x1.68665p-1f, 0x1.718402p-26f, 0x1.02500ap-1f},
+      {0x1.85efacp-1f, -0x1.5d618ep-26f, 0x1.ae0dcp-2f},
+      {0x1.9e5cb6p-1f, -0x1.16eca6p-27f, 0x1.615002p-2f},
+      {0x1.b2523cp-1f, -0x1.253484p-27f, 0x1.1f2514p-2f},
+      {0x1.c278a6p-1f, -0x1.ab6372p-26f, 0x1.cea744p-3f},
+      {0x1.cf6f98p-1f, -0x1.e482a2p-27f, 0x1.721652p-3f},
+      {0x1.d9c6fap-1f, 0x1.fcc39p-26f, 0x1.265e34p-3f},
+      {0x1.e1fbfap-1f, -0x1.03995cp-26f, 0x1.d22ca2p-4f},
+      {0x1.e8789ep-1f, 0x1.9d81bcp-26f, 0x1.6fcfa6p-4f},
+      {0x1.ed9506p-1f, -0x1.e43c2cp-29f, 0x1.2162c2p-4f},
+      {0x1.f1994ep-1f, -0x1.1b607p-30f, 0x1.c65b1cp-5f},
+      {0x1.f4bfd6p-1f, 0x1.85bfa4p-26f, 0x1.64108ap-5f},
+      {0x1.f73776p-1f, 0x1.65545cp-26f, 0x1.16a7fcp-5f},
+      {0x1.f92582p-1f, 0x1.829c7p-27f, 0x1.b3afe2p-6f},
+      {0x1.faa794p-1f, -0x1.691428p-26f, 0x1.5452p-6f},
+      {0x1.fbd50ap-1f, -0x1.46147p-27f, 0x1.09a7a6p-6f},
+      {0x1.fcc04cp-1f, 0x1.b79b8ap-26f, 0x1.9e87dp-7f},
+      {0x1.fd77d2p-1f, -0x1.dcbeap-26f, 0x1.434a52p-7f},
+      {0x1.fe06ecp-1f, -0x1.f2efbep-26f, 0x1.f81bd8p-8f},
+      {0x1.fe767ap-1f, -0x1.45958cp-26f, 0x1.88ef68p-8f},
+      {0x1.fecd6cp-1f, -0x1.02b9dap-26f, 0x1.3238b8p-8f},
+      {0x1.ff112cp-1f, 0x1.8ea41ep-27f, 0x1.dd37d2p-9f},
+      {0x1.ff45f6p-1f, 0x1.a6c268p-26f, 0x1.73cecp-9f},
+      {0x1.ff6f18p-1f, -0x1.62ae24p-27f, 0x1.21a7aep-9f},
+      {0x1.ff8f22p-1f, -0x1.92aacep-28f, 0x1.c34706p-10f},
+      {0x1.ffa818p-1f, -0x1.eebe98p-26f, 0x1.5f85aep-10f},
+      {0x1.ffbb88p-1f, -0x1.7c1d1p-28f, 0x1.11ce6ep-10f},
+      {0x1.ffcaacp-1f, 0x1.f90732p-28f, 0x1.aa87dp-11f},
+      {0x1.ffd678p-1f, -0x1.e612ap-27f, 0x1.4c3652p-11f},
+      {0x1.ffdfa8p-1f, -0x1.bd58dp-26f, 0x1.02bec8p-11f},
+      {0x1.ffe6cep-1f, 0x1.5a259cp-26f, 0x1.930b44p-12f},
+      {0x1.ffec62p-1f, -0x1.b0cb8cp-26f, 0x1.39e782p-12f},
+      {0x1.fff0b8p-1f, 0x1.1d7374p-28f, 0x1.e8f43ep-13f},
+      {0x1.fff41ap-1f, -0x1.32e41ep-26f, 0x1.7ccec2p-13f},
+      {0x1.fff6bcp-1f, -0x1.6f867p-26f, 0x1.28944ap-13f},
+      {0x1.fff8c8p-1f, 0x1.c6dc34p-29f, 0x1.cdf5a2p-14f},
+      {0x1.fffa6p-1f, 0x1.b52ed6p-26f, 0x1.67c76p-14f},
+      {0x1.fffbap-1f, -0x1.a07c2ep-26f, 0x1.1832dcp-14f},
+      {0x1.fffc98p-1f, -0x1.c987f2p-26f, 0x1.b470eep-15f},
+      {0x1.fffd58p-1f, 0x1.80a412p-28f, 0x1.53e714p-15f},
+      {0x1.fffdeep-1f, 0x1.1f006ap-26f, 0x1.08b7b8p-15f},
+      {0x1.fffe64p-1f, -0x1.5076b2p-27f, 0x1.9c5378p-16f},
+      {0x1.fffebep-1f, 0x1.c167b4p-26f, 0x1.411ee8p-16f},
+      {0x1.ffff06p-1f, -0x1.72ce6ep-29f, 0x1.f42dep-17f},
+      {0x1.ffff3ep-1f, -0x1.8aae34p-26f, 0x1.858a64p-17f},
+      {0x1.ffff68p-1f, 0x1.3fb26ep-27f, 0x1.2f5ffap-17f},
+      {0x1.ffff8ap-1f, -0x1.13baap-28f, 0x1.d889a6p-18f},
+      {0x1.ffffa4p-1f, -0x1.bb1efap-34f, 0x1.700356p-18f},
+      {0x1.ffffb8p-1f, 0x1.640478p-27f, 0x1.1e9be8p-18f},
+      {0x1.ffffc8p-1f, 0x1.93a878p-28f, 0x1.be6c4p-19f},
+      {0x1.ffffd4p-1f, 0x1.14cfeap-26f, 0x1.5bacb2p-19f},
+      {0x1.ffffdep-1f, 0x1.3b052p-28f, 0x1.0ec4f2p-19f},
+      {0x1.ffffe6p-1f, -0x1.700feap-27f, 0x1.a5c034p-20f},
+      {0x1.ffffecp-1f, -0x1.0eb872p-26f, 0x1.4875bcp-20f},
+      {0x1.fffffp-1f, 0x1.8f7e9ep-32f, 0x1.ff9c18p-21f},
+      {0x1.fffff4p-1f, -0x1.ce2666p-27f, 0x1.8e712ep-21f},
+      {0x1.fffff6p-1f, 0x1.362c3cp-27f, 0x1.364e9cp-21f},
+      {0x1.fffff8p-1f, 0x1.caa47ep-27f, 0x1.e355b4p-22f},
+      {0x1.fffffap-1f, 0x1.e50522p-29f, 0x1.786beap-22f},
+      {0x1.fffffcp-1f, -0x1.294262p-26f, 0x1.25284ap-22f},
+      {0x1.fffffcp-1f, 0x1.bb0538p-27f, 0x1.c89f58p-23f},
+      {0x1.fffffep-1f, -0x1.8e78c2p-26f, 0x1.639e3p-23f},
+      {0x1.fffffep-1f, -0x1.4f49d2p-28f, 0x1.14f49cp-23f},
+      {0x1.fffffep-1f, 0x1.42745ep-27f, 0x1.af62e8p-24f},
+      {0x1.fffffep-1f, 0x1.60126ap-26f, 0x1.4ff6cap-24f},
+      {0x1.fffffep-1f, 0x1.f4b3aep-26f, 0x1.05a628p-24f}
+  };
   const float a = fabsf(x);
   if (a < 0x1.2p-1f) {
+    /* a = |x| exactly, and not NaN here; an interval analysis relates neither a to x nor
+     * a NaN to a false comparison: stated */
+    /*@ admit \is_finite(a) && 0.0f <= a < 0x1.2p-1f && -0x1.2p-1f < x < 0x1.2p-1f; */
     const float s = x * x;
     if (a < 0x1p-12f) {
       return x; /* tanh x rounds to x; and -0 stays -0 */
     }
-    return x + x * s * ((-0x1.555556p-2f + s * (-0x1.e573acp-7f)) / (0x1p+0f + s * (0x1.c71c72p-2f + s * (0x1.041042p-6f))));
+    return x + ((x * s) * ((-0x1.555556p-2f + (s * (-0x1.e573acp-7f))) / (0x1p+0f + (s * (0x1.c71c72p-2f + (s * (0x1.041042p-6f)))))));
   }
   if (a < 0x1.22p+3f) {
-    const int j = (int)(a * 0x1p+3f + 0x1p-1f);
-    const float y = a - (float)j * 0x1p-3f;
+    /*@ admit \is_finite(a) && 0.0f <= a < 0x1.22p+3f && -0x1.22p+3f < x < 0x1.22p+3f; */
+    const float u = (a * 0x1p+3f) + 0x1p-1f;
+    const int j = (int)u;
+    const float y = a - ((float)j * 0x1p-3f);
+    /* j is the nearest cell: y is exact and |y| <= 1/16 (docs/runtime.md, the tanh bound; an
+     * interval analysis does not relate j to a, so the generator states it) */
+    /*@ admit -0x1p-4f <= y <= 0x1p-4f; */
     const float y2 = y * y;
-    const float t = y + y * y2 * (-0x1.555556p-2f + y2 * (0x1.111112p-3f));
+    const float t = y + ((y * y2) * (-0x1.555556p-2f + (y2 * (0x1.111112p-3f))));
     const float* e = hq_tanh_tab[j - 5];
-    const float r = e[0] + (e[1] + e[2] * t / (0x1p+0f + e[0] * t));
-    return x < 0 ? -r : r;
+    const float r = e[0] + (e[1] + ((e[2] * t) / (0x1p+0f + (e[0] * t))));
+    return (x < 0.0f) ? -r : r;
   }
-  return a >= 0x1.22p+3f ? (x < 0 ? -0x1p+0f : 0x1p+0f) : x + x; /* +-1; NaN stays NaN */
+  return (a >= 0x1.22p+3f) ? ((x < 0.0f) ? -0x1p+0f : 0x1p+0f) : (x + x); /* +-1; NaN */
 }
 
+static int hqsym_control_law_f32_body(const float* const* arg, float* const* res) {
+  float a00;
+  float a01;
+  float a02;
+  float a03;
+  float a04;
+  float a05;
+  float a06;
+  float a07;
+  float a08;
+  float a09;
+  float a10;
+  float a11;
+  float a12;
+  float a13;
+  float a14;
+  float a15;
+  float a16;
+  float a17;
+  float a18;
+  float a19;
+  float a20;
+  float a21;
+  float a22;
+  float a23;
+  float a24;
+  float a25;
+  float a26;
+  float a27;
+  float a28;
+  float a29;
+  float a30;
+  float a31;
+  float a32;
+  float a33;
+  float a34;
+  float a35;
+  float a36;
+  float a37;
+  float a38;
+  float a39;
+  float a40;
+  float a41;
+  float a42;
+  float a43;
+  float a44;
+  float a45;
+  float a46;
+  float a47;
+  float a48;
+  float a49;
+  float a50;
+  float a51;
+  float a52;
+  float a53;
+  a00=(arg[1][1]-arg[0][1]);
+  a00=(arg[3][2]*a00);
+  a01=(arg[1][4]-arg[0][4]);
+  a02=(arg[3][3]*a01);
+  a00=(a00+a02);
+  a00=(a00/arg[3][4]);
+  a00=hq_tanh(a00);
+  a02=(arg[3][4]*a00);
+  a03=(arg[2][1]/arg[3][10]);
+  a03=hq_tanh(a03);
+  a04=(arg[3][10]*a03);
+  a04=(a02+a04);
+  a04=(arg[0][7]-a04);
+  a05=casadi_sq(a04);
+  a06=(arg[1][0]-arg[0][0]);
+  a06=(arg[3][2]*a06);
+  a07=(arg[1][3]-arg[0][3]);
+  a08=(arg[3][3]*a07);
+  a06=(a06+a08);
+  a06=(a06/arg[3][4]);
+  a06=hq_tanh(a06);
+  a08=(arg[3][4]*a06);
+  a09=(arg[2][0]/arg[3][10]);
+  a09=hq_tanh(a09);
+  a10=(arg[3][10]*a09);
+  a10=(a08+a10);
+  a10=(arg[0][6]-a10);
+  a11=casadi_sq(a10);
+  a05=(a11+a05);
+  a11=(arg[1][5]-arg[0][5]);
+  a12=(arg[3][3]*a11);
+  a13=(arg[1][2]-arg[0][2]);
+  a13=(arg[3][2]*a13);
+  a12=(a13+a12);
+  a12=(a12/arg[3][4]);
+  a12=hq_tanh(a12);
+  a13=(arg[3][4]*a12);
+  a14=(arg[2][2]/arg[3][10]);
+  a14=hq_tanh(a14);
+  a15=(arg[3][10]*a14);
+  a15=(a13+a15);
+  a15=(a15+arg[3][1]);
+  a15=(arg[0][8]-a15);
+  a16=casadi_sq(a15);
+  a05=(a05+a16);
+  a05=sqrtf(a05);
+  res[6][0]=a05;
+  a16=(arg[3][0]*a05);
+  res[0][0]=a16;
+  a16=casadi_fabs(arg[2][1]);
+  a16=((arg[3][12]<=a16) ? 1.f : 0.f);
+  a17=((0.f<arg[3][12]) ? 1.f : 0.f);
+  a16=((a17&&a16) ? 1.f : 0.f);
+  a02=(arg[3][3]*a02);
+  a01=(arg[3][2]*a01);
+  a02=(a02+a01);
+  a18=(arg[3][6]*a02);
+  a19=(arg[2][1]*a18);
+  a19=((0.f<a19) ? 1.f : 0.f);
+  a16=((a16&&a19) ? 1.f : 0.f);
+  a16=((!a16) ? 1.f : 0.f);
+  a19=(a18/arg[3][10]);
+  a03=casadi_sq(a03);
+  a03=(1.f-a03);
+  a03=(a03*a19);
+  a03=(arg[3][10]*a03);
+  a03=(a16?a03:0.f);
+  a19=(arg[1][6]*arg[1][7]);
+  a20=(arg[1][8]*arg[1][9]);
+  a19=(a20-a19);
+  a19=(2.f*a19);
+  a19=(a19*a05);
+  a19=(arg[2][5]-a19);
+  a19=(a19-arg[0][7]);
+  a19=(arg[3][3]*a19);
+  a01=(a01+a19);
+  a01=(a01/arg[3][4]);
+  a00=casadi_sq(a00);
+  a00=(1.f-a00);
+  a01=(a00*a01);
+  a01=(arg[3][4]*a01);
+  a01=(a01+a03);
+  a01=(arg[0][10]-a01);
+  a03=(arg[0][12]*arg[0][14]);
+  a19=(arg[0][13]*arg[0][15]);
+  a20=(a19+a03);
+  a20=(2.f*a20);
+  a21=(a20*a01);
+  a22=(arg[0][13]*arg[0][17]);
+  a23=(arg[0][12]*arg[0][18]);
+  a22=(a23+a22);
+  a23=(arg[0][14]*arg[0][16]);
+  a22=(a22-a23);
+  a22=(a22/2.f);
+  a23=(arg[0][13]*a22);
+  a24=(arg[0][14]*arg[0][18]);
+  a25=(arg[0][12]*arg[0][16]);
+  a24=(a25+a24);
+  a25=(arg[0][15]*arg[0][17]);
+  a24=(a24-a25);
+  a24=(a24/2.f);
+  a25=(arg[0][15]*a24);
+  a23=(a25+a23);
+  a25=(arg[0][14]*arg[0][17]);
+  a26=(arg[0][13]*arg[0][16]);
+  a25=(a26+a25);
+  a26=(arg[0][15]*arg[0][18]);
+  a25=(a25+a26);
+  a25=(a25/2.f);
+  a26=(arg[0][14]*a25);
+  a27=(arg[0][15]*arg[0][16]);
+  a28=(arg[0][12]*arg[0][17]);
+  a27=(a28+a27);
+  a28=(arg[0][13]*arg[0][18]);
+  a27=(a27-a28);
+  a27=(a27/2.f);
+  a28=(arg[0][12]*a27);
+  a26=(a28-a26);
+  a23=(a23+a26);
+  a23=(2.f*a23);
+  a26=(a04*a23);
+  a21=(a26+a21);
+  a26=(arg[1][6]*arg[1][8]);
+  a28=(arg[1][7]*arg[1][9]);
+  a26=(a28+a26);
+  a26=(2.f*a26);
+  a26=(a26*a05);
+  a26=(arg[2][4]-a26);
+  a26=(a26-arg[0][6]);
+  a26=(arg[3][3]*a26);
+  a07=(arg[3][2]*a07);
+  a26=(a07+a26);
+  a26=(a26/arg[3][4]);
+  a06=casadi_sq(a06);
+  a06=(1.f-a06);
+  a26=(a06*a26);
+  a26=(arg[3][4]*a26);
+  a08=(arg[3][3]*a08);
+  a07=(a08+a07);
+  a08=(arg[3][6]*a07);
+  a28=(arg[2][0]*a08);
+  a28=((0.f<a28) ? 1.f : 0.f);
+  a29=casadi_fabs(arg[2][0]);
+  a29=((arg[3][12]<=a29) ? 1.f : 0.f);
+  a29=((a17&&a29) ? 1.f : 0.f);
+  a28=((a29&&a28) ? 1.f : 0.f);
+  a28=((!a28) ? 1.f : 0.f);
+  a29=(a08/arg[3][10]);
+  a09=casadi_sq(a09);
+  a09=(1.f-a09);
+  a09=(a09*a29);
+  a09=(arg[3][10]*a09);
+  a09=(a28?a09:0.f);
+  a09=(a26+a09);
+  a09=(arg[0][9]-a09);
+  a26=(arg[0][14]*arg[0][15]);
+  a29=(arg[0][12]*arg[0][13]);
+  a30=(a26-a29);
+  a30=(2.f*a30);
+  a31=(a30*a09);
+  a32=(arg[0][12]*a24);
+  a25=(arg[0][13]*a25);
+  a25=(a32-a25);
+  a22=(arg[0][14]*a22);
+  a32=(arg[0][15]*a27);
+  a22=(a32+a22);
+  a22=(a22-a25);
+  a22=(2.f*a22);
+  a25=(a10*a22);
+  a25=(a25+a31);
+  a21=(a25-a21);
+  a25=casadi_sq(arg[0][13]);
+  a31=casadi_sq(arg[0][14]);
+  a32=(a25+a31);
+  a32=(2.f*a32);
+  a32=(1.f-a32);
+  a33=(a32*a10);
+  a34=(a20*a15);
+  a33=(a34-a33);
+  a34=(a33*a21);
+  a35=(a20*a09);
+  a36=(a10*a23);
+  a35=(a36+a35);
+  a36=(a30*a01);
+  a37=(a04*a22);
+  a36=(a37+a36);
+  a35=(a35+a36);
+  a36=casadi_sq(arg[1][8]);
+  a37=casadi_sq(arg[1][7]);
+  a36=(a37+a36);
+  a36=(2.f*a36);
+  a36=(1.f-a36);
+  a36=(a36*a05);
+  a36=(arg[3][1]-a36);
+  a36=(a36+arg[2][6]);
+  a36=(a36-arg[0][8]);
+  a36=(arg[3][3]*a36);
+  a11=(arg[3][2]*a11);
+  a36=(a11+a36);
+  a36=(a36/arg[3][4]);
+  a12=casadi_sq(a12);
+  a12=(1.f-a12);
+  a36=(a12*a36);
+  a36=(arg[3][4]*a36);
+  a13=(arg[3][3]*a13);
+  a11=(a13+a11);
+  a13=(arg[3][6]*a11);
+  a37=(arg[2][2]*a13);
+  a37=((0.f<a37) ? 1.f : 0.f);
+  a38=casadi_fabs(arg[2][2]);
+  a38=((arg[3][12]<=a38) ? 1.f : 0.f);
+  a17=((a17&&a38) ? 1.f : 0.f);
+  a17=((a17&&a37) ? 1.f : 0.f);
+  a17=((!a17) ? 1.f : 0.f);
+  a37=(a13/arg[3][10]);
+  a14=casadi_sq(a14);
+  a14=(1.f-a14);
+  a14=(a14*a37);
+  a14=(arg[3][10]*a14);
+  a14=(a17?a14:0.f);
+  a14=(a36+a14);
+  a14=(arg[0][11]-a14);
+  a36=(a32*a14);
+  a37=(2.f*arg[0][14]);
+  a27=(a37*a27);
+  a37=(2.f*arg[0][13]);
+  a24=(a37*a24);
+  a24=(a24+a27);
+  a24=(2.f*a24);
+  a27=(a15*a24);
+  a27=(a36-a27);
+  a27=(a35+a27);
+  a35=(2.f*a04);
+  a36=(a35*a01);
+  a37=(2.f*a10);
+  a38=(a37*a09);
+  a36=(a38+a36);
+  a38=(2.f*a15);
+  a39=(a38*a14);
+  a36=(a36+a39);
+  a39=(2.f*a05);
+  a36=(a36/a39);
+  a27=(a36-a27);
+  a36=(a30*a15);
+  a40=(a32*a04);
+  a36=(a40-a36);
+  a40=(a27*a36);
+  a22=(a15*a22);
+  a41=(a30*a14);
+  a22=(a22+a41);
+  a01=(a32*a01);
+  a41=(a04*a24);
+  a01=(a01-a41);
+  a01=(a01-a22);
+  a22=(a20*a10);
+  a41=(a30*a04);
+  a22=(a22+a41);
+  a41=(a32*a15);
+  a22=(a22+a41);
+  a41=(a05-a22);
+  a42=(a41*a01);
+  a40=(a42-a40);
+  a34=(a40-a34);
+  a14=(a20*a14);
+  a23=(a15*a23);
+  a14=(a23+a14);
+  a09=(a32*a09);
+  a23=(a10*a24);
+  a09=(a09-a23);
+  a09=(a14-a09);
+  a14=(a30*a10);
+  a23=(a20*a04);
+  a14=(a14-a23);
+  a23=(a14*a09);
+  a23=(a34+a23);
+  a24=casadi_sq(a41);
+  a34=casadi_sq(a36);
+  a24=(a24+a34);
+  a34=casadi_sq(a33);
+  a24=(a24+a34);
+  a34=casadi_sq(a14);
+  a24=(a24+a34);
+  a34=(2.f/a24);
+  a23=(a34*a23);
+  a40=casadi_sq(arg[0][15]);
+  a31=(a31+a40);
+  a31=(2.f*a31);
+  a31=(1.f-a31);
+  a42=(a31*a23);
+  a43=(a36*a21);
+  a44=(a27*a33);
+  a45=(a41*a09);
+  a44=(a45-a44);
+  a45=(a14*a01);
+  a44=(a44-a45);
+  a43=(a44+a43);
+  a43=(a34*a43);
+  a44=(arg[0][12]*arg[0][15]);
+  a45=(arg[0][13]*arg[0][14]);
+  a46=(a45+a44);
+  a46=(2.f*a46);
+  a47=(a46*a43);
+  a42=(a42+a47);
+  a27=(a27*a14);
+  a21=(a41*a21);
+  a21=(a21-a27);
+  a09=(a36*a09);
+  a09=(a21-a09);
+  a01=(a33*a01);
+  a01=(a09+a01);
+  a01=(a34*a01);
+  a03=(a19-a03);
+  a03=(2.f*a03);
+  a09=(a03*a01);
+  a09=(a42+a09);
+  a09=(a09+arg[0][16]);
+  res[1][0]=a09;
+  a09=(a25+a40);
+  a09=(2.f*a09);
+  a09=(1.f-a09);
+  a19=(a09*a43);
+  a21=(a45-a44);
+  a21=(2.f*a21);
+  a25=(a21*a23);
+  a19=(a25+a19);
+  a25=(a26+a29);
+  a25=(2.f*a25);
+  a26=(a25*a01);
+  a19=(a19+a26);
+  a19=(a19+arg[0][17]);
+  res[1][1]=a19;
+  a19=(a30*a43);
+  a23=(a20*a23);
+  a19=(a23+a19);
+  a01=(a32*a01);
+  a01=(a19+a01);
+  a01=(a01+arg[0][18]);
+  res[1][2]=a01;
+  a01=sqrtf(a24);
+  a19=(arg[0][12]*a33);
+  a23=(a41*arg[0][14]);
+  a19=(a23+a19);
+  a23=(a14*arg[0][13]);
+  a19=(a19+a23);
+  a23=(a36*arg[0][15]);
+  a19=(a19-a23);
+  a19=(a19/a01);
+  a23=(arg[1][6]*a19);
+  a24=(a36*arg[0][13]);
+  a26=(a41*arg[0][12]);
+  a24=(a26-a24);
+  a26=(a33*arg[0][14]);
+  a24=(a24-a26);
+  a26=(a14*arg[0][15]);
+  a24=(a24-a26);
+  a24=(a24/a01);
+  a26=(a24*arg[1][8]);
+  a23=(a26-a23);
+  a26=(a41*arg[0][13]);
+  a27=(arg[0][12]*a36);
+  a26=(a26+a27);
+  a27=(a33*arg[0][15]);
+  a26=(a26+a27);
+  a27=(a14*arg[0][14]);
+  a26=(a26-a27);
+  a26=(a26/a01);
+  a27=(arg[1][9]*a26);
+  a23=(a23-a27);
+  a27=(arg[0][12]*a14);
+  a29=(a41*arg[0][15]);
+  a27=(a29+a27);
+  a29=(a36*arg[0][14]);
+  a27=(a27+a29);
+  a29=(a33*arg[0][13]);
+  a27=(a27-a29);
+  a01=(a27/a01);
+  a27=(arg[1][7]*a01);
+  a23=(a23+a27);
+  a27=(a23*a07);
+  a29=(arg[1][6]*a26);
+  a40=(a24*arg[1][7]);
+  a29=(a40-a29);
+  a40=(arg[1][8]*a01);
+  a29=(a29-a40);
+  a40=(arg[1][9]*a19);
+  a29=(a29+a40);
+  a40=(a29*a02);
+  a27=(a40-a27);
+  a40=(a10*a27);
+  a42=(arg[1][6]*a01);
+  a43=(a24*arg[1][9]);
+  a42=(a43-a42);
+  a43=(arg[1][7]*a19);
+  a42=(a42-a43);
+  a43=(arg[1][8]*a26);
+  a42=(a42+a43);
+  a43=(a42*a02);
+  a44=(a23*a11);
+  a43=(a44-a43);
+  a44=(a15*a43);
+  a40=(a44-a40);
+  a44=(arg[1][7]*a26);
+  a45=(arg[1][6]*a24);
+  a44=(a45+a44);
+  a45=(arg[1][8]*a19);
+  a44=(a44+a45);
+  a45=(arg[1][9]*a01);
+  a44=(a44+a45);
+  res[5][0]=a44;
+  a45=(a10*a11);
+  a47=(a15*a07);
+  a45=(a47-a45);
+  a45=(a44*a45);
+  a40=(a45-a40);
+  a45=(2.f*arg[3][6]);
+  a45=(a45*arg[3][5]);
+  a45=(a45/arg[3][9]);
+  a40=(a45*a40);
+  a47=(arg[3][7]*a23);
+  a40=(a40+a47);
+  a47=(a24*a01);
+  a48=(a26*a19);
+  a49=(a48+a47);
+  a49=(2.f*a49);
+  a50=(a49*a40);
+  a51=(a29*a11);
+  a52=(a42*a07);
+  a51=(a52-a51);
+  a52=(a15*a51);
+  a27=(a04*a27);
+  a27=(a27-a52);
+  a15=(a15*a02);
+  a11=(a04*a11);
+  a11=(a11-a15);
+  a11=(a44*a11);
+  a11=(a11-a27);
+  a11=(a45*a11);
+  a15=(arg[3][7]*a29);
+  a11=(a11+a15);
+  a15=casadi_sq(a01);
+  a27=casadi_sq(a19);
+  a52=(a27+a15);
+  a52=(2.f*a52);
+  a52=(1.f-a52);
+  a53=(a52*a11);
+  a50=(a53+a50);
+  a43=(a04*a43);
+  a51=(a10*a51);
+  a43=(a51-a43);
+  a04=(a04*a07);
+  a02=(a10*a02);
+  a02=(a02-a04);
+  a02=(a44*a02);
+  a02=(a02-a43);
+  a02=(a45*a02);
+  a04=(arg[3][7]*a42);
+  a02=(a02+a04);
+  a04=(a24*a19);
+  a07=(a26*a01);
+  a10=(a07-a04);
+  a10=(2.f*a10);
+  a43=(a10*a02);
+  a43=(a50+a43);
+  a43=(-a43);
+  res[2][0]=a43;
+  a43=(a48-a47);
+  a43=(2.f*a43);
+  a44=(a43*a11);
+  a45=casadi_sq(a26);
+  a15=(a45+a15);
+  a15=(2.f*a15);
+  a15=(1.f-a15);
+  a47=(a15*a40);
+  a44=(a44+a47);
+  a24=(a24*a26);
+  a01=(a19*a01);
+  a19=(a01+a24);
+  a19=(2.f*a19);
+  a26=(a19*a02);
+  a26=(a44+a26);
+  a26=(-a26);
+  res[2][1]=a26;
+  a04=(a07+a04);
+  a04=(2.f*a04);
+  a07=(a04*a11);
+  a01=(a01-a24);
+  a01=(2.f*a01);
+  a11=(a01*a40);
+  a07=(a07+a11);
+  a11=(a45+a27);
+  a11=(2.f*a11);
+  a11=(1.f-a11);
+  a02=(a11*a02);
+  a02=(a07+a02);
+  a02=(-a02);
+  res[2][2]=a02;
+  a02=(a28?a08:0.f);
+  res[3][0]=a02;
+  a02=(a16?a18:0.f);
+  res[3][1]=a02;
+  a02=(a17?a13:0.f);
+  res[3][2]=a02;
+  a02=(a49*a23);
+  a07=(a52*a29);
+  a02=(a07+a02);
+  a07=(a10*a42);
+  a02=(a02+a07);
+  a07=(a46*a02);
+  a08=(a15*a23);
+  a10=(a43*a29);
+  a08=(a10+a08);
+  a10=(a19*a42);
+  a08=(a08+a10);
+  a09=(a09*a08);
+  a07=(a07+a09);
+  a01=(a01*a23);
+  a04=(a04*a29);
+  a01=(a04+a01);
+  a04=(a11*a42);
+  a01=(a01+a04);
+  a04=(a30*a01);
+  a04=(a07+a04);
+  a07=(arg[3][3]/arg[3][4]);
+  a06=(a06*a07);
+  a06=(arg[3][4]*a06);
+  a09=(a37*a06);
+  a09=(a09/a39);
+  a10=(a20*a06);
+  a09=(a10-a09);
+  a10=(a09*a33);
+  a11=(a32*a06);
+  a13=(a41*a11);
+  a10=(a13-a10);
+  a06=(a30*a06);
+  a13=(a36*a06);
+  a10=(a10-a13);
+  a10=(a34*a10);
+  a10=(a10*a04);
+  a13=(a21*a08);
+  a15=(a31*a02);
+  a13=(a15+a13);
+  a15=(a20*a01);
+  a13=(a13+a15);
+  a15=(a09*a36);
+  a16=(a33*a06);
+  a15=(a16-a15);
+  a16=(a14*a11);
+  a15=(a15+a16);
+  a15=(a34*a15);
+  a15=(a15*a13);
+  a10=(a15+a10);
+  a08=(a25*a08);
+  a02=(a03*a02);
+  a02=(a02+a08);
+  a01=(a32*a01);
+  a01=(a02+a01);
+  a02=(a09*a14);
+  a03=(a41*a06);
+  a02=(a03+a02);
+  a03=(a36*a11);
+  a02=(a02+a03);
+  a02=(a34*a02);
+  a02=(a02*a01);
+  a02=(a10-a02);
+  a03=(arg[3][8]*arg[3][9]);
+  a02=(a03*a02);
+  a02=(-a02);
+  res[4][0]=a02;
+  a00=(a00*a07);
+  a00=(arg[3][4]*a00);
+  a02=(a35*a00);
+  a02=(a02/a39);
+  a06=(a30*a00);
+  a02=(a06-a02);
+  a06=(a02*a33);
+  a08=(a32*a00);
+  a09=(a14*a08);
+  a06=(a09-a06);
+  a00=(a20*a00);
+  a09=(a36*a00);
+  a06=(a06+a09);
+  a06=(a34*a06);
+  a06=(a06*a04);
+  a09=(a02*a36);
+  a10=(a41*a08);
+  a09=(a10+a09);
+  a10=(a33*a00);
+  a09=(a09+a10);
+  a09=(a34*a09);
+  a09=(a09*a13);
+  a06=(a06-a09);
+  a02=(a02*a14);
+  a00=(a41*a00);
+  a00=(a00-a02);
+  a02=(a33*a08);
+  a00=(a00-a02);
+  a00=(a34*a00);
+  a00=(a00*a01);
+  a00=(a06+a00);
+  a00=(a03*a00);
+  a00=(-a00);
+  res[4][1]=a00;
+  a00=(a12*a07);
+  a00=(arg[3][4]*a00);
+  a02=(a38*a00);
+  a02=(a02/a39);
+  a06=(a32*a00);
+  a02=(a06-a02);
+  a06=(a02*a36);
+  a07=(a30*a00);
+  a08=(a41*a07);
+  a06=(a08-a06);
+  a00=(a20*a00);
+  a08=(a14*a00);
+  a06=(a06-a08);
+  a06=(a34*a06);
+  a06=(a06*a13);
+  a08=(a02*a33);
+  a09=(a41*a00);
+  a08=(a09+a08);
+  a09=(a14*a07);
+  a08=(a08+a09);
+  a08=(a34*a08);
+  a04=(a08*a04);
+  a04=(a06-a04);
+  a02=(a02*a14);
+  a00=(a36*a00);
+  a00=(a00-a02);
+  a02=(a33*a07);
+  a00=(a00+a02);
+  a00=(a34*a00);
+  a00=(a00*a01);
+  a00=(a04+a00);
+  a00=(a03*a00);
+  a00=(-a00);
+  res[4][2]=a00;
+  a00=(a22/a05);
+  a00=(1.f-a00);
+  res[7][0]=a00;
+  return 0;
+}
+
+
+/* the singular set (docs/runtime.md): every output 0, so that update's law_guards rejects
+ * with HQSYM_ERR_SINGULAR (1 + c = 0) */
+static int hq_singular(float* out) {
+  int i;
+  for (i = 0; i < 16; ++i) {
+    out[i] = 0.f;
+  }
+  return 1;
+}
 static int hqsym_control_law_f32_flat_body(const float* ref, const float* meas, const float* state, const float* params, float* out) {
-  float a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  float a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  float a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
-  float a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
-  float a48, a49, a50, a51, a52, a53;
+  float a00;
+  float a01;
+  float a02;
+  float a03;
+  float a04;
+  float a05;
+  float a06;
+  float a07;
+  float a08;
+  float a09;
+  float a10;
+  float a11;
+  float a12;
+  float a13;
+  float a14;
+  float a15;
+  float a16;
+  float a17;
+  float a18;
+  float a19;
+  float a20;
+  float a21;
+  float a22;
+  float a23;
+  float a24;
+  float a25;
+  float a26;
+  float a27;
+  float a28;
+  float a29;
+  float a30;
+  float a31;
+  float a32;
+  float a33;
+  float a34;
+  float a35;
+  float a36;
+  float a37;
+  float a38;
+  float a39;
+  float a40;
+  float a41;
+  float a42;
+  float a43;
+  float a44;
+  float a45;
+  float a46;
+  float a47;
+  float a48;
+  float a49;
+  float a50;
+  float a51;
+  float a52;
+  float a53;
   a00=(meas[1]-ref[1]);
   a00=(params[2]*a00);
   a01=(meas[4]-ref[4]);
@@ -184,6 +948,9 @@ static int hqsym_control_law_f32_flat_body(const float* ref, const float* meas, 
   a16=casadi_sq(a15);
   a05=(a05+a16);
   a05=sqrtf(a05);
+  if (!(a05 > 1.0e-3f)) { /* |mu| <= HQSYM_MU_MIN */
+    return hq_singular(out);
+  }
   out[14]=a05;
   a16=(params[0]*a05);
   out[0]=a16;
@@ -420,6 +1187,9 @@ static int hqsym_control_law_f32_flat_body(const float* ref, const float* meas, 
   a24=(a24+a34);
   a34=casadi_sq(a14);
   a24=(a24+a34);
+  if (!(a24 > 1.0e-10f)) { /* |u_t|^2 = 2 |mu|^2 (1 + c): the runtime rejects (1 + c < HQSYM_ONE_PLUS_C_MIN) */
+    return hq_singular(out);
+  }
   a34=(2.f/a24);
   a23=(a34*a23);
   a40=casadi_sq(ref[15]);
@@ -785,15 +1555,5 @@ int hqsym_control_law_flat_f32(const float* ref, const float* meas, const float*
 }
 
 int hqsym_control_law_f32(const float* const* arg, float* const* res) {
-  float out[16];
-  (void)hqsym_control_law_flat_f32(arg[0], arg[1], arg[2], arg[3], out);
-  memcpy(res[0], out + 0, 1 * sizeof(float));
-  memcpy(res[1], out + 1, 3 * sizeof(float));
-  memcpy(res[2], out + 4, 3 * sizeof(float));
-  memcpy(res[3], out + 7, 3 * sizeof(float));
-  memcpy(res[4], out + 10, 3 * sizeof(float));
-  memcpy(res[5], out + 13, 1 * sizeof(float));
-  memcpy(res[6], out + 14, 1 * sizeof(float));
-  memcpy(res[7], out + 15, 1 * sizeof(float));
-  return 0;
+  return hqsym_control_law_f32_body(arg, res);
 }
