@@ -225,7 +225,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         if tableio.same_file(args.input, args.output):
             raise UsageError(f"--output {args.output}: is the input file {args.input}; "
                              "write elsewhere")  # fmt: skip
-    elif _stdout_is(args.input):
+    elif tableio.same_file_fd(args.input, sys.stdout):
         raise UsageError(f"the standard output is the input file {args.input} (1<> or >>); "
                          "write elsewhere, or use --output")  # fmt: skip
     design = _design(args)
@@ -255,17 +255,6 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     except tableio.SameFileError as exc:  # (checked again as eval starts)
         raise UsageError(str(exc)) from None
     return 0  # any other OSError (the cache, say) names its own file (main)
-
-
-def _stdout_is(path: str) -> bool:
-    """Whether the standard output is the file ``path``."""
-    from hqsym.bindings import tableio
-
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):
-        return False
-    return tableio.same_file_fd(path, fd)
 
 
 class _TextSink:

@@ -1223,15 +1223,6 @@ _CUT = "the output stops there, incomplete"
 """What an :class:`hqsym.tableio.OutputError` on stdout says of the output."""
 
 
-def _is_file(sink: Any, path: str | Path) -> bool:
-    """Whether ``sink`` writes to the file ``path`` (by its file descriptor, if it has one)."""
-    try:
-        fd = sink.fileno()
-    except (AttributeError, OSError, ValueError):
-        return False
-    return isinstance(fd, int) and tableio.same_file_fd(path, fd)
-
-
 class _Source:
     """The input file, its read errors raised as :class:`InputFileError` (the CLI names the input
     file: an error elsewhere, in the cache or on the output, names its own file)."""
@@ -1297,7 +1288,7 @@ def eval_path(
         raise tableio.SameFileError(f"--output {output}: is the input file {input}; "
                                     "write elsewhere")  # fmt: skip
     sink = stdout if stdout is not None else sys.stdout.buffer
-    if output is None and _is_file(sink, input):
+    if output is None and tableio.same_file_fd(input, sink):
         raise tableio.SameFileError(f"the standard output is the input file {input}; "
                                     "write elsewhere")  # fmt: skip
     try:

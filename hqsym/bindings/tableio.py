@@ -90,15 +90,27 @@ def same_file(a: str | Path, b: str | Path) -> bool:
     return (sa.st_dev, sa.st_ino) == (sb.st_dev, sb.st_ino)
 
 
-def same_file_fd(path: str | Path, fd: int) -> bool:
-    """Whether the open file descriptor ``fd`` (the standard output, say: ``1<>in.csv`` or
-    ``>> in.csv``) is the file ``path`` (same device and inode); ``False`` when either cannot be
-    examined."""
+def same_file_fd(path: str | Path, stream: Any) -> bool:
+    """Whether the open file ``stream`` (a file descriptor, or an object with ``fileno()``: the
+    standard output, say, after ``1<>in.csv`` or ``>> in.csv``) is the file ``path`` (same device
+    and inode); ``False`` when either cannot be examined."""
     try:
+        fd = stream if isinstance(stream, int) else stream.fileno()
         sa, sb = os.stat(path), os.fstat(fd)
-    except (OSError, ValueError):
+    except (AttributeError, OSError, ValueError, TypeError):
         return False
     return (sa.st_dev, sa.st_ino) == (sb.st_dev, sb.st_ino)
+
+
+def _file_mode() -> int:
+    """The permissions a new file gets: ``0o666`` less the umask. Read once, at import (reading
+    the umask sets it for a moment, which must not race with threads creating files)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+_FILE_MODE = _file_mode()
 
 
 def _reason(exc: OSError) -> str:
@@ -180,9 +192,7 @@ class AtomicFile:
             size = os.fstat(fd).st_size
             if size != self.written:
                 raise OSError(0, f"the file holds {size} of the {self.written} bytes written")
-            umask = os.umask(0)
-            os.umask(umask)
-            os.fchmod(fd, 0o666 & ~umask)
+            os.fchmod(fd, _FILE_MODE)
             os.fsync(fd)
             os.close(fd)
             fd = -1
@@ -240,9 +250,7 @@ def replacing(path: str | Path) -> Iterator[Path]:
         except OSError as exc:
             raise OutputError(dest, _reason(exc)) from None
         try:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)
+            os.chmod(tmp, _FILE_MODE)
             os.replace(tmp, dest)
         except OSError as exc:
             raise OutputError(dest, _reason(exc)) from None
