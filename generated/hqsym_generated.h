@@ -39,7 +39,7 @@ extern "C" {
 #define HQSYM_CONTROL_LAW_OUT_MU_NORM_SIZE 1
 #define HQSYM_CONTROL_LAW_OUT_ONE_PLUS_C_SIZE 1
 #define HQSYM_CONTROL_LAW_SZ_W 0 /* no work vector: the body uses 70 locals */
-#define HQSYM_CONTROL_LAW_OPERATIONS 623
+#define HQSYM_CONTROL_LAW_OPERATIONS 628
 int hqsym_control_law(const double* const* arg, double* const* res);
 /* the same with one pointer per input and the outputs concatenated in out[16] (what the runtime's update calls) with hqsym's inline tanh (within 1 ulp; the entry above calls libm's, as CasADi) */
 #define HQSYM_CONTROL_LAW_FLAT_N_OUT 16
@@ -56,8 +56,8 @@ int hqsym_control_law_flat(const double* ref, const double* meas, const double* 
 #define HQSYM_JUMP_TEST_IN_PARAMS_SIZE 15
 #define HQSYM_JUMP_TEST_OUT_H_ETA1_SIZE 1
 #define HQSYM_JUMP_TEST_OUT_JUMP_SIZE 1
-#define HQSYM_JUMP_TEST_SZ_W 0 /* no work vector: the body uses 16 locals */
-#define HQSYM_JUMP_TEST_OPERATIONS 124
+#define HQSYM_JUMP_TEST_SZ_W 0 /* no work vector: the body uses 17 locals */
+#define HQSYM_JUMP_TEST_OPERATIONS 128
 int hqsym_jump_test(const double* const* arg, double* const* res);
 
 /*
@@ -78,7 +78,7 @@ int hqsym_jump_test(const double* const* arg, double* const* res);
 #define HQSYM_DIAGNOSTICS_OUT_MU_NORM_SIZE 1
 #define HQSYM_DIAGNOSTICS_OUT_ONE_PLUS_C_SIZE 1
 #define HQSYM_DIAGNOSTICS_SZ_W 0 /* no work vector: the body uses 72 locals */
-#define HQSYM_DIAGNOSTICS_OPERATIONS 714
+#define HQSYM_DIAGNOSTICS_OPERATIONS 783
 int hqsym_diagnostics(const double* const* arg, double* const* res);
 
 /*

@@ -8,7 +8,7 @@
  * source: hqsym's built-in design (hqsym.design.default_design)
  * function: hqsym_jump_test (double): the jump test (10b)/(10d): h eta1 and jump = (h eta1 <=
  *   -delta).
- * operations: 124 (mul 46, add 25, sub 21, div 10, sq 9, tanh 6, twice 3, sqrt 2, le 1, neg 1)
+ * operations: 128 (mul 46, add 25, sub 21, div 14, sq 9, tanh 6, twice 3, sqrt 2, le 1, neg 1)
  * inputs (every arg[i] must point to its full vector):
  *   arg[0] ref[19]: pd[3] m, vd[3] m/s, ad[3] m/s^2, jd[3] m/s^3, qd[4] -, wd[3] rad/s
  *   arg[1] meas[10]: p[3] m, v[3] m/s, q[4] -
@@ -40,23 +40,25 @@ static int hqsym_jump_test_body(const double* const* arg, double* const* res) {
   double a07;
   double a08;
   double a09;
-  a00=(arg[0][12]*arg[0][14]);
-  a01=(arg[0][13]*arg[0][15]);
-  a00=(a01+a00);
+  double a10;
+  a00=(arg[0][12]*arg[0][13]);
+  a01=(arg[0][14]*arg[0][15]);
+  a00=(a01-a00);
   a00=(2.*a00);
-  a01=(arg[1][3]-arg[0][3]);
+  a01=(arg[1][5]-arg[0][5]);
   a01=(arg[3][3]*a01);
-  a02=(arg[1][0]-arg[0][0]);
+  a02=(arg[1][2]-arg[0][2]);
   a02=(arg[3][2]*a02);
   a01=(a02+a01);
   a01=(a01/arg[3][4]);
   a01=tanh(a01);
   a01=(arg[3][4]*a01);
-  a02=(arg[2][0]/arg[3][10]);
+  a02=(arg[2][2]/arg[3][10]);
   a02=tanh(a02);
   a02=(arg[3][10]*a02);
   a01=(a01+a02);
-  a01=(arg[0][6]-a01);
+  a01=(a01+arg[3][1]);
+  a01=(arg[0][8]-a01);
   a02=(a00*a01);
   a03=(arg[1][1]-arg[0][1]);
   a03=(arg[3][2]*a03);
@@ -71,94 +73,131 @@ static int hqsym_jump_test_body(const double* const* arg, double* const* res) {
   a04=(arg[3][10]*a04);
   a03=(a03+a04);
   a03=(arg[0][7]-a03);
-  a04=(arg[0][12]*arg[0][13]);
-  a05=(arg[0][14]*arg[0][15]);
-  a04=(a05-a04);
+  a04=casadi_sq(arg[0][13]);
+  a05=casadi_sq(arg[0][14]);
+  a04=(a04+a05);
   a04=(2.*a04);
+  a04=(1.-a04);
   a05=(a04*a03);
-  a02=(a02+a05);
-  a05=casadi_sq(arg[0][13]);
-  a06=casadi_sq(arg[0][14]);
-  a05=(a05+a06);
-  a05=(2.*a05);
-  a05=(1.-a05);
-  a06=(arg[1][5]-arg[0][5]);
+  a02=(a05-a02);
+  a05=casadi_sq(a03);
+  a06=(arg[1][3]-arg[0][3]);
   a06=(arg[3][3]*a06);
-  a07=(arg[1][2]-arg[0][2]);
+  a07=(arg[1][0]-arg[0][0]);
   a07=(arg[3][2]*a07);
   a06=(a07+a06);
   a06=(a06/arg[3][4]);
   a06=tanh(a06);
   a06=(arg[3][4]*a06);
-  a07=(arg[2][2]/arg[3][10]);
+  a07=(arg[2][0]/arg[3][10]);
   a07=tanh(a07);
   a07=(arg[3][10]*a07);
   a06=(a06+a07);
-  a06=(a06+arg[3][1]);
-  a06=(arg[0][8]-a06);
-  a07=(a05*a06);
-  a02=(a02+a07);
-  a07=casadi_sq(a03);
-  a08=casadi_sq(a01);
-  a07=(a08+a07);
-  a08=casadi_sq(a06);
-  a07=(a07+a08);
-  a07=sqrt(a07);
-  a02=(a07-a02);
-  a07=casadi_sq(a02);
-  a08=(a04*a06);
-  a09=(a05*a03);
-  a08=(a09-a08);
-  a09=casadi_sq(a08);
-  a07=(a07+a09);
-  a05=(a05*a01);
-  a06=(a00*a06);
-  a05=(a06-a05);
-  a06=casadi_sq(a05);
-  a06=(a07+a06);
-  a00=(a00*a03);
-  a01=(a04*a01);
-  a00=(a01-a00);
-  a01=casadi_sq(a00);
-  a01=(a06+a01);
-  a01=sqrt(a01);
-  a03=(arg[0][12]*a08);
-  a04=(a02*arg[0][13]);
-  a03=(a04+a03);
-  a04=(a05*arg[0][15]);
-  a03=(a03+a04);
-  a04=(a00*arg[0][14]);
-  a03=(a03-a04);
-  a03=(a03/a01);
+  a06=(arg[0][6]-a06);
+  a07=casadi_sq(a06);
+  a05=(a07+a05);
+  a07=casadi_sq(a01);
+  a05=(a05+a07);
+  a05=sqrt(a05);
+  if (!(a05 > 1.0e-3)) { /* |mu| <= HQSYM_MU_MIN */
+    res[0][0]=0.;
+    res[1][0]=0.;
+    return 1;
+  }
+  a02=(a02/a05);
+  if (a02 > 4.) { /* never: |u_t/|mu|| <= 2 */
+    a02 = 4.;
+  }
+  if (a02 < -4.) {
+    a02 = -4.;
+  }
+  a07=(arg[0][12]*a02);
+  a08=(arg[0][12]*arg[0][14]);
+  a09=(arg[0][13]*arg[0][15]);
+  a08=(a09+a08);
+  a08=(2.*a08);
+  a09=(a08*a06);
+  a10=(a00*a03);
+  a09=(a09+a10);
+  a10=(a04*a01);
+  a09=(a09+a10);
+  a09=(a05-a09);
+  a09=(a09/a05);
+  if (a09 > 4.) { /* never: |u_t/|mu|| <= 2 */
+    a09 = 4.;
+  }
+  if (a09 < -4.) {
+    a09 = -4.;
+  }
+  a10=(a09*arg[0][13]);
+  a07=(a10+a07);
+  a01=(a08*a01);
+  a04=(a04*a06);
+  a01=(a01-a04);
+  a01=(a01/a05);
+  if (a01 > 4.) { /* never: |u_t/|mu|| <= 2 */
+    a01 = 4.;
+  }
+  if (a01 < -4.) {
+    a01 = -4.;
+  }
+  a04=(a01*arg[0][15]);
+  a04=(a07+a04);
+  a03=(a08*a03);
+  a00=(a00*a06);
+  a00=(a00-a03);
+  a00=(a00/a05);
+  if (a00 > 4.) { /* never: |u_t/|mu|| <= 2 */
+    a00 = 4.;
+  }
+  if (a00 < -4.) {
+    a00 = -4.;
+  }
+  a03=(a00*arg[0][14]);
+  a03=(a04-a03);
+  a04=casadi_sq(a02);
+  a05=casadi_sq(a09);
+  a04=(a05+a04);
+  a05=casadi_sq(a01);
+  a04=(a04+a05);
+  a05=casadi_sq(a00);
+  a04=(a04+a05);
+  if (!(a04 > 1.0e-4)) { /* |u_t/|mu||^2 = 2 (1 + c): the runtime rejects (1 + c < HQSYM_ONE_PLUS_C_MIN) */
+    res[0][0]=0.;
+    res[1][0]=0.;
+    return 1;
+  }
+  a04=sqrt(a04);
+  a03=(a03/a04);
   a03=(arg[1][7]*a03);
-  a04=(a02*arg[0][12]);
-  a06=(a08*arg[0][13]);
-  a04=(a04-a06);
-  a06=(a05*arg[0][14]);
-  a04=(a04-a06);
+  a05=(a02*arg[0][13]);
+  a06=(a09*arg[0][12]);
+  a05=(a06-a05);
+  a06=(a01*arg[0][14]);
+  a05=(a05-a06);
   a06=(a00*arg[0][15]);
-  a04=(a04-a06);
-  a04=(a04/a01);
-  a04=(arg[1][6]*a04);
-  a03=(a04+a03);
-  a04=(arg[0][12]*a05);
-  a06=(a02*arg[0][14]);
-  a04=(a06+a04);
+  a05=(a05-a06);
+  a05=(a05/a04);
+  a05=(arg[1][6]*a05);
+  a03=(a05+a03);
+  a05=(arg[0][12]*a01);
+  a06=(a09*arg[0][14]);
+  a05=(a06+a05);
   a06=(a00*arg[0][13]);
-  a04=(a04+a06);
-  a06=(a08*arg[0][15]);
-  a04=(a04-a06);
-  a04=(a04/a01);
-  a04=(arg[1][8]*a04);
-  a03=(a03+a04);
+  a05=(a05+a06);
+  a06=(a02*arg[0][15]);
+  a05=(a05-a06);
+  a05=(a05/a04);
+  a05=(arg[1][8]*a05);
+  a03=(a03+a05);
   a00=(arg[0][12]*a00);
-  a02=(a02*arg[0][15]);
-  a00=(a02+a00);
-  a02=(a08*arg[0][14]);
+  a05=(a09*arg[0][15]);
+  a00=(a05+a00);
+  a02=(a02*arg[0][14]);
   a00=(a00+a02);
-  a02=(a05*arg[0][13]);
-  a00=(a00-a02);
-  a00=(a00/a01);
+  a01=(a01*arg[0][13]);
+  a00=(a00-a01);
+  a00=(a00/a04);
   a00=(arg[1][9]*a00);
   a00=(a03+a00);
   a00=(arg[2][3]*a00);

@@ -308,12 +308,16 @@ MU_MIN_LITERAL = re.search(
     re.MULTILINE,
 )
 """``HQSYM_MU_MIN`` of the runtime template: the law's own early return uses the same literal."""
-U2_MIN = "1.0e-10"
-"""The early return of the flat law below ``|u_t|^2 = 2 |mu|^2 (1 + c)`` = this: implied by the
-runtime's rejection (docs/runtime.md, "the singular set first"): with ``|mu| > HQSYM_MU_MIN``,
-``1 + c <= U2_MIN / (2 HQSYM_MU_MIN^2) = 5e-5`` (plus the rounding, below 1e-6), below
-``HQSYM_ONE_PLUS_C_MIN``."""
-_SQRT_STMT = re.compile(r"^  (a\d+)=sqrt\((a\d+)\);$", re.MULTILINE)
+U2_MIN = "1.0e-4"
+"""The early return of the flat law below ``|u_t/|mu||^2 = 2 (1 + c)`` = this (hqsym.controller's
+``u2``): implied by the runtime's rejection (docs/runtime.md, "the singular set first"): ``1 + c <=
+U2_MIN / 2 = 5e-5`` (plus the rounding, below 1e-6), below ``HQSYM_ONE_PLUS_C_MIN``."""
+UT_BOUND = "4."
+"""The bound each component of ``u_t/|mu| = [1 + c, a x b]`` is clamped to: the law guarantees
+``|.| <= 2`` (``|a| = |b| = 1``, plus the rounding), so the clamp is never active where the law is
+evaluated on unit quaternions; it makes the bound visible to an interval analysis."""
+_SQRT_STMT = re.compile(r"^  (a\d+)=sqrt\((a\d+)\);$")
+_ASSIGN = re.compile(r"^  (a\d+)=(.+);$")
 
 
 def _reads(line: str, var: str) -> bool:
@@ -323,63 +327,105 @@ def _reads(line: str, var: str) -> bool:
 
 
 def _first_reader(lines: list[str], var: str, after: int = 0) -> int:
-    """The first statement after ``after`` that reads ``var`` into another variable (the
-    definition of ``var`` is complete there)."""
+    """The first statement at or after ``after`` that reads ``var``."""
     for i in range(after, len(lines)):
-        if _reads(lines[i], var) and not lines[i].lstrip().startswith(f"{var}="):
+        if _reads(lines[i], var):
             return i
     raise RuntimeError(f"{var} is never read")
 
 
-def _singular_guards(fb: str, name: str, mu_at: int, n_out: int) -> str:
-    """The flat law returns (all outputs 0: the runtime's ``law_guards`` rejects with
-    ``HQSYM_ERR_SINGULAR``, as it did) before it divides on the singular set: ``|mu| <=
-    HQSYM_MU_MIN`` before the first use of ``|mu|``, and ``|u_t|^2 <= U2_MIN`` (``u_t`` the
-    unnormalised quaternion of the smallest rotation, hqsym.controller) before its first use,
-    when the law has that form (two ``sqrt``: ``|mu|`` and ``|u_t|``, the second of a sum of
-    four squares). Each guard is one compare, on a value the law computes anyway; only update
-    calls this entry (``law_eval`` and ``hqsym eval`` keep their own body)."""
+def _definition(lines: list[str], var: str, before: int) -> int:
+    """The last statement before line ``before`` that assigns ``var`` (-1 if none)."""
+    for i in range(before - 1, -1, -1):
+        if lines[i].startswith(f"  {var}="):
+            return i
+    return -1
+
+
+def _square_terms(lines: list[str], var: str, before: int) -> list[tuple[str, int]] | None:
+    """``(x, line)`` of each term ``casadi_sq(x)`` (``x`` a local) when the value of ``var`` at
+    line ``before`` is a sum of such squares (a tree of ``+``), else ``None``."""
+    i = _definition(lines, var, before)
+    m = _ASSIGN.match(lines[i]) if i >= 0 else None
+    if m is None:
+        return None
+    rhs = m.group(2)
+    if sq := re.fullmatch(r"casadi_sq\((a\d+)\)", rhs):
+        return [(sq.group(1), i)]
+    if add := re.fullmatch(r"\((a\d+)\+(a\d+)\)", rhs):
+        left, right = (_square_terms(lines, v, i) for v in add.groups())
+        return None if left is None or right is None else left + right
+    return None
+
+
+def _singular_guards(body: str, name: str, singular: str, mu_store: str | None = None) -> str:
+    """The law returns (``singular``: the statements that set its outputs and return) before it
+    divides on the singular set, when it has the paper's form (hqsym.controller):
+
+    * ``|mu| <= HQSYM_MU_MIN`` before the first use of ``|mu|`` (the local stored by the statement
+      ``mu_store``, the law's ``mu_norm``; without it, the one ``sqrt`` of three squares that
+      divides);
+    * ``|u_t/|mu||^2 = 2 (1 + c) <= U2_MIN`` before the first use of that sum (the one ``sqrt``
+      of four squares);
+
+    and each component of ``u_t/|mu|`` is clamped to ``[-UT_BOUND, UT_BOUND]`` where it is
+    computed (never active: docs/runtime.md, lever C). Each guard is one compare, on a value the
+    law computes anyway. The runtime's update rejects every step these return on (law_guards:
+    ``HQSYM_ERR_SINGULAR``), so no status changes (tests/test_singular_guards.py)."""
     if MU_MIN_LITERAL is None:
         raise RuntimeError("templates/runtime.h: no HQSYM_MU_MIN")
-    lines = fb.split("\n")
-    store = re.compile(rf"^  out\[{mu_at}\]=(a\d+);$")
-    at = [i for i, ln in enumerate(lines) if store.match(ln)]
-    if len(at) != 1:
-        raise RuntimeError(f"{name}: mu_norm is not stored once in the flat body")
-    mu = store.match(lines[at[0]]).group(1)  # type: ignore[union-attr]
-    definitions = [i for i in range(at[0]) if lines[i].startswith(f"  {mu}=")]
-    first = _first_reader(lines, mu, definitions[-1] + 1)
-    ret = "    return hq_singular(out);\n  }"
-    guards = {first: f"  if (!({mu} > {MU_MIN_LITERAL.group(1)})) {{ /* |mu| <= HQSYM_MU_MIN */\n"
-                     + ret}  # fmt: skip
+    lines = body.split("\n")
     sqrts = [(i, m.group(1), m.group(2)) for i, ln in enumerate(lines)
              if (m := _SQRT_STMT.match(ln))]  # fmt: skip
-    others = [s for s in sqrts if s[1] != mu]
-    if len(sqrts) == 2 and len(others) == 1:
-        i_sqrt, _, u2 = others[0]
-        starts = [i for i in range(i_sqrt) if lines[i].startswith(f"  {u2}=casadi_sq(")]
-        defs = [i for i in range(starts[-1] if starts else i_sqrt, i_sqrt)
-                if lines[i].startswith(f"  {u2}=")]  # fmt: skip
-        terms = [i for i in defs if re.match(rf"^  {u2}=\({u2}\+a\d+\);$", lines[i])]
-        if starts and len(terms) == 3 and len(defs) == 4:
-            at_u2 = _first_reader(lines, u2, defs[-1] + 1)
-            guards[at_u2] = (
-                f"  if (!({u2} > {U2_MIN})) {{ /* |u_t|^2 = 2 |mu|^2 (1 + c): the runtime "
-                "rejects (1 + c < HQSYM_ONE_PLUS_C_MIN) */\n" + ret
-            )
+    terms = {i: _square_terms(lines, arg, i) for i, _, arg in sqrts}
+    mu_at: int | None = None
+    mu: str | None = None
+    if mu_store is not None:
+        i_store = lines.index(mu_store)
+        mu = mu_store.split("=")[1].rstrip(";")
+        mu_at = _definition(lines, mu, i_store)
+        if not _SQRT_STMT.match(lines[mu_at]):
+            raise RuntimeError(f"{name}: mu_norm is not a sqrt")
+    else:
+        norms = [(i, lhs) for i, lhs, _ in sqrts if (t := terms[i]) is not None and len(t) == 3
+                 and any(re.search(rf"/{lhs}\);$", ln) for ln in lines[i:])]  # fmt: skip
+        if len(norms) == 1:
+            mu_at, mu = norms[0]
+    ret = singular + "\n  }"
+    before: dict[int, str] = {}
+    after: dict[int, str] = {}
+    if mu is not None and mu_at is not None:
+        first = _first_reader(lines, mu, mu_at + 1)
+        before[first] = (f"  if (!({mu} > {MU_MIN_LITERAL.group(1)})) {{ /* |mu| <= HQSYM_MU_MIN */\n"
+                         + ret)  # fmt: skip
+    fours = [(i, arg) for i, _, arg in sqrts if (t := terms[i]) is not None and len(t) == 4]
+    if mu is not None and len(fours) == 1:
+        i_sqrt, u2 = fours[0]
+        at_u2 = _first_reader(lines, u2, _definition(lines, u2, i_sqrt) + 1)
+        before[at_u2] = (
+            f"  if (!({u2} > {U2_MIN})) {{ /* |u_t/|mu||^2 = 2 (1 + c): the runtime rejects "
+            "(1 + c < HQSYM_ONE_PLUS_C_MIN) */\n" + ret
+        )
+        for x, at_sq in terms[i_sqrt] or []:
+            d = _definition(lines, x, at_sq)
+            after[d] = (f"  if ({x} > {UT_BOUND}) {{ /* never: |u_t/|mu|| <= 2 */\n    {x} = {UT_BOUND};\n  }}\n"
+                        f"  if ({x} < -{UT_BOUND}) {{\n    {x} = -{UT_BOUND};\n  }}")  # fmt: skip
     out = []
     for i, ln in enumerate(lines):
-        if i in guards:
-            out.append(guards[i])
+        if i in before:
+            out.append(before[i])
         out.append(ln)
-    text = "\n".join(out)
-    helper = (
-        "\n/* the singular set (docs/runtime.md): every output 0, so that update's law_guards "
-        "rejects\n * with HQSYM_ERR_SINGULAR (1 + c = 0) */\n"
-        f"static int hq_singular(casadi_real* out) {{\n  int i;\n"
-        f"  for (i = 0; i < {n_out}; ++i) {{\n    out[i] = 0.;\n  }}\n  return 1;\n}}\n"
-    )
-    return helper + text
+        if i in after:
+            out.append(after[i])
+    return "\n".join(out)
+
+
+_SINGULAR_HELPER = (
+    "\n/* the singular set (docs/runtime.md): every output 0, so that update's law_guards "
+    "rejects\n * with HQSYM_ERR_SINGULAR (1 + c = 0) */\n"
+    "static int hq_singular(casadi_real* out) {{\n  int i;\n"
+    "  for (i = 0; i < {n_out}; ++i) {{\n    out[i] = 0.;\n  }}\n  return 1;\n}}\n"
+)
 
 
 _DECLARATIONS = re.compile(r"^(\s*)casadi_real (a\d+(?:, a\d+)+);\n", re.MULTILINE)
@@ -438,7 +484,6 @@ def _c_source(
     flat = fs.name in FLAT_FUNCTIONS
     bodies: list[tuple[str, bool]] = []  # (text, calls hq_tanh)
     # the pointer-table body of its own: when not flat, or when it differs from the flat one
-    # (double: libm's tanh there, hqsym's in the flat one)
     # (double: libm's tanh there, hqsym's in the flat one), or when the flat one returns early
     # on the singular set (_singular_guards: the evaluation entries keep every output there)
     own_body = (
@@ -446,6 +491,8 @@ def _c_source(
         or fs.name in FLAT_FUNCTIONS
         or (has_tanh and _uses_hq_tanh(fs.name, real, False) != _uses_hq_tanh(fs.name, real, True))
     )
+    if fs.name == "jump_test":  # on the singular set, where update rejects the step: no jump
+        body = _singular_guards(body, fs.name, "    res[0][0]=0.;\n    res[1][0]=0.;\n    return 1;")
     if own_body:  # MISRA 10.3 (_boolean_values) but in update's flat law: +1 % instructions there
         bodies.append((_boolean_values(body), has_tanh and _uses_hq_tanh(fs.name, real, False)))
     if flat:  # one body, with a pointer per input and one output array: fewer live pointers
@@ -465,7 +512,13 @@ def _c_source(
             raise RuntimeError(f"{fs.name}: a pointer-table access left in the flat body")
         names_out = [F.name_out(i) for i in range(F.n_out())]
         if "mu_norm" in names_out:
-            fb = _singular_guards(fb, fs.name, offsets[names_out.index("mu_norm")], offsets[-1])
+            store = re.findall(rf"^  out\[{offsets[names_out.index('mu_norm')]}\]=a\d+;$", fb,
+                               re.MULTILINE)  # fmt: skip
+            if len(store) != 1:
+                raise RuntimeError(f"{fs.name}: mu_norm is not stored once in the flat body")
+            guarded = _singular_guards(fb, fs.name, "    return hq_singular(out);", store[0])
+            if guarded != fb:
+                fb = _SINGULAR_HELPER.format(n_out=offsets[-1]) + guarded
         bodies.append((fb, has_tanh and _uses_hq_tanh(fs.name, real, True)))
     text = "".join(b for b, _ in bodies)
     helpers = sorted(set(re.findall(r"\bcasadi_(sq|sign|fabs|fmin|fmax)\(", text)))

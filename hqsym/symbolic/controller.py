@@ -246,8 +246,12 @@ def law_expressions(
     m_ = -mu
     am = ca.dot(a, m_)
     u_t = ca.vertcat(mu_norm + am, ca.cross(a, m_))
-    u = so3.quat_mul(u_t, qd)
-    u2 = ca.dot(u_t, u_t)  # = |u|^2, qd being unit
+    # u_t/|mu| = [1 + c, a x b]: every component within [-2, 2] (|a| = |b| = 1) and |.|^2 = 2 (1 + c)
+    # (the same q0; its bound is what the generated code states, hqsym.codegen)
+    r = 1 / mu_norm
+    ut = r * u_t
+    u = so3.quat_mul(ut, qd)
+    u2 = ca.dot(ut, ut)  # = |u|^2 = 2 (1 + c), qd being unit
     q0 = u / ca.sqrt(u2)
     c = am / mu_norm
     R0 = so3.quat_rot(q0)
@@ -281,8 +285,9 @@ def law_expressions(
         # vec(q0^-1 dq0) = R(qd)^T vec(conj(u_t) du_t)/|u_t|^2 + wd/2 along the flow (dqd =
         # qd nu(wd)/2) and without the wd term along v0 (the d|u_t| term is scalar)
         du_t = ca.jtimes(u_t, x, seeds)  # 4x4: [d/dt, d/dv0_x, d/dv0_y, d/dv0_z]
-        uc = so3.quat_inv(u_t)  # the conjugate (quat_inv conjugates)
-        two_over_u2 = 2 / u2
+        # with u_t/|mu| on the left: 2 vec(conj(u_t) du_t)/|u_t|^2 = (2/(|mu| u2)) vec(conj(ut) du_t)
+        uc = so3.quat_inv(ut)  # the conjugate (quat_inv conjugates)
+        two_over_u2 = 2 * r / u2
         tilt = [two_over_u2 * so3.quat_mul(uc, du_t[:, j])[1:] for j in range(4)]
         omega01 = Rd.T @ tilt[0] + wd
         # J = 2 vec(q0^-1 dq0/dv0) = R(qd)^T Tv with Tv the three tilt rates
