@@ -21,7 +21,7 @@ Two kinds of entries (:data:`ENTRIES`):
 
 * ``finite`` entries run EVA with its default ``-warn-special-float non-finite``: every operation
   that may produce NaN or Inf is an alarm, for every input in the accepted set (``update``,
-  ``update_params``, ``jump_test``);
+  ``update_params``, ``update_retuned``, ``jump_test``);
 * ``ub`` entries run with ``-warn-special-float none``: NaN and Inf propagate silently, and every
   remaining alarm is undefined behaviour, for *any* input bits (``init``, ``set_params``,
   ``params_valid``, ``update_any``, ``set_logic``, ``law_eval``, ``cf_update``).
@@ -202,6 +202,10 @@ ENTRIES: tuple[Entry, ...] = (
           "update as above with every parameter an interval: each law parameter over its "
           "rule's interval, thrust_max, rate_max in [0, MAX_PARAM], stale_time, hold_time in "
           "[0, MAX_HOLD_TIME], fallback ratio in [0, 2]; init validates them"),
+    Entry("update_retuned", "prove_update_retuned", "finite",
+          "update as update_params with each law parameter within a factor RETUNE_FACTOR of "
+          "the design's default (inside its rule's interval; delta below 1): every retuning "
+          "of the gains by up to that factor"),
     Entry("jump_test", "prove_jump_test", "finite",
           "the generated jump test over the accepted inputs (normalised quaternions), every "
           "reachable state, the default parameters"),
@@ -402,6 +406,28 @@ void prove_update_params(void) {
     real dt;
     hqsym_params_default(&prm);
 @param_box@
+    prm.thrust_max = RANGE(0, B_PARAM);
+    prm.rate_max = RANGE(0, B_PARAM);
+    prm.stale_time = RANGE(0, B_HOLD);
+    prm.hold_time = RANGE(0, B_HOLD);
+    prm.fallback_thrust_ratio = RANGE(0, 2);
+    if (hqsym_init(&ctl, &prm) != HQSYM_OK) {
+        return;
+    }
+    prv_reachable_state(&ctl);
+    prv_accepted_inputs(&sp, &ms, &dt);
+    (void)hqsym_update(&ctl, &sp, &ms, dt, &out);
+}
+
+void prove_update_retuned(void) {
+    hqsym_controller_t ctl;
+    hqsym_params_t prm;
+    hqsym_setpoint_t sp;
+    hqsym_measurement_t ms;
+    hqsym_output_t out;
+    real dt;
+    hqsym_params_default(&prm);
+@retuned_box@
     prm.thrust_max = RANGE(0, B_PARAM);
     prm.rate_max = RANGE(0, B_PARAM);
     prm.stale_time = RANGE(0, B_HOLD);
@@ -733,6 +759,31 @@ def _param_box(design: Design) -> list[tuple[str, float, float | None]]:
     return out
 
 
+RETUNE_FACTOR = 30.0
+"""``update_retuned``'s box: each law parameter within ``[default / RETUNE_FACTOR, default *
+RETUNE_FACTOR]``, inside its rule's interval. The Crazyflie's tuned gains (hqsym/tuned) are
+inside it for the paper's defaults (kp 11x, kq 7.9x: ``tests/test_prove.py``)."""
+
+
+def retuned_box(design: Design) -> list[tuple[str, float, float | None]]:
+    """``(name, lower, upper)`` of ``update_retuned``'s box (``None``: below 1, ``delta``): each
+    law parameter within a factor :data:`RETUNE_FACTOR` of ``design``'s default, inside its
+    rule's interval (:func:`_param_box`); a default of 0 (a box that is off) keeps the rule's
+    interval."""
+    defaults = design.default_params().to_vector()
+    out: list[tuple[str, float, float | None]] = []
+    for (name, lo, hi), d in zip(_param_box(design), defaults, strict=True):
+        d = float(d)
+        if d <= 0.0:
+            out.append((name, lo, hi))
+            continue
+        upper = None if hi is None and d * RETUNE_FACTOR >= 1.0 else d * RETUNE_FACTOR
+        if upper is not None and hi is not None:
+            upper = min(upper, hi)
+        out.append((name, max(lo, d / RETUNE_FACTOR), upper))
+    return out
+
+
 def driver_source(design: Design, bounds: Bounds) -> str:
     """The C of every runtime entry's driver for ``design`` (renamed to its prefix), its bounds
     copied from ``bounds`` (the runtime header's, :func:`runtime_bounds`)."""
@@ -747,6 +798,9 @@ def driver_source(design: Design, bounds: Bounds) -> str:
     for name, lo, hi in _param_box(design):
         upper = "BELOW_ONE" if hi is None else _c_literal(hi)
         box.append(f"    prm.{name} = RANGE({_c_literal(lo)}, {upper});")
+    retuned = [f"    prm.{name} = RANGE({_c_literal(lo)}, "
+               f"{'BELOW_ONE' if hi is None else _c_literal(hi)});"
+               for name, lo, hi in retuned_box(design)]  # fmt: skip
     values: dict[str, str] = {k: _c_literal(v) for k, v in asdict(bounds).items()}
     values.update({
         "n_param_fields": str(len(fields)),
@@ -754,6 +808,7 @@ def driver_source(design: Design, bounds: Bounds) -> str:
         "n_input_fields": str(len(inputs)),
         "input_fields": ", ".join(inputs),
         "param_box": "\n".join(box),
+        "retuned_box": "\n".join(retuned),
     })  # fmt: skip
     text = _DRIVER
     for key, value in values.items():
@@ -1147,7 +1202,7 @@ def _reason(entry: Entry, function: str, statement: str) -> str:
     for fpattern, spattern, text in _REASONS:
         if re.search(fpattern, function) and re.search(spattern, statement):
             if fpattern != "." and entry.name in ("init", "set_params", "params_valid",
-                                                  "update_params"):  # fmt: skip
+                                                  "update_params", "update_retuned"):  # fmt: skip
                 continue  # those entries give the rule any parameters
             return text
     if entry.mode == "finite":
@@ -1400,7 +1455,7 @@ def prove(
                 functions[(p, adapter)] = _defined_functions(s, files, cpp, s.work / p,
                                                              _machdep(sample))  # fmt: skip
         # the longest runs first, so that the pool ends together
-        long_runs = ("update", "update_params", "update_any", "cf_update")
+        long_runs = ("update", "update_params", "update_retuned", "update_any", "cf_update")
         order = sorted(todo, key=lambda t: t[0].name not in long_runs)
         results: dict[tuple[str, str], EntryResult] = {}
         workers = max(1, jobs or os.cpu_count() or 1)
