@@ -1171,7 +1171,7 @@ static int hqsym_control_law_flat_body(const double* ref, const double* meas, co
   a34=(a30*a15);
   a33=(a33-a34);
   a33=(a33/a05);
-  if (a33 > 4.) { /* never: |u_t/|mu|| <= 2 */
+  if (a33 > 4.) { /* never: u_t/|mu| is within [-2, 2] */
     a33 = 4.;
   }
   if (a33 < -4.) {
@@ -1245,7 +1245,7 @@ static int hqsym_control_law_flat_body(const double* ref, const double* meas, co
   a40=(a20*a15);
   a35=(a40-a35);
   a35=(a35/a05);
-  if (a35 > 4.) { /* never: |u_t/|mu|| <= 2 */
+  if (a35 > 4.) { /* never: u_t/|mu| is within [-2, 2] */
     a35 = 4.;
   }
   if (a35 < -4.) {
@@ -1266,7 +1266,7 @@ static int hqsym_control_law_flat_body(const double* ref, const double* meas, co
   a23=(a23+a41);
   a41=(a05-a23);
   a41=(a41/a05);
-  if (a41 > 4.) { /* never: |u_t/|mu|| <= 2 */
+  if (a41 > 4.) { /* never: u_t/|mu| is within [-2, 2] */
     a41 = 4.;
   }
   if (a41 < -4.) {
@@ -1285,7 +1285,7 @@ static int hqsym_control_law_flat_body(const double* ref, const double* meas, co
   a22=(a30*a10);
   a11=(a22-a11);
   a11=(a11/a05);
-  if (a11 > 4.) { /* never: |u_t/|mu|| <= 2 */
+  if (a11 > 4.) { /* never: u_t/|mu| is within [-2, 2] */
     a11 = 4.;
   }
   if (a11 < -4.) {

@@ -1090,7 +1090,7 @@ static int hqsym_control_law_f32_flat_body(const float* ref, const float* meas, 
   a34=(a30*a15);
   a33=(a33-a34);
   a33=(a33/a05);
-  if (a33 > 4.f) { /* never: |u_t/|mu|| <= 2 */
+  if (a33 > 4.f) { /* never: u_t/|mu| is within [-2, 2] */
     a33 = 4.f;
   }
   if (a33 < -4.f) {
@@ -1164,7 +1164,7 @@ static int hqsym_control_law_f32_flat_body(const float* ref, const float* meas, 
   a40=(a20*a15);
   a35=(a40-a35);
   a35=(a35/a05);
-  if (a35 > 4.f) { /* never: |u_t/|mu|| <= 2 */
+  if (a35 > 4.f) { /* never: u_t/|mu| is within [-2, 2] */
     a35 = 4.f;
   }
   if (a35 < -4.f) {
@@ -1185,7 +1185,7 @@ static int hqsym_control_law_f32_flat_body(const float* ref, const float* meas, 
   a23=(a23+a41);
   a41=(a05-a23);
   a41=(a41/a05);
-  if (a41 > 4.f) { /* never: |u_t/|mu|| <= 2 */
+  if (a41 > 4.f) { /* never: u_t/|mu| is within [-2, 2] */
     a41 = 4.f;
   }
   if (a41 < -4.f) {
@@ -1204,7 +1204,7 @@ static int hqsym_control_law_f32_flat_body(const float* ref, const float* meas, 
   a22=(a30*a10);
   a11=(a22-a11);
   a11=(a11/a05);
-  if (a11 > 4.f) { /* never: |u_t/|mu|| <= 2 */
+  if (a11 > 4.f) { /* never: u_t/|mu| is within [-2, 2] */
     a11 = 4.f;
   }
   if (a11 < -4.f) {

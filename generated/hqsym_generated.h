@@ -46,7 +46,9 @@ int hqsym_control_law(const double* const* arg, double* const* res);
 int hqsym_control_law_flat(const double* ref, const double* meas, const double* state, const double* params, double* out);
 
 /*
- * hqsym_jump_test: the jump test (10b)/(10d): h eta1 and jump = (h eta1 <= -delta).
+ * hqsym_jump_test: the jump test (10b)/(10d): h eta1 and jump = (h eta1 <= -delta). On the
+ *   singular set, where update rejects the step (|mu| <= HQSYM_MU_MIN, or 2 (1 + c) <= 0.0001),
+ *   it returns 1 with h_eta1 = 0 and jump = 0 (no jump); else 0.
  */
 #define HQSYM_JUMP_TEST_N_IN 4
 #define HQSYM_JUMP_TEST_N_OUT 2

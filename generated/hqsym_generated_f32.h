@@ -46,7 +46,9 @@ int hqsym_control_law_f32(const float* const* arg, float* const* res);
 int hqsym_control_law_flat_f32(const float* ref, const float* meas, const float* state, const float* params, float* out);
 
 /*
- * hqsym_jump_test_f32: the jump test (10b)/(10d): h eta1 and jump = (h eta1 <= -delta).
+ * hqsym_jump_test_f32: the jump test (10b)/(10d): h eta1 and jump = (h eta1 <= -delta). On the
+ *   singular set, where update rejects the step (|mu| <= HQSYM_MU_MIN, or 2 (1 + c) <= 0.0001),
+ *   it returns 1 with h_eta1 = 0 and jump = 0 (no jump); else 0.
  */
 #define HQSYM_JUMP_TEST_F32_N_IN 4
 #define HQSYM_JUMP_TEST_F32_N_OUT 2

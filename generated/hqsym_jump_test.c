@@ -7,7 +7,8 @@
  * design hash: 9fcea0a4f44c7ae9
  * source: hqsym's built-in design (hqsym.design.default_design)
  * function: hqsym_jump_test (double): the jump test (10b)/(10d): h eta1 and jump = (h eta1 <=
- *   -delta).
+ *   -delta). On the singular set, where update rejects the step (|mu| <= HQSYM_MU_MIN, or 2 (1
+ *   + c) <= 0.0001), it returns 1 with h_eta1 = 0 and jump = 0 (no jump); else 0.
  * operations: 128 (mul 46, add 25, sub 21, div 14, sq 9, tanh 6, twice 3, sqrt 2, le 1, neg 1)
  * inputs (every arg[i] must point to its full vector):
  *   arg[0] ref[19]: pd[3] m, vd[3] m/s, ad[3] m/s^2, jd[3] m/s^3, qd[4] -, wd[3] rad/s
@@ -105,7 +106,7 @@ static int hqsym_jump_test_body(const double* const* arg, double* const* res) {
     return 1;
   }
   a02=(a02/a05);
-  if (a02 > 4.) { /* never: |u_t/|mu|| <= 2 */
+  if (a02 > 4.) { /* never: u_t/|mu| is within [-2, 2] */
     a02 = 4.;
   }
   if (a02 < -4.) {
@@ -123,7 +124,7 @@ static int hqsym_jump_test_body(const double* const* arg, double* const* res) {
   a09=(a09+a10);
   a09=(a05-a09);
   a09=(a09/a05);
-  if (a09 > 4.) { /* never: |u_t/|mu|| <= 2 */
+  if (a09 > 4.) { /* never: u_t/|mu| is within [-2, 2] */
     a09 = 4.;
   }
   if (a09 < -4.) {
@@ -135,7 +136,7 @@ static int hqsym_jump_test_body(const double* const* arg, double* const* res) {
   a04=(a04*a06);
   a01=(a01-a04);
   a01=(a01/a05);
-  if (a01 > 4.) { /* never: |u_t/|mu|| <= 2 */
+  if (a01 > 4.) { /* never: u_t/|mu| is within [-2, 2] */
     a01 = 4.;
   }
   if (a01 < -4.) {
@@ -147,7 +148,7 @@ static int hqsym_jump_test_body(const double* const* arg, double* const* res) {
   a00=(a00*a06);
   a00=(a00-a03);
   a00=(a00/a05);
-  if (a00 > 4.) { /* never: |u_t/|mu|| <= 2 */
+  if (a00 > 4.) { /* never: u_t/|mu| is within [-2, 2] */
     a00 = 4.;
   }
   if (a00 < -4.) {

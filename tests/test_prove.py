@@ -166,3 +166,34 @@ def test_the_generated_law_states_only_its_documented_admits() -> None:
             assert len(admits) == 3, path.name
         else:
             assert admits == [], path.name
+
+
+def test_the_retuned_box_is_inside_the_rules_and_holds_the_tuned_gains() -> None:
+    """update_retuned's box: each parameter within a factor RETUNE_FACTOR of its default and
+    inside its rule's interval, written into its driver; the Crazyflie's tuned gains
+    (hqsym/tuned/crazyflie.toml) are inside it, so the proof covers the gains that fly."""
+    import tomllib
+
+    d = default_design()
+    defaults = d.default_params()
+    rules = {n: (lo, hi) for n, lo, hi in prove._param_box(d)}
+    box = {n: (lo, hi) for n, lo, hi in prove.retuned_box(d)}
+    assert set(box) == set(d.param_names)
+    f = prove.RETUNE_FACTOR
+    for name, (lo, hi) in box.items():
+        value, (rlo, rhi) = float(getattr(defaults, name)), rules[name]
+        assert lo == max(rlo, value / f)
+        if rhi is None:  # delta: below 1
+            assert hi is None or hi == value * f < 1.0
+        else:
+            assert hi == min(rhi, value * f)
+    source = prove.driver_source(d, prove.runtime_bounds(design_dir() / "hqsym_runtime.h"))
+    body = source[source.index("void prove_update_retuned(void)"):]
+    body = body[: body.index("\n}\n")]
+    for name, (lo, hi) in box.items():
+        upper = "BELOW_ONE" if hi is None else repr(hi)
+        assert f"prm.{name} = RANGE({lo!r}, {upper});" in body, name
+    tuned = tomllib.loads((Path(prove.__file__).parents[1] / "tuned" / "crazyflie.toml").read_text())
+    for name, value in tuned.items():
+        lo, hi = box[name]
+        assert lo <= value and (value < 1.0 if hi is None else value <= hi), (name, value)

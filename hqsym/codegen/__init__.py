@@ -132,7 +132,10 @@ def function_specs(design: Design | None = None) -> tuple[FunctionSpec, ...]:
         ),
         FunctionSpec(
             "jump_test",
-            "the jump test (10b)/(10d): h eta1 and jump = (h eta1 <= -delta).",
+            "the jump test (10b)/(10d): h eta1 and jump = (h eta1 <= -delta). On the singular "
+            f"set, where update rejects the step (|mu| <= HQSYM_MU_MIN, or 2 (1 + c) <= "
+            f"{float(U2_MIN):g}), "
+            "it returns 1 with h_eta1 = 0 and jump = 0 (no jump); else 0.",
             lambda x: x.functions().jump_test,
             ctl_in,
             (_scalar("h_eta1", "-"), _scalar("jump", "-")),
@@ -408,7 +411,7 @@ def _singular_guards(body: str, name: str, singular: str, mu_store: str | None =
         )
         for x, at_sq in terms[i_sqrt] or []:
             d = _definition(lines, x, at_sq)
-            after[d] = (f"  if ({x} > {UT_BOUND}) {{ /* never: |u_t/|mu|| <= 2 */\n    {x} = {UT_BOUND};\n  }}\n"
+            after[d] = (f"  if ({x} > {UT_BOUND}) {{ /* never: u_t/|mu| is within [-2, 2] */\n    {x} = {UT_BOUND};\n  }}\n"
                         f"  if ({x} < -{UT_BOUND}) {{\n    {x} = -{UT_BOUND};\n  }}")  # fmt: skip
     out = []
     for i, ln in enumerate(lines):

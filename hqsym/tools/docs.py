@@ -409,7 +409,29 @@ def _block_lee(sources: Mapping[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _block_prove(sources: Mapping[str, Any]) -> str:
+    """The table of ``hqsym prove --json``: per entry and precision, the alarms by kind, the
+    checks, the hypotheses, the coverage and the time."""
+    r = _result(sources, "prove")
+    lines = ["| entry | precision | mode | UB alarms | non-finite alarms | checks proven | "
+             "hypotheses | statements reached | time [s] |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for e in r["entries"]:
+        head = f"| {e['entry']} | {e['precision']} | {e['mode']} |"
+        if e["status"] != "ok":
+            lines.append(f"{head} {e['status']}: {e['reason']} | | | | | |")
+            continue
+        a, c, cov = e["alarms"], e["checks"], e["coverage"]
+        checks = c["proven"] + c["unproven"]
+        lines.append(f"{head} {a['undefined_behaviour']} | {a['non_finite']} | "
+                     f"{c['proven']}/{checks} | {e['hypotheses']['count']} | "
+                     f"{cov['reached']}/{cov['statements']} ({cov['percent']:.1f} %) | "
+                     f"{e['seconds']:.0f} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 BLOCKS: dict[str, Callable[[Mapping[str, Any]], str]] = {
+    "prove": _block_prove,
     "embedded": _block_embedded,
     "host": _block_host,
     "m4f-timing": _block_m4f_timing,
@@ -601,6 +623,27 @@ def _json_run(args: list[str], out_name: str) -> Callable[[Path], Any]:
     return run
 
 
+def _prove_run(tmp: Path) -> Any:
+    """``hqsym prove --misra --json``, its counts: per entry the alarms by kind, the checks,
+    the number of hypotheses, the coverage and the time; the totals, the MISRA count by rule
+    (the lists of alarms and unreached statements stay in the run's own JSON)."""
+    _hqsym(["prove", "--misra", "--quiet", "--json", str(tmp / "prove.json")], tmp)
+    r = _read_json(tmp / "prove.json")
+    keep = ("entry", "precision", "mode", "status", "reason", "seconds", "checks")
+    entries = [{**{k: e[k] for k in keep},
+                "alarms": {k: v for k, v in e["alarms"].items() if k != "list"},
+                "hypotheses": {"count": e["hypotheses"]["count"]},
+                "coverage": {k: e["coverage"][k] for k in ("statements", "reached", "percent")}}
+               for e in r["entries"]]  # fmt: skip
+    misra = r.get("misra") or {}
+    return {"passed": r["passed"], "seconds": r["seconds"], "frama_c": r["frama_c"],
+            "design": r["design"], "totals": r["totals"], "entries": entries,
+            "justified": {"rows": r["justified"]["rows"],
+                          "unjustified": len(r["justified"]["unjustified"]),
+                          "stale": len(r["justified"]["stale"])},
+            "misra": {k: misra.get(k) for k in ("total", "by_rule", "seconds", "cppcheck")}}
+
+
 def _study_run(study: str) -> Callable[[Path], Any]:
     def run(tmp: Path) -> Any:
         _hqsym(["study", study, "--out", str(tmp / "out")], tmp)
@@ -662,6 +705,9 @@ REFRESH: dict[str, Refresh] = {
                         _json_run(["embedded", "--json"], "embedded.json"),
                         "arm-none-eabi-gcc with newlib, qemu-system-arm; CRAZYFLIE_FIRMWARE_DIR "
                         "for the firmware-Lee comparison"),
+    "prove": Refresh("hqsym prove --misra --json prove.json (its counts: the alarm and "
+                     "coverage lists left out)", _prove_run,
+                     "frama-c-base, cppcheck; CRAZYFLIE_FIRMWARE_DIR for the adapter's entry"),
     "demo": Refresh("hqsym demo --out DIR (twice: an empty HQSYM_BUILD_DIR, then warm)",
                     _demo_run),
     "simulate_paper": Refresh("hqsym simulate paper --out DIR (the rows it prints, by "
