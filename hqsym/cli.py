@@ -1047,9 +1047,10 @@ def _parser() -> argparse.ArgumentParser:
                     help="the snapshots' folder (default: docs/data)")  # fmt: skip
     dc.add_argument("--root", metavar="DIR", default=None,
                     help="the checkout (default: the one holding this package)")  # fmt: skip
-    dc.add_argument("--refresh", nargs="+", metavar="NAME", default=None,
-                    help="first run these snapshots' commands again and store their JSON: "
-                    "bench, embedded, demo, simulate_paper, study_noise, study_global, "
+    dc.add_argument("--refresh", nargs="+", action="extend", metavar="NAME", default=None,
+                    help="first run these snapshots' commands again and store their JSON "
+                    "(repeatable): bench, embedded, prove, demo, simulate_paper, study_noise, "
+                    "study_global, "
                     "study_disturbance, study_rate, study_lee, study_peers, "
                     "study_peers_paper_gains")  # fmt: skip
     dc.set_defaults(func=_cmd_docs)

@@ -66,7 +66,21 @@ def test_every_snapshot_records_its_command() -> None:
         assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", snap["recorded"]), path
         assert snap["machine"]["cpus"] >= 1 and snap["result"], path
     names = {p.stem for p in (ROOT / "docs" / "data").glob("*.json")}
-    assert {"bench", "embedded", "demo", "simulate_paper", "study_peers"} <= names
+    assert {"bench", "embedded", "prove", "demo", "simulate_paper", "study_peers"} <= names
+
+
+def test_docs_help_lists_every_snapshot_and_refresh_repeats() -> None:
+    """``hqsym docs --help`` names every snapshot --refresh takes (the CLI keeps the list
+    without importing the docs tool), and a repeated --refresh adds to the names."""
+    from hqsym.cli import _parser
+
+    parser = _parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    text = " ".join(sub.choices["docs"].format_help().split())
+    for name in docs.REFRESH:
+        assert re.search(rf"\b{name}\b", text), name
+    args = parser.parse_args(["docs", "--refresh", "bench", "--refresh", "prove", "embedded"])
+    assert args.refresh == ["bench", "prove", "embedded"]
 
 
 def test_the_known_drift_is_gone() -> None:

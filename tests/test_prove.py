@@ -188,12 +188,14 @@ def test_the_retuned_box_is_inside_the_rules_and_holds_the_tuned_gains() -> None
         else:
             assert hi == min(rhi, value * f)
     source = prove.driver_source(d, prove.runtime_bounds(design_dir() / "hqsym_runtime.h"))
-    body = source[source.index("void prove_update_retuned(void)"):]
+    body = source[source.index("void prove_update_retuned(void)") :]
     body = body[: body.index("\n}\n")]
     for name, (lo, hi) in box.items():
         upper = "BELOW_ONE" if hi is None else repr(hi)
         assert f"prm.{name} = RANGE({lo!r}, {upper});" in body, name
-    tuned = tomllib.loads((Path(prove.__file__).parents[1] / "tuned" / "crazyflie.toml").read_text())
+    tuned = tomllib.loads(
+        (Path(prove.__file__).parents[1] / "tuned" / "crazyflie.toml").read_text()
+    )
     for name, value in tuned.items():
         lo, hi = box[name]
         assert lo <= value and (value < 1.0 if hi is None else value <= hi), (name, value)

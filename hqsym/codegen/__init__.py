@@ -399,8 +399,8 @@ def _singular_guards(body: str, name: str, singular: str, mu_store: str | None =
     after: dict[int, str] = {}
     if mu is not None and mu_at is not None:
         first = _first_reader(lines, mu, mu_at + 1)
-        before[first] = (f"  if (!({mu} > {MU_MIN_LITERAL.group(1)})) {{ /* |mu| <= HQSYM_MU_MIN */\n"
-                         + ret)  # fmt: skip
+        before[first] = (f"  if (!({mu} > {MU_MIN_LITERAL.group(1)})) {{ "
+                         "/* |mu| <= HQSYM_MU_MIN */\n" + ret)  # fmt: skip
     fours = [(i, arg) for i, _, arg in sqrts if (t := terms[i]) is not None and len(t) == 4]
     if mu is not None and len(fours) == 1:
         i_sqrt, u2 = fours[0]
@@ -411,7 +411,8 @@ def _singular_guards(body: str, name: str, singular: str, mu_store: str | None =
         )
         for x, at_sq in terms[i_sqrt] or []:
             d = _definition(lines, x, at_sq)
-            after[d] = (f"  if ({x} > {UT_BOUND}) {{ /* never: u_t/|mu| is within [-2, 2] */\n    {x} = {UT_BOUND};\n  }}\n"
+            after[d] = (f"  if ({x} > {UT_BOUND}) {{ /* never: u_t/|mu| is within [-2, 2] */\n"
+                        f"    {x} = {UT_BOUND};\n  }}\n"
                         f"  if ({x} < -{UT_BOUND}) {{\n    {x} = -{UT_BOUND};\n  }}")  # fmt: skip
     out = []
     for i, ln in enumerate(lines):
@@ -486,18 +487,13 @@ def _c_source(
     has_tanh = re.search(r"\btanh\(", body) is not None
     flat = fs.name in FLAT_FUNCTIONS
     bodies: list[tuple[str, bool]] = []  # (text, calls hq_tanh)
-    # the pointer-table body of its own: when not flat, or when it differs from the flat one
-    # (double: libm's tanh there, hqsym's in the flat one), or when the flat one returns early
-    # on the singular set (_singular_guards: the evaluation entries keep every output there)
-    own_body = (
-        not flat
-        or fs.name in FLAT_FUNCTIONS
-        or (has_tanh and _uses_hq_tanh(fs.name, real, False) != _uses_hq_tanh(fs.name, real, True))
-    )
+    # the pointer-table entry always has a body of its own (the evaluation entries: libm's tanh in
+    # double, where the flat one has hqsym's, and no early return on the singular set)
     if fs.name == "jump_test":  # on the singular set, where update rejects the step: no jump
-        body = _singular_guards(body, fs.name, "    res[0][0]=0.;\n    res[1][0]=0.;\n    return 1;")
-    if own_body:  # MISRA 10.3 (_boolean_values) but in update's flat law: +1 % instructions there
-        bodies.append((_boolean_values(body), has_tanh and _uses_hq_tanh(fs.name, real, False)))
+        no_jump = "    res[0][0]=0.;\n    res[1][0]=0.;\n    return 1;"
+        body = _singular_guards(body, fs.name, no_jump)
+    # MISRA 10.3 (_boolean_values) but in update's flat law: +1 % instructions there
+    bodies.append((_boolean_values(body), has_tanh and _uses_hq_tanh(fs.name, real, False)))
     if flat:  # one body, with a pointer per input and one output array: fewer live pointers
         offsets = np.cumsum([0] + [F.numel_out(i) for i in range(F.n_out())]).tolist()
         names = [n for n, _ in fs.inputs]
@@ -543,26 +539,11 @@ def _c_source(
         helper_src += tanh_source(real)
     if flat:
         fsym = f"{prefix}_{fs.name}_flat{suffix}"
-        n_total = offsets[-1]
         params = ", ".join(f"const {real}* {n}" for n in names)
         entries = (f"\nint {fsym}({params}, {real}* out) {{\n"
                    f"  return {sym}_flat_body({', '.join(names)}, out);\n}}\n")  # fmt: skip
-        if own_body:
-            entries += (f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"
-                        f"  return {sym}_body(arg, res);\n}}\n")  # fmt: skip
-        else:
-            copies = "".join(
-                f"  (void)memcpy(res[{i}], &out[{offsets[i]}], "
-                + (f"{F.numel_out(i)}u * " if F.numel_out(i) != 1 else "")
-                + f"sizeof({real}));\n"
-                for i in range(F.n_out())
-            )
-            entries += (
-                f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"
-                f"  {real} out[{n_total}];\n"
-                f"  (void){fsym}(" + ", ".join(f"arg[{i}]" for i in range(len(names))) + ", out);\n"
-                + copies + "  return 0;\n}\n"
-            )  # fmt: skip
+        entries += (f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"
+                    f"  return {sym}_body(arg, res);\n}}\n")  # fmt: skip
         includes = "\n#include <math.h>\n#include <string.h>\n\n"
     else:
         entries = (f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"

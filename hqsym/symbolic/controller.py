@@ -246,8 +246,9 @@ def law_expressions(
     m_ = -mu
     am = ca.dot(a, m_)
     u_t = ca.vertcat(mu_norm + am, ca.cross(a, m_))
-    # u_t/|mu| = [1 + c, a x b]: every component within [-2, 2] (|a| = |b| = 1) and |.|^2 = 2 (1 + c)
-    # (the same q0; its bound is what the generated code states, hqsym.codegen)
+    # ut = u_t/|mu| = [1 + c, a x b]: each component within [-2, 2] (|a| = |b| = 1), |ut|^2 =
+    # 2 (1 + c): the same q0, with sizes an interval analysis can bound (hqsym.codegen clamps
+    # the components at 4, never active, and returns below |ut|^2 <= U2_MIN)
     r = 1 / mu_norm
     ut = r * u_t
     u = so3.quat_mul(ut, qd)
@@ -285,7 +286,7 @@ def law_expressions(
         # vec(q0^-1 dq0) = R(qd)^T vec(conj(u_t) du_t)/|u_t|^2 + wd/2 along the flow (dqd =
         # qd nu(wd)/2) and without the wd term along v0 (the d|u_t| term is scalar)
         du_t = ca.jtimes(u_t, x, seeds)  # 4x4: [d/dt, d/dv0_x, d/dv0_y, d/dv0_z]
-        # with u_t/|mu| on the left: 2 vec(conj(u_t) du_t)/|u_t|^2 = (2/(|mu| u2)) vec(conj(ut) du_t)
+        # with ut = u_t/|mu|: 2 vec(conj(u_t) du_t)/|u_t|^2 = (2/(|mu| u2)) vec(conj(ut) du_t)
         uc = so3.quat_inv(ut)  # the conjugate (quat_inv conjugates)
         two_over_u2 = 2 * r / u2
         tilt = [two_over_u2 * so3.quat_mul(uc, du_t[:, j])[1:] for j in range(4)]

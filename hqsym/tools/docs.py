@@ -636,12 +636,20 @@ def _prove_run(tmp: Path) -> Any:
                 "coverage": {k: e["coverage"][k] for k in ("statements", "reached", "percent")}}
                for e in r["entries"]]  # fmt: skip
     misra = r.get("misra") or {}
-    return {"passed": r["passed"], "seconds": r["seconds"], "frama_c": r["frama_c"],
-            "design": r["design"], "totals": r["totals"], "entries": entries,
-            "justified": {"rows": r["justified"]["rows"],
-                          "unjustified": len(r["justified"]["unjustified"]),
-                          "stale": len(r["justified"]["stale"])},
-            "misra": {k: misra.get(k) for k in ("total", "by_rule", "seconds", "cppcheck")}}
+    return {
+        "passed": r["passed"],
+        "seconds": r["seconds"],
+        "frama_c": r["frama_c"],
+        "design": r["design"],
+        "totals": r["totals"],
+        "entries": entries,
+        "justified": {
+            "rows": r["justified"]["rows"],
+            "unjustified": len(r["justified"]["unjustified"]),
+            "stale": len(r["justified"]["stale"]),
+        },
+        "misra": {k: misra.get(k) for k in ("total", "by_rule", "seconds", "cppcheck")},
+    }
 
 
 def _study_run(study: str) -> Callable[[Path], Any]:
