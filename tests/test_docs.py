@@ -120,7 +120,8 @@ def test_the_operation_counts_are_the_stamps() -> None:
         count = int(re.search(r"^ \* operations: (\d+) ", text, re.M).group(1))  # type: ignore[union-attr]
         spans = _span_lines(ROOT / "README.md", f"stamp.{stem}.operations")
         assert spans and {t for _, t in spans} == {str(count)}
-    assert docs.stamps(ROOT / "generated")["hqsym_control_law"]["operations"] == 623
+    # 623 before the proof's lever R (u_t/|mu|: four divisions by |mu| for a scaling, one product)
+    assert docs.stamps(ROOT / "generated")["hqsym_control_law"]["operations"] == 628
     libm = docs.stamps(ROOT / "generated")["hqsym_control_law_f32"]["libm"]
     assert libm == ["sqrtf", "fabsf"]  # the law's tanh is hqsym's own, inline
 
@@ -130,10 +131,11 @@ def test_a_regenerated_op_count_fails_the_check_until_docs_runs(tmp_path: Path,
                                                                 ) -> None:  # fmt: skip
     root = _copy_tree(tmp_path)
     law = root / "generated" / "hqsym_control_law.c"
-    law.write_text(law.read_text().replace(" * operations: 623 (", " * operations: 641 (", 1))
+    now = docs.stamps(root / "generated")["hqsym_control_law"]["operations"]
+    law.write_text(law.read_text().replace(f" * operations: {now} (", " * operations: 641 (", 1))
     found = docs.check(root)
     key = "stamp.hqsym_control_law.operations"
-    want = {f"{path.relative_to(root)}:{n}: {key}: doc '623', data '641'"
+    want = {f"{path.relative_to(root)}:{n}: {key}: doc '{now}', data '641'"
             for path in docs.doc_files(root) for n, _ in _span_lines(path, key)}  # fmt: skip
     assert {w.split(":")[0] for w in want} >= {"README.md", "docs/runtime.md", "docs/benchmarks.md"}
     assert {str(m) for m in found} == want and len(want) >= 2

@@ -369,7 +369,7 @@ def _singular_guards(body: str, name: str, singular: str, mu_store: str | None =
       ``mu_store``, the law's ``mu_norm``; without it, the one ``sqrt`` of three squares that
       divides);
     * ``|u_t/|mu||^2 = 2 (1 + c) <= U2_MIN`` before the first use of that sum (the one ``sqrt``
-      of four squares);
+      of four squares, each of a quotient by ``|mu|``);
 
     and each component of ``u_t/|mu|`` is clamped to ``[-UT_BOUND, UT_BOUND]`` where it is
     computed (never active: docs/runtime.md, lever C). Each guard is one compare, on a value the
@@ -401,7 +401,11 @@ def _singular_guards(body: str, name: str, singular: str, mu_store: str | None =
         first = _first_reader(lines, mu, mu_at + 1)
         before[first] = (f"  if (!({mu} > {MU_MIN_LITERAL.group(1)})) {{ "
                          "/* |mu| <= HQSYM_MU_MIN */\n" + ret)  # fmt: skip
-    fours = [(i, arg) for i, _, arg in sqrts if (t := terms[i]) is not None and len(t) == 4]
+    # |u_t/|mu||^2: the one sum of four squares under a sqrt, each of a quotient by |mu|
+    fours = [(i, arg) for i, _, arg in sqrts if (t := terms[i]) is not None and len(t) == 4
+             and mu is not None and all(re.match(rf"^  {x}=\(a\d+/{mu}\);$",
+                                                 lines[_definition(lines, x, at)])
+                                        for x, at in t)]  # fmt: skip
     if mu is not None and len(fours) == 1:
         i_sqrt, u2 = fours[0]
         at_u2 = _first_reader(lines, u2, _definition(lines, u2, i_sqrt) + 1)
