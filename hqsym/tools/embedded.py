@@ -402,6 +402,8 @@ class EmbeddedReport:
     heap_symbols: list[str]
     double_symbols: list[str]
     instructions_typical: int
+    """instructions of the median accepted update without a jump (the tick whose cycles and
+    breakdown are reported, and what the ratios divide by)"""
     instructions_worst: int
     instructions_rejected: int
     n_vectors: int
@@ -562,8 +564,7 @@ def measure(
     accepted = [n for n, st in zip(run.instructions, run.status, strict=True) if st == 0]
     rejected = [n for n, st in zip(run.instructions, run.status, strict=True) if st != 0]
     jumps = np.r_[0, np.diff(run.jump_count)] > 0
-    plain = [i for i, st in enumerate(run.status) if st == 0 and not jumps[i]]
-    median_i = sorted(plain, key=lambda i: run.instructions[i])[len(plain) // 2]
+    median_i = _median_plain_tick(run)
     jump_ticks = [i for i, st in enumerate(run.status) if st == 0 and jumps[i]]
     rejected_i = [i for i, st in enumerate(run.status) if st != 0]
     typical = run.instructions[median_i]
@@ -595,7 +596,7 @@ def measure(
         painted_stack_bytes=run.stack_used,
         heap_symbols=heap,
         double_symbols=doubles,
-        instructions_typical=int(statistics.median(accepted)),
+        instructions_typical=typical,
         instructions_worst=max(accepted),
         instructions_rejected=max(rejected) if rejected else 0,
         n_vectors=len(vectors),
@@ -625,6 +626,14 @@ def measure(
     )
 
 
+def _median_plain_tick(run: ImageRun) -> int:
+    """The index of the median accepted update without a jump (the upper one of an even count):
+    "typical" everywhere in the report."""
+    jumps = np.r_[0, np.diff(run.jump_count)] > 0
+    plain = [i for i, st in enumerate(run.status) if st == 0 and not jumps[i]]
+    return sorted(plain, key=lambda i: run.instructions[i])[len(plain) // 2]
+
+
 def _variant(work_dir: Path, vectors: np.ndarray, spec: Any) -> dict[str, int]:
     """Generate the law for another ``ControllerSpec`` into ``work_dir`` and measure it too."""
     from hqsym import codegen
@@ -636,7 +645,7 @@ def _variant(work_dir: Path, vectors: np.ndarray, spec: Any) -> dict[str, int]:
     accepted = [n for n, st in zip(run.instructions, run.status, strict=True) if st == 0]
     size = _section_sizes(image.objects["control_law"])
     return {
-        "instructions_typical": int(statistics.median(accepted)),
+        "instructions_typical": run.instructions[_median_plain_tick(run)],
         "instructions_worst": max(accepted),
         "control_law_flash_bytes": size["text"] + size["rodata"],
     }
