@@ -199,3 +199,17 @@ def test_the_retuned_box_is_inside_the_rules_and_holds_the_tuned_gains() -> None
     for name, value in tuned.items():
         lo, hi = box[name]
         assert lo <= value and (value < 1.0 if hi is None else value <= hi), (name, value)
+
+
+@needs_frama_c
+def test_a_users_design_is_analysed_in_float32(tmp_path: Path) -> None:
+    """A design with its own prefix: the float32 runtime is selected by its own switch
+    (``BLEND_FLOAT32``, not ``HQSYM_FLOAT32``), so EVA finds every function it calls."""
+    design = Path(__file__).resolve().parents[1] / "examples" / "designs" / "blended_pd.py"
+    out = tmp_path / "prove.json"
+    rc = main(["prove", "--design", str(design), "--precision", "float32", "--entries",
+               "params_valid,set_logic", "--quiet", "--json", str(out)])  # fmt: skip
+    report = json.loads(out.read_text())
+    assert rc == 0 and report["passed"], report["entries"]
+    assert [e["status"] for e in report["entries"]] == ["ok", "ok"]
+    assert all(e["coverage"]["reached"] > 0 for e in report["entries"])

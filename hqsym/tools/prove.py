@@ -1125,7 +1125,7 @@ def _cf_source(s: _Setup) -> Path:
 def _cpp_args(s: _Setup, precision: Precision, adapter: bool) -> list[str]:
     args = [f"-I{s.folder}"]
     if precision == "float32":
-        args.append("-DHQSYM_FLOAT32")
+        args.append(rename("-DHQSYM_FLOAT32", s.design.prefix))  # the runtime's switch
     if adapter and s.firmware is not None:
         from hqsym.tools import firmware
 
@@ -1511,10 +1511,11 @@ def run_misra(design: Design, folder: Path, fw: Path | None = None) -> MisraRepo
     proc = subprocess.run([CPPCHECK, "--version"], capture_output=True, text=True, check=False)
     report.version = proc.stdout.strip()
     p = design.prefix
+    f32 = rename("-DHQSYM_FLOAT32", p)  # the runtime's float32 switch, <PREFIX>_FLOAT32
     groups: list[tuple[list[str], list[Path]]] = [
         ([], [folder / f"{p}_runtime.c", folder / f"{p}_control_law.c",
               folder / f"{p}_jump_test.c", folder / f"{p}_params_valid.c"]),
-        (["-DHQSYM_FLOAT32"], [folder / f"{p}_runtime.c", folder / f"{p}_control_law_f32.c",
+        ([f32], [folder / f"{p}_runtime.c", folder / f"{p}_control_law_f32.c",
                                folder / f"{p}_jump_test_f32.c",
                                folder / f"{p}_params_valid_f32.c"]),
     ]  # fmt: skip
@@ -1525,7 +1526,7 @@ def run_misra(design: Design, folder: Path, fw: Path | None = None) -> MisraRepo
             from hqsym.tools import firmware
 
             inc += firmware.include_flags(fw)
-        groups.append((["-DHQSYM_FLOAT32", *inc], [cf]))
+        groups.append(([f32, *inc], [cf]))
     seen: set[tuple[str, int, str]] = set()
     by_file: dict[str, Counter[str]] = {}
     with tempfile.TemporaryDirectory(prefix="hqsym-misra-") as tmp:
