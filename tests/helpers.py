@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import ctypes
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -60,3 +66,43 @@ def one_line_exit_2(capsys: pytest.CaptureFixture[str], argv: list[str], *words:
     for w in words:
         assert w in lines[0], (w, lines[0])
     return lines[0]
+
+
+def compile_shared(tmp: Path, name: str, source: str) -> ctypes.CDLL:
+    """``source`` compiled as C99 at -O2 with the runtime's required flags, ``generated/`` on the
+    include path, into a shared library ``tmp/<name>.so``, loaded."""
+    from hqsym.bindings.runtime import REQUIRED_CFLAGS
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.fail("no C compiler: this test compiles generated C")
+    gen = Path(__file__).resolve().parents[1] / "generated"
+    path = tmp / f"{name}.c"
+    path.write_text(source)
+    so = path.with_suffix(".so")
+    proc = subprocess.run([cc, "-std=c99", "-O2", "-fPIC", "-shared", *REQUIRED_CFLAGS,
+                           f"-I{gen}", str(path), "-o", str(so), "-lm"],
+                          capture_output=True, text=True, check=False)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    return ctypes.CDLL(str(so))
+
+
+def run_law(lib: Any, real: str, entry: str, rows: tuple[np.ndarray, ...]) -> np.ndarray:
+    """The 16 outputs of the compiled paper law per row of ``rows`` (ref, meas, state, params),
+    through its flat entry (``entry="flat"``) or its pointer-table one."""
+    ctype, dtype = (ctypes.c_float, np.float32) if real == "float" else (ctypes.c_double, float)
+    sfx = "_f32" if real == "float" else ""
+    P = ctypes.POINTER(ctype)
+    out = np.zeros((len(rows[0]), 16), dtype=dtype)
+    offs = [0, 1, 4, 7, 10, 13, 14, 15]
+    for i in range(len(rows[0])):
+        args = [np.ascontiguousarray(x[i], dtype=dtype) for x in rows]
+        o = out[i]
+        if entry == "flat":
+            getattr(lib, f"hqsym_control_law_flat{sfx}")(*[a.ctypes.data_as(P) for a in args],
+                                                       o.ctypes.data_as(P))  # fmt: skip
+        else:
+            arr = (P * 4)(*[a.ctypes.data_as(P) for a in args])
+            res = (P * 8)(*[ctypes.cast(o.ctypes.data + o.itemsize * k, P) for k in offs])
+            getattr(lib, f"hqsym_control_law{sfx}")(arr, res)
+    return out

@@ -36,6 +36,7 @@ from hqsym.params import Params, SymbolicParams
 from hqsym.position_law import ALGEBRAIC, SaturatedPD
 from hqsym.runtime import CController
 from tests.conftest import random_law_inputs
+from tests.helpers import compile_shared, run_law
 
 OUTPUTS = ("T", "omega", "zdot", "b1dot", "eta1")
 
@@ -231,15 +232,12 @@ def test_scheduled_bodies_are_the_same_statements() -> None:
 
 
 def _compiled_law(tmp: Path, real: str, schedule: bool) -> object:
-    import ctypes
     import shutil
-    import subprocess
 
     from hqsym import codegen
     from hqsym.designs.design import default_design
 
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
+    if (shutil.which("cc") or shutil.which("gcc")) is None:
         pytest.skip("no C compiler")
     d = default_design()
     fs = codegen.function_specs(d)[0]
@@ -252,36 +250,7 @@ def _compiled_law(tmp: Path, real: str, schedule: bool) -> object:
         src = codegen._c_source(fs, F, real, sfx, codegen._stamp(fs, ctx, real, F), "hqsym")
     finally:
         codegen.SCHEDULE = saved
-    gen = Path(__file__).resolve().parents[1] / "generated"
-    path = tmp / f"law_{real}_{int(schedule)}.c"
-    path.write_text(src)
-    so = path.with_suffix(".so")
-    proc = subprocess.run([cc, "-std=c99", "-O2", "-fPIC", "-shared", "-ffp-contract=off",
-                           "-fno-math-errno", f"-I{gen}", str(path), "-o", str(so), "-lm"],
-                          capture_output=True, text=True)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
-    return ctypes.CDLL(str(so))
-
-
-def _run_law(lib, real: str, entry: str, rows) -> np.ndarray:
-    import ctypes
-
-    ctype, dtype = (ctypes.c_float, np.float32) if real == "float" else (ctypes.c_double, float)
-    sfx = "_f32" if real == "float" else ""
-    P = ctypes.POINTER(ctype)
-    out = np.zeros((len(rows[0]), 16), dtype=dtype)
-    offs = [0, 1, 4, 7, 10, 13, 14, 15]
-    for i in range(len(rows[0])):
-        args = [np.ascontiguousarray(x[i], dtype=dtype) for x in rows]
-        o = out[i]
-        if entry == "flat":
-            getattr(lib, f"hqsym_control_law_flat{sfx}")(*[a.ctypes.data_as(P) for a in args],
-                                                       o.ctypes.data_as(P))  # fmt: skip
-        else:
-            arr = (P * 4)(*[a.ctypes.data_as(P) for a in args])
-            res = (P * 8)(*[ctypes.cast(o.ctypes.data + o.itemsize * k, P) for k in offs])
-            getattr(lib, f"hqsym_control_law{sfx}")(arr, res)
-    return out
+    return compile_shared(tmp, f"law_{real}_{int(schedule)}", src)
 
 
 @pytest.mark.parametrize("real", ["double", "float"])
@@ -293,7 +262,7 @@ def test_scheduled_law_is_bit_identical(tmp_path: Path, rng: np.random.Generator
     rows = (refs, meas, states, np.tile(params.to_vector(), (len(refs), 1)))
     libs = {s: _compiled_law(tmp_path, real, s) for s in (False, True)}
     for entry in ("flat", "table"):
-        a, b = (_run_law(libs[s], real, entry, rows) for s in (False, True))
+        a, b = (run_law(libs[s], real, entry, rows) for s in (False, True))
         assert a.tobytes() == b.tobytes(), entry
 
 
@@ -308,7 +277,7 @@ def test_inline_tanh_law_equals_the_symbolic_law(tmp_path: Path, rng: np.random.
     pv = params.to_vector()
     rows = (refs, meas, states, np.tile(pv, (len(refs), 1)))
     lib = _compiled_law(tmp_path, "double", True)
-    flat, table = _run_law(lib, "double", "flat", rows), _run_law(lib, "double", "table", rows)
+    flat, table = run_law(lib, "double", "flat", rows), run_law(lib, "double", "table", rows)
     F = build_controller().control_law
     sym = np.array([np.concatenate([np.ravel(np.array(o)) for o in F(refs[i], meas[i], states[i],
                                                                       pv)])

@@ -10,19 +10,18 @@ from __future__ import annotations
 
 import ctypes
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hqsym.bindings import step
-from hqsym.bindings.runtime import REQUIRED_CFLAGS, CController, design_dir, law_eval
+from hqsym.bindings.runtime import CController, design_dir, law_eval
 from hqsym.bindings.step import Status
 from hqsym.codegen import MU_MIN_LITERAL, U2_MIN
 from hqsym.designs.design import default_design
 from tests.conftest import edge_law_inputs, random_law_inputs
+from tests.helpers import compile_shared, run_law
 
 HOVER_MEAS = np.r_[np.zeros(6), 1.0, 0, 0, 0]
 
@@ -91,20 +90,6 @@ _CLAMP = re.compile(
 )
 
 
-def _shared_library(tmp: Path, name: str, source: str) -> ctypes.CDLL:
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        pytest.fail("no C compiler: these tests compile the generated law")
-    path = tmp / f"{name}.c"
-    path.write_text(source)
-    so = path.with_suffix(".so")
-    proc = subprocess.run([cc, "-std=c99", "-O2", "-fPIC", "-shared", *REQUIRED_CFLAGS,
-                           f"-I{design_dir()}", str(path), "-o", str(so), "-lm"],
-                          capture_output=True, text=True, check=False)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
-    return ctypes.CDLL(str(so))
-
-
 def _rows(rng: np.random.Generator, params) -> tuple[np.ndarray, ...]:
     """Random and edge inputs (exact hover alignment, c = 1, upside down, h eta1 near -delta),
     free fall and thrust reversal on both sides of the guards."""
@@ -118,18 +103,6 @@ def _rows(rng: np.random.Generator, params) -> tuple[np.ndarray, ...]:
     return refs, meas, states, np.tile(params.to_vector(), (len(refs), 1))
 
 
-def _flat(lib: ctypes.CDLL, real: str, rows: tuple[np.ndarray, ...]) -> np.ndarray:
-    ctype, dtype = (ctypes.c_float, np.float32) if real == "float" else (ctypes.c_double, float)
-    sfx = "_f32" if real == "float" else ""
-    P = ctypes.POINTER(ctype)
-    fn = getattr(lib, f"hqsym_control_law_flat{sfx}")
-    out = np.zeros((len(rows[0]), 16), dtype=dtype)
-    for i in range(len(rows[0])):
-        args = [np.ascontiguousarray(x[i], dtype=dtype) for x in rows]
-        fn(*[a.ctypes.data_as(P) for a in args], out[i].ctypes.data_as(P))
-    return out
-
-
 @pytest.mark.parametrize("real", ["double", "float"])
 def test_the_clamps_are_never_active(tmp_path: Path, rng: np.random.Generator, real: str) -> None:
     """The clamps of u_t/|mu| at +-4 (each component is within [-2, 2] on unit quaternions):
@@ -140,8 +113,8 @@ def test_the_clamps_are_never_active(tmp_path: Path, rng: np.random.Generator, r
     stripped, n = _CLAMP.subn("", text)
     assert n == 4 and "never" not in stripped
     rows = _rows(rng, default_design().default_params())
-    a = _flat(_shared_library(tmp_path, "with", text), real, rows)
-    b = _flat(_shared_library(tmp_path, "without", stripped), real, rows)
+    a = run_law(compile_shared(tmp_path, "with", text), real, "flat", rows)
+    b = run_law(compile_shared(tmp_path, "without", stripped), real, "flat", rows)
     assert a.tobytes() == b.tobytes()
 
 
@@ -158,7 +131,7 @@ def test_jump_test_is_the_symbolic_one_and_no_jump_on_the_singular_set(
 
     sfx = "_f32" if real == "float" else ""
     ctype, dtype = (ctypes.c_float, np.float32) if real == "float" else (ctypes.c_double, float)
-    lib = _shared_library(tmp_path, "jump", (design_dir() / f"hqsym_jump_test{sfx}.c").read_text())
+    lib = compile_shared(tmp_path, "jump", (design_dir() / f"hqsym_jump_test{sfx}.c").read_text())
     params = default_design().default_params()
     rows = _rows(rng, params)
     P = ctypes.POINTER(ctype)

@@ -397,21 +397,20 @@ void prove_update(void) {
     (void)hqsym_update(&ctl, &sp, &ms, dt, &out);
 }
 
-void prove_update_params(void) {
+/* update with the parameters prm holds (their law box set by the caller), every option over its
+ * range, once init accepts them */
+static void prv_update_with(hqsym_params_t *prm) {
     hqsym_controller_t ctl;
-    hqsym_params_t prm;
     hqsym_setpoint_t sp;
     hqsym_measurement_t ms;
     hqsym_output_t out;
     real dt;
-    hqsym_params_default(&prm);
-@param_box@
-    prm.thrust_max = RANGE(0, B_PARAM);
-    prm.rate_max = RANGE(0, B_PARAM);
-    prm.stale_time = RANGE(0, B_HOLD);
-    prm.hold_time = RANGE(0, B_HOLD);
-    prm.fallback_thrust_ratio = RANGE(0, 2);
-    if (hqsym_init(&ctl, &prm) != HQSYM_OK) {
+    prm->thrust_max = RANGE(0, B_PARAM);
+    prm->rate_max = RANGE(0, B_PARAM);
+    prm->stale_time = RANGE(0, B_HOLD);
+    prm->hold_time = RANGE(0, B_HOLD);
+    prm->fallback_thrust_ratio = RANGE(0, 2);
+    if (hqsym_init(&ctl, prm) != HQSYM_OK) {
         return;
     }
     prv_reachable_state(&ctl);
@@ -419,26 +418,18 @@ void prove_update_params(void) {
     (void)hqsym_update(&ctl, &sp, &ms, dt, &out);
 }
 
-void prove_update_retuned(void) {
-    hqsym_controller_t ctl;
+void prove_update_params(void) {
     hqsym_params_t prm;
-    hqsym_setpoint_t sp;
-    hqsym_measurement_t ms;
-    hqsym_output_t out;
-    real dt;
+    hqsym_params_default(&prm);
+@param_box@
+    prv_update_with(&prm);
+}
+
+void prove_update_retuned(void) {
+    hqsym_params_t prm;
     hqsym_params_default(&prm);
 @retuned_box@
-    prm.thrust_max = RANGE(0, B_PARAM);
-    prm.rate_max = RANGE(0, B_PARAM);
-    prm.stale_time = RANGE(0, B_HOLD);
-    prm.hold_time = RANGE(0, B_HOLD);
-    prm.fallback_thrust_ratio = RANGE(0, 2);
-    if (hqsym_init(&ctl, &prm) != HQSYM_OK) {
-        return;
-    }
-    prv_reachable_state(&ctl);
-    prv_accepted_inputs(&sp, &ms, &dt);
-    (void)hqsym_update(&ctl, &sp, &ms, dt, &out);
+    prv_update_with(&prm);
 }
 
 void prove_jump_test(void) {
@@ -794,21 +785,20 @@ def driver_source(design: Design, bounds: Bounds) -> str:
                                              ("qd", 4), ("wd", 3)) for i in range(k)]  # fmt: skip
     inputs += [f"&(ms).{n}[{i}]" for n, k in (("p", 3), ("v", 3), ("q", 4)) for i in range(k)]
     inputs.append("&(dt)")
-    box = []
-    for name, lo, hi in _param_box(design):
-        upper = "BELOW_ONE" if hi is None else _c_literal(hi)
-        box.append(f"    prm.{name} = RANGE({_c_literal(lo)}, {upper});")
-    retuned = [f"    prm.{name} = RANGE({_c_literal(lo)}, "
-               f"{'BELOW_ONE' if hi is None else _c_literal(hi)});"
-               for name, lo, hi in retuned_box(design)]  # fmt: skip
+
+    def ranges(box: list[tuple[str, float, float | None]]) -> str:
+        return "\n".join(f"    prm.{name} = RANGE({_c_literal(lo)}, "
+                         f"{'BELOW_ONE' if hi is None else _c_literal(hi)});"
+                         for name, lo, hi in box)  # fmt: skip
+
     values: dict[str, str] = {k: _c_literal(v) for k, v in asdict(bounds).items()}
     values.update({
         "n_param_fields": str(len(fields)),
         "param_fields": ", ".join(f"&(p).{n}" for n in fields),
         "n_input_fields": str(len(inputs)),
         "input_fields": ", ".join(inputs),
-        "param_box": "\n".join(box),
-        "retuned_box": "\n".join(retuned),
+        "param_box": ranges(_param_box(design)),
+        "retuned_box": ranges(retuned_box(design)),
     })  # fmt: skip
     text = _DRIVER
     for key, value in values.items():
