@@ -804,7 +804,8 @@ def vehicle_struct() -> type[ctypes.Structure]:
                       ("thrust_to_torque_f", f), ("roll_sign", f * 4), ("pitch_sign", f * 4),
                       ("yaw_sign", f * 4), ("arm", d), ("thrust_to_torque", d),
                       ("thrust_model", ctypes.c_int32), ("thrust_max", f), ("thrust_min", f),
-                      ("poly", f * 4), ("battery_voltage", f), ("motor_tau", d)]},
+                      ("poly", f * 4), ("battery_voltage", f), ("motor_tau", d),
+                      ("motor_scale", d * 4)]},
     )  # fmt: skip
 
 

@@ -83,6 +83,12 @@ class Vehicle:
     """supply voltage [V] (battery-compensated)"""
     motor_time_constant: float = 0.0
     """first-order lag of each motor's thrust [s] (0: none)"""
+    motor_effectiveness: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    """thrust each motor M1..M4 delivers per newton of its model [-] (0.8: a worn propeller or a
+    weak motor the firmware does not know of)"""
+    battery_thrust_scale: float = 1.0
+    """thrust of every motor per newton of its model, from the battery [-] (0.85: a sagging
+    battery below the voltage the compensation assumes)"""
     gyro_range: float = 2000.0
     """largest body rate the gyro measures, per axis [deg/s]; beyond it the reading clips"""
     rate_gain: float = 200.0
@@ -108,8 +114,10 @@ class Vehicle:
             _number(name, getattr(self, name), lo, hi)
         _number("thrust_min", self.thrust_min, 0.0, self.thrust_max)
         _number("motor_time_constant", self.motor_time_constant, 0.0, 10.0)
+        _number("battery_thrust_scale", self.battery_thrust_scale, 0.1, 2.0)
         for name, n, lo, hi in (("inertia", 3, 1e-9, 1e4), ("rotor_directions", 4, -1.0, 1.0),
-                                ("thrust_poly", 4, -1e4, 1e4)):  # fmt: skip
+                                ("thrust_poly", 4, -1e4, 1e4),
+                                ("motor_effectiveness", 4, 0.1, 2.0)):  # fmt: skip
             value = getattr(self, name)
             if not isinstance(value, (tuple, list)) or len(value) != n:
                 raise VehicleError(f"vehicle {name} = {value!r}: must be {n} numbers")
@@ -214,6 +222,8 @@ class Vehicle:
             "poly": [float(f32(x)) for x in self.thrust_poly],
             "battery_voltage": float(f32(self.battery_voltage)),
             "motor_tau": float(self.motor_time_constant),
+            "motor_scale": [float(e * self.battery_thrust_scale)
+                            for e in self.motor_effectiveness],
         }
 
     def describe(self) -> dict[str, Any]:

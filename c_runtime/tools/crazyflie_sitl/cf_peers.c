@@ -124,6 +124,7 @@ static const field_t FIELDS[] = {
     FIELD(thrust_model, F_INT32, 1), FIELD(thrust_max, F_FLOAT, 1),
     FIELD(thrust_min, F_FLOAT, 1),   FIELD(poly, F_FLOAT, 4),
     FIELD(battery_voltage, F_FLOAT, 1), FIELD(motor_tau, F_DOUBLE, 1),
+    FIELD(motor_scale, F_DOUBLE, 4),
 };
 #define N_FIELDS ((int)(sizeof(FIELDS) / sizeof(FIELDS[0])))
 

@@ -120,11 +120,12 @@ void hqsym_vehicle_wrench(const hqsym_vehicle_t *v, const double f[4], double *t
     *thrust = 0;
     torque[0] = torque[1] = torque[2] = 0;
     for (i = 0; i < 4; ++i) {
-        *thrust += f[i];
+        const double fi = v->motor_scale[i] * f[i]; /* what the body feels */
+        *thrust += fi;
         /* motor i sits at x = -pitch_sign a, y = roll_sign a: tau = r x (0, 0, f) + drag */
-        torque[0] += v->roll_sign[i] * v->arm * f[i];
-        torque[1] += v->pitch_sign[i] * v->arm * f[i];
-        torque[2] += v->yaw_sign[i] * v->thrust_to_torque * f[i];
+        torque[0] += v->roll_sign[i] * v->arm * fi;
+        torque[1] += v->pitch_sign[i] * v->arm * fi;
+        torque[2] += v->yaw_sign[i] * v->thrust_to_torque * fi;
     }
 }
 

@@ -15,7 +15,9 @@
  *      PWM ratio that gives the commanded force at the battery's voltage (0 below thrust_min);
  *   3. cap (powerDistributionCap): every motor lowered by the excess of the largest over 65535;
  *   4. the motor: thrust = poly(battery_voltage * pwm / 65535) (cubic) or
- *      thrust_max * pwm / 65535 (linear), at least 0, reached through the lag motor_tau.
+ *      thrust_max * pwm / 65535 (linear), at least 0, reached through the lag motor_tau;
+ *   5. the body feels motor_scale[i] times each motor's thrust (a weak motor, a sagging battery:
+ *      what the firmware's model does not know).
  * No malloc, no global state.
  */
 #ifndef HQSYM_VEHICLE_H
@@ -45,6 +47,9 @@ typedef struct {
     float poly[4];          /**< cubic: thrust [N] = poly[0] + poly[1] V + poly[2] V^2 + poly[3] V^3 */
     float battery_voltage;  /**< cubic: supply voltage [V] */
     double motor_tau;       /**< first-order lag of each motor's thrust [s] (0: none) */
+    double motor_scale[4];  /**< thrust each motor delivers per newton of its model [-]: one
+                                 motor's effectiveness times the battery's thrust scale (1: the
+                                 model; a worn propeller 0.8, a sagging battery 0.85) */
 } hqsym_vehicle_t;
 
 /** State of the body and its motors. */
