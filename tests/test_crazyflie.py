@@ -175,7 +175,7 @@ def test_param_group_and_name_table_are_one_list() -> None:
                  "tauMaxX", "h0"):  # fmt: skip
         assert name in names
     for name in ("h", "eta1", "jumps", "status", "fallback", "kind", "paramStatus", "faults",
-                 "holdRelatch", "gyroFaults"):  # fmt: skip
+                 "holdRelatch", "gyroFaults", "gyroSaturated"):  # fmt: skip
         assert re.search(rf"LOG_ADD\(LOG_\w+, {name},", controller), name
 
 
@@ -341,19 +341,32 @@ def test_param_writes_keep_the_fault_monitor(sitl: Path) -> None:
 # ---------------------------------------------------------------- gyro faults -------------
 
 
-@pytest.mark.parametrize("value", ["nan", "inf", "3000", "-2000.5"])
-def test_a_gyro_fault_disables_the_rate_loop_for_its_ticks(sitl: Path, value: str) -> None:
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
+def test_a_non_finite_gyro_disables_the_rate_loop_for_its_ticks(sitl: Path, value: str) -> None:
     r = fly(sitl, "hover", "0", "4", f"gyro@2-2.1:{value}")
     win = (r["t"] >= 2.0) & (r["t"] < 2.1)
     assert r["gyro_faults"][-1] == 50  # 0.1 s of 500 Hz ticks
+    assert r["gyro_saturated"][-1] == 0
     assert np.all(r["tx"][win] == 0) and np.all(r["ty"][win] == 0) and np.all(r["tz"][win] == 0)
     assert np.all(r["status"] == 0) and r["bad_ticks"][-1] == 0
     assert r["err"][-1] < 0.01
 
 
-def test_a_gyro_at_its_range_is_not_a_fault(sitl: Path) -> None:
-    r = fly(sitl, "hover", "0", "3", "gyro@1-1.01:2000")
+@pytest.mark.parametrize("value", ["3000", "-2000.5", "2000", "1e30"])
+def test_a_saturated_gyro_is_clamped_and_the_rate_loop_keeps_acting(sitl: Path, value: str) -> None:
+    """A reading at or beyond the range is a measurement (the body spins at least that fast):
+    no fault, the rate loop acts on the clamped value, so the roll torque opposes the spin."""
+    r = fly(sitl, "hover", "0", "4", f"gyro@2-2.1:{value}")
+    win = (r["t"] >= 2.0) & (r["t"] < 2.1)
     assert r["gyro_faults"][-1] == 0 and r["bad_ticks"][-1] == 0
+    # 50 injected ticks (0.1 s at 500 Hz); the loop's answer to the false reading spins the real
+    # body past the range for a few ticks more, and those readings are clamped too
+    assert r["gyro_saturated"][-1] >= 50
+    # the x reading is +-2000 deg/s after the clamp: the loop drives against it, at tau_max
+    sign = 1.0 if float(value) > 0 else -1.0
+    tau = adapter_defines()["TAU_MAX_XY"]
+    np.testing.assert_allclose(r["tx"][win], -sign * tau, rtol=1e-6)
+    assert r["err"][-1] < 0.01
 
 
 def test_torque_commands_stay_within_the_vehicles_bounds(sitl: Path) -> None:

@@ -178,7 +178,7 @@ _DEFINE_DOCS: dict[str, str] = {
     "TAU_MAX_XY": "roll and pitch torque at full thrust on two motors, zero on the other two: "
     "2 (arm_length / sqrt 2) f_max [N m], f_max the motor thrust at the vehicle's battery voltage",
     "TAU_MAX_Z": "yaw torque: 2 THRUST2TORQUE f_max [N m]",
-    "GYRO_RANGE": "the gyro's range [deg/s]: a reading beyond it is a fault",
+    "GYRO_RANGE": "the gyro's range [deg/s]: a reading at or beyond it is clamped to it and used",
     "J_MIN": "smallest accepted principal moment [kg m^2]",
     "J_MAX": "largest accepted principal moment [kg m^2]",
     "KW_MAX": "largest accepted rate-loop gain [1/s] (kw dt <= 1 at 500 Hz)",

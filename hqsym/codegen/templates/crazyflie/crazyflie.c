@@ -262,18 +262,34 @@ static void make_setpoint(const hqsym_cf_t *self, hqsym_cf_kind_t kind, const se
     }
 }
 
-/* the gyro [deg/s], firmware frame -> hqsym's [rad/s]; 0 when a component is not finite or
- * beyond the sensor's range */
-static int gyro_to_hq(const sensorData_t *sensors, hqsym_real w[3]) {
-    const float g[3] = {sensors->gyro.x, sensors->gyro.y, sensors->gyro.z};
+/* What gyro_to_hq made of a reading. */
+typedef enum { GYRO_OK = 0, GYRO_SATURATED = 1, GYRO_FAULT = 2 } gyro_reading_t;
+
+/* the gyro [deg/s], firmware frame -> hqsym's [rad/s]. A component at or beyond the sensor's
+ * range is a saturated measurement (the body spins at least that fast; the BMI088 driver clips
+ * the raw value, then subtracts its calibration bias, so a saturated reading can lie a little
+ * beyond the range): it is clamped to +-HQSYM_CF_GYRO_RANGE and used (GYRO_SATURATED). Only a
+ * non-finite component is a fault (GYRO_FAULT; w is not written). */
+static gyro_reading_t gyro_to_hq(const sensorData_t *sensors, hqsym_real w[3]) {
+    float g[3] = {sensors->gyro.x, sensors->gyro.y, sensors->gyro.z};
+    gyro_reading_t what = GYRO_OK;
     int i;
     for (i = 0; i < 3; ++i) {
-        if (!in_range_f(g[i], -HQSYM_CF_GYRO_RANGE, HQSYM_CF_GYRO_RANGE)) {
-            return 0;
+        if (finite_f(g[i]) == 0) {
+            return GYRO_FAULT;
+        }
+        if (g[i] >= HQSYM_CF_GYRO_RANGE) {
+            g[i] = HQSYM_CF_GYRO_RANGE;
+            what = GYRO_SATURATED;
+        } else if (g[i] <= -HQSYM_CF_GYRO_RANGE) {
+            g[i] = -HQSYM_CF_GYRO_RANGE;
+            what = GYRO_SATURATED;
+        } else {
+            /* within the range */
         }
     }
     to_hq(g[0] * DEG2RAD, g[1] * DEG2RAD, g[2] * DEG2RAD, w);
-    return 1;
+    return what;
 }
 
 /* body-rate loop: tau = J kw (omega_cmd - omega) + omega x J omega (hqsym's body frame), each
@@ -310,6 +326,7 @@ void hqsym_cf_update(hqsym_cf_t *self, control_t *control, const setpoint_t *set
     hqsym_real w[3];
     hqsym_real dt;
     hqsym_cf_kind_t kind;
+    gyro_reading_t gyro;
 
     if ((self == NULL) || (control == NULL) || (setpoint == NULL) || (sensors == NULL) || (state == NULL)) {
         return;
@@ -363,9 +380,14 @@ void hqsym_cf_update(hqsym_cf_t *self, control_t *control, const setpoint_t *set
     }
     self->jumps = self->out.jump_count;
 
-    if (gyro_to_hq(sensors, w) != 0) {
+    gyro = gyro_to_hq(sensors, w);
+    if (gyro != GYRO_FAULT) {
         self->gyro_fault_streak = 0;
-        rate_loop(self, w);
+        if (gyro == GYRO_SATURATED) {
+            self->faults |= HQSYM_CF_FAULT_GYRO_SATURATED;
+            self->n_gyro_saturated++;
+        }
+        rate_loop(self, w); /* at the clamp too: it is what slows the spin */
     } else {
         self->faults |= HQSYM_CF_FAULT_GYRO;
         self->n_gyro_faults++;

@@ -26,10 +26,14 @@
  *   - HOLD (a velocity or attitude mode) latches the position and yaw of the first finite
  *     estimate; while the estimate is not finite it is not latched (holdLatched = 0: the update
  *     is rejected and falls back), and the next finite estimate is latched (holdRelatch counts);
- *   - a gyro reading that is not finite or beyond +-gyro_range [deg/s] (a sensor or bus fault:
- *     the sensor cannot report beyond its range) disables the rate loop for that tick: the
- *     torque is zero (the body coasts on its angular momentum rather than being driven by a
- *     false rate), the thrust is the law's, and the law's state advances as usual (the fault
+ *   - a gyro reading at or beyond +-gyro_range [deg/s] is a saturated measurement (the body
+ *     spins at least that fast; the BMI088 driver clips, then subtracts its calibration bias, so
+ *     a saturated reading may lie a little beyond the range): it is clamped to the range and the
+ *     rate loop acts on it, which is what slows the spin (gyroSaturated counts the ticks;
+ *     faults bit HQSYM_CF_FAULT_GYRO_SATURATED);
+ *   - a gyro reading that is not finite (a sensor or bus fault) disables the rate loop for that
+ *     tick: the torque is zero (the body coasts on its angular momentum rather than being driven
+ *     by a false rate), the thrust is the law's, and the law's state advances as usual (the fault
  *     is in the rate loop, not in the estimate); gyroFaults counts the ticks;
  *   - a PARAM write that breaks a rule is never applied (paramStatus 2, the staged value is
  *     reverted to the one in use).
@@ -90,9 +94,11 @@ typedef struct {
 } hqsym_cf_config_t;
 
 /** Bits of hqsym_cf_t.faults (the current tick's adapter faults, logged as @PREFIX@.faults). */
-#define HQSYM_CF_FAULT_GYRO 1u        /**< the gyro reading was rejected */
+#define HQSYM_CF_FAULT_GYRO 1u        /**< the gyro reading was not finite: no rate loop */
 #define HQSYM_CF_FAULT_HOLD_LATCH 2u  /**< HOLD without a latched position (estimate not finite) */
 #define HQSYM_CF_FAULT_TORQUE 4u      /**< a torque axis was clipped at tau_max */
+#define HQSYM_CF_FAULT_GYRO_SATURATED 8u /**< a gyro axis read at or beyond the range: clamped
+                                              to it and used */
 
 /** Everything the adapter owns. */
 typedef struct {
@@ -120,8 +126,9 @@ typedef struct {
     uint32_t n_param_sets;      /**< parameter sets applied since init */
     uint32_t n_param_rejected;  /**< parameter sets rejected since init */
     uint32_t n_hold_relatch;    /**< HOLD latches made after a non-finite estimate */
-    uint32_t n_gyro_faults;     /**< 500 Hz ticks with a rejected gyro reading */
-    uint32_t gyro_fault_streak; /**< consecutive ticks with a rejected gyro reading */
+    uint32_t n_gyro_faults;     /**< 500 Hz ticks with a non-finite gyro reading */
+    uint32_t n_gyro_saturated;  /**< 500 Hz ticks with a saturated (clamped) gyro reading */
+    uint32_t gyro_fault_streak; /**< consecutive ticks with a non-finite gyro reading */
 } hqsym_cf_t;
 
 /** Defaults into both the staged and the applied configuration: the design's parameters with

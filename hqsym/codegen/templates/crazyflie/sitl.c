@@ -27,7 +27,7 @@
  * Prints CSV every 10 ms: t, x, y, z, xd, yd, zd, err, yaw_rel_deg (vehicle yaw minus reference
  * yaw, unwrapped), status, fallback, kind, h, jumps, thrust, tx, ty, tz (the adapter's command,
  * firmware frame), param_status, watch, z_z (the controller's z, its frame), faults,
- * hold_latched, relatch, gyro_faults, rejected, stale (the controller's rejected and STALE calls),
+ * hold_latched, relatch, gyro_faults, gyro_saturated, rejected, stale (the controller's rejected and STALE calls),
  * param_rejects, param_sets, bad_ticks (ticks so far with a non-finite command), max_torque (the
  * largest |torque| component so far [N m]); exits 0, or 2 on bad arguments.
  */
@@ -309,7 +309,8 @@ int main(int argc, char **argv) {
         return 1;
     }
     printf("t,x,y,z,xd,yd,zd,err,yaw_rel_deg,status,fallback,kind,h,jumps,thrust,tx,ty,tz,"
-           "param_status,watch,z_z,faults,hold_latched,relatch,gyro_faults,rejected,stale,"
+           "param_status,watch,z_z,faults,hold_latched,relatch,gyro_faults,gyro_saturated,"
+           "rejected,stale,"
            "param_rejects,param_sets,bad_ticks,max_torque\n");
     n_ticks = (uint32_t)(duration / dt + 0.5);
     for (tick = 0; tick <= n_ticks; ++tick) {
@@ -443,13 +444,14 @@ int main(int argc, char **argv) {
                 err += (s.p[i] - ref) * (s.p[i] - ref);
             }
             printf("%.3f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6e,%.3f,%d,%d,%d,%.0f,%u,%.6f,%.6e,%.6e,"
-                   "%.6e,%d,%.9g,%.6e,%d,%d,%u,%u,%u,%u,%u,%u,%u,%.6e\n",
+                   "%.6e,%d,%.9g,%.6e,%d,%d,%u,%u,%u,%u,%u,%u,%u,%u,%.6e\n",
                    t, s.p[0], s.p[1], s.p[2], pd[0], pd[1], pd[2], sqrt(err),
                    yaw_unwrapped * 180.0 / PI, cf->status, cf->fallback, cf->kind, cf->h,
                    (unsigned)cf->jumps, control.thrustSi, control.torqueX, control.torqueY,
                    control.torqueZ, cf->param_status, (double)applied_value(cf, watch),
                    (double)cf->ctl.state.z[2], cf->faults, cf->hold_latched,
                    (unsigned)cf->n_hold_relatch, (unsigned)cf->n_gyro_faults,
+                   (unsigned)cf->n_gyro_saturated,
                    (unsigned)cf->ctl.monitor.n_rejected,
                    (unsigned)cf->ctl.monitor.n_status[HQSYM_ERR_STALE],
                    (unsigned)cf->n_param_rejected, (unsigned)cf->n_param_sets,
