@@ -469,10 +469,29 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     design = _design(args)
     _check_precision(design, args.controller, "--controller")
-    cfg = load_config(args.config, design=design)
+    config, config_label = _flown_config(args.config, design, scenario)
+    cfg = load_config(config, design=design)
     out = _out_dir("--out", args.out)
+    args.config_label = config_label
     with tableio.writing(args.format):
         return _simulate(args, scenario, design, cfg, out)
+
+
+def _flown_config(value: str | None, design: Design, scenario: Any) -> tuple[str | None, str]:
+    """The configuration a flight takes and how to name it: ``--config FILE``; ``paper`` (the
+    design's defaults: for the paper's design, the paper's gains); by default the tuned
+    configuration of the ``crazyflie`` vehicle (hqsym/tuned/crazyflie.toml) when the paper's
+    design flies a vehicle derived from that preset, else the design's defaults."""
+    from hqsym.codegen.crazyflie import TUNED
+
+    if value == "paper":
+        return None, "the design's defaults" if not design.is_default else "the paper's gains"
+    if value is not None:
+        return value, value
+    vehicle = getattr(scenario, "vehicle", None)
+    if design.is_default and vehicle is not None and vehicle.name.startswith("crazyflie"):
+        return str(TUNED), "hqsym/tuned/crazyflie.toml (the crazyflie vehicle's tuned gains)"
+    return None, "the design's defaults" if not design.is_default else "the paper's gains"
 
 
 def _check_precision(design: Design, backend: str, flag: str) -> None:
@@ -508,10 +527,13 @@ def _simulate(args: argparse.Namespace, scenario: Any, design: Design, cfg: Any,
                          "compiled runtime (c or c-f32)")  # fmt: skip
     if args.duration is not None:
         scenario = replace(scenario, duration=args.duration)
-    say(f"flying {scenario.name} ({scenario.duration:g} s) on {scenario.vehicle.name}")
+    say(
+        f"flying {scenario.name} ({scenario.duration:g} s) on {scenario.vehicle.name} with "
+        f"{args.config_label}"
+    )
     res = fly(scenario, cfg.params, design, args.controller, cfg.options)
     summary = {"scenario": scenario.name, "vehicle": scenario.vehicle.name,
-               "design": design.prefix, **metrics(res)}  # fmt: skip
+               "design": design.prefix, "config": args.config_label, **metrics(res)}  # fmt: skip
     title = f"{scenario.name} on {scenario.vehicle.name}" + (
         "" if design.is_default else f" (design {design.prefix})"
     )
@@ -536,6 +558,7 @@ def _format_metrics(summary: dict[str, Any]) -> str:
         f"{ms(summary['time_within_5cm_s'])} | {1e3 * summary['final_error_m']:.3f} mm | "
         f"{summary['max_error_m']:.3f} m | {summary['max_body_rate_deg_s']:.0f} deg/s | "
         f"{100 * summary['saturation_share']:.1f} % | {summary['nan_count']} |\n"
+        + (f"\ngains: {summary['config']}\n" if "config" in summary else "")
     )
 
 
@@ -957,7 +980,10 @@ def _parser() -> argparse.ArgumentParser:
         "--config",
         metavar="FILE",
         default=None,
-        help="TOML configuration (parameters; default: the design's defaults)",
+        help="TOML configuration (parameters), or `paper` for the design's defaults (the "
+        "paper's gains); default: the crazyflie vehicle's tuned configuration "
+        "(hqsym/tuned/crazyflie.toml) when the paper's design flies a crazyflie scenario, else "
+        "the design's defaults; the summary says which was flown",
     )
     sim.add_argument(
         "--out",

@@ -249,3 +249,27 @@ def test_builtins_are_the_documented_flights() -> None:
     assert roll == pytest.approx(170.0)
     assert builtin("step").position == (-0.5, 0.0, -1.0)
     assert isinstance(paper_scenario(), Scenario)
+
+
+def test_simulate_on_the_crazyflie_flies_its_tuned_gains_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A new user's `hqsym simulate step` (a crazyflie scenario) flies the vehicle's tuned
+    configuration, not the paper's gains, and the summary names it; `--config paper` flies the
+    paper's gains: the two flights are those of `fly` with each configuration."""
+    from hqsym.codegen.crazyflie import TUNED
+    from hqsym.config import load_config
+
+    sc = replace(builtin("step"), duration=2.0)
+    flown = {}
+    for label, extra in (("tuned", []), ("paper", ["--config", "paper"])):
+        out = tmp_path / label
+        assert main(["simulate", "step", "--duration", "2", "--out", str(out), "-q", *extra]) == 0
+        flown[label] = json.loads((out / "step_summary.json").read_text())
+    assert "tuned" in capsys.readouterr().out
+    assert flown["tuned"]["config"].startswith("hqsym/tuned/crazyflie.toml")
+    assert flown["paper"]["config"] == "the paper's gains"
+    for label, params in (("tuned", load_config(TUNED).params), ("paper", Params())):
+        m = metrics(fly(sc, params, default_design(), "c"))
+        assert flown[label]["final_error_m"] == pytest.approx(m["final_error_m"], rel=1e-12)
+    assert flown["tuned"]["final_error_m"] < 0.5 * flown["paper"]["final_error_m"]
