@@ -599,3 +599,28 @@ def test_a_tuned_configuration_becomes_the_adapters_defaults(tmp_path: Path) -> 
     bad = _cli("generate", "--design", "soft.py", "--out", "o3", "--crazyflie-config",
                "broken.toml", cwd=tmp_path)  # fmt: skip
     assert bad.returncode == 2 and "kp" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_the_rate_loop_gains_of_a_configuration_become_the_adapters_defaults(
+    tmp_path: Path,
+) -> None:
+    """``[rate_loop] kw`` of a --crazyflie-config renders kwx kwy kwz; without it the vehicle's
+    rate gain (HQSYM_CF_KW) is every axis's, and the shipped adapter has the tuned file's."""
+    from hqsym.codegen.crazyflie import TUNED, rate_gain_defaults
+    from hqsym.config import load_config
+
+    shipped = (CF / "hqsym_crazyflie.c").read_text()
+    tuned = load_config(TUNED).rate_gain or (adapter_defines()["KW"],) * 3
+    assert rate_gain_defaults(default_design()) == tuned
+    for i, k in enumerate(tuned):
+        assert f"c->cf.kw[{i}] = {float(np.float32(k))!r}f;" in shipped or (
+            f"c->cf.kw[{i}] = {k!r}f;" in shipped
+        ), i
+    (tmp_path / "soft.py").write_text(textwrap.dedent(USER_DESIGN.format(extra="")))
+    (tmp_path / "tuned.toml").write_text("kp = 7.5\n[rate_loop]\nkw = [90.0, 91.0, 12.5]\n")
+    proc = _cli("generate", "--design", "soft.py", "--out", "out", "--crazyflie-config",
+                "tuned.toml", cwd=tmp_path)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    text = (tmp_path / "out" / "crazyflie" / "soft_crazyflie.c").read_text()
+    for line in ("c->cf.kw[0] = 90.0f;", "c->cf.kw[1] = 91.0f;", "c->cf.kw[2] = 12.5f;"):
+        assert line in text, line

@@ -209,3 +209,19 @@ def test_runtime_options_in_the_config(tmp_path: Path, capsys) -> None:
         with pytest.raises(ConfigError) as exc:
             load_config(_cfg(tmp_path, text))
         assert message in str(exc.value), str(exc.value)
+
+
+def test_rate_loop_table_gives_the_rate_gains_per_axis() -> None:
+    """``[rate_loop] kw``: one number (every axis) or three, each in (0, 500] 1/s; anything else
+    is a one-line error naming the key."""
+    from hqsym.config import ConfigError, parse_config
+
+    assert parse_config({}).rate_gain is None
+    assert parse_config({"rate_loop": {"kw": 80}}).rate_gain == (80.0, 80.0, 80.0)
+    assert parse_config({"rate_loop": {"kw": [84.5, 84.5, 15.0]}}).rate_gain == (84.5, 84.5, 15.0)
+    for bad, word in (({"kw": 0}, "(0, 500]"), ({"kw": 501}, "(0, 500]"), ({"kw": [1, 2]}, "three"),
+                      ({"kw": "x"}, "expected a number"), ({"gain": 1}, "unknown"), ({}, "missing"),
+                      (3, "must be a table")):  # fmt: skip
+        with pytest.raises(ConfigError, match=re.escape(word)) as exc:
+            parse_config({"rate_loop": bad})
+        assert "rate_loop" in str(exc.value) and "\n" not in str(exc.value)

@@ -172,9 +172,9 @@ void hqsym_cf_defaults(hqsym_cf_t *self) {
     c->cf.J[0] = HQSYM_CF_JXX;
     c->cf.J[1] = HQSYM_CF_JYY;
     c->cf.J[2] = HQSYM_CF_JZZ;
-    c->cf.kw[0] = HQSYM_CF_KW;
-    c->cf.kw[1] = HQSYM_CF_KW;
-    c->cf.kw[2] = HQSYM_CF_KW;
+    c->cf.kw[0] = 200.0f;
+    c->cf.kw[1] = 200.0f;
+    c->cf.kw[2] = 200.0f;
     c->cf.tau_max[0] = HQSYM_CF_TAU_MAX_XY;
     c->cf.tau_max[1] = HQSYM_CF_TAU_MAX_XY;
     c->cf.tau_max[2] = HQSYM_CF_TAU_MAX_Z;

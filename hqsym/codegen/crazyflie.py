@@ -39,6 +39,7 @@ __all__ = [
     "TUNED",
     "law_defaults",
     "param_entries",
+    "rate_gain_defaults",
     "render_crazyflie",
     "tuned_config",
 ]
@@ -148,6 +149,26 @@ def law_defaults(design: Design, config: str | Path | None = None) -> dict[str, 
     return out
 
 
+def rate_gain_defaults(
+    design: Design, config: str | Path | None = None
+) -> tuple[float, float, float]:
+    """The adapter's default body-rate loop gains ``kwx kwy kwz`` [1/s]: the ``[rate_loop] kw``
+    of the tuned configuration (:func:`tuned_config`) when it has one, else the vehicle's
+    ``rate_gain`` (``HQSYM_CF_KW``)."""
+    from hqsym.designs.config import ConfigError, load_config
+
+    path = tuned_config(design, config)
+    if path is not None:
+        try:
+            cfg = load_config(path, design=design)
+        except ConfigError as exc:
+            raise CrazyflieError(f"tuned configuration: {exc}") from None
+        if cfg.rate_gain is not None:
+            return cfg.rate_gain
+    k = float(_vehicle().rate_gain)
+    return (k, k, k)
+
+
 def adapter_defines() -> dict[str, float]:
     """The adapter's constants, from the ``crazyflie`` vehicle and the bounds above:
     ``HQSYM_CF_<name>``."""
@@ -230,8 +251,10 @@ def render_crazyflie(
     law = "\n".join(
         f"    c->law.{n} = {_float_literal(v)};" for n, v in law_defaults(design, config).items()
     )
+    kw = rate_gain_defaults(design, config)
+    kw_lines = "\n".join(f"    c->cf.kw[{i}] = {_float_literal(k)};" for i, k in enumerate(kw))
     values = {"PREFIX": p, "UPPER": p.upper(), "CF_DEFINES": defines, "PARAM_TABLE": table,
-              "PARAM_ENTRIES": params, "LAW_DEFAULTS": law}  # fmt: skip
+              "PARAM_ENTRIES": params, "LAW_DEFAULTS": law, "KW_DEFAULTS": kw_lines}  # fmt: skip
     c_files = {
         "crazyflie.h": f"crazyflie/{p}_crazyflie.h",
         "crazyflie.c": f"crazyflie/{p}_crazyflie.c",

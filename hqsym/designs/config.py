@@ -92,6 +92,9 @@ class Config:
     b_max: float | None = None
     reference: ReferenceSource | None = None
     options: RuntimeOptions = field(default_factory=RuntimeOptions)
+    rate_gain: tuple[float, float, float] | None = None
+    """``[rate_loop] kw``: the body-rate loop's gain per body axis [1/s] (the Crazyflie adapter's
+    ``kwx kwy kwz`` and the simulator's rate loop; ``None``: the vehicle's ``rate_gain``)"""
 
 
 def _number(key: str, value: Any) -> float:
@@ -199,6 +202,7 @@ def parse_config(
     options: dict[str, float] = {}
     b_max: float | None = None
     reference: ReferenceSource | None = None
+    rate_gain: tuple[float, float, float] | None = None
     for key, value in data.items():
         if key == "design":
             continue
@@ -208,10 +212,12 @@ def parse_config(
             options[key] = _number(key, value)
         elif key == "reference":
             reference = _reference(value)
+        elif key == "rate_loop":
+            rate_gain = _rate_loop(value)
         else:
             raise ConfigError(
                 f"config key {key!r}: unknown; known keys are {', '.join(names)}, "
-                f"{', '.join(OPTION_NAMES)} and [reference]"
+                f"{', '.join(OPTION_NAMES)}, [reference] and [rate_loop]"
             )
     try:
         params = design.params(**values)
@@ -224,7 +230,35 @@ def parse_config(
         raise
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    return Config(params, b_max, reference, runtime_options)
+    return Config(params, b_max, reference, runtime_options, rate_gain)
+
+
+RATE_GAIN_MAX = 500.0
+"""The largest body-rate loop gain [1/s]: ``kw dt <= 1`` at 500 Hz (the adapter's
+``HQSYM_CF_KW_MAX``)."""
+
+
+def _rate_loop(table: Any) -> tuple[float, float, float]:
+    """``[rate_loop]``: ``kw``, one number or three (x, y, z body axes), each in (0, 500] 1/s."""
+    if not isinstance(table, Mapping):
+        raise ConfigError("config key 'rate_loop': must be a table ([rate_loop] kw = ...)")
+    for key in table:
+        if key != "kw":
+            raise ConfigError(f"config key 'rate_loop.{key}': unknown; known: kw")
+    if "kw" not in table:
+        raise ConfigError("config key 'rate_loop.kw': missing")
+    raw = table["kw"]
+    values = raw if isinstance(raw, list) else [raw]
+    if len(values) not in (1, 3):
+        raise ConfigError(f"config key 'rate_loop.kw': {raw!r}: one number or three (x, y, z)")
+    gains = [_number("rate_loop.kw", v) for v in values]
+    for g in gains:
+        if not 0.0 < g <= RATE_GAIN_MAX:
+            raise ConfigError(f"config key 'rate_loop.kw': {g!r} must lie in (0, "
+                              f"{RATE_GAIN_MAX:g}] 1/s (kw dt <= 1 at 500 Hz)")  # fmt: skip
+    if len(gains) == 1:
+        gains *= 3
+    return (gains[0], gains[1], gains[2])
 
 
 def load_config(
