@@ -407,12 +407,13 @@ class _Lib:
                           ("dt", ctypes.c_double), ("J_ctl", ctypes.c_double * 3),
                           ("kw", ctypes.c_double), ("gyro_range", ctypes.c_double),
                           ("tau_max", ctypes.c_double * 3),
-                          ("b", ctypes.c_double * 3)]},
+                          ("b", ctypes.c_double * 3), ("gyro_bias", ctypes.c_double * 3),
+                          ("delay", ctypes.c_int32)]},
         )  # fmt: skip
         D = P(ctypes.c_double)
         self.c.vehicle_run.argtypes = [
             P(self.s["controller"]), P(self.vehicle), P(self.vehicle_loop), R, D,
-            P(ctypes.c_uint8), D, D]  # fmt: skip
+            P(ctypes.c_uint8), D, D, D, D]  # fmt: skip
         self.c.vehicle_run.restype = ctypes.c_int
         self.c.lee_update_rate.argtypes = [
             P(self.lee_params),
@@ -786,8 +787,11 @@ class CLee:
 
 SIM_LOG_WIDTH = 26
 """Columns of a batch-simulation log row (``c_runtime/tools/sim/hqsym_sim.h``)."""
-VEHICLE_LOG_WIDTH = 37
+VEHICLE_LOG_WIDTH = 50
 """Columns of a vehicle-simulation log row (``c_runtime/tools/sim/hqsym_vehicle_sim.h``)."""
+VEHICLE_MAX_DELAY = 128
+"""Longest estimate delay of the vehicle simulation [controller ticks]
+(``HQSYM_VEHICLE_MAX_DELAY``)."""
 FAULT_NAN_POSITION = 1
 """Sensor fault bit: the position estimate is NaN (``HQSYM_FAULT_NAN_POSITION``)."""
 FAULT_FROZEN = 2
@@ -832,12 +836,24 @@ def vehicle_run(
     b: np.ndarray,
     meas_noise: np.ndarray | None = None,
     faults: np.ndarray | None = None,
+    gyro_noise: np.ndarray | None = None,
+    gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    delay: int = 0,
+    disturbance: np.ndarray | None = None,
 ) -> np.ndarray:
     """Fly ``controller`` on ``vehicle`` in C (``hqsym_vehicle_run``): the body-rate loop
-    (``J_ctl`` [kg m^2], ``kw`` [1/s]), the mixer and motors, the rigid body. ``x0`` is
-    ``[p, v, q, w]`` (13, hqsym's frames); returns the ``(n_ctrl, 37)`` log."""
+    (``J_ctl`` [kg m^2], ``kw`` [1/s]) on the gyro (the true rate plus ``gyro_noise``
+    ``(n_ctrl, 3)`` [rad/s] and ``gyro_bias`` [rad/s], clipped at the vehicle's range, the bias
+    subtracted), the mixer and motors, the rigid body; the controller is given the measurement
+    of ``delay`` controller ticks before (at most :data:`VEHICLE_MAX_DELAY`). ``b`` [m/s^2] is
+    the constant world disturbance, or ``disturbance`` ``(n_sim, 3)`` one per stabilizer tick.
+    ``x0`` is ``[p, v, q, w]`` (13, hqsym's frames); returns the ``(n_ctrl, 50)`` log."""
     lib = controller._lib
     n_ctrl = (n_sim + every - 1) // every
+    if isinstance(delay, bool) or not isinstance(delay, int) or not (
+            0 <= delay <= VEHICLE_MAX_DELAY):  # fmt: skip
+        raise ValueError(f"estimate delay = {delay!r} controller ticks: must lie in [0, "
+                         f"{VEHICLE_MAX_DELAY}]")  # fmt: skip
     keep: list[np.ndarray] = []
 
     def arr(a: np.ndarray | None, shape: tuple[int, ...], dtype: Any) -> Any:
@@ -855,11 +871,14 @@ def vehicle_run(
     loop.J_ctl[:] = [float(x) for x in J_ctl]
     loop.tau_max[:] = [0.0 if math.isinf(x) else float(x) for x in vehicle.torque_limits]
     loop.b[:] = [float(x) for x in b]
+    loop.gyro_bias[:] = [float(x) for x in gyro_bias]
+    loop.delay = delay
     log = np.zeros((n_ctrl, VEHICLE_LOG_WIDTH), dtype=np.float64)
     rows = lib.c.vehicle_run(
         ctypes.byref(controller._ctl), ctypes.byref(veh), ctypes.byref(loop),
         arr(setpoints, (n_ctrl, 19), lib.np_real), arr(meas_noise, (n_ctrl, 10), np.float64),
-        arr(faults, (n_ctrl,), np.uint8), arr(x0, (13,), np.float64),
+        arr(faults, (n_ctrl,), np.uint8), arr(gyro_noise, (n_ctrl, 3), np.float64),
+        arr(disturbance, (n_sim, 3), np.float64), arr(x0, (13,), np.float64),
         log.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))  # fmt: skip
     if rows != n_ctrl:
         raise RuntimeError(f"hqsym_vehicle_run failed ({rows})")

@@ -15,6 +15,8 @@ Two presets (:data:`PRESETS`):
   ``CONFIG_ENABLE_THRUST_BAT_COMPENSATED``), the inertia of ``controller_lee.c``, the mixer of
   ``power_distribution_quadrotor.c`` and the battery compensation of ``motors.c``. The firmware
   has no motor time constant (0 here: scenarios set one) and flies the ±2000 deg/s gyro range.
+  It declares a disturbance envelope (``disturbance_envelope``) of 2.5 m/s^2 per axis: a 25 %
+  mass error, decks and batteries included.
 
 The TOML form is a ``[vehicle]`` table (:func:`parse_vehicle`); ``preset = "crazyflie"`` starts
 from a preset and the other keys override it::
@@ -98,6 +100,11 @@ class Vehicle:
     """rate of the stabilizer loop: the simulation step and the motor updates [Hz]"""
     controller_rate: int = 500
     """rate of the controller [Hz] (divides the stabilizer rate)"""
+    disturbance_envelope: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """the largest constant disturbance the vehicle must reject, per world axis [m/s^2]: a mass
+    error, a sagging battery, wind (the law's ``b_max`` must be at least its largest component;
+    ``hqsym tune`` holds it there, and ``generate --crazyflie-config`` refuses a configuration
+    below the ``crazyflie`` preset's). 0: none declared"""
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -117,7 +124,8 @@ class Vehicle:
         _number("battery_thrust_scale", self.battery_thrust_scale, 0.1, 2.0)
         for name, n, lo, hi in (("inertia", 3, 1e-9, 1e4), ("rotor_directions", 4, -1.0, 1.0),
                                 ("thrust_poly", 4, -1e4, 1e4),
-                                ("motor_effectiveness", 4, 0.1, 2.0)):  # fmt: skip
+                                ("motor_effectiveness", 4, 0.1, 2.0),
+                                ("disturbance_envelope", 3, 0.0, 1e3)):  # fmt: skip
             value = getattr(self, name)
             if not isinstance(value, (tuple, list)) or len(value) != n:
                 raise VehicleError(f"vehicle {name} = {value!r}: must be {n} numbers")
@@ -272,8 +280,11 @@ CRAZYFLIE = Vehicle(
     rate_gain=200.0,
     stabilizer_rate=1000,
     controller_rate=500,
+    disturbance_envelope=(2.5, 2.5, 2.5),  # a 25 % mass error (decks, batteries) and wind
 )
-"""A Crazyflie 2.1+ with the firmware's motor chain (values from the firmware, see the module)."""
+"""A Crazyflie 2.1+ with the firmware's motor chain (values from the firmware, see the module);
+it declares a disturbance envelope of 2.5 m/s^2 per axis (a 25 % mass error: decks and batteries
+included)."""
 
 PRESETS: dict[str, Vehicle] = {"paper": PAPER, "crazyflie": CRAZYFLIE}
 """The shipped vehicles by name."""

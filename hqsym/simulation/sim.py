@@ -29,6 +29,8 @@ from hqsym.symbolic.reference import Circle, ReferenceSource
 
 __all__ = [
     "Fault",
+    "Gust",
+    "MAX_ESTIMATE_DELAY",
     "Kick",
     "Scenario",
     "first_time_below",
@@ -95,6 +97,44 @@ class Fault:
                 raise ValueError(f"fault {name} = {value!r}: must lie in [0, {MAX_DURATION:g}] s")
 
 
+@dataclass(frozen=True)
+class Gust:
+    """A 1-cosine gust: the world acceleration ``peak / 2 (1 - cos(2 pi (t - start) /
+    duration))`` [m/s^2] (hqsym's world frame, e3 down) on ``[start, start + duration)`` [s], 0
+    elsewhere: it rises smoothly from 0 to ``peak`` at the middle and falls back to 0."""
+
+    peak: tuple[float, float, float]
+    """the largest acceleration, per world axis [m/s^2]"""
+    start: float
+    duration: float
+
+    def __post_init__(self) -> None:
+        if len(self.peak) != 3 or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+            and abs(x) <= 1e3 for x in self.peak
+        ):  # fmt: skip
+            raise ValueError(f"gust peak = {self.peak!r}: three finite numbers in [-1e3, 1e3]")
+        for name in ("start", "duration"):
+            value = getattr(self, name)
+            if (isinstance(value, bool) or not isinstance(value, (int, float))
+                    or not (math.isfinite(value) and 0 <= value <= MAX_DURATION)):  # fmt: skip
+                raise ValueError(f"gust {name} = {value!r}: must lie in [0, {MAX_DURATION:g}] s")
+
+    def at(self, t: np.ndarray) -> np.ndarray:
+        """The acceleration at the times ``t`` [s], ``(len(t), 3)``."""
+        t = np.asarray(t, dtype=float)
+        if self.duration <= 0:
+            return np.zeros((len(t), 3))
+        phase = (t - self.start) / self.duration
+        shape = np.where((phase >= 0) & (phase < 1), 0.5 * (1 - np.cos(2 * math.pi * phase)), 0.0)
+        return np.asarray(shape[:, None] * np.asarray(self.peak, dtype=float)[None, :])
+
+
+MAX_ESTIMATE_DELAY = 0.1
+"""Longest estimate delay of a vehicle flight [s] (and at most 128 controller ticks,
+``HQSYM_VEHICLE_MAX_DELAY``)."""
+
+
 Sensor = Literal["quaternion", "random_sign", "rotation_matrix"]
 _SENSOR_CODE = {"quaternion": 0, "random_sign": 1, "rotation_matrix": 2}
 
@@ -146,6 +186,17 @@ class Scenario:
     """initial body rate [rad/s] (body FRD; motor vehicles)"""
     faults: tuple[Fault, ...] = ()
     """sensor faults (motor vehicles)"""
+    gusts: tuple[Gust, ...] = ()
+    """1-cosine gusts beside the constant ``b`` (motor vehicles)"""
+    estimate_delay: float = 0.0
+    """the controller is given the measurement this long before [s], rounded to controller
+    ticks, at most :data:`MAX_ESTIMATE_DELAY` (motor vehicles)"""
+    gyro_noise: float = 0.0
+    """standard deviation of the gyro's noise per axis and controller tick [rad/s] (seeded by
+    ``seed``, its own stream; motor vehicles)"""
+    gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """the gyro's bias per body axis (FRD) [rad/s]: calibrated out, it shows only where the
+    reading clips (motor vehicles)"""
 
     def __post_init__(self) -> None:
         if self.vehicle is not None and self.vehicle.actuators == "motors":
@@ -169,7 +220,7 @@ class Scenario:
             )
         if self.sim_rate > 100_000:
             raise ValueError(f"sim_rate = {self.sim_rate}: at most 100 kHz")
-        for name in ("b", "p_offset", "v0", "J", "noise", "w0"):
+        for name in ("b", "p_offset", "v0", "J", "noise", "w0", "gyro_bias"):
             value = getattr(self, name)
             if len(value) != 3 or not all(
                 isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
@@ -191,6 +242,23 @@ class Scenario:
             raise ValueError(f"noise = {self.noise!r}: must be finite and >= 0")
         if self.model not in ("rate", "rigid"):
             raise ValueError(f"model = {self.model!r}: 'rate' or 'rigid'")
+        for name, value, hi in (("estimate_delay", self.estimate_delay, MAX_ESTIMATE_DELAY),
+                                ("gyro_noise", self.gyro_noise, 1e3)):  # fmt: skip
+            if (isinstance(value, bool) or not isinstance(value, (int, float))
+                    or not (math.isfinite(value) and 0 <= value <= hi)):  # fmt: skip
+                raise ValueError(f"{name} = {value!r}: must lie in [0, {hi:g}]")
+        if self.estimate_delay_ticks > 128:
+            raise ValueError(f"estimate_delay = {self.estimate_delay!r} s: {self.estimate_delay_ticks}"
+                             f" ticks at {self.ctrl_rate} Hz, at most 128")  # fmt: skip
+        plant_only = (self.gusts or self.estimate_delay or self.gyro_noise or any(self.gyro_bias))
+        if plant_only and (self.vehicle is None or self.vehicle.actuators != "motors"):
+            raise ValueError("gusts, an estimate delay and the gyro's noise and bias need a "
+                             "vehicle with motors")  # fmt: skip
+
+    @property
+    def estimate_delay_ticks(self) -> int:
+        """The estimate delay in controller ticks (rounded to the nearest, halves up)."""
+        return int(math.floor(self.estimate_delay * self.ctrl_rate + 0.5))
 
     def describe(self) -> dict[str, Any]:
         """A JSON-able description (saved beside results)."""
@@ -208,6 +276,10 @@ class Scenario:
             "vehicle": self.vehicle.describe() if self.vehicle is not None else None,
             "w0": self.w0,
             "faults": [vars(f) for f in self.faults],
+            "gusts": [vars(g) for g in self.gusts],
+            "estimate_delay": self.estimate_delay,
+            "gyro_noise": self.gyro_noise,
+            "gyro_bias": self.gyro_bias,
         }  # fmt: skip
 
 
@@ -357,13 +429,27 @@ def _simulate_vehicle(
             faults[(t >= f.start - 1e-12) & (t < f.start + f.duration - 1e-12)] |= _FAULT_BITS[
                 f.kind]  # fmt: skip
     noise = inp.noise if any(sc.noise) else None
+    gyro_noise = None
+    if sc.gyro_noise > 0:  # a stream of its own: the other noises stay as they were
+        gyro_noise = np.random.default_rng([sc.seed, 0x6779]).normal(size=(n_ctl, 3))
+        gyro_noise *= sc.gyro_noise
+    disturbance = None
+    if sc.gusts:
+        t_sim = np.arange(inp.n_sim) / sc.sim_rate
+        disturbance = np.tile(np.asarray(sc.b, dtype=float), (inp.n_sim, 1))
+        for g in sc.gusts:
+            disturbance += g.at(t_sim)
     v = sc.vehicle
     log = vehicle_run(ctl, v, inp.setpoints, np.r_[x10, np.asarray(sc.w0, dtype=float)],
                       inp.n_sim, inp.every, 1.0 / sc.sim_rate, v.inertia, v.rate_gain,
-                      np.asarray(sc.b, dtype=float), noise, faults)  # fmt: skip
+                      np.asarray(sc.b, dtype=float), noise, faults, gyro_noise,
+                      (float(sc.gyro_bias[0]), float(sc.gyro_bias[1]), float(sc.gyro_bias[2])),
+                      sc.estimate_delay_ticks, disturbance)  # fmt: skip
     res = _from_log(log[:, :26], inp)
     res.update({"w": log[:, 26:29], "motor_thrust": log[:, 29:33], "saturated": log[:, 33],
-                "torque": log[:, 34:37]})  # fmt: skip
+                "torque": log[:, 34:37], "w_gyro": log[:, 37:40],
+                "measured_p": log[:, 40:43], "measured_v": log[:, 43:46],
+                "measured_q": log[:, 46:50]})  # fmt: skip
     return res
 
 

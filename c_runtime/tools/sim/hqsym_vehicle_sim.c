@@ -1,8 +1,10 @@
 /*
  * The closed loop on a vehicle with real actuators (host tool, not part of the firmware
- * library): the hybrid runtime at the controller rate, the body-rate loop of the Crazyflie
- * adapter (tau = J kw (omega_cmd - w_gyro) + w_gyro x J w_gyro, the gyro clipped to its range,
- * each axis of tau clipped to tau_max),
+ * library): the hybrid runtime at the controller rate on a (noisy, delayed, faulty) estimate,
+ * the body-rate loop of the Crazyflie adapter (tau = J kw (omega_cmd - w_gyro) + w_gyro x J
+ * w_gyro, each axis of tau clipped to tau_max) on the gyro as the BMI088 driver delivers it
+ * (true rate + bias + noise, clipped at +-range, the calibration's bias subtracted: with a
+ * bias of -0.5 deg/s a saturated axis reads 2000.5 deg/s),
  * the firmware's motor chain and the rigid body of hqsym_vehicle.c at the stabilizer rate.
  *
  * Frames: the controller works in hqsym's (world e3 down, body FRD), the vehicle in the
@@ -28,17 +30,19 @@ static double clip(double x, double lim) {
 
 int hqsym_vehicle_run(hqsym_controller_t *ctl, const hqsym_vehicle_t *veh,
                       const hqsym_vehicle_loop_t *loop, const hqsym_real *setpoints,
-                      const double *meas_noise, const uint8_t *faults, const double x0[13],
-                      double *log) {
+                      const double *meas_noise, const uint8_t *faults, const double *gyro_noise,
+                      const double *disturbance, const double x0[13], double *log) {
     hqsym_body_t s;
     hqsym_measurement_t ms, last;
+    hqsym_measurement_t ring[HQSYM_VEHICLE_MAX_DELAY + 1]; /* past measurements */
     double f_set[4], acc[3], tau[3] = {0, 0, 0}, wg[3];
     float thrust = 0, torque_cf[3] = {0, 0, 0};
     real dt_ctl;
     int32_t tick, k = 0;
     int i, saturated = 0, have_last = 0;
     if (ctl == NULL || veh == NULL || loop == NULL || setpoints == NULL || x0 == NULL ||
-        log == NULL || loop->n_sim <= 0 || loop->every <= 0 || !(loop->dt > 0)) {
+        log == NULL || loop->n_sim <= 0 || loop->every <= 0 || !(loop->dt > 0) ||
+        loop->delay < 0 || loop->delay > HQSYM_VEHICLE_MAX_DELAY) {
         return -1;
     }
     dt_ctl = (real)(loop->dt * loop->every);
@@ -63,7 +67,7 @@ int hqsym_vehicle_run(hqsym_controller_t *ctl, const hqsym_vehicle_t *veh,
             double *row = log + (size_t)k * HQSYM_VEHICLE_LOG_WIDTH;
             double wm[3], Jw[3], n = 0;
             real x[10];
-            int st;
+            int st, gyro_ok;
             const uint8_t fault = faults != NULL ? faults[k] : 0;
             memcpy(&sp, setpoints + (size_t)k * 19, sizeof(sp));
             /* the estimator: the true state in hqsym's frames, plus noise */
@@ -90,6 +94,10 @@ int hqsym_vehicle_run(hqsym_controller_t *ctl, const hqsym_vehicle_t *veh,
                 x[i] = (real)(x[i] / n);
             }
             memcpy(&ms, x, sizeof(ms));
+            /* the estimate delay: the measurement of `delay` ticks before (the first one until
+               there is one that old); a slot is overwritten only after it was given */
+            ring[k % (loop->delay + 1)] = ms;
+            ms = k >= loop->delay ? ring[(k - loop->delay) % (loop->delay + 1)] : ring[0];
             if ((fault & HQSYM_FAULT_FROZEN) && have_last) {
                 ms = last;
             }
@@ -99,18 +107,29 @@ int hqsym_vehicle_run(hqsym_controller_t *ctl, const hqsym_vehicle_t *veh,
             last = ms;
             have_last = 1;
             st = (int)hqsym_update(ctl, &sp, &ms, dt_ctl, &out);
-            /* the body-rate loop on the gyro (hqsym's body frame, clipped to its range) */
+            /* the body-rate loop on the gyro (hqsym's body frame): the raw reading, clipped to
+               the range, then the calibration's bias subtracted (the BMI088 driver's order) */
             flip(s.w, wg);
+            gyro_ok = 1;
             for (i = 0; i < 3; ++i) {
-                wm[i] = clip(wg[i], loop->gyro_range);
+                double raw = wg[i] + loop->gyro_bias[i];
+                if (gyro_noise != NULL) {
+                    raw += gyro_noise[(size_t)k * 3 + (size_t)i];
+                }
+                wm[i] = clip(raw, loop->gyro_range) - loop->gyro_bias[i];
+                gyro_ok = gyro_ok && isfinite(wm[i]);
                 Jw[i] = loop->J_ctl[i] * wm[i];
             }
-            tau[0] = loop->J_ctl[0] * loop->kw * ((double)out.omega[0] - wm[0]) +
-                     (wm[1] * Jw[2] - wm[2] * Jw[1]);
-            tau[1] = loop->J_ctl[1] * loop->kw * ((double)out.omega[1] - wm[1]) +
-                     (wm[2] * Jw[0] - wm[0] * Jw[2]);
-            tau[2] = loop->J_ctl[2] * loop->kw * ((double)out.omega[2] - wm[2]) +
-                     (wm[0] * Jw[1] - wm[1] * Jw[0]);
+            if (gyro_ok) {
+                tau[0] = loop->J_ctl[0] * loop->kw * ((double)out.omega[0] - wm[0]) +
+                         (wm[1] * Jw[2] - wm[2] * Jw[1]);
+                tau[1] = loop->J_ctl[1] * loop->kw * ((double)out.omega[1] - wm[1]) +
+                         (wm[2] * Jw[0] - wm[0] * Jw[2]);
+                tau[2] = loop->J_ctl[2] * loop->kw * ((double)out.omega[2] - wm[2]) +
+                         (wm[0] * Jw[1] - wm[1] * Jw[0]);
+            } else { /* no rate loop without a gyro: coast, as the adapter */
+                tau[0] = tau[1] = tau[2] = 0;
+            }
             for (i = 0; i < 3; ++i) { /* as the adapter: clipped to what the motors produce */
                 if (loop->tau_max[i] > 0 && tau[i] > loop->tau_max[i]) {
                     tau[i] = loop->tau_max[i];
@@ -141,6 +160,12 @@ int hqsym_vehicle_run(hqsym_controller_t *ctl, const hqsym_vehicle_t *veh,
                 row[23 + i] = (double)ctl->state.b1[i];
                 row[26 + i] = wg[i];
                 row[34 + i] = tau[i];
+                row[37 + i] = isfinite(wm[i]) ? wm[i] : (double)NAN;
+                row[40 + i] = (double)ms.p[i];
+                row[43 + i] = (double)ms.v[i];
+            }
+            for (i = 0; i < 4; ++i) {
+                row[46 + i] = (double)ms.q[i];
             }
             row[15] = (double)out.eta1;
             row[16] = (double)out.h;
@@ -152,6 +177,9 @@ int hqsym_vehicle_run(hqsym_controller_t *ctl, const hqsym_vehicle_t *veh,
             }
             row[33] = (double)saturated;
             ++k;
+        }
+        if (disturbance != NULL) { /* this tick's disturbance, hqsym's world -> the vehicle's */
+            flip(disturbance + (size_t)tick * 3, acc);
         }
         hqsym_vehicle_step(veh, &s, f_set, acc, loop->dt);
     }
