@@ -230,8 +230,7 @@ class Vehicle:
             "poly": [float(f32(x)) for x in self.thrust_poly],
             "battery_voltage": float(f32(self.battery_voltage)),
             "motor_tau": float(self.motor_time_constant),
-            "motor_scale": [float(e * self.battery_thrust_scale)
-                            for e in self.motor_effectiveness],
+            "motor_scale": [float(e * self.battery_thrust_scale) for e in self.motor_effectiveness],
         }
 
     def describe(self) -> dict[str, Any]:

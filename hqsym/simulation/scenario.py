@@ -14,6 +14,9 @@ where a key says ``_deg`` or the table is ``attitude``. A file::
     disturbance = [0, 0, 0]      # m/s^2, world
     noise = [0, 0, 0]            # standard deviation of p [m], v [m/s], q [-]
     seed = 0
+    estimate_delay = 0.0         # s: the controller is given the estimate this old (<= 0.1)
+    gyro_noise = 0.0             # rad/s: standard deviation per axis and controller tick
+    gyro_bias = [0, 0, 0]        # deg/s per body axis: calibrated out, seen where it clips
 
     [initial]                    # default: at rest at the reference's position and attitude
     position = [0, 0, -1]        # m
@@ -34,6 +37,14 @@ where a key says ``_deg`` or the table is ``attitude``. A file::
     start = 2.0
     duration = 0.5
 
+    [[gust]]                     # a 1-cosine gust (hqsym.simulation.sim.Gust)
+    peak = [1.5, 0, 0]           # m/s^2, world
+    start = 3.0                  # s
+    duration = 0.5               # s
+
+    [variations]                 # this scenario's family for hqsym tune
+    mass = [0.9, 1.2]            # (hqsym.simulation.variations)
+
 The built-ins (:data:`BUILTINS`) fly a Crazyflie whose true mass is 4 % above the controller's
 estimate: ``recover-120`` and ``recover-170`` (hover 1 m up, starting there rolled 120 or 170
 deg), ``step`` (a 0.5 m step in x), ``circle-yaw-flip`` (the paper's circle, 20 deg/s, from 178
@@ -47,7 +58,7 @@ import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -58,7 +69,9 @@ from hqsym.designs.design import Design, default_design
 from hqsym.designs.vehicle import CRAZYFLIE, Vehicle, VehicleError, parse_vehicle
 from hqsym.simulation.sim import (
     MAX_DURATION,
+    MAX_ESTIMATE_DELAY,
     Fault,
+    Gust,
     Scenario,
     first_time_below,
     position_error,
@@ -67,6 +80,9 @@ from hqsym.simulation.sim import (
 from hqsym.symbolic import so3
 from hqsym.symbolic.params import Params
 from hqsym.symbolic.reference import Circle, Hover, ReferenceSource
+
+if TYPE_CHECKING:
+    from hqsym.simulation.variations import Variations
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -119,6 +135,16 @@ class FlightScenario:
     vehicle_overrides: tuple[tuple[str, Any], ...] = ()
     """the ``[vehicle]`` keys the file set beside ``preset`` and ``mass`` (e.g. a motor lag): what
     this scenario changes on any vehicle it is flown on (:func:`hqsym.tune.on_vehicle`)"""
+    gusts: tuple[Gust, ...] = ()
+    """1-cosine gusts beside the constant disturbance"""
+    estimate_delay: float = 0.0
+    """the controller is given the estimate this long before [s]"""
+    gyro_noise: float = 0.0
+    """standard deviation of the gyro's noise per axis and controller tick [rad/s]"""
+    gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """the gyro's bias per body axis (FRD) [deg/s]: calibrated out, seen where the gyro clips"""
+    variations: Variations | None = None
+    """the ``[variations]`` table of the file: this scenario's family for ``hqsym tune``"""
 
     def describe(self) -> dict[str, Any]:
         """A JSON-able description (saved beside results)."""
@@ -127,7 +153,11 @@ class FlightScenario:
                 "position": self.position, "velocity": self.velocity, "attitude": self.attitude,
                 "rate": self.rate, "mass_estimate": self.mass_estimate,
                 "disturbance": self.disturbance, "noise": self.noise, "seed": self.seed,
-                "faults": [vars(f) for f in self.faults]}  # fmt: skip
+                "faults": [vars(f) for f in self.faults],
+                "gusts": [vars(g) for g in self.gusts], "estimate_delay": self.estimate_delay,
+                "gyro_noise": self.gyro_noise, "gyro_bias": self.gyro_bias,
+                "variations": None if self.variations is None else
+                self.variations.describe()}  # fmt: skip
 
     def to_sim(
         self, params: Params, design: Design | None = None, options: RuntimeOptions | None = None
@@ -152,7 +182,10 @@ class FlightScenario:
             p_offset=(float(off[0]), float(off[1]), float(off[2])), v0=self.velocity, q0=q,
             noise=self.noise, seed=self.seed, vehicle=self.vehicle, w0=self.rate,
             faults=self.faults, J=self.vehicle.inertia, k_w=self.vehicle.rate_gain,
-            options=options if options is not None else RuntimeOptions(),
+            options=options if options is not None else RuntimeOptions(), gusts=self.gusts,
+            estimate_delay=self.estimate_delay, gyro_noise=self.gyro_noise,
+            gyro_bias=(math.radians(self.gyro_bias[0]), math.radians(self.gyro_bias[1]),
+                       math.radians(self.gyro_bias[2])),
         )  # fmt: skip
 
 
@@ -195,7 +228,18 @@ def builtin(name: str) -> FlightScenario:
 
 # ---------------------------------------------------------------------------- files
 
-_SCENARIO_KEYS = ("name", "duration", "h0", "mass_estimate", "disturbance", "noise", "seed")
+_SCENARIO_KEYS = (
+    "name",
+    "duration",
+    "h0",
+    "mass_estimate",
+    "disturbance",
+    "noise",
+    "seed",
+    "estimate_delay",
+    "gyro_noise",
+    "gyro_bias",
+)
 _INITIAL_KEYS = ("position", "velocity", "attitude", "rate")
 
 
@@ -255,9 +299,11 @@ def parse_scenario(data: Mapping[str, Any], where: str = "scenario") -> FlightSc
     """A :class:`FlightScenario` from a parsed TOML mapping (see the module); raises
     :class:`ScenarioError` naming the key."""
     for key in data:
-        if key not in ("scenario", "initial", "reference", "vehicle", "fault"):
+        if key not in ("scenario", "initial", "reference", "vehicle", "fault", "gust",
+                       "variations"):  # fmt: skip
             raise ScenarioError(f"{where}: unknown table or key {key!r}; known: [scenario], "
-                                "[initial], [reference], [vehicle], [[fault]]")  # fmt: skip
+                                "[initial], [reference], [vehicle], [[fault]], [[gust]], "
+                                "[variations]")  # fmt: skip
     s = _table(f"{where}: [scenario]", data.get("scenario", {}), _SCENARIO_KEYS)
     ini = _table(f"{where}: [initial]", data.get("initial", {}), _INITIAL_KEYS)
     if "reference" not in data:
@@ -296,6 +342,34 @@ def parse_scenario(data: Mapping[str, Any], where: str = "scenario") -> FlightSc
     if faults and vehicle.actuators != "motors":
         raise ScenarioError(f"{where}: [[fault]] needs a vehicle with motors (e.g. preset = "
                             "'crazyflie')")  # fmt: skip
+    gusts_raw = data.get("gust", [])
+    if not isinstance(gusts_raw, list):
+        raise ScenarioError(f"{where}: gust must be an array of tables ([[gust]])")
+    gusts = []
+    for i, g in enumerate(gusts_raw):
+        at = f"{where}: [[gust]] {i + 1}"
+        t = _table(at, g, ("peak", "start", "duration"))
+        peak = _vec(f"{at}.peak", t.get("peak", [0, 0, 0]), 3, -1e3, 1e3)
+        gusts.append(Gust((peak[0], peak[1], peak[2]),
+                          _num(f"{at}.start", t.get("start", 0.0), 0.0, MAX_DURATION),
+                          _num(f"{at}.duration", t.get("duration", 0.0), 0.0,
+                               MAX_DURATION)))  # fmt: skip
+    delay = _num(f"{where}: [scenario].estimate_delay", s.get("estimate_delay", 0.0), 0.0,
+                 MAX_ESTIMATE_DELAY)  # fmt: skip
+    gyro_noise = _num(f"{where}: [scenario].gyro_noise", s.get("gyro_noise", 0.0), 0.0, 1e3)
+    gyro_bias = _vec(f"{where}: [scenario].gyro_bias", s.get("gyro_bias", [0, 0, 0]), 3, -1e3,
+                     1e3)  # fmt: skip
+    if (gusts or delay or gyro_noise or any(gyro_bias)) and vehicle.actuators != "motors":
+        raise ScenarioError(f"{where}: [[gust]], estimate_delay and the gyro's noise and bias "
+                            "need a vehicle with motors (e.g. preset = 'crazyflie')")  # fmt: skip
+    variations = None
+    if "variations" in data:
+        from hqsym.simulation.variations import VariationError, Variations
+
+        try:
+            variations = Variations.parse(data["variations"], f"{where}: [variations]")
+        except VariationError as exc:
+            raise ScenarioError(str(exc)) from None
     mass = s.get("mass_estimate")
     vtable = data.get("vehicle", {})
     vtable = vtable if isinstance(vtable, dict) else {}
@@ -326,6 +400,11 @@ def parse_scenario(data: Mapping[str, Any], where: str = "scenario") -> FlightSc
             seed=seed,
             faults=tuple(faults),
             vehicle_overrides=overrides,
+            gusts=tuple(gusts),
+            estimate_delay=delay,
+            gyro_noise=gyro_noise,
+            gyro_bias=gyro_bias,  # type: ignore[arg-type]
+            variations=variations,
         )  # fmt: skip
     except ValueError as exc:
         if isinstance(exc, ScenarioError):

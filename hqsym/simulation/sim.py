@@ -248,9 +248,10 @@ class Scenario:
                     or not (math.isfinite(value) and 0 <= value <= hi)):  # fmt: skip
                 raise ValueError(f"{name} = {value!r}: must lie in [0, {hi:g}]")
         if self.estimate_delay_ticks > 128:
-            raise ValueError(f"estimate_delay = {self.estimate_delay!r} s: {self.estimate_delay_ticks}"
-                             f" ticks at {self.ctrl_rate} Hz, at most 128")  # fmt: skip
-        plant_only = (self.gusts or self.estimate_delay or self.gyro_noise or any(self.gyro_bias))
+            raise ValueError(f"estimate_delay = {self.estimate_delay!r} s: "
+                             f"{self.estimate_delay_ticks} ticks at {self.ctrl_rate} Hz, at most "
+                             "128")  # fmt: skip
+        plant_only = self.gusts or self.estimate_delay or self.gyro_noise or any(self.gyro_bias)
         if plant_only and (self.vehicle is None or self.vehicle.actuators != "motors"):
             raise ValueError("gusts, an estimate delay and the gyro's noise and bias need a "
                              "vehicle with motors")  # fmt: skip
