@@ -316,6 +316,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         print(f"hqsym generate: {args.out} is up to date", file=sys.stderr)
         return 0
     _check_out_dir("--out", args.out)  # arguments before the work
+    _check_envelope(args, design, out)
     if not args.no_verify:
         from hqsym.verification.verify import verify
 
@@ -556,6 +557,29 @@ def _load_toml(flag: str, path: str) -> dict[str, Any]:
         raise UsageError(f"{flag} {path}: nested too deeply") from None
 
 
+def _check_envelope(args: argparse.Namespace, design: Design, out: Path) -> None:
+    """``generate`` with the Crazyflie adapter: its configuration (``--crazyflie-config``, the
+    one the folder records, or the shipped tuned one) must hold ``b_max`` at the crazyflie
+    vehicle's disturbance envelope."""
+    from hqsym import codegen
+    from hqsym.codegen.crazyflie import CrazyflieError, check_envelope
+
+    opts = codegen._options(out, True if args.crazyflie else None, args.crazyflie_config)
+    if not opts["crazyflie"]:
+        return
+    cfg = opts["crazyflie_config"]
+    if args.crazyflie_config is not None:  # given from the current folder
+        path: Path | None = Path(args.crazyflie_config)
+    else:  # recorded: relative to the folder
+        path = None if cfg is None else (Path(cfg) if Path(cfg).is_absolute() else out / cfg)
+    try:
+        check_envelope(design, path)
+    except CrazyflieError as exc:
+        shown = (f"--crazyflie-config {args.crazyflie_config}" if args.crazyflie_config
+                 is not None else f"--crazyflie: {cfg or 'hqsym/tuned/crazyflie.toml'}")  # fmt: skip
+        raise UsageError(f"{shown}: {exc}") from None
+
+
 def _tune_settings(path: str | None) -> tuple[Any, dict[str, tuple[float, float]] | None]:
     """``[tune.weights]`` and ``[tune.space]`` of a settings file."""
     from dataclasses import fields
@@ -593,22 +617,47 @@ def _tune_settings(path: str | None) -> tuple[Any, dict[str, tuple[float, float]
 
 
 def _vehicle(value: str) -> Any:
+    return _vehicle_and_variations(value)[0]
+
+
+def _vehicle_and_variations(value: str) -> tuple[Any, Any]:
+    """The ``--vehicle`` (a preset or a TOML file's ``[vehicle]``) and the file's
+    ``[variations]`` (or None)."""
     from hqsym.designs.vehicle import VehicleError, parse_vehicle, preset
+    from hqsym.simulation.variations import VariationError, Variations
 
     try:
         if not value.endswith(".toml"):
-            return preset(value)
+            return preset(value), None
         data = _load_toml("--vehicle", value)
         if "vehicle" not in data:
             raise UsageError(f"--vehicle {value}: no [vehicle] table")
-        return parse_vehicle(data["vehicle"], f"--vehicle {value}: [vehicle]")
-    except VehicleError as exc:
+        vehicle = parse_vehicle(data["vehicle"], f"--vehicle {value}: [vehicle]")
+        variations = None
+        if "variations" in data:
+            variations = Variations.parse(data["variations"], f"--vehicle {value}: [variations]")
+        return vehicle, variations
+    except (VehicleError, VariationError) as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _variations_file(path: str) -> Any:
+    """``--variations FILE``: its ``[variations]`` table."""
+    from hqsym.simulation.variations import VariationError, Variations
+
+    data = _load_toml("--variations", path)
+    if set(data) != {"variations"}:
+        raise UsageError(f"--variations {path}: expected only a [variations] table")
+    try:
+        return Variations.parse(data["variations"], f"--variations {path}: [variations]")
+    except VariationError as exc:
         raise UsageError(str(exc)) from None
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
     from hqsym.simulation.scenario import ScenarioError, load_scenario
-    from hqsym.simulation.tune import tune, write_report
+    from hqsym.simulation.tune import parse_measure, tune, write_report
+    from hqsym.simulation.variations import VariationError
 
     if not 10 <= args.budget <= 1_000_000:
         raise UsageError(f"--budget {args.budget}: must lie in [10, 1000000] evaluations")
@@ -616,10 +665,20 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         raise UsageError(f"--seed {args.seed}: must be >= 0")
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise UsageError(f"--workers {args.workers}: must lie in [1, 1024]")
+    if not 1 <= args.samples <= 4096:
+        raise UsageError(f"--samples {args.samples}: must lie in [1, 4096] members")
+    if not (math.isfinite(args.rate_fraction) and 0 < args.rate_fraction <= 1):
+        raise UsageError(f"--rate-fraction {args.rate_fraction}: must lie in (0, 1]")
+    try:
+        parse_measure(args.objective)
+    except ValueError as exc:
+        raise UsageError(f"--objective: {exc}") from None
     if not args.out.endswith(".toml"):
         raise UsageError(f"--out {args.out}: the tuned configuration is a .toml file")
     _out_file("--out", args.out)
-    vehicle = _vehicle(args.vehicle)
+    vehicle, variations = _vehicle_and_variations(args.vehicle)
+    if args.variations is not None:
+        variations = _variations_file(args.variations)
     try:
         scenarios = [load_scenario(s) for s in args.scenarios]
     except ScenarioError as exc:
@@ -634,14 +693,20 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     design = _design(args)
     dask = _dask_client("--dask", args.dask)
     say = _progress("tune", args)
-    say.phase(f"differential evolution over {len(scenarios)} scenario(s), budget {args.budget} "
-              "evaluations", lazy=True)  # fmt: skip
+    members = [1 if sc.variations is None and variations is None else args.samples
+               for sc in scenarios]  # fmt: skip
+    say.phase(f"differential evolution over {len(scenarios)} scenario(s) x {max(members)} "
+              f"member(s), {args.budget} evaluations of {sum(members)} flight(s) each "
+              "(progress: evaluations)", lazy=True)  # fmt: skip
 
     try:
         result = tune(vehicle, scenarios, design, budget=args.budget, seed=args.seed,
                       workers=args.workers, dask=dask,
                       weights=weights, space=space,
-                      progress=say.step)  # fmt: skip
+                      progress=say.step, variations=variations, samples=args.samples,
+                      measure=args.objective, rate_fraction=args.rate_fraction)  # fmt: skip
+    except VariationError as exc:
+        raise UsageError(str(exc)) from None
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     say("writing the configuration, the report and the figures")
@@ -1014,7 +1079,21 @@ def _parser() -> argparse.ArgumentParser:
                     help="built-in scenarios (recover-120, recover-170, step, circle-yaw-flip) "
                     "or .toml files")  # fmt: skip
     tn.add_argument("--budget", type=int, default=600, metavar="N",
-                    help="objective evaluations, at least 10 (default: 600)")  # fmt: skip
+                    help="objective evaluations, exactly (each flies every member of every "
+                    "scenario), at least 10 (default: 600)")  # fmt: skip
+    tn.add_argument("--variations", metavar="FILE", default=None,
+                    help="TOML with a [variations] table: the family flown for the scenarios "
+                    "without their own (default: the --vehicle file's; "
+                    "hqsym.simulation.variations)")  # fmt: skip
+    tn.add_argument("--samples", type=int, default=8, metavar="N",
+                    help="members of each family, the nominal first (Sobol, by --seed; "
+                    "default: 8)")  # fmt: skip
+    tn.add_argument("--objective", default="worst", metavar="M",
+                    help="a scenario's cost over its members: worst, or cvar:ALPHA (the mean "
+                    "of the worst ALPHA share; default: worst)")  # fmt: skip
+    tn.add_argument("--rate-fraction", type=float, default=0.8, metavar="F",
+                    help="the body rate must stay within this share of the gyro's range; a "
+                    "candidate beyond it is penalised (default: 0.8)")  # fmt: skip
     tn.add_argument("--seed", type=int, default=0, help="optimiser seed (default: 0)")
     tn.add_argument("--workers", type=int, default=None,
                     help="processes (default: all cores)")  # fmt: skip

@@ -36,6 +36,7 @@ __all__ = [
     "LAW_PARAM_NAMES",
     "ParamEntry",
     "adapter_defines",
+    "check_envelope",
     "TUNED",
     "law_defaults",
     "param_entries",
@@ -121,6 +122,30 @@ def tuned_config(design: Design, config: str | Path | None = None) -> Path | Non
     if config is not None:
         return Path(config)
     return TUNED if design.is_default else None
+
+
+def check_envelope(design: Design, config: str | Path | None = None) -> None:
+    """Raise :class:`CrazyflieError` (one line) when the configuration the adapter takes its
+    gains from (:func:`tuned_config`) declares a ``b_max`` below the ``crazyflie`` vehicle's
+    disturbance envelope (its largest component): the gains were not tuned for the
+    disturbances the vehicle must reject. No configuration: nothing to check."""
+    from hqsym.designs.config import ConfigError, load_config
+
+    path = tuned_config(design, config)
+    if path is None:
+        return
+    try:
+        cfg = load_config(path, design=design)
+    except ConfigError as exc:
+        raise CrazyflieError(f"tuned configuration: {exc}") from None
+    env = max(_vehicle().disturbance_envelope)
+    b_max = float(cfg.params.b_max)
+    if b_max < env:
+        raise CrazyflieError(
+            f"b_max = {b_max:g} m/s^2 is below the crazyflie vehicle's disturbance "
+            f"envelope {env:g} m/s^2; tune for it (hqsym tune --vehicle crazyflie holds b_max "
+            "there) or set b_max >= the envelope with K and z_max to match"
+        )
 
 
 def law_defaults(design: Design, config: str | Path | None = None) -> dict[str, float]:
