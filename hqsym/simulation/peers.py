@@ -138,21 +138,37 @@ def write_vehicle(vehicle: Vehicle, path: Path) -> Path:
 
 
 def build_sitl(fw: Path | None = None) -> Path:
-    """Build (or reuse) the peers SITL: the firmware's :data:`hqsym.firmware.PEER_SOURCES` with
-    its host flags, and hqsym's SITL, full-state packet, adapter, float32 runtime and vehicle with
-    ``-Wall -Wextra -Werror``; returns the executable. Raises
-    :class:`hqsym.firmware.FirmwareError` when the firmware is missing or a build fails."""
+    """Build (or reuse) the peers SITL: the firmware's :data:`hqsym.firmware.PEER_SOURCES`,
+    :data:`~hqsym.firmware.ESTIMATOR_SOURCES` (its Kalman filter) and
+    :data:`~hqsym.firmware.SUPERVISOR_SOURCES` with its host flags (the last two with their own
+    extra include folders), and hqsym's SITL, IMU, Kalman driver, host stubs, full-state packet,
+    adapter, float32 runtime and vehicle with ``-Wall -Wextra -Werror``; returns the executable.
+    Raises :class:`hqsym.firmware.FirmwareError` when the firmware (or a source the build needs)
+    is missing or a build fails."""
     base = fw if fw is not None else firmware.require_firmware_dir()
+    firmware.sources_present((*firmware.ESTIMATOR_SOURCES, *firmware.SUPERVISOR_SOURCES), base)
     gen, rt = source_dirs()
     sitl = rt / "tools" / "crazyflie_sitl"
     cf = gen / "crazyflie"  # the paper's adapter, rendered by `hqsym generate --crazyflie`
-    ours = [sitl / "cf_peers.c", sitl / "cf_fullstate.c", cf / "hqsym_crazyflie.c",
-            cf / "controller_hqsym.c", gen / "hqsym_runtime.c", gen / "hqsym_control_law_f32.c",
-            gen / "hqsym_params_valid_f32.c", rt / "tools" / "sim" / "hqsym_vehicle.c"]  # fmt: skip
-    flags = [*_OUR_FLAGS, *firmware.include_flags(base),
+    ours = [sitl / "cf_peers.c", sitl / "cf_fullstate.c", sitl / "cf_imu.c", sitl / "cf_kalman.c",
+            cf / "hqsym_crazyflie.c", cf / "controller_hqsym.c", gen / "hqsym_runtime.c",
+            gen / "hqsym_control_law_f32.c", gen / "hqsym_params_valid_f32.c",
+            rt / "tools" / "sim" / "hqsym_vehicle.c"]  # fmt: skip
+    est_dirs = [f"-I{base / d}" for d in firmware.ESTIMATOR_INCLUDE_DIRS]
+    sup_dirs = [f"-I{base / d}" for d in firmware.SUPERVISOR_INCLUDE_DIRS]
+    flags = [*_OUR_FLAGS, *firmware.include_flags(base), *est_dirs,
              *(f"-I{d}" for d in (gen, cf, sitl, rt / "tools" / "sim"))]  # fmt: skip
+    fw_flags = firmware.firmware_flags("host", base)
     objects = firmware.compile_objects(firmware.PEER_SOURCES, "host", fw=base)
+    objects += firmware.compile_objects(firmware.ESTIMATOR_SOURCES, "host", fw=base,
+                                        flags=[*fw_flags, *est_dirs])  # fmt: skip
+    objects += firmware.compile_objects(firmware.SUPERVISOR_SOURCES, "host", fw=base,
+                                        flags=[*fw_flags, *sup_dirs,
+                                               *firmware.SUPERVISOR_DEFINES])  # fmt: skip
     objects += firmware.compile_objects(ours, "host", fw=base, flags=flags)
+    objects += firmware.compile_objects([sitl / "cf_fw_host.c"], "host", fw=base,
+                                        flags=[*flags, *sup_dirs, *firmware.SUPERVISOR_DEFINES,
+                                               "-include", str(base / firmware.AUTOCONF)])  # fmt: skip
     return firmware.link_executable("cf_peers", objects, "host")
 
 

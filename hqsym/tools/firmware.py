@@ -36,11 +36,16 @@ from hqsym.bindings.runtime import cache_dir, compiler
 __all__ = [
     "AUTOCONF",
     "ENV_VAR",
+    "ESTIMATOR_INCLUDE_DIRS",
+    "ESTIMATOR_SOURCES",
     "HOST_FLAGS",
     "INCLUDE_DIRS",
     "M4F_FLAGS",
     "MARKER",
     "PEER_SOURCES",
+    "SUPERVISOR_DEFINES",
+    "SUPERVISOR_INCLUDE_DIRS",
+    "SUPERVISOR_SOURCES",
     "FirmwareError",
     "Target",
     "compile_objects",
@@ -50,6 +55,7 @@ __all__ = [
     "include_flags",
     "link_executable",
     "require_firmware_dir",
+    "sources_present",
     "target_compiler",
 ]
 
@@ -108,6 +114,48 @@ PEER_SOURCES: tuple[str, ...] = (
 """The firmware's controllers (Lee, Mellinger, Brescianini, PID), their helpers and the motor
 mixer and cap: what the peers SITL links. They need no host stubs (they reference only each
 other and libm)."""
+ESTIMATOR_SOURCES: tuple[str, ...] = (
+    "src/modules/src/kalman_core/kalman_core.c",
+    "src/modules/src/kalman_core/mm_position.c",
+    "src/modules/src/kalman_supervisor.c",
+    "src/modules/src/axis3fSubSampler.c",
+    "vendor/CMSIS/CMSIS/DSP/Source/FastMathFunctions/arm_cos_f32.c",
+    "vendor/CMSIS/CMSIS/DSP/Source/FastMathFunctions/arm_sin_f32.c",
+    "vendor/CMSIS/CMSIS/DSP/Source/CommonTables/arm_common_tables.c",
+    "vendor/CMSIS/CMSIS/DSP/Source/MatrixFunctions/arm_mat_mult_f32.c",
+    "vendor/CMSIS/CMSIS/DSP/Source/MatrixFunctions/arm_mat_scale_f32.c",
+    "vendor/CMSIS/CMSIS/DSP/Source/MatrixFunctions/arm_mat_trans_f32.c",
+)
+"""The firmware's extended Kalman filter as ``estimator_kalman.c`` drives it: the core, its
+position measurement model, its bounds check (``kalman_supervisor.c``), the IMU sub-sampler, and
+the CMSIS-DSP functions they call (their generic C paths on the host). They call
+``assertFail`` (cfassert.h), which the SITL's host stubs define."""
+ESTIMATOR_INCLUDE_DIRS: tuple[str, ...] = (
+    "src/modules/interface/kalman_core",
+    "vendor/CMSIS/CMSIS/DSP/Include",
+    "vendor/CMSIS/CMSIS/DSP/PrivateInclude",
+    "vendor/CMSIS/CMSIS/Core/Include",
+)
+"""The extra include folders of :data:`ESTIMATOR_SOURCES` (after :data:`INCLUDE_DIRS`)."""
+SUPERVISOR_SOURCES: tuple[str, ...] = (
+    "src/modules/src/supervisor.c",
+    "src/modules/src/supervisor_state_machine.c",
+)
+"""The firmware's supervisor (the tumble check, the state machine that cuts the motors). It
+calls FreeRTOS's tick count, the motors' ratios, the commander, the crtp and deck supervisors:
+the SITL's host stubs (``c_runtime/tools/crazyflie_sitl/cf_fw_host.c``) define them."""
+SUPERVISOR_INCLUDE_DIRS: tuple[str, ...] = (
+    "src/deck/interface",
+    "src/lib/CMSIS/STM32F4xx/Include",
+    "src/lib/STM32F4xx_StdPeriph_Driver/inc",
+    "vendor/CMSIS/CMSIS/Core/Include",
+    "vendor/FreeRTOS/include",
+    "vendor/FreeRTOS/portable/GCC/ARM_CM4F",
+)
+"""The extra include folders of :data:`SUPERVISOR_SOURCES`: ``motors.h`` names the STM32F4's
+timer and GPIO types, ``task.h`` is FreeRTOS's (only declarations are used on the host)."""
+SUPERVISOR_DEFINES: tuple[str, ...] = ("-DSTM32F40_41xxx", "-DUSE_STDPERIPH_DRIVER")
+"""What ``stm32fxxx.h`` needs to pick the Crazyflie 2.x's device header (as the cf2 build)."""
 
 _COMMIT_LINE = re.compile(r"\bat commit ([0-9a-f]{7,40})\b")
 
@@ -148,6 +196,16 @@ def include_flags(fw: Path | None = None) -> list[str]:
     environment's)."""
     base = _resolve(fw)
     return [f"-I{base / d}" for d in INCLUDE_DIRS]
+
+
+def sources_present(sources: Iterable[str], fw: Path | None = None) -> None:
+    """:class:`FirmwareError` in one line naming the first of ``sources`` (relative to the
+    firmware) that the checkout lacks (a subset without the estimator, say)."""
+    base = _resolve(fw)
+    for src in sources:
+        if not (base / src).is_file():
+            raise FirmwareError(f"{base}: no {src} (the SITL's estimator and supervisor build "
+                                "needs it)")  # fmt: skip
 
 
 def firmware_flags(target: Target = "host", fw: Path | None = None) -> list[str]:

@@ -69,17 +69,22 @@
 #include "controller_pid.h"
 #include "power_distribution.h"
 
+#include "supervisor.h"
+
 #include "cf_fullstate.h"
+#include "cf_fw_host.h"
+#include "cf_imu.h"
+#include "cf_kalman.h"
 #include "hqsym_crazyflie.h"
 #include "hqsym_vehicle.h"
 
 /* defined in controller_lee.c, declared by its header only for the firmware build (CRAZYFLIE_FW) */
 bool controllerLeeTest(controllerLee_t *self);
 
-#define PI 3.14159265358979323846
+#define PI_D 3.14159265358979323846
 #define DT 0.001 /* the stabilizer's 1 kHz */
-#define RAD2DEG (180.0 / PI)
-#define CIRCLE_RATE (20.0 * PI / 180.0)
+#define RAD2DEG (180.0 / PI_D)
+#define CIRCLE_RATE (20.0 * PI_D / 180.0)
 #define WITHIN 0.05 /* m */
 
 /* ---------------------------------------------------------------- usage errors -------- */
@@ -277,10 +282,20 @@ static int set_param(hqsym_cf_t *cf, const char *name, double value) {
 
 /* ---------------------------------------------------------------- scenarios ----------- */
 
-typedef enum { S_RECOVER_120, S_RECOVER_170, S_STEP, S_CIRCLE, S_COUNT } scenario_t;
-static const char *const SCENARIO_NAMES[S_COUNT] = {"recover-120", "recover-170", "step",
-                                                    "circle-yaw-flip"};
-static const double SCENARIO_DURATION[S_COUNT] = {10.0, 10.0, 10.0, 20.0};
+typedef enum {
+    S_RECOVER_120,
+    S_RECOVER_170,
+    S_STEP,
+    S_CIRCLE,
+    S_SPIN_X,
+    S_SPIN_Y,
+    S_SPIN_Z,
+    S_COUNT
+} scenario_t;
+static const char *const SCENARIO_NAMES[S_COUNT] = {
+    "recover-120", "recover-170", "step", "circle-yaw-flip", "spin-x", "spin-y", "spin-z"};
+static const double SCENARIO_DURATION[S_COUNT] = {10.0, 10.0, 10.0, 20.0, 10.0, 10.0, 10.0};
+#define SPIN_RATE (2500.0 * PI_D / 180.0) /* the spin scenarios' initial body rate [rad/s] */
 
 typedef struct {
     double p[3], v[3], a[3], q[4] /* {x, y, z, w} */, w[3] /* body [rad/s] */, yaw;
@@ -307,10 +322,10 @@ static void reference(scenario_t sc, double t, reference_t *r) {
 
 static void initial_state(scenario_t sc, double yaw_offset, const hqsym_vehicle_t *veh,
                           hqsym_body_t *s) {
-    const double roll = sc == S_RECOVER_120 ? 120.0 * PI / 180.0
-                        : sc == S_RECOVER_170 ? 170.0 * PI / 180.0
+    const double roll = sc == S_RECOVER_120 ? 120.0 * PI_D / 180.0
+                        : sc == S_RECOVER_170 ? 170.0 * PI_D / 180.0
                                               : 0.0;
-    const double yaw = yaw_offset * PI / 180.0;
+    const double yaw = yaw_offset * PI_D / 180.0;
     int i;
     memset(s, 0, sizeof(*s));
     s->p[0] = sc == S_STEP ? -0.5 : sc == S_CIRCLE ? 1.0 : 0.0;
@@ -320,12 +335,15 @@ static void initial_state(scenario_t sc, double yaw_offset, const hqsym_vehicle_
     s->q[1] = cos(yaw / 2) * sin(roll / 2);
     s->q[2] = sin(yaw / 2) * sin(roll / 2);
     s->q[3] = sin(yaw / 2) * cos(roll / 2);
+    if (sc == S_SPIN_X || sc == S_SPIN_Y || sc == S_SPIN_Z) {
+        s->w[sc - S_SPIN_X] = SPIN_RATE;
+    }
     for (i = 0; i < 4; ++i) { /* the motors at the true hover thrust, as if it had been hovering */
         s->f[i] = veh->mass * veh->gravity / 4.0;
     }
 }
 
-/* ---------------------------------------------------------------- the estimator ------- */
+/* ---------------------------------------------------------------- the estimate -------- */
 
 static void rotation(const double q[4], double R[3][3]) {
     const double w = q[0], x = q[1], y = q[2], z = q[3];
@@ -340,23 +358,28 @@ static void rotation(const double q[4], double R[3][3]) {
     R[2][2] = 1 - 2 * (x * x + y * y);
 }
 
-static double clip(double x, double lim, int *clipped) {
-    if (x > lim || x < -lim) {
-        *clipped = 1;
-        return x > 0 ? lim : -lim;
+/* the specific force in the body [m/s^2]: what an accelerometer at the centre of mass feels,
+ * every force but gravity over the mass: the thrust along body z, and the disturbance dist
+ * [m/s^2] (world: a wind's or gust's push on the body) rotated into the body */
+static void specific_force(const hqsym_vehicle_t *veh, const hqsym_body_t *s, const double dist[3],
+                           double f[3]) {
+    double R[3][3], T, tau[3];
+    int i;
+    hqsym_vehicle_wrench(veh, s->f, &T, tau);
+    rotation(s->q, R);
+    for (i = 0; i < 3; ++i) {
+        f[i] = R[0][i] * dist[0] + R[1][i] * dist[1] + R[2][i] * dist[2];
     }
-    return x;
+    f[2] += T / veh->mass;
 }
 
-/* state_t and sensorData_t as the Kalman estimator and the IMU report them, from the true state
- * (an ideal estimator: no noise, no delay, no filtering) */
-static int estimate(const hqsym_vehicle_t *veh, double gyro_range, const hqsym_body_t *s,
-                    uint32_t tick, state_t *st, sensorData_t *sn) {
+/* state_t as the Kalman estimator reports it, from the true state: the ideal estimator (no
+ * noise, no delay, no filtering). acc_b: the true specific force in the body [G]. */
+static void true_estimate(const hqsym_body_t *s, const double acc_b[3], uint32_t tick,
+                          state_t *st) {
     const double w = s->q[0], x = s->q[1], y = s->q[2], z = s->q[3];
-    double R[3][3], T, tau[3], acc_b[3], sp;
-    int i, clipped = 0;
+    double R[3][3], sp;
     memset(st, 0, sizeof(*st));
-    memset(sn, 0, sizeof(*sn));
     st->position.timestamp = st->velocity.timestamp = st->acc.timestamp = tick;
     st->position.x = (float)s->p[0];
     st->position.y = (float)s->p[1];
@@ -376,49 +399,85 @@ static int estimate(const hqsym_vehicle_t *veh, double gyro_range, const hqsym_b
     st->attitude.roll = (float)(atan2(2 * (y * z + w * x), w * w - x * x - y * y + z * z) * RAD2DEG);
     st->attitude.pitch = (float)(-asin(sp) * RAD2DEG);
     st->attitude.yaw = (float)(atan2(2 * (x * y + w * z), w * w + x * x - y * y - z * z) * RAD2DEG);
-    /* accelerometer [G], body: the specific force of a drag-free body is the thrust alone */
-    hqsym_vehicle_wrench(veh, s->f, &T, tau);
-    acc_b[0] = acc_b[1] = 0.0;
-    acc_b[2] = T / (veh->mass * veh->gravity);
-    sn->acc.x = (float)acc_b[0];
-    sn->acc.y = (float)acc_b[1];
-    sn->acc.z = (float)acc_b[2];
     /* state.acc: the accelerometer in the world frame, in G, z without gravity (Kalman) */
     rotation(s->q, R);
     st->acc.x = (float)(R[0][0] * acc_b[0] + R[0][1] * acc_b[1] + R[0][2] * acc_b[2]);
     st->acc.y = (float)(R[1][0] * acc_b[0] + R[1][1] * acc_b[1] + R[1][2] * acc_b[2]);
     st->acc.z = (float)(R[2][0] * acc_b[0] + R[2][1] * acc_b[1] + R[2][2] * acc_b[2] - 1.0);
-    for (i = 0; i < 3; ++i) {
-        sn->gyro.axis[i] = (float)clip(s->w[i] * RAD2DEG, gyro_range, &clipped);
-    }
-    return clipped;
 }
 
-/* the firmware supervisor's tumble check (supervisor.c, isTumbledCheck) at its 25 Hz, on the
- * accelerometer: tilted (acc.z < 0.5 G) for over 1 s, or upside down (acc.z < -0.2 G) for over
- * 0.1 s, the clock restarted while free falling (|acc| < 0.1 G on every axis) */
-typedef struct {
-    uint32_t start;
-    int active;
-} tumble_t;
+/* the angle between the true attitude q (w, x, y, z) and an estimate's quaternion [deg] */
+static double attitude_error_deg(const double q[4], const quaternion_t *e) {
+    const double d = fabs(q[0] * e->w + q[1] * e->x + q[2] * e->y + q[3] * e->z);
+    const double n = sqrt((double)e->w * e->w + (double)e->x * e->x + (double)e->y * e->y +
+                          (double)e->z * e->z);
+    return n > 0 ? 2.0 * acos(fmin(1.0, d / n)) * RAD2DEG : NAN;
+}
 
-static int tumbled(tumble_t *tb, const sensorData_t *sn, uint32_t tick) {
-    const float *a = sn->acc.axis;
-    if (!RATE_DO_EXECUTE(RATE_SUPERVISOR, tick)) {
-        return 0;
-    }
-    if (fabsf(a[0]) < 0.1f && fabsf(a[1]) < 0.1f && fabsf(a[2]) < 0.1f) {
-        tb->active = 0;
-    }
-    if (a[2] < 0.5f) {
-        if (!tb->active) {
-            tb->active = 1;
-            tb->start = tick;
+/* The estimate delay: the state_t the controllers see is the one of `delay` ticks ago; a fixed
+ * ring, filled with the first state (as if it had been held before t = 0). */
+#define MAX_DELAY_TICKS 100 /* 100 ms */
+typedef struct {
+    state_t slot[MAX_DELAY_TICKS + 1];
+    uint32_t delay, n;
+} delay_line_t;
+
+static const state_t *delay_push(delay_line_t *d, const state_t *now) {
+    uint32_t i;
+    if (d->n == 0) {
+        for (i = 0; i <= MAX_DELAY_TICKS; ++i) {
+            d->slot[i] = *now;
         }
-        return (a[2] < -0.2f && tick - tb->start > 100u) || tick - tb->start > 1000u;
     }
-    tb->active = 0;
-    return 0;
+    d->slot[d->n % (MAX_DELAY_TICKS + 1)] = *now;
+    i = d->n >= d->delay ? d->n - d->delay : 0;
+    ++d->n;
+    return &d->slot[i % (MAX_DELAY_TICKS + 1)];
+}
+
+/* ---------------------------------------------------------------- the supervisor ------ */
+
+/* The firmware's supervisor (supervisor.c, its state machine), updated every tick as
+ * stabilizer.c updates it (it runs at RATE_SUPERVISOR, 25 Hz, on the stabilizer step), on its
+ * own clock: SUP_PREROLL ticks of a hover before t = 0 take it from "not initialised" through
+ * its pre-flight checks and auto-arming to "flying" (the SITL starts in flight); then its step
+ * and its FreeRTOS tick are SUP_PREROLL + the SITL's tick. What it decides is recorded, never
+ * acted on: the motors keep the controller's commands. */
+#define SUP_PREROLL 1000u
+
+static int supervisor_preroll(const setpoint_t *sp, const uint16_t pwm[4]) {
+    sensorData_t hover;
+    setpoint_t s = *sp;
+    uint32_t step;
+    memset(&hover, 0, sizeof(hover));
+    hover.acc.z = 1.0f;
+    cf_host_set_motor_ratios(pwm);
+    for (step = 1; step < SUP_PREROLL; ++step) {
+        cf_host_set_tick(step);
+        s.timestamp = step;
+        supervisorUpdate(&hover, &s, step);
+    }
+    return supervisorIsFlying() && supervisorAreMotorsAllowedToRun();
+}
+
+/* the hover PWM: the firmware's mixer, compensation and cap on thrust m g, no torque */
+static void hover_pwm(const hqsym_vehicle_t *veh, uint16_t pwm[4]) {
+    control_t c;
+    motors_thrust_uncapped_t u, comp;
+    motors_thrust_pwm_t out;
+    int i;
+    memset(&c, 0, sizeof(c));
+    c.controlMode = controlModeForceTorque;
+    c.thrustSi = (float)(veh->mass * veh->gravity);
+    powerDistribution(&c, &u);
+    for (i = 0; i < 4; ++i) {
+        const float v = hqsym_vehicle_compensate(veh, (float)u.list[i]);
+        comp.list[i] = v >= 2147483520.0f ? INT32_MAX : (int32_t)v;
+    }
+    (void)powerDistributionCap(&comp, &out);
+    for (i = 0; i < 4; ++i) {
+        pwm[i] = out.list[i];
+    }
 }
 
 /* ---------------------------------------------------------------- fly ----------------- */
@@ -450,26 +509,177 @@ static double wrap_deg(double a) {
     return atan2(sin(a), cos(a)) * RAD2DEG;
 }
 
+/* exactly n comma-separated finite numbers */
+static int numbers(const char *text, int n, double *out) {
+    char buf[256], *tok, *save = NULL;
+    int k = 0;
+    if (text == NULL || strlen(text) >= sizeof(buf)) {
+        return 0;
+    }
+    strcpy(buf, text);
+    if (buf[0] == ',' || buf[strlen(buf) - 1] == ',' || strstr(buf, ",,") != NULL) {
+        return 0;
+    }
+    for (tok = strtok_r(buf, ",", &save); tok != NULL; tok = strtok_r(NULL, ",", &save)) {
+        if (k >= n || !number(tok, &out[k])) {
+            return 0;
+        }
+        ++k;
+    }
+    return k == n;
+}
+
+static int unsigned_number(const char *text, uint64_t *out) {
+    char *end;
+    unsigned long long v;
+    if (text == NULL || *text < '0' || *text > '9') {
+        return 0;
+    }
+    v = strtoull(text, &end, 10);
+    if (*end != '\0') {
+        return 0;
+    }
+    *out = (uint64_t)v;
+    return 1;
+}
+
+typedef struct {
+    double yaw_offset, duration /* [s], < 0: the scenario's */;
+    const char *csv_path;
+    int kalman;          /* --estimator kalman */
+    int kalman_start_true; /* --kalman-start true */
+    int imu_bmi088;      /* --imu bmi088: the driver's low-pass filters (raw: none) */
+    uint32_t delay_ticks; /* --estimate-delay / 1 ms */
+    double gyro_noise;   /* [rad/s] std per sample */
+    double gyro_bias[3]; /* [deg/s] */
+    double mocap_noise;  /* [m] std per axis */
+    double wind[3];      /* [m/s^2] world */
+    double gust[5];      /* peak [m/s^2] x 3, start [s], duration [s] */
+    int has_gust;
+    uint64_t seed;
+} options_t;
+
+static int parse_options(int argc, char **argv, ctl_kind_t kind, hqsym_cf_t *cf, options_t *o) {
+    int i;
+    memset(o, 0, sizeof(*o));
+    o->duration = -1.0;
+    o->kalman_start_true = 1;
+    o->mocap_noise = 0.001;
+    for (i = 5; i < argc; ++i) {
+        const char *opt = argv[i], *val = i + 1 < argc ? argv[i + 1] : NULL;
+        double v;
+        if (strcmp(opt, "--yaw-offset") == 0 && number(val, &o->yaw_offset)) {
+            ++i;
+        } else if (strcmp(opt, "--duration") == 0 && number(val, &o->duration) &&
+                   o->duration > 0 && o->duration <= 600) {
+            ++i;
+        } else if (strcmp(opt, "--csv") == 0 && val != NULL) {
+            o->csv_path = val;
+            ++i;
+        } else if (strcmp(opt, "--estimator") == 0 && val != NULL &&
+                   (strcmp(val, "true") == 0 || strcmp(val, "kalman") == 0)) {
+            o->kalman = strcmp(val, "kalman") == 0;
+            ++i;
+        } else if (strcmp(opt, "--kalman-start") == 0 && val != NULL &&
+                   (strcmp(val, "true") == 0 || strcmp(val, "level") == 0)) {
+            o->kalman_start_true = strcmp(val, "true") == 0;
+            ++i;
+        } else if (strcmp(opt, "--imu") == 0 && val != NULL &&
+                   (strcmp(val, "bmi088") == 0 || strcmp(val, "raw") == 0)) {
+            o->imu_bmi088 = strcmp(val, "bmi088") == 0;
+            ++i;
+        } else if (strcmp(opt, "--estimate-delay") == 0) {
+            const double ticks = number(val, &v) ? v / DT : -1.0;
+            if (!(ticks >= 0 && ticks <= MAX_DELAY_TICKS + 1e-6) ||
+                fabs(ticks - floor(ticks + 0.5)) > 1e-6) {
+                return fail("--estimate-delay S: a whole number of 1 ms ticks in [0, 0.1]",
+                            val ? val : "(missing)");
+            }
+            o->delay_ticks = (uint32_t)floor(ticks + 0.5);
+            ++i;
+        } else if (strcmp(opt, "--gyro-noise") == 0 && number(val, &o->gyro_noise) &&
+                   o->gyro_noise >= 0) {
+            ++i;
+        } else if (strcmp(opt, "--gyro-bias") == 0 && numbers(val, 3, o->gyro_bias)) {
+            ++i;
+        } else if (strcmp(opt, "--mocap-noise") == 0 && number(val, &o->mocap_noise) &&
+                   o->mocap_noise >= 0) {
+            ++i;
+        } else if (strcmp(opt, "--wind") == 0 && numbers(val, 3, o->wind)) {
+            ++i;
+        } else if (strcmp(opt, "--gust") == 0 && numbers(val, 5, o->gust) && o->gust[3] >= 0 &&
+                   o->gust[4] > 0) {
+            o->has_gust = 1;
+            ++i;
+        } else if (strcmp(opt, "--seed") == 0 && unsigned_number(val, &o->seed)) {
+            ++i;
+        } else if (strcmp(opt, "--param") == 0 && val != NULL && kind == C_HQSYM) {
+            char name[64];
+            const char *eq = strchr(val, '=');
+            if (eq == NULL || eq - val >= (long)sizeof(name) || !number(eq + 1, &v)) {
+                return fail("--param needs NAME=VALUE", val);
+            }
+            memcpy(name, val, (size_t)(eq - val));
+            name[eq - val] = '\0';
+            if (!set_param(cf, name, v)) {
+                return fail("--param: no such parameter in group hqsym", name);
+            }
+            ++i;
+        } else {
+            return fail("bad option or value (see the comment of cf_peers.c; --param is for "
+                        "hqsym only)",
+                        opt);
+        }
+    }
+    return 0;
+}
+
+/* the disturbance acceleration at t [m/s^2] (world): the wind, plus the 1 - cos gust
+ * a(t) = peak (1 - cos(2 pi (t - t0) / T)) / 2 over [t0, t0 + T] */
+static void disturbance(const options_t *o, double t, double a[3]) {
+    double k = 0.0;
+    int i;
+    if (o->has_gust && t >= o->gust[3] && t <= o->gust[3] + o->gust[4]) {
+        k = 0.5 * (1.0 - cos(2.0 * PI_D * (t - o->gust[3]) / o->gust[4]));
+    }
+    for (i = 0; i < 3; ++i) {
+        a[i] = o->wind[i] + k * o->gust[i];
+    }
+}
+
+/* the state name for the summary: "tumbled", "locked" or "reset" (landing timeout, disarm) */
+static const char *cut_reason(void) {
+    return supervisorIsTumbled() ? "tumbled" : supervisorIsLocked() ? "locked" : "reset";
+}
+
 static int fly(int argc, char **argv) {
     ctl_kind_t kind = C_COUNT;
     scenario_t sc = S_COUNT;
+    options_t o;
     hqsym_vehicle_t veh;
     hqsym_body_t s;
-    double gyro_range = 0.0, yaw_offset = 0.0, duration = -1.0;
-    const char *csv_path = NULL;
+    double gyro_range = 0.0;
     FILE *csv = NULL;
     char err[600];
     static control_t control; /* the stabilizer's: held between the controllers' updates */
+    static delay_line_t delay_line;
+    static cf_kalman_t kf;
+    cf_imu_t imu;
+    cf_rng_t mocap_rng;
     setpoint_t sp;
     sensorData_t sensors;
-    state_t state;
-    tumble_t tb = {0, 0};
+    state_t now_state;
+    const state_t *state;
+    uint16_t pwm_now[4];
     hqsym_cf_t *cf = hqsym_cf_instance();
     double max_err = 0.0, final_err = NAN, alt_lost = 0.0, max_rate = 0.0, final_yaw = NAN;
-    double tumble_s = NAN;
+    double tumble_s = NAN, cut_s = NAN, onset = 0.0, onset_max_err = 0.0;
+    double est_att_max = 0.0, est_att_std_at_max = NAN, est_att_final = NAN, est_pos_max = 0.0;
+    const char *cut_why = "none";
     long last_bad = -1, nan_ticks = 0, capped_ticks = 0, clipped_ticks = 0, cap_mismatch = 0;
+    long last_out_after_onset = -1;
     uint32_t tick, n_ticks;
-    int i;
+    int i, rc;
 
     if (argc < 5) {
         return fail("usage", "cf_peers fly CONTROLLER SCENARIO VEHICLE [options]");
@@ -488,40 +698,22 @@ static int fly(int argc, char **argv) {
         return fail("unknown controller (hqsym, lee, mellinger, brescianini, pid)", argv[2]);
     }
     if (sc == S_COUNT) {
-        return fail("unknown scenario (recover-120, recover-170, step, circle-yaw-flip)", argv[3]);
+        return fail("unknown scenario (recover-120, recover-170, step, circle-yaw-flip, spin-x, "
+                    "spin-y, spin-z)",
+                    argv[3]);
     }
     if (!read_vehicle(argv[4], &veh, &gyro_range, err, sizeof(err))) {
         return fail("vehicle", err);
     }
-    for (i = 5; i < argc; ++i) {
-        const char *opt = argv[i], *val = i + 1 < argc ? argv[i + 1] : NULL;
-        if (strcmp(opt, "--yaw-offset") == 0 && number(val, &yaw_offset)) {
-            ++i;
-        } else if (strcmp(opt, "--duration") == 0 && number(val, &duration) && duration > 0 &&
-                   duration <= 600) {
-            ++i;
-        } else if (strcmp(opt, "--csv") == 0 && val != NULL) {
-            csv_path = val;
-            ++i;
-        } else if (strcmp(opt, "--param") == 0 && val != NULL && kind == C_HQSYM) {
-            char name[64];
-            const char *eq = strchr(val, '=');
-            double v;
-            if (eq == NULL || eq - val >= (long)sizeof(name) || !number(eq + 1, &v)) {
-                return fail("--param needs NAME=VALUE", val);
-            }
-            memcpy(name, val, (size_t)(eq - val));
-            name[eq - val] = '\0';
-            if (!set_param(cf, name, v)) {
-                return fail("--param: no such parameter in group hqsym", name);
-            }
-            ++i;
-        } else {
-            return fail("bad option or value (--param is for hqsym only)", opt);
-        }
+    rc = parse_options(argc, argv, kind, cf, &o);
+    if (rc != 0) {
+        return rc;
     }
-    if (duration < 0) {
-        duration = SCENARIO_DURATION[sc];
+    if (o.duration < 0) {
+        o.duration = SCENARIO_DURATION[sc];
+    }
+    if (o.has_gust) {
+        onset = o.gust[3];
     }
     if (!ctl_init(kind)) {
         snprintf(err, sizeof(err), "%s (hqsym param status %d)", CTL_NAMES[kind],
@@ -532,25 +724,48 @@ static int fly(int argc, char **argv) {
     if (!powerDistributionTest()) {
         return fail("powerDistributionTest failed", NULL);
     }
-    if (csv_path != NULL) {
-        csv = fopen(csv_path, "w");
+    if (o.csv_path != NULL) {
+        csv = fopen(o.csv_path, "w");
         if (csv == NULL) {
-            return fail("--csv: cannot write", csv_path);
+            return fail("--csv: cannot write", o.csv_path);
         }
-        fprintf(csv, "t,x,y,z,err,tilt_deg,yaw_err_deg,rate_dps,thrust\n");
+        fprintf(csv, "t,x,y,z,err,tilt_deg,yaw_err_deg,rate_dps,thrust,est_x,est_y,est_z,"
+                     "est_att_err_deg,gyro_x,gyro_y,gyro_z\n");
     }
-    initial_state(sc, yaw_offset, &veh, &s);
+    initial_state(sc, o.yaw_offset, &veh, &s);
     memset(&control, 0, sizeof(control));
-    n_ticks = (uint32_t)(duration / DT + 0.5);
+    memset(&delay_line, 0, sizeof(delay_line));
+    delay_line.delay = o.delay_ticks;
+    cf_imu_init(&imu, gyro_range, o.gyro_bias, o.gyro_noise, o.imu_bmi088, o.seed);
+    cf_rng_seed(&mocap_rng, o.seed, 2u);
+    hover_pwm(&veh, pwm_now);
+    {
+        reference_t ref;
+        hqsym_cf_fullstate_t pk;
+        uint8_t payload[HQSYM_CF_FULLSTATE_BYTES];
+        reference(sc, 0.0, &ref);
+        (void)hqsym_cf_fullstate_encode(ref.p, ref.v, ref.a, ref.q, ref.w, &pk);
+        hqsym_cf_fullstate_pack(&pk, payload);
+        hqsym_cf_fullstate_decode(payload, &sp);
+        if (!supervisor_preroll(&sp, pwm_now)) {
+            return fail("the firmware's supervisor did not reach its flying state in the "
+                        "pre-roll",
+                        NULL);
+        }
+    }
+    n_ticks = (uint32_t)(o.duration / DT + 0.5);
     for (tick = 0; tick <= n_ticks; ++tick) {
         const double t = tick * DT;
+        const uint32_t sup_tick = SUP_PREROLL + tick;
         reference_t ref;
         hqsym_cf_fullstate_t pk;
         uint8_t payload[HQSYM_CF_FULLSTATE_BYTES];
         motors_thrust_uncapped_t uncapped, compensated;
         motors_thrust_pwm_t pwm;
-        double f_set[4], e2 = 0.0, err_now, rate, T, tau[3], yaw_err;
-        const double zero[3] = {0.0, 0.0, 0.0};
+        setpoint_t sp_sup;
+        double f_set[4], e2 = 0.0, err_now, rate, T, tau[3], yaw_err, dist[3], f_b[3], acc_b[3];
+        double gyro_raw[3], est_att, est_pos2 = 0.0;
+        float gyro[3], acc[3];
         int bad = 0;
 
         /* 1. the commander */
@@ -559,15 +774,45 @@ static int fly(int argc, char **argv) {
         hqsym_cf_fullstate_pack(&pk, payload);
         hqsym_cf_fullstate_decode(payload, &sp);
         sp.timestamp = tick;
-        /* 2. the estimator */
-        clipped_ticks += estimate(&veh, gyro_range, &s, tick, &state, &sensors);
-        if (isnan(tumble_s) && tumbled(&tb, &sensors, tick)) {
+        /* 2. the IMU (the sensors task, 1 kHz) and the estimator's state */
+        disturbance(&o, t, dist);
+        specific_force(&veh, &s, dist, f_b);
+        for (i = 0; i < 3; ++i) {
+            acc_b[i] = f_b[i] / veh.gravity;
+        }
+        clipped_ticks += cf_imu_sample(&imu, s.w, f_b, veh.gravity, gyro, acc, gyro_raw);
+        memset(&sensors, 0, sizeof(sensors));
+        for (i = 0; i < 3; ++i) {
+            sensors.gyro.axis[i] = gyro[i];
+            sensors.acc.axis[i] = acc[i];
+        }
+        if (o.kalman) {
+            if (tick == 0) {
+                const double yaw0 = atan2(2 * (s.q[0] * s.q[3] + s.q[1] * s.q[2]),
+                                          1 - 2 * (s.q[2] * s.q[2] + s.q[3] * s.q[3]));
+                cf_kalman_init(&kf, s.p, s.q, yaw0, o.kalman_start_true, acc, 0u);
+            }
+            now_state = kf.external; /* estimatorKalman: the last round's state */
+        } else {
+            true_estimate(&s, acc_b, tick, &now_state);
+        }
+        state = delay_push(&delay_line, &now_state);
+        /* 3. the supervisor (recorded, not acted on) */
+        cf_host_set_tick(sup_tick);
+        sp_sup = sp;
+        sp_sup.timestamp = sup_tick;
+        supervisorUpdate(&sensors, &sp_sup, sup_tick);
+        if (isnan(tumble_s) && supervisorIsTumbled()) {
             tumble_s = t;
         }
-        /* 3. the controller */
-        ctl_update(kind, &control, &sp, &sensors, &state, tick);
+        if (isnan(cut_s) && !supervisorAreMotorsAllowedToRun()) {
+            cut_s = t;
+            cut_why = cut_reason();
+        }
+        /* 4. the controller */
+        ctl_update(kind, &control, &sp, &sensors, state, tick);
         bad = !finite_control(&control) || !finite_body(&s);
-        /* 4. the motor chain */
+        /* 5. the motor chain */
         memset(&uncapped, 0, sizeof(uncapped));
         powerDistribution(&control, &uncapped);
         capped_ticks += hqsym_vehicle_motors_from_commands(&veh, uncapped.list, f_set);
@@ -582,6 +827,20 @@ static int fly(int argc, char **argv) {
                 break;
             }
         }
+        for (i = 0; i < 4; ++i) {
+            pwm_now[i] = pwm.list[i];
+        }
+        cf_host_set_motor_ratios(pwm_now); /* motorsSetRatio: what the supervisor sees next */
+        /* 6. the Kalman task's round, on this tick's IMU and, at 100 Hz, the motion capture */
+        if (o.kalman) {
+            float mocap[3];
+            const int has_mocap = tick % 10 == 0;
+            for (i = 0; i < 3; ++i) { /* draw every tick, so the sequence ignores the rate */
+                mocap[i] = (float)(s.p[i] + o.mocap_noise * cf_rng_normal(&mocap_rng));
+            }
+            cf_kalman_round(&kf, tick, supervisorIsFlying(), gyro, acc,
+                            has_mocap ? mocap : NULL);
+        }
         /* metrics, on the true state against the exact reference */
         for (i = 0; i < 3; ++i) {
             e2 += (s.p[i] - ref.p[i]) * (s.p[i] - ref.p[i]);
@@ -591,9 +850,15 @@ static int fly(int argc, char **argv) {
         yaw_err = wrap_deg(atan2(2 * (s.q[0] * s.q[3] + s.q[1] * s.q[2]),
                                  1 - 2 * (s.q[2] * s.q[2] + s.q[3] * s.q[3])) -
                            ref.yaw);
+        /* the estimate the controller saw against the truth of this tick */
+        est_att = attitude_error_deg(s.q, &state->attitudeQuaternion);
+        est_pos2 = (state->position.x - s.p[0]) * (state->position.x - s.p[0]) +
+                   (state->position.y - s.p[1]) * (state->position.y - s.p[1]) +
+                   (state->position.z - s.p[2]) * (state->position.z - s.p[2]);
         if (bad || !isfinite(err_now)) {
             ++nan_ticks;
             last_bad = (long)tick;
+            last_out_after_onset = (long)tick;
         } else {
             max_err = err_now > max_err ? err_now : max_err;
             max_rate = rate > max_rate ? rate : max_rate;
@@ -601,29 +866,94 @@ static int fly(int argc, char **argv) {
             if (err_now >= WITHIN) {
                 last_bad = (long)tick;
             }
+            if (t >= onset - 1e-9) {
+                onset_max_err = err_now > onset_max_err ? err_now : onset_max_err;
+                if (err_now >= WITHIN) {
+                    last_out_after_onset = (long)tick;
+                }
+            }
+            if (est_att > est_att_max) {
+                est_att_max = est_att;
+                est_att_std_at_max = o.kalman ? cf_kalman_att_std(&kf) * RAD2DEG : NAN;
+            }
+            est_pos_max = fmax(est_pos_max, sqrt(est_pos2));
         }
         final_err = err_now;
         final_yaw = yaw_err;
+        est_att_final = est_att;
         if (csv != NULL && tick % 10 == 0) {
             const double tilt =
                 acos(fmin(1.0, fmax(-1.0, 1 - 2 * (s.q[1] * s.q[1] + s.q[2] * s.q[2])))) * RAD2DEG;
             hqsym_vehicle_wrench(&veh, s.f, &T, tau);
-            fprintf(csv, "%.3f,%.6f,%.6f,%.6f,%.6e,%.3f,%.3f,%.2f,%.6f\n", t, s.p[0], s.p[1],
-                    s.p[2], err_now, tilt, yaw_err, rate, T);
+            fprintf(csv, "%.3f,%.6f,%.6f,%.6f,%.6e,%.3f,%.3f,%.2f,%.6f,%.6f,%.6f,%.6f,%.4f,%.3f,"
+                         "%.3f,%.3f\n",
+                    t, s.p[0], s.p[1], s.p[2], err_now, tilt, yaw_err, rate, T,
+                    state->position.x, state->position.y, state->position.z, est_att,
+                    sensors.gyro.x, sensors.gyro.y, sensors.gyro.z);
         }
-        /* 5. the body and its motors over the tick */
-        hqsym_vehicle_step(&veh, &s, f_set, zero, DT);
+        /* 7. the body and its motors over the tick, pushed by the disturbance */
+        hqsym_vehicle_step(&veh, &s, f_set, dist, DT);
     }
     if (csv != NULL) {
         fclose(csv);
     }
+    /* TODO(n_gyro_saturated): once the adapter's hqsym_cf_t carries n_gyro_saturated (500 Hz
+     * ticks whose gyro reading was clamped to +-range and used), print it here as
+     * gyro_saturated_ticks beside gyro_fault_ticks (peers.METRICS too). */
     printf("summary controller=%s scenario=%s yaw_offset=%g motor_tau=%g duration=%g "
+           "estimator=%s kalman_start=%s imu=%s estimate_delay_s=%.3f "
            "final_err=%.9g max_err=%.9g t_within_5cm=%.3f alt_lost=%.9g max_rate_dps=%.6g "
            "nan_ticks=%ld final_yaw_err_deg=%.6g capped_ticks=%ld gyro_clipped_ticks=%ld "
-           "tumble_s=%.3f cap_mismatch=%ld\n",
-           CTL_NAMES[kind], SCENARIO_NAMES[sc], yaw_offset, veh.motor_tau, duration, final_err,
-           max_err, last_bad == (long)n_ticks ? NAN : (last_bad + 1) * DT, alt_lost, max_rate,
-           nan_ticks, final_yaw, capped_ticks, clipped_ticks, tumble_s, cap_mismatch);
+           "gyro_fault_ticks=%ld tumble_s=%.3f supervisor_cut_s=%.3f supervisor_cut=%s "
+           "cap_mismatch=%ld est_att_err_max_deg=%.6g est_att_std_at_max_deg=%.6g "
+           "est_att_err_final_deg=%.6g est_pos_err_max_m=%.6g kalman_resets=%ld onset_s=%.3f "
+           "onset_max_err=%.9g onset_recover_s=%.3f\n",
+           CTL_NAMES[kind], SCENARIO_NAMES[sc], o.yaw_offset, veh.motor_tau, o.duration,
+           o.kalman ? "kalman" : "true", o.kalman_start_true ? "true" : "level",
+           o.imu_bmi088 ? "bmi088" : "raw", o.delay_ticks * DT, final_err, max_err,
+           last_bad == (long)n_ticks ? NAN : (last_bad + 1) * DT, alt_lost, max_rate, nan_ticks,
+           final_yaw, capped_ticks, clipped_ticks,
+           kind == C_HQSYM ? (long)cf->n_gyro_faults : -1L, tumble_s, cut_s, cut_why,
+           cap_mismatch, est_att_max, est_att_std_at_max, est_att_final, est_pos_max,
+           o.kalman ? kf.resets : 0L, onset, onset_max_err,
+           last_out_after_onset == (long)n_ticks
+               ? NAN
+               : (last_out_after_onset < 0 ? 0.0 : (last_out_after_onset + 1) * DT - onset));
+    return 0;
+}
+
+/* cf_peers imu RANGE BX BY BZ: the gyro model on lines "WX WY WZ" [deg/s] of true body rate
+ * (no noise; one line per 1 kHz sample; "nan" allowed): "raw_x raw_y raw_z lpf_x lpf_y lpf_z
+ * clipped", the readings before the firmware's filter and sensorData.gyro after it. */
+static int imu_cmd(int argc, char **argv) {
+    double range, bias[3], w[3], f[3] = {0.0, 0.0, 9.81}, raw[3];
+    float gyro[3], acc[3];
+    char line[512];
+    long lineno = 0;
+    cf_imu_t imu;
+    int i;
+    if (argc != 6) {
+        return fail("usage", "cf_peers imu RANGE BX BY BZ < lines WX WY WZ (deg/s)");
+    }
+    if (!number(argv[2], &range) || !(range > 0) || !number(argv[3], &bias[0]) ||
+        !number(argv[4], &bias[1]) || !number(argv[5], &bias[2])) {
+        return fail("imu: RANGE > 0 and BX BY BZ finite [deg/s]", NULL);
+    }
+    cf_imu_init(&imu, range, bias, 0.0, 1, 0u);
+    while (fgets(line, sizeof(line), stdin) != NULL) {
+        int clipped;
+        ++lineno;
+        if (sscanf(line, "%lf %lf %lf", &w[0], &w[1], &w[2]) != 3) {
+            snprintf(line, sizeof(line), "stdin line %ld: needs WX WY WZ", lineno);
+            return fail("imu", line);
+        }
+        for (i = 0; i < 3; ++i) {
+            w[i] /= RAD2DEG;
+        }
+        clipped = cf_imu_sample(&imu, w, f, 9.81, gyro, acc, raw);
+        printf("%.9g %.9g %.9g %.9g %.9g %.9g %d\n", raw[0], raw[1], raw[2], gyro[0], gyro[1],
+               gyro[2], clipped);
+    }
     return 0;
 }
 
@@ -716,5 +1046,8 @@ int main(int argc, char **argv) {
     if (strcmp(cmd, "mix") == 0) {
         return mix(argc, argv);
     }
-    return fail("usage", "cf_peers fly | encode | mix (see the comment of cf_peers.c)");
+    if (strcmp(cmd, "imu") == 0) {
+        return imu_cmd(argc, argv);
+    }
+    return fail("usage", "cf_peers fly | encode | mix | imu (see the comment of cf_peers.c)");
 }
