@@ -665,6 +665,10 @@ def _cmd_study(args: argparse.Namespace) -> int:
         raise UsageError(f"--workers {args.workers}: must lie in [1, 1024]")
     if args.study == "peers" and args.format != "csv":
         raise UsageError(f"--format {args.format}: study peers writes its tables as CSV only")
+    for flag, value in (("--estimator", args.estimator), ("--kalman-start", args.kalman_start),
+                        ("--imu", args.imu)):  # fmt: skip
+        if value is not None and args.study != "peers":
+            raise UsageError(f"{flag}: only study peers flies the SITL's estimator chain")
     design = _design(args)
     out = _out_dir("--out", args.out)
     with tableio.writing(args.format):
@@ -710,8 +714,16 @@ def _study(args: argparse.Namespace, design: Design, out: Path) -> dict[str, Any
             cfg = load_config(args.config)
             names = {"m": "mass", "z_max": "zMax", "b1_max": "b1Max", "b_max": "bMax"}
             params = {names.get(k, k): v for k, v in cfg.params.as_dict().items() if k != "g"}
+        from hqsym.simulation.peers import SitlOptions
+
         try:
-            result = peers_study(out, progress=say, hqsym_params=params)
+            options = SitlOptions(estimator=args.estimator or "true",
+                                  kalman_start=args.kalman_start or "true",
+                                  imu=args.imu or "raw")  # fmt: skip
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        try:
+            result = peers_study(out, progress=say, hqsym_params=params, options=options)
         except FirmwareError as exc:
             raise UsageError(f"study peers needs the Crazyflie firmware: {exc}") from None
     else:
@@ -1001,6 +1013,16 @@ def _parser() -> argparse.ArgumentParser:
                     "hqsym tune; default: the adapter's defaults)")  # fmt: skip
     st.add_argument("--dask", metavar="ADDRESS", default=None,
                     help="global: the Dask scheduler to run on (hqsym[cluster])")  # fmt: skip
+    st.add_argument("--estimator", choices=["true", "kalman"], default=None,
+                    help="peers: the state the controllers fly on: the true state or the "
+                    "firmware's extended Kalman filter on 1 mm motion capture (default: "
+                    "true)")  # fmt: skip
+    st.add_argument("--kalman-start", choices=["true", "level"], default=None,
+                    help="peers, --estimator kalman: the filter's initial attitude, the true one "
+                    "or level (the firmware's start; default: true)")  # fmt: skip
+    st.add_argument("--imu", choices=["raw", "bmi088"], default=None,
+                    help="peers: the IMU readings raw, or through the BMI088 driver's low-pass "
+                    "filters (default: raw)")  # fmt: skip
     st.add_argument("--format", default="csv", choices=["csv", "parquet", "arrow"],
                     help="the study's tables: CSV, Parquet or Arrow IPC (default: "
                     "csv)")  # fmt: skip

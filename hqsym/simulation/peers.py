@@ -17,7 +17,16 @@ Scenarios (firmware frames, hover point (0, 0, 1) m): ``recover-120`` and ``reco
 setpoint; start there at rest, rolled 120 / 170 deg about body x; 10 s), ``step`` (hover setpoint;
 start at rest, level, 0.5 m behind in x; 10 s), ``circle-yaw-flip`` (circle r = 1 m about the hover
 point at 20 deg/s, yaw following the phase; start at rest at its t = 0 point, +178 and -178 deg off
-in yaw; 20 s).
+in yaw; 20 s); by name only (:data:`SPIN_SCENARIOS`), ``spin-x``, ``spin-y``, ``spin-z`` (hover
+setpoint; start there, level, at rest but spinning at 2500 deg/s about that body axis; 10 s).
+
+:class:`SitlOptions` choose the sensor and estimator chain and the disturbance of a flight: the
+IMU's low-pass filters (``imu="bmi088"``, the firmware driver's), gyro noise and bias, the
+firmware's extended Kalman filter on motion-capture positions instead of the true state
+(``estimator="kalman"``), an estimate delay, a constant wind or a 1 - cos gust. The defaults are
+the SITL's ideal chain (raw gyro and accelerometer, the true state, no disturbance). The
+firmware's own supervisor runs in every flight; when it would cut the motors is recorded
+(``supervisor_cut_s``), never acted on.
 """
 
 from __future__ import annotations
@@ -28,7 +37,7 @@ import io
 import math
 import subprocess
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -49,7 +58,10 @@ __all__ = [
     "MASS_RATIO",
     "METRICS",
     "SCENARIOS",
+    "SCENARIO_NAMES",
+    "SPIN_SCENARIOS",
     "Flight",
+    "SitlOptions",
     "build_sitl",
     "fly",
     "format_markdown",
@@ -68,6 +80,11 @@ SCENARIOS: tuple[tuple[str, float], ...] = (
     ("circle-yaw-flip", -178.0),
 )
 """``(scenario, initial yaw offset [deg])`` of the study."""
+SPIN_SCENARIOS: tuple[tuple[str, float], ...] = (("spin-x", 0.0), ("spin-y", 0.0), ("spin-z", 0.0))
+"""The spin scenarios (not in the default study): 2500 deg/s about one body axis at the start."""
+SCENARIO_NAMES: tuple[str, ...] = ("recover-120", "recover-170", "step", "circle-yaw-flip",
+                                   "spin-x", "spin-y", "spin-z")  # fmt: skip
+"""Every scenario the SITL flies."""
 LAGS: tuple[float, ...] = (0.0, 0.030)
 """Motor time constants [s]."""
 CONTROLLER_MASS = 0.029
@@ -87,11 +104,28 @@ METRICS: dict[str, str] = {
     "final_yaw_err_deg": "final_yaw_err_deg",
     "capped_ticks": "capped_ticks",
     "gyro_clipped_ticks": "gyro_clipped_ticks",
+    "gyro_fault_ticks": "gyro_fault_ticks",
     "tumble_s": "tumble_s",
+    "supervisor_cut_s": "supervisor_cut_s",
+    "supervisor_cut": "supervisor_cut",
     "cap_mismatch": "cap_mismatch",
+    "est_att_err_max_deg": "est_att_err_max_deg",
+    "est_att_std_at_max_deg": "est_att_std_at_max_deg",
+    "est_att_err_final_deg": "est_att_err_final_deg",
+    "est_pos_err_max_m": "est_pos_err_max_m",
+    "kalman_resets": "kalman_resets",
+    "onset_s": "onset_s",
+    "onset_max_err": "onset_max_err_m",
+    "onset_recover_s": "onset_recover_s",
 }
-"""The SITL's summary keys and the row names they get."""
-_COUNTS = {"nan_ticks", "capped_ticks", "gyro_clipped_ticks", "cap_mismatch"}
+"""The SITL's summary keys and the row names they get (``gyro_fault_ticks``: the adapter's
+``n_gyro_faults``, -1 for the firmware's controllers; ``supervisor_cut``: ``none``, ``tumbled``,
+``locked`` or ``reset``)."""
+_COUNTS = {"nan_ticks", "capped_ticks", "gyro_clipped_ticks", "gyro_fault_ticks", "cap_mismatch",
+           "kalman_resets"}  # fmt: skip
+_WORDS = {"supervisor_cut"}
+MAX_ESTIMATE_DELAY = 0.1
+"""The longest estimate delay the SITL holds [s] (its ring of 100 ticks)."""
 _OUR_FLAGS: tuple[str, ...] = ("-std=gnu11", "-O2", "-Wall", "-Wextra", "-Werror",
                                *REQUIRED_CFLAGS, "-DHQSYM_FLOAT32",
                                "-DCONFIG_CONTROLLER_OOT")  # fmt: skip
@@ -115,6 +149,91 @@ class Flight:
         """A file-name-safe name: ``<controller>_<scenario>[_yaw+178]_lag<ms>``."""
         yaw = f"_yaw{self.yaw_offset:+g}" if self.yaw_offset else ""
         return f"{self.controller}_{self.scenario}{yaw}_lag{round(self.lag * 1000)}ms"
+
+
+def _finite(name: str, value: object, low: float | None = None) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"SitlOptions.{name} = {value!r}: must be a number")
+    x = float(value)
+    if not math.isfinite(x) or (low is not None and x < low):
+        raise ValueError(f"SitlOptions.{name} = {value!r}: must be finite"
+                         + (f" and >= {low:g}" if low is not None else ""))  # fmt: skip
+    return x
+
+
+def _vector(name: str, value: object, n: int) -> tuple[float, ...]:
+    if not isinstance(value, (tuple, list)) or len(value) != n:
+        raise ValueError(f"SitlOptions.{name} = {value!r}: must be {n} numbers")
+    return tuple(_finite(f"{name}[{i}]", v) for i, v in enumerate(value))
+
+
+@dataclass(frozen=True)
+class SitlOptions:
+    """The sensor and estimator chain and the disturbance of a SITL flight (validated on
+    construction; :class:`ValueError` in one line). The defaults are the ideal chain."""
+
+    estimator: str = "true"
+    """``true`` (the true state) or ``kalman`` (the firmware's extended Kalman filter on
+    motion-capture positions)"""
+    kalman_start: str = "true"
+    """the filter's initial attitude: ``true`` (converged before t = 0) or ``level`` (at the
+    true yaw: the firmware's own kalmanCoreInit)"""
+    imu: str = "raw"
+    """``raw`` (readings unfiltered) or ``bmi088`` (the firmware driver's 80 Hz gyro and 30 Hz
+    accelerometer lpf2p)"""
+    estimate_delay: float = 0.0
+    """delay of the state the controllers see [s]: whole ms, at most :data:`MAX_ESTIMATE_DELAY`"""
+    gyro_noise: float = 0.0
+    """gyro white noise, std per 1 kHz sample [rad/s]"""
+    gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """gyro bias (and calibration) [deg/s]"""
+    mocap_noise: float = 0.001
+    """motion-capture position noise, std per axis [m]"""
+    wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """constant disturbance acceleration, world (z up) [m/s^2]"""
+    gust: tuple[float, float, float, float, float] | None = None
+    """1 - cos gust: peak acceleration x, y, z [m/s^2], start [s], duration [s]"""
+    seed: int = 0
+    """the noise streams' seed (a flight is deterministic for a seed)"""
+
+    def __post_init__(self) -> None:
+        choices = (("estimator", ("true", "kalman")), ("kalman_start", ("true", "level")),
+                   ("imu", ("raw", "bmi088")))  # fmt: skip
+        for name, allowed in choices:
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ValueError(f"SitlOptions.{name} = {value!r}: one of {', '.join(allowed)}")
+        delay = _finite("estimate_delay", self.estimate_delay, 0.0)
+        ticks = delay * 1000.0
+        if delay > MAX_ESTIMATE_DELAY + 1e-12 or abs(ticks - round(ticks)) > 1e-6:
+            raise ValueError(f"SitlOptions.estimate_delay = {delay!r}: a whole number of ms in "
+                             f"[0, {MAX_ESTIMATE_DELAY:g}] s")  # fmt: skip
+        _finite("gyro_noise", self.gyro_noise, 0.0)
+        _finite("mocap_noise", self.mocap_noise, 0.0)
+        _vector("gyro_bias", self.gyro_bias, 3)
+        _vector("wind", self.wind, 3)
+        if self.gust is not None:
+            gust = _vector("gust", self.gust, 5)
+            if gust[3] < 0 or gust[4] <= 0:
+                raise ValueError(f"SitlOptions.gust = {self.gust!r}: start >= 0 and duration > 0")
+        if (isinstance(self.seed, bool) or not isinstance(self.seed, int)
+                or not 0 <= self.seed < 2**64):  # fmt: skip
+            raise ValueError(f"SitlOptions.seed = {self.seed!r}: an integer in [0, 2**64)")
+
+    def args(self) -> list[str]:
+        """The SITL's command-line options for these options."""
+
+        def vec(values: Sequence[float]) -> str:
+            return ",".join(repr(float(v)) for v in values)
+
+        out = ["--estimator", self.estimator, "--kalman-start", self.kalman_start,
+               "--imu", self.imu, "--estimate-delay", repr(float(self.estimate_delay)),
+               "--gyro-noise", repr(float(self.gyro_noise)), "--gyro-bias", vec(self.gyro_bias),
+               "--mocap-noise", repr(float(self.mocap_noise)), "--wind", vec(self.wind),
+               "--seed", str(self.seed)]  # fmt: skip
+        if self.gust is not None:
+            out += ["--gust", vec(self.gust)]
+        return out
 
 
 def peers_vehicle(lag: float = 0.0) -> Vehicle:
@@ -166,9 +285,9 @@ def build_sitl(fw: Path | None = None) -> Path:
                                         flags=[*fw_flags, *sup_dirs,
                                                *firmware.SUPERVISOR_DEFINES])  # fmt: skip
     objects += firmware.compile_objects(ours, "host", fw=base, flags=flags)
-    objects += firmware.compile_objects([sitl / "cf_fw_host.c"], "host", fw=base,
-                                        flags=[*flags, *sup_dirs, *firmware.SUPERVISOR_DEFINES,
-                                               "-include", str(base / firmware.AUTOCONF)])  # fmt: skip
+    host_flags = [*flags, *sup_dirs, *firmware.SUPERVISOR_DEFINES, "-include",
+                  str(base / firmware.AUTOCONF)]  # fmt: skip
+    objects += firmware.compile_objects([sitl / "cf_fw_host.c"], "host", fw=base, flags=host_flags)
     return firmware.link_executable("cf_peers", objects, "host")
 
 
@@ -192,6 +311,9 @@ def _parse_summary(text: str) -> dict[str, Any]:
             pairs = dict(item.split("=", 1) for item in line.split()[1:])
             row: dict[str, Any] = {}
             for key, name in METRICS.items():
+                if key in _WORDS:
+                    row[name] = pairs[key]
+                    continue
                 value = float(pairs[key])
                 row[name] = int(value) if key in _COUNTS else value
             return row
@@ -205,13 +327,19 @@ def fly(
     csv_path: Path | None = None,
     hqsym_params: Mapping[str, float] | None = None,
     duration: float | None = None,
+    *,
+    options: SitlOptions | None = None,
 ) -> dict[str, Any]:
     """Fly ``flight`` in the SITL ``exe`` on the vehicle of ``vehicle_file``; returns its row
-    (the flight's fields, then :data:`METRICS`). ``hqsym_params`` are PARAM writes of group
-    ``hqsym`` before init (hqsym's flights only); ``duration`` [s] overrides the scenario's;
-    ``csv_path`` receives the 10 ms trace."""
+    (the flight's fields, the chain of ``options`` (default :class:`SitlOptions()`), then
+    :data:`METRICS`). ``hqsym_params`` are PARAM writes of group ``hqsym`` before init
+    (hqsym's flights only); ``duration`` [s] overrides the scenario's; ``csv_path`` receives the
+    10 ms trace."""
+    opts = options if options is not None else SitlOptions()
+    if not isinstance(opts, SitlOptions):
+        raise ValueError(f"options {opts!r}: must be a SitlOptions")
     cmd = [str(exe), "fly", flight.controller, flight.scenario, str(vehicle_file),
-           "--yaw-offset", repr(float(flight.yaw_offset))]  # fmt: skip
+           "--yaw-offset", repr(float(flight.yaw_offset)), *opts.args()]  # fmt: skip
     if duration is not None:
         cmd += ["--duration", repr(float(duration))]
     if flight.controller == "hqsym":
@@ -226,7 +354,8 @@ def fly(
     summary = _parse_summary(proc.stdout)
     row: dict[str, Any] = {"controller": flight.controller, "scenario": flight.scenario,
                            "yaw_offset_deg": float(flight.yaw_offset),
-                           "motor_tau_s": float(flight.lag)}  # fmt: skip
+                           "motor_tau_s": float(flight.lag), "estimator": opts.estimator,
+                           "kalman_start": opts.kalman_start, "imu": opts.imu}  # fmt: skip
     row.update(summary)
     return row
 
@@ -355,6 +484,7 @@ def peers_study(
     scenarios: Sequence[tuple[str, float]] = SCENARIOS,
     lags: Sequence[float] = LAGS,
     duration: float | None = None,
+    options: SitlOptions | None = None,
 ) -> dict[str, Any]:
     """Build everything, fly every controller in every scenario with every motor lag, and write
     ``peers_table.csv``, ``peers_table.md``, the figures and each flight's 10 ms trace
@@ -363,19 +493,27 @@ def peers_study(
 
     ``hqsym_params`` override the adapter's law parameters before init (PARAM names of group
     ``hqsym``, e.g. ``{"kp": 5.0, "L": 3.0}``). ``controllers``, ``scenarios``, ``lags`` and
-    ``duration`` [s] reduce the study (tests). Raises :class:`hqsym.firmware.FirmwareError`
-    when ``$CRAZYFLIE_FIRMWARE_DIR`` is unset or invalid, :class:`ValueError` for a bad name.
+    ``duration`` [s] reduce the study (tests); ``options`` choose the sensor and estimator
+    chain and the disturbance of every flight (default :class:`SitlOptions()`). Raises
+    :class:`hqsym.firmware.FirmwareError` when ``$CRAZYFLIE_FIRMWARE_DIR`` is unset or invalid,
+    :class:`ValueError` for a bad name or option.
     """
     say = progress or (lambda _text: None)
+    opts = options if options is not None else SitlOptions()
+    if not isinstance(opts, SitlOptions):
+        raise ValueError(f"options {opts!r}: must be a SitlOptions")
     for c in controllers:
         if c not in CONTROLLERS:
             raise ValueError(f"controller {c!r}: one of {', '.join(CONTROLLERS)}")
+    for sc, _yaw in scenarios:
+        if sc not in SCENARIO_NAMES:
+            raise ValueError(f"scenario {sc!r}: one of {', '.join(SCENARIO_NAMES)}")
     params = _check_params(hqsym_params)
     fw = firmware.require_firmware_dir()
     out = Path(out_dir)
     traces_dir = out / "peers_traces"
     traces_dir.mkdir(parents=True, exist_ok=True)
-    say("peers: building the SITL with the firmware's controllers")
+    say("peers: building the SITL with the firmware's controllers, Kalman filter and supervisor")
     exe = build_sitl(fw)
     vehicle_files = {lag: write_vehicle(peers_vehicle(lag),
                                         traces_dir / f"vehicle_lag{round(lag * 1000)}ms.txt")
@@ -386,7 +524,8 @@ def peers_study(
     for i, flight in enumerate(flights, 1):
         say(f"peers: {i}/{len(flights)} {flight.label}")
         trace = traces_dir / f"{flight.label}.csv"
-        rows.append(fly(exe, flight, vehicle_files[flight.lag], trace, params, duration))
+        rows.append(fly(exe, flight, vehicle_files[flight.lag], trace, params, duration,
+                        options=opts))  # fmt: skip
         traces[flight] = _read_trace(trace)
     table = io.StringIO(newline="")
     writer = csv.DictWriter(table, fieldnames=list(rows[0]))
@@ -404,6 +543,7 @@ def peers_study(
         "controller_mass_kg": CONTROLLER_MASS,
         "true_mass_kg": MASS_RATIO * CONTROLLER_MASS,
         "hqsym_params": params,
+        "sitl_options": asdict(opts),
         "rows": rows,
         "table": "peers_table.csv",
         "table_markdown": "peers_table.md",

@@ -1,7 +1,8 @@
 /*
  * Host SITL of the peers study: hqsym's out-of-tree controller or one of the firmware's own
  * controllers (Lee, Mellinger, Brescianini, PID, compiled from CRAZYFLIE_FIRMWARE_DIR), flown
- * as the firmware's stabilizer flies them, on hqsym's quadrotor with real actuators
+ * as the firmware's stabilizer flies them, on its sensors, its Kalman filter and its supervisor
+ * (compiled from the firmware too), on hqsym's quadrotor with real actuators
  * (c_runtime/tools/sim/hqsym_vehicle.c). Licence: MIT
  * (c_runtime/integrations/crazyflie/NOTICE.md); linked with the firmware's
  * GPL-3.0 objects, the executable is covered by the GPL-3.0 (it is built, never distributed).
@@ -9,22 +10,35 @@
  * Every 1 kHz tick, as stabilizer.c does:
  *   1. the commander's setpoint: the reference encoded into a full-state packet and decoded as
  *      the firmware decodes it (cf_fullstate.c);
- *   2. the estimator's state_t and sensorData_t from the true state (world z up, body FLU):
- *      position, velocity, attitudeQuaternion {x, y, z, w}, the Kalman estimator's Euler angles
- *      in degrees with its legacy pitch sign (state.attitude.pitch = -pitch), state.acc (world,
- *      in G, z without gravity), the accelerometer (body, in G: the thrust alone, the body is
- *      drag-free) and the gyro in deg/s, clipped to the vehicle's gyro range;
- *   3. controller(&control, &setpoint, &sensors, &state, tick) (the controllers run their own
+ *   2. the sensors (cf_imu.c: the BMI088 as its driver delivers it: gyro = true rate + bias +
+ *      noise, clipped to the vehicle's gyro_range, minus the calibrated bias; accelerometer =
+ *      the specific force in the body, thrust and disturbance push, in G, clipped to 24 G; the
+ *      firmware's lpf2p at 80 / 30 Hz behind --imu bmi088) and the estimator's state_t: the
+ *      true state (--estimator true: position, velocity, attitudeQuaternion {x, y, z, w}, the
+ *      Kalman estimator's Euler angles in degrees with its legacy pitch sign, state.acc in the
+ *      world in G without gravity), or the firmware's extended Kalman filter (--estimator
+ *      kalman, cf_kalman.c: the state its last round externalised), through the estimate delay;
+ *   3. the firmware's supervisor (supervisor.c and its state machine, compiled from the
+ *      firmware with the host stubs of cf_fw_host.c): supervisorUpdate on the sensors and the
+ *      setpoint; whether it would cut the motors is recorded, not acted on;
+ *   4. controller(&control, &setpoint, &sensors, &state, tick) (the controllers run their own
  *      RATE_DO_EXECUTE schedules; control_t is held between their updates);
- *   4. the firmware's powerDistribution(&control, &uncapped) (controlModeLegacy from PID and
+ *   5. the firmware's powerDistribution(&control, &uncapped) (controlModeLegacy from PID and
  *      Mellinger, controlModeForceTorque from the others), then hqsym_vehicle_motors_from_commands
  *      (the battery compensation of motors.c, the cap, the motor thrust model); the firmware's own
  *      powerDistributionCap runs beside it on the same compensated commands and every tick where
- *      it would give another thrust is counted (cap_mismatch, 0 in every run so far);
- *   5. hqsym_vehicle_step: the rigid body and the motors' first-order lag, by RK4 over 1 ms.
+ *      it would give another thrust is counted (cap_mismatch, 0 in every run so far); its PWM is
+ *      what the supervisor's motorsGetRatio reads at the next tick;
+ *   6. --estimator kalman: the Kalman task's round on this tick's IMU and, every 10 ms, a
+ *      motion-capture position (true position + Gaussian noise of --mocap-noise per axis);
+ *   7. hqsym_vehicle_step: the rigid body and the motors' first-order lag, by RK4 over 1 ms,
+ *      with the disturbance acceleration (wind + gust at the tick's start, held over it).
  *
  *   cf_peers fly CONTROLLER SCENARIO VEHICLE [--yaw-offset DEG] [--duration S] [--csv FILE]
- *                [--param NAME=VALUE]...
+ *                [--param NAME=VALUE]... [--estimator true|kalman] [--kalman-start true|level]
+ *                [--imu raw|bmi088] [--estimate-delay S] [--gyro-noise RAD_PER_S]
+ *                [--gyro-bias BX,BY,BZ] [--mocap-noise M] [--wind AX,AY,AZ]
+ *                [--gust AX,AY,AZ,T0,DURATION] [--seed N]
  *       CONTROLLER: hqsym | lee | mellinger | brescianini | pid
  *       SCENARIO (world z up, hover point (0, 0, 1) m):
  *         recover-120, recover-170  hover setpoint; start there at rest, rolled 120 / 170 deg
@@ -33,21 +47,45 @@
  *         circle-yaw-flip           circle of radius 1 m about (0, 0, 1) at 20 deg/s, yaw = phase;
  *                                   start at rest at its t = 0 point, --yaw-offset deg off in
  *                                   yaw (20 s)
+ *         spin-x, spin-y, spin-z    hover setpoint; start there, level, at rest but spinning at
+ *                                   2500 deg/s about that body axis (10 s)
  *       VEHICLE: a text file, one hqsym_vehicle_t field a line, "name value..." (every field of
  *         hqsym.vehicle.Vehicle.c_fields(), each once) and "gyro_range DEG_PER_S"
  *       --param NAME=VALUE (hqsym only): a PARAM write of group hqsym before init (mass kp kv L
  *         kV0 kz kq kb1 k K delta zMax b1Max bMax thrustMax rateMax holdTime staleTime fbThrust
  *         Jxx Jyy Jzz kwx kwy kwz h0)
+ *       --estimator (default true), --kalman-start: the filter's initial attitude, the true one
+ *         (default; a filter converged before t = 0) or level at the true yaw (kalmanCoreInit,
+ *         the firmware's own start); --imu (default raw: no filter, the SITL before this model);
+ *         --estimate-delay [s], a whole number of ticks, at most 0.1 (default 0); --gyro-noise
+ *         std per sample [rad/s] (0); --gyro-bias [deg/s] (0,0,0); --mocap-noise [m] (0.001);
+ *         --wind [m/s^2], a constant world acceleration (firmware frame, z up) (0,0,0); --gust
+ *         a 1 - cos gust: peak acceleration [m/s^2], start [s], duration [s]; --seed the noise
+ *         streams' seed (0): a run is deterministic for a seed.
  *     Prints one line "summary key=value ..." (final_err, max_err, t_within_5cm (nan: never),
- *     alt_lost, max_rate_dps, nan_ticks, final_yaw_err_deg, capped_ticks, gyro_clipped_ticks,
- *     tumble_s (when the firmware supervisor's tumble check would have fired; nan: never; it is
- *     not acted on), cap_mismatch); --csv writes every 10 ms t,x,y,z,err,tilt_deg,yaw_err_deg,
- *     rate_dps,thrust.
+ *     alt_lost, max_rate_dps, nan_ticks, final_yaw_err_deg, capped_ticks, gyro_clipped_ticks
+ *     (ticks where the gyro clipped), gyro_fault_ticks (the adapter's n_gyro_faults, -1 for the
+ *     firmware's controllers), tumble_s (when the firmware supervisor's tumble check first
+ *     fired; nan: never), supervisor_cut_s and supervisor_cut (when the supervisor would first
+ *     have stopped the motors, and why: tumbled, locked or reset (its landing timeout: no thrust
+ *     for 2 s then 3 s landed); nan and none: never), cap_mismatch, est_att_err_max_deg (the
+ *     largest angle between the attitude the controller saw and the truth),
+ *     est_att_std_at_max_deg (the filter's sqrt(P_D0 + P_D1 + P_D2) at that tick; nan for the
+ *     true estimator), est_att_err_final_deg, est_pos_err_max_m, kalman_resets (the firmware's
+ *     out-of-bounds resets), onset_s (the gust's start, else 0), onset_max_err and
+ *     onset_recover_s (the largest error from the onset on, and the time from the onset until
+ *     the error stays within 5 cm; nan: never)); --csv writes every 10 ms t,x,y,z,err,tilt_deg,
+ *     yaw_err_deg,rate_dps,thrust,est_x,est_y,est_z,est_att_err_deg,gyro_x,gyro_y,gyro_z (the
+ *     estimate and sensorData.gyro [deg/s] the controller saw).
  *   cf_peers encode PX PY PZ VX VY VZ AX AY AZ QX QY QZ QW WX WY WZ
  *     The packet's fields, its payload bytes and the setpoint the firmware decodes from it.
  *   cf_peers mix VEHICLE < lines "T TAU_X TAU_Y TAU_Z"
  *     For each line, the firmware's powerDistribution (controlModeForceTorque) and hqsym's
  *     hqsym_vehicle_mix: "fw1 fw2 fw3 fw4 hq1 hq2 hq3 hq4" (int32 motor commands).
+ *   cf_peers imu RANGE BX BY BZ < lines "WX WY WZ"
+ *     The gyro model without noise, one line a 1 kHz sample of true rate [deg/s] ("nan"
+ *     allowed): "raw_x raw_y raw_z lpf_x lpf_y lpf_z clipped", the readings before the
+ *     firmware's lpf2p and after it (the filter starts at rest on the first line).
  * Exit status 0, or 2 with a one-line message on stderr for a bad argument.
  */
 #include <math.h>
