@@ -25,6 +25,7 @@ import shutil
 import struct
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -328,3 +329,191 @@ def test_vehicle_file_is_every_c_field(tmp_path: Path) -> None:
     text = peers.write_vehicle(veh, tmp_path / "v.txt").read_text()
     names = [ln.split()[0] for ln in text.splitlines() if not ln.startswith("#")]
     assert names == [*veh.c_fields(), "gyro_range"]
+
+
+# ------------------------------------------------------------------ the sensor and estimator chain
+
+
+def _imu(exe: Path, args: list[str], lines: list[str]) -> list[list[float]]:
+    proc = subprocess.run([str(exe), "imu", *args], input="\n".join(lines) + "\n",
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    return [[float(x) for x in ln.split()] for ln in proc.stdout.splitlines()]
+
+
+def _lpf2p(cutoff: float, samples: list[float]) -> list[float]:
+    """filter.c's lpf2pInit / lpf2pReset / lpf2pApply at 1000 Hz, in float32 as the firmware."""
+    f = np.float32
+    ohm = f(math.tan(f(math.pi) / (f(1000.0) / f(cutoff))))
+    c = f(1) + f(2) * f(math.cos(f(math.pi) / f(4))) * ohm + ohm * ohm
+    b0 = ohm * ohm / c
+    b1, b2 = f(2) * b0, b0
+    a1 = f(2) * (ohm * ohm - f(1)) / c
+    a2 = (f(1) - f(2) * f(math.cos(f(math.pi) / f(4))) * ohm + ohm * ohm) / c
+    d1 = d2 = f(f(samples[0]) / (b0 + b1 + b2))  # lpf2pReset on the first sample
+    out = []
+    for x in samples:
+        d0 = f(x) - d1 * a1 - d2 * a2
+        if not math.isfinite(d0):
+            d0 = f(x)
+        out.append(float(d0 * b0 + d1 * b1 + d2 * b2))
+        d1, d2 = d0, d1
+    return out
+
+
+@needs_fw
+def test_gyro_model_readings_by_hand(sitl: Path) -> None:
+    # range 2000 deg/s, biases -0.5, 3, 0 deg/s (the calibration removes them after the clip)
+    rows = _imu(sitl, ["2000", "-0.5", "3", "0"], ["2500 100 0", "-2500 2500 1999.5",
+                                                   "100 -1999 -2000.25"])  # fmt: skip
+    raw = [r[:3] for r in rows]
+    assert raw[0] == [2000.5, 100.0, 0.0]  # 2500 - 0.5 clips at 2000, then + 0.5; 103 - 3
+    assert raw[1] == [-1999.5, 1997.0, 1999.5]  # -2500.5 -> -2000, + 0.5; 2503 -> 2000, - 3
+    assert raw[2] == [100.0, -1999.0, -2000.0]  # 99.5 + 0.5; -1996 - 3; -2000.25 clips
+    assert [r[6] for r in rows] == [1, 1, 1]
+    assert _imu(sitl, ["2000", "0", "0", "0"], ["100 -5 0"])[0][6] == 0
+    # the firmware's lpf2p (80 Hz at 1 kHz) behind it: starts at rest on the first sample, then
+    # a 100 -> 500 deg/s step as filter.c computes it in float32 (~4 % Butterworth overshoot)
+    seq = [100.0] * 5 + [500.0] * 40
+    got = [r[3] for r in _imu(sitl, ["2000", "0", "0", "0"], [f"{w} 0 0" for w in seq])]
+    want = _lpf2p(80.0, seq)
+    assert np.allclose(got, want, rtol=0, atol=2e-3)
+    assert got[:5] == pytest.approx([100.0] * 5, abs=1e-4) and max(got) > 515.0
+    # the NaN path: a non-finite true rate reads NaN; the filter's guard (a non-finite delay
+    # element is replaced by the sample) lets NaN out for exactly 3 samples, then it restarts
+    # from the sample as its delay element (a transient back to 100, as filter.c computes it)
+    seq = [100.0] * 3 + [math.nan] + [100.0] * 60
+    rows = _imu(sitl, ["2000", "0", "0", "0"], [f"{w} 0 0" for w in seq])
+    assert math.isnan(rows[3][0]) and not math.isnan(rows[4][0])
+    assert [math.isnan(r[3]) for r in rows[:8]] == [False] * 3 + [True] * 3 + [False] * 2
+    assert np.allclose([r[3] for r in rows], _lpf2p(80.0, seq), rtol=0, atol=2e-3,
+                       equal_nan=True)  # fmt: skip
+    assert rows[-1][3] == pytest.approx(100.0, abs=0.5)
+
+
+KALMAN = peers.SitlOptions(estimator="kalman", kalman_start="true", imu="bmi088")
+
+
+@needs_fw
+def test_kalman_in_the_loop_recovers_170(sitl: Path, tmp_path: Path) -> None:
+    """The firmware's EKF on 1 mm motion capture, BMI088 filters, no motor lag: hqsym and PID
+    come back from 170 deg. Deterministic for the seed (measured: hqsym loses 0.330 m, within
+    5 cm from 1.29 s, 2.4 mm at 10 s; PID 0.867 m, 5.38 s, 11.5 mm); the bands leave room for a
+    compiler's rounding, not for a change of behaviour."""
+    vfile = peers.write_vehicle(peers.peers_vehicle(0.0), tmp_path / "v.txt")
+    hq = peers.fly(sitl, peers.Flight("hqsym", "recover-170"), vfile, options=KALMAN)
+    pid = peers.fly(sitl, peers.Flight("pid", "recover-170"), vfile, options=KALMAN)
+    for r, alt, within, final in ((hq, (0.25, 0.45), 2.0, 0.01), (pid, (0.7, 1.05), 7.0, 0.05)):
+        assert r["estimator"] == "kalman" and r["nan_ticks"] == 0 and r["kalman_resets"] == 0, r
+        assert alt[0] < r["alt_lost_m"] < alt[1] and r["t_within_5cm_s"] < within, r
+        assert r["final_err_m"] < final and r["est_att_err_final_deg"] < 1.0, r
+        assert r["supervisor_cut"] == "none" and math.isnan(r["supervisor_cut_s"]), r
+        # the filter tracked the flip within tens of degrees and claims about 1 deg
+        assert 1.0 < r["est_att_err_max_deg"] < 30.0 and 0.5 < r["est_att_std_at_max_deg"] < 2, r
+    # deterministic for a seed; another seed with gyro noise flies another flight
+    again = peers.fly(sitl, peers.Flight("hqsym", "recover-170"), vfile, options=KALMAN)
+    assert repr(again) == repr(hq)  # every float to the last bit (NaN too)
+    noisy = replace(KALMAN, gyro_noise=0.01, seed=7)
+    a = peers.fly(sitl, peers.Flight("hqsym", "recover-170"), vfile, options=noisy)
+    b = peers.fly(sitl, peers.Flight("hqsym", "recover-170"), vfile,
+                  options=replace(noisy, seed=8))  # fmt: skip
+    assert repr(a) != repr(b) and a["nan_ticks"] == 0 and a["final_err_m"] < 0.05
+    # started level (the firmware's kalmanCoreInit) while rolled 170 deg, the filter never
+    # finds the attitude: it leaves its bounds and resets over and over, and hqsym flies away
+    level = peers.fly(sitl, peers.Flight("hqsym", "recover-170"), vfile,
+                      options=replace(KALMAN, kalman_start="level"))  # fmt: skip
+    assert level["kalman_resets"] > 100 and level["alt_lost_m"] > 100.0, level
+
+
+@needs_fw
+def test_estimate_delay_is_a_ring_of_past_states(sitl: Path, tmp_path: Path) -> None:
+    vfile = peers.write_vehicle(peers.peers_vehicle(0.0), tmp_path / "v.txt")
+    trace = tmp_path / "t.csv"
+    opts = peers.SitlOptions(estimate_delay=0.05)
+    row = peers.fly(sitl, peers.Flight("pid", "step"), vfile, trace, duration=2.0, options=opts)
+    data = np.genfromtxt(trace, delimiter=",", names=True)
+    # the controller saw at t the true position of t - 50 ms (5 rows of 10 ms), and before
+    # 50 ms the first state (the ring starts full of it); float32 of the %.6f trace
+    assert np.allclose(data["est_x"][5:], data["x"][:-5], rtol=0, atol=2e-6)
+    assert np.allclose(data["est_x"][:5], data["x"][0], rtol=0, atol=2e-6)
+    assert row["est_pos_err_max_m"] > 0.01 and row["nan_ticks"] == 0
+    with pytest.raises(ValueError, match="whole number of ms"):
+        peers.SitlOptions(estimate_delay=0.101)
+    with pytest.raises(ValueError, match="whole number of ms"):
+        peers.SitlOptions(estimate_delay=0.0005)
+
+
+@needs_fw
+def test_the_firmware_supervisor_cuts_what_it_should(sitl: Path, tmp_path: Path) -> None:
+    vfile = peers.write_vehicle(peers.peers_vehicle(0.0), tmp_path / "v.txt")
+    # a nominal hover: flying throughout, no tumble, no cut
+    hover = peers.fly(sitl, peers.Flight("hqsym", "step"), vfile)
+    assert hover["supervisor_cut"] == "none" and math.isnan(hover["supervisor_cut_s"])
+    assert math.isnan(hover["tumble_s"])
+    # Lee from 170 deg cuts every motor at 0 (test_what_the_study_measured): the supervisor sees
+    # no thrust over idle after t = 0, so it is "not flying" at the first 25 Hz update 2 s
+    # later (IS_FLYING_HYSTERESIS_THRESHOLD), "landed" then, and after LANDING_TIMEOUT_MS =
+    # 3000 ms (the first update beyond it, 40 ms later) it resets: the motors stop at 5.04 s.
+    # A free fall is not a tumble (|acc| < 0.1 G restarts the clock).
+    lee = peers.fly(sitl, peers.Flight("lee", "recover-170"), vfile)
+    assert lee["supervisor_cut"] == "reset" and lee["supervisor_cut_s"] == pytest.approx(5.04)
+    assert math.isnan(lee["tumble_s"])
+    # forced: a 25 m/s^2 downward push beats the full thrust (about 2 G), so the body-frame
+    # accelerometer reads z < -0.2 G: the upside-down check fires after 0.1 s, at the first
+    # 25 Hz update beyond it (0.12 s), and the supervisor's "crashed" state cuts the motors
+    pushed = peers.fly(sitl, peers.Flight("pid", "step"), vfile,
+                       options=peers.SitlOptions(wind=(0.0, 0.0, -25.0)))  # fmt: skip
+    assert pushed["tumble_s"] == pytest.approx(0.12) and pushed["supervisor_cut"] == "tumbled"
+    assert pushed["supervisor_cut_s"] == pytest.approx(0.12)
+
+
+@needs_fw
+def test_spin_and_gust_variations(sitl: Path, tmp_path: Path) -> None:
+    vfile = peers.write_vehicle(peers.peers_vehicle(0.0), tmp_path / "v.txt")
+    spin = peers.fly(sitl, peers.Flight("hqsym", "spin-x"), vfile)
+    # 2500 deg/s at the start; the gyro clips at 2000 until the rate loop brakes below it
+    assert spin["max_rate_dps"] == pytest.approx(2500.0) and spin["gyro_clipped_ticks"] > 0
+    assert spin["nan_ticks"] == 0 and spin["final_err_m"] < 0.005
+    gust = peers.fly(sitl, peers.Flight("hqsym", "step"), vfile,
+                     options=peers.SitlOptions(gust=(3.0, 0.0, 0.0, 4.0, 0.5)))  # fmt: skip
+    assert gust["onset_s"] == 4.0 and 0.01 < gust["onset_max_err_m"] < gust["max_err_m"]
+    assert 0.0 < gust["onset_recover_s"] < 2.0 and gust["final_err_m"] < 0.005
+
+
+BAD_OPTIONS = [
+    ["--estimator", "ukf"], ["--kalman-start", "upright"], ["--imu", "mpu9250"],
+    ["--estimate-delay", "0.2"], ["--estimate-delay", "0.0005"], ["--estimate-delay", "-0.001"],
+    ["--gyro-noise", "-1"], ["--gyro-bias", "1,2"], ["--gyro-bias", "1,,2"], ["--wind", "1,2,x"],
+    ["--gust", "0,0,1,2,0"], ["--gust", "0,0,1,-1,1"], ["--seed", "-1"], ["--mocap-noise", "nan"],
+    ["--wind"],
+]  # fmt: skip
+
+
+@needs_fw
+@pytest.mark.parametrize("bad", BAD_OPTIONS, ids=lambda b: " ".join(b))
+def test_bad_sitl_options_exit_2_in_one_line(sitl: Path, tmp_path: Path, bad: list[str]) -> None:
+    vfile = peers.write_vehicle(peers.peers_vehicle(0.0), tmp_path / "v.txt")
+    proc = subprocess.run([str(sitl), "fly", "hqsym", "step", str(vfile), *bad],
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert len(proc.stderr.strip().splitlines()) == 1 and proc.stderr.startswith("cf_peers: ")
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"estimator": "ukf"}, {"kalman_start": "up"}, {"imu": "x"}, {"gyro_noise": -0.1},
+    {"gyro_bias": (0.0, 1.0)}, {"wind": (0.0, math.nan, 0.0)}, {"gust": (1.0, 0, 0, 1.0, 0.0)},
+    {"seed": -3}, {"seed": 1.5}, {"mocap_noise": True}, {"estimate_delay": 0.5},
+])  # fmt: skip
+def test_sitl_options_are_checked_in_one_line(kwargs: dict[str, Any]) -> None:
+    with pytest.raises(ValueError) as info:
+        peers.SitlOptions(**kwargs)
+    assert "\n" not in str(info.value) and str(info.value).startswith("SitlOptions.")
+    assert peers.SitlOptions().args()[:2] == ["--estimator", "true"]
+
+
+def test_estimator_build_says_in_one_line_what_is_missing(tmp_path: Path) -> None:
+    (tmp_path / firmware.MARKER).parent.mkdir(parents=True)
+    (tmp_path / firmware.MARKER).write_text("/* */\n")
+    with pytest.raises(firmware.FirmwareError) as info:
+        peers.build_sitl(tmp_path)
+    assert "kalman_core.c" in str(info.value) and "\n" not in str(info.value)

@@ -117,6 +117,7 @@ METRICS: dict[str, str] = {
     "onset_s": "onset_s",
     "onset_max_err": "onset_max_err_m",
     "onset_recover_s": "onset_recover_s",
+    "late_rate_rms_dps": "late_rate_rms_dps",
 }
 """The SITL's summary keys and the row names they get (``gyro_fault_ticks``: the adapter's
 ``n_gyro_faults``, -1 for the firmware's controllers; ``supervisor_cut``: ``none``, ``tumbled``,

@@ -74,7 +74,8 @@
  *     true estimator), est_att_err_final_deg, est_pos_err_max_m, kalman_resets (the firmware's
  *     out-of-bounds resets), onset_s (the gust's start, else 0), onset_max_err and
  *     onset_recover_s (the largest error from the onset on, and the time from the onset until
- *     the error stays within 5 cm; nan: never)); --csv writes every 10 ms t,x,y,z,err,tilt_deg,
+ *     the error stays within 5 cm; nan: never), late_rate_rms_dps (the RMS body rate over the
+ *     last second: a limit cycle at the end shows here)); --csv writes every 10 ms t,x,y,z,err,tilt_deg,
  *     yaw_err_deg,rate_dps,thrust,est_x,est_y,est_z,est_att_err_deg,gyro_x,gyro_y,gyro_z (the
  *     estimate and sensorData.gyro [deg/s] the controller saw).
  *   cf_peers encode PX PY PZ VX VY VZ AX AY AZ QX QY QZ QW WX WY WZ
@@ -715,7 +716,8 @@ static int fly(int argc, char **argv) {
     double est_att_max = 0.0, est_att_std_at_max = NAN, est_att_final = NAN, est_pos_max = 0.0;
     const char *cut_why = "none";
     long last_bad = -1, nan_ticks = 0, capped_ticks = 0, clipped_ticks = 0, cap_mismatch = 0;
-    long last_out_after_onset = -1;
+    long last_out_after_onset = -1, late_n = 0;
+    double late_rate2 = 0.0; /* sum of |w|^2 [(deg/s)^2] over the last second */
     uint32_t tick, n_ticks;
     int i, rc;
 
@@ -910,6 +912,10 @@ static int fly(int argc, char **argv) {
                     last_out_after_onset = (long)tick;
                 }
             }
+            if (tick + 1000u > n_ticks) {
+                late_rate2 += rate * rate;
+                ++late_n;
+            }
             if (est_att > est_att_max) {
                 est_att_max = est_att;
                 est_att_std_at_max = o.kalman ? cf_kalman_att_std(&kf) * RAD2DEG : NAN;
@@ -945,7 +951,7 @@ static int fly(int argc, char **argv) {
            "gyro_fault_ticks=%ld tumble_s=%.3f supervisor_cut_s=%.3f supervisor_cut=%s "
            "cap_mismatch=%ld est_att_err_max_deg=%.6g est_att_std_at_max_deg=%.6g "
            "est_att_err_final_deg=%.6g est_pos_err_max_m=%.6g kalman_resets=%ld onset_s=%.3f "
-           "onset_max_err=%.9g onset_recover_s=%.3f\n",
+           "onset_max_err=%.9g onset_recover_s=%.3f late_rate_rms_dps=%.6g\n",
            CTL_NAMES[kind], SCENARIO_NAMES[sc], o.yaw_offset, veh.motor_tau, o.duration,
            o.kalman ? "kalman" : "true", o.kalman_start_true ? "true" : "level",
            o.imu_bmi088 ? "bmi088" : "raw", o.delay_ticks * DT, final_err, max_err,
@@ -956,7 +962,8 @@ static int fly(int argc, char **argv) {
            o.kalman ? kf.resets : 0L, onset, onset_max_err,
            last_out_after_onset == (long)n_ticks
                ? NAN
-               : (last_out_after_onset < 0 ? 0.0 : (last_out_after_onset + 1) * DT - onset));
+               : (last_out_after_onset < 0 ? 0.0 : (last_out_after_onset + 1) * DT - onset),
+           late_n > 0 ? sqrt(late_rate2 / late_n) : NAN);
     return 0;
 }
 
