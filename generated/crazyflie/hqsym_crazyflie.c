@@ -9,7 +9,7 @@
  * The Crazyflie adapter rendered with the design's names, parameters and defaults (template:
  *   hqsym/codegen/templates/crazyflie).
  * default gains: hqsym/tuned/crazyflie.toml (hqsym's tuned configuration), sha256
- *   71a0fd1a780a4a2c
+ *   ccb18b269a2c71d5
  */
 /*
  * hqsym on the Crazyflie: parameter staging, setpoint and state conversion, the 500 Hz schedule,
@@ -161,20 +161,23 @@ void hqsym_cf_defaults(hqsym_cf_t *self) {
     (void)memset(self, 0, sizeof(*self));
     c = &self->staged;
     hqsym_params_default(&c->law);
-    c->law.kp = 33.12901650997316f;
-    c->law.kv = 6.302170077907435f;
-    c->law.L = 4.52201309066315f;
-    c->law.kz = 0.07707899368218218f;
-    c->law.kq = 23.697872393258297f;
-    c->law.K = 0.9731700071284413f;
+    c->law.kp = 14.716157070810684f;
+    c->law.kv = 5.821085933728302f;
+    c->law.L = 2.725754335972427f;
+    c->law.kz = 0.7910108518943123f;
+    c->law.kq = 13.319777734508843f;
+    c->law.K = 2.8f;
+    c->law.delta = 0.12524858702913338f;
+    c->law.z_max = 8.0f;
+    c->law.b_max = 2.5f;
     c->law.m = 0.029f;
     c->law.stale_time = 0.1f;
     c->cf.J[0] = HQSYM_CF_JXX;
     c->cf.J[1] = HQSYM_CF_JYY;
     c->cf.J[2] = HQSYM_CF_JZZ;
-    c->cf.kw[0] = 200.0f;
-    c->cf.kw[1] = 200.0f;
-    c->cf.kw[2] = 200.0f;
+    c->cf.kw[0] = 139.8556620671563f;
+    c->cf.kw[1] = 139.8556620671563f;
+    c->cf.kw[2] = 12.389840331351603f;
     c->cf.tau_max[0] = HQSYM_CF_TAU_MAX_XY;
     c->cf.tau_max[1] = HQSYM_CF_TAU_MAX_XY;
     c->cf.tau_max[2] = HQSYM_CF_TAU_MAX_Z;

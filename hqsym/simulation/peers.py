@@ -105,6 +105,7 @@ METRICS: dict[str, str] = {
     "capped_ticks": "capped_ticks",
     "gyro_clipped_ticks": "gyro_clipped_ticks",
     "gyro_fault_ticks": "gyro_fault_ticks",
+    "gyro_saturated_ticks": "gyro_saturated_ticks",
     "tumble_s": "tumble_s",
     "supervisor_cut_s": "supervisor_cut_s",
     "supervisor_cut": "supervisor_cut",
@@ -122,7 +123,8 @@ METRICS: dict[str, str] = {
 """The SITL's summary keys and the row names they get (``gyro_fault_ticks``: the adapter's
 ``n_gyro_faults``, -1 for the firmware's controllers; ``supervisor_cut``: ``none``, ``tumbled``,
 ``locked`` or ``reset``)."""
-_COUNTS = {"nan_ticks", "capped_ticks", "gyro_clipped_ticks", "gyro_fault_ticks", "cap_mismatch",
+_COUNTS = {"nan_ticks", "capped_ticks", "gyro_clipped_ticks", "gyro_fault_ticks",
+           "gyro_saturated_ticks", "cap_mismatch",
            "kalman_resets"}  # fmt: skip
 _WORDS = {"supervisor_cut"}
 MAX_ESTIMATE_DELAY = 0.1

@@ -340,6 +340,13 @@ def _block_paper(sources: Mapping[str, Any]) -> str:
     return format_summary([PaperRun(**row) for row in _result(sources, "simulate_paper")["rows"]])
 
 
+def _nan_for_null(table: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, float]]:
+    """A report's metrics with JSON's null (a time never reached: NaN) back as NaN."""
+    return {
+        k: {m: math.nan if v is None else v for m, v in row.items()} for k, row in table.items()
+    }
+
+
 def _block_tune(sources: Mapping[str, Any]) -> str:
     from hqsym.designs.design import default_design
     from hqsym.designs.vehicle import preset
@@ -350,7 +357,8 @@ def _block_tune(sources: Mapping[str, Any]) -> str:
     design = default_design()
     result = TuneResult(params=Params(**r["params"]), objective=r["objective"],
                         objective_before=r["objective_before"], evaluations=r["evaluations"],
-                        before=r["before"], after=r["after"], names=tuple(r["tuned"]),
+                        before=_nan_for_null(r["before"]), after=_nan_for_null(r["after"]),
+                        names=tuple(r["tuned"]),
                         verify_passed=r["verify_passed"],
                         verify_failed_rows=r["verify_failed_rows"])  # fmt: skip
     text = report_text(result, design, preset(r["vehicle"]["name"]))

@@ -64,8 +64,9 @@
  *         streams' seed (0): a run is deterministic for a seed.
  *     Prints one line "summary key=value ..." (final_err, max_err, t_within_5cm (nan: never),
  *     alt_lost, max_rate_dps, nan_ticks, final_yaw_err_deg, capped_ticks, gyro_clipped_ticks
- *     (ticks where the gyro clipped), gyro_fault_ticks (the adapter's n_gyro_faults, -1 for the
- *     firmware's controllers), tumble_s (when the firmware supervisor's tumble check first
+ *     (ticks where the gyro clipped), gyro_fault_ticks and gyro_saturated_ticks (the adapter's
+ *     n_gyro_faults and n_gyro_saturated: non-finite readings, and readings clamped to the range
+ *     and used; -1 for the firmware's controllers), tumble_s (when the firmware supervisor's tumble check first
  *     fired; nan: never), supervisor_cut_s and supervisor_cut (when the supervisor would first
  *     have stopped the motors, and why: tumbled, locked or reset (its landing timeout: no thrust
  *     for 2 s then 3 s landed); nan and none: never), cap_mismatch, est_att_err_max_deg (the
@@ -941,14 +942,11 @@ static int fly(int argc, char **argv) {
     if (csv != NULL) {
         fclose(csv);
     }
-    /* TODO(n_gyro_saturated): once the adapter's hqsym_cf_t carries n_gyro_saturated (500 Hz
-     * ticks whose gyro reading was clamped to +-range and used), print it here as
-     * gyro_saturated_ticks beside gyro_fault_ticks (peers.METRICS too). */
     printf("summary controller=%s scenario=%s yaw_offset=%g motor_tau=%g duration=%g "
            "estimator=%s kalman_start=%s imu=%s estimate_delay_s=%.3f "
            "final_err=%.9g max_err=%.9g t_within_5cm=%.3f alt_lost=%.9g max_rate_dps=%.6g "
            "nan_ticks=%ld final_yaw_err_deg=%.6g capped_ticks=%ld gyro_clipped_ticks=%ld "
-           "gyro_fault_ticks=%ld tumble_s=%.3f supervisor_cut_s=%.3f supervisor_cut=%s "
+           "gyro_fault_ticks=%ld gyro_saturated_ticks=%ld tumble_s=%.3f supervisor_cut_s=%.3f supervisor_cut=%s "
            "cap_mismatch=%ld est_att_err_max_deg=%.6g est_att_std_at_max_deg=%.6g "
            "est_att_err_final_deg=%.6g est_pos_err_max_m=%.6g kalman_resets=%ld onset_s=%.3f "
            "onset_max_err=%.9g onset_recover_s=%.3f late_rate_rms_dps=%.6g\n",
@@ -957,7 +955,8 @@ static int fly(int argc, char **argv) {
            o.imu_bmi088 ? "bmi088" : "raw", o.delay_ticks * DT, final_err, max_err,
            last_bad == (long)n_ticks ? NAN : (last_bad + 1) * DT, alt_lost, max_rate, nan_ticks,
            final_yaw, capped_ticks, clipped_ticks,
-           kind == C_HQSYM ? (long)cf->n_gyro_faults : -1L, tumble_s, cut_s, cut_why,
+           kind == C_HQSYM ? (long)cf->n_gyro_faults : -1L,
+           kind == C_HQSYM ? (long)cf->n_gyro_saturated : -1L, tumble_s, cut_s, cut_why,
            cap_mismatch, est_att_max, est_att_std_at_max, est_att_final, est_pos_max,
            o.kalman ? kf.resets : 0L, onset, onset_max_err,
            last_out_after_onset == (long)n_ticks

@@ -1,0 +1,240 @@
+"""The shipped Crazyflie gains (hqsym/tuned/crazyflie.toml): a worst-case search on the peers SITL.
+
+`hqsym tune` optimises a design on hqsym's compiled vehicle simulator, for any design and vehicle.
+The Crazyflie's shipped gains are found here instead, on the peers SITL (hqsym.simulation.peers):
+the rendered adapter itself (float32, the adapter's per-axis body-rate loop), the firmware's own
+mixer and motor chain, compiled from $CRAZYFLIE_FIRMWARE_DIR. The objective is a sum over a family
+of vehicles (FAMILY: motor lag 0-50 ms, mass +25 % / -15 %, battery thrust x 0.85, inertia x 0.7 and
+x 1.5, one motor at 80 %) and four scenarios (recover-170, step, circle-yaw-flip +-178 deg) of the
+flight's figures plus heavy penalties for each of the targets of the issue "Flight-worthy off the
+nominal model" it misses (``limits``), so a candidate that misses a row pays for it.
+
+    python examples/tuning/crazyflie_robust_sitl.py --search 320 --out hqsym/tuned/crazyflie.toml
+    python examples/tuning/crazyflie_robust_sitl.py --out out/cf.toml    # evaluate SHIPPED only
+
+The search is SciPy's differential evolution (seed 0, deferred updating) in a log box around a
+hand-picked start (SPACE, START), K, b_max and z_max fixed (b_max = the crazyflie preset's
+disturbance envelope, 2.5 m/s^2). It writes the configuration TOML (the law's gains and
+``[rate_loop] kw``) and, beside it, the report ``<stem>_report.json`` / ``.md`` in hqsym tune's
+format: the previous and the new gains flown in every member of the family.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hqsym.designs.design import default_design
+from hqsym.designs.vehicle import preset
+from hqsym.simulation import peers
+
+FAMILY: list[dict[str, Any]] = [
+    {"lag": 0.0}, {"lag": 0.02}, {"lag": 0.03}, {"lag": 0.04}, {"lag": 0.05},
+    {"mass": 1.25}, {"mass": 0.85}, {"batt": 0.85}, {"inertia": 0.7}, {"inertia": 1.5},
+    {"eff": (0.8, 1.0, 1.0, 1.0)},
+]  # fmt: skip
+"""The members: one change each from the nominal (mass +4 % of the controller's estimate)."""
+CASES = [("recover-170", 0.0), ("step", 0.0), ("circle-yaw-flip", 178.0),
+         ("circle-yaw-flip", -178.0)]  # fmt: skip
+SPACE = [("kp", 10, 25), ("kv", 4.5, 8.5), ("L", 2.2, 2.85), ("kq", 12, 17), ("kz", 0.4, 1.5),
+         ("delta", 0.12, 0.35), ("kwxy", 60, 140), ("kwz", 11, 22)]  # fmt: skip
+START = (15.07, 6.05, 2.6985, 14.5, 0.8, 0.171, 84.3, 15.72)
+FIXED = {"K": 2.8, "bMax": 2.5, "zMax": 8.0}
+SHIPPED = {"kp": 14.716157070810684, "kv": 5.821085933728302, "L": 2.725754335972427,
+           "kq": 13.319777734508843, "kz": 0.7910108518943123, "delta": 0.12524858702913338,
+           "kwxy": 139.8556620671563, "kwz": 12.389840331351603}  # fmt: skip
+"""The result of ``--search 320`` (the shipped gains)."""
+PREVIOUS = {"kp": 33.12901650997316, "kv": 6.302170077907435, "L": 4.52201309066315,
+            "kq": 23.697872393258297, "kz": 0.07707899368218218, "K": 0.9731700071284413,
+            "bMax": 0.5, "zMax": 3.0, "delta": 0.5, "kwx": 200.0, "kwy": 200.0,
+            "kwz": 200.0}  # fmt: skip
+"""The gains shipped before (hqsym tune on the nominal vehicle)."""
+PARAM_OF = {"kp": "kp", "kv": "kv", "L": "L", "kq": "kq", "kz": "kz", "delta": "delta",
+            "K": "K", "bMax": "b_max", "zMax": "z_max"}  # fmt: skip
+
+
+def sitl_params(values: dict[str, float]) -> dict[str, float]:
+    """PARAM writes of group hqsym for ``values`` (kwxy -> kwx, kwy)."""
+    p = {**FIXED, **values}
+    if "kwxy" in p:
+        p["kwx"] = p["kwy"] = p.pop("kwxy")
+    return p
+
+
+class Family:
+    """The SITL and one vehicle file per member."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.exe = peers.build_sitl()
+        self.files: dict[int, Path] = {}
+        base = preset("crazyflie")
+        tmp.mkdir(parents=True, exist_ok=True)
+        for i, c in enumerate(FAMILY):
+            v = replace(base, name=f"member {i}", mass=c.get("mass", peers.MASS_RATIO) * base.mass,
+                        motor_time_constant=c.get("lag", 0.0),
+                        battery_thrust_scale=c.get("batt", 1.0),
+                        motor_effectiveness=c.get("eff", (1.0, 1.0, 1.0, 1.0)),
+                        inertia=tuple(c.get("inertia", 1.0) * x for x in base.inertia))  # fmt: skip
+            self.files[i] = peers.write_vehicle(v, tmp / f"member{i}.txt")
+
+    def fly(self, params: dict[str, float]) -> list[tuple[dict[str, Any], str, dict[str, Any]]]:
+        out = []
+        for i, c in enumerate(FAMILY):
+            for sc, yaw in CASES:
+                f = peers.Flight("hqsym", sc, yaw, c.get("lag", 0.0))
+                out.append((c, sc + (f"{yaw:+g}" if yaw else ""),
+                            peers.fly(self.exe, f, self.files[i], hqsym_params=params)))  # fmt: skip
+        return out
+
+
+def limits(c: dict[str, Any], k: str) -> tuple[float, float, float]:
+    """(altitude lost [m], time within 5 cm [s], final error [m]) the issue asks of member c."""
+    circle = k.startswith("circle")
+    lost, t5, fin = 0.5, (1.5 if k == "step" else 3.0), (0.002 if circle else 0.005)
+    if c.get("lag", 0.0) > 0:
+        lost, t5 = (0.8, 4.0) if k == "recover-170" else (lost, 2.0 if k == "step" else 4.5)
+        fin = fin * 1.5 if circle else 0.005
+    elif "mass" in c or "batt" in c:
+        lost, t5, fin = lost * 1.5, t5 * 1.5, 0.005
+    elif "inertia" in c or "eff" in c:
+        lost, t5, fin = lost * 1.5, t5 * 1.5, fin * 1.5
+    return lost, t5, fin
+
+
+def cost(flights: list[tuple[dict[str, Any], str, dict[str, Any]]]) -> float:
+    """The figures, plus a penalty for every missed target (and peak rate > 1,560 deg/s up to
+    40 ms of lag, 80 % of the gyro's range with a margin)."""
+    total = 0.0
+    for c, k, r in flights:
+        fin, t5, lost, rate = (r["final_err_m"], r["t_within_5cm_s"], r["alt_lost_m"],
+                               r["max_rate_dps"])  # fmt: skip
+        cc = 200.0 if not (math.isfinite(fin) and fin < 0.05) or r["nan_ticks"] else 0.0
+        t5 = 20.0 if not math.isfinite(t5) else t5
+        cc += 10 * min(lost, 5.0) + t5 + 200 * min(fin, 0.05)
+        ml, mt, mf = limits(c, k)
+        cc += 20 * (lost > ml) + 50 * max(0.0, lost - ml) + 20 * (t5 > mt) + 10 * max(0.0, t5 - mt)
+        cc += 20 * (fin > mf) + 1e4 * max(0.0, min(fin, 0.05) - mf)
+        if c.get("lag", 0.0) <= 0.04 and rate > 1560:
+            cc += 20.0 + 0.2 * (rate - 1560)
+        total += cc
+    return total
+
+
+def _metrics(r: dict[str, Any], duration: float) -> dict[str, float]:
+    """A SITL row in hqsym tune's report keys."""
+    return {"altitude_lost_m": r["alt_lost_m"], "time_within_5cm_s": r["t_within_5cm_s"],
+            "final_error_m": r["final_err_m"], "max_body_rate_deg_s": r["max_rate_dps"],
+            "saturation_share": r["capped_ticks"] / (1000 * duration + 1),
+            "nan_count": r["nan_ticks"]}  # fmt: skip
+
+
+def _label(c: dict[str, Any]) -> str:
+    if "lag" in c:
+        return f"lag{round(1000 * c['lag'])}ms"
+    key, value = next(iter(c.items()))
+    return f"{key}{value[0] if isinstance(value, tuple) else value:g}"
+
+
+def write(out: Path, values: dict[str, float], fam: Family, evaluations: int, command: str) -> None:
+    """The configuration and the report (hqsym tune's format) for ``values``."""
+    design = default_design()
+    params = {PARAM_OF[k]: v for k, v in {**FIXED, **values}.items() if k in PARAM_OF}
+    kw = (values["kwxy"], values["kwxy"], values["kwz"])
+    new, old = fam.fly(sitl_params(values)), fam.fly(PREVIOUS)
+    lines = [f"# hqsym: gains of design hqsym for vehicle crazyflie, worst case over a family on the "
+             "peers SITL", f"# {command}",
+             f"# objective {cost(old):.6g} (the gains shipped before) -> {cost(new):.6g} after "
+             f"{evaluations} evaluations (examples/tuning/crazyflie_robust_sitl.py)",
+             f"m = {preset('crazyflie').mass!r}  # the vehicle's mass"]  # fmt: skip
+    full = {**design.default_params().as_dict(), "m": preset("crazyflie").mass, **params}
+    for name, value in full.items():
+        if name == "m":
+            continue
+        lines.append(f"{name} = {value!r}" + ("  # tuned" if name in params else ""))
+    lines += ["", "[rate_loop]", f"kw = [{kw[0]!r}, {kw[1]!r}, {kw[2]!r}]  # tuned: kwx kwy kwz"]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(lines) + "\n")
+    before, after = {}, {}
+    for (c, k, r_old), (_, _, r_new) in zip(old, new, strict=True):
+        dur = 20.0 if k.startswith("circle") else 10.0
+        before[f"{k} {_label(c)}"] = _metrics(r_old, dur)
+        after[f"{k} {_label(c)}"] = _metrics(r_new, dur)
+    from hqsym.verification.verify import verify
+
+    rep = verify(design, n=200, params=design.params(**full))
+    report = {"design": "hqsym", "vehicle": preset("crazyflie").describe(),
+              "objective_before": cost(old), "objective": cost(new), "evaluations": evaluations,
+              "params": full, "tuned": sorted(params), "rate_loop_kw": list(kw),
+              "before": before, "after": after, "verify_passed": rep.passed,
+              "verify_failed_rows": rep.failed(), "simulator": "peers SITL",
+              "family": [_label(c) for c in FAMILY]}  # fmt: skip
+    from hqsym.bindings.jsonout import dumps
+
+    out.with_name(out.stem + "_report.json").write_text(dumps(report) + "\n")
+    from hqsym.simulation.tune import TuneResult, report_text
+    from hqsym.symbolic.params import Params
+
+    result = TuneResult(params=Params(**full), objective=cost(new), objective_before=cost(old),
+                        evaluations=evaluations, before=before, after=after,
+                        names=tuple(sorted(params)), verify_passed=rep.passed,
+                        verify_failed_rows=rep.failed())  # fmt: skip
+    out.with_name(out.stem + "_report.md").write_text(
+        report_text(result, design, preset("crazyflie")).replace("| defaults |", "| previous |")
+    )
+
+
+def search(fam: Family, budget: int) -> dict[str, float]:
+    """Differential evolution (seed 0) over SPACE from START; the best values."""
+    from scipy.optimize import differential_evolution
+
+    def values(x: np.ndarray) -> dict[str, float]:
+        return {n: float(math.exp(v)) for (n, _, _), v in zip(SPACE, x, strict=True)}
+
+    def f(x: np.ndarray) -> float:
+        try:
+            return cost(fam.fly(sitl_params(values(x))))
+        except RuntimeError:  # a set the adapter refuses
+            return 1e6
+
+    pool = ThreadPoolExecutor(2)
+
+    def mapper(fn: Any, xs: Any) -> list[float]:
+        return list(pool.map(fn, list(xs)))
+
+    pm = 3
+    res = differential_evolution(f, [(math.log(lo), math.log(hi)) for _, lo, hi in SPACE], seed=0,
+                                 popsize=pm, maxiter=max(1, budget // (pm * len(SPACE)) - 1),
+                                 tol=0, atol=0, polish=False, updating="deferred",
+                                 workers=mapper, x0=np.log(START), init="sobol")  # fmt: skip
+    return values(res.x)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument(
+        "--search",
+        type=int,
+        default=0,
+        metavar="BUDGET",
+        help="run the search with this many evaluations (default: evaluate SHIPPED)",
+    )
+    ap.add_argument("--out", default="out/tune/crazyflie_robust.toml")
+    args = ap.parse_args()
+    out = Path(args.out)
+    fam = Family(out.parent / "members")
+    values = search(fam, args.search) if args.search else dict(SHIPPED)
+    write(out, values, fam, args.search or 320, "python " + " ".join(sys.argv))
+    print(json.dumps(values))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
