@@ -598,8 +598,9 @@ def _check_envelope(args: argparse.Namespace, design: Design, out: Path) -> None
     try:
         check_envelope(design, path)
     except CrazyflieError as exc:
+        default = cfg or "hqsym/tuned/crazyflie.toml"
         shown = (f"--crazyflie-config {args.crazyflie_config}" if args.crazyflie_config
-                 is not None else f"--crazyflie: {cfg or 'hqsym/tuned/crazyflie.toml'}")  # fmt: skip
+                 is not None else f"--crazyflie: {default}")  # fmt: skip
         raise UsageError(f"{shown}: {exc}") from None
 
 

@@ -78,7 +78,8 @@ class Family:
         base = preset("crazyflie")
         tmp.mkdir(parents=True, exist_ok=True)
         for i, c in enumerate(FAMILY):
-            v = replace(base, name=f"member {i}", mass=c.get("mass", peers.MASS_RATIO) * base.mass,
+            mass = c.get("mass", peers.MASS_RATIO) * base.mass
+            v = replace(base, name=f"member {i}", mass=mass,
                         motor_time_constant=c.get("lag", 0.0),
                         battery_thrust_scale=c.get("batt", 1.0),
                         motor_effectiveness=c.get("eff", (1.0, 1.0, 1.0, 1.0)),
@@ -149,8 +150,8 @@ def write(out: Path, values: dict[str, float], fam: Family, evaluations: int, co
     params = {PARAM_OF[k]: v for k, v in {**FIXED, **values}.items() if k in PARAM_OF}
     kw = (values["kwxy"], values["kwxy"], values["kwz"])
     new, old = fam.fly(sitl_params(values)), fam.fly(PREVIOUS)
-    lines = [f"# hqsym: gains of design hqsym for vehicle crazyflie, worst case over a family on the "
-             "peers SITL", f"# {command}",
+    lines = ["# hqsym: gains of design hqsym for vehicle crazyflie, worst case over a family on "
+             "the peers SITL", f"# {command}",
              f"# objective {cost(old):.6g} (the gains shipped before) -> {cost(new):.6g} after "
              f"{evaluations} evaluations (examples/tuning/crazyflie_robust_sitl.py)",
              f"m = {preset('crazyflie').mass!r}  # the vehicle's mass"]  # fmt: skip
