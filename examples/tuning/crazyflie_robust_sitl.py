@@ -91,8 +91,8 @@ class Family:
         for i, c in enumerate(FAMILY):
             for sc, yaw in CASES:
                 f = peers.Flight("hqsym", sc, yaw, c.get("lag", 0.0))
-                out.append((c, sc + (f"{yaw:+g}" if yaw else ""),
-                            peers.fly(self.exe, f, self.files[i], hqsym_params=params)))  # fmt: skip
+                row = peers.fly(self.exe, f, self.files[i], hqsym_params=params)
+                out.append((c, sc + (f"{yaw:+g}" if yaw else ""), row))
         return out
 
 
