@@ -517,3 +517,82 @@ def test_estimator_build_says_in_one_line_what_is_missing(tmp_path: Path) -> Non
     with pytest.raises(firmware.FirmwareError) as info:
         peers.build_sitl(tmp_path)
     assert "kalman_core.c" in str(info.value) and "\n" not in str(info.value)
+
+
+def _member(tmp: Path, **change: Any) -> Path:
+    """A vehicle file: the peers vehicle (mass +4 %) with one change of the robustness family."""
+    base = preset("crazyflie")
+    v = replace(base, name="member", mass=change.get("mass", peers.MASS_RATIO) * base.mass,
+                motor_time_constant=change.get("lag", 0.0),
+                battery_thrust_scale=change.get("batt", 1.0),
+                motor_effectiveness=change.get("eff", (1.0, 1.0, 1.0, 1.0)),
+                inertia=tuple(change.get("inertia", 1.0) * x for x in base.inertia))  # fmt: skip
+    return peers.write_vehicle(v, tmp / f"member_{len(list(tmp.iterdir()))}.txt")
+
+
+# (member, scenario): (altitude lost [m], time to stay within 5 cm [s], final error [m]), the
+# targets of "Flight-worthy off the nominal model" the shipped defaults meet (the 50 ms lag
+# included); the peak-rate row (<= 1,600 deg/s up to 40 ms) is the one they miss, see below
+_OFF_NOMINAL: list[tuple[dict[str, Any], str, float, tuple[float, float, float]]] = [
+    *((dict(lag=lag), "recover-170", 0.0, (0.8, 4.0, 0.05)) for lag in (0.02, 0.03, 0.04, 0.05)),
+    *((dict(lag=lag), "step", 0.0, (0.5, 2.0, 0.05)) for lag in (0.02, 0.03, 0.04, 0.05)),
+    *((dict(lag=lag), "circle-yaw-flip", yaw, (0.5, 4.5, 0.003))
+      for lag in (0.02, 0.03, 0.04, 0.05) for yaw in (178.0, -178.0)),
+    *((dict(mass=m), sc, 0.0, (0.75, 4.5, 0.005)) for m in (1.25, 0.85)
+      for sc in ("recover-170", "step")),
+    (dict(batt=0.85), "recover-170", 0.0, (0.75, 4.5, 0.005)),
+    (dict(batt=0.85), "step", 0.0, (0.75, 2.25, 0.005)),
+    *((dict(inertia=s), "recover-170", 0.0, (0.75, 4.5, 0.0075)) for s in (0.7, 1.5)),
+    (dict(eff=(0.8, 1.0, 1.0, 1.0)), "recover-170", 0.0, (0.75, 4.5, 0.0075)),
+    (dict(eff=(0.8, 1.0, 1.0, 1.0)), "circle-yaw-flip", 178.0, (0.75, 4.5, 0.0075)),
+]  # fmt: skip
+
+
+@needs_fw
+def test_the_shipped_defaults_hold_off_the_nominal_model(sitl: Path, tmp_path: Path) -> None:
+    """The shipped adapter (no PARAM writes) on each member of the robustness family, one change
+    at a time: no NaN, the supervisor never cuts, within the issue's targets. Simulation figures
+    of a deterministic SITL, not timings."""
+    rates = []
+    for change, scenario, yaw, (lost, within, final) in _OFF_NOMINAL:
+        f = peers.Flight("hqsym", scenario, yaw, change.get("lag", 0.0))
+        r = peers.fly(sitl, f, _member(tmp_path, **change))
+        where = f"{change} {scenario} {yaw:+g}: {r}"
+        assert r["nan_ticks"] == 0 and r["supervisor_cut"] == "none", where
+        assert r["alt_lost_m"] <= lost and r["t_within_5cm_s"] <= within, where
+        assert r["final_err_m"] <= final, where
+        if scenario == "recover-170" and change.get("lag", 0.0) <= 0.04:
+            rates.append(r["max_rate_dps"])
+    # the trade-off left: from 170 deg the peak rate passes 80 % of the gyro's range once the
+    # motors lag (1,593-1,807 deg/s at 20-40 ms), still within the range
+    assert max(rates) <= 2000.0 and max(rates) > 1600.0
+
+
+@needs_fw
+def test_the_shipped_defaults_on_the_firmwares_kalman_estimate(sitl: Path, tmp_path: Path) -> None:
+    """On the firmware's EKF (BMI088 filters, 100 Hz motion capture with 1 mm noise, the filter
+    started at the true attitude): recover from 170 deg <= 0.8 m / 4 s, the circle <= 1 cm at
+    20 s, the step <= 2 s."""
+    opts = peers.SitlOptions(estimator="kalman", imu="bmi088")
+    vf = _member(tmp_path)
+    cases = (("recover-170", 0.0, (0.8, 4.0, 0.05)), ("step", 0.0, (0.5, 2.0, 0.05)),
+             ("circle-yaw-flip", 178.0, (0.5, 4.5, 0.01)),
+             ("circle-yaw-flip", -178.0, (0.5, 4.5, 0.01)))  # fmt: skip
+    for scenario, yaw, (lost, within, final) in cases:
+        r = peers.fly(sitl, peers.Flight("hqsym", scenario, yaw, 0.0), vf, options=opts)
+        where = f"{scenario} {yaw:+g}: {r}"
+        assert r["nan_ticks"] == 0 and r["supervisor_cut"] == "none", where
+        assert r["alt_lost_m"] <= lost and r["t_within_5cm_s"] <= within, where
+        assert r["final_err_m"] <= final, where
+
+
+@needs_fw
+@pytest.mark.parametrize("scenario", ["spin-x", "spin-y", "spin-z"])
+def test_a_2500_deg_s_spin_is_arrested_with_the_gyro_saturated(
+    sitl: Path, tmp_path: Path, scenario: str
+) -> None:
+    """2,500 deg/s beyond the gyro's 2,000: the adapter clamps the readings and keeps its rate
+    loop, so the spin is arrested and the position held within 3 s (nominal motors)."""
+    r = peers.fly(sitl, peers.Flight("hqsym", scenario, 0.0, 0.0), _member(tmp_path))
+    assert r["gyro_saturated_ticks"] > 0 and r["gyro_fault_ticks"] == 0, r
+    assert r["nan_ticks"] == 0 and r["t_within_5cm_s"] <= 3.0 and r["final_err_m"] < 0.005, r
