@@ -561,7 +561,8 @@ def test_a_tuned_configuration_becomes_the_adapters_defaults(tmp_path: Path) -> 
     rendered into <prefix>_cf_defaults, the manifest records the file relative to the folder, and
     --check from another folder reuses it (and sees a change to it)."""
     (tmp_path / "soft.py").write_text(textwrap.dedent(USER_DESIGN.format(extra="")))
-    (tmp_path / "tuned.toml").write_text("kp = 7.5\nvel_weight = 2.25\n")
+    envelope = "b_max = 2.5\nK = 2.75\nz_max = 8.25\n"  # the crazyflie's disturbance envelope
+    (tmp_path / "tuned.toml").write_text("kp = 7.5\nvel_weight = 2.25\n" + envelope)
     proc = _cli("generate", "--design", "soft.py", "--out", "out", "--crazyflie-config",
                 "tuned.toml", cwd=tmp_path)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
@@ -576,7 +577,7 @@ def test_a_tuned_configuration_becomes_the_adapters_defaults(tmp_path: Path) -> 
     elsewhere.mkdir()
     check = ("generate", "--design", "../soft.py", "--out", "../out", "--check")
     assert _cli(*check, cwd=elsewhere).returncode == 0
-    (tmp_path / "tuned.toml").write_text("kp = 8.0\nvel_weight = 2.25\n")
+    (tmp_path / "tuned.toml").write_text("kp = 8.0\nvel_weight = 2.25\n" + envelope)
     proc = _cli(*check, cwd=elsewhere)
     assert proc.returncode == 1 and "c->law.kp = 8.0f;" in proc.stdout
     bad = _cli("generate", "--design", "soft.py", "--out", "o2", "--crazyflie-config", "nope.toml",
