@@ -575,8 +575,9 @@ def _check_envelope(args: argparse.Namespace, design: Design, out: Path) -> None
     try:
         check_envelope(design, path)
     except CrazyflieError as exc:
+        shipped = "hqsym/tuned/crazyflie.toml"
         shown = (f"--crazyflie-config {args.crazyflie_config}" if args.crazyflie_config
-                 is not None else f"--crazyflie: {cfg or 'hqsym/tuned/crazyflie.toml'}")  # fmt: skip
+                 is not None else f"--crazyflie: {cfg or shipped}")  # fmt: skip
         raise UsageError(f"{shown}: {exc}") from None
 
 

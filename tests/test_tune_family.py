@@ -304,7 +304,8 @@ def test_the_budget_is_split_exactly() -> None:
 
 def test_tune_over_a_family_improves_the_worst_case_deterministically() -> None:
     family = Variations.parse({"mass": [0.9, 1.25], "motor": {"values": [1, 2, 3, 4]},
-                               "motor_effectiveness": [0.8, 1.0], "wind": [[-1, 1], 0, 0]})  # fmt: skip
+                               "motor_effectiveness": [0.8, 1.0],
+                               "wind": [[-1, 1], 0, 0]})  # fmt: skip
     sc = replace(builtin("recover-120"), duration=3.0)
     counts: list[tuple[int, int]] = []
     kw = dict(budget=13, seed=2, workers=2, space={"kp": (0.5, 40.0), "kq": (1.0, 80.0)},

@@ -58,7 +58,6 @@ import os
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
-from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -309,22 +308,10 @@ class TuneSpace:
     z_max_floor: float
     """``z_max`` is ``max(z_max_floor, 3 K)`` (0: the default's, fixed)"""
 
-    @cached_property
-    def _margin(self) -> Any:
-        import casadi as ca
-
-        from hqsym.symbolic.params import SymbolicParams
-        from hqsym.symbolic.position_law import assumption4_margin
-
-        d = _load(self.design_path)
-        p = ca.SX.sym("p", len(d.param_names))
-        return ca.Function("margin", [p], [assumption4_margin(d.law, SymbolicParams(
-            p, d.param_names))])  # fmt: skip
-
     def margin(self, values: dict[str, float]) -> float:
         """Assumption 4's margin ``g - (sup|ubar0| + sqrt(3) K)`` at ``values`` [m/s^2]."""
         d = _load(self.design_path)
-        return float(self._margin([float(values[n]) for n in d.param_names]))
+        return float(_margin_function(self.design_path)([float(values[n]) for n in d.param_names]))
 
     def largest(self, name: str, values: dict[str, float], lo: float, hi: float) -> float:
         """The largest ``name`` in ``[lo, hi]`` that keeps Assumption 4's margin at
@@ -373,6 +360,25 @@ class TuneSpace:
             top = self.largest(self.ceiling, v, self.lo[i], self.hi[i])
             out[i] = _log_share(self.lo[i], top, values[self.ceiling])
         return np.array(out)
+
+
+_MARGINS: dict[str | None, Any] = {}
+
+
+def _margin_function(design_path: str | None) -> Any:
+    """Assumption 4's margin of the design as a CasADi function of the parameter vector (one per
+    design and process; not pickled with the space)."""
+    if design_path not in _MARGINS:
+        import casadi as ca
+
+        from hqsym.symbolic.params import SymbolicParams
+        from hqsym.symbolic.position_law import assumption4_margin
+
+        d = _load(design_path)
+        p = ca.SX.sym("p", len(d.param_names))
+        margin = assumption4_margin(d.law, SymbolicParams(p, d.param_names))
+        _MARGINS[design_path] = ca.Function("margin", [p], [margin])
+    return _MARGINS[design_path]
 
 
 def _log_interp(lo: float, hi: float, u: float) -> float:
