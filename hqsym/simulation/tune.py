@@ -684,8 +684,14 @@ def _cell(key: str, fmt: str, value: float) -> str:
 
 def report_text(result: TuneResult, design: Design, vehicle: Vehicle) -> str:
     """The before/after table per scenario (markdown)."""
+    moved = ""
+    if result.params_before is not None:
+        base0 = design.default_params().as_dict()
+        diff = [f"{n} = {v:.4g}" for n, v in result.params_before.as_dict().items()
+                if n in ("K", "z_max", "b1_max", "b_max") and v != base0[n]]  # fmt: skip
+        moved = f" (brought inside the rules: {', '.join(diff)})" if diff else ""
     out = [f"# hqsym tune: design {design.prefix} on {vehicle.name}", "",
-           f"Objective {result.objective_before:.6g} with the design's defaults, "
+           f"Objective {result.objective_before:.6g} with the design's defaults{moved}, "
            f"{result.objective:.6g} tuned ({result.evaluations} evaluations). `hqsym verify` "
            f"at the tuned parameters: {'PASS' if result.verify_passed else 'FAIL'}"
            + (f" ({', '.join(result.verify_failed_rows)})" if result.verify_failed_rows else "")
@@ -745,9 +751,11 @@ def _family_text(result: TuneResult) -> list[str]:
            "the family.", "",
            "| scenario | gains | cost min | median | worst | " + " | ".join(c[1] for c in _COLUMNS)
            + " |", "|---|---|---|---|---|" + "---|" * len(_COLUMNS)]  # fmt: skip
-    for when, label in (("before", "defaults"), ("after", "tuned")):
-        summary = family_summary(result, when)
-        for name, s in summary.items():
+    summaries = {"defaults": family_summary(result, "before"),
+                 "tuned": family_summary(result, "after")}  # fmt: skip
+    for name in result.family_before:
+        for label, summary in summaries.items():
+            s = summary[name]
             cells = " | ".join(_cell(k, f, s["worst"][k]) for k, _, f in _COLUMNS)
             out.append(f"| {name} | {label} | {s['cost_min']:.4g} | {s['cost_median']:.4g} | "
                        f"{s['cost_worst']:.4g} | {cells} |")  # fmt: skip
