@@ -293,7 +293,10 @@ def test_a_valid_param_write_is_applied_on_the_next_tick_with_the_state_kept(sit
     base = fly(sitl, *FLIGHT, "watch:kwx")
     before = r["t"] < 0.5
     np.testing.assert_array_equal(r["x"][before], base["x"][before])
-    assert np.all(r["watch"][r["t"] >= 0.51] == 150.0) and np.all(r["watch"][before] == 200.0)
+    from hqsym.codegen.crazyflie import rate_gain_defaults
+
+    kwx = float(np.float32(rate_gain_defaults(default_design())[0]))  # the shipped default
+    assert np.all(r["watch"][r["t"] >= 0.51] == 150.0) and np.all(r["watch"][before] == kwx)
     assert r["param_sets"][-1] == 1 and r["param_rejects"][-1] == 0
     # the same recovery with a slightly softer roll loop: the error at 4 s within 5 % of it
     assert abs(r["err"][-1] - base["err"][-1]) < 0.05 * base["err"][-1]
@@ -574,7 +577,8 @@ def test_a_tuned_configuration_becomes_the_adapters_defaults(tmp_path: Path) -> 
     rendered into <prefix>_cf_defaults, the manifest records the file relative to the folder, and
     --check from another folder reuses it (and sees a change to it)."""
     (tmp_path / "soft.py").write_text(textwrap.dedent(USER_DESIGN.format(extra="")))
-    (tmp_path / "tuned.toml").write_text("kp = 7.5\nvel_weight = 2.25\n")
+    envelope = "b_max = 2.5\nK = 2.75\nz_max = 8.25\n"  # the crazyflie's disturbance envelope
+    (tmp_path / "tuned.toml").write_text("kp = 7.5\nvel_weight = 2.25\n" + envelope)
     proc = _cli("generate", "--design", "soft.py", "--out", "out", "--crazyflie-config",
                 "tuned.toml", cwd=tmp_path)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
@@ -589,7 +593,7 @@ def test_a_tuned_configuration_becomes_the_adapters_defaults(tmp_path: Path) -> 
     elsewhere.mkdir()
     check = ("generate", "--design", "../soft.py", "--out", "../out", "--check")
     assert _cli(*check, cwd=elsewhere).returncode == 0
-    (tmp_path / "tuned.toml").write_text("kp = 8.0\nvel_weight = 2.25\n")
+    (tmp_path / "tuned.toml").write_text("kp = 8.0\nvel_weight = 2.25\n" + envelope)
     proc = _cli(*check, cwd=elsewhere)
     assert proc.returncode == 1 and "c->law.kp = 8.0f;" in proc.stdout
     bad = _cli("generate", "--design", "soft.py", "--out", "o2", "--crazyflie-config", "nope.toml",
