@@ -296,7 +296,8 @@ def test_a_valid_param_write_is_applied_on_the_next_tick_with_the_state_kept(sit
     from hqsym.codegen.crazyflie import rate_gain_defaults
 
     kwx = float(np.float32(rate_gain_defaults(default_design())[0]))  # the shipped default
-    assert np.all(r["watch"][r["t"] >= 0.51] == 150.0) and np.all(r["watch"][before] == kwx)
+    assert np.all(r["watch"][r["t"] >= 0.51] == 150.0)
+    np.testing.assert_allclose(r["watch"][before], kwx, rtol=1e-6)  # printed with 9 digits
     assert r["param_sets"][-1] == 1 and r["param_rejects"][-1] == 0
     # the same recovery with a slightly softer roll loop: the error at 4 s within 5 % of it
     assert abs(r["err"][-1] - base["err"][-1]) < 0.05 * base["err"][-1]
@@ -359,7 +360,7 @@ def test_a_non_finite_gyro_disables_the_rate_loop_for_its_ticks(sitl: Path, valu
 def test_a_saturated_gyro_is_clamped_and_the_rate_loop_keeps_acting(sitl: Path, value: str) -> None:
     """A reading at or beyond the range is a measurement (the body spins at least that fast):
     no fault, the rate loop acts on the clamped value, so the roll torque opposes the spin."""
-    r = fly(sitl, "hover", "0", "4", f"gyro@2-2.1:{value}")
+    r = fly(sitl, "hover", "0", "6", f"gyro@2-2.1:{value}")
     win = (r["t"] >= 2.0) & (r["t"] < 2.1)
     assert r["gyro_faults"][-1] == 0 and r["bad_ticks"][-1] == 0
     # 50 injected ticks (0.1 s at 500 Hz); the loop's answer to the false reading spins the real
@@ -621,7 +622,9 @@ def test_the_rate_loop_gains_of_a_configuration_become_the_adapters_defaults(
             f"c->cf.kw[{i}] = {k!r}f;" in shipped
         ), i
     (tmp_path / "soft.py").write_text(textwrap.dedent(USER_DESIGN.format(extra="")))
-    (tmp_path / "tuned.toml").write_text("kp = 7.5\n[rate_loop]\nkw = [90.0, 91.0, 12.5]\n")
+    (tmp_path / "tuned.toml").write_text(  # b_max at the crazyflie's envelope, K and z_max to match
+        "kp = 7.5\nb_max = 2.5\nK = 2.75\nz_max = 8.25\n[rate_loop]\nkw = [90.0, 91.0, 12.5]\n"
+    )
     proc = _cli("generate", "--design", "soft.py", "--out", "out", "--crazyflie-config",
                 "tuned.toml", cwd=tmp_path)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
