@@ -267,13 +267,17 @@ typedef enum { GYRO_OK = 0, GYRO_SATURATED = 1, GYRO_FAULT = 2 } gyro_reading_t;
  * range is a saturated measurement (the body spins at least that fast; the BMI088 driver clips
  * the raw value, then subtracts its calibration bias, so a saturated reading can lie a little
  * beyond the range): it is clamped to +-HQSYM_CF_GYRO_RANGE and used (GYRO_SATURATED). Only a
- * non-finite component is a fault (GYRO_FAULT; w is not written). */
+ * non-finite component is a fault (GYRO_FAULT; w is then zero and not to be used). w is written
+ * on every path. */
 static gyro_reading_t gyro_to_hq(const sensorData_t *sensors, hqsym_real w[3]) {
     float g[3] = {sensors->gyro.x, sensors->gyro.y, sensors->gyro.z};
     gyro_reading_t what = GYRO_OK;
     int i;
     for (i = 0; i < 3; ++i) {
         if (finite_f(g[i]) == 0) {
+            w[0] = 0.0f;
+            w[1] = 0.0f;
+            w[2] = 0.0f;
             return GYRO_FAULT;
         }
         if (g[i] >= HQSYM_CF_GYRO_RANGE) {
