@@ -470,7 +470,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     design = _design(args)
     _check_precision(design, args.controller, "--controller")
-    config, config_label = _flown_config(args.config, design, scenario)
+    config, config_label = _flown_config(args.config, design, getattr(scenario, "vehicle", None))
     cfg = load_config(config, design=design)
     out = _out_dir("--out", args.out)
     args.config_label = config_label
@@ -478,7 +478,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         return _simulate(args, scenario, design, cfg, out)
 
 
-def _flown_config(value: str | None, design: Design, scenario: Any) -> tuple[str | None, str]:
+def _flown_config(value: str | None, design: Design, vehicle: Any) -> tuple[str | None, str]:
     """The configuration a flight takes and how to name it: ``--config FILE``; ``paper`` (the
     design's defaults: for the paper's design, the paper's gains); by default the tuned
     configuration of the ``crazyflie`` vehicle (hqsym/tuned/crazyflie.toml) when the paper's
@@ -489,7 +489,6 @@ def _flown_config(value: str | None, design: Design, scenario: Any) -> tuple[str
         return None, "the design's defaults" if not design.is_default else "the paper's gains"
     if value is not None:
         return value, value
-    vehicle = getattr(scenario, "vehicle", None)
     if design.is_default and vehicle is not None and vehicle.name.startswith("crazyflie"):
         return str(TUNED), "hqsym/tuned/crazyflie.toml (the crazyflie vehicle's tuned gains)"
     return None, "the design's defaults" if not design.is_default else "the paper's gains"
@@ -528,6 +527,9 @@ def _simulate(args: argparse.Namespace, scenario: Any, design: Design, cfg: Any,
                          "compiled runtime (c or c-f32)")  # fmt: skip
     if args.duration is not None:
         scenario = replace(scenario, duration=args.duration)
+    if cfg.rate_gain is not None and scenario.vehicle.actuators == "motors":
+        # the configuration's [rate_loop] gains fly the rate loop, as the adapter's kwx kwy kwz
+        scenario = replace(scenario, vehicle=replace(scenario.vehicle, rate_gain=cfg.rate_gain))
     say(
         f"flying {scenario.name} ({scenario.duration:g} s) on {scenario.vehicle.name} with "
         f"{args.config_label}"
@@ -679,6 +681,8 @@ def _variations_file(path: str) -> Any:
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from hqsym.simulation.scenario import ScenarioError, load_scenario
     from hqsym.simulation.tune import parse_measure, tune, write_report
     from hqsym.simulation.variations import VariationError
@@ -715,8 +719,16 @@ def _cmd_tune(args: argparse.Namespace) -> int:
                          "(e.g. crazyflie)")  # fmt: skip
     weights, space = _tune_settings(args.settings)
     design = _design(args)
+    config, config_label = _flown_config(args.config, design, vehicle)
+    try:
+        start = load_config(config, design=design)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    if start.rate_gain is not None:  # the start's [rate_loop] flies the rate loop
+        vehicle = replace(vehicle, rate_gain=start.rate_gain)
     dask = _dask_client("--dask", args.dask)
     say = _progress("tune", args)
+    say(f"starting from {config_label}")
     members = [1 if sc.variations is None and variations is None else args.samples
                for sc in scenarios]  # fmt: skip
     say.phase(f"differential evolution over {len(scenarios)} scenario(s) x {max(members)} "
@@ -728,7 +740,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
                       workers=args.workers, dask=dask,
                       weights=weights, space=space,
                       progress=say.step, variations=variations, samples=args.samples,
-                      measure=args.objective, rate_fraction=args.rate_fraction)  # fmt: skip
+                      measure=args.objective, rate_fraction=args.rate_fraction,
+                      start=start.params)  # fmt: skip
     except VariationError as exc:
         raise UsageError(str(exc)) from None
     except ValueError as exc:
@@ -1143,6 +1156,11 @@ def _parser() -> argparse.ArgumentParser:
     tn.add_argument("--rate-fraction", type=float, default=0.8, metavar="F",
                     help="the body rate must stay within this share of the gyro's range; a "
                     "candidate beyond it is penalised (default: 0.8)")  # fmt: skip
+    tn.add_argument("--config", metavar="FILE", default=None,
+                    help="the configuration to start from (its gains are the first candidate, "
+                    "its other parameters and [rate_loop] stay), or `paper` for the design's "
+                    "defaults; default: hqsym/tuned/crazyflie.toml for the paper's design on a "
+                    "crazyflie vehicle, else the design's defaults")  # fmt: skip
     tn.add_argument("--seed", type=int, default=0, help="optimiser seed (default: 0)")
     tn.add_argument("--workers", type=int, default=None,
                     help="processes (default: all cores)")  # fmt: skip

@@ -211,7 +211,7 @@ def test_bad_tune_settings_and_vehicle_files(tmp_path: Path, capsys, monkeypatch
 def test_tune_improves_on_the_defaults_and_passes_every_rule(tmp_path: Path, capsys) -> None:
     out = tmp_path / "cf.toml"
     argv = ["tune", "--vehicle", "crazyflie", "--scenarios", "recover-120", "--budget", "30",
-            "--seed", "3", "--workers", "2", "--out", str(out)]  # fmt: skip
+            "--seed", "3", "--workers", "2", "--config", "paper", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
     capsys.readouterr()
     report = json.loads(out.with_name("cf_report.json").read_text())
@@ -269,7 +269,33 @@ def test_simulate_on_the_crazyflie_flies_its_tuned_gains_and_says_so(
     assert "tuned" in capsys.readouterr().out
     assert flown["tuned"]["config"].startswith("hqsym/tuned/crazyflie.toml")
     assert flown["paper"]["config"] == "the paper's gains"
-    for label, params in (("tuned", load_config(TUNED).params), ("paper", Params())):
-        m = metrics(fly(sc, params, default_design(), "c"))
+    tuned = load_config(TUNED)
+    assert tuned.rate_gain is not None  # the tuned rate loop flies too: [rate_loop] kw per axis
+    on_tuned = replace(sc, vehicle=replace(sc.vehicle, rate_gain=tuned.rate_gain))
+    for label, scenario, params in (("tuned", on_tuned, tuned.params), ("paper", sc, Params())):
+        m = metrics(fly(scenario, params, default_design(), "c"))
         assert flown[label]["final_error_m"] == pytest.approx(m["final_error_m"], rel=1e-12)
     assert flown["tuned"]["final_error_m"] < 0.5 * flown["paper"]["final_error_m"]
+
+
+def test_tune_on_the_crazyflie_starts_from_its_tuned_configuration(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Without --config, tune on the crazyflie vehicle starts from hqsym/tuned/crazyflie.toml
+    (its gains the first candidate, its [rate_loop] flown) and says so; the result is never
+    worse than that start, and the written configuration carries the rate loop it flew."""
+    from hqsym.codegen.crazyflie import TUNED
+    from hqsym.config import load_config
+
+    out = tmp_path / "cf.toml"
+    argv = ["tune", "--vehicle", "crazyflie", "--scenarios", "step", "--budget", "10",
+            "--workers", "2", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    assert "starting from hqsym/tuned/crazyflie.toml" in capsys.readouterr().err
+    report = json.loads(out.with_name("cf_report.json").read_text())
+    tuned = load_config(TUNED)
+    before = report.get("params_before") or {}
+    for name in ("kp", "kv", "L", "K", "kq", "kz"):
+        assert before[name] == pytest.approx(getattr(tuned.params, name), rel=1e-12), name
+    assert report["objective"] <= report["objective_before"]
+    assert load_config(out).rate_gain == tuned.rate_gain

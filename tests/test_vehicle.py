@@ -191,3 +191,25 @@ def test_bad_vehicles_name_the_key(table: dict, words: tuple[str, ...]) -> None:
         parse_vehicle(table)
     for w in words:
         assert w in str(exc.value), (w, str(exc.value))
+
+
+def test_a_rate_gain_per_axis_reaches_the_compiled_rate_loop() -> None:
+    """``rate_gain`` takes one number or three; the compiled loop's torque about each axis is
+    J_i kw_i (omega_i - w_i) + (w x J w)_i with that axis's gain: a flight with the yaw gain
+    alone changed has the same roll and pitch torque before the yaw error couples back, and a
+    different yaw torque."""
+    from hqsym.scenario import builtin, fly
+
+    v = preset("crazyflie")
+    assert v.rate_gains == (200.0, 200.0, 200.0)
+    three = replace(v, rate_gain=(140.0, 140.0, 12.5))
+    assert three.rate_gains == (140.0, 140.0, 12.5)
+    for bad in ((1.0, 2.0), (0.5, 1.0, 1.0), (1.0, float("nan"), 1.0)):
+        with pytest.raises(VehicleError, match="rate_gain"):
+            replace(v, rate_gain=bad)
+    sc = replace(builtin("circle-yaw-flip"), duration=0.2)
+    a = fly(replace(sc, vehicle=replace(sc.vehicle, rate_gain=(140.0, 140.0, 140.0))))
+    b = fly(replace(sc, vehicle=replace(sc.vehicle, rate_gain=(140.0, 140.0, 12.5))))
+    # the first command, from the same state: roll/pitch torque equal, yaw torque scaled by kw_z
+    np.testing.assert_array_equal(a["torque"][0, :2], b["torque"][0, :2])
+    assert a["torque"][0, 2] != b["torque"][0, 2]

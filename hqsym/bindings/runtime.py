@@ -405,7 +405,7 @@ class _Lib:
             (ctypes.Structure,),
             {"_fields_": [("n_sim", ctypes.c_int32), ("every", ctypes.c_int32),
                           ("dt", ctypes.c_double), ("J_ctl", ctypes.c_double * 3),
-                          ("kw", ctypes.c_double), ("gyro_range", ctypes.c_double),
+                          ("kw", ctypes.c_double * 3), ("gyro_range", ctypes.c_double),
                           ("tau_max", ctypes.c_double * 3),
                           ("b", ctypes.c_double * 3), ("gyro_bias", ctypes.c_double * 3),
                           ("delay", ctypes.c_int32)]},
@@ -832,7 +832,7 @@ def vehicle_run(
     every: int,
     dt: float,
     J_ctl: tuple[float, float, float],
-    kw: float,
+    kw: float | tuple[float, float, float],
     b: np.ndarray,
     meas_noise: np.ndarray | None = None,
     faults: np.ndarray | None = None,
@@ -842,12 +842,13 @@ def vehicle_run(
     disturbance: np.ndarray | None = None,
 ) -> np.ndarray:
     """Fly ``controller`` on ``vehicle`` in C (``hqsym_vehicle_run``): the body-rate loop
-    (``J_ctl`` [kg m^2], ``kw`` [1/s]) on the gyro (the true rate plus ``gyro_noise``
-    ``(n_ctrl, 3)`` [rad/s] and ``gyro_bias`` [rad/s], clipped at the vehicle's range, the bias
-    subtracted), the mixer and motors, the rigid body; the controller is given the measurement
-    of ``delay`` controller ticks before (at most :data:`VEHICLE_MAX_DELAY`). ``b`` [m/s^2] is
-    the constant world disturbance, or ``disturbance`` ``(n_sim, 3)`` one per stabilizer tick.
-    ``x0`` is ``[p, v, q, w]`` (13, hqsym's frames); returns the ``(n_ctrl, 50)`` log."""
+    (``J_ctl`` [kg m^2], ``kw`` [1/s], one gain or one per body axis) on the gyro (the true
+    rate plus ``gyro_noise`` ``(n_ctrl, 3)`` [rad/s] and ``gyro_bias`` [rad/s], clipped at the
+    vehicle's range, the bias subtracted), the mixer and motors, the rigid body; the controller
+    is given the measurement of ``delay`` controller ticks before (at most
+    :data:`VEHICLE_MAX_DELAY`). ``b`` [m/s^2] is the constant world disturbance, or
+    ``disturbance`` ``(n_sim, 3)`` one per stabilizer tick. ``x0`` is ``[p, v, q, w]`` (13,
+    hqsym's frames); returns the ``(n_ctrl, 50)`` log."""
     lib = controller._lib
     n_ctrl = (n_sim + every - 1) // every
     if isinstance(delay, bool) or not isinstance(delay, int) or not (
@@ -866,8 +867,9 @@ def vehicle_run(
         return out.ctypes.data_as(ctypes.POINTER(ctype))
 
     veh = fill_vehicle(lib.vehicle(), vehicle)
-    loop = lib.vehicle_loop(n_sim=n_sim, every=every, dt=dt, kw=kw,
+    loop = lib.vehicle_loop(n_sim=n_sim, every=every, dt=dt,
                             gyro_range=math.radians(vehicle.gyro_range))  # fmt: skip
+    loop.kw[:] = [float(kw)] * 3 if isinstance(kw, (int, float)) else [float(k) for k in kw]
     loop.J_ctl[:] = [float(x) for x in J_ctl]
     loop.tau_max[:] = [0.0 if math.isinf(x) else float(x) for x in vehicle.torque_limits]
     loop.b[:] = [float(x) for x in b]

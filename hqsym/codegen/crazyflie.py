@@ -190,8 +190,7 @@ def rate_gain_defaults(
             raise CrazyflieError(f"tuned configuration: {exc}") from None
         if cfg.rate_gain is not None:
             return cfg.rate_gain
-    k = float(_vehicle().rate_gain)
-    return (k, k, k)
+    return _vehicle().rate_gains
 
 
 def adapter_defines() -> dict[str, float]:
@@ -204,7 +203,7 @@ def adapter_defines() -> dict[str, float]:
         "JXX": float(v.inertia[0]),
         "JYY": float(v.inertia[1]),
         "JZZ": float(v.inertia[2]),
-        "KW": float(v.rate_gain),
+        "KW": float(v.rate_gains[0]),
         "TAU_MAX_XY": tau[0],
         "TAU_MAX_Z": tau[2],
         "GYRO_RANGE": float(v.gyro_range),

@@ -93,9 +93,9 @@ class Vehicle:
     battery below the voltage the compensation assumes)"""
     gyro_range: float = 2000.0
     """largest body rate the gyro measures, per axis [deg/s]; beyond it the reading clips"""
-    rate_gain: float = 200.0
+    rate_gain: float | tuple[float, float, float] = 200.0
     """gain of the body-rate loop that turns the law's omega into torque [1/s] (the adapter's
-    ``kw``)"""
+    ``kw``): one number for every body axis, or three (x, y, z: the adapter's ``kwx kwy kwz``)"""
     stabilizer_rate: int = 1000
     """rate of the stabilizer loop: the simulation step and the motor updates [Hz]"""
     controller_rate: int = 500
@@ -116,9 +116,17 @@ class Vehicle:
                                "'battery-compensated'")  # fmt: skip
         for name, lo, hi in (("mass", 1e-4, 1e4), ("arm_length", 1e-3, 10.0),
                              ("thrust_to_torque", 1e-5, 1.0), ("thrust_max", 1e-4, 1e4),
-                             ("battery_voltage", 0.5, 100.0), ("rate_gain", 1.0, 1e4),
+                             ("battery_voltage", 0.5, 100.0),
                              ("gyro_range", 1.0, 1e5)):  # fmt: skip
             _number(name, getattr(self, name), lo, hi)
+        gains = self.rate_gain
+        if isinstance(gains, (tuple, list)):
+            if len(gains) != 3:
+                raise VehicleError(f"vehicle rate_gain = {gains!r}: one number or three (x, y, z)")
+            object.__setattr__(self, "rate_gain", tuple(_number(f"rate_gain[{i}]", g, 1.0, 1e4)
+                                                        for i, g in enumerate(gains)))  # fmt: skip
+        else:
+            _number("rate_gain", gains, 1.0, 1e4)
         _number("thrust_min", self.thrust_min, 0.0, self.thrust_max)
         _number("motor_time_constant", self.motor_time_constant, 0.0, 10.0)
         _number("battery_thrust_scale", self.battery_thrust_scale, 0.1, 2.0)
@@ -162,6 +170,14 @@ class Vehicle:
                 )
 
     # ---- derived limits
+
+    @property
+    def rate_gains(self) -> tuple[float, float, float]:
+        """The body-rate loop's gain per body axis x, y, z [1/s]."""
+        g = self.rate_gain
+        if isinstance(g, tuple):
+            return (float(g[0]), float(g[1]), float(g[2]))
+        return (float(g), float(g), float(g))
 
     @property
     def motor_thrust_limit(self) -> float:

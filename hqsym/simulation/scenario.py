@@ -181,7 +181,7 @@ class FlightScenario:
             duration=self.duration, b=self.disturbance,
             p_offset=(float(off[0]), float(off[1]), float(off[2])), v0=self.velocity, q0=q,
             noise=self.noise, seed=self.seed, vehicle=self.vehicle, w0=self.rate,
-            faults=self.faults, J=self.vehicle.inertia, k_w=self.vehicle.rate_gain,
+            faults=self.faults, J=self.vehicle.inertia, k_w=self.vehicle.rate_gains[0],
             options=options if options is not None else RuntimeOptions(), gusts=self.gusts,
             estimate_delay=self.estimate_delay, gyro_noise=self.gyro_noise,
             gyro_bias=(math.radians(self.gyro_bias[0]), math.radians(self.gyro_bias[1]),

@@ -442,7 +442,7 @@ def _simulate_vehicle(
             disturbance += g.at(t_sim)
     v = sc.vehicle
     log = vehicle_run(ctl, v, inp.setpoints, np.r_[x10, np.asarray(sc.w0, dtype=float)],
-                      inp.n_sim, inp.every, 1.0 / sc.sim_rate, v.inertia, v.rate_gain,
+                      inp.n_sim, inp.every, 1.0 / sc.sim_rate, v.inertia, v.rate_gains,
                       np.asarray(sc.b, dtype=float), noise, faults, gyro_noise,
                       (float(sc.gyro_bias[0]), float(sc.gyro_bias[1]), float(sc.gyro_bias[2])),
                       sc.estimate_delay_ticks, disturbance)  # fmt: skip

@@ -393,10 +393,16 @@ def _log_share(lo: float, hi: float, x: float) -> float:
     return (math.log(x) - math.log(lo)) / (math.log(hi) - math.log(lo))
 
 
-def space_for(design: Design, vehicle: Vehicle, space: dict[str, tuple[float, float]]) -> TuneSpace:
+def space_for(
+    design: Design,
+    vehicle: Vehicle,
+    space: dict[str, tuple[float, float]],
+    start: Params | None = None,
+) -> TuneSpace:
     """The :class:`TuneSpace` of ``space`` for ``design`` on ``vehicle``: ``b_max`` at the
     vehicle's envelope, ``K`` above ``K_MARGIN b_max``, ``z_max``, ``b1_max`` and Assumption 4
-    kept (see the module). Raises :class:`ValueError` (one line) when no gain fits."""
+    kept (see the module); the parameters not searched are ``start``'s (default: the design's
+    defaults), ``m`` the vehicle's. Raises :class:`ValueError` (one line) when no gain fits."""
     for name, (lo, hi) in space.items():
         if name not in design.param_names or name in ("m", "g", "b_max"):
             raise ValueError(f"tune space: {name!r} is not a gain of design {design.prefix}"
@@ -404,7 +410,8 @@ def space_for(design: Design, vehicle: Vehicle, space: dict[str, tuple[float, fl
                                 if name == "b_max" else ""))  # fmt: skip
         if not (0 < lo < hi):
             raise ValueError(f"tune space {name} = [{lo!r}, {hi!r}]: need 0 < low < high")
-    base = replace(design.default_params(), m=vehicle.mass).as_dict()
+    base = replace(start if start is not None else design.default_params(),
+                   m=vehicle.mass).as_dict()  # fmt: skip
     env = max(vehicle.disturbance_envelope)
     if env > 0:
         base["b_max"] = env
@@ -520,6 +527,7 @@ def tune(
     samples: int = 8,
     measure: str = "worst",
     rate_fraction: float = RATE_FRACTION,
+    start: Params | None = None,
 ) -> TuneResult:
     """Differential evolution over ``space`` (default :data:`DEFAULT_SPACE`) for ``design`` on
     ``vehicle``: exactly ``budget`` objective evaluations (``progress(done, budget)`` counts
@@ -527,8 +535,9 @@ def tune(
     ``distributed.Client``), each flying ``samples`` members of every scenario's family
     (:func:`family`; ``variations`` for the scenarios without their own), the objective the sum
     of each scenario's ``measure`` (``worst`` or ``cvar:ALPHA``). Deterministic for ``seed``.
-    The result is checked by every rule and by ``hqsym verify`` (``verify_n`` states) at the
-    tuned parameters."""
+    The search starts from ``start`` (default: the design's defaults): its gains are the first
+    candidate (so the result is never worse), its other parameters stay. The result is checked
+    by every rule and by ``hqsym verify`` (``verify_n`` states) at the tuned parameters."""
     from scipy.optimize import differential_evolution
     from scipy.stats import qmc
 
@@ -539,13 +548,14 @@ def tune(
         raise ValueError(f"rate fraction = {rate_fraction!r}: must lie in (0, 1]")
     if isinstance(samples, bool) or not isinstance(samples, int) or not 1 <= samples <= 4096:
         raise ValueError(f"samples = {samples!r}: must lie in [1, 4096]")
-    sp = space_for(d, vehicle, dict(space if space is not None else DEFAULT_SPACE))
+    sp = space_for(d, vehicle, dict(space if space is not None else DEFAULT_SPACE), start)
     pop, gens, extra = population(budget, len(sp.names))
     flights = tuple(on_vehicle(s, vehicle) for s in scenarios)
     fams = [family(s, variations, samples, seed) for s in flights]
     families = tuple(tuple(f for _, f in fam) for fam in fams)
     task = _Task(sp, vehicle, flights, families, w, measure, float(rate_fraction))
-    defaults = {**dict(sp.base), **{n: getattr(d.default_params(), n) for n in sp.names}}
+    first = start if start is not None else d.default_params()
+    defaults = {**dict(sp.base), **{n: getattr(first, n) for n in sp.names}}
     u0 = sp.shares(defaults)
     n = len(sp.names)
     sobol = qmc.Sobol(n, scramble=True, rng=seed).random_base2(
@@ -661,6 +671,9 @@ def config_text(result: TuneResult, design: Design, vehicle: Vehicle, command: s
         elif not mark and name in ("z_max", "b1_max", "K") and value != base[name]:
             mark = "  # kept inside the rules for b_max"
         lines.append(f"{name} = {value!r}{mark}")
+    if vehicle.actuators == "motors":  # the rate loop the gains were flown with (not tuned)
+        kw = ", ".join(repr(k) for k in vehicle.rate_gains)
+        lines += ["", "[rate_loop]", f"kw = [{kw}]  # the rate loop flown (kwx kwy kwz)"]
     return "\n".join(lines) + "\n"
 
 

@@ -121,11 +121,11 @@ int hqsym_vehicle_run(hqsym_controller_t *ctl, const hqsym_vehicle_t *veh,
                 Jw[i] = loop->J_ctl[i] * wm[i];
             }
             if (gyro_ok) {
-                tau[0] = loop->J_ctl[0] * loop->kw * ((double)out.omega[0] - wm[0]) +
+                tau[0] = loop->J_ctl[0] * loop->kw[0] * ((double)out.omega[0] - wm[0]) +
                          (wm[1] * Jw[2] - wm[2] * Jw[1]);
-                tau[1] = loop->J_ctl[1] * loop->kw * ((double)out.omega[1] - wm[1]) +
+                tau[1] = loop->J_ctl[1] * loop->kw[1] * ((double)out.omega[1] - wm[1]) +
                          (wm[2] * Jw[0] - wm[0] * Jw[2]);
-                tau[2] = loop->J_ctl[2] * loop->kw * ((double)out.omega[2] - wm[2]) +
+                tau[2] = loop->J_ctl[2] * loop->kw[2] * ((double)out.omega[2] - wm[2]) +
                          (wm[0] * Jw[1] - wm[1] * Jw[0]);
             } else { /* no rate loop without a gyro: coast, as the adapter */
                 tau[0] = tau[1] = tau[2] = 0;

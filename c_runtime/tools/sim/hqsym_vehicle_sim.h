@@ -27,7 +27,8 @@ typedef struct {
     int32_t every;      /**< stabilizer ticks per controller tick */
     double dt;          /**< stabilizer tick [s] */
     double J_ctl[3];    /**< the rate loop's inertia (the controller's estimate) [kg m^2] */
-    double kw;          /**< rate loop gain [1/s]: tau = J kw (omega - w) + w x J w */
+    double kw[3];       /**< rate loop gain per body axis [1/s]: tau_i = J_i kw_i (omega_i - w_i)
+                             + (w x J w)_i */
     double gyro_range;  /**< the gyro clips each axis there [rad/s] */
     double tau_max[3];  /**< per-axis torque bound of the rate loop [N m] (the Crazyflie
                              adapter's tauMax: what the motors can produce); 0 = none */
