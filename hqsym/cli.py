@@ -494,6 +494,17 @@ def _flown_config(value: str | None, design: Design, vehicle: Any) -> tuple[str 
     return None, "the design's defaults" if not design.is_default else "the paper's gains"
 
 
+def _with_rate_loop(vehicle: Any, cfg: Any) -> Any:
+    """``vehicle`` with the configuration's ``[rate_loop]`` (gains, lead) where it has one."""
+    from dataclasses import replace
+
+    if cfg.rate_gain is not None:
+        vehicle = replace(vehicle, rate_gain=cfg.rate_gain)
+    if cfg.lead != (0.0, 1.0):
+        vehicle = replace(vehicle, lead_motor_tau=cfg.lead[0], lead_ratio=cfg.lead[1])
+    return vehicle
+
+
 def _check_precision(design: Design, backend: str, flag: str) -> None:
     """The C backends ``c`` and ``c-f32`` need the design to emit double and float32 C."""
     variant = {"c": "double", "c-f32": "float32"}.get(backend)
@@ -527,9 +538,9 @@ def _simulate(args: argparse.Namespace, scenario: Any, design: Design, cfg: Any,
                          "compiled runtime (c or c-f32)")  # fmt: skip
     if args.duration is not None:
         scenario = replace(scenario, duration=args.duration)
-    if cfg.rate_gain is not None and scenario.vehicle.actuators == "motors":
-        # the configuration's [rate_loop] gains fly the rate loop, as the adapter's kwx kwy kwz
-        scenario = replace(scenario, vehicle=replace(scenario.vehicle, rate_gain=cfg.rate_gain))
+    if scenario.vehicle.actuators == "motors":
+        # the configuration's [rate_loop] flies the rate loop, as the adapter's kw* and lead
+        scenario = replace(scenario, vehicle=_with_rate_loop(scenario.vehicle, cfg))
     say(
         f"flying {scenario.name} ({scenario.duration:g} s) on {scenario.vehicle.name} with "
         f"{args.config_label}"
@@ -681,7 +692,6 @@ def _variations_file(path: str) -> Any:
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    from dataclasses import replace
 
     from hqsym.simulation.scenario import ScenarioError, load_scenario
     from hqsym.simulation.tune import parse_measure, tune, write_report
@@ -724,8 +734,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         start = load_config(config, design=design)
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
-    if start.rate_gain is not None:  # the start's [rate_loop] flies the rate loop
-        vehicle = replace(vehicle, rate_gain=start.rate_gain)
+    vehicle = _with_rate_loop(vehicle, start)  # the start's [rate_loop] flies the rate loop
     dask = _dask_client("--dask", args.dask)
     say = _progress("tune", args)
     say(f"starting from {config_label}")

@@ -631,3 +631,91 @@ def test_the_rate_loop_gains_of_a_configuration_become_the_adapters_defaults(
     text = (tmp_path / "out" / "crazyflie" / "soft_crazyflie.c").read_text()
     for line in ("c->cf.kw[0] = 90.0f;", "c->cf.kw[1] = 91.0f;", "c->cf.kw[2] = 12.5f;"):
         assert line in text, line
+
+
+# ---------------------------------------------------------------- the rate loop's lead -----
+
+LEAD_PROBE = r"""
+#include <stdio.h>
+#include <string.h>
+#include "controller.h"
+#include "hqsym_crazyflie.h"
+int main(int argc, char **argv) {
+    hqsym_cf_t *cf = hqsym_cf_instance();
+    control_t control;
+    setpoint_t sp;
+    sensorData_t sn;
+    state_t st;
+    uint32_t tick;
+    if (argc != 3) {
+        return 2;
+    }
+    memset(&sp, 0, sizeof(sp));
+    memset(&st, 0, sizeof(st));
+    memset(&sn, 0, sizeof(sn));
+    *hqsym_cf_param(cf, "motorTau") = (float)atof(argv[1]);
+    *hqsym_cf_param(cf, "leadRatio") = (float)atof(argv[2]);
+    controllerOutOfTreeInit();
+    if (!controllerOutOfTreeTest()) {
+        printf("init %d\n", cf->param_status);
+        return 0;
+    }
+    sp.mode.x = sp.mode.y = sp.mode.z = modeAbs;
+    sp.position.z = 1.0f;
+    st.position.z = 1.0f;
+    st.attitudeQuaternion.w = 1.0f;
+    for (tick = 0; tick < 40; tick += 2) { /* 500 Hz ticks, a rate step the loop answers */
+        sn.gyro.x = tick < 10 ? 0.0f : 30.0f;
+        sn.gyro.y = tick < 10 ? 0.0f : -20.0f;
+        sn.gyro.z = 10.0f;
+        st.position.x = 0.001f * (float)tick; /* a moving estimate: not frozen */
+        controllerOutOfTree(&control, &sp, &sn, &st, tick);
+        printf("%.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", cf->out.omega[0], cf->out.omega[1],
+               cf->out.omega[2], sn.gyro.x, sn.gyro.y, sn.gyro.z, control.torqueX,
+               control.torqueY, control.torqueZ);
+    }
+    return 0;
+}
+"""
+
+
+def test_the_adapters_lead_is_the_documented_filter(tmp_path: Path) -> None:
+    """motorTau, leadRatio: the torque of each 500 Hz tick is des + (1/r - 1) (des - lp) with lp
+    the backward-Euler low-pass of des (time constant r motorTau), des the clipped rate loop's
+    torque, all recomputed here from the logged omega and gyro (float32: rtol 1e-4); (0, 1) is
+    no lead; a motorTau beyond 0.2 s or a leadRatio below 0.1 is refused at init."""
+    if FW is None or CC is None:
+        pytest.skip("set CRAZYFLIE_FIRMWARE_DIR to test the Crazyflie adapter")
+    src = tmp_path / "probe.c"
+    src.write_text(
+        LEAD_PROBE.replace("#include <stdio.h>", "#include <stdio.h>\n#include <stdlib.h>")
+    )
+    exe = tmp_path / "probe"
+    flags = [f for f in firmware_flags("hqsym") if f != "-Os"] + ["-O2"]
+    proc = subprocess.run([CC, *flags, *includes(GEN), str(src), *map(str, sources(GEN, "hqsym")),
+                           "-lm", "-o", str(exe)], capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    d = adapter_defines()
+    J = np.array([d["JXX"], d["JYY"], d["JZZ"]])
+    from hqsym.codegen.crazyflie import rate_gain_defaults
+
+    kw = np.array(rate_gain_defaults(default_design()))
+    lim = np.array([d["TAU_MAX_XY"], d["TAU_MAX_XY"], d["TAU_MAX_Z"]])
+    flip = np.array([1.0, -1.0, -1.0])  # firmware frame <-> hqsym's
+    for tau_m, ratio in ((0.035, 0.3), (0.0, 1.0), (0.05, 0.6)):
+        out = subprocess.run([str(exe), repr(tau_m), repr(ratio)], capture_output=True,
+                             text=True, check=True).stdout  # fmt: skip
+        rows = np.array([[float(x) for x in ln.split()] for ln in out.splitlines()])
+        lead = tau_m > 0 and ratio < 1
+        a = 0.002 / (ratio * tau_m + 0.002) if lead else 1.0
+        boost = 1.0 / ratio - 1.0 if lead else 0.0
+        lp = np.zeros(3)
+        for row in rows:
+            omega, w = row[0:3], np.radians(row[3:6]) * flip
+            des = np.clip(J * kw * (omega - w) + np.cross(w, J * w), -lim, lim)
+            lp = lp + a * (des - lp)
+            tau = np.clip(des + boost * (des - lp), -lim, lim) * flip
+            np.testing.assert_allclose(row[6:9], tau, rtol=1e-4, atol=1e-9)
+    for bad in (("0.3", "0.5"), ("0.03", "0.05"), ("nan", "0.5"), ("0.03", "1.5")):
+        out = subprocess.run([str(exe), *bad], capture_output=True, text=True, check=True).stdout
+        assert out.strip() == f"init {2}", bad  # HQSYM_ERR_PARAM: kept out

@@ -225,3 +225,21 @@ def test_rate_loop_table_gives_the_rate_gains_per_axis() -> None:
         with pytest.raises(ConfigError, match=re.escape(word)) as exc:
             parse_config({"rate_loop": bad})
         assert "rate_loop" in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_rate_loop_lead_keys() -> None:
+    """``[rate_loop] motor_tau`` [0, 0.2] s and ``lead_ratio`` [0.1, 1], together or not at all;
+    without them no lead, ``(0, 1)``."""
+    from hqsym.config import ConfigError, parse_config
+
+    assert parse_config({}).lead == (0.0, 1.0)
+    cfg = parse_config({"rate_loop": {"kw": 100, "motor_tau": 0.035, "lead_ratio": 0.3}})
+    assert cfg.lead == (0.035, 0.3) and cfg.rate_gain == (100.0, 100.0, 100.0)
+    assert parse_config({"rate_loop": {"motor_tau": 0.02, "lead_ratio": 0.5}}).rate_gain is None
+    for bad, word in (({"motor_tau": 0.03}, "go together"),
+                      ({"motor_tau": 0.3, "lead_ratio": 0.5}, "[0, 0.2]"),
+                      ({"motor_tau": 0.03, "lead_ratio": 0.05}, "[0.1, 1]"),
+                      ({"motor_tau": -0.01, "lead_ratio": 0.5}, "[0, 0.2]")):  # fmt: skip
+        with pytest.raises(ConfigError, match=re.escape(word)) as exc:
+            parse_config({"rate_loop": bad})
+        assert "\n" not in str(exc.value)

@@ -35,9 +35,9 @@ CF = preset("crazyflie")
 HOVER = Hover(position=(0.0, 0.0, -1.0))
 
 
-def _flight(duration: float = 0.1, **kw: object) -> dict[str, np.ndarray]:
+def _flight(duration: float = 0.1, vehicle: Vehicle = CF, **kw: object) -> dict[str, np.ndarray]:
     sc = Scenario(reference=HOVER, params=replace(default_design().default_params(), m=CF.mass),
-                  vehicle=CF, duration=duration, q0=(1.0, 0.0, 0.0, 0.0), **kw)  # type: ignore[arg-type]  # fmt: skip
+                  vehicle=vehicle, duration=duration, q0=(1.0, 0.0, 0.0, 0.0), **kw)  # type: ignore[arg-type]  # fmt: skip
     return simulate(sc, "c")
 
 
@@ -45,11 +45,12 @@ def _flight(duration: float = 0.1, **kw: object) -> dict[str, np.ndarray]:
 
 
 def test_the_gyro_clips_then_the_calibration_subtracts_the_bias() -> None:
-    """True 2500 deg/s, range 2000, bias -0.5: raw = clip(2499.5) = 2000, reading 2000.5 deg/s,
-    and the rate loop acts on it (the torque is the adapter's law of that reading)."""
+    """True 2500 deg/s, range 2000, bias -0.5: raw = clip(2499.5) = 2000, the driver's reading
+    2000.5 deg/s, which the adapter clamps to the range: the rate loop acts on 2000 deg/s (the
+    torque is the adapter's law of that reading)."""
     res = _flight(w0=(math.radians(2500.0), 0.0, 0.0),
                   gyro_bias=(math.radians(-0.5), 0.0, 0.0))  # fmt: skip
-    assert math.degrees(res["w_gyro"][0, 0]) == pytest.approx(2000.5, rel=1e-13)
+    assert math.degrees(res["w_gyro"][0, 0]) == pytest.approx(2000.0, rel=1e-13)
     assert res["w"][0, 0] == pytest.approx(math.radians(2500.0), rel=1e-15)
     # away from the clip the bias cancels: the reading is the true rate
     res = _flight(w0=(math.radians(100.0), 0.0, 0.0),
@@ -322,3 +323,23 @@ def test_tune_over_a_family_improves_the_worst_case_deterministically() -> None:
     assert len(a.family_after[sc.name]) == 3 and a.members[sc.name][0] == "nominal"
     assert a.params.b_max == 2.5 and a.params.K >= 2.75 - 1e-12
     assert a.verify_passed is True
+
+
+def test_the_rate_loops_lead_is_the_adapters() -> None:
+    """With lead_motor_tau and lead_ratio, the torque is des + (1/r - 1) (des - lp), lp the
+    backward-Euler low-pass of des with time constant r tau over the controller tick, clipped
+    at tauMax after; des is the rate loop's torque, clipped first. Recomputed from the log."""
+    lead = replace(CF, lead_motor_tau=0.03, lead_ratio=0.3)
+    res = _flight(vehicle=lead, w0=(3.0, -2.0, 1.0))
+    J, kw, lim = np.array(CF.inertia), CF.rate_gains[0], np.array(CF.torque_limits)
+    dt = 1.0 / CF.controller_rate
+    a, boost = dt / (0.3 * 0.03 + dt), 1.0 / 0.3 - 1.0
+    lp = np.zeros(3)
+    for k in range(len(res["t"])):
+        wm = res["w_gyro"][k]
+        des = np.clip(J * kw * (res["omega"][k] - wm) + np.cross(wm, J * wm), -lim, lim)
+        lp = lp + a * (des - lp)
+        tau = np.clip(des + boost * (des - lp), -lim, lim)
+        np.testing.assert_allclose(res["torque"][k], tau, rtol=1e-12, atol=1e-18)
+    plain = _flight(w0=(3.0, -2.0, 1.0))
+    assert not np.array_equal(plain["torque"], res["torque"])

@@ -39,14 +39,17 @@ from hqsym.simulation import peers
 FAMILY: list[dict[str, Any]] = [
     {"lag": 0.0}, {"lag": 0.02}, {"lag": 0.03}, {"lag": 0.04}, {"lag": 0.05},
     {"mass": 1.25}, {"mass": 0.85}, {"batt": 0.85}, {"inertia": 0.7}, {"inertia": 1.5},
-    {"eff": (0.8, 1.0, 1.0, 1.0)},
+    {"eff": (0.8, 1.0, 1.0, 1.0)}, {"delay": 0.02},
+    {"lag": 0.03, "imu": "bmi088"}, {"lag": 0.05, "imu": "bmi088"},
 ]  # fmt: skip
-"""The members: one change each from the nominal (mass +4 % of the controller's estimate)."""
+"""The members: one change each from the nominal (mass +4 % of the controller's estimate; the
+raw IMU), and the motor lag behind the BMI088 driver's low-pass filters."""
 CASES = [("recover-170", 0.0), ("step", 0.0), ("circle-yaw-flip", 178.0),
          ("circle-yaw-flip", -178.0)]  # fmt: skip
-SPACE = [("kp", 10, 25), ("kv", 4.5, 8.5), ("L", 2.2, 2.85), ("kq", 12, 17), ("kz", 0.4, 1.5),
-         ("delta", 0.12, 0.35), ("kwxy", 60, 140), ("kwz", 11, 22)]  # fmt: skip
-START = (15.07, 6.05, 2.6985, 14.5, 0.8, 0.171, 84.3, 15.72)
+SPACE = [("kp", 10, 25), ("kv", 4.5, 8.5), ("L", 2.2, 2.85), ("kq", 12, 19), ("kz", 0.4, 1.5),
+         ("delta", 0.12, 0.35), ("kwxy", 60, 200), ("kwz", 8, 30), ("motorTau", 0.01, 0.06),
+         ("leadRatio", 0.2, 0.8)]  # fmt: skip
+START = (14.72, 5.82, 2.726, 13.32, 0.791, 0.125, 139.9, 12.39, 0.035, 0.3)
 FIXED = {"K": 2.8, "bMax": 2.5, "zMax": 8.0}
 SHIPPED = {"kp": 14.716157070810684, "kv": 5.821085933728302, "L": 2.725754335972427,
            "kq": 13.319777734508843, "kz": 0.7910108518943123, "delta": 0.12524858702913338,
@@ -85,13 +88,17 @@ class Family:
                         motor_effectiveness=c.get("eff", (1.0, 1.0, 1.0, 1.0)),
                         inertia=tuple(c.get("inertia", 1.0) * x for x in base.inertia))  # fmt: skip
             self.files[i] = peers.write_vehicle(v, tmp / f"member{i}.txt")
+        self.options = {i: peers.SitlOptions(imu=c.get("imu", "raw"),
+                                             estimate_delay=c.get("delay", 0.0))
+                        for i, c in enumerate(FAMILY)}  # fmt: skip
 
     def fly(self, params: dict[str, float]) -> list[tuple[dict[str, Any], str, dict[str, Any]]]:
         out = []
         for i, c in enumerate(FAMILY):
             for sc, yaw in CASES:
                 f = peers.Flight("hqsym", sc, yaw, c.get("lag", 0.0))
-                row = peers.fly(self.exe, f, self.files[i], hqsym_params=params)
+                row = peers.fly(self.exe, f, self.files[i], hqsym_params=params,
+                                options=self.options[i])  # fmt: skip
                 out.append((c, sc + (f"{yaw:+g}" if yaw else ""), row))
         return out
 
@@ -105,7 +112,7 @@ def limits(c: dict[str, Any], k: str) -> tuple[float, float, float]:
         fin = fin * 1.5 if circle else 0.005
     elif "mass" in c or "batt" in c:
         lost, t5, fin = lost * 1.5, t5 * 1.5, 0.005
-    elif "inertia" in c or "eff" in c:
+    elif "inertia" in c or "eff" in c or "delay" in c:
         lost, t5, fin = lost * 1.5, t5 * 1.5, fin * 1.5
     return lost, t5, fin
 
@@ -139,7 +146,9 @@ def _metrics(r: dict[str, Any], duration: float) -> dict[str, float]:
 
 def _label(c: dict[str, Any]) -> str:
     if "lag" in c:
-        return f"lag{round(1000 * c['lag'])}ms"
+        return f"lag{round(1000 * c['lag'])}ms" + (f" {c['imu']}" if "imu" in c else "")
+    if "delay" in c:
+        return f"delay{round(1000 * c['delay'])}ms"
     key, value = next(iter(c.items()))
     return f"{key}{value[0] if isinstance(value, tuple) else value:g}"
 
@@ -149,6 +158,7 @@ def write(out: Path, values: dict[str, float], fam: Family, evaluations: int, co
     design = default_design()
     params = {PARAM_OF[k]: v for k, v in {**FIXED, **values}.items() if k in PARAM_OF}
     kw = (values["kwxy"], values["kwxy"], values["kwz"])
+    lead = (values.get("motorTau", 0.0), values.get("leadRatio", 1.0))
     new, old = fam.fly(sitl_params(values)), fam.fly(PREVIOUS)
     lines = ["# hqsym: gains of design hqsym for vehicle crazyflie, worst case over a family on "
              "the peers SITL", f"# {command}",
@@ -161,6 +171,9 @@ def write(out: Path, values: dict[str, float], fam: Family, evaluations: int, co
             continue
         lines.append(f"{name} = {value!r}" + ("  # tuned" if name in params else ""))
     lines += ["", "[rate_loop]", f"kw = [{kw[0]!r}, {kw[1]!r}, {kw[2]!r}]  # tuned: kwx kwy kwz"]
+    if lead != (0.0, 1.0):
+        lines += [f"motor_tau = {lead[0]!r}  # tuned: the lead's motorTau [s]",
+                  f"lead_ratio = {lead[1]!r}  # tuned: leadRatio"]  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
     before, after = {}, {}
@@ -174,6 +187,7 @@ def write(out: Path, values: dict[str, float], fam: Family, evaluations: int, co
     report = {"design": "hqsym", "vehicle": preset("crazyflie").describe(),
               "objective_before": cost(old), "objective": cost(new), "evaluations": evaluations,
               "params": full, "tuned": sorted(params), "rate_loop_kw": list(kw),
+              "rate_loop_lead": list(lead),
               "before": before, "after": after, "verify_passed": rep.passed,
               "verify_failed_rows": rep.failed(), "simulator": "peers SITL",
               "family": [_label(c) for c in FAMILY]}  # fmt: skip

@@ -80,6 +80,8 @@ PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, tauMaxX, &hqsym_cf_self.staged.cf.tau_max[0
 PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, tauMaxY, &hqsym_cf_self.staged.cf.tau_max[1], &hqsym_param_written)
 PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, tauMaxZ, &hqsym_cf_self.staged.cf.tau_max[2], &hqsym_param_written)
 PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, h0, &hqsym_cf_self.staged.cf.h0, &hqsym_param_written)
+PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, motorTau, &hqsym_cf_self.staged.cf.motor_tau, &hqsym_param_written)
+PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, leadRatio, &hqsym_cf_self.staged.cf.lead_ratio, &hqsym_param_written)
 PARAM_GROUP_STOP(hqsym)
 
 LOG_GROUP_START(hqsym)

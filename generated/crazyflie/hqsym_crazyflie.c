@@ -104,6 +104,8 @@ static const param_entry_t PARAMS[] = {
     {"tauMaxY", offsetof(hqsym_cf_config_t, cf.tau_max[1])},
     {"tauMaxZ", offsetof(hqsym_cf_config_t, cf.tau_max[2])},
     {"h0", offsetof(hqsym_cf_config_t, cf.h0)},
+    {"motorTau", offsetof(hqsym_cf_config_t, cf.motor_tau)},
+    {"leadRatio", offsetof(hqsym_cf_config_t, cf.lead_ratio)},
 };
 
 #define N_PARAMS ((uint32_t)(sizeof(PARAMS) / sizeof(PARAMS[0])))
@@ -133,6 +135,10 @@ static int cf_params_valid(const hqsym_cf_params_t *p) {
             !in_range_f(p->tau_max[i], 0.0f, HQSYM_CF_TAU_LIMIT) || !(p->tau_max[i] > 0.0f)) {
             return 0;
         }
+    }
+    if (!in_range_f(p->motor_tau, 0.0f, HQSYM_CF_MOTOR_TAU_MAX) ||
+        !in_range_f(p->lead_ratio, HQSYM_CF_LEAD_RATIO_MIN, 1.0f)) {
+        return 0;
     }
     /* a rigid body's principal moments: none above the sum of the other two */
     if ((p->J[0] > (p->J[1] + p->J[2])) || (p->J[1] > (p->J[0] + p->J[2])) ||
@@ -182,6 +188,8 @@ void hqsym_cf_defaults(hqsym_cf_t *self) {
     c->cf.tau_max[1] = HQSYM_CF_TAU_MAX_XY;
     c->cf.tau_max[2] = HQSYM_CF_TAU_MAX_Z;
     c->cf.h0 = 1.0f;
+    c->cf.motor_tau = 0.0f;
+    c->cf.lead_ratio = 1.0f;
     self->applied = *c;
     self->h = 1.0f;
 }
@@ -194,6 +202,7 @@ static hqsym_status_t start(hqsym_cf_t *self) {
     self->h = self->applied.cf.h0;
     self->jumps = 0;
     self->hold_latched = 0;
+    (void)memset(self->tau_lp, 0, sizeof(self->tau_lp));
     return st;
 }
 
@@ -348,27 +357,43 @@ static gyro_reading_t gyro_to_hq(const sensorData_t *sensors, hqsym_real w[3]) {
     return what;
 }
 
+/* clip x to +-lim; flags the torque fault when it clips */
+static hqsym_real clip_torque(hqsym_cf_t *self, hqsym_real x, float lim) {
+    if (x > lim) {
+        self->faults |= HQSYM_CF_FAULT_TORQUE;
+        return lim;
+    }
+    if (x < -lim) {
+        self->faults |= HQSYM_CF_FAULT_TORQUE;
+        return -lim;
+    }
+    return x;
+}
+
 /* body-rate loop: tau = J kw (omega_cmd - omega) + omega x J omega (hqsym's body frame), each
- * axis clipped to +-tau_max; written in the firmware's frame */
-static void rate_loop(hqsym_cf_t *self, const hqsym_real w[3]) {
+ * axis clipped to +-tau_max; then, when motor_tau > 0 and lead_ratio < 1, the lead that cancels
+ * the motors' first-order lag: C(s) = (motor_tau s + 1) / (lead_ratio motor_tau s + 1), written
+ * as tau + (1/lead_ratio - 1) (tau - lp), lp the first-order low-pass of tau with time constant
+ * lead_ratio motor_tau (backward Euler over dt [s]), and clipped again; written in the firmware's
+ * frame */
+static void rate_loop(hqsym_cf_t *self, const hqsym_real w[3], hqsym_real dt) {
     const hqsym_cf_params_t *p = &self->applied.cf;
     const float *J = p->J;
     const hqsym_real Jw[3] = {J[0] * w[0], J[1] * w[1], J[2] * w[2]};
     const hqsym_real gyro[3] = {(w[1] * Jw[2]) - (w[2] * Jw[1]), (w[2] * Jw[0]) - (w[0] * Jw[2]),
                                 (w[0] * Jw[1]) - (w[1] * Jw[0])};
+    const int lead = (p->motor_tau > 0.0f) && (p->lead_ratio < 1.0f);
+    const hqsym_real tc = p->lead_ratio * p->motor_tau; /* [s] */
+    const hqsym_real a = lead ? (dt / (tc + dt)) : 1.0f;
+    const hqsym_real boost = lead ? ((1.0f / p->lead_ratio) - 1.0f) : 0.0f;
     hqsym_real tau[3];
     int i;
     for (i = 0; i < 3; ++i) {
-        tau[i] = J[i] * p->kw[i] * (self->out.omega[i] - w[i]) + gyro[i];
-        if (tau[i] > p->tau_max[i]) {
-            tau[i] = p->tau_max[i];
-            self->faults |= HQSYM_CF_FAULT_TORQUE;
-        } else if (tau[i] < -p->tau_max[i]) {
-            tau[i] = -p->tau_max[i];
-            self->faults |= HQSYM_CF_FAULT_TORQUE;
-        } else {
-            /* within the limit */
-        }
+        const hqsym_real des =
+            clip_torque(self, (J[i] * p->kw[i] * (self->out.omega[i] - w[i])) + gyro[i],
+                        p->tau_max[i]);
+        self->tau_lp[i] += a * (des - self->tau_lp[i]);
+        tau[i] = clip_torque(self, des + (boost * (des - self->tau_lp[i])), p->tau_max[i]);
     }
     self->torque[0] = tau[0];
     self->torque[1] = -tau[1];
@@ -443,7 +468,7 @@ void hqsym_cf_update(hqsym_cf_t *self, control_t *control, const setpoint_t *set
             self->faults |= HQSYM_CF_FAULT_GYRO_SATURATED;
             self->n_gyro_saturated++;
         }
-        rate_loop(self, w); /* at the clamp too: it is what slows the spin */
+        rate_loop(self, w, dt); /* at the clamp too: it is what slows the spin */
     } else {
         self->faults |= HQSYM_CF_FAULT_GYRO;
         self->n_gyro_faults++;

@@ -405,7 +405,8 @@ class _Lib:
             (ctypes.Structure,),
             {"_fields_": [("n_sim", ctypes.c_int32), ("every", ctypes.c_int32),
                           ("dt", ctypes.c_double), ("J_ctl", ctypes.c_double * 3),
-                          ("kw", ctypes.c_double * 3), ("gyro_range", ctypes.c_double),
+                          ("kw", ctypes.c_double * 3), ("lead_motor_tau", ctypes.c_double),
+                          ("lead_ratio", ctypes.c_double), ("gyro_range", ctypes.c_double),
                           ("tau_max", ctypes.c_double * 3),
                           ("b", ctypes.c_double * 3), ("gyro_bias", ctypes.c_double * 3),
                           ("delay", ctypes.c_int32)]},
@@ -870,6 +871,8 @@ def vehicle_run(
     loop = lib.vehicle_loop(n_sim=n_sim, every=every, dt=dt,
                             gyro_range=math.radians(vehicle.gyro_range))  # fmt: skip
     loop.kw[:] = [float(kw)] * 3 if isinstance(kw, (int, float)) else [float(k) for k in kw]
+    loop.lead_motor_tau = float(vehicle.lead_motor_tau)  # the adapter's motorTau, leadRatio
+    loop.lead_ratio = float(vehicle.lead_ratio)
     loop.J_ctl[:] = [float(x) for x in J_ctl]
     loop.tau_max[:] = [0.0 if math.isinf(x) else float(x) for x in vehicle.torque_limits]
     loop.b[:] = [float(x) for x in b]

@@ -40,6 +40,7 @@ __all__ = [
     "TUNED",
     "law_defaults",
     "param_entries",
+    "lead_defaults",
     "rate_gain_defaults",
     "render_crazyflie",
     "tuned_config",
@@ -54,7 +55,7 @@ ADAPTER_PARAMS: tuple[tuple[str, str], ...] = (
     ("Jxx", "cf.J[0]"), ("Jyy", "cf.J[1]"), ("Jzz", "cf.J[2]"),
     ("kwx", "cf.kw[0]"), ("kwy", "cf.kw[1]"), ("kwz", "cf.kw[2]"),
     ("tauMaxX", "cf.tau_max[0]"), ("tauMaxY", "cf.tau_max[1]"), ("tauMaxZ", "cf.tau_max[2]"),
-    ("h0", "cf.h0"),
+    ("h0", "cf.h0"), ("motorTau", "cf.motor_tau"), ("leadRatio", "cf.lead_ratio"),
 )  # fmt: skip
 """The adapter's own PARAM entries: name and field of ``<prefix>_cf_config_t``."""
 
@@ -65,6 +66,10 @@ KW_MAX = 500.0
 every tick; at 2 it is unstable)."""
 TAU_LIMIT = 10.0
 """Largest accepted per-axis torque bound [N m]."""
+MOTOR_TAU_MAX = 0.2
+"""Largest motor time constant the rate loop's lead accepts [s]."""
+LEAD_RATIO_MIN = 0.1
+"""Smallest lead ratio [-]: the lead's high-frequency gain is at most 10."""
 STALE_TIME = 0.1
 """The adapter's stale_time [s]: a frozen estimator is rejected after 50 identical states."""
 
@@ -193,6 +198,22 @@ def rate_gain_defaults(
     return _vehicle().rate_gains
 
 
+def lead_defaults(design: Design, config: str | Path | None = None) -> tuple[float, float]:
+    """The adapter's default rate-loop lead ``(motorTau [s], leadRatio [-])``: the tuned
+    configuration's ``[rate_loop] motor_tau`` and ``lead_ratio`` (:func:`tuned_config`), else
+    ``(0, 1)``: no lead."""
+    from hqsym.designs.config import ConfigError, load_config
+
+    path = tuned_config(design, config)
+    if path is not None:
+        try:
+            cfg = load_config(path, design=design)
+        except ConfigError as exc:
+            raise CrazyflieError(f"tuned configuration: {exc}") from None
+        return cfg.lead
+    return (0.0, 1.0)
+
+
 def adapter_defines() -> dict[str, float]:
     """The adapter's constants, from the ``crazyflie`` vehicle and the bounds above:
     ``HQSYM_CF_<name>``."""
@@ -211,6 +232,8 @@ def adapter_defines() -> dict[str, float]:
         "J_MAX": J_RANGE[1],
         "KW_MAX": KW_MAX,
         "TAU_LIMIT": TAU_LIMIT,
+        "MOTOR_TAU_MAX": MOTOR_TAU_MAX,
+        "LEAD_RATIO_MIN": LEAD_RATIO_MIN,
     }
 
 
@@ -228,6 +251,8 @@ _DEFINE_DOCS: dict[str, str] = {
     "J_MAX": "largest accepted principal moment [kg m^2]",
     "KW_MAX": "largest accepted rate-loop gain [1/s] (kw dt <= 1 at 500 Hz)",
     "TAU_LIMIT": "largest accepted per-axis torque bound [N m]",
+    "MOTOR_TAU_MAX": "largest motor time constant of the rate loop's lead [s]",
+    "LEAD_RATIO_MIN": "smallest lead ratio of the rate loop's lead [-] (high-frequency gain <= 10)",
 }
 
 
@@ -277,8 +302,12 @@ def render_crazyflie(
     )
     kw = rate_gain_defaults(design, config)
     kw_lines = "\n".join(f"    c->cf.kw[{i}] = {_float_literal(k)};" for i, k in enumerate(kw))
+    tau, ratio = lead_defaults(design, config)
+    lead_lines = (f"    c->cf.motor_tau = {_float_literal(tau)};\n"
+                  f"    c->cf.lead_ratio = {_float_literal(ratio)};")  # fmt: skip
     values = {"PREFIX": p, "UPPER": p.upper(), "CF_DEFINES": defines, "PARAM_TABLE": table,
-              "PARAM_ENTRIES": params, "LAW_DEFAULTS": law, "KW_DEFAULTS": kw_lines}  # fmt: skip
+              "PARAM_ENTRIES": params, "LAW_DEFAULTS": law, "KW_DEFAULTS": kw_lines,
+              "LEAD_DEFAULTS": lead_lines}  # fmt: skip
     c_files = {
         "crazyflie.h": f"crazyflie/{p}_crazyflie.h",
         "crazyflie.c": f"crazyflie/{p}_crazyflie.c",

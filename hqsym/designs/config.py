@@ -95,6 +95,10 @@ class Config:
     rate_gain: tuple[float, float, float] | None = None
     """``[rate_loop] kw``: the body-rate loop's gain per body axis [1/s] (the Crazyflie adapter's
     ``kwx kwy kwz`` and the simulator's rate loop; ``None``: the vehicle's ``rate_gain``)"""
+    lead: tuple[float, float] = (0.0, 1.0)
+    """``[rate_loop] motor_tau`` [s] and ``lead_ratio`` [-]: the rate loop's lead
+    ``(motor_tau s + 1) / (lead_ratio motor_tau s + 1)`` (the adapter's ``motorTau
+    leadRatio``); ``(0, 1)``: none"""
 
 
 def _number(key: str, value: Any) -> float:
@@ -203,6 +207,7 @@ def parse_config(
     b_max: float | None = None
     reference: ReferenceSource | None = None
     rate_gain: tuple[float, float, float] | None = None
+    lead = (0.0, 1.0)
     for key, value in data.items():
         if key == "design":
             continue
@@ -213,7 +218,7 @@ def parse_config(
         elif key == "reference":
             reference = _reference(value)
         elif key == "rate_loop":
-            rate_gain = _rate_loop(value)
+            rate_gain, lead = _rate_loop(value)
         else:
             raise ConfigError(
                 f"config key {key!r}: unknown; known keys are {', '.join(names)}, "
@@ -230,7 +235,7 @@ def parse_config(
         raise
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    return Config(params, b_max, reference, runtime_options, rate_gain)
+    return Config(params, b_max, reference, runtime_options, rate_gain, lead)
 
 
 RATE_GAIN_MAX = 500.0
@@ -238,14 +243,40 @@ RATE_GAIN_MAX = 500.0
 ``HQSYM_CF_KW_MAX``)."""
 
 
-def _rate_loop(table: Any) -> tuple[float, float, float]:
-    """``[rate_loop]``: ``kw``, one number or three (x, y, z body axes), each in (0, 500] 1/s."""
+MOTOR_TAU_MAX = 0.2
+"""The largest motor time constant the rate loop's lead takes [s] (``HQSYM_CF_MOTOR_TAU_MAX``)."""
+LEAD_RATIO_MIN = 0.1
+"""The smallest lead ratio [-] (``HQSYM_CF_LEAD_RATIO_MIN``: a high-frequency gain <= 10)."""
+
+
+def _rate_loop(
+    table: Any,
+) -> tuple[tuple[float, float, float] | None, tuple[float, float]]:
+    """``[rate_loop]``: ``kw``, one number or three (x, y, z body axes), each in (0, 500] 1/s;
+    ``motor_tau`` in [0, 0.2] s and ``lead_ratio`` in [0.1, 1], the lead that cancels the
+    motors' lag (both or neither)."""
     if not isinstance(table, Mapping):
         raise ConfigError("config key 'rate_loop': must be a table ([rate_loop] kw = ...)")
     for key in table:
-        if key != "kw":
-            raise ConfigError(f"config key 'rate_loop.{key}': unknown; known: kw")
+        if key not in ("kw", "motor_tau", "lead_ratio"):
+            raise ConfigError(f"config key 'rate_loop.{key}': unknown; known: kw, motor_tau, "
+                              "lead_ratio")  # fmt: skip
+    if ("motor_tau" in table) != ("lead_ratio" in table):
+        raise ConfigError("config key 'rate_loop': motor_tau and lead_ratio go together")
+    lead = (0.0, 1.0)
+    if "motor_tau" in table:
+        tau = _number("rate_loop.motor_tau", table["motor_tau"])
+        ratio = _number("rate_loop.lead_ratio", table["lead_ratio"])
+        if not 0.0 <= tau <= MOTOR_TAU_MAX:
+            raise ConfigError(f"config key 'rate_loop.motor_tau': {tau!r} must lie in [0, "
+                              f"{MOTOR_TAU_MAX:g}] s")  # fmt: skip
+        if not LEAD_RATIO_MIN <= ratio <= 1.0:
+            raise ConfigError(f"config key 'rate_loop.lead_ratio': {ratio!r} must lie in "
+                              f"[{LEAD_RATIO_MIN:g}, 1]")  # fmt: skip
+        lead = (tau, ratio)
     if "kw" not in table:
+        if "motor_tau" in table:
+            return None, lead
         raise ConfigError("config key 'rate_loop.kw': missing")
     raw = table["kw"]
     values = raw if isinstance(raw, list) else [raw]
@@ -258,7 +289,7 @@ def _rate_loop(table: Any) -> tuple[float, float, float]:
                               f"{RATE_GAIN_MAX:g}] 1/s (kw dt <= 1 at 500 Hz)")  # fmt: skip
     if len(gains) == 1:
         gains *= 3
-    return (gains[0], gains[1], gains[2])
+    return (gains[0], gains[1], gains[2]), lead
 
 
 def load_config(

@@ -96,6 +96,11 @@ class Vehicle:
     rate_gain: float | tuple[float, float, float] = 200.0
     """gain of the body-rate loop that turns the law's omega into torque [1/s] (the adapter's
     ``kw``): one number for every body axis, or three (x, y, z: the adapter's ``kwx kwy kwz``)"""
+    lead_motor_tau: float = 0.0
+    """the motors' lag the rate loop's lead cancels [s] (the adapter's ``motorTau``; 0: no lead):
+    ``(lead_motor_tau s + 1) / (lead_ratio lead_motor_tau s + 1)`` on the torque"""
+    lead_ratio: float = 1.0
+    """the lead's pole over its zero [-] (the adapter's ``leadRatio``; 1: no lead)"""
     stabilizer_rate: int = 1000
     """rate of the stabilizer loop: the simulation step and the motor updates [Hz]"""
     controller_rate: int = 500
@@ -130,6 +135,8 @@ class Vehicle:
         _number("thrust_min", self.thrust_min, 0.0, self.thrust_max)
         _number("motor_time_constant", self.motor_time_constant, 0.0, 10.0)
         _number("battery_thrust_scale", self.battery_thrust_scale, 0.1, 2.0)
+        _number("lead_motor_tau", self.lead_motor_tau, 0.0, 0.2)
+        _number("lead_ratio", self.lead_ratio, 0.1, 1.0)
         for name, n, lo, hi in (("inertia", 3, 1e-9, 1e4), ("rotor_directions", 4, -1.0, 1.0),
                                 ("thrust_poly", 4, -1e4, 1e4),
                                 ("motor_effectiveness", 4, 0.1, 2.0),

@@ -674,6 +674,9 @@ def config_text(result: TuneResult, design: Design, vehicle: Vehicle, command: s
     if vehicle.actuators == "motors":  # the rate loop the gains were flown with (not tuned)
         kw = ", ".join(repr(k) for k in vehicle.rate_gains)
         lines += ["", "[rate_loop]", f"kw = [{kw}]  # the rate loop flown (kwx kwy kwz)"]
+        if vehicle.lead_motor_tau > 0 and vehicle.lead_ratio < 1:
+            lines += [f"motor_tau = {vehicle.lead_motor_tau!r}  # the lead flown (motorTau)",
+                      f"lead_ratio = {vehicle.lead_ratio!r}  # (leadRatio)"]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

@@ -28,6 +28,11 @@ static double clip(double x, double lim) {
     return x > lim ? lim : x < -lim ? -lim : x;
 }
 
+/* the adapter's torque clip; lim 0 = none */
+static double clip_torque(double x, double lim) {
+    return lim > 0 ? clip(x, lim) : x;
+}
+
 int hqsym_vehicle_run(hqsym_controller_t *ctl, const hqsym_vehicle_t *veh,
                       const hqsym_vehicle_loop_t *loop, const hqsym_real *setpoints,
                       const double *meas_noise, const uint8_t *faults, const double *gyro_noise,
@@ -35,7 +40,13 @@ int hqsym_vehicle_run(hqsym_controller_t *ctl, const hqsym_vehicle_t *veh,
     hqsym_body_t s;
     hqsym_measurement_t ms, last;
     hqsym_measurement_t ring[HQSYM_VEHICLE_MAX_DELAY + 1]; /* past measurements */
-    double f_set[4], acc[3], tau[3] = {0, 0, 0}, wg[3];
+    double f_set[4], acc[3], tau[3] = {0, 0, 0}, wg[3], lp[3] = {0, 0, 0};
+    const int lead = loop->lead_motor_tau > 0 && loop->lead_ratio < 1;
+    const double lead_a = lead ? (loop->dt * loop->every) /
+                                     (loop->lead_ratio * loop->lead_motor_tau +
+                                      loop->dt * loop->every)
+                               : 1.0;
+    const double lead_boost = lead ? 1.0 / loop->lead_ratio - 1.0 : 0.0;
     float thrust = 0, torque_cf[3] = {0, 0, 0};
     real dt_ctl;
     int32_t tick, k = 0;
@@ -116,7 +127,8 @@ int hqsym_vehicle_run(hqsym_controller_t *ctl, const hqsym_vehicle_t *veh,
                 if (gyro_noise != NULL) {
                     raw += gyro_noise[(size_t)k * 3 + (size_t)i];
                 }
-                wm[i] = clip(raw, loop->gyro_range) - loop->gyro_bias[i];
+                /* the driver's reading, then the adapter's clamp to the range */
+                wm[i] = clip(clip(raw, loop->gyro_range) - loop->gyro_bias[i], loop->gyro_range);
                 gyro_ok = gyro_ok && isfinite(wm[i]);
                 Jw[i] = loop->J_ctl[i] * wm[i];
             }
@@ -131,10 +143,11 @@ int hqsym_vehicle_run(hqsym_controller_t *ctl, const hqsym_vehicle_t *veh,
                 tau[0] = tau[1] = tau[2] = 0;
             }
             for (i = 0; i < 3; ++i) { /* as the adapter: clipped to what the motors produce */
-                if (loop->tau_max[i] > 0 && tau[i] > loop->tau_max[i]) {
-                    tau[i] = loop->tau_max[i];
-                } else if (loop->tau_max[i] > 0 && tau[i] < -loop->tau_max[i]) {
-                    tau[i] = -loop->tau_max[i];
+                tau[i] = clip_torque(tau[i], loop->tau_max[i]);
+                if (gyro_ok && lead) { /* the adapter's lead on the motors' lag, clipped again */
+                    lp[i] += lead_a * (tau[i] - lp[i]);
+                    tau[i] = clip_torque(tau[i] + lead_boost * (tau[i] - lp[i]),
+                                         loop->tau_max[i]);
                 }
             }
             thrust = (float)out.T;

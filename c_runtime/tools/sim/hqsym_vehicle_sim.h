@@ -29,6 +29,8 @@ typedef struct {
     double J_ctl[3];    /**< the rate loop's inertia (the controller's estimate) [kg m^2] */
     double kw[3];       /**< rate loop gain per body axis [1/s]: tau_i = J_i kw_i (omega_i - w_i)
                              + (w x J w)_i */
+    double lead_motor_tau; /**< the adapter's lead on the motors' lag (motorTau) [s]; 0: none */
+    double lead_ratio;  /**< the lead's pole over its zero (leadRatio) [-], in (0, 1]; 1: none */
     double gyro_range;  /**< the gyro clips each axis there [rad/s] */
     double tau_max[3];  /**< per-axis torque bound of the rate loop [N m] (the Crazyflie
                              adapter's tauMax: what the motors can produce); 0 = none */

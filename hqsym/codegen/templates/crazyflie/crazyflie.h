@@ -16,7 +16,9 @@
  *   3. runs hqsym_update with dt from the stabilizer step: (tick - last tick) / 1000 s;
  *   4. writes controlModeForceTorque: thrustSi = T [N] and the torque of a body-rate loop that
  *      tracks hqsym's omega: tau = J kw (omega_cmd - omega) + omega x J omega [N m], each axis
- *      clipped to +-tau_max (what the vehicle's motors can produce).
+ *      clipped to +-tau_max (what the vehicle's motors can produce), then through a lead
+ *      (motor_tau s + 1) / (lead_ratio motor_tau s + 1) that cancels the motors' lag when
+ *      motorTau > 0 and leadRatio < 1 (clipped again).
  * On the other ticks the control output is left as it is (the stabilizer holds it).
  *
  * Faults (each one logged; none reaches the law's state):
@@ -84,6 +86,10 @@ typedef struct {
     float kw[3];      /**< body-rate loop gains [1/s]: each in (0, HQSYM_CF_KW_MAX] */
     float tau_max[3]; /**< per-axis torque bound [N m]: each in (0, HQSYM_CF_TAU_LIMIT] */
     float h0;         /**< logic variable after init and reset, +1 or -1 [-] */
+    float motor_tau;  /**< the motors' first-order lag the rate loop's lead cancels [s]: in
+                           [0, HQSYM_CF_MOTOR_TAU_MAX]; 0: no lead */
+    float lead_ratio; /**< the lead's pole over its zero [-]: in [HQSYM_CF_LEAD_RATIO_MIN, 1];
+                           1: no lead (its high-frequency gain is 1 / lead_ratio) */
 } hqsym_cf_params_t;
 
 /** Every value a PARAM write can change: the law's parameters and runtime options, and the
@@ -119,6 +125,8 @@ typedef struct {
     float hold_yaw;             /**< HOLD: latched yaw [rad] */
     hqsym_output_t out;         /**< hqsym's last output */
     float torque[3];            /**< last torque command [N m] (firmware frame) */
+    float tau_lp[3];            /**< the rate loop's lead: low-pass of the desired torque [N m]
+                                     (hqsym's body frame; zero after init and reset) */
     float thrust;               /**< last thrust command [N] */
     float h;                    /**< logic variable after the last update [-] */
     float eta1;                 /**< eta1 of the last update [-] */
