@@ -220,9 +220,15 @@ def search(fam: Family, budget: int) -> dict[str, float]:
             return 1e6
 
     pool = ThreadPoolExecutor(2)
+    done, best = [0], [math.inf]
 
     def mapper(fn: Any, xs: Any) -> list[float]:
-        return list(pool.map(fn, list(xs)))
+        out = list(pool.map(fn, list(xs)))
+        done[0] += len(out)
+        best[0] = min(best[0], *out)
+        print(f"search: {done[0]}/{budget} evaluations, best {best[0]:.6g}", file=sys.stderr,
+              flush=True)  # fmt: skip
+        return out
 
     pm = 3
     res = differential_evolution(f, [(math.log(lo), math.log(hi)) for _, lo, hi in SPACE], seed=0,
