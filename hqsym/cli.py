@@ -752,12 +752,24 @@ def _cmd_study(args: argparse.Namespace) -> int:
     _duration("--duration", args.duration, 0.01, MAX_DURATION)
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise UsageError(f"--workers {args.workers}: must lie in [1, 1024]")
-    if args.study == "peers" and args.format != "csv":
-        raise UsageError(f"--format {args.format}: study peers writes its tables as CSV only")
+    sitl = ("peers", "margins", "robustness")
+    if args.study in sitl and args.format != "csv":
+        raise UsageError(f"--format {args.format}: study {args.study} writes its tables as CSV "
+                         "only")  # fmt: skip
     for flag, value in (("--estimator", args.estimator), ("--kalman-start", args.kalman_start),
                         ("--imu", args.imu)):  # fmt: skip
-        if value is not None and args.study != "peers":
-            raise UsageError(f"{flag}: only study peers flies the SITL's estimator chain")
+        if value is not None and args.study not in ("peers", "margins"):
+            raise UsageError(f"{flag}: only study peers and margins take the SITL's estimator "
+                             "chain (robustness flies both)")  # fmt: skip
+    takes = {"--controllers": ("margins", "robustness"), "--scenarios": ("margins",),
+             "--grid-ms": ("margins",), "--tolerance-ms": ("margins",),
+             "--rows": ("robustness",), "--estimators": ("robustness",)}  # fmt: skip
+    for flag, studies_ in takes.items():
+        if getattr(args, flag[2:].replace("-", "_")) is not None and args.study not in studies_:
+            raise UsageError(f"{flag}: only study {' and '.join(studies_)} takes it")
+    if args.config is not None and args.study not in sitl:
+        raise UsageError("--config: only study peers, margins and robustness fly the adapter's "
+                         "law parameters")  # fmt: skip
     design = _design(args)
     out = _out_dir("--out", args.out)
     with tableio.writing(args.format):
@@ -791,35 +803,54 @@ def _study(args: argparse.Namespace, design: Design, out: Path) -> dict[str, Any
     elif args.study == "lee":
         say("lee: hybrid and Lee from 180 deg")
         result = studies.lee_comparison(out, design=design)
-    elif args.study == "peers":
-        from hqsym.simulation.peers import peers_study
-        from hqsym.tools.firmware import FirmwareError
-
-        if args.design is not None:
-            raise UsageError("--design: study peers flies the Crazyflie adapter, which is built "
-                             "on the committed generated/ design")  # fmt: skip
-        params = None
-        if args.config is not None:  # the adapter's law parameters, as PARAM writes
-            cfg = load_config(args.config)
-            names = {"m": "mass", "z_max": "zMax", "b1_max": "b1Max", "b_max": "bMax"}
-            params = {names.get(k, k): v for k, v in cfg.params.as_dict().items() if k != "g"}
-        from hqsym.simulation.peers import SitlOptions
-
-        try:
-            options = SitlOptions(estimator=args.estimator or "true",
-                                  kalman_start=args.kalman_start or "true",
-                                  imu=args.imu or "raw")  # fmt: skip
-        except ValueError as exc:
-            raise UsageError(str(exc)) from None
-        try:
-            result = peers_study(out, progress=say, hqsym_params=params, options=options)
-        except FirmwareError as exc:
-            raise UsageError(f"study peers needs the Crazyflie firmware: {exc}") from None
+    elif args.study in ("peers", "margins", "robustness"):
+        result = _sitl_study(args, out, say)
     else:
         say("rate: the paper's scenario at 11 controller rates")
         result = studies.rate_study(out, design=design)
     _progress_done()
     return result
+
+
+def _sitl_study(args: argparse.Namespace, out: Path, say: Progress) -> dict[str, Any]:
+    """``study peers``, ``margins`` or ``robustness``: the SITL's studies (the adapter and the
+    firmware's controllers), their options checked before any work."""
+    from hqsym.simulation import robustness
+    from hqsym.simulation.peers import CONTROLLERS, SCENARIOS, SitlOptions, peers_study
+    from hqsym.tools.firmware import FirmwareError
+
+    if args.design is not None:
+        raise UsageError(f"--design: study {args.study} flies the Crazyflie adapter, which is "
+                         "built on the committed generated/ design")  # fmt: skip
+    params = None
+    if args.config is not None:  # the adapter's law parameters, as PARAM writes
+        cfg = load_config(args.config)
+        names = {"m": "mass", "z_max": "zMax", "b1_max": "b1Max", "b_max": "bMax"}
+        params = {names.get(k, k): v for k, v in cfg.params.as_dict().items() if k != "g"}
+    try:
+        options = SitlOptions(estimator=args.estimator or "true",
+                              kalman_start=args.kalman_start or "true",
+                              imu=args.imu or "raw")  # fmt: skip
+        controllers = args.controllers or CONTROLLERS
+        if args.study == "peers":
+            return peers_study(out, progress=say, hqsym_params=params, options=options)
+        if args.study == "margins":
+            scenarios = (robustness.parse_scenarios(args.scenarios) if args.scenarios
+                         else SCENARIOS)  # fmt: skip
+            return robustness.margins_study(
+                out, progress=say, hqsym_params=params, controllers=controllers,
+                scenarios=scenarios, options=options,
+                grid_ms=10 if args.grid_ms is None else args.grid_ms,
+                tolerance_ms=1 if args.tolerance_ms is None else args.tolerance_ms,
+            )  # fmt: skip
+        return robustness.robustness_study(out, progress=say, hqsym_params=params,
+                                           controllers=controllers, variations=args.rows,
+                                           estimators=args.estimators or
+                                           tuple(robustness.ESTIMATORS))  # fmt: skip
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    except FirmwareError as exc:
+        raise UsageError(f"study {args.study} needs the Crazyflie firmware: {exc}") from None
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -1083,8 +1114,10 @@ def _parser() -> argparse.ArgumentParser:
                      help="the results' tables: CSV, Parquet or Arrow IPC (default: "
                      "csv)")  # fmt: skip
     sim.set_defaults(func=_cmd_simulate)
-    st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate, lee, peers")
-    st.add_argument("study", choices=["noise", "global", "disturbance", "rate", "lee", "peers"])
+    st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate, lee, peers, "
+                        "margins, robustness")  # fmt: skip
+    st.add_argument("study", choices=["noise", "global", "disturbance", "rate", "lee", "peers",
+                                      "margins", "robustness"])  # fmt: skip
     st.add_argument("--design", metavar="FILE", default=None, help=design_help)
     st.add_argument(
         "--out",
@@ -1115,6 +1148,23 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--imu", choices=["raw", "bmi088"], default=None,
                     help="peers: the IMU readings raw, or through the BMI088 driver's low-pass "
                     "filters (default: raw)")  # fmt: skip
+    st.add_argument("--controllers", nargs="+", metavar="C", default=None,
+                    help="margins, robustness: the controllers flown (hqsym lee mellinger "
+                    "brescianini pid; default: all)")  # fmt: skip
+    st.add_argument("--scenarios", nargs="+", metavar="S", default=None,
+                    help="margins: the scenarios (recover-120 recover-170 step "
+                    "circle-yaw-flip+178 circle-yaw-flip-178 spin-x spin-y spin-z; default: "
+                    "the first five)")  # fmt: skip
+    st.add_argument("--grid-ms", type=int, default=None, metavar="MS",
+                    help="margins: the coarse grid's step, 1 to 150 ms (default: 10)")  # fmt: skip
+    st.add_argument("--tolerance-ms", type=int, default=None, metavar="MS",
+                    help="margins: the bisection's tolerance, 1 ms to the grid's step "
+                    "(default: 1)")  # fmt: skip
+    st.add_argument("--rows", nargs="+", metavar="V", default=None,
+                    help="robustness: the variations flown (nominal, lag20, ..., spin-z; "
+                    "default: all)")  # fmt: skip
+    st.add_argument("--estimators", nargs="+", metavar="E", default=None,
+                    help="robustness: the chains (true kalman; default: both)")  # fmt: skip
     st.add_argument("--format", default="csv", choices=["csv", "parquet", "arrow"],
                     help="the study's tables: CSV, Parquet or Arrow IPC (default: "
                     "csv)")  # fmt: skip
@@ -1180,7 +1230,7 @@ def _parser() -> argparse.ArgumentParser:
                     "(repeatable): bench, embedded, prove, demo, simulate_paper, study_noise, "
                     "study_global, "
                     "study_disturbance, study_rate, study_lee, study_peers, "
-                    "study_peers_paper_gains")  # fmt: skip
+                    "study_peers_paper_gains, study_margins, study_robustness")  # fmt: skip
     dc.set_defaults(func=_cmd_docs)
     helps = {a.dest: a.help for a in sub._choices_actions}
     for name, cmd in sub.choices.items():  # each command's help names its documentation

@@ -14,7 +14,8 @@ it with its source; :func:`fill` rewrites it. Two kinds of marks:
   A span written between backticks is an example, not a mark.
 - a **block**, whole lines: ``<!-- hqsym NAME: begin -->`` ... ``<!-- hqsym NAME: end -->``, the
   lines between written by the renderer ``NAME`` of :data:`BLOCKS` (the tables ``hqsym bench``
-  and ``hqsym embedded`` print, the paper's summary, the tune report's tables, the peers table).
+  and ``hqsym embedded`` print, the paper's summary, the tune report's tables, the peers table,
+  the margins table and the two robustness matrices).
 
 The sources (:func:`load_sources`):
 
@@ -27,7 +28,8 @@ The sources (:func:`load_sources`):
   ``.wall_s``, ``.machine`` the snapshot's own fields), ``<name>.derived.PATH`` the figures
   :data:`DERIVED` computes from it (ratios, percentages, met or not met).
 
-``hqsym docs --refresh NAME`` runs the command again and stores its snapshot; ``hqsym docs``
+``hqsym docs --refresh NAME`` runs the command again and stores its snapshot (and the figures
+of that same run the docs show, :attr:`Refresh.figures`, in ``docs/figures/``); ``hqsym docs``
 rewrites the marks; ``hqsym docs --check`` exits 1 with one line per mark that differs.
 """
 
@@ -271,9 +273,45 @@ def _bench_derived(r: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _margins_derived(r: dict[str, Any]) -> dict[str, Any]:
+    """Per controller and quantity the smallest margin over the scenarios (null when one
+    scenario fails at 0) and that scenario; the searches that are not monotone."""
+    out: dict[str, Any] = {}
+    quantities = list(r.get("ranges_ms", {}))
+    for row in r["rows"]:
+        c = out.setdefault(row["controller"], {})
+        label = row["scenario"] + (f"{row['yaw_offset_deg']:+g}" if row["yaw_offset_deg"] else "")
+        for q in quantities:
+            m = row[f"{q}_margin_ms"]
+            key = f"{q}_min_ms"
+            if key not in c or (c[key] is not None and (m is None or m < c[key])):
+                c[key], c[f"{q}_worst_scenario"] = m, label
+    again = [f"{s['controller']} {s['scenario']}"
+             + (f"{s['yaw_offset_deg']:+g}" if s["yaw_offset_deg"] else "")
+             + f" ({s['quantity'].replace('_', ' ')})"
+             for s in r["searches"] if s["passes_again_ms"] is not None]  # fmt: skip
+    out["non_monotone"] = ", ".join(again) if again else "none"
+    out["non_monotone_count"] = len(again)
+    return out
+
+
+def _robustness_derived(r: dict[str, Any]) -> dict[str, Any]:
+    """Per chain and controller the rows it does not hold (``none`` or ``a, b``)."""
+    missed: dict[str, dict[str, str]] = {}
+    for cell in r["cells"]:
+        by = missed.setdefault(cell["estimator"], {})
+        names = by.get(cell["controller"], "")
+        if not cell["holds"]:
+            names = f"{names}, {cell['variation']}" if names else cell["variation"]
+        by[cell["controller"]] = names
+    return {"missed": {e: {c: v or "none" for c, v in by.items()} for e, by in missed.items()}}
+
+
 DERIVED: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "embedded": _embedded_derived,
     "bench": _bench_derived,
+    "study_margins": _margins_derived,
+    "study_robustness": _robustness_derived,
 }
 """Figures computed from a snapshot's result, under ``<name>.derived``."""
 
@@ -373,6 +411,22 @@ def _block_peers(sources: Mapping[str, Any]) -> str:
     return format_markdown(rows)
 
 
+def _block_margins(sources: Mapping[str, Any]) -> str:
+    from hqsym.simulation.robustness import format_margins_markdown
+
+    r = _result(sources, "study_margins")
+    return format_margins_markdown(r["rows"], list(r["ranges_ms"]))
+
+
+def _block_robustness(chain: str) -> Callable[[Mapping[str, Any]], str]:
+    def render(sources: Mapping[str, Any]) -> str:
+        from hqsym.simulation.robustness import format_robustness_markdown
+
+        return format_robustness_markdown(_result(sources, "study_robustness")["cells"], chain)
+
+    return render
+
+
 _NOISE_START = {"180deg": "180 deg", "unwind": "`h eta1 = -0.9`"}
 _NOISE_LAW = {"discontinuous": "discontinuous (`h = sign(eta1)`)", "continuous": "continuous (`h` "
               "fixed)"}  # fmt: skip
@@ -448,6 +502,9 @@ BLOCKS: dict[str, Callable[[Mapping[str, Any]], str]] = {
     "peers": _block_peers,
     "noise": _block_noise,
     "lee": _block_lee,
+    "margins": _block_margins,
+    "robustness-true": _block_robustness("true"),
+    "robustness-kalman": _block_robustness("kalman"),
 }
 """Block renderers by name: the markdown between ``<!-- hqsym NAME: begin -->`` and ``end``."""
 
@@ -610,6 +667,9 @@ class Refresh:
     """makes the run in a scratch folder and returns its result"""
     needs: str = ""
     """what it needs beyond the package (shown by ``--help`` and in errors)"""
+    figures: tuple[str, ...] = ()
+    """files the run writes in its ``out`` folder that are copied to ``docs/figures/`` (the
+    folder beside the snapshots')"""
 
 
 def _hqsym(args: Sequence[str], cwd: Path, env: Mapping[str, str] | None = None
@@ -669,6 +729,24 @@ def _study_run(study: str) -> Callable[[Path], Any]:
         return summary
 
     return run
+
+
+_ROBUSTNESS_KEEP = ("variation", "chain", "controller", "scenario", "yaw_offset_deg",
+                    "motor_tau_s", "estimator", "imu", "holds", "failures", "final_err_m",
+                    "t_within_5cm_s", "alt_lost_m", "max_rate_dps", "late_rate_rms_dps",
+                    "nan_ticks", "supervisor_cut", "gyro_clipped_ticks", "kalman_resets",
+                    "onset_recover_s")  # fmt: skip
+"""The fields of each flight the ``study_robustness`` snapshot keeps (the run's own
+``robustness_summary.json`` and ``robustness_table.csv`` keep every field)."""
+
+
+def _robustness_run(tmp: Path) -> Any:
+    """``hqsym study robustness``: its summary, each flight's row reduced to
+    :data:`_ROBUSTNESS_KEEP`."""
+    summary = _study_run("robustness")(tmp)
+    summary["rows"] = [{k: row[k] for k in _ROBUSTNESS_KEEP if k in row}
+                       for row in summary["rows"]]  # fmt: skip
+    return summary
 
 
 def _peers_paper_gains_run(tmp: Path) -> Any:
@@ -736,6 +814,12 @@ REFRESH: dict[str, Refresh] = {
                                        "every other parameter the paper's)",
                                        _peers_paper_gains_run,
                                        "CRAZYFLIE_FIRMWARE_DIR"),
+    "study_margins": Refresh("hqsym study margins --out DIR (margins_summary.json; margins.png "
+                             "to docs/figures/)", _study_run("margins"),
+                             "CRAZYFLIE_FIRMWARE_DIR", figures=("margins.png",)),
+    "study_robustness": Refresh("hqsym study robustness --out DIR (robustness_summary.json, each "
+                                "flight's row reduced to its verdict and figures)",
+                                _robustness_run, "CRAZYFLIE_FIRMWARE_DIR"),
 }  # fmt: skip
 """Every snapshot ``docs/data/<name>.json`` and how ``--refresh`` makes it again."""
 
@@ -785,6 +869,11 @@ def refresh(names: Sequence[str], data: Path,
         t0 = time.perf_counter()
         with tempfile.TemporaryDirectory() as tmp:
             result = spec.run(Path(tmp))
+            for name_ in spec.figures:  # the figures the docs show, from the same run
+                figure = Path(tmp) / "out" / name_
+                (data.parent / "figures").mkdir(parents=True, exist_ok=True)
+                tableio.write_atomic(data.parent / "figures" / name_, figure.read_bytes())
+                written.append(data.parent / "figures" / name_)
         wall = time.perf_counter() - t0
         snap = {"version": SNAPSHOT_VERSION, "command": spec.command, "code": code,
                 "recorded": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "wall_s": wall,
