@@ -731,11 +731,9 @@ def _study_run(study: str) -> Callable[[Path], Any]:
     return run
 
 
-_ROBUSTNESS_KEEP = ("variation", "chain", "controller", "scenario", "yaw_offset_deg",
-                    "motor_tau_s", "estimator", "imu", "holds", "failures", "final_err_m",
-                    "t_within_5cm_s", "alt_lost_m", "max_rate_dps", "late_rate_rms_dps",
-                    "nan_ticks", "supervisor_cut", "gyro_clipped_ticks", "kalman_resets",
-                    "onset_recover_s")  # fmt: skip
+_ROBUSTNESS_KEEP = ("variation", "chain", "controller", "scenario", "yaw_offset_deg", "holds",
+                    "failures", "final_err_m", "t_within_5cm_s", "alt_lost_m",
+                    "late_rate_rms_dps", "supervisor_cut")  # fmt: skip
 """The fields of each flight the ``study_robustness`` snapshot keeps (the run's own
 ``robustness_summary.json`` and ``robustness_table.csv`` keep every field)."""
 
@@ -744,7 +742,8 @@ def _robustness_run(tmp: Path) -> Any:
     """``hqsym study robustness``: its summary, each flight's row reduced to
     :data:`_ROBUSTNESS_KEEP`."""
     summary = _study_run("robustness")(tmp)
-    summary["rows"] = [{k: row[k] for k in _ROBUSTNESS_KEEP if k in row}
+    summary["rows"] = [{k: " ".join(row[k]) if k == "failures" else row[k]
+                        for k in _ROBUSTNESS_KEEP if k in row}
                        for row in summary["rows"]]  # fmt: skip
     return summary
 
