@@ -9,7 +9,7 @@ x 1.5, one motor at 80 %) and four scenarios (recover-170, step, circle-yaw-flip
 flight's figures plus heavy penalties for each of the targets of the issue "Flight-worthy off the
 nominal model" it misses (``limits``), so a candidate that misses a row pays for it.
 
-    python examples/tuning/crazyflie_robust_sitl.py --search 320 --out hqsym/tuned/crazyflie.toml
+    python examples/tuning/crazyflie_robust_sitl.py --search 480 --out hqsym/tuned/crazyflie.toml
     python examples/tuning/crazyflie_robust_sitl.py --out out/cf.toml    # evaluate SHIPPED only
 
 The search is SciPy's differential evolution (seed 0, deferred updating) in a log box around a
@@ -32,29 +32,35 @@ from typing import Any
 
 import numpy as np
 
+import hqsym.simulation.peers as peers
 from hqsym.designs.design import default_design
 from hqsym.designs.vehicle import preset
-from hqsym.simulation import peers
+from hqsym.simulation.robustness import flight_holds
 
 FAMILY: list[dict[str, Any]] = [
     {"lag": 0.0}, {"lag": 0.02}, {"lag": 0.03}, {"lag": 0.04}, {"lag": 0.05},
     {"mass": 1.25}, {"mass": 0.85}, {"batt": 0.85}, {"inertia": 0.7}, {"inertia": 1.5},
     {"eff": (0.8, 1.0, 1.0, 1.0)}, {"delay": 0.02},
+    {"lag": 0.0, "imu": "bmi088"}, {"lag": 0.02, "imu": "bmi088"},
     {"lag": 0.03, "imu": "bmi088"}, {"lag": 0.05, "imu": "bmi088"},
+    {"lag": 0.0, "imu": "bmi088", "estimator": "kalman"},
+    {"lag": 0.03, "imu": "bmi088", "estimator": "kalman"},
 ]  # fmt: skip
 """The members: one change each from the nominal (mass +4 % of the controller's estimate; the
-raw IMU), and the motor lag behind the BMI088 driver's low-pass filters."""
+raw IMU, the true state), the motor lag behind the BMI088 driver's low-pass filters, and the
+firmware's Kalman estimate (started at the true attitude, 1 mm motion capture)."""
 CASES = [("recover-170", 0.0), ("step", 0.0), ("circle-yaw-flip", 178.0),
          ("circle-yaw-flip", -178.0)]  # fmt: skip
 SPACE = [("kp", 10, 25), ("kv", 4.5, 8.5), ("L", 2.2, 2.85), ("kq", 12, 19), ("kz", 0.4, 1.5),
          ("delta", 0.12, 0.35), ("kwxy", 60, 200), ("kwz", 8, 30), ("motorTau", 0.01, 0.06),
          ("leadRatio", 0.2, 0.8)]  # fmt: skip
-START = (14.72, 5.82, 2.726, 13.32, 0.791, 0.125, 139.9, 12.39, 0.035, 0.3)
+START = (13.53, 5.458, 2.811, 13.78, 0.829, 0.212, 145.6, 25.6, 0.0296, 0.217)
 FIXED = {"K": 2.8, "bMax": 2.5, "zMax": 8.0}
-SHIPPED = {"kp": 14.716157070810684, "kv": 5.821085933728302, "L": 2.725754335972427,
-           "kq": 13.319777734508843, "kz": 0.7910108518943123, "delta": 0.12524858702913338,
-           "kwxy": 139.8556620671563, "kwz": 12.389840331351603}  # fmt: skip
-"""The result of ``--search 320`` (the shipped gains)."""
+SHIPPED = {"kp": 13.526806176887762, "kv": 5.457993303875227, "L": 2.8110313181731326,
+           "kq": 13.784914143798257, "kz": 0.8286897761972193, "delta": 0.21225291050265463,
+           "kwxy": 145.62642520649547, "kwz": 25.605515508739828, "motorTau": 0.029614252655099215,
+           "leadRatio": 0.2170987503206943}  # fmt: skip
+"""The result of ``--search 480`` (the shipped gains)."""
 PREVIOUS = {"kp": 33.12901650997316, "kv": 6.302170077907435, "L": 4.52201309066315,
             "kq": 23.697872393258297, "kz": 0.07707899368218218, "K": 0.9731700071284413,
             "bMax": 0.5, "zMax": 3.0, "delta": 0.5, "kwx": 200.0, "kwy": 200.0,
@@ -89,6 +95,7 @@ class Family:
                         inertia=tuple(c.get("inertia", 1.0) * x for x in base.inertia))  # fmt: skip
             self.files[i] = peers.write_vehicle(v, tmp / f"member{i}.txt")
         self.options = {i: peers.SitlOptions(imu=c.get("imu", "raw"),
+                                             estimator=c.get("estimator", "true"),
                                              estimate_delay=c.get("delay", 0.0))
                         for i, c in enumerate(FAMILY)}  # fmt: skip
 
@@ -125,6 +132,8 @@ def cost(flights: list[tuple[dict[str, Any], str, dict[str, Any]]]) -> float:
         fin, t5, lost, rate = (r["final_err_m"], r["t_within_5cm_s"], r["alt_lost_m"],
                                r["max_rate_dps"])  # fmt: skip
         cc = 200.0 if not (math.isfinite(fin) and fin < 0.05) or r["nan_ticks"] else 0.0
+        if not flight_holds(r):  # a late wobble or a supervisor cut (hqsym study robustness)
+            cc += 50.0 + min(r["late_rate_rms_dps"], 1000.0)
         t5 = 20.0 if not math.isfinite(t5) else t5
         cc += 10 * min(lost, 5.0) + t5 + 200 * min(fin, 0.05)
         ml, mt, mf = limits(c, k)
@@ -146,7 +155,8 @@ def _metrics(r: dict[str, Any], duration: float) -> dict[str, float]:
 
 def _label(c: dict[str, Any]) -> str:
     if "lag" in c:
-        return f"lag{round(1000 * c['lag'])}ms" + (f" {c['imu']}" if "imu" in c else "")
+        return (f"lag{round(1000 * c['lag'])}ms" + (f" {c['imu']}" if "imu" in c else "")
+                + (f" {c['estimator']}" if "estimator" in c else ""))  # fmt: skip
     if "delay" in c:
         return f"delay{round(1000 * c['delay'])}ms"
     key, value = next(iter(c.items()))
@@ -252,7 +262,7 @@ def main() -> int:
     out = Path(args.out)
     fam = Family(out.parent / "members")
     values = search(fam, args.search) if args.search else dict(SHIPPED)
-    write(out, values, fam, args.search or 320, "python " + " ".join(sys.argv))
+    write(out, values, fam, args.search or 480, "python " + " ".join(sys.argv))
     print(json.dumps(values))
     return 0
 

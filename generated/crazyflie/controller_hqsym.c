@@ -9,7 +9,7 @@
  * The Crazyflie adapter rendered with the design's names, parameters and defaults (template:
  *   hqsym/codegen/templates/crazyflie).
  * default gains: hqsym/tuned/crazyflie.toml (hqsym's tuned configuration), sha256
- *   ccb18b269a2c71d5
+ *   10c33b79594ce700
  */
 /*
  * The Crazyflie firmware's out-of-tree controller entry points (CONFIG_CONTROLLER_OOT) on hqsym,

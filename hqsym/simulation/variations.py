@@ -46,10 +46,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
-
-if TYPE_CHECKING:
-    from hqsym.simulation.scenario import FlightScenario
+from typing import Any
 
 __all__ = ["KEYS", "Spec", "Variation", "VariationError", "Variations"]
 
@@ -161,7 +158,7 @@ class Variation:
 
         return ", ".join(f"{k} {fmt(v)}" for k, v in d.items())
 
-    def apply(self, scenario: FlightScenario) -> FlightScenario:
+    def apply(self, scenario: Any) -> Any:
         """``scenario`` flown by this member: the vehicle's mass, inertia, motor lag, one motor's
         effectiveness, battery thrust scale and gyro range; the simulator's estimate delay, gyro
         noise and bias, wind and gust. Raises :class:`VariationError` when the varied vehicle
