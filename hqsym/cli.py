@@ -464,6 +464,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     if args.duration is not None:
         _duration("--duration", args.duration, 0.01, MAX_DURATION)
+    if args.sitl:
+        return _simulate_sitl(args)
+    for flag, value in (("--estimator", args.estimator), ("--kalman-start", args.kalman_start),
+                        ("--imu", args.imu), ("--motor-lag", args.motor_lag),
+                        ("--yaw-offset", args.yaw_offset)):  # fmt: skip
+        if value is not None:
+            raise UsageError(f"{flag}: for the firmware SITL only (add --sitl)")
     try:
         scenario = None if args.scenario == "paper" else load_scenario(args.scenario)
     except ScenarioError as exc:
@@ -476,6 +483,86 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     args.config_label = config_label
     with tableio.writing(args.format):
         return _simulate(args, scenario, design, cfg, out)
+
+
+def _simulate_sitl(args: argparse.Namespace) -> int:
+    """``hqsym simulate SCENARIO --sitl``: hqsym's rendered Crazyflie adapter in the firmware
+    SITL (the peers study's: the firmware's motor chain and supervisor, its Kalman filter with
+    --estimator kalman), with the configuration's gains as PARAM writes."""
+    from hqsym.simulation import peers
+    from hqsym.tools.firmware import FirmwareError
+
+    if args.design is not None:
+        raise UsageError("--design: --sitl flies the Crazyflie adapter built on the committed "
+                         "generated/ design")  # fmt: skip
+    if args.scenario not in peers.SCENARIO_NAMES:
+        raise UsageError(f"--sitl: scenario {args.scenario!r}: one of "
+                         f"{', '.join(peers.SCENARIO_NAMES)}")  # fmt: skip
+    if args.controller != "c":
+        raise UsageError("--controller: --sitl flies the adapter (the float32 runtime)")
+    if args.format != "csv":
+        raise UsageError(f"--format {args.format}: --sitl writes its trace as CSV only")
+    lag = 0.0 if args.motor_lag is None else args.motor_lag
+    if not (math.isfinite(lag) and 0.0 <= lag <= 1.0):
+        raise UsageError(f"--motor-lag {lag!r}: must lie in [0, 1] s")
+    if args.yaw_offset is not None and not math.isfinite(args.yaw_offset):
+        raise UsageError(f"--yaw-offset {args.yaw_offset!r}: must be finite")
+    design = _design(args)
+    config, label = _flown_config(args.config, design, peers.peers_vehicle(lag))
+    params = None if config == str(_tuned_path()) else peers.config_params(
+        load_config(config, design=design))  # fmt: skip
+    if params is not None and config is None:  # the paper's gains on the Crazyflie's mass
+        params["mass"] = peers.CONTROLLER_MASS
+    out = _out_dir("--out", args.out)
+    try:
+        from hqsym.tools.firmware import require_firmware_dir
+
+        require_firmware_dir()  # before any work: the only stderr line
+    except FirmwareError as exc:
+        raise UsageError(f"--sitl needs the Crazyflie firmware: {exc}") from None
+    try:
+        options = peers.SitlOptions(estimator=args.estimator or "true",
+                                    kalman_start=args.kalman_start or "true",
+                                    imu=args.imu or "raw")  # fmt: skip
+        flight = peers.Flight("hqsym", args.scenario, args.yaw_offset or 0.0, lag)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    say = _progress("simulate", args)
+    say(f"building the firmware SITL and flying {flight.label} with {label}")
+    try:
+        exe = peers.build_sitl()
+        out.mkdir(parents=True, exist_ok=True)
+        vf = peers.write_vehicle(peers.peers_vehicle(lag), out / f"{flight.label}_vehicle.txt")
+        trace = out / f"{flight.label}.csv"
+        row = peers.fly(exe, flight, vf, trace, params, args.duration, options=options)
+    except FirmwareError as exc:
+        raise UsageError(f"--sitl needs the Crazyflie firmware: {exc}") from None
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    row["config"] = label
+    summary = out / f"{flight.label}_summary.json"
+    from hqsym.bindings.jsonout import dumps
+
+    tableio.write_atomic(summary, dumps(row) + "\n")
+    _progress_done()
+    for path in (trace, summary):
+        print(f"wrote {path}", file=sys.stderr)
+    t5 = row["t_within_5cm_s"]
+    sys.stdout.write(
+        "| scenario | estimate | motor lag | altitude lost | within 5 cm after | final error | "
+        "largest body rate | supervisor cut |\n|---|---|---|---|---|---|---|---|\n"
+        f"| {flight.label} | {options.estimator} ({options.imu} IMU) | {1000 * lag:g} ms | "
+        f"{row['alt_lost_m']:.3f} m | {'never' if t5 != t5 else f'{t5:.2f} s'} | "
+        f"{1e3 * row['final_err_m']:.3f} mm | {row['max_rate_dps']:.0f} deg/s | "
+        f"{row['supervisor_cut']} |\n\ngains: {label}\n"
+    )
+    return 0
+
+
+def _tuned_path() -> Path:
+    from hqsym.codegen.crazyflie import TUNED
+
+    return TUNED
 
 
 def _flown_config(value: str | None, design: Design, vehicle: Any) -> tuple[str | None, str]:
@@ -845,10 +932,10 @@ def _sitl_study(args: argparse.Namespace, out: Path, say: Progress) -> dict[str,
         raise UsageError(f"--design: study {args.study} flies the Crazyflie adapter, which is "
                          "built on the committed generated/ design")  # fmt: skip
     params = None
-    if args.config is not None:  # the adapter's law parameters, as PARAM writes
-        cfg = load_config(args.config)
-        names = {"m": "mass", "z_max": "zMax", "b1_max": "b1Max", "b_max": "bMax"}
-        params = {names.get(k, k): v for k, v in cfg.params.as_dict().items() if k != "g"}
+    if args.config is not None:  # the configuration, as PARAM writes of the adapter
+        from hqsym.simulation.peers import config_params
+
+        params = config_params(load_config(args.config))
     try:
         options = SitlOptions(estimator=args.estimator or "true",
                               kalman_start=args.kalman_start or "true",
@@ -1135,6 +1222,24 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--format", default="csv", choices=["csv", "parquet", "arrow"],
                      help="the results' tables: CSV, Parquet or Arrow IPC (default: "
                      "csv)")  # fmt: skip
+    sim.add_argument("--sitl", action="store_true",
+                     help="fly hqsym's rendered Crazyflie adapter in the firmware SITL (the "
+                     "firmware's motor chain and supervisor; needs CRAZYFLIE_FIRMWARE_DIR): "
+                     "SCENARIO one of recover-120 recover-170 step circle-yaw-flip spin-x spin-y "
+                     "spin-z")  # fmt: skip
+    sim.add_argument("--estimator", choices=["true", "kalman"], default=None,
+                     help="--sitl: fly on the true state or the firmware's Kalman filter (100 Hz "
+                     "motion capture, 1 mm noise) (default: true)")  # fmt: skip
+    sim.add_argument("--kalman-start", choices=["true", "level"], default=None,
+                     help="--sitl --estimator kalman: the filter's initial attitude (default: "
+                     "true)")  # fmt: skip
+    sim.add_argument("--imu", choices=["raw", "bmi088"], default=None,
+                     help="--sitl: the gyro and accelerometer raw or through the BMI088 "
+                     "driver's low-pass filters (default: raw)")  # fmt: skip
+    sim.add_argument("--motor-lag", type=float, default=None, metavar="S",
+                     help="--sitl: the motors' time constant [s] (default: 0)")  # fmt: skip
+    sim.add_argument("--yaw-offset", type=float, default=None, metavar="DEG",
+                     help="--sitl: the initial yaw off the reference (circle-yaw-flip) [deg]")
     sim.set_defaults(func=_cmd_simulate)
     st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate, lee, peers, "
                         "margins, robustness")  # fmt: skip

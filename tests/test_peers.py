@@ -19,6 +19,7 @@ beside the checkout); without it the tests that need it skip, saying so.
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import shutil
@@ -596,3 +597,45 @@ def test_a_2500_deg_s_spin_is_arrested_with_the_gyro_saturated(
     r = peers.fly(sitl, peers.Flight("hqsym", scenario, 0.0, 0.0), _member(tmp_path))
     assert r["gyro_saturated_ticks"] > 0 and r["gyro_fault_ticks"] == 0, r
     assert r["nan_ticks"] == 0 and r["t_within_5cm_s"] <= 3.0 and r["final_err_m"] < 0.005, r
+
+
+def test_config_params_are_the_adapters_param_names() -> None:
+    """A configuration as PARAM writes: every name in the adapter's PARAM group (one list), the
+    law's values, the [rate_loop] as kwx kwy kwz motorTau leadRatio; runtime options only where
+    the file sets them (the adapter keeps its stale time otherwise)."""
+    from hqsym.config import parse_config
+
+    cfg = parse_config({"kp": 7.5, "hold_time": 0.2, "rate_loop": {
+        "kw": [90.0, 91.0, 12.5], "motor_tau": 0.03, "lead_ratio": 0.4}})  # fmt: skip
+    params = peers.config_params(cfg)
+    assert set(params) <= set(peers.HQSYM_PARAMS)
+    assert params["kp"] == 7.5 and params["mass"] == cfg.params.m and "g" not in params
+    assert (params["kwx"], params["kwy"], params["kwz"]) == (90.0, 91.0, 12.5)
+    assert (params["motorTau"], params["leadRatio"]) == (0.03, 0.4)
+    assert params["holdTime"] == 0.2 and "staleTime" not in params
+
+
+@needs_fw
+def test_simulate_sitl_flies_the_adapter_in_the_firmware_sitl(tmp_path: Path) -> None:
+    """`hqsym simulate SCENARIO --sitl`: the same flight as peers.fly with the same chain (its
+    summary is that row), the tuned gains by default; options without --sitl are refused."""
+    from hqsym.cli import main
+
+    out = tmp_path / "out"
+    argv = ["simulate", "recover-170", "--sitl", "--estimator", "kalman", "--imu", "bmi088",
+            "--motor-lag", "0.03", "--out", str(out), "-q"]  # fmt: skip
+    assert main(argv) == 0
+    got = json.loads((out / "hqsym_recover-170_lag30ms_summary.json").read_text())
+    exe = peers.build_sitl()
+    vf = peers.write_vehicle(peers.peers_vehicle(0.03), tmp_path / "v.txt")
+    want = peers.fly(exe, peers.Flight("hqsym", "recover-170", 0.0, 0.03), vf,
+                     options=peers.SitlOptions(estimator="kalman", imu="bmi088"))  # fmt: skip
+    for key in ("alt_lost_m", "final_err_m", "max_rate_dps", "est_att_err_max_deg"):
+        assert got[key] == want[key], key
+    assert got["config"].startswith("hqsym/tuned/crazyflie.toml")
+    assert (out / "hqsym_recover-170_lag30ms.csv").stat().st_size > 1000
+    for bad in (["simulate", "step", "--estimator", "kalman"], ["simulate", "paper", "--sitl"],
+                ["simulate", "step", "--sitl", "--motor-lag", "-1"]):  # fmt: skip
+        proc = subprocess.run([sys.executable, "-m", "hqsym.cli", *bad, "--out", str(out)],
+                              capture_output=True, text=True)  # fmt: skip
+        assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, bad

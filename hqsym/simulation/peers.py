@@ -51,6 +51,7 @@ from hqsym.designs.vehicle import Vehicle, preset
 from hqsym.tools import firmware
 
 __all__ = [
+    "config_params",
     "CONTROLLERS",
     "CONTROLLER_MASS",
     "HQSYM_PARAMS",
@@ -292,6 +293,28 @@ def build_sitl(fw: Path | None = None) -> Path:
                   str(base / firmware.AUTOCONF)]  # fmt: skip
     objects += firmware.compile_objects([sitl / "cf_fw_host.c"], "host", fw=base, flags=host_flags)
     return firmware.link_executable("cf_peers", objects, "host")
+
+
+def config_params(cfg: Any) -> dict[str, float]:
+    """The PARAM writes of group ``hqsym`` that fly the configuration ``cfg``
+    (:class:`hqsym.designs.config.Config`): every law parameter but ``g`` and every runtime
+    option it sets away from the runtime's default, by its PARAM name
+    (:func:`hqsym.codegen.crazyflie.param_entries`, the adapter's one list), and its
+    ``[rate_loop]``: ``kwx kwy kwz``, ``motorTau leadRatio``."""
+    fields = {e.field: e.name for e in param_entries(default_design())}
+    out: dict[str, float] = {}
+    for name, value in cfg.params.as_dict().items():
+        if name != "g":
+            out[fields[f"law.{name}"]] = float(value)
+    defaults = vars(type(cfg.options)())
+    for name, value in vars(cfg.options).items():  # the options the configuration sets (the
+        key = f"law.{name}"  # adapter keeps its own stale time otherwise)
+        if key in fields and value != defaults[name]:
+            out[fields[key]] = float(value)
+    if cfg.rate_gain is not None:
+        out.update(zip(("kwx", "kwy", "kwz"), (float(k) for k in cfg.rate_gain), strict=True))
+    out["motorTau"], out["leadRatio"] = (float(x) for x in cfg.lead)
+    return out
 
 
 def _check_params(params: Mapping[str, float] | None) -> dict[str, float]:
