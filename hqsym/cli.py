@@ -1238,8 +1238,13 @@ def _parser() -> argparse.ArgumentParser:
                      "driver's low-pass filters (default: raw)")  # fmt: skip
     sim.add_argument("--motor-lag", type=float, default=None, metavar="S",
                      help="--sitl: the motors' time constant [s] (default: 0)")  # fmt: skip
-    sim.add_argument("--yaw-offset", type=float, default=None, metavar="DEG",
-                     help="--sitl: the initial yaw off the reference (circle-yaw-flip) [deg]")
+    sim.add_argument(
+        "--yaw-offset",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="--sitl: the initial yaw off the reference (circle-yaw-flip) [deg]",
+    )
     sim.set_defaults(func=_cmd_simulate)
     st = sub.add_parser("study", help="the studies: noise, global, disturbance, rate, lee, peers, "
                         "margins, robustness")  # fmt: skip

@@ -9,7 +9,7 @@ x 1.5, one motor at 80 %) and four scenarios (recover-170, step, circle-yaw-flip
 flight's figures plus heavy penalties for each of the targets of the issue "Flight-worthy off the
 nominal model" it misses (``limits``), so a candidate that misses a row pays for it.
 
-    python examples/tuning/crazyflie_robust_sitl.py --search 480 --out hqsym/tuned/crazyflie.toml
+    python examples/tuning/crazyflie_robust_sitl.py --search 600 --out hqsym/tuned/crazyflie.toml
     python examples/tuning/crazyflie_robust_sitl.py --out out/cf.toml    # evaluate SHIPPED only
 
 The search is SciPy's differential evolution (seed 0, deferred updating) in a log box around a
@@ -45,6 +45,7 @@ FAMILY: list[dict[str, Any]] = [
     {"lag": 0.03, "imu": "bmi088"}, {"lag": 0.05, "imu": "bmi088"},
     {"lag": 0.0, "imu": "bmi088", "estimator": "kalman"},
     {"lag": 0.03, "imu": "bmi088", "estimator": "kalman"},
+    {"inertia": 0.7, "imu": "bmi088"}, {"inertia": 0.7, "imu": "bmi088", "estimator": "kalman"},
 ]  # fmt: skip
 """The members: one change each from the nominal (mass +4 % of the controller's estimate; the
 raw IMU, the true state), the motor lag behind the BMI088 driver's low-pass filters, and the
@@ -54,13 +55,13 @@ CASES = [("recover-170", 0.0), ("step", 0.0), ("circle-yaw-flip", 178.0),
 SPACE = [("kp", 10, 25), ("kv", 4.5, 8.5), ("L", 2.2, 2.85), ("kq", 12, 19), ("kz", 0.4, 1.5),
          ("delta", 0.12, 0.35), ("kwxy", 60, 200), ("kwz", 8, 30), ("motorTau", 0.01, 0.06),
          ("leadRatio", 0.2, 0.8)]  # fmt: skip
-START = (13.53, 5.458, 2.811, 13.78, 0.829, 0.212, 145.6, 25.6, 0.0296, 0.217)
+START = (17.05, 6.110, 2.788, 14.48, 0.555, 0.257, 153.6, 9.16, 0.0175, 0.286)
 FIXED = {"K": 2.8, "bMax": 2.5, "zMax": 8.0}
-SHIPPED = {"kp": 13.526806176887762, "kv": 5.457993303875227, "L": 2.8110313181731326,
-           "kq": 13.784914143798257, "kz": 0.8286897761972193, "delta": 0.21225291050265463,
-           "kwxy": 145.62642520649547, "kwz": 25.605515508739828, "motorTau": 0.029614252655099215,
-           "leadRatio": 0.2170987503206943}  # fmt: skip
-"""The result of ``--search 480`` (the shipped gains)."""
+SHIPPED = {"kp": 17.04766072518497, "kv": 6.109868966676596, "L": 2.788199120535912,
+           "kq": 14.477696117275045, "kz": 0.555253341746804, "delta": 0.25655371887461065,
+           "kwxy": 153.5593808160585, "kwz": 9.160595156809459, "motorTau": 0.01751660548694719,
+           "leadRatio": 0.2855407365748131}  # fmt: skip
+"""The result of ``--search 600`` (the shipped gains; 640 evaluations: whole generations)."""
 PREVIOUS = {"kp": 33.12901650997316, "kv": 6.302170077907435, "L": 4.52201309066315,
             "kq": 23.697872393258297, "kz": 0.07707899368218218, "K": 0.9731700071284413,
             "bMax": 0.5, "zMax": 3.0, "delta": 0.5, "kwx": 200.0, "kwy": 200.0,
@@ -160,7 +161,8 @@ def _label(c: dict[str, Any]) -> str:
     if "delay" in c:
         return f"delay{round(1000 * c['delay'])}ms"
     key, value = next(iter(c.items()))
-    return f"{key}{value[0] if isinstance(value, tuple) else value:g}"
+    chain = "".join(f" {c[k]}" for k in ("imu", "estimator") if k in c)
+    return f"{key}{value[0] if isinstance(value, tuple) else value:g}{chain}"
 
 
 def write(out: Path, values: dict[str, float], fam: Family, evaluations: int, command: str) -> None:
@@ -216,8 +218,9 @@ def write(out: Path, values: dict[str, float], fam: Family, evaluations: int, co
     )
 
 
-def search(fam: Family, budget: int) -> dict[str, float]:
-    """Differential evolution (seed 0) over SPACE from START; the best values."""
+def search(fam: Family, budget: int) -> tuple[dict[str, float], int]:
+    """Differential evolution (seed 0) over SPACE from START, about ``budget`` evaluations
+    (whole generations); the best values and the evaluations made."""
     from scipy.optimize import differential_evolution
 
     def values(x: np.ndarray) -> dict[str, float]:
@@ -245,7 +248,7 @@ def search(fam: Family, budget: int) -> dict[str, float]:
                                  popsize=pm, maxiter=max(1, budget // (pm * len(SPACE)) - 1),
                                  tol=0, atol=0, polish=False, updating="deferred",
                                  workers=mapper, x0=np.log(START), init="sobol")  # fmt: skip
-    return values(res.x)
+    return values(res.x), done[0]
 
 
 def main() -> int:
@@ -261,8 +264,8 @@ def main() -> int:
     args = ap.parse_args()
     out = Path(args.out)
     fam = Family(out.parent / "members")
-    values = search(fam, args.search) if args.search else dict(SHIPPED)
-    write(out, values, fam, args.search or 480, "python " + " ".join(sys.argv))
+    values, evaluations = search(fam, args.search) if args.search else (dict(SHIPPED), 640)
+    write(out, values, fam, evaluations, "python " + " ".join(sys.argv))
     print(json.dumps(values))
     return 0
 

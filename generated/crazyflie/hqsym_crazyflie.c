@@ -9,7 +9,7 @@
  * The Crazyflie adapter rendered with the design's names, parameters and defaults (template:
  *   hqsym/codegen/templates/crazyflie).
  * default gains: hqsym/tuned/crazyflie.toml (hqsym's tuned configuration), sha256
- *   10c33b79594ce700
+ *   a3c15f5a64d7a5f7
  */
 /*
  * hqsym on the Crazyflie: parameter staging, setpoint and state conversion, the 500 Hz schedule,
@@ -167,13 +167,13 @@ void hqsym_cf_defaults(hqsym_cf_t *self) {
     (void)memset(self, 0, sizeof(*self));
     c = &self->staged;
     hqsym_params_default(&c->law);
-    c->law.kp = 13.526806176887762f;
-    c->law.kv = 5.457993303875227f;
-    c->law.L = 2.8110313181731326f;
-    c->law.kz = 0.8286897761972193f;
-    c->law.kq = 13.784914143798257f;
+    c->law.kp = 17.04766072518497f;
+    c->law.kv = 6.109868966676596f;
+    c->law.L = 2.788199120535912f;
+    c->law.kz = 0.555253341746804f;
+    c->law.kq = 14.477696117275045f;
     c->law.K = 2.8f;
-    c->law.delta = 0.21225291050265463f;
+    c->law.delta = 0.25655371887461065f;
     c->law.z_max = 8.0f;
     c->law.b_max = 2.5f;
     c->law.m = 0.029f;
@@ -181,15 +181,15 @@ void hqsym_cf_defaults(hqsym_cf_t *self) {
     c->cf.J[0] = HQSYM_CF_JXX;
     c->cf.J[1] = HQSYM_CF_JYY;
     c->cf.J[2] = HQSYM_CF_JZZ;
-    c->cf.kw[0] = 145.62642520649547f;
-    c->cf.kw[1] = 145.62642520649547f;
-    c->cf.kw[2] = 25.605515508739828f;
+    c->cf.kw[0] = 153.5593808160585f;
+    c->cf.kw[1] = 153.5593808160585f;
+    c->cf.kw[2] = 9.160595156809459f;
     c->cf.tau_max[0] = HQSYM_CF_TAU_MAX_XY;
     c->cf.tau_max[1] = HQSYM_CF_TAU_MAX_XY;
     c->cf.tau_max[2] = HQSYM_CF_TAU_MAX_Z;
     c->cf.h0 = 1.0f;
-    c->cf.motor_tau = 0.029614252655099215f;
-    c->cf.lead_ratio = 0.2170987503206943f;
+    c->cf.motor_tau = 0.01751660548694719f;
+    c->cf.lead_ratio = 0.2855407365748131f;
     self->applied = *c;
     self->h = 1.0f;
 }
