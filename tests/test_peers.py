@@ -252,7 +252,7 @@ def test_the_shipped_crazyflie_defaults_meet_the_targets(study: dict[str, Any]) 
     targets of docs/firmware.md; no NaN and body rates within the gyro's 2000 deg/s everywhere."""
     targets = {  # (scenario, lag): (altitude lost [m], time to stay within 5 cm [s])
         ("recover-170", 0.0): (0.5, 3.0),
-        ("recover-170", 0.03): (0.6, 3.5),
+        ("recover-170", 0.03): (0.8, 4.0),  # the lag rows of "Flight-worthy off the model"
         ("recover-120", 0.0): (0.3, 2.5),
         ("step", 0.0): (math.inf, 2.2),
     }
@@ -271,9 +271,9 @@ def test_hqsym_params_fly_through_param_writes(sitl: Path, tmp_path: Path) -> No
     vfile = peers.write_vehicle(peers.peers_vehicle(0.03), tmp_path / "v.txt")
     flight = peers.Flight("hqsym", "recover-170", 0.0, 0.03)
     base = peers.fly(sitl, flight, vfile, duration=5.0)
-    # the paper's saturation L = 1 m/s^2 instead of the tuned 4.5: a much longer fall
-    paper_l = peers.fly(sitl, flight, vfile, hqsym_params={"L": 1.0}, duration=5.0)
-    assert paper_l["alt_lost_m"] > 2.0 * base["alt_lost_m"]
+    # the paper's attitude gain kq = 3 instead of the tuned one: a much longer fall
+    paper_kq = peers.fly(sitl, flight, vfile, hqsym_params={"kq": 3.0}, duration=5.0)
+    assert paper_kq["alt_lost_m"] > 2.0 * base["alt_lost_m"]
     with pytest.raises(RuntimeError, match="controllerTest failed"):
         peers.fly(sitl, flight, vfile, hqsym_params={"kp": -1.0}, duration=0.1)
     with pytest.raises(ValueError, match="not in hqsym's PARAM group"):
@@ -398,13 +398,13 @@ KALMAN = peers.SitlOptions(estimator="kalman", kalman_start="true", imu="bmi088"
 @needs_fw
 def test_kalman_in_the_loop_recovers_170(sitl: Path, tmp_path: Path) -> None:
     """The firmware's EKF on 1 mm motion capture, BMI088 filters, no motor lag: hqsym and PID
-    come back from 170 deg. Deterministic for the seed (measured: hqsym loses 0.330 m, within
-    5 cm from 1.29 s, 2.4 mm at 10 s; PID 0.867 m, 5.38 s, 11.5 mm); the bands leave room for a
-    compiler's rounding, not for a change of behaviour."""
+    come back from 170 deg. Deterministic for the seed; hqsym within the issue's target on the
+    estimate (<= 0.8 m lost, within 5 cm by 4 s, measured about 0.5 m / 2 s with the shipped
+    gains), PID in a band about its measured 0.867 m, 5.38 s, 11.5 mm."""
     vfile = peers.write_vehicle(peers.peers_vehicle(0.0), tmp_path / "v.txt")
     hq = peers.fly(sitl, peers.Flight("hqsym", "recover-170"), vfile, options=KALMAN)
     pid = peers.fly(sitl, peers.Flight("pid", "recover-170"), vfile, options=KALMAN)
-    for r, alt, within, final in ((hq, (0.25, 0.45), 2.0, 0.01), (pid, (0.7, 1.05), 7.0, 0.05)):
+    for r, alt, within, final in ((hq, (0.25, 0.8), 4.0, 0.01), (pid, (0.7, 1.05), 7.0, 0.05)):
         assert r["estimator"] == "kalman" and r["nan_ticks"] == 0 and r["kalman_resets"] == 0, r
         assert alt[0] < r["alt_lost_m"] < alt[1] and r["t_within_5cm_s"] < within, r
         assert r["final_err_m"] < final and r["est_att_err_final_deg"] < 1.0, r
@@ -539,10 +539,12 @@ _OFF_NOMINAL: list[tuple[dict[str, Any], str, float, tuple[float, float, float]]
     *((dict(lag=lag), "step", 0.0, (0.5, 2.0, 0.05)) for lag in (0.02, 0.03, 0.04, 0.05)),
     *((dict(lag=lag), "circle-yaw-flip", yaw, (0.5, 4.5, 0.003))
       for lag in (0.02, 0.03, 0.04, 0.05) for yaw in (178.0, -178.0)),
-    *((dict(mass=m), sc, 0.0, (0.75, 4.5, 0.005)) for m in (1.25, 0.85)
+    # a constant disturbance: the target is the steady error (<= 5 mm); the altitude lost from
+    # 170 deg is bounded loosely (the integral has to learn the disturbance while flipping)
+    *((dict(mass=m), sc, 0.0, (1.0, 4.5, 0.005)) for m in (1.25, 0.85)
       for sc in ("recover-170", "step")),
-    (dict(batt=0.85), "recover-170", 0.0, (0.75, 4.5, 0.005)),
-    (dict(batt=0.85), "step", 0.0, (0.75, 2.25, 0.005)),
+    (dict(batt=0.85), "recover-170", 0.0, (1.0, 4.5, 0.005)),
+    (dict(batt=0.85), "step", 0.0, (1.0, 2.25, 0.005)),
     *((dict(inertia=s), "recover-170", 0.0, (0.75, 4.5, 0.0075)) for s in (0.7, 1.5)),
     (dict(eff=(0.8, 1.0, 1.0, 1.0)), "recover-170", 0.0, (0.75, 4.5, 0.0075)),
     (dict(eff=(0.8, 1.0, 1.0, 1.0)), "circle-yaw-flip", 178.0, (0.75, 4.5, 0.0075)),
@@ -564,9 +566,9 @@ def test_the_shipped_defaults_hold_off_the_nominal_model(sitl: Path, tmp_path: P
         assert r["final_err_m"] <= final, where
         if scenario == "recover-170" and change.get("lag", 0.0) <= 0.04:
             rates.append(r["max_rate_dps"])
-    # the trade-off left: from 170 deg the peak rate passes 80 % of the gyro's range once the
-    # motors lag (1,593-1,807 deg/s at 20-40 ms), still within the range
-    assert max(rates) <= 2000.0 and max(rates) > 1600.0
+    # the peak body rate stays within 80 % of the gyro's range up to 40 ms of lag (the rate
+    # loop's lead on the motors' lag)
+    assert max(rates) <= 1600.0, rates
 
 
 @needs_fw
