@@ -271,7 +271,15 @@ def test_simulate_on_the_crazyflie_flies_its_tuned_gains_and_says_so(
     assert flown["paper"]["config"] == "the paper's gains"
     tuned = load_config(TUNED)
     assert tuned.rate_gain is not None  # the tuned rate loop flies too: [rate_loop] kw per axis
-    on_tuned = replace(sc, vehicle=replace(sc.vehicle, rate_gain=tuned.rate_gain))
+    on_tuned = replace(
+        sc,
+        vehicle=replace(
+            sc.vehicle,
+            rate_gain=tuned.rate_gain,
+            lead_motor_tau=tuned.lead[0],
+            lead_ratio=tuned.lead[1],
+        ),
+    )
     for label, scenario, params in (("tuned", on_tuned, tuned.params), ("paper", sc, Params())):
         m = metrics(fly(scenario, params, default_design(), "c"))
         assert flown[label]["final_error_m"] == pytest.approx(m["final_error_m"], rel=1e-12)
@@ -295,7 +303,10 @@ def test_tune_on_the_crazyflie_starts_from_its_tuned_configuration(
     report = json.loads(out.with_name("cf_report.json").read_text())
     tuned = load_config(TUNED)
     before = report.get("params_before") or {}
-    for name in ("kp", "kv", "L", "K", "kq", "kz"):
+    for name in ("kp", "kv", "K", "kq", "kz"):
         assert before[name] == pytest.approx(getattr(tuned.params, name), rel=1e-12), name
+    # L: the start's, or the search space's ceiling below it (Assumption 4 with tune's 2 % of g
+    # spare; the shipped L keeps less)
+    assert 0.97 * tuned.params.L <= before["L"] <= tuned.params.L
     assert report["objective"] <= report["objective_before"]
     assert load_config(out).rate_gain == tuned.rate_gain

@@ -9,7 +9,7 @@
  * The Crazyflie adapter rendered with the design's names, parameters and defaults (template:
  *   hqsym/codegen/templates/crazyflie).
  * default gains: hqsym/tuned/crazyflie.toml (hqsym's tuned configuration), sha256
- *   a3c15f5a64d7a5f7
+ *   6f3c10a574742101
  */
 /*
  * hqsym on the Crazyflie: parameter staging, setpoint and state conversion, the 500 Hz schedule,
@@ -167,13 +167,13 @@ void hqsym_cf_defaults(hqsym_cf_t *self) {
     (void)memset(self, 0, sizeof(*self));
     c = &self->staged;
     hqsym_params_default(&c->law);
-    c->law.kp = 17.04766072518497f;
-    c->law.kv = 6.109868966676596f;
-    c->law.L = 2.788199120535912f;
-    c->law.kz = 0.555253341746804f;
-    c->law.kq = 14.477696117275045f;
+    c->law.kp = 23.075873883008242f;
+    c->law.kv = 7.4284347250242675f;
+    c->law.L = 2.8111374557070095f;
+    c->law.kz = 0.5268254796194033f;
+    c->law.kq = 13.68948432012209f;
     c->law.K = 2.8f;
-    c->law.delta = 0.25655371887461065f;
+    c->law.delta = 0.1367421737242615f;
     c->law.z_max = 8.0f;
     c->law.b_max = 2.5f;
     c->law.m = 0.029f;
@@ -181,15 +181,15 @@ void hqsym_cf_defaults(hqsym_cf_t *self) {
     c->cf.J[0] = HQSYM_CF_JXX;
     c->cf.J[1] = HQSYM_CF_JYY;
     c->cf.J[2] = HQSYM_CF_JZZ;
-    c->cf.kw[0] = 153.5593808160585f;
-    c->cf.kw[1] = 153.5593808160585f;
-    c->cf.kw[2] = 9.160595156809459f;
+    c->cf.kw[0] = 105.5556471887399f;
+    c->cf.kw[1] = 105.5556471887399f;
+    c->cf.kw[2] = 14.364636317222125f;
     c->cf.tau_max[0] = HQSYM_CF_TAU_MAX_XY;
     c->cf.tau_max[1] = HQSYM_CF_TAU_MAX_XY;
     c->cf.tau_max[2] = HQSYM_CF_TAU_MAX_Z;
     c->cf.h0 = 1.0f;
-    c->cf.motor_tau = 0.01751660548694719f;
-    c->cf.lead_ratio = 0.2855407365748131f;
+    c->cf.motor_tau = 0.04365319867264839f;
+    c->cf.lead_ratio = 0.3177076736228748f;
     self->applied = *c;
     self->h = 1.0f;
 }

@@ -9,7 +9,7 @@
  * The Crazyflie adapter rendered with the design's names, parameters and defaults (template:
  *   hqsym/codegen/templates/crazyflie).
  * default gains: hqsym/tuned/crazyflie.toml (hqsym's tuned configuration), sha256
- *   a3c15f5a64d7a5f7
+ *   6f3c10a574742101
  */
 /*
  * hqsym on the Crazyflie: the adapter between the firmware's controller interface and hqsym's

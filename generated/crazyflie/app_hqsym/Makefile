@@ -8,7 +8,7 @@
 # The Crazyflie adapter rendered with the design's names, parameters and defaults (template:
 #   hqsym/codegen/templates/crazyflie).
 # default gains: hqsym/tuned/crazyflie.toml (hqsym's tuned configuration), sha256
-#   a3c15f5a64d7a5f7
+#   6f3c10a574742101
 # hqsym as the Crazyflie's out-of-tree controller (the layout of the firmware's
 # examples/app_out_of_tree_controller). From this folder:
 #   make sources                                               # copy the design's C into src/
