@@ -197,6 +197,8 @@ def test_the_retuned_box_is_inside_the_rules_and_holds_the_tuned_gains() -> None
         (Path(prove.__file__).parents[1] / "tuned" / "crazyflie.toml").read_text()
     )
     for name, value in tuned.items():
+        if isinstance(value, dict):  # [rate_loop]: the adapter's, not a law parameter
+            continue
         lo, hi = box[name]
         assert lo <= value and (value < 1.0 if hi is None else value <= hi), (name, value)
 
