@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import os
 import re
 import shutil
@@ -327,9 +328,11 @@ def test_hold_latches_only_a_finite_estimate(sitl: Path, fault: str) -> None:
 
 
 def test_param_writes_keep_the_fault_monitor(sitl: Path) -> None:
-    """A frozen estimate is rejected as STALE whether or not kp is written every 40 ms, and the
-    flight is the same flight (before: 0 rejections with the writes, 949 without)."""
-    writes = [f"param@{2.0 + 0.04 * k:.2f}:kp={KP!r}" for k in range(50)]  # its own value
+    """A frozen estimate is rejected as STALE whether or not a parameter is set every 40 ms, and
+    the flight is the same flight (before: 0 rejections with the writes, 949 without). The
+    writes alternate h0 between -1 and +1: a real set each time (a write of the value in use
+    decides nothing), and h0 acts only at a reset, so the flight is unchanged."""
+    writes = [f"param@{2.0 + 0.04 * k:.2f}:h0={1 if k % 2 else -1}" for k in range(50)]
     base = fly(sitl, "hover", "0", "6", "frozen@2-4")
     hit = fly(sitl, "hover", "0", "6", "frozen@2-4", *writes)
     assert base["stale"][-1] > 800  # 2 s frozen, rejected after stale_time = 0.1 s
@@ -657,7 +660,12 @@ int main(int argc, char **argv) {
     *hqsym_cf_param(cf, "leadRatio") = (float)atof(argv[2]);
     controllerOutOfTreeInit();
     if (!controllerOutOfTreeTest()) {
-        printf("init %d\n", cf->param_status);
+        printf("no controller\n");
+        return 0;
+    }
+    if (cf->param_status != 0) { /* rejected at init: the defaults fly */
+        printf("rejected %d %.9g %.9g\n", cf->param_status, cf->applied.cf.motor_tau,
+               cf->applied.cf.lead_ratio);
         return 0;
     }
     sp.mode.x = sp.mode.y = sp.mode.z = modeAbs;
@@ -716,6 +724,193 @@ def test_the_adapters_lead_is_the_documented_filter(tmp_path: Path) -> None:
             lp = lp + a * (des - lp)
             tau = np.clip(des + boost * (des - lp), -lim, lim) * flip
             np.testing.assert_allclose(row[6:9], tau, rtol=1e-4, atol=1e-9)
+    from hqsym.codegen.crazyflie import lead_defaults
+
+    tau0, ratio0 = (float(np.float32(x)) for x in lead_defaults(default_design()))
     for bad in (("0.3", "0.5"), ("0.03", "0.05"), ("nan", "0.5"), ("0.03", "1.5")):
         out = subprocess.run([str(exe), *bad], capture_output=True, text=True, check=True).stdout
-        assert out.strip() == f"init {2}", bad  # HQSYM_ERR_PARAM: kept out
+        word, status, tau, ratio = out.split()  # HQSYM_ERR_PARAM: kept out, the defaults fly
+        assert (word, status) == ("rejected", "2"), bad
+        assert float(tau) == pytest.approx(tau0, rel=1e-7) and float(ratio) == pytest.approx(
+            ratio0, rel=1e-7
+        ), bad
+
+
+# ---------------------------------------------------------------- the parameter lifecycle --
+
+LIFECYCLE_PROBE = r"""
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "controller.h"
+#include "hqsym_crazyflie.h"
+
+static setpoint_t sp;
+static sensorData_t sn;
+static state_t st;
+static control_t control;
+static uint32_t tick;
+
+static void ticks(int n) { /* n 500 Hz ticks of a hover at (0, 0, 1), a live estimate */
+    int i;
+    for (i = 0; i < n; ++i, tick += 2) {
+        st.position.x = 1e-4f * (float)(tick % 7);
+        controllerOutOfTree(&control, &sp, &sn, &st, tick);
+    }
+}
+
+static void put(hqsym_cf_t *cf, const char *name, float v, int callback) {
+    *hqsym_cf_param(cf, name) = v; /* the param task's write ... */
+    if (callback) {
+        hqsym_cf_params_written(cf); /* ... then its callback */
+    }
+}
+
+static void report(const char *what, hqsym_cf_t *cf) {
+    printf("%s test=%d status=%d rejects=%u sets=%u thrust=%.9g finite=%d jxx=%.9g sjxx=%.9g "
+           "kp=%.9g latched=%d relatch=%u update=%d\n", what, (int)controllerOutOfTreeTest(),
+           cf->param_status, (unsigned)cf->n_param_rejected, (unsigned)cf->n_param_sets,
+           control.thrustSi, isfinite(control.thrustSi) && isfinite(control.torqueX),
+           cf->applied.cf.J[0], cf->staged.cf.J[0], cf->applied.law.kp, cf->hold_latched,
+           (unsigned)cf->n_hold_relatch, cf->status);
+}
+
+int main(int argc, char **argv) {
+    hqsym_cf_t *cf = hqsym_cf_instance();
+    const char *c = argc > 1 ? argv[1] : "";
+    sp.mode.x = sp.mode.y = sp.mode.z = modeAbs;
+    sp.position.z = 1.0f;
+    st.position.z = 1.0f;
+    st.attitudeQuaternion.w = 1.0f;
+    controllerOutOfTreeInit();
+    ticks(50);
+    if (strcmp(c, "switch") == 0) { /* 1: a rule-breaking write staged, then a switch to us */
+        put(cf, "Jxx", NAN, 0);      /* no tick processed it: another controller flies */
+        controllerOutOfTreeInit();   /* stabilizer.controller changed: controllerInit */
+        ticks(50);
+        report("after-switch", cf);
+        put(cf, "kp", 7.5f, 1);      /* a later valid write is applied */
+        ticks(2);
+        report("after-write", cf);
+    } else if (strcmp(c, "hold") == 0) { /* 2: HOLD entered on a finite, out-of-bounds tick */
+        sp.mode.x = sp.mode.y = modeVelocity;
+        st.position.x = 1e30f;
+        controllerOutOfTree(&control, &sp, &sn, &st, tick);
+        tick += 2;
+        report("entered", cf);
+        st.position.x = 0.0f;
+        controllerOutOfTree(&control, &sp, &sn, &st, tick);
+        tick += 2;
+        ticks(100);
+        report("after", cf);
+    } else if (strcmp(c, "late") == 0) { /* 3: a late callback after a rejected set */
+        put(cf, "kp", 7.5f, 1);
+        put(cf, "Jxx", NAN, 0);
+        ticks(1);
+        report("rejected", cf);
+        hqsym_cf_params_written(cf); /* Jxx's callback, late */
+        ticks(2);
+        report("late-callback", cf);
+    } else if (strcmp(c, "triple") == 0 || strcmp(c, "staged") == 0) { /* 4: J, one at a time */
+        const float J[3] = {1.0e-4f, 1.0e-4f, 1.8e-4f}; /* valid only together */
+        const char *names[3] = {"Jxx", "Jyy", "Jzz"};
+        int i;
+        if (c[0] == 's') {
+            cf->staging = 1;
+            hqsym_cf_staging_written(cf);
+        }
+        for (i = 0; i < 3; ++i) {
+            put(cf, names[i], J[i], 1);
+            ticks(5); /* radio packets, ticks between them */
+        }
+        report("written", cf);
+        if (c[0] == 's') {
+            cf->apply = 1;
+            hqsym_cf_apply_written(cf);
+            ticks(2);
+            report("applied", cf);
+            printf("J %.9g %.9g %.9g apply=%d\n", cf->applied.cf.J[0], cf->applied.cf.J[1],
+                   cf->applied.cf.J[2], cf->apply);
+        }
+    } else {
+        return 2;
+    }
+    return 0;
+}
+"""
+
+
+def _lifecycle(tmp: Path) -> Path:
+    if FW is None or CC is None:
+        pytest.skip("set CRAZYFLIE_FIRMWARE_DIR to test the Crazyflie adapter")
+    src, exe = tmp / "life.c", tmp / "life"
+    src.write_text(LIFECYCLE_PROBE)
+    flags = [f for f in firmware_flags("hqsym") if f != "-Os"] + ["-O2"]
+    proc = subprocess.run([CC, *flags, *includes(GEN), str(src), *map(str, sources(GEN, "hqsym")),
+                           "-lm", "-o", str(exe)], capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    return exe
+
+
+def _states(exe: Path, case: str) -> dict[str, dict[str, str]]:
+    out = subprocess.run([str(exe), case], capture_output=True, text=True, check=True).stdout
+    rows: dict[str, dict[str, str]] = {}
+    for line in out.splitlines():
+        head, *pairs = line.split()
+        rows[head] = dict(p.split("=", 1) for p in pairs if "=" in p)
+        if head == "J":
+            rows[head] = {"J": " ".join(pairs[:3]), **dict(p.split("=") for p in pairs[3:])}
+    return rows
+
+
+@pytest.fixture(scope="module")
+def lifecycle(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _lifecycle(tmp_path_factory.mktemp("life"))
+
+
+def test_a_switch_with_a_rule_breaking_staged_set_keeps_a_controller(lifecycle: Path) -> None:
+    """Defect 1: Jxx = NaN staged while another controller flies, then a switch to hqsym
+    (controllerInit). Before: init failed, every tick 'not initialised', zero thrust, and no write
+    could recover. Now: the staged value is reverted and counted, the controller starts on the
+    last applied set and flies (finite thrust near m g), and a later valid write is applied."""
+    r = _states(lifecycle, "switch")
+    s = r["after-switch"]
+    assert s["test"] == "1" and s["status"] == "2" and s["rejects"] == "1" and s["update"] == "0"
+    assert s["finite"] == "1" and 0.2 < float(s["thrust"]) < 0.4  # m g = 0.284 N
+    assert s["jxx"] == s["sjxx"] and math.isfinite(float(s["sjxx"]))  # reverted, applied kept
+    w = r["after-write"]
+    assert w["status"] == "0" and w["kp"] == "7.5" and w["sets"] == "1" and w["finite"] == "1"
+
+
+def test_the_hold_latch_takes_only_an_estimate_within_the_bounds(lifecycle: Path) -> None:
+    """Defect 2: a finite estimate of 1e30 m on the tick HOLD begins. Before: latched, every
+    update rejected, the LEVEL fallback the whole HOLD. Now: not latched, the next estimate
+    within the bounds is (holdRelatch 1), and the updates are accepted again."""
+    r = _states(lifecycle, "hold")
+    assert r["entered"]["latched"] == "0" and r["entered"]["update"] != "0"
+    assert r["after"]["latched"] == "1" and r["after"]["relatch"] == "1"
+    assert r["after"]["update"] == "0" and r["after"]["finite"] == "1"
+
+
+def test_a_late_callback_never_logs_a_false_ok(lifecycle: Path) -> None:
+    """Defect 3: kp written with its callback, Jxx = NaN stored before its own callback: the
+    tick rejects and reverts both (paramStatus 2); Jxx's late callback then finds nothing to
+    decide. Before: it re-applied the reverted copy, paramStatus 0 and paramSets + 1."""
+    r = _states(lifecycle, "late")
+    assert r["rejected"]["status"] == "2" and r["rejected"]["kp"] != "7.5"
+    assert r["late-callback"]["status"] == "2" and r["late-callback"]["sets"] == "0"
+    assert r["late-callback"]["rejects"] == "1"
+
+
+def test_an_inertia_triple_is_set_as_one_with_staging_and_apply(lifecycle: Path) -> None:
+    """Defect 4: Jxx, Jyy, Jzz written one packet at a time, ticks between: each step breaks
+    the rigid-body rule of the set in use (3 rejects, nothing applied). With staging = 1 the
+    three writes wait, apply = 1 commits them as one set: applied, no reject, apply reads 0."""
+    one_by_one = _states(lifecycle, "triple")["written"]
+    assert one_by_one["rejects"] == "3" and one_by_one["sets"] == "0"
+    r = _states(lifecycle, "staged")
+    assert r["written"]["rejects"] == "0" and r["written"]["sets"] == "0"  # held
+    assert r["applied"]["status"] == "0" and r["applied"]["sets"] == "1"
+    want = " ".join(f"{float(np.float32(x)):.9g}" for x in (1.0e-4, 1.0e-4, 1.8e-4))
+    assert r["J"]["J"] == want and r["J"]["apply"] == "0"

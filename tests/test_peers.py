@@ -274,7 +274,7 @@ def test_hqsym_params_fly_through_param_writes(sitl: Path, tmp_path: Path) -> No
     # the paper's attitude gain kq = 3 instead of the tuned one: a longer fall
     paper_kq = peers.fly(sitl, flight, vfile, hqsym_params={"kq": 3.0}, duration=5.0)
     assert paper_kq["alt_lost_m"] > 1.5 * base["alt_lost_m"]
-    with pytest.raises(RuntimeError, match="controllerTest failed"):
+    with pytest.raises(RuntimeError, match="--param writes break a rule"):
         peers.fly(sitl, flight, vfile, hqsym_params={"kp": -1.0}, duration=0.1)
     with pytest.raises(ValueError, match="not in hqsym's PARAM group"):
         peers.fly(sitl, flight, vfile, hqsym_params={"z_max": 1.0}, duration=0.1)

@@ -49,6 +49,11 @@ void controllerOutOfTree(control_t *control, const setpoint_t *setpoint,
  * applies it (or reverts it: hqsym.paramStatus = 2). */
 static void hqsym_param_written(void) { hqsym_cf_params_written(&hqsym_cf_self); }
 
+/* PARAM staging and apply: hold several writes and commit them as one set */
+static void hqsym_staging_written(void) { hqsym_cf_staging_written(&hqsym_cf_self); }
+
+static void hqsym_apply_written(void) { hqsym_cf_apply_written(&hqsym_cf_self); }
+
 PARAM_GROUP_START(hqsym)
 PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, mass, &hqsym_cf_self.staged.law.m, &hqsym_param_written)
 PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, g, &hqsym_cf_self.staged.law.g, &hqsym_param_written)
@@ -82,6 +87,8 @@ PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, tauMaxZ, &hqsym_cf_self.staged.cf.tau_max[2
 PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, h0, &hqsym_cf_self.staged.cf.h0, &hqsym_param_written)
 PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, motorTau, &hqsym_cf_self.staged.cf.motor_tau, &hqsym_param_written)
 PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, leadRatio, &hqsym_cf_self.staged.cf.lead_ratio, &hqsym_param_written)
+PARAM_ADD_WITH_CALLBACK(PARAM_UINT8, staging, &hqsym_cf_self.staging, &hqsym_staging_written)
+PARAM_ADD_WITH_CALLBACK(PARAM_UINT8, apply, &hqsym_cf_self.apply, &hqsym_apply_written)
 PARAM_GROUP_STOP(hqsym)
 
 LOG_GROUP_START(hqsym)
@@ -98,6 +105,7 @@ LOG_ADD(LOG_UINT32, gyroFaults, &hqsym_cf_self.n_gyro_faults)
 LOG_ADD(LOG_UINT32, gyroSaturated, &hqsym_cf_self.n_gyro_saturated)
 LOG_ADD(LOG_UINT8, paramStatus, &hqsym_cf_self.param_status)
 LOG_ADD(LOG_UINT32, paramRejects, &hqsym_cf_self.n_param_rejected)
+LOG_ADD(LOG_UINT32, paramSets, &hqsym_cf_self.n_param_sets)
 LOG_ADD(LOG_FLOAT, thrust, &hqsym_cf_self.thrust)
 LOG_ADD(LOG_FLOAT, torqueX, &hqsym_cf_self.torque[0])
 LOG_ADD(LOG_FLOAT, torqueY, &hqsym_cf_self.torque[1])

@@ -761,6 +761,11 @@ static int fly(int argc, char **argv) {
                  kind == C_HQSYM ? cf->param_status : 0);
         return fail("controllerTest failed", err);
     }
+    if (kind == C_HQSYM && cf->param_status != 0) { /* init kept the defaults: say so */
+        snprintf(err, sizeof(err), "paramStatus %d: the adapter reverted them and flies its "
+                 "defaults", cf->param_status);
+        return fail("the --param writes break a rule", err);
+    }
     powerDistributionInit();
     if (!powerDistributionTest()) {
         return fail("powerDistributionTest failed", NULL);

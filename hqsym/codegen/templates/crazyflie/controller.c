@@ -36,8 +36,15 @@ void controllerOutOfTree(control_t *control, const setpoint_t *setpoint,
  * applies it (or reverts it: @PREFIX@.paramStatus = 2). */
 static void hqsym_param_written(void) { hqsym_cf_params_written(&hqsym_cf_self); }
 
+/* PARAM staging and apply: hold several writes and commit them as one set */
+static void hqsym_staging_written(void) { hqsym_cf_staging_written(&hqsym_cf_self); }
+
+static void hqsym_apply_written(void) { hqsym_cf_apply_written(&hqsym_cf_self); }
+
 PARAM_GROUP_START(@PREFIX@)
 @PARAM_ENTRIES@
+PARAM_ADD_WITH_CALLBACK(PARAM_UINT8, staging, &hqsym_cf_self.staging, &hqsym_staging_written)
+PARAM_ADD_WITH_CALLBACK(PARAM_UINT8, apply, &hqsym_cf_self.apply, &hqsym_apply_written)
 PARAM_GROUP_STOP(@PREFIX@)
 
 LOG_GROUP_START(@PREFIX@)
@@ -54,6 +61,7 @@ LOG_ADD(LOG_UINT32, gyroFaults, &hqsym_cf_self.n_gyro_faults)
 LOG_ADD(LOG_UINT32, gyroSaturated, &hqsym_cf_self.n_gyro_saturated)
 LOG_ADD(LOG_UINT8, paramStatus, &hqsym_cf_self.param_status)
 LOG_ADD(LOG_UINT32, paramRejects, &hqsym_cf_self.n_param_rejected)
+LOG_ADD(LOG_UINT32, paramSets, &hqsym_cf_self.n_param_sets)
 LOG_ADD(LOG_FLOAT, thrust, &hqsym_cf_self.thrust)
 LOG_ADD(LOG_FLOAT, torqueX, &hqsym_cf_self.torque[0])
 LOG_ADD(LOG_FLOAT, torqueY, &hqsym_cf_self.torque[1])

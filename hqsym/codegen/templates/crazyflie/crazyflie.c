@@ -150,6 +150,8 @@ static hqsym_status_t start(hqsym_cf_t *self) {
 }
 
 hqsym_status_t hqsym_cf_init(hqsym_cf_t *self) {
+    hqsym_cf_config_t c;
+    hqsym_status_t rule;
     hqsym_status_t st;
     if (self == NULL) {
         return HQSYM_ERR_NULL;
@@ -157,27 +159,48 @@ hqsym_status_t hqsym_cf_init(hqsym_cf_t *self) {
     self->pending = 0;
     self->has_tick = 0;
     self->kind = HQSYM_CF_IDLE;
-    if (!cf_params_valid(&self->staged.cf)) {
-        self->ctl.magic = 0u;
-        self->param_status = (uint8_t)HQSYM_ERR_PARAM;
-        return HQSYM_ERR_PARAM;
+    /* the staged set is a decision: applied when it keeps every rule, else reverted (counted,
+     * logged) and the controller starts on the last applied set (or the defaults), so a switch
+     * to this controller never leaves the vehicle without one */
+    c = self->staged;
+    rule = hqsym_cf_check(&c);
+    if (rule == HQSYM_OK) {
+        if (memcmp(&c, &self->applied, sizeof(c)) != 0) {
+            self->applied = c;
+            self->n_param_sets++;
+        }
+    } else {
+        self->staged = self->applied;
+        self->n_param_rejected++;
     }
-    st = hqsym_init(&self->ctl, &self->staged.law);
+    st = hqsym_init(&self->ctl, &self->applied.law);
     if (st == HQSYM_OK) {
-        self->applied = self->staged;
         st = start(self);
     }
-    self->param_status = (uint8_t)st;
-    return st;
+    self->param_status = (uint8_t)((rule != HQSYM_OK) ? rule : st);
+    return (rule != HQSYM_OK) ? rule : st;
 }
 
 bool hqsym_cf_test(const hqsym_cf_t *self) {
-    return self != NULL && self->param_status == HQSYM_OK && self->ctl.magic != 0u;
+    return (self != NULL) && (self->ctl.magic != 0u);
 }
 
 void hqsym_cf_params_written(hqsym_cf_t *self) {
-    if (self != NULL) {
+    if ((self != NULL) && (self->staging == 0U)) {
         self->pending = 1;
+    }
+}
+
+void hqsym_cf_staging_written(hqsym_cf_t *self) {
+    if ((self != NULL) && (self->staging == 0U)) {
+        self->pending = 1; /* staging off: what was staged is decided on the next tick */
+    }
+}
+
+void hqsym_cf_apply_written(hqsym_cf_t *self) {
+    if ((self != NULL) && (self->apply != 0U)) {
+        self->apply = 0;
+        self->pending = 1; /* the whole staged set, decided on the next tick */
     }
 }
 
@@ -189,6 +212,11 @@ hqsym_status_t hqsym_cf_apply_staged(hqsym_cf_t *self) {
     }
     self->pending = 0; /* before the copy: a write during it sets the flag again */
     c = self->staged;
+    if (memcmp(&c, &self->applied, sizeof(c)) == 0) {
+        /* nothing to decide (a late callback of a write already decided, or reverted): the
+         * log keeps the status of the last decision */
+        return (hqsym_status_t)self->param_status;
+    }
     st = cf_params_valid(&c.cf) ? hqsym_set_params(&self->ctl, &c.law) : HQSYM_ERR_PARAM;
     if (st == HQSYM_OK) {
         self->applied = c;
@@ -213,7 +241,11 @@ static hqsym_cf_kind_t kind_of(const setpoint_t *sp) {
     return HQSYM_CF_HOLD;
 }
 
-/* HOLD: latch the position and yaw of the first finite estimate of the mode */
+/* the runtime's position bound [m], as the HOLD latch's */
+#define HOLD_P_MAX ((float)HQSYM_MAX_POSITION)
+
+/* HOLD: latch the position and yaw of the first estimate of the mode within the runtime's
+ * bounds (finite, |p_i| <= HQSYM_MAX_POSITION); until then, every tick tries again */
 static void latch_hold(hqsym_cf_t *self, const state_t *state, int entering) {
     const quaternion_t *q = &state->attitudeQuaternion;
     float yaw;
@@ -225,9 +257,11 @@ static void latch_hold(hqsym_cf_t *self, const state_t *state, int entering) {
         /* not latched yet: latch below */
     }
     yaw = yaw_of(q);
-    if (finite_f(state->position.x) && finite_f(state->position.y) &&
-        finite_f(state->position.z) && finite_f(yaw) && finite_f(q->w) && finite_f(q->x) &&
-        finite_f(q->y) && finite_f(q->z)) {
+    /* only an estimate the runtime would accept: within its position bound, finite attitude */
+    if (in_range_f(state->position.x, -HOLD_P_MAX, HOLD_P_MAX) &&
+        in_range_f(state->position.y, -HOLD_P_MAX, HOLD_P_MAX) &&
+        in_range_f(state->position.z, -HOLD_P_MAX, HOLD_P_MAX) && finite_f(yaw) &&
+        finite_f(q->w) && finite_f(q->x) && finite_f(q->y) && finite_f(q->z)) {
         self->hold_p[0] = state->position.x;
         self->hold_p[1] = state->position.y;
         self->hold_p[2] = state->position.z;

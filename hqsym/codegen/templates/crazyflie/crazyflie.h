@@ -41,7 +41,9 @@
  *     reverted to the one in use).
  *
  * Parameters. The PARAM entries point at the staged copy (self->staged); their callback only
- * calls hqsym_cf_params_written, which sets a flag. The stabilizer's next 500 Hz tick validates
+ * calls hqsym_cf_params_written, which sets a flag (with PARAM staging = 1 it does not: the
+ * writes wait for apply = 1, so values valid only together, such as the inertia triple, are
+ * decided as one set). The stabilizer's next 500 Hz tick validates
  * the staged values (the design's rules through hqsym_set_params, and the adapter's own rules)
  * and applies them, keeping the controller's state (z, h, b1, the lifting memory, the stale and
  * hold timers, the counters); a rejected set leaves self->applied and the controller untouched.
@@ -112,6 +114,12 @@ typedef struct {
     hqsym_cf_config_t staged;   /**< what PARAM writes (validated on the next 500 Hz tick) */
     hqsym_cf_config_t applied;  /**< the parameters in use (never a rejected value) */
     volatile uint8_t pending;   /**< 1 after a PARAM write, until the next 500 Hz tick */
+    uint8_t staging;            /**< PARAM staging: 1 holds PARAM writes in the staged copy
+                                     until apply is written (several values that are valid only
+                                     together, the inertia triple); 0 (default) decides each
+                                     write on the next tick */
+    uint8_t apply;              /**< PARAM apply: writing 1 commits the staged set (the next
+                                     500 Hz tick decides it whole); reads back 0 */
     uint8_t has_tick;           /**< 1 after the first 500 Hz update */
     uint8_t kind;               /**< hqsym_cf_kind_t of the last update */
     uint8_t status;             /**< hqsym_status_t of the last update */
@@ -144,15 +152,30 @@ typedef struct {
  * states), J, kw and tau_max as above, h0 = +1. */
 void hqsym_cf_defaults(hqsym_cf_t *self);
 
-/** Validate the staged configuration and reset with it; returns hqsym's status (HQSYM_OK on
- * success; HQSYM_ERR_PARAM when a rule is broken, and then hqsym_cf_test is false). */
+/** The firmware's controllerInit (also on every switch to this controller, in flight too):
+ * decides the staged configuration (applied when it keeps every rule; else reverted to the last
+ * applied one, counted in n_param_rejected and logged as paramStatus 2) and resets the
+ * controller on the set in use. Returns HQSYM_OK, or HQSYM_ERR_PARAM when the staged set was
+ * rejected: the controller then runs on the last applied set and hqsym_cf_test stays true.
+ * On a switch the controller starts from rest: z = 0, b1 = 0, h = h0 (PARAM), the fault
+ * monitor and the HOLD latch cleared; its first command is m |mu| from the current estimate
+ * (at hover m g: no step beyond the previous controller's integral). */
 hqsym_status_t hqsym_cf_init(hqsym_cf_t *self);
 
-/** The firmware's controllerTest: true when the last init succeeded. */
+/** The firmware's controllerTest: true when the controller is initialised (init always starts
+ * it on a valid set: the staged one, or the last applied one when the staged one is rejected). */
 bool hqsym_cf_test(const hqsym_cf_t *self);
 
-/** What the PARAM callback calls: the staged configuration changed (any task; sets a flag). */
+/** What the PARAM callback of a value calls: the staged configuration changed (any task; sets a
+ * flag, unless staging is on: then nothing happens until apply). */
 void hqsym_cf_params_written(hqsym_cf_t *self);
+
+/** The callback of PARAM staging: turned off, what was staged is decided on the next tick. */
+void hqsym_cf_staging_written(hqsym_cf_t *self);
+
+/** The callback of PARAM apply: 1 commits the staged set (decided whole on the next tick) and
+ * apply reads 0 again. */
+void hqsym_cf_apply_written(hqsym_cf_t *self);
 
 /** Validate a configuration without applying it: HQSYM_OK, or HQSYM_ERR_PARAM. */
 hqsym_status_t hqsym_cf_check(const hqsym_cf_config_t *config);
