@@ -914,3 +914,24 @@ def test_an_inertia_triple_is_set_as_one_with_staging_and_apply(lifecycle: Path)
     assert r["applied"]["status"] == "0" and r["applied"]["sets"] == "1"
     want = " ".join(f"{float(np.float32(x)):.9g}" for x in (1.0e-4, 1.0e-4, 1.8e-4))
     assert r["J"]["J"] == want and r["J"]["apply"] == "0"
+
+
+def test_the_cflib_examples_names_are_in_the_generated_tables() -> None:
+    """examples/crazyflie/retune_with_cflib.py: every ``hqsym.NAME`` it writes is a PARAM entry
+    of the generated group, every one it logs a LOG entry, and the controller index is the
+    firmware's ControllerTypeOot (no radio needed)."""
+    text = (ROOT / "examples" / "crazyflie" / "retune_with_cflib.py").read_text()
+    controller = (CF / "controller_hqsym.c").read_text()
+    params = set(re.findall(r"PARAM_ADD\w*\(PARAM_\w+, (\w+),", controller))
+    logs = set(re.findall(r"LOG_ADD\(LOG_\w+, (\w+),", controller))
+    written = set(re.findall(r'set_value\("hqsym\.(\w+)"', text))
+    written |= set(re.findall(r'"hqsym\.(J\w\w)"', text))
+    logged = set(re.findall(r'"hqsym\.(\w+)"', text.split("LOG_VARIABLES = ", 1)[1].split(")")[0]))
+    assert {"staging", "apply", "Jxx", "Jyy", "Jzz"} <= written and written <= params, written
+    assert {"paramStatus", "paramSets", "paramRejects"} <= logged and logged <= logs, logged
+    if FW is not None:
+        enum = (FW / "src/modules/interface/controller/controller.h").read_text()
+        body = enum[enum.index("typedef enum") : enum.index("} ControllerType;")]
+        names = re.findall(r"^\s*(ControllerType\w+)", body, flags=re.M)
+        want = int(re.search(r"CONTROLLER_OOT = (\d+)", text).group(1))  # type: ignore[union-attr]
+        assert names.index("ControllerTypeOot") == want, names
