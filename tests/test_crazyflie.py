@@ -935,3 +935,44 @@ def test_the_cflib_examples_names_are_in_the_generated_tables() -> None:
         names = re.findall(r"^\s*(ControllerType\w+)", body, flags=re.M)
         want = int(re.search(r"CONTROLLER_OOT = (\d+)", text).group(1))  # type: ignore[union-attr]
         assert names.index("ControllerTypeOot") == want, names
+
+
+def test_the_retune_recipe_carries_the_vehicle(tmp_path: Path) -> None:
+    """`generate --crazyflie-config` with a heavier vehicle: the law's m is the configuration's
+    (before: always the preset's 0.029), and the adapter's inertia, torque bounds, rate loop and
+    mass constants are its [vehicle]'s, read back from the rendered C; a [vehicle] without motors
+    is refused in one line."""
+    from dataclasses import replace
+
+    from hqsym.designs.vehicle import vehicle_toml
+
+    heavy = replace(preset("crazyflie"), name="heavy", mass=0.5, inertia=(4.0e-4, 4.2e-4, 7.5e-4),
+                    arm_length=0.1, thrust_max=0.6, rate_gain=(120.0, 121.0, 20.0))  # fmt: skip
+    cfg = tmp_path / "heavy.toml"
+    cfg.write_text("m = 0.5\nb_max = 2.5\nK = 2.75\nz_max = 8.25\n\n"
+                   + "\n".join(vehicle_toml(heavy)) + "\n")  # fmt: skip
+    (tmp_path / "soft.py").write_text(textwrap.dedent(USER_DESIGN.format(extra="")))
+    proc = _cli("generate", "--design", "soft.py", "--out", "out", "--crazyflie-config",
+                "heavy.toml", cwd=tmp_path)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    c = (tmp_path / "out" / "crazyflie" / "soft_crazyflie.c").read_text()
+    h = (tmp_path / "out" / "crazyflie" / "soft_crazyflie.h").read_text()
+    assert "c->law.m = 0.5f;" in c and "c->law.m = 0.029f;" not in c
+    for i, k in enumerate(heavy.rate_gains):
+        assert f"c->cf.kw[{i}] = {k!r}f;" in c, i
+
+    def define(name: str) -> float:
+        m = re.search(rf"#define SOFT_CF_{name} ([0-9.e+-]+)f", h)
+        assert m is not None, name
+        return float(m.group(1))
+
+    assert define("MASS") == 0.5
+    assert (define("JXX"), define("JYY"), define("JZZ")) == heavy.inertia
+    assert define("TAU_MAX_XY") == pytest.approx(heavy.torque_limits[0], rel=1e-15)
+    assert define("TAU_MAX_Z") == pytest.approx(heavy.torque_limits[2], rel=1e-15)
+    ideal = tmp_path / "ideal.toml"
+    ideal.write_text('b_max = 2.5\nK = 2.75\nz_max = 8.25\n[vehicle]\npreset = "paper"\n')
+    proc = _cli("generate", "--design", "soft.py", "--out", "out2", "--crazyflie-config",
+                "ideal.toml", cwd=tmp_path)  # fmt: skip
+    assert proc.returncode == 2 and "ideal actuators" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1

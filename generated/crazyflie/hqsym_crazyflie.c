@@ -167,6 +167,7 @@ void hqsym_cf_defaults(hqsym_cf_t *self) {
     (void)memset(self, 0, sizeof(*self));
     c = &self->staged;
     hqsym_params_default(&c->law);
+    c->law.m = 0.029f;
     c->law.kp = 23.075873883008242f;
     c->law.kv = 7.4284347250242675f;
     c->law.L = 2.8111374557070095f;
@@ -176,7 +177,6 @@ void hqsym_cf_defaults(hqsym_cf_t *self) {
     c->law.delta = 0.1367421737242615f;
     c->law.z_max = 8.0f;
     c->law.b_max = 2.5f;
-    c->law.m = 0.029f;
     c->law.stale_time = 0.1f;
     c->cf.J[0] = HQSYM_CF_JXX;
     c->cf.J[1] = HQSYM_CF_JYY;

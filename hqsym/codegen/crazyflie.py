@@ -111,9 +111,24 @@ def param_entries(design: Design) -> tuple[ParamEntry, ...]:
     return tuple(entries)
 
 
-def _vehicle() -> Vehicle:
+def _vehicle(design: Design | None = None, config: str | Path | None = None) -> Vehicle:
+    """The vehicle of the adapter: the tuned configuration's ``[vehicle]`` when it has one
+    (:func:`tuned_config`), else the ``crazyflie`` preset."""
+    from hqsym.designs.config import ConfigError, load_config
     from hqsym.designs.vehicle import preset
 
+    path = tuned_config(design, config) if design is not None else None
+    if path is not None:
+        try:
+            cfg = load_config(path, design=design)
+        except ConfigError as exc:
+            raise CrazyflieError(f"tuned configuration: {exc}") from None
+        if cfg.vehicle is not None:
+            if cfg.vehicle.actuators != "motors":
+                raise CrazyflieError(f"tuned configuration {path}: [vehicle] has ideal actuators; "
+                                     "the adapter needs a vehicle with motors (its torque "
+                                     "bounds)")  # fmt: skip
+            return cfg.vehicle
     return preset("crazyflie")
 
 
@@ -156,10 +171,11 @@ def check_envelope(design: Design, config: str | Path | None = None) -> None:
 
 def law_defaults(design: Design, config: str | Path | None = None) -> dict[str, float]:
     """The law parameters and runtime options whose adapter default differs from the design's
-    ``<prefix>_params_default``: the law's gains of the tuned configuration
-    (:func:`tuned_config`; its runtime options are not taken), the controller's mass (the
-    vehicle's) and the stale time. Raises :class:`CrazyflieError` for a configuration that
-    does not load for the design."""
+    ``<prefix>_params_default``: the law's parameters the tuned configuration sets
+    (:func:`tuned_config`: those that differ from the design's defaults; its runtime options are
+    not taken), the controller's mass (the configuration's ``m`` when it sets one, else its
+    ``[vehicle]``'s, else the ``crazyflie`` preset's) and the stale time. Raises
+    :class:`CrazyflieError` for a configuration that does not load for the design."""
     from hqsym.designs.config import ConfigError, load_config
 
     out: dict[str, float] = {}
@@ -172,9 +188,10 @@ def law_defaults(design: Design, config: str | Path | None = None) -> dict[str, 
         base = design.default_params()
         for name in design.param_names:
             value = float(getattr(cfg.params, name))
-            if name != "m" and value != float(getattr(base, name)):
+            if value != float(getattr(base, name)):  # what the configuration sets
                 out[name] = value
-    out["m"] = float(_vehicle().mass)
+    if "m" not in out:  # the controller's mass: the configuration's estimate, else the vehicle's
+        out["m"] = float(_vehicle(design, config).mass)
     out["stale_time"] = STALE_TIME
     return out
 
@@ -195,7 +212,7 @@ def rate_gain_defaults(
             raise CrazyflieError(f"tuned configuration: {exc}") from None
         if cfg.rate_gain is not None:
             return cfg.rate_gain
-    return _vehicle().rate_gains
+    return _vehicle(design, config).rate_gains
 
 
 def lead_defaults(design: Design, config: str | Path | None = None) -> tuple[float, float]:
@@ -210,14 +227,18 @@ def lead_defaults(design: Design, config: str | Path | None = None) -> tuple[flo
             cfg = load_config(path, design=design)
         except ConfigError as exc:
             raise CrazyflieError(f"tuned configuration: {exc}") from None
-        return cfg.lead
-    return (0.0, 1.0)
+        if cfg.lead != (0.0, 1.0) or cfg.vehicle is None:
+            return cfg.lead
+    v = _vehicle(design, config)
+    return (float(v.lead_motor_tau), float(v.lead_ratio))
 
 
-def adapter_defines() -> dict[str, float]:
-    """The adapter's constants, from the ``crazyflie`` vehicle and the bounds above:
-    ``HQSYM_CF_<name>``."""
-    v = _vehicle()
+def adapter_defines(
+    design: Design | None = None, config: str | Path | None = None
+) -> dict[str, float]:
+    """The adapter's constants, from its vehicle (:func:`_vehicle`: the tuned configuration's
+    ``[vehicle]``, else the ``crazyflie`` preset) and the bounds above: ``HQSYM_CF_<name>``."""
+    v = _vehicle(design, config)
     tau = v.torque_limits
     return {
         "MASS": float(v.mass),
@@ -288,7 +309,7 @@ def render_crazyflie(
     entries = param_entries(design)
     defines = "\n".join(
         f"/** {_DEFINE_DOCS[k]} */\n#define HQSYM_CF_{k} {_float_literal(v)}"
-        for k, v in adapter_defines().items()
+        for k, v in adapter_defines(design, config).items()
     )
     table = "\n".join(f'    {{"{e.name}", offsetof(hqsym_cf_config_t, {e.field})}},'
                       for e in entries)  # fmt: skip

@@ -38,6 +38,7 @@ from hqsym.symbolic.reference import Circle, Figure8, Hover, ReferenceSource
 
 if TYPE_CHECKING:  # pragma: no cover
     from hqsym.designs.design import Design
+    from hqsym.designs.vehicle import Vehicle
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -95,6 +96,10 @@ class Config:
     rate_gain: tuple[float, float, float] | None = None
     """``[rate_loop] kw``: the body-rate loop's gain per body axis [1/s] (the Crazyflie adapter's
     ``kwx kwy kwz`` and the simulator's rate loop; ``None``: the vehicle's ``rate_gain``)"""
+    vehicle: Vehicle | None = None
+    """``[vehicle]``: the vehicle the gains are for (:func:`hqsym.designs.vehicle.parse_vehicle`:
+    a preset and the keys that differ); the Crazyflie adapter takes its mass, inertia, torque
+    bounds and rate loop from it (``generate --crazyflie-config``)"""
     lead: tuple[float, float] = (0.0, 1.0)
     """``[rate_loop] motor_tau`` [s] and ``lead_ratio`` [-]: the rate loop's lead
     ``(motor_tau s + 1) / (lead_ratio motor_tau s + 1)`` (the adapter's ``motorTau
@@ -208,6 +213,7 @@ def parse_config(
     reference: ReferenceSource | None = None
     rate_gain: tuple[float, float, float] | None = None
     lead = (0.0, 1.0)
+    vehicle = None
     for key, value in data.items():
         if key == "design":
             continue
@@ -219,10 +225,17 @@ def parse_config(
             reference = _reference(value)
         elif key == "rate_loop":
             rate_gain, lead = _rate_loop(value)
+        elif key == "vehicle":
+            from hqsym.designs.vehicle import VehicleError, parse_vehicle
+
+            try:
+                vehicle = parse_vehicle(value, "config [vehicle]")
+            except VehicleError as exc:
+                raise ConfigError(str(exc)) from None
         else:
             raise ConfigError(
                 f"config key {key!r}: unknown; known keys are {', '.join(names)}, "
-                f"{', '.join(OPTION_NAMES)}, [reference] and [rate_loop]"
+                f"{', '.join(OPTION_NAMES)}, [reference], [rate_loop] and [vehicle]"
             )
     try:
         params = design.params(**values)
@@ -235,7 +248,7 @@ def parse_config(
         raise
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    return Config(params, b_max, reference, runtime_options, rate_gain, lead)
+    return Config(params, b_max, reference, runtime_options, rate_gain, vehicle, lead)
 
 
 RATE_GAIN_MAX = 500.0

@@ -36,7 +36,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-__all__ = ["PRESETS", "Vehicle", "VehicleError", "parse_vehicle", "preset"]
+__all__ = ["PRESETS", "Vehicle", "VehicleError", "parse_vehicle", "preset", "vehicle_toml"]
 
 
 class VehicleError(ValueError):
@@ -261,6 +261,23 @@ class Vehicle:
         out = asdict(self)
         out["motor_thrust_limit"] = self.motor_thrust_limit
         return out
+
+
+def vehicle_toml(vehicle: Vehicle) -> list[str]:
+    """``vehicle`` as the lines of a ``[vehicle]`` TOML table (every field, so
+    :func:`parse_vehicle` reads back the same vehicle whatever its preset)."""
+
+    def value(x: Any) -> str:
+        if isinstance(x, str):
+            return '"' + x.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(x, (tuple, list)):
+            return "[" + ", ".join(value(v) for v in x) + "]"
+        return repr(x)
+
+    return [
+        "[vehicle]",
+        *(f"{f.name} = {value(getattr(vehicle, f.name))}" for f in fields(vehicle)),
+    ]
 
 
 def _number(name: str, value: Any, lo: float, hi: float) -> float:

@@ -677,6 +677,11 @@ def config_text(result: TuneResult, design: Design, vehicle: Vehicle, command: s
         if vehicle.lead_motor_tau > 0 and vehicle.lead_ratio < 1:
             lines += [f"motor_tau = {vehicle.lead_motor_tau!r}  # the lead flown (motorTau)",
                       f"lead_ratio = {vehicle.lead_ratio!r}  # (leadRatio)"]  # fmt: skip
+        from hqsym.designs.vehicle import vehicle_toml
+
+        # the vehicle tuned for: generate --crazyflie-config renders its mass, inertia, torque
+        # bounds and rate loop into the adapter
+        lines += ["", *vehicle_toml(vehicle)]
     return "\n".join(lines) + "\n"
 
 
