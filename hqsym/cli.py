@@ -413,13 +413,19 @@ def _cmd_prove(args: argparse.Namespace) -> int:
     if args.work:
         _out_dir("--work", args.work)
     design = _design(args)
+    folder = None
+    if args.generated is not None:
+        folder = Path(args.generated)
+        if not (folder / f"{design.prefix}_runtime.h").is_file():
+            raise UsageError(f"--generated {args.generated}: no {design.prefix}_runtime.h there "
+                             "(the folder `hqsym generate --out` wrote for this design)")
     missing = prove.missing_tools(misra=args.misra)
     if missing:
         raise UsageError(f"{', '.join(missing)} not found; on Debian: apt-get install "
                          "frama-c-base cppcheck")  # fmt: skip
     try:
         report = prove.prove(design, precisions, entries, misra=args.misra, jobs=args.jobs,
-                             work=Path(args.work) if args.work else None,
+                             work=Path(args.work) if args.work else None, folder=folder,
                              progress=_progress("prove", args))  # fmt: skip
     except prove.ProveError as exc:
         raise UsageError(str(exc)) from None
@@ -1174,6 +1180,11 @@ def _parser() -> argparse.ArgumentParser:
     prv.add_argument("--jobs", type=int, default=None,
                      help="Frama-C runs in parallel (default: all cores)")  # fmt: skip
     prv.add_argument("--work", metavar="DIR", help="keep the drivers, logs and CSVs in DIR")
+    prv.add_argument("--generated", metavar="DIR", default=None,
+                     help="the design's generated folder, its Crazyflie adapter in DIR/crazyflie "
+                     "when it was generated with --crazyflie (default: the design's default "
+                     "folder: generated/ for the paper's, <design's folder>/<prefix>_generated/ "
+                     "for a user's)")  # fmt: skip
     prv.set_defaults(func=_cmd_prove)
     bn = sub.add_parser("bench", help="host benchmarks: ns per update, C vs CasADi vs Python "
                         "vs the Lee baseline, in one run")  # fmt: skip

@@ -10,6 +10,8 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -215,3 +217,41 @@ def test_a_users_design_is_analysed_in_float32(tmp_path: Path) -> None:
     assert rc == 0 and report["passed"], report["entries"]
     assert [e["status"] for e in report["entries"]] == ["ok", "ok"]
     assert all(e["coverage"]["reached"] > 0 for e in report["entries"])
+
+
+@needs_frama_c
+def test_a_users_generated_folder_and_its_adapter_are_found(tmp_path: Path) -> None:
+    """`prove --design D --generated DIR`: the design's folder wherever `generate --out` put it,
+    its adapter in DIR/crazyflie; without the adapter the skip reason says how to point at one;
+    a folder without the design's runtime is a one-line error (exit 2)."""
+    design = Path(__file__).resolve().parents[1] / "examples" / "designs" / "blended_pd.py"
+    out = tmp_path / "my_controller"
+    assert main(["generate", "--design", str(design), "--out", str(out), "--no-verify",
+                 "-q"]) == 0  # fmt: skip
+    js = tmp_path / "prove.json"
+    rc = main(
+        [
+            "prove",
+            "--design",
+            str(design),
+            "--generated",
+            str(out),
+            "--precision",
+            "float32",
+            "--entries",
+            "params_valid,cf_update",
+            "--quiet",
+            "--json",
+            str(js),
+        ]
+    )
+    report = json.loads(js.read_text())
+    cf = next(e for e in report["entries"] if e["entry"] == "cf_update")
+    assert cf["status"] == "skipped" and "--generated" in cf["reason"], cf
+    assert report["entries"][0]["status"] == "ok"
+    assert rc in (0, 1)  # the verdict of the analysed entries; the skip is reported
+    proc = subprocess.run([sys.executable, "-m", "hqsym.cli", "prove", "--design", str(design),
+                           "--generated", str(tmp_path / "nowhere")],
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert "blend_runtime.h" in proc.stderr

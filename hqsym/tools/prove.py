@@ -1277,7 +1277,10 @@ def _run_entry(s: _Setup, entry: Entry, precision: Precision,
             return result
         if not _cf_source(s).is_file():
             result.status = "skipped"
-            result.reason = f"{_cf_source(s)}: no adapter (generate with --crazyflie)"
+            result.reason = (
+                f"{_cf_source(s)}: no adapter (generate the design with "
+                "--crazyflie, or point --generated at the folder that has it)"
+            )
             return result
     start = time.perf_counter()
     work = s.work / precision / entry.name
