@@ -877,7 +877,8 @@ def test_a_switch_with_a_rule_breaking_staged_set_keeps_a_controller(lifecycle: 
     r = _states(lifecycle, "switch")
     s = r["after-switch"]
     assert s["test"] == "1" and s["status"] == "2" and s["rejects"] == "1" and s["update"] == "0"
-    assert s["finite"] == "1" and 0.2 < float(s["thrust"]) < 0.4  # m g = 0.284 N
+    # the switch starts from rest (z = 0, b1 = 0, h = h0): at hover its thrust is m g, no step
+    assert s["finite"] == "1" and float(s["thrust"]) == pytest.approx(0.029 * 9.81, rel=2e-3)
     assert s["jxx"] == s["sjxx"] and math.isfinite(float(s["sjxx"]))  # reverted, applied kept
     w = r["after-write"]
     assert w["status"] == "0" and w["kp"] == "7.5" and w["sets"] == "1" and w["finite"] == "1"
