@@ -977,3 +977,134 @@ def test_the_retune_recipe_carries_the_vehicle(tmp_path: Path) -> None:
                 "ideal.toml", cwd=tmp_path)  # fmt: skip
     assert proc.returncode == 2 and "ideal actuators" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+RACE_PROBE = r"""
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "controller.h"
+#include "hqsym_crazyflie.h"
+
+static uint64_t rng = 88172645463325252ull;
+static uint32_t next(void) { /* xorshift64 */
+    rng ^= rng << 13;
+    rng ^= rng >> 7;
+    rng ^= rng << 17;
+    return (uint32_t)(rng >> 11);
+}
+
+/* the largest thrust the law commands [N]: thrust_max when set, else m |mu| at its largest,
+ * |mu| <= g + sqrt 3 (L + K + b1_max) (the saturations and the bias estimate's box) + margin */
+static float thrust_bound(const hqsym_params_t *p, int fallback) {
+    const float law = (p->thrust_max > 0.0f)
+                          ? p->thrust_max
+                          : p->m * (2.0f * p->g + 1.8f * (p->L + p->K + p->b1_max));
+    /* the LEVEL fallback commands fallback_thrust_ratio m g (it does not apply thrust_max) */
+    const float level = p->fallback_thrust_ratio * p->m * p->g;
+    return 1.0001f * ((fallback != 0 && level > law) ? level : law);
+}
+
+int main(int argc, char **argv) {
+    static const float values[] = {NAN, INFINITY, -1.0f, 0.0f, 1e-7f, 1e-4f, 1.8e-4f, 0.5f,
+                                   1.0f, 7.5f, 30.0f, 1e4f, 1e30f, -1e30f};
+    hqsym_cf_t *cf = hqsym_cf_instance();
+    setpoint_t sp;
+    sensorData_t sn;
+    state_t st;
+    control_t control;
+    uint32_t tick = 0, n_params = hqsym_cf_param_count(), bad = 0, ticks = 0, k;
+    const uint32_t n_events = 4000;
+    if (argc != 2) {
+        return 2;
+    }
+    rng += (uint64_t)strtoul(argv[1], NULL, 10) * 0x9E3779B97F4A7C15ull;
+    memset(&sp, 0, sizeof(sp));
+    memset(&st, 0, sizeof(st));
+    memset(&sn, 0, sizeof(sn));
+    memset(&control, 0, sizeof(control));
+    sp.mode.x = sp.mode.y = sp.mode.z = modeAbs;
+    sp.position.z = 1.0f;
+    st.position.z = 1.0f;
+    st.attitudeQuaternion.w = 1.0f;
+    controllerOutOfTreeInit();
+    for (k = 0; k < n_events; ++k) {
+        const uint32_t r = next() % 100u;
+        if (r < 25u) { /* a write, its callback now or never */
+            const char *name = hqsym_cf_param_name(next() % n_params);
+            *hqsym_cf_param(cf, name) = values[next() % (sizeof(values) / sizeof(values[0]))];
+            if (next() % 2u) {
+                hqsym_cf_params_written(cf);
+            }
+        } else if (r < 30u) { /* a late callback alone */
+            hqsym_cf_params_written(cf);
+        } else if (r < 33u) { /* a controller switch */
+            controllerOutOfTreeInit();
+        } else if (r < 36u) { /* staging on or off */
+            cf->staging = (uint8_t)(next() % 2u);
+            hqsym_cf_staging_written(cf);
+        } else if (r < 39u) { /* apply */
+            cf->apply = 1;
+            hqsym_cf_apply_written(cf);
+        } else if (r < 42u) { /* a setpoint mode change (HOLD, idle, position) */
+            const uint32_t m = next() % 3u;
+            sp.mode.x = sp.mode.y = m == 0u ? modeVelocity : modeAbs;
+            sp.mode.z = m == 1u ? modeDisable : modeAbs;
+        } else { /* a 1 kHz stabilizer tick, the estimate a bit off now and then */
+            st.position.x = (next() % 10u == 0u) ? values[next() % 14u] : 0.01f * (float)(k % 9);
+            const int computed = (tick % 2u) == 0u; /* a 500 Hz tick: a new command */
+            controllerOutOfTree(&control, &sp, &sn, &st, tick);
+            ++tick;
+            ++ticks;
+            if (!computed) { /* between them the stabilizer holds the last command */
+                continue;
+            }
+            if (!controllerOutOfTreeTest() || !isfinite(control.thrustSi) ||
+                !isfinite(control.torqueX) || !isfinite(control.torqueY) ||
+                !isfinite(control.torqueZ) || control.thrustSi < 0.0f ||
+                control.thrustSi > thrust_bound(&cf->applied.law, cf->fallback) ||
+                fabsf(control.torqueX) > cf->applied.cf.tau_max[0] * 1.0001f ||
+                fabsf(control.torqueY) > cf->applied.cf.tau_max[1] * 1.0001f ||
+                fabsf(control.torqueZ) > cf->applied.cf.tau_max[2] * 1.0001f ||
+                hqsym_cf_check(&cf->applied) != HQSYM_OK) {
+                ++bad;
+            }
+        }
+    }
+    printf("ticks=%u bad=%u sets=%u rejects=%u status=%u\n", (unsigned)ticks, (unsigned)bad,
+           (unsigned)cf->n_param_sets, (unsigned)cf->n_param_rejected, cf->param_status);
+    return 0;
+}
+"""
+
+
+def test_races_of_writes_callbacks_switches_and_ticks_never_lose_the_controller(
+    tmp_path: Path,
+) -> None:
+    """A fault corpus of races: 20 seeds x 4,000 random events (writes of any PARAM with
+    NaN/Inf/negative/huge/valid values, with or without their callback; late callbacks alone;
+    controller switches; staging on/off; apply; setpoint mode changes; ticks with an estimate
+    off the bounds now and then). After every tick: a controller (controllerTest), finite
+    commands, thrust in [0, the law's largest] for the set in use (thrustMax when set, else
+    m (g + sqrt 3 (L + K + b1Max)) with a margin; the LEVEL fallback's fbThrust m g, which
+    thrustMax does not bound; a write of mass = 30 kg keeps the rules: the motors bound the
+    thrust), each torque within the tau_max in use, and the set in use keeping every rule.
+    Checked on the 500 Hz ticks, where a command is computed."""
+    if FW is None or CC is None:
+        pytest.skip("set CRAZYFLIE_FIRMWARE_DIR to test the Crazyflie adapter")
+    src, exe = tmp_path / "race.c", tmp_path / "race"
+    src.write_text(RACE_PROBE)
+    flags = [f for f in firmware_flags("hqsym") if f != "-Os"] + ["-O2"]
+    proc = subprocess.run([CC, *flags, *includes(GEN), str(src), *map(str, sources(GEN, "hqsym")),
+                           "-lm", "-o", str(exe)], capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    total = {"sets": 0, "rejects": 0, "ticks": 0}
+    for seed in range(20):
+        out = subprocess.run([str(exe), str(seed)], capture_output=True, text=True, check=True)
+        row = dict(p.split("=") for p in out.stdout.split())
+        assert row["bad"] == "0", (seed, row)
+        for key in total:
+            total[key] += int(row[key])
+    # the corpus exercised both outcomes, many times
+    assert total["ticks"] > 40_000 and total["sets"] > 100 and total["rejects"] > 1000, total
