@@ -339,6 +339,70 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_firmware_build(args: argparse.Namespace) -> int:
+    import shutil
+    import tempfile
+
+    from hqsym import codegen
+    from hqsym.codegen.crazyflie import CrazyflieError
+    from hqsym.tools import firmware_build as fwb
+
+    design = _design(args)  # the arguments first, before any work
+    if args.crazyflie_config is not None and not Path(args.crazyflie_config).is_file():
+        raise UsageError(f"--crazyflie-config {args.crazyflie_config}: no such file")
+    if "float32" not in design.precisions:
+        raise UsageError(f"design {design.prefix!r} emits no float32 variant, which the "
+                         'Crazyflie adapter needs (add "float32" to its precisions)')  # fmt: skip
+    _out_file("--json", args.json)
+    try:
+        fw = fwb.require_firmware()
+    except fwb.FirmwareBuildError as exc:
+        raise UsageError(str(exc)) from None
+    missing = fwb.missing_tools()
+    if missing:
+        raise UsageError(f"{', '.join(missing)} not found; on Debian: apt-get install make "
+                         "gcc-arm-none-eabi libnewlib-arm-none-eabi")  # fmt: skip
+    if args.out is not None:
+        _check_out_dir("--out", args.out)
+        if Path(args.out).resolve().is_relative_to(fw):
+            raise UsageError(f"--out {args.out}: inside the firmware tree {fw}; the build never "
+                             "writes there (choose a folder outside it)")  # fmt: skip
+    args.crazyflie = True
+    scratch = Path(tempfile.mkdtemp(prefix="hqsym-firmware-"))
+    out = Path(args.out) if args.out is not None else scratch / "design"
+    _check_envelope(args, design, out)
+    say = _progress("firmware build", args)
+    ok = False
+    try:
+        say(f"rendering design {design.prefix!r} with its Crazyflie app into {out}")
+        _out_dir("--out", str(out))
+        try:
+            codegen.generate(out, design, crazyflie=True, crazyflie_config=args.crazyflie_config)
+        except CrazyflieError as exc:
+            raise UsageError(f"--crazyflie: {exc}") from None
+        app = out / "crazyflie" / f"app_{design.prefix}"
+        try:
+            report = fwb.build(app, fw, design.prefix, scratch, progress=say)
+        except fwb.FirmwareBuildError as exc:
+            raise UsageError(str(exc)) from None
+        ok = True
+    finally:
+        # a failed build keeps its log (the error names it)
+        keep = args.keep or (not ok and any(scratch.rglob(fwb.LOG_NAME)))
+        if not keep:
+            shutil.rmtree(scratch, ignore_errors=True)
+    report.kept = args.out is not None or args.keep
+    _progress_done()
+    sys.stdout.write(fwb.format_report(report))
+    if args.keep:
+        print(f"hqsym firmware build: kept {scratch}", file=sys.stderr)
+    if args.json:
+        tableio.write_atomic(args.json, report.to_json() + "\n")
+    for failure in report.failures:
+        print(f"hqsym firmware build: {failure}", file=sys.stderr)
+    return 0 if report.passed else 1
+
+
 def _design_flag(args: argparse.Namespace) -> str:
     return f" --design {args.design}" if args.design else ""
 
@@ -1062,6 +1126,7 @@ DOCS: dict[str, str] = {
     "demo": "README.md, section Quick start",
     "prove": "docs/runtime.md, section Proof",
     "docs": "README.md, section Development: docs from data",
+    "firmware": "docs/firmware.md, section Building the firmware",
 }
 """The document each subcommand's ``--help`` names (a test checks that each exists)."""
 
@@ -1369,11 +1434,39 @@ def _parser() -> argparse.ArgumentParser:
                     "study_disturbance, study_rate, study_lee, study_peers, "
                     "study_peers_paper_gains, study_margins, study_robustness")  # fmt: skip
     dc.set_defaults(func=_cmd_docs)
+    fwp = sub.add_parser("firmware", help="the real Crazyflie firmware with a design's app: "
+                         "build cf2.elf and its size report (needs CRAZYFLIE_FIRMWARE_DIR)")  # fmt: skip
+    fw_sub = fwp.add_subparsers(dest="action", metavar="ACTION", required=True,
+                                 parser_class=_Parser)
+    fwb = fw_sub.add_parser("build", help="render the design's Crazyflie app, build the "
+                            "firmware's cf2.elf with it and the firmware's own "
+                            "examples/app_out_of_tree_controller, and report the flash and RAM "
+                            "hqsym adds (exit 1 on a warning from hqsym's files or a size target "
+                            "missed)")  # fmt: skip
+    fwb.add_argument("--design", metavar="FILE", default=None, help=design_help)
+    fwb.add_argument("--crazyflie-config", metavar="FILE", default=None,
+                     help="the adapter's default gains from this configuration (as generate's; "
+                     "default for the paper's design: hqsym's tuned crazyflie configuration, "
+                     "else the design's defaults)")  # fmt: skip
+    fwb.add_argument("--out", metavar="DIR", default=None,
+                     help="render the design's folder here and build in its "
+                     "crazyflie/app_<prefix>/ (kept; default: a scratch folder, removed "
+                     "unless --keep)")  # fmt: skip
+    fwb.add_argument("--json", metavar="FILE", help="also write the sizes and warnings as JSON")
+    fwb.add_argument("--keep", action="store_true",
+                     help="keep the scratch folder (the rendered app, the example app, the "
+                     "build logs) and say where")  # fmt: skip
+    fwb.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=debug_help)
+    fwb.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS,
+                     help="no progress on stderr (errors are still reported)")  # fmt: skip
+    fwb.set_defaults(func=_cmd_firmware_build)
+    fwb_help = next(a.help for a in fw_sub._choices_actions)
     helps = {a.dest: a.help for a in sub._choices_actions}
     for name, cmd in sub.choices.items():  # each command's help names its documentation
         doc = DOCS.get(name)
         if doc is not None:
             cmd.description = f"{helps.get(name) or name}. Documentation: {doc}."
+    fwb.description = f"{fwb_help}. Documentation: {DOCS['firmware']}."
     ev.formatter_class = argparse.RawDescriptionHelpFormatter
     ev.epilog = _eval_epilog()
     for cmd in sub.choices.values():  # --debug after the command too
