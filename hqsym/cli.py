@@ -1435,9 +1435,11 @@ def _parser() -> argparse.ArgumentParser:
                     "study_peers_paper_gains, study_margins, study_robustness")  # fmt: skip
     dc.set_defaults(func=_cmd_docs)
     fwp = sub.add_parser("firmware", help="the real Crazyflie firmware with a design's app: "
-                         "build cf2.elf and its size report (needs CRAZYFLIE_FIRMWARE_DIR)")  # fmt: skip
-    fw_sub = fwp.add_subparsers(dest="action", metavar="ACTION", required=True,
-                                 parser_class=_Parser)
+                         "build cf2.elf and its size report (needs "
+                         "CRAZYFLIE_FIRMWARE_DIR)")  # fmt: skip
+    fw_sub = fwp.add_subparsers(
+        dest="action", metavar="ACTION", required=True, parser_class=_Parser
+    )
     fwb = fw_sub.add_parser("build", help="render the design's Crazyflie app, build the "
                             "firmware's cf2.elf with it and the firmware's own "
                             "examples/app_out_of_tree_controller, and report the flash and RAM "

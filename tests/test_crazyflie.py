@@ -416,7 +416,7 @@ def test_make_sources_needs_no_firmware_tree(tmp_path: Path) -> None:
     shutil.copytree(app, lonely)
     proc = subprocess.run(["make", "-C", str(lonely), "sources"], capture_output=True, text=True,
                           env=env)  # fmt: skip
-    assert proc.returncode != 0 and "is missing" in proc.stderr
+    assert proc.returncode != 0 and "does not hold the design's C" in proc.stderr
 
 
 # ---------------------------------------------------------------- a user's design ---------

@@ -9,9 +9,10 @@ difference of the two images' sizes, as the firmware's own size report prints th
 ...``, ``RAM | ...``, ``CCM | ...``; its ``tools/make/size.py``), is what hqsym adds to a
 Crazyflie over the example controller app.
 
-The example's result is cached in ``<cache>/firmware/oot-example/`` (:func:`hqsym.runtime.cache_dir`),
-keyed by the firmware tree (every file's path, size and time), the example's files and the
-compiler, so a second design built in the same run (CI builds two) does not build it again.
+The example's result is cached in ``<cache>/firmware/oot-example/``
+(:func:`hqsym.runtime.cache_dir`), keyed by the firmware tree (every file's path, size and
+time), the example's files and the compiler, so a second design built in the same run (CI
+builds two) does not build it again.
 
 Diagnostics (``file:line:col: warning: ...``) in the build log whose file lies in the app folder
 are hqsym's: :func:`build` counts them and the report fails with any (the firmware builds with
@@ -26,7 +27,6 @@ import os
 import re
 import shutil
 import subprocess
-import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -47,6 +47,7 @@ __all__ = [
     "build",
     "build_app",
     "build_example",
+    "cached_example",
     "diagnostics_in",
     "elf_sizes",
     "format_report",
@@ -70,7 +71,7 @@ _SIZE_LINE = re.compile(
 )
 _SECTION = re.compile(r"(\w+):\s*(\d+)")
 _DIAGNOSTIC = re.compile(
-    r"^(?P<file>[^\s:][^:]*):(?P<line>\d+):(?:(?P<col>\d+):)?\s*(?P<kind>warning|error):\s*"
+    r"^(?P<file>[^\s:][^:\n]*):(?P<line>\d+):(?:(?P<col>\d+):)?\s*(?P<kind>warning|error):\s*"
     r"(?P<text>.*)$",
     re.MULTILINE,
 )
@@ -291,19 +292,33 @@ def _example_key(fw: Path) -> str:
     return key.hexdigest()[:16]
 
 
+def _example_store(fw: Path) -> Path:
+    return cache_dir() / "firmware" / "oot-example" / _example_key(fw)
+
+
+def cached_example(fw: Path) -> AppBuild | None:
+    """The cached result of :func:`build_example` for the firmware ``fw`` and the current
+    compiler, or ``None``."""
+    path = _example_store(fw) / "result.json"
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        data["sizes"] = Sizes(**data["sizes"])
+        return AppBuild(**{**data, "cached": True})
+    except (ValueError, TypeError, KeyError):
+        return None  # an older or broken entry: build again
+
+
 def build_example(fw: Path, scratch: Path, jobs: int | None = None, cache: bool = True) -> AppBuild:
     """The firmware's own :data:`EXAMPLE`, copied into ``scratch/example`` and built as the
     firmware's README says (``make all CRAZYFLIE_BASE=...``; ``build_info.json.example`` into
     its ``build/`` for a firmware tree that is not a git repository). Reused from the cache
     when the same firmware and compiler built it before (``cached`` says so)."""
-    store = cache_dir() / "firmware" / "oot-example" / _example_key(fw) if cache else None
-    if store is not None and (store / "result.json").is_file():
-        try:
-            data = json.loads((store / "result.json").read_text(encoding="utf-8"))
-            data["sizes"] = Sizes(**data["sizes"])
-            return AppBuild(**{**data, "cached": True})
-        except (ValueError, TypeError, KeyError):
-            pass  # an older or broken entry: build again
+    store = _example_store(fw) if cache else None
+    found = cached_example(fw) if cache else None
+    if found is not None:
+        return found
     app = scratch / "example"
     if app.exists():
         shutil.rmtree(app)
@@ -382,8 +397,12 @@ def build(
                                  "make gcc-arm-none-eabi libnewlib-arm-none-eabi")  # fmt: skip
     say(f"building cf2.elf with the {design} app ({app})")
     ours = build_app(app, fw, design, jobs)
-    say("building cf2.elf with the firmware's examples/app_out_of_tree_controller")
-    example = build_example(fw, scratch, jobs)
+    example = cached_example(fw)
+    if example is None:
+        say("building cf2.elf with the firmware's examples/app_out_of_tree_controller")
+        example = build_example(fw, scratch, jobs, cache=True)
+    else:
+        say("the firmware's examples/app_out_of_tree_controller: its build reused from the cache")
     added = {
         "flash": ours.sizes.flash - example.sizes.flash,
         "ram": ours.sizes.ram - example.sizes.ram,
@@ -416,9 +435,10 @@ def format_report(report: FirmwareReport) -> str:
                      f"{b.seconds:>8.1f}{note}")  # fmt: skip
     a = report.added
     lines.append(f"{'hqsym adds':<30} {a['flash']:>9,} {a['ram']:>8,} {a['ccm']:>8,}")
-    lines.append(f"targets: flash added <= {FLASH_ADDED_MAX:,} B "
-                 f"({'met' if a['flash'] <= FLASH_ADDED_MAX else 'MISSED'}), RAM added <= "
-                 f"{RAM_ADDED_MAX:,} B ({'met' if a['ram'] <= RAM_ADDED_MAX else 'MISSED'})")  # fmt: skip
+    flash_ok = "met" if a["flash"] <= FLASH_ADDED_MAX else "MISSED"
+    ram_ok = "met" if a["ram"] <= RAM_ADDED_MAX else "MISSED"
+    lines.append(f"targets: flash added <= {FLASH_ADDED_MAX:,} B ({flash_ok}), RAM added <= "
+                 f"{RAM_ADDED_MAX:,} B ({ram_ok})")  # fmt: skip
     lines.append(f"warnings from hqsym's files: {len(report.hqsym.warnings)} "
                  f"(the whole build: {report.hqsym.warnings_total})")  # fmt: skip
     lines += [f"  {w}" for w in report.hqsym.warnings]
