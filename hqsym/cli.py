@@ -1432,7 +1432,8 @@ def _parser() -> argparse.ArgumentParser:
                     "(repeatable): bench, embedded, prove, demo, simulate_paper, study_noise, "
                     "study_global, "
                     "study_disturbance, study_rate, study_lee, study_peers, "
-                    "study_peers_paper_gains, study_margins, study_robustness")  # fmt: skip
+                    "study_peers_paper_gains, study_margins, study_robustness, "
+                    "firmware_build")  # fmt: skip
     dc.set_defaults(func=_cmd_docs)
     fwp = sub.add_parser("firmware", help="the real Crazyflie firmware with a design's app: "
                          "build cf2.elf and its size report (needs "

@@ -791,6 +791,37 @@ def _demo_run(tmp: Path) -> Any:
     return result
 
 
+_FIRMWARE_DESIGNS: tuple[tuple[str, str | None], ...] = (
+    ("hqsym", None),
+    ("blend", "examples/designs/blended_pd.py"),
+)
+"""The designs of the ``firmware_build`` snapshot: the paper's and a user's (relative to the
+checkout)."""
+
+
+def _firmware_build_run(tmp: Path) -> Any:
+    """``hqsym firmware build --json`` for each of :data:`_FIRMWARE_DESIGNS` (one example build,
+    in an empty ``HQSYM_BUILD_DIR``): per design the sizes of both images, what hqsym adds, the
+    warnings and the build times (no machine's paths)."""
+    env = {**os.environ, "HQSYM_BUILD_DIR": str(tmp / "cache")}
+    designs: dict[str, Any] = {}
+    for name, design in _FIRMWARE_DESIGNS:
+        flags = ["--design", str(default_root() / design)] if design else []
+        out = tmp / f"{name}.json"
+        _hqsym(["firmware", "build", "--quiet", *flags, "--json", str(out)], tmp, env)
+        r = _read_json(out)
+        designs[name] = {
+            "design": design or "the paper's",
+            "added": r["added"],
+            "passed": r["passed"],
+            "hqsym": {k: r["hqsym"][k] for k in ("sizes", "seconds", "warnings",
+                                                 "warnings_total")},
+            "example": {k: r["example"][k] for k in ("sizes", "seconds", "cached")},
+        }  # fmt: skip
+        firmware = {"commit": r["firmware_commit"], "compiler": r["compiler"]}
+    return {"firmware": firmware, "targets": r["targets"], "designs": designs}
+
+
 REFRESH: dict[str, Refresh] = {
     "bench": Refresh("hqsym bench --json bench.json", _json_run(["bench", "--json"], "bench.json"),
                      "valgrind (callgrind), gcc"),
@@ -819,6 +850,11 @@ REFRESH: dict[str, Refresh] = {
     "study_robustness": Refresh("hqsym study robustness --out DIR (robustness_summary.json, each "
                                 "flight's row reduced to its verdict and figures)",
                                 _robustness_run, "CRAZYFLIE_FIRMWARE_DIR"),
+    "firmware_build": Refresh("hqsym firmware build --json (the paper's design, then "
+                              "--design examples/designs/blended_pd.py; sizes, warnings, times)",
+                              _firmware_build_run,
+                              "CRAZYFLIE_FIRMWARE_DIR (a whole firmware tree), make, "
+                              "arm-none-eabi-gcc"),
 }  # fmt: skip
 """Every snapshot ``docs/data/<name>.json`` and how ``--refresh`` makes it again."""
 
