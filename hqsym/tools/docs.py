@@ -802,7 +802,8 @@ checkout)."""
 def _firmware_build_run(tmp: Path) -> Any:
     """``hqsym firmware build --json`` for each of :data:`_FIRMWARE_DESIGNS` (one example build,
     in an empty ``HQSYM_BUILD_DIR``): per design the sizes of both images, what hqsym adds, the
-    warnings and the build times (no machine's paths)."""
+    number of warnings from hqsym's files and their lines, the build times (no machine's
+    paths)."""
     env = {**os.environ, "HQSYM_BUILD_DIR": str(tmp / "cache")}
     designs: dict[str, Any] = {}
     for name, design in _FIRMWARE_DESIGNS:
@@ -814,8 +815,9 @@ def _firmware_build_run(tmp: Path) -> Any:
             "design": design or "the paper's",
             "added": r["added"],
             "passed": r["passed"],
-            "hqsym": {k: r["hqsym"][k] for k in ("sizes", "seconds", "warnings",
-                                                 "warnings_total")},
+            "hqsym": {**{k: r["hqsym"][k] for k in ("sizes", "seconds", "warnings_total")},
+                      "warnings": len(r["hqsym"]["warnings"]),
+                      "warning_lines": r["hqsym"]["warnings"]},
             "example": {k: r["example"][k] for k in ("sizes", "seconds", "cached")},
         }  # fmt: skip
         firmware = {"commit": r["firmware_commit"], "compiler": r["compiler"]}
