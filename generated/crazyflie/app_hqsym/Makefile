@@ -26,18 +26,21 @@
 # firmware is left to git).
 .DEFAULT_GOAL := all
 THIS_DIR := $(patsubst %/,%,$(dir $(abspath $(lastword $(MAKEFILE_LIST)))))
+# a leading ~/ is the home folder even when the shell left it (zsh: make VAR=~/x)
+home = $(patsubst ~/%,$(HOME)/%,$(1))
 HQSYM_GENERATED_DIR ?= $(abspath $(THIS_DIR)/../..)
-ADAPTER_DIR := $(HQSYM_GENERATED_DIR)/crazyflie
+GENERATED_DIR := $(abspath $(call home,$(HQSYM_GENERATED_DIR)))
+ADAPTER_DIR := $(GENERATED_DIR)/crazyflie
 ADAPTER_SOURCES := hqsym_crazyflie.h hqsym_crazyflie.c controller_hqsym.c
 RUNTIME_SOURCES := hqsym_runtime.h hqsym_runtime.c hqsym_layout.h \
                    hqsym_generated_f32.h hqsym_control_law_f32.c hqsym_params_valid_f32.c
 DESIGN_FILES := $(addprefix $(ADAPTER_DIR)/,$(ADAPTER_SOURCES)) \
-                $(addprefix $(HQSYM_GENERATED_DIR)/,$(RUNTIME_SOURCES))
+                $(addprefix $(GENERATED_DIR)/,$(RUNTIME_SOURCES))
 ADAPTER_COPIES := $(addprefix $(THIS_DIR)/src/,$(ADAPTER_SOURCES))
 RUNTIME_COPIES := $(addprefix $(THIS_DIR)/src/hqsym/,$(RUNTIME_SOURCES))
 MISSING := $(firstword $(filter-out $(wildcard $(DESIGN_FILES)),$(DESIGN_FILES)))
 ifeq ($(origin HQSYM_GENERATED_DIR),file)
-MISSING_WHY := HQSYM_GENERATED_DIR is not set and the default, $(HQSYM_GENERATED_DIR) (two levels up), does not hold the design's C
+MISSING_WHY := HQSYM_GENERATED_DIR is not set and the default, $(GENERATED_DIR) (two levels up), does not hold the design's C
 else
 MISSING_WHY := HQSYM_GENERATED_DIR=$(HQSYM_GENERATED_DIR) does not hold the design's C
 endif
@@ -51,7 +54,7 @@ else
 sources: $(ADAPTER_COPIES) $(RUNTIME_COPIES)
 $(ADAPTER_COPIES): $(THIS_DIR)/src/%: $(ADAPTER_DIR)/%
 	cp $< $@
-$(RUNTIME_COPIES): $(THIS_DIR)/src/hqsym/%: $(HQSYM_GENERATED_DIR)/%
+$(RUNTIME_COPIES): $(THIS_DIR)/src/hqsym/%: $(GENERATED_DIR)/%
 	@mkdir -p $(@D)
 	cp $< $@
 endif
@@ -59,7 +62,7 @@ endif
 # everything else is the firmware's build (it needs CRAZYFLIE_FIRMWARE_DIR)
 ifneq ($(MAKECMDGOALS),sources)
 CRAZYFLIE_FIRMWARE_DIR ?= $(error set CRAZYFLIE_FIRMWARE_DIR to your crazyflie-firmware checkout)
-CRAZYFLIE_BASE := $(abspath $(CRAZYFLIE_FIRMWARE_DIR))
+CRAZYFLIE_BASE := $(abspath $(call home,$(CRAZYFLIE_FIRMWARE_DIR)))
 ifeq ($(wildcard $(CRAZYFLIE_BASE)/tools/make/oot.mk),)
 $(error CRAZYFLIE_FIRMWARE_DIR=$(CRAZYFLIE_FIRMWARE_DIR) is not a crazyflie-firmware checkout (no tools/make/oot.mk))
 endif
