@@ -62,7 +62,8 @@ DOUBLE = re.compile(r"^(__aeabi_d\w+|__aeabi_[fi]2d|sqrt|sin|cos|tan|atan2|exp|l
 
 
 def firmware_flags(prefix: str) -> list[str]:
-    """The firmware's compile flags (its Makefile) with what the app Makefile adds."""
+    """The firmware's compile flags (its Makefile) with what the app adds to its own files (its
+    src/Kbuild)."""
     return ["-std=gnu11", "-Os", "-fno-math-errno", "-Wall", "-Wextra", "-Werror",
             f"-D{prefix.upper()}_FLOAT32", "-DCONFIG_CONTROLLER_OOT", "-fno-fast-math",
             "-ffp-contract=off"]  # fmt: skip

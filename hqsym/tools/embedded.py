@@ -664,7 +664,8 @@ ADAPTER_DEFINES: tuple[str, ...] = ("-DHQSYM_FLOAT32", "-DCONFIG_CONTROLLER_OOT"
 """What the adapter's app build defines (``generated/crazyflie/app_hqsym``: the float32 runtime;
 the firmware's out-of-tree controller entry points)."""
 ADAPTER_FP_FLAGS: tuple[str, ...] = ("-ffp-contract=off", "-fno-fast-math")
-"""What the adapter's app Makefile adds to the firmware's flags, so the law runs as generated."""
+"""What the adapter's app adds to the firmware's flags for its own files (its src/Kbuild), so the
+law runs as generated."""
 OUR_WARNINGS: tuple[str, ...] = ("-Wall", "-Wextra", "-Werror")
 """hqsym's own C (the adapter, the replay harness, the recorder); never the firmware's sources."""
 HOST_ADAPTER_FLAGS: tuple[str, ...] = ("-std=gnu11", "-O2", *OUR_WARNINGS, *REQUIRED_CFLAGS,
