@@ -427,8 +427,12 @@ def test_every_command_takes_a_design() -> None:
 
     sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
     for name, parser in sub.choices.items():
-        flags = {f for a in parser._actions for f in a.option_strings}
-        assert "--design" in flags, name
+        nested = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        leaves = ({f"{name} {n}": p for a in nested for n, p in a.choices.items()} if nested
+                  else {name: parser})  # fmt: skip
+        for leaf, cmd in leaves.items():  # a group (hqsym firmware): each of its commands
+            flags = {f for a in cmd._actions for f in a.option_strings}
+            assert "--design" in flags, leaf
 
 
 def test_bench_measures_a_user_design(tmp_path: Path) -> None:
