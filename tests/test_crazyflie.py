@@ -63,7 +63,8 @@ DOUBLE = re.compile(r"^(__aeabi_d\w+|__aeabi_[fi]2d|sqrt|sin|cos|tan|atan2|exp|l
 
 
 def firmware_flags(prefix: str) -> list[str]:
-    """The firmware's compile flags (its Makefile) with what the app Makefile adds."""
+    """The firmware's compile flags (its Makefile) with what the app adds to its own files (its
+    src/Kbuild)."""
     return ["-std=gnu11", "-Os", "-fno-math-errno", "-Wall", "-Wextra", "-Werror",
             f"-D{prefix.upper()}_FLOAT32", "-DCONFIG_CONTROLLER_OOT", "-fno-fast-math",
             "-ffp-contract=off"]  # fmt: skip
@@ -419,7 +420,7 @@ def test_make_sources_needs_no_firmware_tree(tmp_path: Path) -> None:
     shutil.copytree(app, lonely)
     proc = subprocess.run(["make", "-C", str(lonely), "sources"], capture_output=True, text=True,
                           env=env)  # fmt: skip
-    assert proc.returncode != 0 and "is missing" in proc.stderr
+    assert proc.returncode != 0 and "does not hold the design's C" in proc.stderr
 
 
 # ---------------------------------------------------------------- a user's design ---------
