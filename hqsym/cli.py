@@ -481,8 +481,10 @@ def _cmd_prove(args: argparse.Namespace) -> int:
     if args.generated is not None:
         folder = Path(args.generated)
         if not (folder / f"{design.prefix}_runtime.h").is_file():
-            raise UsageError(f"--generated {args.generated}: no {design.prefix}_runtime.h there "
-                             "(the folder `hqsym generate --out` wrote for this design)")
+            raise UsageError(
+                f"--generated {args.generated}: no {design.prefix}_runtime.h there "
+                "(the folder `hqsym generate --out` wrote for this design)"
+            )
     missing = prove.missing_tools(misra=args.misra)
     if missing:
         raise UsageError(f"{', '.join(missing)} not found; on Debian: apt-get install "
