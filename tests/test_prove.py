@@ -247,7 +247,11 @@ def test_a_users_generated_folder_and_its_adapter_are_found(tmp_path: Path) -> N
     )
     report = json.loads(js.read_text())
     cf = next(e for e in report["entries"] if e["entry"] == "cf_update")
-    assert cf["status"] == "skipped" and "--generated" in cf["reason"], cf
+    from hqsym.tools import firmware
+
+    # no adapter there: the reason says how to point at one (without the firmware, that first)
+    want = "--generated" if firmware.firmware_dir() is not None else "CRAZYFLIE_FIRMWARE_DIR"
+    assert cf["status"] == "skipped" and want in cf["reason"], cf
     assert report["entries"][0]["status"] == "ok"
     assert rc in (0, 1)  # the verdict of the analysed entries; the skip is reported
     proc = subprocess.run([sys.executable, "-m", "hqsym.cli", "prove", "--design", str(design),
