@@ -1160,6 +1160,21 @@ def _eval_epilog() -> str:
     )
 
 
+def _add_sitl_chain(parser: argparse.ArgumentParser, scope: str) -> None:
+    """The firmware SITL's sensor and estimator chain flags (``--estimator``, ``--kalman-start``,
+    ``--imu``: :class:`hqsym.simulation.peers.SitlOptions`' choices), their help saying where
+    they apply (``scope``)."""
+    parser.add_argument("--estimator", choices=["true", "kalman"], default=None,
+                        help=f"{scope}: fly on the true state or the firmware's extended Kalman "
+                        "filter on 100 Hz motion capture, 1 mm noise (default: true)")  # fmt: skip
+    parser.add_argument("--kalman-start", choices=["true", "level"], default=None,
+                        help=f"{scope}, --estimator kalman: the filter's initial attitude, the "
+                        "true one or level (the firmware's start; default: true)")  # fmt: skip
+    parser.add_argument("--imu", choices=["raw", "bmi088"], default=None,
+                        help=f"{scope}: the gyro and accelerometer raw, or through the BMI088 "
+                        "driver's low-pass filters (default: raw)")  # fmt: skip
+
+
 def _parser() -> argparse.ArgumentParser:
     from hqsym.bindings.evaluate import BACKENDS
 
@@ -1305,15 +1320,7 @@ def _parser() -> argparse.ArgumentParser:
                      "firmware's motor chain and supervisor; needs CRAZYFLIE_FIRMWARE_DIR): "
                      "SCENARIO one of recover-120 recover-170 step circle-yaw-flip spin-x spin-y "
                      "spin-z")  # fmt: skip
-    sim.add_argument("--estimator", choices=["true", "kalman"], default=None,
-                     help="--sitl: fly on the true state or the firmware's Kalman filter (100 Hz "
-                     "motion capture, 1 mm noise) (default: true)")  # fmt: skip
-    sim.add_argument("--kalman-start", choices=["true", "level"], default=None,
-                     help="--sitl --estimator kalman: the filter's initial attitude (default: "
-                     "true)")  # fmt: skip
-    sim.add_argument("--imu", choices=["raw", "bmi088"], default=None,
-                     help="--sitl: the gyro and accelerometer raw or through the BMI088 "
-                     "driver's low-pass filters (default: raw)")  # fmt: skip
+    _add_sitl_chain(sim, "--sitl")
     sim.add_argument("--motor-lag", type=float, default=None, metavar="S",
                      help="--sitl: the motors' time constant [s] (default: 0)")  # fmt: skip
     sim.add_argument(
@@ -1348,16 +1355,7 @@ def _parser() -> argparse.ArgumentParser:
                     "hqsym tune; default: the adapter's defaults)")  # fmt: skip
     st.add_argument("--dask", metavar="ADDRESS", default=None,
                     help="global: the Dask scheduler to run on (hqsym[cluster])")  # fmt: skip
-    st.add_argument("--estimator", choices=["true", "kalman"], default=None,
-                    help="peers: the state the controllers fly on: the true state or the "
-                    "firmware's extended Kalman filter on 1 mm motion capture (default: "
-                    "true)")  # fmt: skip
-    st.add_argument("--kalman-start", choices=["true", "level"], default=None,
-                    help="peers, --estimator kalman: the filter's initial attitude, the true one "
-                    "or level (the firmware's start; default: true)")  # fmt: skip
-    st.add_argument("--imu", choices=["raw", "bmi088"], default=None,
-                    help="peers: the IMU readings raw, or through the BMI088 driver's low-pass "
-                    "filters (default: raw)")  # fmt: skip
+    _add_sitl_chain(st, "peers, margins")
     st.add_argument("--controllers", nargs="+", metavar="C", default=None,
                     help="margins, robustness: the controllers flown (hqsym lee mellinger "
                     "brescianini pid; default: all)")  # fmt: skip

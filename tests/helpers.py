@@ -14,6 +14,16 @@ import pytest
 from hqsym.controller import ControllerSpec, build_controller
 from hqsym.evaluate import evaluate_mapped
 from hqsym.params import Params
+from hqsym.tools import firmware
+
+SITL_CC = shutil.which("gcc") or shutil.which("cc")
+"""The host compiler the firmware SITL is built with (None: none installed)."""
+needs_firmware_sitl = pytest.mark.skipif(
+    firmware.firmware_dir() is None or SITL_CC is None,
+    reason="set CRAZYFLIE_FIRMWARE_DIR to a crazyflie-firmware checkout (its "
+    "src/modules/interface/stabilizer_types.h) to fly the firmware's controllers",
+)
+"""Skip a test that builds or flies the peers SITL when the firmware or a compiler is missing."""
 
 
 def law_rows(

@@ -125,6 +125,20 @@ def build_sitl(tmp: Path, gen: Path, prefix: str) -> Path:
     return exe
 
 
+def build_probe(tmp: Path, name: str, source: str) -> Path:
+    """A C probe ``source`` linked with the paper's adapter and float32 runtime (host, the
+    firmware's flags at -O2, -Werror); skips without the firmware."""
+    if FW is None or CC is None:
+        pytest.skip("set CRAZYFLIE_FIRMWARE_DIR to test the Crazyflie adapter")
+    src, exe = tmp / f"{name}.c", tmp / name
+    src.write_text(source)
+    flags = [f for f in firmware_flags("hqsym") if f != "-Os"] + ["-O2"]
+    proc = subprocess.run([CC, *flags, *includes(GEN), str(src), *map(str, sources(GEN, "hqsym")),
+                           "-lm", "-o", str(exe)], capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    return exe
+
+
 def fly(exe: Path, *args: str) -> dict[str, np.ndarray]:
     """Run the SITL; its CSV as columns."""
     proc = subprocess.run([str(exe), *args], capture_output=True, text=True)
@@ -641,6 +655,7 @@ def test_the_rate_loop_gains_of_a_configuration_become_the_adapters_defaults(
 
 LEAD_PROBE = r"""
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #include "controller.h"
 #include "hqsym_crazyflie.h"
@@ -693,17 +708,7 @@ def test_the_adapters_lead_is_the_documented_filter(tmp_path: Path) -> None:
     the backward-Euler low-pass of des (time constant r motorTau), des the clipped rate loop's
     torque, all recomputed here from the logged omega and gyro (float32: rtol 1e-4); (0, 1) is
     no lead; a motorTau beyond 0.2 s or a leadRatio below 0.1 is refused at init."""
-    if FW is None or CC is None:
-        pytest.skip("set CRAZYFLIE_FIRMWARE_DIR to test the Crazyflie adapter")
-    src = tmp_path / "probe.c"
-    src.write_text(
-        LEAD_PROBE.replace("#include <stdio.h>", "#include <stdio.h>\n#include <stdlib.h>")
-    )
-    exe = tmp_path / "probe"
-    flags = [f for f in firmware_flags("hqsym") if f != "-Os"] + ["-O2"]
-    proc = subprocess.run([CC, *flags, *includes(GEN), str(src), *map(str, sources(GEN, "hqsym")),
-                           "-lm", "-o", str(exe)], capture_output=True, text=True)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
+    exe = build_probe(tmp_path, "lead", LEAD_PROBE)
     d = adapter_defines()
     J = np.array([d["JXX"], d["JYY"], d["JZZ"]])
     from hqsym.codegen.crazyflie import rate_gain_defaults
@@ -842,18 +847,6 @@ int main(int argc, char **argv) {
 """
 
 
-def _lifecycle(tmp: Path) -> Path:
-    if FW is None or CC is None:
-        pytest.skip("set CRAZYFLIE_FIRMWARE_DIR to test the Crazyflie adapter")
-    src, exe = tmp / "life.c", tmp / "life"
-    src.write_text(LIFECYCLE_PROBE)
-    flags = [f for f in firmware_flags("hqsym") if f != "-Os"] + ["-O2"]
-    proc = subprocess.run([CC, *flags, *includes(GEN), str(src), *map(str, sources(GEN, "hqsym")),
-                           "-lm", "-o", str(exe)], capture_output=True, text=True)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
-    return exe
-
-
 def _states(exe: Path, case: str) -> dict[str, dict[str, str]]:
     out = subprocess.run([str(exe), case], capture_output=True, text=True, check=True).stdout
     rows: dict[str, dict[str, str]] = {}
@@ -867,7 +860,7 @@ def _states(exe: Path, case: str) -> dict[str, dict[str, str]]:
 
 @pytest.fixture(scope="module")
 def lifecycle(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return _lifecycle(tmp_path_factory.mktemp("life"))
+    return build_probe(tmp_path_factory.mktemp("life"), "life", LIFECYCLE_PROBE)
 
 
 def test_a_switch_with_a_rule_breaking_staged_set_keeps_a_controller(lifecycle: Path) -> None:
@@ -1092,14 +1085,7 @@ def test_races_of_writes_callbacks_switches_and_ticks_never_lose_the_controller(
     thrustMax does not bound; a write of mass = 30 kg keeps the rules: the motors bound the
     thrust), each torque within the tau_max in use, and the set in use keeping every rule.
     Checked on the 500 Hz ticks, where a command is computed."""
-    if FW is None or CC is None:
-        pytest.skip("set CRAZYFLIE_FIRMWARE_DIR to test the Crazyflie adapter")
-    src, exe = tmp_path / "race.c", tmp_path / "race"
-    src.write_text(RACE_PROBE)
-    flags = [f for f in firmware_flags("hqsym") if f != "-Os"] + ["-O2"]
-    proc = subprocess.run([CC, *flags, *includes(GEN), str(src), *map(str, sources(GEN, "hqsym")),
-                           "-lm", "-o", str(exe)], capture_output=True, text=True)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
+    exe = build_probe(tmp_path, "race", RACE_PROBE)
     total = {"sets": 0, "rejects": 0, "ticks": 0}
     for seed in range(20):
         out = subprocess.run([str(exe), str(seed)], capture_output=True, text=True, check=True)

@@ -35,14 +35,9 @@ import pytest
 
 from hqsym import firmware, peers
 from hqsym.vehicle import preset
+from tests.helpers import SITL_CC as CC
+from tests.helpers import needs_firmware_sitl as needs_fw
 
-FW = firmware.firmware_dir()
-CC = shutil.which("gcc") or shutil.which("cc")
-needs_fw = pytest.mark.skipif(
-    FW is None or CC is None,
-    reason="set CRAZYFLIE_FIRMWARE_DIR to a crazyflie-firmware checkout (its "
-    "src/modules/interface/stabilizer_types.h) to fly the firmware's controllers",
-)
 G = 9.81
 
 
@@ -522,14 +517,15 @@ def test_estimator_build_says_in_one_line_what_is_missing(tmp_path: Path) -> Non
 
 
 def _member(tmp: Path, **change: Any) -> Path:
-    """A vehicle file: the peers vehicle (mass +4 %) with one change of the robustness family."""
-    base = preset("crazyflie")
-    v = replace(base, name="member", mass=change.get("mass", peers.MASS_RATIO) * base.mass,
-                motor_time_constant=change.get("lag", 0.0),
-                battery_thrust_scale=change.get("batt", 1.0),
-                motor_effectiveness=change.get("eff", (1.0, 1.0, 1.0, 1.0)),
-                inertia=tuple(change.get("inertia", 1.0) * x for x in base.inertia))  # fmt: skip
-    return peers.write_vehicle(v, tmp / f"member_{len(list(tmp.iterdir()))}.txt")
+    """A vehicle file: the peers vehicle (mass +4 %) with one change of the robustness family
+    (the robustness study's :class:`~hqsym.simulation.robustness.Variation`)."""
+    from hqsym.simulation.robustness import Variation
+
+    v = Variation("member", "member", mass=change.get("mass", peers.MASS_RATIO),
+                  lag=change.get("lag", 0.0), battery=change.get("batt", 1.0),
+                  effectiveness=change.get("eff", (1.0, 1.0, 1.0, 1.0)),
+                  inertia=change.get("inertia", 1.0))  # fmt: skip
+    return peers.write_vehicle(v.vehicle(), tmp / f"member_{len(list(tmp.iterdir()))}.txt")
 
 
 # (member, scenario): (altitude lost [m], time to stay within 5 cm [s], final error [m]), the

@@ -18,7 +18,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import shutil
 from pathlib import Path
 
 import pytest
@@ -27,14 +26,7 @@ from hqsym.cli import main
 from hqsym.designs.vehicle import preset
 from hqsym.simulation import peers, robustness
 from hqsym.tools import firmware
-
-FW = firmware.firmware_dir()
-CC = shutil.which("gcc") or shutil.which("cc")
-needs_fw = pytest.mark.skipif(
-    FW is None or CC is None,
-    reason="set CRAZYFLIE_FIRMWARE_DIR to a crazyflie-firmware checkout (its "
-    "src/modules/interface/stabilizer_types.h) to fly the firmware's controllers",
-)
+from tests.helpers import needs_firmware_sitl as needs_fw
 
 
 @pytest.mark.parametrize(

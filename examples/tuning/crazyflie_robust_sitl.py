@@ -26,7 +26,6 @@ import json
 import math
 import sys
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +34,7 @@ import numpy as np
 import hqsym.simulation.peers as peers
 from hqsym.designs.design import default_design
 from hqsym.designs.vehicle import preset
-from hqsym.simulation.robustness import flight_holds
+from hqsym.simulation.robustness import Variation, flight_holds
 
 FAMILY: list[dict[str, Any]] = [
     {"lag": 0.0}, {"lag": 0.02}, {"lag": 0.03}, {"lag": 0.04}, {"lag": 0.05},
@@ -66,8 +65,9 @@ SHIPPED = {"kp": 23.075873883008242, "kv": 7.4284347250242675, "L": 2.8111374557
 PREVIOUS = {"kp": 33.12901650997316, "kv": 6.302170077907435, "L": 4.52201309066315,
             "kq": 23.697872393258297, "kz": 0.07707899368218218, "K": 0.9731700071284413,
             "bMax": 0.5, "zMax": 3.0, "delta": 0.5, "kwx": 200.0, "kwy": 200.0,
-            "kwz": 200.0}  # fmt: skip
-"""The gains shipped before (hqsym tune on the nominal vehicle)."""
+            "kwz": 200.0, "motorTau": 0.0, "leadRatio": 1.0}  # fmt: skip
+"""The gains shipped before (hqsym tune on the nominal vehicle; that adapter had no lead: every
+value is written, so the comparison does not depend on the adapter's current defaults)."""
 PARAM_OF = {"kp": "kp", "kv": "kv", "L": "L", "kq": "kq", "kz": "kz", "delta": "delta",
             "K": "K", "bMax": "b_max", "zMax": "z_max"}  # fmt: skip
 
@@ -86,20 +86,18 @@ class Family:
     def __init__(self, tmp: Path) -> None:
         self.exe = peers.build_sitl()
         self.files: dict[int, Path] = {}
-        base = preset("crazyflie")
+        self.options: dict[int, peers.SitlOptions] = {}
         tmp.mkdir(parents=True, exist_ok=True)
-        for i, c in enumerate(FAMILY):
-            mass = c.get("mass", peers.MASS_RATIO) * base.mass
-            v = replace(base, name=f"member {i}", mass=mass,
-                        motor_time_constant=c.get("lag", 0.0),
-                        battery_thrust_scale=c.get("batt", 1.0),
-                        motor_effectiveness=c.get("eff", (1.0, 1.0, 1.0, 1.0)),
-                        inertia=tuple(c.get("inertia", 1.0) * x for x in base.inertia))  # fmt: skip
-            self.files[i] = peers.write_vehicle(v, tmp / f"member{i}.txt")
-        self.options = {i: peers.SitlOptions(imu=c.get("imu", "raw"),
-                                             estimator=c.get("estimator", "true"),
-                                             estimate_delay=c.get("delay", 0.0))
-                        for i, c in enumerate(FAMILY)}  # fmt: skip
+        for i, c in enumerate(FAMILY):  # a member as a row of hqsym study robustness
+            v = Variation(f"member{i}", _label(c), mass=c.get("mass", peers.MASS_RATIO),
+                          lag=c.get("lag", 0.0), battery=c.get("batt", 1.0),
+                          effectiveness=c.get("eff", (1.0, 1.0, 1.0, 1.0)),
+                          inertia=c.get("inertia", 1.0),
+                          estimate_delay=c.get("delay", 0.0))  # fmt: skip
+            self.files[i] = peers.write_vehicle(v.vehicle(), tmp / f"member{i}.txt")
+            self.options[i] = v.options(
+                peers.SitlOptions(imu=c.get("imu", "raw"), estimator=c.get("estimator", "true"))
+            )
 
     def fly(self, params: dict[str, float]) -> list[tuple[dict[str, Any], str, dict[str, Any]]]:
         out = []

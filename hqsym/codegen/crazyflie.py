@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 from hqsym.designs.design import Design
 
 if TYPE_CHECKING:
+    from hqsym.designs.config import Config
     from hqsym.designs.vehicle import Vehicle
 
 __all__ = [
@@ -111,25 +112,37 @@ def param_entries(design: Design) -> tuple[ParamEntry, ...]:
     return tuple(entries)
 
 
+def _tuned(design: Design | None, config: str | Path | None) -> Config | None:
+    """The tuned configuration of ``design``'s adapter (:func:`tuned_config`), loaded; ``None``
+    when it has none. :class:`CrazyflieError` (one line) when it does not load."""
+    from hqsym.designs.config import ConfigError, load_config
+
+    path = tuned_config(design, config) if design is not None else None
+    if path is None:
+        return None
+    try:
+        return load_config(path, design=design)
+    except ConfigError as exc:
+        raise CrazyflieError(f"tuned configuration: {exc}") from None
+
+
 def _vehicle(design: Design | None = None, config: str | Path | None = None) -> Vehicle:
     """The vehicle of the adapter: the tuned configuration's ``[vehicle]`` when it has one
     (:func:`tuned_config`), else the ``crazyflie`` preset."""
-    from hqsym.designs.config import ConfigError, load_config
+    return _vehicle_of(_tuned(design, config), config)
+
+
+def _vehicle_of(cfg: Config | None, where: str | Path | None = None) -> Vehicle:
+    """``cfg``'s ``[vehicle]`` (one with motors), else the ``crazyflie`` preset."""
     from hqsym.designs.vehicle import preset
 
-    path = tuned_config(design, config) if design is not None else None
-    if path is not None:
-        try:
-            cfg = load_config(path, design=design)
-        except ConfigError as exc:
-            raise CrazyflieError(f"tuned configuration: {exc}") from None
-        if cfg.vehicle is not None:
-            if cfg.vehicle.actuators != "motors":
-                raise CrazyflieError(f"tuned configuration {path}: [vehicle] has ideal actuators; "
-                                     "the adapter needs a vehicle with motors (its torque "
-                                     "bounds)")  # fmt: skip
-            return cfg.vehicle
-    return preset("crazyflie")
+    if cfg is None or cfg.vehicle is None:
+        return preset("crazyflie")
+    if cfg.vehicle.actuators != "motors":
+        shown = f" {where}" if where is not None else ""
+        raise CrazyflieError(f"tuned configuration{shown}: [vehicle] has ideal actuators; the "
+                             "adapter needs a vehicle with motors (its torque bounds)")  # fmt: skip
+    return cfg.vehicle
 
 
 TUNED = Path(__file__).resolve().parents[1] / "tuned" / "crazyflie.toml"
@@ -150,15 +163,9 @@ def check_envelope(design: Design, config: str | Path | None = None) -> None:
     gains from (:func:`tuned_config`) declares a ``b_max`` below the ``crazyflie`` vehicle's
     disturbance envelope (its largest component): the gains were not tuned for the
     disturbances the vehicle must reject. No configuration: nothing to check."""
-    from hqsym.designs.config import ConfigError, load_config
-
-    path = tuned_config(design, config)
-    if path is None:
+    cfg = _tuned(design, config)
+    if cfg is None:
         return
-    try:
-        cfg = load_config(path, design=design)
-    except ConfigError as exc:
-        raise CrazyflieError(f"tuned configuration: {exc}") from None
     env = max(_vehicle().disturbance_envelope)
     b_max = float(cfg.params.b_max)
     if b_max < env:
@@ -176,22 +183,16 @@ def law_defaults(design: Design, config: str | Path | None = None) -> dict[str, 
     not taken), the controller's mass (the configuration's ``m`` when it sets one, else its
     ``[vehicle]``'s, else the ``crazyflie`` preset's) and the stale time. Raises
     :class:`CrazyflieError` for a configuration that does not load for the design."""
-    from hqsym.designs.config import ConfigError, load_config
-
     out: dict[str, float] = {}
-    path = tuned_config(design, config)
-    if path is not None:
-        try:
-            cfg = load_config(path, design=design)
-        except ConfigError as exc:
-            raise CrazyflieError(f"tuned configuration: {exc}") from None
+    cfg = _tuned(design, config)
+    if cfg is not None:
         base = design.default_params()
         for name in design.param_names:
             value = float(getattr(cfg.params, name))
             if value != float(getattr(base, name)):  # what the configuration sets
                 out[name] = value
     if "m" not in out:  # the controller's mass: the configuration's estimate, else the vehicle's
-        out["m"] = float(_vehicle(design, config).mass)
+        out["m"] = float(_vehicle_of(cfg, config).mass)
     out["stale_time"] = STALE_TIME
     return out
 
@@ -202,34 +203,20 @@ def rate_gain_defaults(
     """The adapter's default body-rate loop gains ``kwx kwy kwz`` [1/s]: the ``[rate_loop] kw``
     of the tuned configuration (:func:`tuned_config`) when it has one, else the vehicle's
     ``rate_gain`` (``HQSYM_CF_KW``)."""
-    from hqsym.designs.config import ConfigError, load_config
-
-    path = tuned_config(design, config)
-    if path is not None:
-        try:
-            cfg = load_config(path, design=design)
-        except ConfigError as exc:
-            raise CrazyflieError(f"tuned configuration: {exc}") from None
-        if cfg.rate_gain is not None:
-            return cfg.rate_gain
-    return _vehicle(design, config).rate_gains
+    cfg = _tuned(design, config)
+    if cfg is not None and cfg.rate_gain is not None:
+        return cfg.rate_gain
+    return _vehicle_of(cfg, config).rate_gains
 
 
 def lead_defaults(design: Design, config: str | Path | None = None) -> tuple[float, float]:
     """The adapter's default rate-loop lead ``(motorTau [s], leadRatio [-])``: the tuned
     configuration's ``[rate_loop] motor_tau`` and ``lead_ratio`` (:func:`tuned_config`), else
     ``(0, 1)``: no lead."""
-    from hqsym.designs.config import ConfigError, load_config
-
-    path = tuned_config(design, config)
-    if path is not None:
-        try:
-            cfg = load_config(path, design=design)
-        except ConfigError as exc:
-            raise CrazyflieError(f"tuned configuration: {exc}") from None
-        if cfg.lead != (0.0, 1.0) or cfg.vehicle is None:
-            return cfg.lead
-    v = _vehicle(design, config)
+    cfg = _tuned(design, config)
+    if cfg is not None and (cfg.lead != (0.0, 1.0) or cfg.vehicle is None):
+        return cfg.lead
+    v = _vehicle_of(cfg, config)
     return (float(v.lead_motor_tau), float(v.lead_ratio))
 
 
