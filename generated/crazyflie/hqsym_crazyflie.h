@@ -9,7 +9,7 @@
  * The Crazyflie adapter rendered with the design's names, parameters and defaults (template:
  *   hqsym/codegen/templates/crazyflie).
  * default gains: hqsym/tuned/crazyflie.toml (hqsym's tuned configuration), sha256
- *   6f3c10a574742101
+ *   1240145e7a7349cc
  */
 /*
  * hqsym on the Crazyflie: the adapter between the firmware's controller interface and hqsym's

@@ -8,7 +8,7 @@
 # The Crazyflie adapter rendered with the design's names, parameters and defaults (template:
 #   hqsym/codegen/templates/crazyflie).
 # default gains: hqsym/tuned/crazyflie.toml (hqsym's tuned configuration), sha256
-#   6f3c10a574742101
+#   1240145e7a7349cc
 # hqsym as the Crazyflie's out-of-tree controller (the layout of the firmware's
 # examples/app_out_of_tree_controller). From this folder:
 #   make CRAZYFLIE_FIRMWARE_DIR=/path/to/crazyflie-firmware    # build the firmware: build/cf2.elf

@@ -9,7 +9,7 @@
  * The Crazyflie adapter rendered with the design's names, parameters and defaults (template:
  *   hqsym/codegen/templates/crazyflie).
  * default gains: hqsym/tuned/crazyflie.toml (hqsym's tuned configuration), sha256
- *   6f3c10a574742101
+ *   1240145e7a7349cc
  */
 /* The app the out-of-tree controller lives in: the app layer needs an appMain, which idles (as in
  * the firmware's app_out_of_tree_controller example). Select the controller with the stabilizer
