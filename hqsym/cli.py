@@ -959,6 +959,10 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
     text = dumps(result)
     tableio.write_atomic(out / f"{args.study}_summary.json", text + "\n")
+    if args.study == "peers":  # its table (the summary went to the file above)
+        from hqsym.simulation.peers import format_table
+
+        text = format_table(result).rstrip("\n")
     sys.stdout.write(text + "\n")
     return 0
 
@@ -985,7 +989,7 @@ def _study(args: argparse.Namespace, design: Design, out: Path) -> dict[str, Any
         say("lee: hybrid and Lee from 180 deg")
         result = studies.lee_comparison(out, design=design)
     elif args.study in ("peers", "margins", "robustness"):
-        result = _sitl_study(args, out, say)
+        result = _sitl_study(args, design, out, say)
     else:
         say("rate: the paper's scenario at 11 controller rates")
         result = studies.rate_study(out, design=design)
@@ -993,28 +997,31 @@ def _study(args: argparse.Namespace, design: Design, out: Path) -> dict[str, Any
     return result
 
 
-def _sitl_study(args: argparse.Namespace, out: Path, say: Progress) -> dict[str, Any]:
+def _sitl_study(args: argparse.Namespace, design: Design, out: Path, say: Progress
+                ) -> dict[str, Any]:  # fmt: skip
     """``study peers``, ``margins`` or ``robustness``: the SITL's studies (the adapter and the
     firmware's controllers), their options checked before any work."""
+    from hqsym.codegen.crazyflie import CrazyflieError
     from hqsym.simulation import robustness
     from hqsym.simulation.peers import CONTROLLERS, SCENARIOS, SitlOptions, peers_study
     from hqsym.tools.firmware import FirmwareError
 
-    if args.design is not None:
-        raise UsageError(f"--design: study {args.study} flies the Crazyflie adapter, which is "
-                         "built on the committed generated/ design")  # fmt: skip
+    if args.design is not None and args.study != "peers":
+        raise UsageError(f"--design: study {args.study} flies the paper design's adapter only "
+                         "(study peers flies a design's)")  # fmt: skip
     params = None
     if args.config is not None:  # the configuration, as PARAM writes of the adapter
         from hqsym.simulation.peers import config_params
 
-        params = config_params(load_config(args.config))
+        params = config_params(load_config(args.config, design=design), design)
     try:
         options = SitlOptions(estimator=args.estimator or "true",
                               kalman_start=args.kalman_start or "true",
                               imu=args.imu or "raw")  # fmt: skip
         controllers = args.controllers or CONTROLLERS
         if args.study == "peers":
-            return peers_study(out, progress=say, hqsym_params=params, options=options)
+            return peers_study(out, progress=say, hqsym_params=params, options=options,
+                               design=design)  # fmt: skip
         if args.study == "margins":
             scenarios = (robustness.parse_scenarios(args.scenarios) if args.scenarios
                          else SCENARIOS)  # fmt: skip
@@ -1032,6 +1039,8 @@ def _sitl_study(args: argparse.Namespace, out: Path, say: Progress) -> dict[str,
         raise UsageError(str(exc)) from None
     except FirmwareError as exc:
         raise UsageError(f"study {args.study} needs the Crazyflie firmware: {exc}") from None
+    except CrazyflieError as exc:
+        raise UsageError(f"--design: {exc}") from None
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
