@@ -94,6 +94,7 @@ __all__ = [
     "FlightScenario",
     "ScenarioError",
     "builtin",
+    "figure",
     "fly",
     "load_scenario",
     "metrics",
@@ -498,10 +499,25 @@ def write_outputs(
 
 
 def _figure(sc: FlightScenario, res: dict[str, np.ndarray], path: Path, title: str) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig = figure(sc, res, title)
+    with tableio.replacing(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def figure(sc: FlightScenario, res: dict[str, np.ndarray], title: str) -> Any:
+    """The figure of a flight (``<name>.png`` of ``hqsym simulate``): position error, altitude,
+    body rates on their own scale (the gyro's range drawn when within view, else named in the
+    legend) and the motors' thrusts with their limit, each legend in a band free of data."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from hqsym.simulation.axis_limits import headroom_limits, rate_limits
 
     t = res["t"]
     err = position_error(res)
@@ -511,29 +527,35 @@ def _figure(sc: FlightScenario, res: dict[str, np.ndarray], path: Path, title: s
     axes[0].semilogy(t[shown], err[shown], color="tab:blue", label="|p - pd|")
     axes[0].axhline(WITHIN, color="gray", ls="--", lw=0.8, label="5 cm")
     axes[0].set_ylabel("position error [m]")
-    axes[0].legend(loc="upper right")
+    axes[0].legend(loc="lower left")
     axes[1].plot(t, -res["p"][:, 2], color="tab:blue", label="altitude")
     axes[1].plot(t, -res["pd"][:, 2], "k--", lw=1, label="reference")
     axes[1].set_ylabel("altitude (-z) [m]")
     axes[1].legend(loc="lower right")
-    rates = res["w"] if "w" in res else res["omega"]
+    rates = np.degrees(res["w"] if "w" in res else res["omega"])
     for i, (axis, ls) in enumerate(zip("xyz", ("-", "--", ":"), strict=True)):
-        axes[2].plot(t, np.degrees(rates[:, i]), ls=ls, lw=1, label=f"w_{axis}")
-    axes[2].axhline(sc.vehicle.gyro_range, color="gray", lw=0.8, ls="--", label="gyro range")
-    axes[2].axhline(-sc.vehicle.gyro_range, color="gray", lw=0.8, ls="--")
+        axes[2].plot(t, rates[:, i], ls=ls, lw=1, label=f"w_{axis}")
+    gyro = sc.vehicle.gyro_range
+    rate_axis = rate_limits(rates, gyro)
+    low, high = headroom_limits([rates], (-rate_axis.limit, rate_axis.limit), room=0.2)
+    if rate_axis.show_range:  # the range within view: drawn, a saturation seen against it
+        axes[2].axhline(gyro, color="gray", lw=0.8, ls="--", label="gyro range")
+        axes[2].axhline(-gyro, color="gray", lw=0.8, ls="--")
+    else:  # far beyond the flight's rates: named, not drawn
+        axes[2].plot([], [], " ", label=f"gyro range +-{gyro:g} (off scale)")
+    axes[2].set_ylim(low, high)
     axes[2].set_ylabel("body rate [deg/s]")
     axes[2].legend(loc="upper right", ncol=4, fontsize=8)
     if motors:
+        thrust = res["motor_thrust"]
         for i in range(4):
-            axes[3].plot(t, res["motor_thrust"][:, i], lw=1, label=f"M{i + 1}")
-        axes[3].axhline(sc.vehicle.motor_thrust_limit, color="gray", lw=0.8, ls="--",
-                        label="motor limit")  # fmt: skip
+            axes[3].plot(t, thrust[:, i], lw=1, label=f"M{i + 1}")
+        limit = sc.vehicle.motor_thrust_limit
+        axes[3].axhline(limit, color="gray", lw=0.8, ls="--", label="motor limit")
+        axes[3].set_ylim(*headroom_limits([thrust], (limit,), room=0.25, low=0.0))
         axes[3].set_ylabel("motor thrust [N]")
         axes[3].legend(loc="upper right", ncol=5, fontsize=8)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
     fig.tight_layout()
-    with tableio.replacing(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return path
+    return fig
