@@ -275,6 +275,122 @@ def test_hqsym_params_fly_through_param_writes(sitl: Path, tmp_path: Path) -> No
         peers.fly(sitl, flight, vfile, hqsym_params={"z_max": 1.0}, duration=0.1)
 
 
+@needs_fw
+def test_the_printed_table_is_the_studys_rows(study: dict[str, Any]) -> None:
+    """``study peers`` prints a table (not the summary): a row per flight, the numbers those of
+    the summary's rows."""
+    lines = peers.format_table(study).splitlines()
+    assert lines[0].split()[:2] == ["controller", "scenario"] and set(lines[1]) <= {"-", " "}
+    body = lines[2:-1]
+    assert len(body) == len(study["rows"]) == 50
+    for line, row in zip(body, study["rows"], strict=True):
+        cells = line.split()
+        assert cells[0] == row["controller"] and int(cells[-1]) == row["nan_ticks"]
+        assert int(cells[-2]) == round(row["max_rate_dps"])
+    assert lines[-1].startswith("50 flights: hqsym's adapter")
+
+
+@needs_fw
+def test_the_figures_limits_keep_the_recoveries_and_the_smallest_errors(
+    study: dict[str, Any],
+) -> None:
+    """On the study's own traces: the recovery panels span the flights that come back and name
+    Lee and Mellinger, which free-fall 10 s alike (0.5 g t^2 = 490 m); the error panels' floor
+    lies below hqsym's smallest error (tens of micrometres on the circle, where a fixed floor of
+    1e-4 m clipped it)."""
+    from hqsym.simulation.axis_limits import log_limits, recovery_limits
+
+    traces = study["out"] / "peers_traces"
+
+    def col(controller: str, label: str, name: str) -> np.ndarray:
+        data = np.genfromtxt(traces / f"{controller}_{label}.csv", delimiter=",", names=True)
+        return np.asarray(data[name], dtype=float)
+
+    for label in ("recover-170_lag0ms", "recover-120_lag30ms"):
+        z = {c: col(c, label, "z") for c in peers.CONTROLLERS}
+        axis = recovery_limits(z, peers.HOVER_Z)
+        assert set(axis.fallen) == {"lee", "mellinger"}
+        assert all(v == pytest.approx(1.0 - 0.5 * G * 10**2, abs=5.0)
+                   for v in axis.fallen.values())  # fmt: skip
+        for c in ("hqsym", "pid", "brescianini"):
+            assert axis.low < z[c].min() and z[c].max() < axis.high, c
+        assert axis.high - axis.low < 3.0  # not the 28 m of a fixed -25 m axis
+    err = {c: col(c, "circle-yaw-flip_yaw+178_lag0ms", "err") for c in peers.CONTROLLERS}
+    lo, hi = log_limits(err.values(), marks=(0.05,))
+    smallest = min(float(e[e > 0].min()) for e in err.values())
+    assert lo < smallest < 1e-4 and hi > max(float(e.max()) for e in err.values())
+
+
+BLEND = Path(__file__).resolve().parents[1] / "examples" / "designs" / "blended_pd.py"
+
+
+@needs_fw
+def test_a_users_design_flies_its_own_adapter_in_the_sitl(sitl: Path, tmp_path: Path) -> None:
+    """``build_sitl(design=blend)`` flies examples/designs/blended_pd.py's rendered adapter. At
+    blend = 0 its saturation is L tanh(s / L), the paper's law: with the paper's gains on both
+    adapters (the same rate loop) every 10 ms of its step and circle flights are the paper
+    design's within float32 rounding (<= 1e-6 m). blend = 1 (the design's own parameter, a PARAM
+    write) flies another law: millimetres apart."""
+    from hqsym.config import parse_config
+    from hqsym.design import load_design
+
+    blend = load_design(BLEND)
+    exe = peers.build_sitl(design=blend)
+    assert exe != sitl and exe.name.startswith("cf_peers_blend")
+    vf = peers.write_vehicle(peers.peers_vehicle(0.0), tmp_path / "v.txt")
+    gains = {**peers.config_params(parse_config({"m": peers.CONTROLLER_MASS})),
+             "kwx": 200.0, "kwy": 200.0, "kwz": 200.0}  # fmt: skip
+
+    def err(exe_: Path, flight: peers.Flight, params: dict[str, float], design: Any = None
+            ) -> tuple[dict[str, Any], np.ndarray]:  # fmt: skip
+        path = tmp_path / "t.csv"
+        row = peers.fly(exe_, flight, vf, path, params, duration=6.0, design=design)
+        return row, np.genfromtxt(path, delimiter=",", names=True)["err"]
+
+    for flight in (peers.Flight("hqsym", "step"), peers.Flight("hqsym", "circle-yaw-flip", 178.0)):
+        paper_row, paper = err(sitl, flight, gains)
+        same_row, same = err(exe, flight, {**gains, "blend": 0.0}, blend)
+        _, other = err(exe, flight, {**gains, "blend": 1.0}, blend)
+        assert np.abs(same - paper).max() <= 1e-6, flight
+        assert same_row["t_within_5cm_s"] == paper_row["t_within_5cm_s"]
+        assert np.abs(other - paper).max() > 1e-3, flight
+    with pytest.raises(ValueError, match="not in blend's PARAM group"):
+        peers.fly(exe, peers.Flight("hqsym", "step"), vf, hqsym_params={"nope": 1.0},
+                  duration=0.1, design=blend)  # fmt: skip
+
+
+@needs_fw
+def test_cli_study_peers_takes_a_design_and_prints_its_table(tmp_path: Path) -> None:
+    """``hqsym study peers --design blended_pd.py``: the blend adapter (its own default gains)
+    beside the firmware's controllers; a table on stdout, the summary naming the design, the
+    traces by the design's prefix; ``study margins --design`` is refused in one line (exit 2)."""
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "hqsym.cli", "study", "peers", "--design",
+                           str(BLEND), "--out", str(out)], capture_output=True,
+                          text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert len(lines) == 2 + 50 + 1 and lines[-1].startswith("50 flights: design blend's")
+    assert not proc.stdout.lstrip().startswith("{")
+    summary = json.loads((out / "peers_summary.json").read_text())
+    assert summary["design"]["prefix"] == "blend"
+    rows = [r for r in summary["rows"] if r["controller"] == "blend"]
+    assert len(rows) == 10 and all(r["nan_ticks"] == 0 for r in rows)
+    step = [r for r in rows if r["scenario"] == "step"]
+    # the design's own defaults are the paper's gains (kp 2.5): the step ends within 1 cm, as
+    # the paper design's adapter on the paper's gains does (docs/data/study_peers_paper_gains)
+    assert all(r["final_err_m"] < 0.01 and r["t_within_5cm_s"] < 6.0 for r in step), step
+    assert (out / "peers_traces" / "blend_step_lag0ms.csv").is_file()
+    stderr = proc.stderr.splitlines()
+    assert stderr[0].startswith("hqsym study: peers: rendering design 'blend'")
+    assert stderr[-1].startswith("hqsym study: peers: figure 3/3 ")
+    bad = subprocess.run([sys.executable, "-m", "hqsym.cli", "study", "margins", "--design",
+                          str(BLEND), "--out", str(tmp_path / "m")], capture_output=True,
+                         text=True)  # fmt: skip
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+    assert "--design" in bad.stderr and "study peers" in bad.stderr
+
+
 # ------------------------------------------------------------------ hqsym.firmware, the CLI
 
 
