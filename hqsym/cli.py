@@ -993,6 +993,7 @@ def _study(args: argparse.Namespace, design: Design, out: Path) -> dict[str, Any
     else:
         say("rate: the paper's scenario at 11 controller rates")
         result = studies.rate_study(out, design=design)
+    say(f"{args.study}: writing {args.study}_summary.json")  # _cmd_study writes it next
     _progress_done()
     return result
 

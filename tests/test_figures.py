@@ -102,9 +102,11 @@ def test_recovery_limits_span_the_recoveries_and_name_who_falls() -> None:
     from hqsym.simulation.axis_limits import recovery_limits
 
     t = np.linspace(0.0, 10.0, 1001)
-    traces = {"dips": 1.0 - 0.5 * np.exp(-t) * np.sin(3 * t).clip(0),  # lowest 1 - 0.5 * ...
-              "overshoots": 1.0 + 0.4 * np.exp(-t) * np.sin(2 * t).clip(0),
-              "falls": 1.0 - 4.905 * t**2}  # free fall from 1 m: -489.5 m at 10 s
+    traces = {
+        "dips": 1.0 - 0.5 * np.exp(-t) * np.sin(3 * t).clip(0),  # lowest 1 - 0.5 * ...
+        "overshoots": 1.0 + 0.4 * np.exp(-t) * np.sin(2 * t).clip(0),
+        "falls": 1.0 - 4.905 * t**2,
+    }  # free fall from 1 m: -489.5 m at 10 s
     axis = recovery_limits(traces, setpoint=1.0)
     lo = min(traces["dips"].min(), 1.0)
     hi = traces["overshoots"].max()

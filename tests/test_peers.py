@@ -383,7 +383,8 @@ def test_cli_study_peers_takes_a_design_and_prints_its_table(tmp_path: Path) -> 
     assert (out / "peers_traces" / "blend_step_lag0ms.csv").is_file()
     stderr = proc.stderr.splitlines()
     assert stderr[0].startswith("hqsym study: peers: rendering design 'blend'")
-    assert stderr[-1].startswith("hqsym study: peers: figure 3/3 ")
+    assert stderr[-2].startswith("hqsym study: peers: figure 3/3 ")
+    assert stderr[-1].startswith("hqsym study: peers: writing peers_summary.json")
     bad = subprocess.run([sys.executable, "-m", "hqsym.cli", "study", "margins", "--design",
                           str(BLEND), "--out", str(tmp_path / "m")], capture_output=True,
                          text=True)  # fmt: skip

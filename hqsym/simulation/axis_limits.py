@@ -118,8 +118,12 @@ def rate_limits(rates_deg: np.ndarray | Sequence[float], gyro_range: float,
     return RateAxis(max((1.0 + pad) * peak, floor), False)
 
 
-def headroom_limits(values: Iterable[np.ndarray | Sequence[float]], marks: Sequence[float] = (),
-                    room: float = 0.3, low: float | None = None) -> tuple[float, float]:  # fmt: skip
+def headroom_limits(
+    values: Iterable[np.ndarray | Sequence[float]],
+    marks: Sequence[float] = (),
+    room: float = 0.3,
+    low: float | None = None,
+) -> tuple[float, float]:
     """``(low, high)`` of a linear axis with every finite value and guide line ``marks`` in its
     lower ``1 - room`` share: the top ``room`` of the axis is free (for the legend). ``low``
     defaults to the smallest value (and guide line)."""

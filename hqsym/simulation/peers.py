@@ -532,16 +532,20 @@ def _figures(
     written: list[str] = []
     recover = [(s, 0.0) for s in ("recover-120", "recover-170")
                if any(f.scenario == s for f in traces)]  # fmt: skip
-    errors = [(name, [cs for cs in cases if any((f.scenario, f.yaw_offset) == cs for f in traces)])
-              for name, cases in (("peers_step_error.png", [("step", 0.0)]),
-                                  ("peers_circle_error.png", [("circle-yaw-flip", 178.0),
-                                                              ("circle-yaw-flip", -178.0)]))]
+    errors = [
+        (name, [cs for cs in cases if any((f.scenario, f.yaw_offset) == cs for f in traces)])
+        for name, cases in (
+            ("peers_step_error.png", [("step", 0.0)]),
+            ("peers_circle_error.png", [("circle-yaw-flip", 178.0), ("circle-yaw-flip", -178.0)]),
+        )
+    ]
     jobs = ([("peers_recover_altitude.png", recover)] if recover else []) + [
         (n, cs) for n, cs in errors if cs]  # fmt: skip
 
     def grid(cases: Sequence[tuple[str, float]]) -> tuple[Any, Any]:
-        return plt.subplots(len(cases), len(lags), figsize=(5.5 * len(lags), 3.6 * len(cases)
+        fig, axes = plt.subplots(len(cases), len(lags), figsize=(5.5 * len(lags), 3.6 * len(cases)
                             + 0.6), sharex="row", squeeze=False, layout="constrained")  # fmt: skip
+        return fig, axes
 
     def save(fig: Any, axes: Any, name: str) -> None:
         handles: dict[str, Any] = {}
@@ -657,8 +661,10 @@ def peers_study(
         say(f"peers: rendering design {d.prefix!r}'s Crazyflie adapter")
         adapter_dirs(d)
     whose = "hqsym's" if d.is_default else f"design {d.prefix!r}'s"
-    say(f"peers: building the SITL with {whose} adapter and the firmware's controllers, Kalman "
-        "filter and supervisor")
+    say(
+        f"peers: building the SITL with {whose} adapter and the firmware's controllers, Kalman "
+        "filter and supervisor"
+    )
     exe = build_sitl(fw, d)
     vehicle_files = {lag: write_vehicle(peers_vehicle(lag),
                                         traces_dir / f"vehicle_lag{round(lag * 1000)}ms.txt")
@@ -699,8 +705,12 @@ def peers_study(
         "traces": "peers_traces/",
     }
     if not d.is_default:  # the paper's summary stays as recorded (docs/data/study_peers.json)
-        summary["design"] = {"prefix": d.prefix, "digest": d.digest(), "adapter": name,
-                             "source": None if d.source is None else str(d.source.path)}
+        summary["design"] = {
+            "prefix": d.prefix,
+            "digest": d.digest(),
+            "adapter": name,
+            "source": None if d.source is None else str(d.source.path),
+        }
     return summary
 
 
@@ -722,8 +732,10 @@ def format_table(summary: Mapping[str, Any]) -> str:
     widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
 
     def line(cells: Sequence[str]) -> str:
-        return "  ".join(c.ljust(w) if i < 2 else c.rjust(w)
-                         for i, (c, w) in enumerate(zip(cells, widths, strict=True))).rstrip()
+        return "  ".join(
+            c.ljust(w) if i < 2 else c.rjust(w)
+            for i, (c, w) in enumerate(zip(cells, widths, strict=True))
+        ).rstrip()
 
     out = [line(head), line(["-" * w for w in widths]), *(line(b) for b in body)]
     design = summary.get("design")

@@ -838,9 +838,12 @@ REFRESH: dict[str, Refresh] = {
                     _demo_run),
     "simulate_paper": Refresh("hqsym simulate paper --out DIR (the rows it prints, by "
                               "hqsym.simulation.experiments.run_paper)", _paper_run),
-    **{f"study_{s}": Refresh(f"hqsym study {s} --out DIR ({s}_summary.json)", _study_run(s),
-                             "CRAZYFLIE_FIRMWARE_DIR" if s == "peers" else "")
-       for s in ("noise", "global", "disturbance", "rate", "lee", "peers")},
+    **{f"study_{s}": Refresh(f"hqsym study {s} --out DIR ({s}_summary.json)", _study_run(s))
+       for s in ("noise", "global", "disturbance", "rate", "lee")},
+    "study_peers": Refresh("hqsym study peers --out DIR (peers_summary.json; its three figures "
+                           "to docs/figures/)", _study_run("peers"), "CRAZYFLIE_FIRMWARE_DIR",
+                           figures=("peers_recover_altitude.png", "peers_step_error.png",
+                                    "peers_circle_error.png")),
     "study_peers_paper_gains": Refresh("hqsym study peers --config paper-gains.toml --out DIR "
                                        "(paper-gains.toml: m = the crazyflie vehicle's mass, "
                                        "every other parameter the paper's)",
