@@ -1,6 +1,7 @@
 """``hqsym study peers``: the Crazyflie firmware's own controllers as the yardstick.
 
-hqsym's out-of-tree controller (``generated/crazyflie``, with its defaults) and the
+hqsym's out-of-tree controller (``generated/crazyflie``, with its defaults; or another design's
+adapter, rendered into the build cache by :func:`adapter_dirs`) and the
 firmware's Lee, Mellinger, Brescianini and PID controllers, compiled from
 ``$CRAZYFLIE_FIRMWARE_DIR`` (:mod:`hqsym.firmware`), each flown by the same host SITL
 (``sitl/cf_peers.c``) exactly as the firmware's stabilizer flies them: 1 kHz ticks, setpoints as
