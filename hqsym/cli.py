@@ -872,7 +872,9 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         raise UsageError(f"--objective: {exc}") from None
     if not args.out.endswith(".toml"):
         raise UsageError(f"--out {args.out}: the tuned configuration is a .toml file")
-    _out_file("--out", args.out)
+    _check_out_dir("--out", str(Path(args.out).parent))  # created once the inputs are checked
+    if Path(args.out).is_dir():
+        raise UsageError(f"--out {args.out}: is a folder, not a file")
     vehicle, variations = _vehicle_and_variations(args.vehicle)
     if args.variations is not None:
         variations = _variations_file(args.variations)
@@ -895,6 +897,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     vehicle = _with_rate_loop(vehicle, start)  # the start's [rate_loop] flies the rate loop
     dask = _dask_client("--dask", args.dask)
+    _out_dir("--out", str(Path(args.out).parent))  # like simulate's and study's folders
     say = _progress("tune", args)
     say(f"starting from {config_label}")
     members = [1 if sc.variations is None and variations is None else args.samples

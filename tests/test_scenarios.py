@@ -191,6 +191,22 @@ def test_bad_arguments_exit_2(tmp_path: Path, capsys, monkeypatch, argv, word) -
     assert rc == 2 and len(err.strip().splitlines()) == 1 and word in err, err
 
 
+def test_tune_out_folder_is_created_only_for_checked_inputs(tmp_path: Path, capsys,
+                                                           monkeypatch) -> None:
+    """tune's --out folder: refused in one line under a file, not created when the inputs are
+    refused (created only once they pass, as simulate's and study's)."""
+    monkeypatch.chdir(tmp_path)
+    Path("afile").write_text("")
+    base = ["tune", "--vehicle", "crazyflie", "--scenarios", "step"]
+    assert main(base + ["--out", "afile/x.toml"]) == 2
+    assert "afile" in capsys.readouterr().err
+    assert main(base + ["--budget", "3", "--out", "new/sub/x.toml"]) == 2
+    assert "budget" in capsys.readouterr().err and not Path("new").exists()
+    assert main(base + ["--scenarios", "nosuch", "--out", "new/sub/x.toml"]) == 2
+    capsys.readouterr()
+    assert not Path("new").exists()
+
+
 def test_bad_tune_settings_and_vehicle_files(tmp_path: Path, capsys, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     Path("w.toml").write_text("[tune.weights]\nspeed = 1\n")
@@ -295,9 +311,10 @@ def test_tune_on_the_crazyflie_starts_from_its_tuned_configuration(
     from hqsym.codegen.crazyflie import TUNED
     from hqsym.config import load_config
 
-    out = tmp_path / "cf.toml"
+    out = tmp_path / "out" / "tune" / "cf.toml"  # the README's --out out/tune/...: created
     argv = ["tune", "--vehicle", "crazyflie", "--scenarios", "step", "--budget", "10",
             "--workers", "2", "--out", str(out)]  # fmt: skip
+    assert not out.parent.exists()
     assert main(argv) == 0
     assert "starting from hqsym/tuned/crazyflie.toml" in capsys.readouterr().err
     report = json.loads(out.with_name("cf_report.json").read_text())

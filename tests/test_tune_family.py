@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -30,6 +31,8 @@ from hqsym.simulation.tune import (
 )
 from hqsym.simulation.variations import Variation, VariationError, Variations
 from hqsym.symbolic.reference import Hover
+
+ROOT = Path(__file__).resolve().parents[1]
 
 CF = preset("crazyflie")
 HOVER = Hover(position=(0.0, 0.0, -1.0))
@@ -343,3 +346,36 @@ def test_the_rate_loops_lead_is_the_adapters() -> None:
         np.testing.assert_allclose(res["torque"][k], tau, rtol=1e-12, atol=1e-18)
     plain = _flight(w0=(3.0, -2.0, 1.0))
     assert not np.array_equal(plain["torque"], res["torque"])
+
+
+def test_the_shipped_searchs_budget_counts_what_scipy_evaluates() -> None:
+    """``--search N`` of the tuning example makes exactly the evaluations it records: SciPy's own
+    count of objective calls under the example's settings, and the shipped TOML's header."""
+    import importlib.util
+    import re
+
+    from scipy.optimize import differential_evolution
+
+    spec = importlib.util.spec_from_file_location(
+        "crazyflie_robust_sitl", ROOT / "examples" / "tuning" / "crazyflie_robust_sitl.py")
+    assert spec is not None and spec.loader is not None
+    ex = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ex)
+    n = len(ex.SPACE)
+    for budget in (100, 480, 600):
+        calls = [0]
+
+        def mapper(fn: Any, xs: Any) -> list[float]:
+            out = [fn(x) for x in xs]
+            calls[0] += len(out)
+            return out
+
+        differential_evolution(lambda x: float(np.sum(x**2)), [(-1.0, 1.0)] * n, seed=0,
+                               popsize=3, maxiter=ex.search_generations(budget) - 1, tol=0,
+                               atol=0, polish=False, updating="deferred", workers=mapper,
+                               x0=np.full(n, 0.1), init="sobol")  # fmt: skip
+        assert calls[0] == ex.search_evaluations(budget)
+    header = (ROOT / "hqsym" / "tuned" / "crazyflie.toml").read_text().splitlines()[:3]
+    searched = int(re.search(r"--search (\d+)", header[1]).group(1))  # type: ignore[union-attr]
+    recorded = int(re.search(r"after (\d+) evaluations", header[2]).group(1))  # type: ignore[union-attr]
+    assert (searched, recorded) == (600, 640) and recorded == ex.search_evaluations(searched)

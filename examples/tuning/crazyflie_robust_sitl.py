@@ -217,9 +217,27 @@ def write(out: Path, values: dict[str, float], fam: Family, evaluations: int, co
     )
 
 
+POPULATION = 32
+"""The search's population: SciPy's ``popsize=3`` per gain (30 for the 10 gains), which its Sobol
+initialisation rounds up to a power of two."""
+
+
+def search_generations(budget: int) -> int:
+    """The generations ``--search budget`` runs, the initial population included: ``budget //
+    30``, 30 being SciPy's ``popsize=3`` times the 10 gains (at least 2)."""
+    return max(2, budget // (3 * len(SPACE)))
+
+
+def search_evaluations(budget: int) -> int:
+    """The evaluations ``--search budget`` makes: :func:`search_generations` whole generations of
+    :data:`POPULATION` (600 -> 20 x 32 = 640, 480 -> 512): the budget names the generations, the
+    evaluations are what is counted, printed and recorded."""
+    return POPULATION * search_generations(budget)
+
+
 def search(fam: Family, budget: int) -> tuple[dict[str, float], int]:
-    """Differential evolution (seed 0) over SPACE from START, about ``budget`` evaluations
-    (whole generations); the best values and the evaluations made."""
+    """Differential evolution (seed 0) over SPACE from START, :func:`search_evaluations`
+    evaluations (``budget`` rounded up to whole generations); the best values and the count."""
     from scipy.optimize import differential_evolution
 
     def values(x: np.ndarray) -> dict[str, float]:
@@ -233,20 +251,23 @@ def search(fam: Family, budget: int) -> tuple[dict[str, float], int]:
 
     pool = ThreadPoolExecutor(2)
     done, best = [0], [math.inf]
+    total = search_evaluations(budget)
 
     def mapper(fn: Any, xs: Any) -> list[float]:
         out = list(pool.map(fn, list(xs)))
         done[0] += len(out)
         best[0] = min(best[0], *out)
-        print(f"search: {done[0]}/{budget} evaluations, best {best[0]:.6g}", file=sys.stderr,
+        print(f"search: {done[0]}/{total} evaluations, best {best[0]:.6g}", file=sys.stderr,
               flush=True)  # fmt: skip
         return out
 
     pm = 3
     res = differential_evolution(f, [(math.log(lo), math.log(hi)) for _, lo, hi in SPACE], seed=0,
-                                 popsize=pm, maxiter=max(1, budget // (pm * len(SPACE)) - 1),
+                                 popsize=pm, maxiter=search_generations(budget) - 1,
                                  tol=0, atol=0, polish=False, updating="deferred",
                                  workers=mapper, x0=np.log(START), init="sobol")  # fmt: skip
+    if done[0] != total:
+        raise RuntimeError(f"the search made {done[0]} evaluations, not {total}")
     return values(res.x), done[0]
 
 
@@ -257,13 +278,14 @@ def main() -> int:
         type=int,
         default=0,
         metavar="BUDGET",
-        help="run the search with this many evaluations (default: evaluate SHIPPED)",
+        help=f"run the search for BUDGET // 30 generations of {POPULATION} candidates (600 -> 640 "
+        "evaluations, printed and recorded; default: re-evaluate SHIPPED)",
     )
     ap.add_argument("--out", default="out/tune/crazyflie_robust.toml")
     args = ap.parse_args()
     out = Path(args.out)
     fam = Family(out.parent / "members")
-    values, evaluations = search(fam, args.search) if args.search else (dict(SHIPPED), 640)
+    values, evaluations = search(fam, args.search) if args.search else (dict(SHIPPED), search_evaluations(600))
     write(out, values, fam, evaluations, "python " + " ".join(sys.argv))
     print(json.dumps(values))
     return 0
