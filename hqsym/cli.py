@@ -529,10 +529,20 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def simulate_out(scenario: str, sitl: bool = False) -> str:
+    """``simulate``'s default output folder: ``out/`` and the scenario's name (a built-in's, or
+    a scenario file's stem), ``-sitl`` added for the firmware SITL."""
+    name = Path(scenario).stem if scenario.endswith(".toml") else scenario
+    return f"out/{name}{'-sitl' if sitl else ''}"
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from hqsym.bindings import tableio
     from hqsym.simulation.scenario import ScenarioError, load_scenario
     from hqsym.simulation.sim import MAX_DURATION
+
+    if args.out is None:
+        args.out = simulate_out(args.scenario, args.sitl)
 
     if args.duration is not None:
         _duration("--duration", args.duration, 0.01, MAX_DURATION)
@@ -1301,9 +1311,10 @@ def _parser() -> argparse.ArgumentParser:
     )
     sim.add_argument(
         "--out",
-        default="out/paper",
+        default=None,
         metavar="DIR",
-        help="folder for the CSV, JSON and figures (default: out/paper)",
+        help="folder for the CSV, JSON and figures (default: out/SCENARIO, the scenario's name "
+        "or its file's stem: out/paper, out/step; with --sitl out/SCENARIO-sitl)",
     )
     sim.add_argument(
         "--controller",

@@ -40,6 +40,19 @@ def test_each_builtin_scenario_runs(tmp_path: Path, capsys, name: str) -> None:
     assert {"t", "p_x", "w_z", "motor_thrust_m4", "saturated"} <= set(header)
 
 
+def test_simulates_default_folder_is_the_scenarios(tmp_path: Path, capsys, monkeypatch) -> None:
+    """Without --out, each scenario lands in out/<its name> (a file's stem): never out/paper."""
+    from hqsym.cli import simulate_out
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "step", "--duration", "0.5", "-q"]) == 0
+    capsys.readouterr()
+    assert (tmp_path / "out" / "step" / "step.csv").is_file()
+    assert not (tmp_path / "out" / "paper").exists()
+    assert simulate_out("paper") == "out/paper" and simulate_out("x/my.toml") == "out/my"
+    assert simulate_out("recover-170", sitl=True) == "out/recover-170-sitl"
+
+
 def test_paper_vehicle_leaves_the_paper_bit_identical() -> None:
     base = paper_scenario(duration=2.0)
     a = simulate(base, "c")
