@@ -453,7 +453,12 @@ def _cmd_embedded(args: argparse.Namespace) -> int:
         tableio.write_atomic(args.json, report.to_json() + "\n")
     if args.docs:
         embedded.update_benchmarks_doc(Path(args.docs), text, section="embedded")
-    return 0 if report.exit_code == 0 and report.statuses_match_host else 1
+    missed = embedded.missed_targets(report)
+    if missed:  # the targets are checks, for any design (docs/benchmarks.md)
+        print(f"embedded: {len(missed)} target(s) missed: "
+              + ", ".join(f"{t.name} {t.measured:.4g} > {t.target:g}" for t in missed),
+              file=sys.stderr)  # fmt: skip
+    return 0 if report.exit_code == 0 and report.statuses_match_host and not missed else 1
 
 
 def _cmd_prove(args: argparse.Namespace) -> int:
@@ -1101,9 +1106,6 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_docs(args: argparse.Namespace) -> int:
     from hqsym.tools import docs
 
-    if args.design is not None:
-        raise UsageError("--design: hqsym docs writes the figures of the committed paper's design "
-                         "(generated/ and docs/data/), not of a user's")  # fmt: skip
     root = Path(args.root) if args.root else docs.default_root()
     if not (root / "docs").is_dir() or not (root / "README.md").is_file():
         raise UsageError(f"--root {root}: no README.md and docs/ (run from a checkout)")
@@ -1124,6 +1126,11 @@ def _cmd_docs(args: argparse.Namespace) -> int:
             found = docs.check(root, data)
             for m in found:
                 print(m)
+            if not found:
+                every = list(docs.marks(root, data))
+                shown = data.relative_to(root) if data.is_relative_to(root) else data
+                print(f"docs: all {len(every)} figures and blocks of "
+                      f"{len({f for f, *_ in every})} files match {shown}")  # fmt: skip
             return 1 if found else 0
         written, problems = docs.fill(root, data)
     except docs.DocsError as exc:
@@ -1443,8 +1450,6 @@ def _parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=_cmd_demo)
     dc = sub.add_parser("docs", help="fill the measured figures of README.md and docs/*.md from "
                         "the JSON of recorded runs (docs/data/), or --check them")  # fmt: skip
-    dc.add_argument("--design", metavar="FILE", default=None,
-                    help="not taken: the docs are of the committed paper's design")  # fmt: skip
     dc.add_argument("--check", action="store_true",
                     help="change nothing; exit 1 with one line per figure that differs from its "
                     "JSON (file:line, key, doc text, JSON value)")  # fmt: skip

@@ -43,7 +43,10 @@ def _span_lines(path: Path, key: str) -> list[tuple[int, str]]:
 def test_the_committed_docs_agree_with_their_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert docs.check(ROOT) == []
     assert main(["docs", "--check"]) == 0
-    assert capsys.readouterr().out == ""
+    n_marks = len(list(docs.marks(ROOT)))
+    # success says so, on stdout, with the count it checked
+    assert capsys.readouterr().out == f"docs: all {n_marks} figures and blocks of " \
+        f"{len({f for f, *_ in docs.marks(ROOT)})} files match docs/data\n"  # fmt: skip
     # the check covers the figures it is for: many marks in every measured doc
     counted: dict[str, int] = {}
     for file, _, _, value in docs.marks(ROOT):
@@ -245,9 +248,14 @@ def test_user_errors_exit_2_in_one_line(tmp_path: Path, capsys: pytest.CaptureFi
     assert main(["docs", "--check", "--data", str(tmp_path / "none")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not a folder" in err
-    assert main(["docs", "--check", "--design", "examples/designs/blended_pd.py"]) == 2
+    with pytest.raises(SystemExit) as exit_:
+        main(["docs", "--check", "--design", "examples/designs/blended_pd.py"])
+    assert exit_.value.code == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--design: hqsym docs writes the figures" in err
+    assert err.count("\n") == 1 and "unrecognized arguments: --design" in err
+    with pytest.raises(SystemExit):
+        main(["docs", "--help"])
+    assert "--design" not in capsys.readouterr().out  # docs takes no --design: not listed
     assert main(["docs", "--refresh", "nonsense"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--refresh nonsense: not a snapshot" in err

@@ -77,7 +77,7 @@ def test_sizes_symbols_and_stack(report: embedded.EmbeddedReport) -> None:
 
 def test_lee_on_the_m4f_and_the_ratio_fields(report: embedded.EmbeddedReport) -> None:
     """The Lee rate step runs float32 in the same image; the ratio fields are present, computed
-    from the measured counts, and carry their targets (benchmarks: not asserted to be met)."""
+    from the measured counts, and carry their targets (whether they are met: the next test)."""
     r = report
     assert r.lee_instructions > 0 and r.lee_cycles >= r.lee_instructions
     assert r.cycles_typical >= r.instructions_typical and r.cycles_jump >= r.instructions_jump
@@ -95,6 +95,41 @@ def test_lee_on_the_m4f_and_the_ratio_fields(report: embedded.EmbeddedReport) ->
         assert 0 < field["value"] < 10 and name in embedded.format_report(r)
     data = __import__("json").loads(r.to_json())
     assert data["m4f_typical_vs_lee"]["target"] == 1.25
+
+
+def test_targets_are_checks(report: embedded.EmbeddedReport, monkeypatch, capsys) -> None:
+    """Every target is a check: the table's met column is ``measured <= target`` recomputed
+    from the report's own fields, and a missed one (the user design's 1.35 > 1.25 of the
+    campaign) is marked and makes ``hqsym embedded`` exit 1 with one stderr line naming it."""
+    from dataclasses import replace
+
+    from hqsym.cli import main
+
+    r = report
+    by_name = {t.name: t for t in embedded.targets(r)}
+    assert by_name["flash (.text + .rodata), controller + runtime"].measured == r.flash_bytes
+    assert by_name["m4f_typical_vs_lee"].measured == r.m4f_typical_vs_lee["value"]
+    assert by_name["m4f_typical_vs_lee"].target == 1.25
+    assert all(t.met == (t.measured <= t.target) for t in by_name.values())
+    table = embedded.format_report(r)
+    assert "| figure | measured | target | met |" in table
+    assert table.count("**MISSED**") == len(embedded.missed_targets(r))
+    slow = replace(r, m4f_typical_vs_lee={"value": 1.35, "target": 1.25})
+    assert [t.name for t in embedded.missed_targets(slow)] == \
+        [t.name for t in embedded.missed_targets(r)] + ["m4f_typical_vs_lee"]  # fmt: skip
+    row = next(x for x in embedded.format_report(slow).splitlines()
+               if x.startswith("| m4f_typical_vs_lee"))  # fmt: skip
+    assert row == "| m4f_typical_vs_lee (instructions) | 1.35 | <= 1.25 | **MISSED** |"
+    monkeypatch.setattr(embedded, "measure", lambda *a, **k: slow)
+    rc = main(["embedded", "-q"])
+    captured = capsys.readouterr()
+    assert rc == 1 and "| 1.35 | <= 1.25 | **MISSED** |" in captured.out
+    last = captured.err.strip().splitlines()[-1]
+    assert last.startswith("embedded: ") and "m4f_typical_vs_lee 1.35 > 1.25" in last
+    if not embedded.missed_targets(r):
+        monkeypatch.setattr(embedded, "measure", lambda *a, **k: r)
+        assert main(["embedded", "-q"]) == 0
+        assert "Every target is met" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(

@@ -42,6 +42,7 @@ __all__ = [
     "FIRMWARE_LEE_TARGET",
     "LEE_SOURCES",
     "M4F_TARGETS",
+    "Target",
     "M4_FLAGS",
     "REPLAY_TICKS",
     "TICK_WORDS",
@@ -60,8 +61,10 @@ __all__ = [
     "update_benchmarks_doc",
     "make_vectors",
     "measure",
+    "missed_targets",
     "missing_tools",
     "record_ticks",
+    "targets",
     "run_cf_replay",
     "run_image",
 ]
@@ -1101,57 +1104,128 @@ def firmware_report_fields(work_dir: Path, design: Design | None = None) -> dict
     return {**cmp.figures, "firmware_comparison": cmp.details}
 
 
+@dataclass(frozen=True)
+class Target:
+    """One of the report's targets: a check (``hqsym embedded`` exits 1 when one is missed)."""
+
+    name: str
+    """the figure, as the table names it"""
+    measured: float
+    target: float
+    """the bound: ``measured <= target`` meets it"""
+
+    @property
+    def met(self) -> bool:
+        """Whether the figure is within its target."""
+        return self.measured <= self.target
+
+
+def targets(r: EmbeddedReport) -> list[Target]:
+    """Every target of the report, for any design: the M4F budgets (flash, stack, instructions,
+    the float32 error bound), the ratios of :data:`M4F_TARGETS` and, when it was measured, the
+    adapter against the firmware's Lee (:data:`FIRMWARE_LEE_TARGET`). Instruction counts under
+    QEMU are deterministic, so a target is a check, not a timing."""
+    out = [
+        Target("flash (.text + .rodata), controller + runtime", r.flash_bytes, 24 * 1024),
+        Target("stack, -fstack-usage", r.stack_usage_bytes, 1024),
+        Target("heap symbols", len(r.heap_symbols), 0),
+        Target("double-precision symbols", len(r.double_symbols), 0),
+        Target("instructions per update, typical", r.instructions_typical, 5000),
+        Target("instructions per update, worst accepted", r.instructions_worst, 5000),
+        Target("float32 vs double, max normwise rel. error", r.max_rel_error_vs_double, 1e-5),
+        Target("statuses different from the host", 0 if r.statuses_match_host else 1, 0),
+    ]
+    for key in ("typical_vs_lee", "jump_vs_typical", "rejected_vs_typical"):
+        ratio = getattr(r, f"m4f_{key}")
+        if ratio:
+            out.append(Target(f"m4f_{key}", float(ratio["value"]), float(ratio["target"])))
+    for name, o in r.options.items():
+        for k in ("instructions_typical", "instructions_worst"):
+            if o.get(k) is not None:
+                out.append(Target(f"{name}: {k}", float(o[k]), 5000))
+    if r.m4f_adapter_vs_firmware_lee is not None:
+        out.append(Target("m4f_adapter_vs_firmware_lee", r.m4f_adapter_vs_firmware_lee,
+                          r.m4f_adapter_vs_firmware_lee_target))  # fmt: skip
+    return out
+
+
+def missed_targets(r: EmbeddedReport) -> list[Target]:
+    """The targets the report misses (``hqsym embedded`` exits 1 when there is one)."""
+    return [t for t in targets(r) if not t.met]
+
+
+def _met(r: EmbeddedReport, name: str) -> str:
+    """The table's ``met`` cell of the target ``name``."""
+    for t in targets(r):
+        if t.name == name:
+            return "yes" if t.met else "**MISSED**"
+    raise KeyError(name)
+
+
 def format_report(r: EmbeddedReport) -> str:
-    """A markdown table of the figures, with the targets beside them."""
+    """A markdown table of the figures, each target beside its figure with whether it is met
+    (:func:`targets`)."""
     kb = 1024
     top = ", ".join(f"{k} {v}" for k, v in list(r.breakdown_typical.items())[:6])
+
+    def m(name: str) -> str:
+        return _met(r, name)
+
     rows = [
         ("flash (.text + .rodata), controller + runtime, no libc/libm",
-         f"{r.flash_bytes} B ({r.flash_bytes / kb:.1f} KiB)", "<= 24 KB"),
-        ("static RAM (.data + .bss) of those objects", f"{r.static_ram_bytes} B", "-"),
+         f"{r.flash_bytes} B ({r.flash_bytes / kb:.1f} KiB)", "<= 24 KB",
+         m("flash (.text + .rodata), controller + runtime")),
+        ("static RAM (.data + .bss) of those objects", f"{r.static_ram_bytes} B", "-", "-"),
         ("stack, -fstack-usage (hqsym_update + generated law)", f"{r.stack_usage_bytes} B",
-         "<= 1 KB"),
-        ("stack, painted (whole test program incl. libm)", f"{r.painted_stack_bytes} B", "-"),
+         "<= 1 KB", m("stack, -fstack-usage")),
+        ("stack, painted (whole test program incl. libm)", f"{r.painted_stack_bytes} B", "-",
+         "-"),
         ("heap symbols (malloc, free, _sbrk, ...)", ", ".join(r.heap_symbols) or "none",
-         "none"),
+         "none", m("heap symbols")),
         ("double-precision symbols (__aeabi_d*, double libm)",
-         ", ".join(r.double_symbols) or "none", "none"),
-        ("instructions per update, typical (median)", str(r.instructions_typical), "<= 5,000"),
+         ", ".join(r.double_symbols) or "none", "none", m("double-precision symbols")),
+        ("instructions per update, typical (median)", str(r.instructions_typical), "<= 5,000",
+         m("instructions per update, typical")),
         ("instructions per update, worst accepted (a jump tick: still one law evaluation)",
-         str(r.instructions_worst), "<= 5,000"),
-        ("instructions per rejected update (worst)", str(r.instructions_rejected), "-"),
+         str(r.instructions_worst), "<= 5,000", m("instructions per update, worst accepted")),
+        ("instructions per rejected update (worst)", str(r.instructions_rejected), "-", "-"),
         ("estimated cycles: typical / jump tick / rejected (median)",
-         f"{r.cycles_typical} / {r.cycles_jump} / {r.cycles_rejected}", "-"),
+         f"{r.cycles_typical} / {r.cycles_jump} / {r.cycles_rejected}", "-", "-"),
         ("Lee rate step, float32, same target and flags: instructions / est. cycles",
-         f"{r.lee_instructions} / {r.lee_cycles}", "-"),
+         f"{r.lee_instructions} / {r.lee_cycles}", "-", "-"),
         ("m4f_typical_vs_lee (instructions)", f"{r.m4f_typical_vs_lee['value']:.2f}",
-         f"<= {r.m4f_typical_vs_lee['target']}"),
+         f"<= {r.m4f_typical_vs_lee['target']}", m("m4f_typical_vs_lee")),
         ("m4f_jump_vs_typical (instructions)", f"{r.m4f_jump_vs_typical['value']:.2f}",
-         f"<= {r.m4f_jump_vs_typical['target']}"),
+         f"<= {r.m4f_jump_vs_typical['target']}", m("m4f_jump_vs_typical")),
         ("m4f_rejected_vs_typical (instructions)", f"{r.m4f_rejected_vs_typical['value']:.2f}",
-         f"<= {r.m4f_rejected_vs_typical['target']}"),
+         f"<= {r.m4f_rejected_vs_typical['target']}", m("m4f_rejected_vs_typical")),
         ("M4F float32 vs double symbolic model, max normwise rel. error",
-         f"{r.max_rel_error_vs_double:.2e}", "derived bound, ~1e-5"),
+         f"{r.max_rel_error_vs_double:.2e}", "<= 1e-5 (the derived bound)",
+         m("float32 vs double, max normwise rel. error")),
         ("vectors bit-identical to the host float32 build",
          f"{r.bit_identical_to_host_f32} / {r.n_vectors} (max {r.ulp_max_vs_host_f32} ulp: "
-         "newlib vs glibc libm)", "-"),
-        ("statuses identical to the host", "yes" if r.statuses_match_host else "NO", "yes"),
+         "newlib vs glibc libm)", "-", "-"),
+        ("statuses identical to the host", "yes" if r.statuses_match_host else "NO", "yes",
+         m("statuses different from the host")),
     ]  # fmt: skip
     for name, label in (("ad_gradient", "AD gradient option (the default is the closed form)"),
                         ("algebraic_saturation", "algebraic saturation option")):  # fmt: skip
         if name not in r.options:
             continue
         o = r.options[name]
+        met = all(t.met for t in targets(r) if t.name.startswith(f"{name}: "))
         rows.append((f"{label}: instructions typical / worst",
                      f"{o.get('instructions_typical')} / {o.get('instructions_worst')}",
-                     "<= 5,000"))  # fmt: skip
+                     "<= 5,000", "yes" if met else "**MISSED**"))  # fmt: skip
         rows.append((f"{label}: generated law flash", f"{o.get('control_law_flash_bytes')} B",
-                     "-"))  # fmt: skip
+                     "-", "-"))  # fmt: skip
     idle = 100.0 * (1 - r.cycles_jump * 500 / 168e6)
     lines = [
-        "| figure | measured | target |",
-        "|---|---|---|",
-        *[f"| {a} | {b} | {c} |" for a, b, c in rows],
+        "| figure | measured | target | met |",
+        "|---|---|---|---|",
+        *[f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows],
+        "",
+        _targets_line(r),
         "",
         f"Where the typical update spends its instructions: {top}.",
         f"Cycles are an estimate: each executed instruction weighted by its Cortex-M4 cycle count "
@@ -1163,6 +1237,18 @@ def format_report(r: EmbeddedReport) -> str:
         *_format_firmware_lee(r),
     ]
     return "\n".join(lines)
+
+
+def _targets_line(r: EmbeddedReport) -> str:
+    """The sentence under the table: the targets are checks, and which are missed."""
+    missed = missed_targets(r)
+    every = len(targets(r))
+    if not missed:
+        return (f"Every target is met ({every} of {every}); the targets are checks: "
+                "`hqsym embedded` exits 1 when one is missed, for any design.")  # fmt: skip
+    names = ", ".join(f"{t.name} {t.measured:.4g} > {t.target:g}" for t in missed)
+    return (f"**{len(missed)} of {every} targets missed**: {names}; `hqsym embedded` exits 1 "
+            "(the targets are checks, for any design).")  # fmt: skip
 
 
 def _flash_text(by_object: dict[str, dict[str, int]]) -> str:
@@ -1197,7 +1283,9 @@ def _format_firmware_lee(r: EmbeddedReport) -> list[str]:
         ("flash of its own objects (libc, libm, libgcc not counted)",
          _flash_text(c["adapter_flash_by_object"]), _flash_text(c["firmware_lee_flash_by_object"])),
         ("m4f_adapter_vs_firmware_lee (instructions per computing tick)",
-         f"{ratio:.2f} (target <= {target})" if ratio is not None else "-", "-"),
+         (f"{ratio:.2f} (target <= {target}: "
+          f"{'met' if ratio <= target else '**MISSED**'})") if ratio is not None else "-",
+         "-"),
         ("adapter without -ffp-contract=off -fno-fast-math (the firmware's defaults)",
          f"{plain} ({same})", "-"),
         ("replay outputs on the M4F vs the host build, computing ticks",
