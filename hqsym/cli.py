@@ -200,6 +200,14 @@ def _progress_done() -> None:
         reporter.done()
 
 
+def _wrote(args: argparse.Namespace, paths: Sequence[Path | str]) -> None:
+    """The ``wrote FILE`` lines on stderr, one per file written; none with ``--quiet``."""
+    if getattr(args, "quiet", False):
+        return
+    for path in paths:
+        print(f"wrote {path}", file=sys.stderr)
+
+
 EVAL_PROGRESS_BYTES = 64 << 20
 """[bytes] ``hqsym eval`` reports progress on inputs of this size and more (a few seconds)."""
 
@@ -632,8 +640,7 @@ def _simulate_sitl(args: argparse.Namespace) -> int:
 
     tableio.write_atomic(summary, dumps(row) + "\n")
     _progress_done()
-    for path in (trace, summary):
-        print(f"wrote {path}", file=sys.stderr)
+    _wrote(args, (trace, summary))
     t5 = row["t_within_5cm_s"]
     sys.stdout.write(
         "| scenario | estimate | motor lag | altitude lost | within 5 cm after | final error | "
@@ -703,8 +710,7 @@ def _simulate(args: argparse.Namespace, scenario: Any, design: Design, cfg: Any,
         rows, files = run_paper(out, controller=args.controller, duration=duration,
                                 design=design, params=cfg.params)  # fmt: skip
         _progress_done()
-        for path in files:
-            print(f"wrote {path}", file=sys.stderr)
+        _wrote(args, files)
         sys.stdout.write(format_summary(rows))
         return 0
     if args.controller not in ("c", "c-f32") and scenario.vehicle.actuators == "motors":
@@ -727,8 +733,7 @@ def _simulate(args: argparse.Namespace, scenario: Any, design: Design, cfg: Any,
     )
     files = write_outputs(scenario, res, summary, out, title)
     _progress_done()
-    for path in files:
-        print(f"wrote {path}", file=sys.stderr)
+    _wrote(args, files)
     sys.stdout.write(_format_metrics(summary))
     return 0
 
@@ -936,8 +941,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     command = "hqsym " + " ".join(sys.argv[1:]) if sys.argv[1:2] == ["tune"] else "hqsym tune"
     files = write_report(result, design, vehicle, scenarios, Path(args.out), command)
     _progress_done()
-    for path in files:
-        print(f"wrote {path}", file=sys.stderr)
+    _wrote(args, files)
     sys.stdout.write(Path(files[1]).read_text())
     return 0 if result.verify_passed else 1
 
@@ -1120,8 +1124,7 @@ def _cmd_docs(args: argparse.Namespace) -> int:
             say = _progress("docs", args)
             written_snapshots = docs.refresh(args.refresh, data, progress=say)
             say.done()
-            for path in written_snapshots:
-                print(f"wrote {path}", file=sys.stderr)
+            _wrote(args, written_snapshots)
         if args.check:
             found = docs.check(root, data)
             for m in found:
@@ -1135,8 +1138,7 @@ def _cmd_docs(args: argparse.Namespace) -> int:
         written, problems = docs.fill(root, data)
     except docs.DocsError as exc:
         raise UsageError(str(exc)) from None
-    for path in written:
-        print(f"wrote {path}", file=sys.stderr)
+    _wrote(args, written)
     for m in problems:
         print(m)
     return 1 if problems else 0

@@ -72,8 +72,12 @@ def test_commands_report_progress_when_piped(tmp_path: Path) -> None:
     proc = _cli("verify", "-n", "20")
     assert proc.returncode == 0, proc.stderr
     lines = proc.stderr.splitlines()
-    assert len(lines) >= 3 and all(ln.startswith("hqsym verify: ") for ln in lines), lines
+    # docs/designs.md: piped, one plain line per phase, 8 for the paper's design
+    assert len(lines) == 8 and all(ln.startswith("hqsym verify: ") for ln in lines), lines
     assert "\r" not in proc.stderr
+    # every "worst at" names an input (assumption4, a row of the parameters alone, has none)
+    worst = [ln.split("worst at", 1)[1] for ln in proc.stdout.splitlines() if "worst at" in ln]
+    assert worst and all("=" in w for w in worst), proc.stdout
     quiet = _cli("verify", "-n", "20", "--quiet")
     assert quiet.returncode == 0 and quiet.stderr == ""
 
@@ -144,3 +148,19 @@ def test_eval_help_lists_columns_formats_and_where_output_goes() -> None:
     for word in (".csv", ".parquet", ".arrow", "stdout", "--output"):
         assert word in text, word
     assert "at least 3" in _cli("bench", "--help").stdout
+
+
+def test_the_wrote_lines_list_every_file_and_quiet_silences_them(tmp_path: Path) -> None:
+    """simulate and demo name each file they write on stderr (the paper's runs: their tables and
+    the scenario JSON beside each, the figures, the summary), and ``--quiet`` silences them."""
+    for argv, folder in ((["simulate", "paper", "--duration", "0.3"], "sim"),
+                         (["simulate", "step", "--duration", "0.3"], "step"),
+                         (["demo"], "demo")):  # fmt: skip
+        out = tmp_path / folder
+        proc = _cli(*argv, "--out", str(out))
+        assert proc.returncode == 0, proc.stderr
+        wrote = {Path(ln[len("wrote "):]).name for ln in proc.stderr.splitlines()
+                 if ln.startswith("wrote ")}  # fmt: skip
+        assert wrote == {p.name for p in out.iterdir()}, (argv, wrote)
+        quiet = _cli(*argv, "--out", str(tmp_path / f"{folder}-q"), "-q")
+        assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr

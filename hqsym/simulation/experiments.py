@@ -189,8 +189,9 @@ def run_paper(
         runs[h0] = run_sim(scenarios[h0], controller)
         summaries.append(_summary(runs[h0], h0))
     with _background(_figures, runs, out, d) as figures:
-        files = [save_results(runs[h0], sc, out / f"paper_h0_{'plus' if h0 > 0 else 'minus'}.csv")
-                 for h0, sc in scenarios.items()]  # fmt: skip
+        tables = [save_results(runs[h0], sc, out / f"paper_h0_{'plus' if h0 > 0 else 'minus'}.csv")
+                  for h0, sc in scenarios.items()]  # fmt: skip
+        files = [f for t in tables for f in (t, t.with_suffix(".json"))]  # each with its scenario
         if meanwhile is not None:
             meanwhile()
     return summaries, files + figures.result()

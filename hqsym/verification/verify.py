@@ -126,7 +126,8 @@ class Report:
                     for k in ("p0", "v0", "q", "z", "h", "b1", "b")
                     if k in ce
                 )
-                lines.append(f"{'':<22} worst at {shown}")
+                if shown:  # a row of the parameters alone (assumption4) has no state
+                    lines.append(f"{'':<22} worst at {shown}")
         lines += [
             "",
             "The position-law rows sample Assumption 2 (a weak-Lyapunov check): they do not prove "
