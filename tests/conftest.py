@@ -85,3 +85,17 @@ def params() -> Params:
 @pytest.fixture()
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """Say how to run the tests that skipped for want of the Crazyflie firmware: pytest's own
+    summary only counts them (``40 skipped``), and their reason is shown with ``-rs`` alone."""
+    skipped = terminalreporter.stats.get("skipped", [])
+    firmware = [r for r in skipped if "CRAZYFLIE_FIRMWARE_DIR" in str(getattr(r, "longrepr", ""))]
+    if firmware:
+        terminalreporter.write_line(
+            f"{len(firmware)} Crazyflie test(s) skipped: CRAZYFLIE_FIRMWARE_DIR is not set to a "
+            "crazyflie-firmware checkout; run them with CRAZYFLIE_FIRMWARE_DIR=/path/to/"
+            "crazyflie-firmware python -m pytest (README, Quick start)"
+        )
+
