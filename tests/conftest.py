@@ -98,4 +98,3 @@ def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
             "crazyflie-firmware checkout; run them with CRAZYFLIE_FIRMWARE_DIR=/path/to/"
             "crazyflie-firmware python -m pytest (README, Quick start)"
         )
-

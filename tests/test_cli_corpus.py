@@ -165,7 +165,7 @@ def test_an_unexpected_error_is_one_line_and_a_bug(monkeypatch, capsys) -> None:
     def broken(args):  # type: ignore[no-untyped-def]
         raise KeyError("boom")
 
-    monkeypatch.setattr(cli, "_cmd_verify", broken)
+    monkeypatch.setattr(cli.checks, "_cmd_verify", broken)
     rc = main(["verify"])
     err = capsys.readouterr().err
     assert rc == cli.EXIT_BUG == 3

@@ -110,7 +110,7 @@ def test_eval_reports_progress_on_a_large_input(
 
     src = tmp_path / "in.csv"
     src.write_text(_csv_text(list(INPUT_COLUMNS), [[repr(v) for v in r] for r in _law_rows(2000)]))
-    monkeypatch.setattr(cli, "EVAL_PROGRESS_BYTES", 100_000)
+    monkeypatch.setattr(cli.evaluation, "EVAL_PROGRESS_BYTES", 100_000)
     monkeypatch.setattr("hqsym.bindings.evaluate.CHUNK_BYTES", 200_000)
     assert cli.main(["eval", "--backend", "c", str(src), "--output", str(tmp_path / "o.csv")]) == 0
     err = capsys.readouterr().err.splitlines()

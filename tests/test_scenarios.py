@@ -204,8 +204,9 @@ def test_bad_arguments_exit_2(tmp_path: Path, capsys, monkeypatch, argv, word) -
     assert rc == 2 and len(err.strip().splitlines()) == 1 and word in err, err
 
 
-def test_tune_out_folder_is_created_only_for_checked_inputs(tmp_path: Path, capsys,
-                                                           monkeypatch) -> None:
+def test_tune_out_folder_is_created_only_for_checked_inputs(
+    tmp_path: Path, capsys, monkeypatch
+) -> None:
     """tune's --out folder: refused in one line under a file, not created when the inputs are
     refused (created only once they pass, as simulate's and study's)."""
     monkeypatch.chdir(tmp_path)

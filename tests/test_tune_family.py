@@ -357,7 +357,8 @@ def test_the_shipped_searchs_budget_counts_what_scipy_evaluates() -> None:
     from scipy.optimize import differential_evolution
 
     spec = importlib.util.spec_from_file_location(
-        "crazyflie_robust_sitl", ROOT / "examples" / "tuning" / "crazyflie_robust_sitl.py")
+        "crazyflie_robust_sitl", ROOT / "examples" / "tuning" / "crazyflie_robust_sitl.py"
+    )
     assert spec is not None and spec.loader is not None
     ex = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(ex)
@@ -365,7 +366,7 @@ def test_the_shipped_searchs_budget_counts_what_scipy_evaluates() -> None:
     for budget in (100, 480, 600):
         calls = [0]
 
-        def mapper(fn: Any, xs: Any) -> list[float]:
+        def mapper(fn: Any, xs: Any, calls: list[int] = calls) -> list[float]:
             out = [fn(x) for x in xs]
             calls[0] += len(out)
             return out

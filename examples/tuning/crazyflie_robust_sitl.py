@@ -285,7 +285,10 @@ def main() -> int:
     args = ap.parse_args()
     out = Path(args.out)
     fam = Family(out.parent / "members")
-    values, evaluations = search(fam, args.search) if args.search else (dict(SHIPPED), search_evaluations(600))
+    if args.search:
+        values, evaluations = search(fam, args.search)
+    else:
+        values, evaluations = dict(SHIPPED), search_evaluations(600)
     write(out, values, fam, evaluations, "python " + " ".join(sys.argv))
     print(json.dumps(values))
     return 0
