@@ -11,8 +11,8 @@ from typing import Any
 
 from hqsym.bindings import tableio
 from hqsym.cli.common import (
-    DESIGN_HELP,
     UsageError,
+    add_design_flag,
     design_of,
     out_dir,
     out_file,
@@ -149,7 +149,7 @@ def add_parsers(sub: Any) -> None:
     """Register ``verify``, ``embedded``, ``prove``, ``bench`` on the subcommands ``sub``."""
     ver = sub.add_parser("verify", help="the derivative-correctness certificate of a design: one "
                          "row per check, exit 0 only when every row passes")  # fmt: skip
-    ver.add_argument("--design", metavar="FILE", default=None, help=DESIGN_HELP)
+    add_design_flag(ver)
     ver.add_argument("-n", type=int, default=2000, help="random states (default: 2000)")
     ver.add_argument("--seed", type=int, default=20261213,
                      help="sampling seed (default: 20261213)")  # fmt: skip
@@ -157,7 +157,7 @@ def add_parsers(sub: Any) -> None:
     ver.set_defaults(func=_cmd_verify)
     emb = sub.add_parser("embedded", help="build, run and measure the float32 controller on an "
                          "emulated Cortex-M4F (QEMU mps2-an386)")  # fmt: skip
-    emb.add_argument("--design", metavar="FILE", default=None, help=DESIGN_HELP)
+    add_design_flag(emb)
     emb.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     emb.add_argument("--docs", metavar="FILE", help="update the embedded section of this "
                      "markdown file (e.g. docs/benchmarks.md)")  # fmt: skip
@@ -166,7 +166,7 @@ def add_parsers(sub: Any) -> None:
     prv = sub.add_parser("prove", help="Frama-C EVA over the generated C: no undefined "
                          "behaviour, no non-finite value, for every input the runtime accepts "
                          "(docs/runtime.md)")  # fmt: skip
-    prv.add_argument("--design", metavar="FILE", default=None, help=DESIGN_HELP)
+    add_design_flag(prv)
     prv.add_argument("--precision", default="both", choices=["double", "float32", "both"],
                      help="the variants to analyse (default: both)")  # fmt: skip
     prv.add_argument("--json", metavar="FILE", help="also write the report as JSON")
@@ -186,7 +186,7 @@ def add_parsers(sub: Any) -> None:
     prv.set_defaults(func=_cmd_prove)
     bn = sub.add_parser("bench", help="host benchmarks: ns per update, C vs CasADi vs Python "
                         "vs the Lee baseline, in one run")  # fmt: skip
-    bn.add_argument("--design", metavar="FILE", default=None, help=DESIGN_HELP)
+    add_design_flag(bn)
     bn.add_argument("--rounds", type=int, default=30,
                     help="interleaved timing rounds, at least 3 (default: 30)")  # fmt: skip
     bn.add_argument("--json", metavar="FILE", help="also write the figures as JSON")

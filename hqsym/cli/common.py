@@ -23,6 +23,13 @@ from hqsym.designs.design import Design, load_design  # noqa: E402
 DESIGN_HELP = ("the design: a .py file with DESIGN = ControllerSpec(...) or Design(...), or a "
                ".toml file with a [design] table (default: the paper's design)")  # fmt: skip
 """The ``--design`` flag's help, the same for every command that takes it."""
+
+
+def add_design_flag(parser: argparse.ArgumentParser) -> None:
+    """``--design FILE``, the same on every command that takes it."""
+    parser.add_argument("--design", metavar="FILE", default=None, help=DESIGN_HELP)
+
+
 DEBUG_HELP = "show the traceback of an unexpected error (default: off, one line)"
 """The ``--debug`` flag's help."""
 

@@ -10,8 +10,8 @@ from typing import Any
 
 from hqsym.bindings import tableio
 from hqsym.cli.common import (
-    DESIGN_HELP,
     UsageError,
+    add_design_flag,
     check_precision,
     design_of,
     out_file,
@@ -122,7 +122,7 @@ def add_parsers(sub: Any) -> None:
     ev.add_argument("--output", "-o", metavar="FILE", default=None,
                     help="write the results here, atomically, in the format of its extension "
                     "(.csv, .parquet, .arrow; default: CSV on stdout)")  # fmt: skip
-    ev.add_argument("--design", metavar="FILE", default=None, help=DESIGN_HELP)
+    add_design_flag(ev)
     ev.add_argument("--backend", default="symbolic", choices=sorted(BACKENDS),
                     help="symbolic: the CasADi model; c, c-f32: the generated C law entry "
                     "(default: symbolic)")  # fmt: skip

@@ -11,10 +11,10 @@ from typing import Any
 from hqsym.bindings import tableio
 from hqsym.cli.common import (
     DEBUG_HELP,
-    DESIGN_HELP,
     DOCS,
     Parser,
     UsageError,
+    add_design_flag,
     check_out_dir,
     design_flag,
     design_of,
@@ -185,7 +185,7 @@ def _cmd_firmware_build(args: argparse.Namespace) -> int:
 def add_parsers(sub: Any) -> None:
     """Register ``generate``, ``firmware`` on the subcommands ``sub``."""
     gen = sub.add_parser("generate", help="write (or check) the generated C code")
-    gen.add_argument("--design", metavar="FILE", default=None, help=DESIGN_HELP)
+    add_design_flag(gen)
     gen.add_argument("--out", default=None, metavar="DIR",
                      help="default: generated/ for the paper's design, <design's folder>/"
                      "<prefix>_generated/ for a user's")  # fmt: skip
@@ -213,7 +213,7 @@ def add_parsers(sub: Any) -> None:
                             "examples/app_out_of_tree_controller, and report the flash and RAM "
                             "hqsym adds (exit 1 on a warning from hqsym's files or a size target "
                             "missed)")  # fmt: skip
-    fwb.add_argument("--design", metavar="FILE", default=None, help=DESIGN_HELP)
+    add_design_flag(fwb)
     fwb.add_argument("--crazyflie-config", metavar="FILE", default=None,
                      help="the adapter's default gains from this configuration (as generate's; "
                      "default for the paper's design: hqsym's tuned crazyflie configuration, "

@@ -14,8 +14,8 @@ from typing import Any
 from hqsym.bindings import tableio
 from hqsym.cli.common import (
     _START,
-    DESIGN_HELP,
     UsageError,
+    add_design_flag,
     check_duration,
     check_precision,
     design_of,
@@ -304,7 +304,7 @@ def add_parsers(sub: Any) -> None:
     sim.add_argument("scenario", metavar="SCENARIO",
                      help="paper (the experiment of Section VI), recover-120, recover-170, step, "
                      "circle-yaw-flip, or a scenario file (.toml, hqsym.scenario)")  # fmt: skip
-    sim.add_argument("--design", metavar="FILE", default=None, help=DESIGN_HELP)
+    add_design_flag(sim)
     sim.add_argument(
         "--config",
         metavar="FILE",
@@ -351,7 +351,7 @@ def add_parsers(sub: Any) -> None:
     )
     sim.set_defaults(func=_cmd_simulate)
     demo = sub.add_parser("demo", help="regenerate, build, and reproduce the paper's experiment")
-    demo.add_argument("--design", metavar="FILE", default=None, help=DESIGN_HELP)
+    add_design_flag(demo)
     demo.add_argument(
         "--out",
         default="out/demo",

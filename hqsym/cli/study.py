@@ -9,9 +9,9 @@ from typing import Any
 
 from hqsym.bindings import tableio
 from hqsym.cli.common import (
-    DESIGN_HELP,
     Progress,
     UsageError,
+    add_design_flag,
     check_duration,
     dask_client,
     design_of,
@@ -139,7 +139,7 @@ def add_parsers(sub: Any) -> None:
                         "margins, robustness")  # fmt: skip
     st.add_argument("study", choices=["noise", "global", "disturbance", "rate", "lee", "peers",
                                       "margins", "robustness"])  # fmt: skip
-    st.add_argument("--design", metavar="FILE", default=None, help=DESIGN_HELP)
+    add_design_flag(st)
     st.add_argument(
         "--out",
         default="out/studies",

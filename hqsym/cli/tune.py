@@ -9,8 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from hqsym.cli.common import (
-    DESIGN_HELP,
     UsageError,
+    add_design_flag,
     check_out_dir,
     dask_client,
     design_of,
@@ -178,7 +178,7 @@ def add_parsers(sub: Any) -> None:
     """Register ``tune`` on the subcommands ``sub``."""
     tn = sub.add_parser("tune", help="find gains for a design on a vehicle over scenarios "
                         "(differential evolution; docs/studies.md)")  # fmt: skip
-    tn.add_argument("--design", metavar="FILE", default=None, help=DESIGN_HELP)
+    add_design_flag(tn)
     tn.add_argument("--vehicle", required=True, metavar="V",
                     help="a preset (crazyflie) or a .toml file with a [vehicle] table")  # fmt: skip
     tn.add_argument("--scenarios", required=True, nargs="+", metavar="S",
