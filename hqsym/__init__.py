@@ -1,8 +1,8 @@
 """hqsym: the Casau-Sanfelice-Cunha-Cabecinhas-Silvestre hybrid tracking controller, built
 symbolically in CasADi, code-generated into C and verified.
 
-The package reads as its pipeline; imports point one way, down this list (a test fails on any
-cycle):
+The package reads as its pipeline; imports point one way, down this list (tests fail on any
+cycle and on any import from a later entry: tests/test_layout.py, tests/test_layers.py):
 
 * :mod:`hqsym.symbolic`: the mathematics (``so3``, ``reference``, ``params``, ``position_law``,
   ``controller``, ``certificate``, ``plant``, ``float32``);
@@ -12,9 +12,11 @@ cycle):
 * :mod:`hqsym.bindings`: the compiled runtime from Python (``runtime``), its Python mirror
   (``step``) and I/O;
 * :mod:`hqsym.verification`: ``verify``, the C against the symbolic model;
+* :mod:`hqsym.adapters`: other simulators' controller contracts (``rotorpy``);
 * :mod:`hqsym.simulation`: ``sim``, ``experiments``, ``studies``, ``scenario``, ``tune``,
-  ``peers``;
-* :mod:`hqsym.tools`: ``bench``, ``embedded``, ``firmware``;
+  ``peers``, ``firmware_tree`` (the Crazyflie firmware: where it is, how it is compiled);
+* :mod:`hqsym.tools`: ``bench``, ``embedded``, ``firmware`` (``firmware_tree``'s names),
+  ``firmware_build``, ``prove``, ``docs``;
 * :mod:`hqsym.cli`: the command line.
 
 Every module keeps its flat name too: ``hqsym.position_law``, ``hqsym.design``,

@@ -18,11 +18,18 @@ import numpy as np
 from hqsym.symbolic.controller import RUNTIME_LAW_OUTPUTS, ControllerSpec, build_controller
 from hqsym.symbolic.fastcall import FastFunction
 from hqsym.symbolic.params import (  # re-exported: their home is hqsym.params
+    DT_MAX,
+    MAX_ACCELERATION,
     MAX_HOLD_TIME,
+    MAX_JERK,
     MAX_PARAM,
+    MAX_POSITION,
+    MAX_RATE,
     MAX_STATE,
+    MAX_VELOCITY,
     MIN_PARAM,
     OPTION_NAMES,
+    QUAT_NORM_TOL,
     Params,
     RuntimeOptions,
 )
@@ -55,14 +62,7 @@ __all__ = [
     "StepOutput",
 ]
 
-QUAT_NORM_TOL = 0.1
 QUAT_NORM_WARN = 0.01
-DT_MAX = 1.0
-MAX_POSITION = 1.0e5
-MAX_VELOCITY = 1.0e3
-MAX_ACCELERATION = 1.0e3
-MAX_JERK = 1.0e4
-MAX_RATE = 1.0e3
 MU_MIN = 1.0e-3
 ONE_PLUS_C_MIN = 1.0e-4
 LIMITED_THRUST = 1

@@ -32,7 +32,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hqsym.symbolic.controller import ControllerSpec
-from hqsym.symbolic.params import OPTION_NAMES, Params, RuntimeOptions
+from hqsym.symbolic.params import (
+    MAX_ACCELERATION,
+    MAX_JERK,
+    MAX_POSITION,
+    MAX_RATE,
+    MAX_VELOCITY,
+    OPTION_NAMES,
+    Params,
+    RuntimeOptions,
+)
 from hqsym.symbolic.position_law import PositionLaw, check_assumption4
 from hqsym.symbolic.reference import Circle, Figure8, Hover, ReferenceSource
 
@@ -125,8 +134,6 @@ def _check_reference_bounds(source: ReferenceSource) -> None:
     """Reject a reference the runtime would reject on every call: its position, velocity,
     acceleration, jerk and rate, sampled at 601 instants over 60 s, must stay within the runtime's
     bounds (``hqsym_runtime.h``)."""
-    from hqsym.bindings.step import MAX_ACCELERATION, MAX_JERK, MAX_POSITION, MAX_RATE, MAX_VELOCITY
-
     limits = (("pd", 0, MAX_POSITION, "m"), ("vd", 3, MAX_VELOCITY, "m/s"),
               ("ad", 6, MAX_ACCELERATION, "m/s^2"), ("jd", 9, MAX_JERK, "m/s^3"),
               ("wd", 16, MAX_RATE, "rad/s"))  # fmt: skip

@@ -48,7 +48,7 @@ from hqsym.bindings.runtime import REQUIRED_CFLAGS, source_dirs
 from hqsym.codegen.crazyflie import param_entries
 from hqsym.designs.design import default_design
 from hqsym.designs.vehicle import Vehicle, preset
-from hqsym.tools import firmware
+from hqsym.simulation import firmware_tree as firmware
 
 __all__ = [
     "config_params",

@@ -45,6 +45,7 @@ from typing import Any
 
 from hqsym.bindings import tableio
 from hqsym.designs.vehicle import Vehicle, preset
+from hqsym.simulation import firmware_tree as firmware
 from hqsym.simulation import peers
 from hqsym.simulation.peers import (
     CONTROLLERS,
@@ -54,7 +55,6 @@ from hqsym.simulation.peers import (
     Flight,
     SitlOptions,
 )
-from hqsym.tools import firmware
 
 __all__ = [
     "END_TOLERANCE",

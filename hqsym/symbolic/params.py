@@ -38,6 +38,22 @@ there when no box is set, so it never commits a state it would itself reject."""
 BOXES: tuple[str, ...] = ("z_max", "b1_max", "b_max")
 """The parameters that may be 0 (a box switched off, no declared disturbance)."""
 
+# the runtime's accepted inputs (``HQSYM_<name>`` of the C runtime; hqsym.step re-exports them)
+QUAT_NORM_TOL = 0.1
+"""Largest accepted ``| |q| - 1 |`` of a measured or desired quaternion."""
+DT_MAX = 1.0
+"""Largest accepted time step [s]."""
+MAX_POSITION = 1.0e5
+"""Bound on each component of ``pd`` and ``p`` [m]."""
+MAX_VELOCITY = 1.0e3
+"""Bound on each component of ``vd`` and ``v`` [m/s]."""
+MAX_ACCELERATION = 1.0e3
+"""Bound on each component of ``ad`` [m/s^2]."""
+MAX_JERK = 1.0e4
+"""Bound on each component of ``jd`` [m/s^3]."""
+MAX_RATE = 1.0e3
+"""Bound on each component of ``wd`` [rad/s]."""
+
 
 @dataclass(frozen=True)
 class Params:
