@@ -93,6 +93,60 @@ def test_cli_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert err.count("\n") == 1 and "frama-c" in err and "apt-get install" in err
 
 
+def test_progress_starts_before_the_first_frama_c_process(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``hqsym prove`` (stderr not a terminal) says what it does before Frama-C's first process
+    starts: the runner is replaced by one that records stderr so far and stops the run (no
+    frama-c needed); ``--quiet`` leaves only the error line."""
+    from hqsym.tools.prove import frama_c
+
+    seen: list[tuple[list[str], str]] = []
+
+    def runner(args: list[str], log: Path, timeout: float = 0.0) -> int:
+        seen.append((capsys.readouterr().err.splitlines(), args[-1]))
+        raise prove.ProveError("stopped by the test")
+
+    monkeypatch.setattr(frama_c, "_frama_c", runner)
+    monkeypatch.setattr(prove, "missing_tools", lambda misra=False: [])
+    for quiet in (False, True):
+        seen.clear()
+        rc = main(["prove", "--precision", "double", "--entries", "init,update_any",
+                   *(["--quiet"] if quiet else [])])  # fmt: skip
+        err = capsys.readouterr().err
+        assert rc == 2 and err == "hqsym prove: error: stopped by the test\n"
+        assert len(seen) == 1 and seen[0][1].endswith("functions.json")  # the pre-pass's
+        before = seen[0][0]
+        if quiet:
+            assert before == []
+        else:  # one plain line: the pre-pass of the one precision asked for, with its time
+            assert [re.sub(r" \[\d+\.\d s\]$", "", ln) for ln in before] == [
+                "hqsym prove: preprocessing double"
+            ]
+
+
+def test_progress_of_the_runs_counts_every_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The EVA phase says how many runs and how many at a time, then one line per run as it ends,
+    counted to the total (the runs replaced by stubs)."""
+    from hqsym.tools.prove import frama_c
+
+    def stub(s: object, entry: prove.Entry, precision: str, functions: object) -> object:
+        return prove.EntryResult(entry.name, precision, entry.mode, entry.inputs, seconds=2.4,
+                                 status="skipped" if entry.adapter else "ok")  # fmt: skip
+
+    monkeypatch.setattr(frama_c, "_run_entry", stub)
+    lines: list[str] = []
+    todo = [(e, p) for p in ("double", "float32") for e in prove.ENTRIES
+            if e.name in ("init", "update", "cf_update")]  # fmt: skip
+    results = frama_c.run_entries(None, todo, {}, 2, lines.append)  # type: ignore[arg-type]
+    assert sorted(results) == sorted((e.name, p) for e, p in todo)
+    assert lines[0] == "EVA: 6 runs, 2 at a time (the longest first)"
+    assert sorted(int(ln.split()[1].split("/")[0]) for ln in lines[1:]) == [1, 2, 3, 4, 5, 6]
+    assert all(re.fullmatch(r"EVA [1-6]/6: \w+ \((double|float32)\) (2 s|skipped)", ln)
+               for ln in lines[1:])  # fmt: skip
+    assert sum(ln.endswith("skipped") for ln in lines) == 2
+
+
 @needs_frama_c
 def test_prove_json_reports_the_counts(tmp_path: Path) -> None:
     """A reduced run (two ub entries, double): no undefined behaviour, the checks proven,
@@ -196,7 +250,7 @@ def test_the_retuned_box_is_inside_the_rules_and_holds_the_tuned_gains() -> None
         upper = "BELOW_ONE" if hi is None else repr(hi)
         assert f"prm.{name} = RANGE({lo!r}, {upper});" in body, name
     tuned = tomllib.loads(
-        (Path(prove.__file__).parents[1] / "tuned" / "crazyflie.toml").read_text()
+        (Path(__file__).resolve().parents[1] / "hqsym" / "tuned" / "crazyflie.toml").read_text()
     )
     for name, value in tuned.items():
         if isinstance(value, dict):  # [rate_loop]: the adapter's, not a law parameter
