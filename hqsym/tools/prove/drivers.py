@@ -20,7 +20,7 @@ from hqsym.tools.prove.entries import Bounds, _param_box, retuned_box
 # ------------------------------------------------------------------------------------------------
 # the drivers (hqsym's names; renamed to the design's prefix)
 
-_DRIVER = r"""/* hqsym prove: the Frama-C EVA drivers of one design (hqsym/tools/prove.py writes
+_DRIVER = r"""/* hqsym prove: the Frama-C EVA drivers of one design (prove/drivers.py writes
  * them; the bounds are the runtime header's). Build with -DHQSYM_FLOAT32 for float32. */
 #include <__fc_builtin.h>
 #include <math.h>
@@ -382,7 +382,7 @@ void prove_law_eval(void) {
 """
 
 _CF_DRIVER = r"""/* hqsym prove: the EVA driver of the Crazyflie adapter's tick (float32; written by
- * hqsym/tools/prove.py). */
+ * hqsym/tools/prove/drivers.py). */
 #include <__fc_builtin.h>
 #include <stddef.h>
 #include <stdint.h>
