@@ -96,3 +96,44 @@ def test_lee_comparison(tmp_path: Path) -> None:
         noisy_lee = get("180deg+noise", model, "lee")["time_to_10deg_s"]
         assert noisy_lee > get("180deg+noise", model, "hybrid")["time_to_10deg_s"]
     assert (tmp_path / "lee_comparison.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("name", ["noise", "lee", "rate", "global", "disturbance", "margins",
+                                  "robustness", "peers"])  # fmt: skip
+def test_every_study_prints_tables_of_its_summary(name: str) -> None:
+    """``hqsym study NAME`` prints tables, not its JSON: on each recorded summary of docs/data,
+    every row of every list of rows is a table line, with its values (4 significant digits)."""
+    import json
+
+    from hqsym.simulation.studies import format_study
+
+    root = Path(__file__).resolve().parents[1]
+    result = json.loads((root / "docs" / "data" / f"study_{name}.json").read_text())["result"]
+    text = format_study(name, result)
+    assert not text.lstrip().startswith("{") and ("| " in text or name == "peers")
+    lines = text.splitlines()
+    rows = {"margins": result.get("rows"), "robustness": None, "peers": None}.get(name)
+    if name not in ("margins", "robustness", "peers"):
+        for key, value in result.items():
+            if isinstance(value, list) and value and isinstance(value[0], dict):
+                rows = value
+                for r in value:
+                    first = next(v for v in r.values() if not isinstance(v, dict))
+                    shown = f"{first:.4g}" if isinstance(first, float) else str(first)
+                    assert any(ln.startswith(f"| {shown} |") for ln in lines), (key, r)
+                assert sum(ln.startswith("| ") for ln in lines) >= len(value) + 1
+            elif isinstance(value, (int, float)) and not isinstance(value, bool):
+                assert f"| {key} | {value:.4g} |" in text
+    elif name == "margins":
+        assert rows and sum(ln.startswith("| ") for ln in lines) == len(rows) + 1
+    elif name == "robustness":
+        chains = {c["estimator"] for c in result["cells"]}
+        assert all(f"{c}:" in lines for c in chains)
+        variations = {c["variation"] for c in result["cells"]}
+        assert sum(ln.startswith("| ") and "---" not in ln for ln in lines) >= \
+            len(chains) * (len(variations) + 1)  # fmt: skip
+    elif name == "peers":  # aligned columns, a line per flight (strict JSON: NaN read as null)
+        for r in result["rows"]:
+            assert any(ln.split()[:2] == [r["controller"], r["scenario"]] for ln in lines), r
+    if name == "disturbance":  # a bar inside a cell is escaped: the table keeps its columns
+        assert "| statement | With \\|b_i\\| < K" in text

@@ -58,11 +58,9 @@ def _cmd_study(args: argparse.Namespace) -> int:
 
     text = dumps(result)
     tableio.write_atomic(out / f"{args.study}_summary.json", text + "\n")
-    if args.study == "peers":  # its table (the summary went to the file above)
-        from hqsym.simulation.peers import format_table
+    from hqsym.simulation.studies import format_study
 
-        text = format_table(result).rstrip("\n")
-    sys.stdout.write(text + "\n")
+    sys.stdout.write(format_study(args.study, result))  # tables; the JSON went to the file
     return 0
 
 

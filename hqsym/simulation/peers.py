@@ -727,7 +727,8 @@ def format_table(summary: Mapping[str, Any]) -> str:
         body.append((r["controller"],
                      r["scenario"] + (f" {r['yaw_offset_deg']:+g}" if r["yaw_offset_deg"] else ""),
                      f"{round(r['motor_tau_s'] * 1000)}", _fmt(1000 * r["final_err_m"]),
-                     _fmt(r["max_err_m"]), "never" if math.isnan(t5) else f"{t5:.2f}",
+                     _fmt(r["max_err_m"]),
+                     "never" if t5 is None or math.isnan(t5) else f"{t5:.2f}",
                      _fmt(r["alt_lost_m"]), f"{r['max_rate_dps']:.0f}",
                      str(r["nan_ticks"])))  # fmt: skip
     widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]

@@ -44,6 +44,7 @@ from hqsym.symbolic.reference import Hover
 __all__ = [
     "LAWS",
     "disturbance_study",
+    "format_study",
     "global_study",
     "lee_comparison",
     "noise_study",
@@ -505,3 +506,57 @@ def lee_comparison(
     _save(fig, out / "lee_comparison.png")
     plt.close(fig)
     return {"rows": rows}
+
+
+def _cell(value: Any) -> str:
+    """A table cell: floats with 4 significant digits, lists of numbers in brackets, None as -."""
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, list) and all(isinstance(v, (int, float)) for v in value):
+        return "[" + ", ".join(_cell(v) for v in value) + "]"
+    return str(value).replace("|", "\\|")  # a bar inside a cell is escaped
+
+
+def _rows_table(rows: list[dict[str, Any]]) -> list[str]:
+    """A Markdown table of ``rows``: the columns whose values are scalars or number lists."""
+    cols = [k for k in rows[0] if all(not isinstance(r.get(k), dict) for r in rows)]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(_cell(r.get(k)) for k in cols) + " |" for r in rows]
+    return lines
+
+
+def format_study(name: str, result: dict[str, Any]) -> str:
+    """What ``hqsym study NAME`` prints on stdout: its summary as tables (the JSON goes to
+    ``NAME_summary.json``). The SITL studies print their own tables (peers: a row per flight;
+    margins: a row per controller and scenario; robustness: a matrix per estimator chain); the
+    others a table of their scalar figures and one per list of rows."""
+    if name == "peers":
+        from hqsym.simulation.peers import format_table
+
+        return format_table(result).rstrip("\n") + "\n"
+    if name == "margins":
+        from hqsym.simulation.robustness import format_margins_markdown
+
+        return format_margins_markdown(result["rows"], list(result["ranges_ms"]))
+    if name == "robustness":
+        from hqsym.simulation.robustness import format_robustness_markdown
+
+        chains = list(dict.fromkeys(c["estimator"] for c in result["cells"]))
+        return "\n".join(f"{chain}:\n\n" + format_robustness_markdown(result["cells"], chain)
+                         for chain in chains)  # fmt: skip
+    scalars = {k: v for k, v in result.items() if not isinstance(v, (dict, list))
+               or (isinstance(v, list) and all(isinstance(x, (int, float)) for x in v))}  # fmt: skip
+    lines: list[str] = [f"study {name}", ""]
+    if scalars:
+        lines += ["| figure | value |", "|---|---|"]
+        lines += [f"| {k} | {_cell(v)} |" for k, v in scalars.items()]
+        lines.append("")
+    for key, value in result.items():
+        if isinstance(value, list) and value and all(isinstance(r, dict) for r in value):
+            lines += [f"{key}:", "", *_rows_table(value), ""]
+    return "\n".join(lines)
+
