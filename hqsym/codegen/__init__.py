@@ -23,6 +23,7 @@ and returns a unified diff of anything stale (``hqsym generate --check``).
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import hashlib
 import json
@@ -30,7 +31,7 @@ import os
 import re
 import textwrap
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -61,6 +62,7 @@ __all__ = [
     "MANIFEST",
     "as_design",
     "check",
+    "folder_lock",
     "folder_problems",
     "function_specs",
     "generate",
@@ -233,7 +235,10 @@ class _Context:
         ]
 
 
-def _context(design: Design, out_dir: Path | None) -> _Context:
+def _context(design: Design, out_dir: Path | None, folder: str = "") -> _Context:
+    """The stamp lines of a file in ``folder`` (relative to the output folder ``out_dir``; '' for
+    its root): a user design's path and the regenerate command are relative to the file's own
+    folder, so ``crazyflie/sitl/`` says ``--design ../../../x.py --out ../..``."""
     src = design.source
     if src is None:
         line = "source: hqsym's built-in design (hqsym.design.default_design)" + (
@@ -241,11 +246,13 @@ def _context(design: Design, out_dir: Path | None) -> _Context:
         )
         regen = "Regenerate with `hqsym generate` (check with `hqsym generate --check`)."
     else:
-        # a path relative to the output folder: no absolute path enters committed C
-        base = out_dir if out_dir is not None else Path.cwd()
-        rel = Path(os.path.relpath(src.path.resolve(), base.resolve())).as_posix()
+        # paths relative to the file's folder: no absolute path enters committed C
+        root = out_dir if out_dir is not None else Path.cwd()
+        here = root / folder
+        rel = Path(os.path.relpath(src.path.resolve(), here.resolve())).as_posix()
+        up = Path(os.path.relpath(root.resolve(), here.resolve())).as_posix()
         line = f"source: {rel} (relative to this folder; sha256 {src.sha256[:16]})"
-        regen = (f"Regenerate with `hqsym generate --design {rel} --out .` from this folder "
+        regen = (f"Regenerate with `hqsym generate --design {rel} --out {up}` from this folder "
                  "(check with --check).")  # fmt: skip
     return _Context(design, line, regen)
 
@@ -845,13 +852,19 @@ def render(
         cfg = tuned_config(d, cfg_path)
         what = ("The Crazyflie adapter rendered with the design's names, parameters and "
                 "defaults (template: hqsym/codegen/templates/crazyflie).")  # fmt: skip
-        gains = "default gains: the design's own"
-        if cfg is not None:
-            digest = hashlib.sha256(cfg.read_bytes()).hexdigest()[:16] if cfg.is_file() else "-"
-            shown = ("hqsym/tuned/crazyflie.toml (hqsym's tuned configuration)"
-                     if crazyflie_config is None else _rel(cfg, base))  # fmt: skip
-            gains = f"default gains: {shown}, sha256 {digest}"
-        stamp = _comment([*ctx.head(), what, gains])
+        digest = "-"
+        if cfg is not None and cfg.is_file():
+            digest = hashlib.sha256(cfg.read_bytes()).hexdigest()[:16]
+
+        def stamp(folder: str) -> str:
+            """The adapter's stamp for a file in ``folder`` (paths relative to it)."""
+            gains = "default gains: the design's own"
+            if cfg is not None:
+                shown = ("hqsym/tuned/crazyflie.toml (hqsym's tuned configuration)"
+                         if crazyflie_config is None else _rel(cfg, base / folder))  # fmt: skip
+                gains = f"default gains: {shown}, sha256 {digest}"
+            return _comment([*_context(d, base, folder).head(), what, gains])
+
         files += [GeneratedFile(n, t) for n, t in render_crazyflie(d, stamp, rename, cfg)]
     options = {"crazyflie": crazyflie, "crazyflie_config": cfg_rel}
     files.append(GeneratedFile(MANIFEST, _manifest(ctx, files, options)))
@@ -922,6 +935,26 @@ def _write_atomic(path: Path, data: bytes) -> None:
         raise
 
 
+@contextlib.contextmanager
+def folder_lock(out_dir: str | Path, shared: bool = False) -> Iterator[None]:
+    """Hold an advisory lock (``flock``) on the folder ``out_dir`` itself for the block: exclusive
+    for ``generate`` (a second generate into the same folder waits until the first has written
+    its whole set and its manifest), shared for ``check`` (it never reads a half-written set).
+    The lock is on the folder, not on a file in it: nothing is left behind, and a read-only
+    folder can still be checked. A no-op where ``fcntl`` does not exist (Windows)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    fd = os.open(out_dir, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH if shared else fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
 def generate(
     out_dir: str | Path,
     design: Design | ControllerSpec | None = None,
@@ -931,26 +964,44 @@ def generate(
     """Write every generated file of ``design`` into ``out_dir``; returns the paths written.
     ``crazyflie=None`` keeps the options the folder's manifest records (off for a new folder);
     ``crazyflie_config`` (relative to the current folder) sets the adapter's tuned gains.
-    Files the previous manifest lists that this design no longer emits are removed when they
-    are unchanged. Every file is written atomically; a symlink or a non-regular file in the way
-    raises :class:`GenerateError` before anything is written."""
+    Files the previous manifest lists that this design no longer emits (another design's, or the
+    ``crazyflie/`` adapter when it is switched off) are removed when they are unchanged, and so
+    are the folders that leaves empty. Every file is written atomically; a symlink or a
+    non-regular file in the way raises :class:`GenerateError` before anything is written.
+
+    The whole of it (reading the recorded options, rendering, writing, removing) runs under
+    :func:`folder_lock`: generates into one folder at once run one after the other, so the folder
+    always ends as one run's complete set, consistent with that run's manifest."""
     out = Path(out_dir)
-    files = render(design, out, **_options(out, crazyflie, crazyflie_config))
-    targets = [_safe_target(out, f.name) for f in files]  # every check before any write
-    old = _recorded_files(out)
+    _safe_target(out, MANIFEST)  # out itself: no link, no file where the folder belongs
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for f, path in zip(files, targets, strict=True):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        _write_atomic(path, f.text.encode("utf-8"))
-        paths.append(path)
-    names = {f.name for f in files}
-    for name, digest in old.items():
-        path = out / name
-        if name not in names and path.is_file() and not path.is_symlink():
-            if hashlib.sha256(path.read_bytes()).hexdigest() == digest:
-                path.unlink()
+    with folder_lock(out):
+        files = render(design, out, **_options(out, crazyflie, crazyflie_config))
+        targets = [_safe_target(out, f.name) for f in files]  # every check before any write
+        old = _recorded_files(out)
+        paths = []
+        for f, path in zip(files, targets, strict=True):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            _write_atomic(path, f.text.encode("utf-8"))
+            paths.append(path)
+        names = {f.name for f in files}
+        for name, digest in old.items():
+            path = out / name
+            if name not in names and path.is_file() and not path.is_symlink():
+                if hashlib.sha256(path.read_bytes()).hexdigest() == digest:
+                    path.unlink()
+                    _remove_empty_parents(out, path.parent)
     return paths
+
+
+def _remove_empty_parents(out: Path, folder: Path) -> None:
+    """Remove ``folder`` and its parents up to (not including) ``out`` while they are empty."""
+    while folder != out and out in folder.parents:
+        try:
+            folder.rmdir()
+        except OSError:  # not empty (or not ours to remove): stop
+            return
+        folder = folder.parent
 
 
 def folder_problems(
@@ -1016,7 +1067,19 @@ def check(
     out = Path(out_dir)
     if not out.is_dir():
         raise FileNotFoundError(f"{out_dir}: no such folder (nothing generated there yet)")
-    d = as_design(design)
+    with folder_lock(out, shared=True):  # never against a generate half-way through
+        return _check(out, str(out_dir), as_design(design), crazyflie, crazyflie_config)
+
+
+def _check(
+    out: Path,
+    shown: str,
+    d: Design,
+    crazyflie: bool | None,
+    crazyflie_config: str | Path | None,
+) -> str:
+    """:func:`check`'s work, under the folder's lock (``shown``: the folder as the caller named
+    it, for the diff's headers)."""
     fresh = {f.name: f.text for f in render(d, out, **_options(out, crazyflie, crazyflie_config))}
     names = set(fresh)
     for p in [*out.iterdir(), *((out / "crazyflie").rglob("*") if (out / "crazyflie").is_dir()
@@ -1041,8 +1104,8 @@ def check(
             diff += difflib.unified_diff(
                 old.splitlines(keepends=True),
                 new.splitlines(keepends=True),
-                fromfile=f"{out_dir}/{name} (committed)",
-                tofile=f"{out_dir}/{name} (regenerated)",
+                fromfile=f"{shown}/{name} (committed)",
+                tofile=f"{shown}/{name} (regenerated)",
             )
     return "".join(diff)
 

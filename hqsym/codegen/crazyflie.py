@@ -280,13 +280,15 @@ def _subst(text: str, values: dict[str, str]) -> str:
 
 def render_crazyflie(
     design: Design,
-    stamp: str,
+    stamp: str | Callable[[str], str],
     rename: Callable[[str, str], str],
     config: str | Path | None = None,
 ) -> list[tuple[str, str]]:
     """The adapter files of ``design`` as (relative path, text); ``stamp`` is the C comment every
-    C file starts with, ``rename`` the codegen's ``rename(text, prefix)``, ``config`` the tuned
-    configuration of the default gains (:func:`tuned_config`)."""
+    C file starts with (or a function of the file's folder relative to the output folder, e.g.
+    ``crazyflie/sitl``, giving it: a stamp's paths are relative to its file's folder),
+    ``rename`` the codegen's ``rename(text, prefix)``, ``config`` the tuned configuration of the
+    default gains (:func:`tuned_config`)."""
     if "float32" not in design.precisions:
         raise CrazyflieError(
             f"design {design.prefix!r} emits no float32 variant: the Crazyflie adapter needs it "
@@ -322,21 +324,25 @@ def render_crazyflie(
         "controller.c": f"crazyflie/controller_{p}.c",
         "sitl.c": f"crazyflie/sitl/{p}_cf_sitl.c",
     }
+    def stamp_of(dst: str) -> str:
+        return stamp if isinstance(stamp, str) else stamp(dst.rpartition("/")[0])
+
     out: list[tuple[str, str]] = []
     for src, dst in c_files.items():
         text = _subst((TEMPLATES / src).read_text(encoding="utf-8"), values)
-        out.append((dst, stamp + rename(text, p)))
+        out.append((dst, stamp_of(dst) + rename(text, p)))
     app = TEMPLATES / "app"
     for path in sorted(q for q in app.rglob("*") if q.is_file()):
         rel = path.relative_to(app).as_posix().replace("@PREFIX@", p)
         if rel == "src/app.c":
             rel = f"src/{p}_app.c"
         text = _subst(path.read_text(encoding="utf-8"), values)
+        dst = f"crazyflie/app_{p}/{rel}"
         if path.suffix == ".c":
-            text = stamp + text
+            text = stamp_of(dst) + text
         elif path.name in ("Makefile", "Kbuild", "app-config", ".gitignore"):
-            text = "".join(f"# {ln}\n" for ln in _stamp_lines(stamp)) + text
-        out.append((f"crazyflie/app_{p}/{rel}", text))
+            text = "".join(f"# {ln}\n" for ln in _stamp_lines(stamp_of(dst))) + text
+        out.append((dst, text))
     return out
 
 
