@@ -5,6 +5,7 @@
 #   cmake --install build-host --prefix /opt/hqsym   # then find_package(hqsym) -> hqsym::runtime
 # A user's design (a folder written by `hqsym generate --design FILE --out DIR`):
 #   cmake -S c_runtime -B build-mine -DHQSYM_GENERATED_DIR=DIR  -> <prefix>_runtime[_f32]
+#   (and the runtime's validation tests with its names: ctest --test-dir build-mine)
 # From a parent project:
 #   add_subdirectory(path/to/hqsym/c_runtime hqsym)
 #   target_link_libraries(my_firmware PRIVATE hqsym::runtime_f32)   # or hqsym::runtime (double)
@@ -29,7 +30,8 @@ endif()
 set(HQSYM_GENERATED_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../generated"
     CACHE PATH "folder written by `hqsym generate` (any design's)")
 option(HQSYM_BUILD_SHARED "shared libraries too" ${HQSYM_TOP_LEVEL})
-option(HQSYM_BUILD_TESTS "C tests of the runtime (paper's design only)" ${HQSYM_TOP_LEVEL})
+option(HQSYM_BUILD_TESTS "C tests of the runtime (a user's design: the validation tests)"
+       ${HQSYM_TOP_LEVEL})
 option(HQSYM_BUILD_EXAMPLES "the firmware-style SITL loop example (paper's design only)"
        ${HQSYM_TOP_LEVEL})
 option(HQSYM_SANITIZE "build with -fsanitize=address,undefined" OFF)
@@ -74,12 +76,44 @@ if(HQSYM_BUILD_TESTS AND HQSYM_OWN)
     target_compile_options(hqsym_test_runtime${suffix} PRIVATE ${HQSYM_WARNINGS})
     add_test(NAME runtime${suffix} COMMAND hqsym_test_runtime${suffix})
   endforeach()
+elseif(HQSYM_BUILD_TESTS)
+  # a user's design: the runtime's validation tests (tools/tests/test_runtime.c) renamed to its
+  # prefix, with TEST_ANY_DESIGN (the checks that rest on the paper's law use the design's own),
+  # one per precision the design emits
+  enable_testing()
+  set(p "${HQSYM_PREFIX}")
+  string(TOUPPER "${p}" up)
+  set(src "${CMAKE_CURRENT_SOURCE_DIR}/tools/tests/test_runtime.c")
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${src}")
+  file(READ "${src}" text)
+  string(REPLACE "hqsym_" "${p}_" text "${text}")
+  string(REPLACE "HQSYM_" "${up}_" text "${text}")
+  file(WRITE "${CMAKE_CURRENT_BINARY_DIR}/${p}_test_runtime.c.new" "${text}")
+  configure_file("${CMAKE_CURRENT_BINARY_DIR}/${p}_test_runtime.c.new"
+                 "${CMAKE_CURRENT_BINARY_DIR}/${p}_test_runtime.c" COPYONLY)  # only when changed
+  set(tests "")
+  foreach(precision ${HQSYM_PREFIX_PRECISIONS})
+    set(suffix "")
+    if(precision STREQUAL "float32")
+      set(suffix "_f32")
+    endif()
+    add_executable(${p}_test_runtime${suffix} "${CMAKE_CURRENT_BINARY_DIR}/${p}_test_runtime.c")
+    target_link_libraries(${p}_test_runtime${suffix} PRIVATE ${p}_runtime${suffix})
+    target_compile_definitions(${p}_test_runtime${suffix} PRIVATE TEST_ANY_DESIGN)
+    target_compile_options(${p}_test_runtime${suffix} PRIVATE ${HQSYM_WARNINGS})
+    add_test(NAME runtime${suffix} COMMAND ${p}_test_runtime${suffix})
+    list(APPEND tests runtime${suffix})
+  endforeach()
+  list(JOIN tests ", " tests)
+  message(STATUS "hqsym: C tests of design ${p}: ${tests} (the runtime's validation tests with "
+                 "its names; ctest --test-dir ${CMAKE_BINARY_DIR})")
 endif()
 
 # The Crazyflie adapter of the design (DIR/crazyflie, from `hqsym generate --crazyflie`), compiled
 # against the firmware's own headers: point CRAZYFLIE_FIRMWARE_DIR (CMake or environment variable)
 # at a checkout. Targets: <prefix>_crazyflie (the adapter and its entry points, on the float32
-# runtime) and, on the host, <prefix>_cf_sitl (the SITL harness). Any design's folder works; when
+# runtime) and, on the host only (not in a cross build), <prefix>_cf_sitl (the SITL harness); the
+# configure log names the ones this build has. Any design's folder works; when
 # the targets cannot be made, the configure log says why.
 set(CRAZYFLIE_FIRMWARE_DIR "$ENV{CRAZYFLIE_FIRMWARE_DIR}" CACHE PATH
     "crazyflie-firmware checkout, for the Crazyflie adapter (empty: not built)")
@@ -107,13 +141,15 @@ if(cf_why STREQUAL "")
   # the firmware's headers need C11 (anonymous unions), as the firmware builds with -std=gnu11
   set_target_properties(${p}_crazyflie PROPERTIES C_STANDARD 11 C_EXTENSIONS ON)
   target_compile_options(${p}_crazyflie PRIVATE -Wall -Wextra -Werror -fno-math-errno)
+  set(cf_targets "${p}_crazyflie")
   if(NOT CMAKE_CROSSCOMPILING)
     add_executable(${p}_cf_sitl "${cf_dir}/sitl/${p}_cf_sitl.c")
     target_link_libraries(${p}_cf_sitl PRIVATE ${p}_crazyflie)
     set_target_properties(${p}_cf_sitl PROPERTIES C_STANDARD 11 C_EXTENSIONS ON)
     target_compile_options(${p}_cf_sitl PRIVATE -Wall -Wextra -Werror)
+    set(cf_targets "${p}_crazyflie (and SITL ${p}_cf_sitl)")
   endif()
-  message(STATUS "hqsym: Crazyflie adapter ${p}_crazyflie (and SITL ${p}_cf_sitl) against ${cf}")
+  message(STATUS "hqsym: Crazyflie adapter ${cf_targets} against ${cf}")  # targets made only
 else()
   message(STATUS "hqsym: no Crazyflie adapter target: ${cf_why}")
 endif()

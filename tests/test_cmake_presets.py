@@ -5,6 +5,7 @@ package with find_package(hqsym)."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -52,7 +53,10 @@ def test_every_readme_command_ran_and_printed_its_flags(fresh: tuple[Path, str])
     assert "hqsym: build type RelWithDebInfo; C flags:" in log  # the sanitize preset
     assert log.count("100% tests passed") == 2  # host and host-sanitize ctest
     assert "abi 3, real 8 bytes" in log and "abi 3, real 4 bytes" in log  # the consumer
-    assert (work / "run.csv").stat().st_size > 100_000  # the SITL loop wrote its log
+    assert (work / "build-host" / "run.csv").stat().st_size > 100_000  # the SITL loop's log
+    # nothing but the build and install folders beside the sources: no run.csv in the root
+    made = {p.name for p in work.iterdir()} - {"c_runtime", "generated"}
+    assert made == {"build-host", "build-host-sanitize", "build-m4f", "install", "build-consumer"}
 
 
 def test_builds_are_optimised_with_the_promised_flags(fresh: tuple[Path, str]) -> None:
@@ -88,3 +92,60 @@ def test_installed_package_has_the_exported_targets(fresh: tuple[Path, str]) -> 
         assert f"add_library({name} STATIC IMPORTED)" in targets
     assert "HQSYM_FLOAT32" in targets  # the float32 target defines the precision for its users
     assert (work / "install" / "include" / "hqsym_runtime.h").is_file()
+
+
+FW = os.environ.get("CRAZYFLIE_FIRMWARE_DIR")
+HAS_FW = bool(FW) and (Path(str(FW)) / "src/modules/interface/stabilizer_types.h").is_file()
+
+
+@pytest.mark.skipif(not HAS_FW, reason="set CRAZYFLIE_FIRMWARE_DIR to a crazyflie-firmware checkout")
+@pytest.mark.parametrize("preset", ["m4f", "host"])
+def test_the_configure_log_names_only_targets_the_build_has(tmp_path: Path, preset: str) -> None:
+    """With the firmware found, the configure log of each preset names the Crazyflie targets it
+    made, and every one of them is a target of that build (`cmake --build --target help`): the
+    cross build has the adapter and no SITL, the host build both."""
+    for name in ("c_runtime", "generated"):
+        shutil.copytree(ROOT / name, tmp_path / name)
+    env = {**os.environ, "CRAZYFLIE_FIRMWARE_DIR": str(FW)}
+    cfg = subprocess.run(["cmake", "-S", "c_runtime", "--preset", preset], cwd=tmp_path, env=env,
+                         capture_output=True, text=True)  # fmt: skip
+    assert cfg.returncode == 0, cfg.stdout[-3000:] + cfg.stderr
+    named = set(re.findall(r"\b(hqsym_crazyflie|hqsym_cf_sitl)\b", cfg.stdout))
+    help_ = subprocess.run(["cmake", "--build", f"build-{preset}", "--target", "help"],
+                           cwd=tmp_path, capture_output=True, text=True, check=True).stdout
+    targets = set(re.findall(r"\b(hqsym_crazyflie|hqsym_cf_sitl)\b", help_))
+    want = {"hqsym_crazyflie"} | ({"hqsym_cf_sitl"} if preset == "host" else set())
+    assert named == targets == want, (cfg.stdout, help_)
+
+
+def test_a_users_design_builds_with_its_c_tests_and_ctest_runs_them(tmp_path: Path) -> None:
+    """The README's "Your own design" lines in a fresh folder (generate through this interpreter;
+    the CMake line verbatim), then `ctest`: the runtime's validation tests, renamed to the
+    design's prefix, run and pass in both precisions (each executable prints its count of checks:
+    the same in both, all passed)."""
+    import sys
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = text.split("## Your own design")[1].split("```sh\n")[1].split("```")[0]
+    lines = [ln.split("  #")[0].strip() for ln in section.splitlines() if ln.strip()]
+    gen = next(ln for ln in lines if ln.startswith("hqsym generate"))
+    cmake = next(ln for ln in lines if ln.startswith("cmake -S c_runtime"))
+    assert "-DHQSYM_GENERATED_DIR=my_controller" in cmake and "build-blend" in cmake
+    shutil.copytree(ROOT / "c_runtime", tmp_path / "c_runtime")
+    (tmp_path / "examples" / "designs").mkdir(parents=True)
+    shutil.copy(ROOT / "examples" / "designs" / "blended_pd.py", tmp_path / "examples" / "designs")
+    argv = gen.split()[1:]
+    subprocess.run([sys.executable, "-m", "hqsym.cli", *argv], cwd=tmp_path, check=True,
+                   capture_output=True)  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if k != "CRAZYFLIE_FIRMWARE_DIR"}
+    proc = subprocess.run(["bash", "-euo", "pipefail", "-c", cmake], cwd=tmp_path, env=env,
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr
+    assert "hqsym: C tests of design blend: runtime, runtime_f32" in proc.stdout
+    ctest = subprocess.run(["ctest", "--test-dir", "build-blend", "-V"], cwd=tmp_path,
+                           capture_output=True, text=True)  # fmt: skip
+    assert ctest.returncode == 0, ctest.stdout[-3000:]
+    assert "100% tests passed, 0 tests failed out of 2" in ctest.stdout
+    counts = re.findall(r"(\d+) passed, (\d+) failed", ctest.stdout)
+    assert len(counts) == 2 and counts[0] == counts[1] and counts[0][1] == "0", counts
+    assert int(counts[0][0]) > 600  # every status path of init and update, each field, each value

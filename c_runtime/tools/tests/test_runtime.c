@@ -2,6 +2,10 @@
  * C-level tests of the runtime, meant to run under -fsanitize=address,undefined: every status
  * path of init and update, state unchanged bit-for-bit after each rejection, outputs finite.
  * Prints "N passed, M failed" and exits non-zero on any failure.
+ *
+ * Written with the paper's names; c_runtime/CMakeLists.txt also builds it for a user's design
+ * (HQSYM_GENERATED_DIR=DIR), renamed to the design's prefix and with TEST_ANY_DESIGN defined:
+ * then the checks that rest on the paper's law or defaults use the design's own.
  */
 #include <math.h>
 #include <stdio.h>
@@ -63,8 +67,10 @@ static void test_init(void) {
     p.m = 0;
     CHECK(hqsym_init(&c, &p) == HQSYM_ERR_PARAM);
     hqsym_params_default(&p);
+#ifndef TEST_ANY_DESIGN /* the bound of the paper's law; a design's own ubar0_sup may differ */
     p.L = 5; /* sqrt(3) (L + K) > g: Assumption 4 */
     CHECK(hqsym_init(&c, &p) == HQSYM_ERR_PARAM);
+#endif
     hqsym_params_default(&p);
     p.thrust_max = -1;
     CHECK(hqsym_init(&c, &p) == HQSYM_ERR_PARAM);
@@ -167,7 +173,11 @@ static void test_update_paths(void) {
     CHECK(out.fallback == HQSYM_FALLBACK_HOLD);
     CHECK(hqsym_update(&c, &sp, &bad_ms, (hqsym_real)0.05, &out) == HQSYM_ERR_MEASUREMENT);
     CHECK(out.fallback == HQSYM_FALLBACK_LEVEL);
+#ifdef TEST_ANY_DESIGN /* 0.9 m g with the design's own default m and g */
+    CHECK(fabs((double)out.T - 0.9 * (double)p.m * (double)p.g) < 1e-6);
+#else
     CHECK(fabs((double)out.T - 0.9 * 0.080 * 9.81) < 1e-6);
+#endif
     CHECK(c.monitor.rejection_streak == 3);
     /* not initialised */
     memset(&c, 0, sizeof(c));
