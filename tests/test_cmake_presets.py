@@ -98,7 +98,7 @@ FW = os.environ.get("CRAZYFLIE_FIRMWARE_DIR")
 HAS_FW = bool(FW) and (Path(str(FW)) / "src/modules/interface/stabilizer_types.h").is_file()
 
 
-@pytest.mark.skipif(not HAS_FW, reason="set CRAZYFLIE_FIRMWARE_DIR to a crazyflie-firmware checkout")
+@pytest.mark.skipif(not HAS_FW, reason="set CRAZYFLIE_FIRMWARE_DIR to a firmware checkout")
 @pytest.mark.parametrize("preset", ["m4f", "host"])
 def test_the_configure_log_names_only_targets_the_build_has(tmp_path: Path, preset: str) -> None:
     """With the firmware found, the configure log of each preset names the Crazyflie targets it
@@ -112,7 +112,8 @@ def test_the_configure_log_names_only_targets_the_build_has(tmp_path: Path, pres
     assert cfg.returncode == 0, cfg.stdout[-3000:] + cfg.stderr
     named = set(re.findall(r"\b(hqsym_crazyflie|hqsym_cf_sitl)\b", cfg.stdout))
     help_ = subprocess.run(["cmake", "--build", f"build-{preset}", "--target", "help"],
-                           cwd=tmp_path, capture_output=True, text=True, check=True).stdout
+                           cwd=tmp_path, capture_output=True, text=True,
+                           check=True).stdout  # fmt: skip
     targets = set(re.findall(r"\b(hqsym_crazyflie|hqsym_cf_sitl)\b", help_))
     want = {"hqsym_crazyflie"} | ({"hqsym_cf_sitl"} if preset == "host" else set())
     assert named == targets == want, (cfg.stdout, help_)

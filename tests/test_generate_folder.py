@@ -109,10 +109,11 @@ def test_concurrent_generates_into_one_folder_leave_a_consistent_set(tmp_path: P
     for one folder and finish, not to sample a race: before the lock, one pair in nine failed."""
     for i in range(3):
         out = tmp_path / f"g{i}"
+        cmd = [sys.executable, "-m", "hqsym.cli", "generate", "--no-verify", "--out", str(out)]
         procs = [
-            subprocess.Popen([sys.executable, "-m", "hqsym.cli", "generate", "--no-verify",
-                              "--out", str(out), *flags], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.PIPE, text=True)  # fmt: skip
+            subprocess.Popen(
+                [*cmd, *flags], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+            )  # fmt: skip
             for flags in (["--crazyflie"], [])
         ]
         for p in procs:
@@ -178,3 +179,77 @@ def test_every_stamp_regenerates_from_its_own_folder(tmp_path: Path) -> None:
         assert run.returncode == 0, (here, cmd, run.stdout[-2000:], run.stderr)
         assert "is up to date" in run.stderr
 
+
+# ---- which generated/ `hqsym demo` compares against --------------------------------------------
+
+
+def _fake_checkout(root: Path) -> Path:
+    for rel in ("pyproject.toml", "hqsym/__init__.py", "c_runtime/CMakeLists.txt",
+                "generated/hqsym_runtime.c"):  # fmt: skip
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text("")
+    return root
+
+
+def test_demo_compares_against_the_checkout_it_runs_in(tmp_path: Path, monkeypatch) -> None:
+    """A non-editable install (its sources in site-packages/hqsym/_csrc) run inside a checkout, or
+    any folder below one, compares against the checkout's generated/; outside any checkout it
+    says it compares against the installed copy."""
+    from hqsym.bindings import runtime
+
+    site = tmp_path / "venv" / "lib" / "site-packages" / "hqsym" / "_csrc"
+    (site / "generated").mkdir(parents=True)
+    monkeypatch.setattr(runtime, "source_dirs", lambda: (site / "generated", site / "c_runtime"))
+    repo = _fake_checkout(tmp_path / "repo")
+    (repo / "out" / "demo").mkdir(parents=True)
+    for start in (repo, repo / "out" / "demo", repo / "generated"):
+        gen, which = runtime.committed_generated(start)
+        assert gen == repo.resolve() / "generated" and "checkout" in which, (start, which)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    gen, which = runtime.committed_generated(elsewhere)
+    assert gen == site / "generated" and which.startswith("the installed package's copy")
+    (repo / "c_runtime" / "CMakeLists.txt").unlink()  # not a checkout any more: a folder of files
+    assert runtime.committed_generated(repo)[0] == site / "generated"
+    monkeypatch.chdir(repo / "out")  # the default start is the current folder
+    assert runtime.committed_generated()[0] == site / "generated"
+    (repo / "c_runtime" / "CMakeLists.txt").write_text("")
+    assert runtime.committed_generated()[0] == repo.resolve() / "generated"
+
+
+def test_the_real_checkout_is_found_from_inside_it() -> None:
+    from hqsym.bindings import runtime
+
+    gen, which = runtime.committed_generated(ROOT / "docs")
+    assert gen == ROOT / "generated" and which == "the checkout's committed generated/"
+    assert codegen.check(gen) == ""
+
+
+def test_a_non_editable_install_run_in_the_checkout_checks_the_checkouts_folder(
+    tmp_path: Path,
+) -> None:
+    """`pip install .` (here into a target folder, so it takes seconds: no dependencies fetched),
+    then `hqsym demo` run from inside the checkout: the installed hqsym imports from the target
+    folder, yet the demo says it compared the checkout's generated/; from outside any checkout the
+    same install names its own copy."""
+    site = tmp_path / "site"
+    proc = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps",
+                           "--no-build-isolation", "--target", str(site), str(ROOT)],
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert (site / "hqsym" / "_csrc" / "generated" / "hqsym_runtime.c").is_file()
+    env = dict(os.environ, PYTHONPATH=str(site), HQSYM_BUILD_DIR=str(tmp_path / "cache"))
+    code = ("import sys, hqsym; assert hqsym.__file__.startswith(sys.argv[1]), hqsym.__file__\n"
+            "from hqsym.cli import main; raise SystemExit(main(sys.argv[2:]))\n")  # fmt: skip
+    demo = subprocess.run([sys.executable, "-c", code, str(site), "demo", "--out",
+                           str(tmp_path / "demo")], cwd=ROOT / "docs", env=env,
+                          capture_output=True, text=True)  # fmt: skip
+    assert demo.returncode == 0, demo.stderr[-3000:]
+    line = next(ln for ln in demo.stderr.splitlines() if "identical to" in ln)
+    assert line.endswith(f"identical to the checkout's committed generated/: {ROOT / 'generated'}")
+    where = ("import sys; from hqsym.bindings import runtime\n"
+             "gen, which = runtime.committed_generated(); print(gen); print(which)\n")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", where], cwd=tmp_path, env=env, check=True,
+                         capture_output=True, text=True).stdout.splitlines()  # fmt: skip
+    assert Path(out[0]) == (site / "hqsym" / "_csrc" / "generated").resolve()
+    assert out[1].startswith("the installed package's copy")

@@ -52,6 +52,7 @@ __all__ = [
     "build_library",
     "CacheError",
     "cache_dir",
+    "committed_generated",
     "compile_cached",
     "compiler",
     "design_dir",
@@ -98,6 +99,33 @@ def source_dirs() -> tuple[Path, Path]:
         "hqsym: C sources not found (neither a checkout's generated/ and c_runtime/ nor the "
         "installed hqsym/_csrc); reinstall hqsym"
     )
+
+
+def _is_checkout(folder: Path) -> bool:
+    """``folder`` is an hqsym source checkout: the package, the C runtime and the committed
+    ``generated/`` of the paper's design side by side."""
+    return (
+        (folder / "pyproject.toml").is_file()
+        and (folder / "hqsym" / "__init__.py").is_file()
+        and (folder / "c_runtime" / "CMakeLists.txt").is_file()
+        and (folder / "generated" / "hqsym_runtime.c").is_file()
+    )
+
+
+def committed_generated(start: str | Path | None = None) -> tuple[Path, str]:
+    """The ``generated/`` that ``hqsym demo`` compares against, and a phrase naming which copy it
+    is: the checkout's at ``start`` (default: the current folder) or the nearest parent holding one
+    (so a non-editable ``pip install .`` run inside the repository still checks the repository's
+    committed folder); else the one this hqsym imports from (its own checkout when installed
+    editable, the installed package's copy ``hqsym/_csrc/generated`` otherwise)."""
+    here = Path(start if start is not None else Path.cwd()).resolve()
+    for folder in (here, *here.parents):
+        if _is_checkout(folder):
+            return folder / "generated", "the checkout's committed generated/"
+    gen, _ = source_dirs()
+    if gen.parent.name == "_csrc":
+        return gen, "the installed package's copy (no hqsym checkout at or above this folder)"
+    return gen, "the committed generated/ of the checkout hqsym is installed from"
 
 
 def compiler() -> str:

@@ -261,13 +261,14 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     def check_generated() -> None:
         """The committed generated/ regenerated in memory and compared (while the figures are
         drawn in a child process)."""
-        gen_dir, _ = runtime.source_dirs()
+        gen_dir, which = runtime.committed_generated()
         stale = codegen.check(gen_dir)
         if stale:
-            raise UsageError(f"{gen_dir} differs from freshly generated code; run `hqsym generate`")
+            raise UsageError(f"{gen_dir} ({which}) differs from freshly generated code; run "
+                             "`hqsym generate`")  # fmt: skip
         manifest = json.loads((gen_dir / codegen.MANIFEST).read_text(encoding="utf-8"))
         checked.append(f"regenerated the C code: {len(manifest['files'])} files, identical to "
-                       f"{gen_dir}")  # fmt: skip
+                       f"{which}: {gen_dir}")  # fmt: skip
 
     if design.is_default:
         say("building the C runtime")

@@ -856,7 +856,7 @@ def render(
         if cfg is not None and cfg.is_file():
             digest = hashlib.sha256(cfg.read_bytes()).hexdigest()[:16]
 
-        def stamp(folder: str) -> str:
+        def adapter_stamp(folder: str) -> str:
             """The adapter's stamp for a file in ``folder`` (paths relative to it)."""
             gains = "default gains: the design's own"
             if cfg is not None:
@@ -865,7 +865,7 @@ def render(
                 gains = f"default gains: {shown}, sha256 {digest}"
             return _comment([*_context(d, base, folder).head(), what, gains])
 
-        files += [GeneratedFile(n, t) for n, t in render_crazyflie(d, stamp, rename, cfg)]
+        files += [GeneratedFile(n, t) for n, t in render_crazyflie(d, adapter_stamp, rename, cfg)]
     options = {"crazyflie": crazyflie, "crazyflie_config": cfg_rel}
     files.append(GeneratedFile(MANIFEST, _manifest(ctx, files, options)))
     return files

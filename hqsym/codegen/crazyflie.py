@@ -324,6 +324,7 @@ def render_crazyflie(
         "controller.c": f"crazyflie/controller_{p}.c",
         "sitl.c": f"crazyflie/sitl/{p}_cf_sitl.c",
     }
+
     def stamp_of(dst: str) -> str:
         return stamp if isinstance(stamp, str) else stamp(dst.rpartition("/")[0])
 
