@@ -253,3 +253,21 @@ def test_a_non_editable_install_run_in_the_checkout_checks_the_checkouts_folder(
                          capture_output=True, text=True).stdout.splitlines()  # fmt: skip
     assert Path(out[0]) == (site / "hqsym" / "_csrc" / "generated").resolve()
     assert out[1].startswith("the installed package's copy")
+
+
+def test_generate_removes_adapter_files_no_manifest_lists(tmp_path: Path) -> None:
+    """The state the race used to leave: the adapter's files in crazyflie/ beside a manifest that
+    records no adapter. `--check` calls it stale; one `generate` (no options: the manifest's) makes
+    it consistent again, removing those files and the folders they leave empty, and keeps a file of
+    the user's own there."""
+    plain, full = tmp_path / "plain", tmp_path / "full"
+    codegen.generate(plain, crazyflie=False)
+    codegen.generate(full, crazyflie=True)
+    shutil.copytree(full / "crazyflie", plain / "crazyflie")
+    (plain / "crazyflie" / "notes.c").write_text("/* the user's own */\n")
+    stale = codegen.check(plain)
+    assert "crazyflie/hqsym_crazyflie.c (committed)" in stale
+    codegen.generate(plain)
+    assert codegen.check(plain) == "" and not codegen.read_options(plain)["crazyflie"]
+    left = sorted(p.relative_to(plain).as_posix() for p in (plain / "crazyflie").rglob("*"))
+    assert left == ["crazyflie/notes.c"]  # the adapter, its sitl/ and app folder all gone

@@ -991,7 +991,40 @@ def generate(
                 if hashlib.sha256(path.read_bytes()).hexdigest() == digest:
                     path.unlink()
                     _remove_empty_parents(out, path.parent)
+        for path in _unlisted_adapter_files(out, as_design(design), names):
+            path.unlink()
+            _remove_empty_parents(out, path.parent)
     return paths
+
+
+_STAMPED_BUILD_FILES = ("Makefile", "Kbuild", "app-config", ".gitignore")
+"""The app folder's build files, stamped with '#' lines (:mod:`hqsym.codegen.crazyflie`)."""
+
+
+def _unlisted_adapter_files(out: Path, design: Design, names: set[str]) -> list[Path]:
+    """Files under ``out/crazyflie`` stamped by hqsym for ``design`` (its hash in the stamp: the
+    adapter's C, the app folder's Makefile, Kbuild, app-config) that this run does not write and
+    no manifest lists (left by an interrupted run, or by the race of two generates before
+    :func:`folder_lock`): ``--check`` calls them stale, so ``generate`` removes them, whatever the
+    options, and the folder ends consistent with its manifest."""
+    cf = out / "crazyflie"
+    if not cf.is_dir() or cf.is_symlink():
+        return []
+    mark = f"design hash: {design.digest()}".encode()
+    found = []
+    for path in sorted(cf.rglob("*")):
+        if (
+            (path.suffix in (".c", ".h", ".cmake") or path.name in _STAMPED_BUILD_FILES)
+            and path.is_file()
+            and not path.is_symlink()
+            and path.relative_to(out).as_posix() not in names
+            and not _copied_by_make_sources(out, path)
+            and is_generated_file(path)
+        ):
+            with path.open("rb") as fh:
+                if mark in fh.read(4000):
+                    found.append(path)
+    return found
 
 
 def _remove_empty_parents(out: Path, folder: Path) -> None:
