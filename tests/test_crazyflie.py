@@ -603,7 +603,7 @@ def test_a_tuned_configuration_becomes_the_adapters_defaults(tmp_path: Path) -> 
     assert proc.returncode == 0, proc.stderr
     text = (tmp_path / "out" / "crazyflie" / "soft_crazyflie.c").read_text()
     assert "c->law.kp = 7.5f;" in text and "c->law.vel_weight = 2.25f;" in text
-    assert "default gains: ../tuned.toml" in text
+    assert "default gains: ../../tuned.toml" in text  # relative to crazyflie/, the file's folder
     import json
 
     manifest = json.loads((tmp_path / "out" / "hqsym-manifest.json").read_text())
