@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -40,12 +41,15 @@ def test_figures_and_csv_are_written(paper) -> None:
     names = {p.name for p in files}
     assert {"fig5_euler_angles.png", "fig6_position_error.png", "paper_h0_plus.csv",
             "paper_h0_minus.csv"} <= names  # fmt: skip
+    tables = [p for p in files if p.suffix == ".csv"]
+    assert {p.with_suffix(".json") for p in tables} <= set(files)  # each scenario listed too
     for p in files:
-        assert p.stat().st_size > 10_000 or p.suffix == ".csv" and p.stat().st_size > 1000
         if p.suffix == ".png":
-            assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-        else:
-            assert p.with_suffix(".json").is_file()  # the scenario beside the data
+            assert p.stat().st_size > 10_000 and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        elif p.suffix == ".csv":
+            assert p.stat().st_size > 1000 and p.with_suffix(".json").is_file()
+        else:  # the scenario beside its table
+            assert p.suffix == ".json" and json.loads(p.read_text())
 
 
 @pytest.mark.parametrize("sensor", ["quaternion", "random_sign", "rotation_matrix"])
