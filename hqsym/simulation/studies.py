@@ -548,8 +548,12 @@ def format_study(name: str, result: dict[str, Any]) -> str:
         chains = list(dict.fromkeys(c["estimator"] for c in result["cells"]))
         return "\n".join(f"{chain}:\n\n" + format_robustness_markdown(result["cells"], chain)
                          for chain in chains)  # fmt: skip
-    scalars = {k: v for k, v in result.items() if not isinstance(v, (dict, list))
-               or (isinstance(v, list) and all(isinstance(x, (int, float)) for x in v))}  # fmt: skip
+
+    def scalar(v: Any) -> bool:
+        return not isinstance(v, (dict, list)) or (
+            isinstance(v, list) and all(isinstance(x, (int, float)) for x in v))  # fmt: skip
+
+    scalars = {k: v for k, v in result.items() if scalar(v)}
     lines: list[str] = [f"study {name}", ""]
     if scalars:
         lines += ["| figure | value |", "|---|---|"]
@@ -559,4 +563,3 @@ def format_study(name: str, result: dict[str, Any]) -> str:
         if isinstance(value, list) and value and all(isinstance(r, dict) for r in value):
             lines += [f"{key}:", "", *_rows_table(value), ""]
     return "\n".join(lines)
-
