@@ -158,11 +158,17 @@ static real clamp(real x, real lim, uint32_t *hit, uint32_t bit) {
     return x;
 }
 
-/* |x| <= box (box > 0, x finite): one compare when x is inside */
+/* |x| <= box (box > 0): two compares, so an interval analysis narrows x to [-box, box] on the
+ * way out (fabs(x) > box would not); equal to the one-compare form for every input, NaN and
+ * infinities included (a NaN passes through: update never commits one) */
 static HQ_INLINE real clip(real x, real box, uint32_t *hit, uint32_t bit) {
-    if (HQ_FABS(x) > box) {
+    if (x > box) {
         *hit |= bit;
-        return (x > HQ_R(0.0)) ? box : -box;
+        return box;
+    }
+    if (x < -box) {
+        *hit |= bit;
+        return -box;
     }
     return x;
 }
