@@ -44,7 +44,12 @@
  * measurement repeated bit for bit for stale_time is rejected (a stuck sensor). A rejected call
  * returns its own status, leaves the controller state (z, h, b1, the lifting memory)
  * bit-for-bit unchanged -- only the fault monitor changes -- and writes the safe output
- * documented at hqsym_fallback_t. Outputs and state are never NaN/Inf.
+ * documented at hqsym_fallback_t. Outputs and state are never NaN/Inf: a non-finite law output
+ * rejects the step (HQSYM_ERR_NUMERIC), checked at run time for every input and parameter. What
+ * `hqsym prove` shows on top (docs/runtime.md, Proof): no intermediate value of update is
+ * NaN/Inf for any accepted input, in double for every parameter set the rules accept, in float32
+ * for every law parameter within a factor 30 of the design's default; float32 over the rules'
+ * whole intervals is not decided (the run-time check still holds there).
  *
  * Thrust and rate limits (off by default) clip the command AFTER the law: a clipped command is not
  * the paper's law and voids its stability certificate; out->limited reports when it happened.
