@@ -1,0 +1,178 @@
+"""C from the IR (:mod:`hqsym.codegen.ir`): one function, C99, no work vector, no heap.
+
+:func:`emit_c` prints ``int NAME(const real* const* arg, real* const* res)`` (the signature of
+the generated files' pointer-table entries) computing every value of the IR in its order with the
+operation CasADi's C computes for it, so that the result is the same bit for bit:
+
+* ``sq`` is ``x*x`` (CasADi's ``casadi_sq``), ``twice`` ``2.*x``, ``inv`` ``1./x``, ``fabs``,
+  ``fmin``, ``fmax`` the C99 functions CasADi's helpers call, ``sign`` CasADi's
+  ``x<0 ? -1 : x>0 ? 1 : x`` (NaN stays NaN), ``constpow`` ``pow``;
+* comparisons and logic give ``1.`` or ``0.`` (``((x<y) ? 1. : 0.)``, the form of the generated
+  files: MISRA C:2012 rule 10.3, the value C's ``int`` 0 or 1 converts to), ``if_else_zero`` is
+  ``(c?x:0.)``;
+* constants are written in so that the compiler reads them back exactly: integers as ``2.``,
+  others as the shortest decimal that rounds to the value, ``HUGE_VAL`` / ``((double)NAN)`` for
+  the infinities and NaN, negative ones in parentheses;
+* loads (``arg[i][k]``) and constants are written into the statements that read them; every
+  other value is a local (``double a07;``, one declaration a line), reused as soon as it is dead;
+  every output nonzero is stored right after its value is computed (CasADi's C does the same).
+
+In float32 (an IR lowered by :func:`hqsym.codegen.passes.lower_float32`) the type is ``float``,
+every libm function its ``f`` variant and every literal an ``f`` literal of the float32 constant:
+no double operation is left. ``hq_tanh`` (:func:`hqsym.codegen.passes.inline_tanh`) is hqsym's
+inline tanh, whose source (:func:`hqsym.codegen.tanh.tanh_source`) is emitted before the function.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from hqsym.codegen.ir import IR, Const, Input, IRError, Op, op_counts
+from hqsym.codegen.tanh import TANH_NAME, tanh_source
+
+__all__ = ["C_TYPES", "emit_c", "literal"]
+
+C_TYPES: dict[str, str] = {"double": "double", "float": "float"}
+"""IR precision -> C type."""
+
+_LIBM1 = ("sqrt", "exp", "expm1", "log", "log1p", "sin", "cos", "tan", "asin", "acos", "atan",
+          "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "erf", "fabs", "floor", "ceil")  # fmt: skip
+_LIBM2 = ("fmin", "fmax", "copysign", "fmod", "remainder", "pow", "hypot", "atan2")
+_INFIX = {"add": "+", "sub": "-", "mul": "*", "div": "/"}
+_COMPARE = {"lt": "<", "le": "<=", "eq": "==", "ne": "!=", "and": "&&", "or": "||"}
+
+
+def literal(x: float, real: str = "double") -> str:
+    """A C literal of type ``real`` that the compiler reads back as exactly ``x`` (``x`` must be
+    a float32 value when ``real`` is ``"float"``); negative values in parentheses."""
+    f = real == "float"
+    if math.isnan(x):
+        return "NAN" if f else "((double)NAN)"
+    if math.isinf(x):
+        text = "HUGE_VALF" if f else "HUGE_VAL"
+        return text if x > 0 else f"(-{text})"
+    if f and float(np.float32(x)) != x:
+        raise IRError(f"{x!r} is not a float32 value; lower the IR first")
+    if x == int(x) and abs(x) < 2.0**53:
+        text = f"{int(abs(x))}."
+    else:
+        text = str(np.float32(abs(x))) if f else repr(abs(x))
+        if not any(c in text for c in ".e"):
+            text += "."
+    text += "f" if f else ""
+    return f"(-{text})" if math.copysign(1.0, x) < 0 else text
+
+
+def _forms(real: str) -> dict[str, Callable[[list[str]], str]]:
+    """Operation -> its C text from its operands' texts."""
+    suffix = "f" if real == "float" else ""
+
+    def lit(x: float) -> str:
+        return literal(x, real)
+
+    forms: dict[str, Callable[[list[str]], str]] = {}
+    for op, sym in _INFIX.items():
+        forms[op] = lambda a, s=sym: f"({a[0]}{s}{a[1]})"
+    for op, sym in _COMPARE.items():
+        forms[op] = lambda a, s=sym: f"(({a[0]}{s}{a[1]}) ? {lit(1)} : {lit(0)})"
+    for fn in _LIBM1:
+        forms[fn] = lambda a, fn=fn: f"{fn}{suffix}({a[0]})"
+    for fn in _LIBM2:
+        forms[fn] = lambda a, fn=fn: f"{fn}{suffix}({a[0]},{a[1]})"
+    forms["constpow"] = forms["pow"]
+    forms["neg"] = lambda a: f"(-{a[0]})"
+    forms["twice"] = lambda a: f"({lit(2)}*{a[0]})"
+    forms["sq"] = lambda a: f"({a[0]}*{a[0]})"
+    forms["inv"] = lambda a: f"({lit(1)}/{a[0]})"
+    forms["sign"] = lambda a: (
+        f"(({a[0]}<{lit(0)}) ? {lit(-1)} : (({a[0]}>{lit(0)}) ? {lit(1)} : {a[0]}))"
+    )
+    forms["not"] = lambda a: f"((!{a[0]}) ? {lit(1)} : {lit(0)})"
+    forms["if_else_zero"] = lambda a: f"({a[0]}?{a[1]}:{lit(0)})"
+    forms[TANH_NAME] = lambda a: f"{TANH_NAME}({a[0]})"
+    return forms
+
+
+def _locals(ir: IR) -> tuple[dict[int, int], int]:
+    """Value -> local number for every operation (loads and constants are written in), a local
+    reused once its value is dead (after its last reader, or its store right after it); and the
+    number of locals."""
+    last = list(range(len(ir.values)))  # a value's stores follow it at once
+    for k, v in enumerate(ir.values):
+        if isinstance(v, Op):
+            for a in v.args:
+                last[a] = k
+    name: dict[int, int] = {}
+    free: list[int] = []
+    n = 0
+    for k, v in enumerate(ir.values):
+        if not isinstance(v, Op):
+            continue
+        free += [name[a] for a in set(v.args) if a in name and last[a] == k]
+        free.sort(reverse=True)
+        if free:
+            name[k] = free.pop()
+        else:
+            name[k], n = n, n + 1
+        if last[k] == k:  # stored only, or never read
+            free.append(name[k])
+    return name, n
+
+
+def emit_c(ir: IR, symbol: str | None = None, comment: bool = True) -> str:
+    """A C99 translation unit defining ``int symbol(const real* const* arg, real* const* res)``
+    (``symbol`` defaults to the IR's name) that stores every output nonzero of ``ir`` into
+    ``res[i][k]`` from the inputs' nonzeros ``arg[i][k]`` and returns 0 (module doc). Every
+    ``arg[i]`` and ``res[i]`` must point to its full vector and no output may overlap an
+    input."""
+    ir.validate()
+    if ir.real not in C_TYPES:
+        raise IRError(f"{ir.name}: unknown precision {ir.real!r}")
+    real = C_TYPES[ir.real]
+    sym = symbol or ir.name
+    forms = _forms(ir.real)
+    name, n_locals = _locals(ir)
+    width = max(2, len(str(max(n_locals - 1, 0))))
+    stores: dict[int, list[str]] = {}
+    for o in ir.outputs:
+        stores.setdefault(o.value, []).append(f"res[{o.index}][{o.nz}]")
+    text: dict[int, str] = {}
+    body: list[str] = []
+    reads_arg = False
+    for k, v in enumerate(ir.values):
+        if isinstance(v, Input):
+            text[k] = f"arg[{v.index}][{v.nz}]"
+            reads_arg = True
+        elif isinstance(v, Const):
+            text[k] = literal(v.value, ir.real)
+        else:
+            if v.op not in forms:
+                raise IRError(f"{ir.name}: no C form for operation {v.op!r}")
+            rhs = forms[v.op]([text[a] for a in v.args])
+            text[k] = f"a{name[k]:0{width}d}"
+            body.append(f"  {text[k]}={rhs};")
+        body += [f"  {target}={text[k]};" for target in stores.get(k, [])]
+    signature = f"int {sym}(const {real}* const* arg, {real}* const* res)"
+    decls = [f"  {real} a{i:0{width}d};" for i in range(n_locals)]
+    unused = ([] if reads_arg else ["  (void)arg;"]) + ([] if ir.outputs else ["  (void)res;"])
+    out: list[str] = []
+    if comment:
+        counts = op_counts(ir)
+        detail = ", ".join(f"{op} {n}" for op, n in sorted(counts.items(),
+                                                            key=lambda kv: (-kv[1], kv[0])))  # fmt: skip
+        out += [
+            f"/* {sym} ({real}): printed by hqsym.codegen.emit_c from the IR of {ir.name}",
+            f" * operations: {sum(counts.values())} ({detail})",
+            *(f" * {note}" for note in ir.notes),
+            " */",
+            "",
+        ]
+    out += ["#include <math.h>", ""]
+    if any(isinstance(v, Op) and v.op == TANH_NAME for v in ir.values):
+        out += [tanh_source(real).rstrip("\n"), ""]
+    out += [f"{signature};", "", signature + " {", *decls, *unused, *body,
+            "  return 0;", "}", ""]  # fmt: skip
+    return "\n".join(out)
