@@ -378,8 +378,10 @@ def test_ir_c_compiles_clean_and_small(build_dir: Path, key: str, name: str) -> 
 # ---- float32 against the committed files ----
 
 
-_CLAMPS = re.compile(r"  if \((a\d+) > 4\.f\) \{[^\n]*\n    \1 = 4\.f;\n  \}\n"
-                     r"  if \(\1 < -4\.f\) \{\n    \1 = -4\.f;\n  \}\n")
+_CLAMPS = re.compile(
+    r"  if \((a\d+) > 4\.f\) \{[^\n]*\n    \1 = 4\.f;\n  \}\n"
+    r"  if \(\1 < -4\.f\) \{\n    \1 = -4\.f;\n  \}\n"
+)
 """The committed jump test's clamps of u_t/|mu| to [-4, 4] (hqsym.codegen.UT_BOUND: never active
 on unit quaternions; part of the singular-set guards, which the IR does not derive yet)."""
 
@@ -555,15 +557,19 @@ def test_every_operation_matches_casadi_c(build_dir: Path) -> None:
     special = [0.0, -0.0, 1.0, -1.0, 0.5, -2.5, 3.0, 1e-310, 1e300, -1e300, math.inf, -math.inf,
                math.nan, 0.75, 7.0]  # fmt: skip
     rng = np.random.default_rng(5)
-    rows = np.array([(a, b) for a in special for b in special]
-                    + list(rng.normal(size=(500, 2)) * 10.0 ** rng.uniform(-3, 3, size=(500, 1))))
+    rows = np.array(
+        [(a, b) for a in special for b in special]
+        + list(rng.normal(size=(500, 2)) * 10.0 ** rng.uniform(-3, 3, size=(500, 1)))
+    )
     ours, _ = build_ir_lib(build_dir, "every_op_ir", ir)[0].run(rows)
     theirs, _ = build_casadi_lib(build_dir, "every_op_casadi", F).run(rows)
     # fmin and fmax of +0 and -0 may be either zero (C99 F.9.9.2-3): GCC treats the builtins as
     # commutative and swaps operands of a direct call, glibc returns the second one; CasADi's C
     # calls them from its out-of-line casadi_fmin. Those two rows are compared without the sign.
     names = [*_UNARY, *_BINARY]
-    ties = (rows[:, 0] == 0) & (rows[:, 1] == 0) & (np.signbit(rows[:, 0]) != np.signbit(rows[:, 1]))
+    ties = (
+        (rows[:, 0] == 0) & (rows[:, 1] == 0) & (np.signbit(rows[:, 0]) != np.signbit(rows[:, 1]))
+    )
     assert ties.sum() == 2
     for op in ("fmin", "fmax"):
         j = names.index(op)

@@ -39,7 +39,8 @@ C_TYPES: dict[str, str] = {"double": "double", "float": "float"}
 """IR precision -> C type."""
 
 _LIBM1 = ("sqrt", "exp", "expm1", "log", "log1p", "sin", "cos", "tan", "asin", "acos", "atan",
-          "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "erf", "fabs", "floor", "ceil")  # fmt: skip
+          "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "erf", "fabs", "floor",
+          "ceil")  # fmt: skip
 _LIBM2 = ("fmin", "fmax", "copysign", "fmod", "remainder", "pow", "hypot", "atan2")
 _INFIX = {"add": "+", "sub": "-", "mul": "*", "div": "/"}
 _COMPARE = {"lt": "<", "le": "<=", "eq": "==", "ne": "!=", "and": "&&", "or": "||"}
@@ -66,22 +67,35 @@ def literal(x: float, real: str = "double") -> str:
     return f"(-{text})" if math.copysign(1.0, x) < 0 else text
 
 
-def _forms(real: str) -> dict[str, Callable[[list[str]], str]]:
+Form = Callable[[list[str]], str]
+"""An operation's C text from its operands' texts."""
+
+
+def _forms(real: str) -> dict[str, Form]:
     """Operation -> its C text from its operands' texts."""
     suffix = "f" if real == "float" else ""
 
     def lit(x: float) -> str:
         return literal(x, real)
 
-    forms: dict[str, Callable[[list[str]], str]] = {}
+    def infix(sym: str) -> Form:
+        return lambda a: f"({a[0]}{sym}{a[1]})"
+
+    def boolean(sym: str) -> Form:
+        return lambda a: f"(({a[0]}{sym}{a[1]}) ? {lit(1)} : {lit(0)})"
+
+    def call(fn: str, n: int) -> Form:
+        return lambda a: f"{fn}{suffix}(" + ",".join(a[:n]) + ")"
+
+    forms: dict[str, Form] = {}
     for op, sym in _INFIX.items():
-        forms[op] = lambda a, s=sym: f"({a[0]}{s}{a[1]})"
+        forms[op] = infix(sym)
     for op, sym in _COMPARE.items():
-        forms[op] = lambda a, s=sym: f"(({a[0]}{s}{a[1]}) ? {lit(1)} : {lit(0)})"
+        forms[op] = boolean(sym)
     for fn in _LIBM1:
-        forms[fn] = lambda a, fn=fn: f"{fn}{suffix}({a[0]})"
+        forms[fn] = call(fn, 1)
     for fn in _LIBM2:
-        forms[fn] = lambda a, fn=fn: f"{fn}{suffix}({a[0]},{a[1]})"
+        forms[fn] = call(fn, 2)
     forms["constpow"] = forms["pow"]
     forms["neg"] = lambda a: f"(-{a[0]})"
     forms["twice"] = lambda a: f"({lit(2)}*{a[0]})"
@@ -161,8 +175,8 @@ def emit_c(ir: IR, symbol: str | None = None, comment: bool = True) -> str:
     out: list[str] = []
     if comment:
         counts = op_counts(ir)
-        detail = ", ".join(f"{op} {n}" for op, n in sorted(counts.items(),
-                                                            key=lambda kv: (-kv[1], kv[0])))  # fmt: skip
+        ranked = sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+        detail = ", ".join(f"{op} {n}" for op, n in ranked)
         out += [
             f"/* {sym} ({real}): printed by hqsym.codegen.emit_c from the IR of {ir.name}",
             f" * operations: {sum(counts.values())} ({detail})",

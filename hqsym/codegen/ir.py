@@ -367,4 +367,3 @@ def dump(ir: IR) -> str:
     for o in ir.outputs:
         lines.append(f"{ir.output_names[o.index]}[{o.nz}] = %{o.value}")
     return "\n".join(lines) + "\n"
-
