@@ -36,6 +36,7 @@ import numpy as np
 
 __all__ = [
     "CASADI_OPS",
+    "EXTRA_OPS",
     "IR",
     "OPS",
     "Const",
