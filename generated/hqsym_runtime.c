@@ -162,15 +162,17 @@ static real clamp(real x, real lim, uint32_t *hit, uint32_t bit) {
  * way out (fabs(x) > box would not); equal to the one-compare form for every input, NaN and
  * infinities included (a NaN passes through: update never commits one) */
 static HQ_INLINE real clip(real x, real box, uint32_t *hit, uint32_t bit) {
+    real y = x;
     if (x > box) {
         *hit |= bit;
-        return box;
-    }
-    if (x < -box) {
+        y = box;
+    } else if (x < -box) {
         *hit |= bit;
-        return -box;
+        y = -box;
+    } else {
+        /* inside the box (or NaN): x as it is */
     }
-    return x;
+    return y;
 }
 
 /* the state struct begins with the generated state layout: z[3], h, b1[3] */
