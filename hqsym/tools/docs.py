@@ -492,8 +492,28 @@ def _block_prove(sources: Mapping[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _block_misra(sources: Mapping[str, Any]) -> str:
+    """The MISRA deviations: every record of :mod:`hqsym.tools.prove.misra_records` with the
+    recorded run's count of its rule, and the triage of cppcheck's own findings."""
+    from hqsym.tools.prove.misra_records import DEVIATIONS, TRIAGE
+
+    m = _result(sources, "prove")["misra"]
+    lines = ["| rule | category | violations | files | why (deviation) | what shows it safe |",
+             "|---|---|---:|---|---|---|"]  # fmt: skip
+    for d in DEVIATIONS:
+        files = ", ".join(f.format(p="hqsym") for f in d.files)
+        lines.append(f"| {d.rule} | {d.category} | {m['by_rule'].get(d.rule, 0)} | {files} | "
+                     f"{d.rationale.format(p='hqsym')} | {d.safety} |")  # fmt: skip
+    lines += ["", "| cppcheck finding | file | verdict | why |", "|---|---|---|---|"]
+    for t in TRIAGE:
+        lines.append(f"| {t.check} | {t.file.format(p='hqsym')} (`{t.line_text}`) | {t.verdict} "
+                     f"| {t.reason} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 BLOCKS: dict[str, Callable[[Mapping[str, Any]], str]] = {
     "prove": _block_prove,
+    "misra": _block_misra,
     "embedded": _block_embedded,
     "host": _block_host,
     "m4f-timing": _block_m4f_timing,

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from hqsym.codegen import rename
 from hqsym.designs.design import Design
+from hqsym.tools.prove.misra_records import deviation_for, triage_for
 from hqsym.tools.prove.report import MisraReport
 
 CPPCHECK = "cppcheck"
@@ -22,13 +23,23 @@ CPPCHECK = "cppcheck"
 _MISRA_LINE = re.compile(
     r"^(?P<file>[^:\n]+):(?P<line>\d+):(?:\d+:)? .*?\[(?P<id>misra-c2012-[\d.]+)\]"
 )
+_FINDING_LINE = re.compile(
+    r"^(?P<file>[^:\n]+):(?P<line>\d+):(?:\d+:)? (?P<severity>error|warning|style|performance|"
+    r"portability|information) \[(?P<id>[A-Za-z0-9_]+)\] (?P<message>.*)$"
+)
+_NOT_FINDINGS = frozenset({"missingInclude", "missingIncludeSystem", "checkersReport",
+                           "unmatchedSuppression", "toomanyconfigs"})  # fmt: skip
+"""cppcheck ids about the run itself, not the code."""
 
 
 def run_misra(design: Design, folder: Path, fw: Path | None = None) -> MisraReport:
     """cppcheck's MISRA C:2012 addon over the design's runtime, law, jump test and parameter
     rule (both precisions) and the Crazyflie adapter (with the firmware's headers when ``fw``
     names them); violations in the design's folder counted by rule and by file (each (file,
-    line, rule) once; the firmware's own headers are not counted)."""
+    line, rule) once across the configurations; the firmware's own headers are not counted).
+    Each violation must fall under a deviation record and each of cppcheck's own findings under
+    a triage record (:mod:`~hqsym.tools.prove.misra_records`): the others are listed in
+    ``undeviated`` and ``untriaged``, and fail the run."""
     report = MisraReport()
     if shutil.which(CPPCHECK) is None:
         report.error = "cppcheck not found (apt-get install cppcheck)"
@@ -55,6 +66,7 @@ def run_misra(design: Design, folder: Path, fw: Path | None = None) -> MisraRepo
         groups.append(([f32, *inc], [cf]))
     seen: set[tuple[str, int, str]] = set()
     by_file: dict[str, Counter[str]] = {}
+    found: set[tuple[str, int, str]] = set()
     with tempfile.TemporaryDirectory(prefix="hqsym-misra-") as tmp:
         for i, (flags, files) in enumerate(groups):
             present = [f for f in files if f.is_file()]
@@ -68,15 +80,26 @@ def run_misra(design: Design, folder: Path, fw: Path | None = None) -> MisraRepo
             for line in (proc.stderr + proc.stdout).splitlines():
                 m = _MISRA_LINE.match(line)
                 if not m:
+                    f = _FINDING_LINE.match(line)
+                    if f and f["id"] not in _NOT_FINDINGS:
+                        where = Path(f["file"]).resolve()
+                        key = (str(where), int(f["line"]), f["id"])
+                        if where.is_relative_to(folder.resolve()) and key not in found:
+                            found.add(key)  # once per location, whatever the configuration
+                            _triage(report, where, int(f["line"]), f["id"], f["message"], p)
                     continue
                 where = Path(m["file"]).resolve()
                 if not where.is_relative_to(folder.resolve()):
                     continue  # the firmware's own headers
                 key = (where.name, int(m["line"]), m["id"].removeprefix("misra-c2012-"))
                 if key in seen:
-                    continue
+                    continue  # once per location, whatever the configuration
                 seen.add(key)
                 by_file.setdefault(key[0], Counter())[key[2]] += 1
+                if deviation_for(key[2], key[0], p) is None:
+                    report.undeviated.append(f"{key[0]}:{key[1]}: rule {key[2]} (no deviation "
+                                             "record covers it: fix it, or record one in "
+                                             "hqsym/tools/prove/misra_records.py)")  # fmt: skip
     total: Counter[str] = Counter()
     for counts in by_file.values():
         total.update(counts)
@@ -85,6 +108,23 @@ def run_misra(design: Design, folder: Path, fw: Path | None = None) -> MisraRepo
                       for f, c in sorted(by_file.items())}  # fmt: skip
     report.seconds = time.perf_counter() - started
     return report
+
+
+def _triage(
+    report: MisraReport, where: Path, line: int, check: str, message: str, prefix: str
+) -> None:
+    """File one of cppcheck's own findings under its triage record, or as untriaged."""
+    lines = where.read_text(errors="replace").splitlines()
+    text = lines[line - 1] if 0 < line <= len(lines) else ""
+    record = triage_for(check, where.name, text, prefix)
+    entry = {"file": where.name, "line": line, "check": check, "message": message,
+             "verdict": record.verdict if record else "untriaged",
+             "reason": record.reason if record else ""}  # fmt: skip
+    report.findings.append(entry)
+    if record is None:
+        report.untriaged.append(f"{where.name}:{line}: cppcheck {check}: {message} (no triage "
+                                "record: fix it, or record why it is false in "
+                                "hqsym/tools/prove/misra_records.py)")  # fmt: skip
 
 
 def _rule_key(rule: str) -> tuple[int, ...]:

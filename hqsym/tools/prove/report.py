@@ -139,11 +139,22 @@ class MisraReport:
     seconds: float = 0.0
     version: str = ""
     error: str = ""
+    undeviated: list[str] = field(default_factory=list)
+    """violations no deviation record covers (``file:line: rule R ...``): they fail the run"""
+    findings: list[dict[str, Any]] = field(default_factory=list)
+    """cppcheck's own (non-MISRA) findings, each with its triage verdict and reason"""
+    untriaged: list[str] = field(default_factory=list)
+    """findings no triage record covers: they fail the run"""
 
     @property
     def total(self) -> int:
         """All violations."""
         return sum(self.by_rule.values())
+
+    @property
+    def passed(self) -> bool:
+        """Every violation deviated by a record, every finding triaged, cppcheck ran."""
+        return not (self.error or self.undeviated or self.untriaged)
 
 
 @dataclass
@@ -170,7 +181,7 @@ class ProveReport:
         ok = all(e.status != "error" for e in self.entries)
         ok = ok and all(e.undefined_behaviour == 0 and e.checks_unproven == 0
                         for e in self.entries)  # fmt: skip
-        return ok and not self.unjustified
+        return ok and not self.unjustified and (self.misra is None or self.misra.passed)
 
     def to_json(self) -> str:
         """The report as JSON."""
@@ -185,7 +196,8 @@ class ProveReport:
                 "files": self.misra.files, "total": self.misra.total,
                 "by_rule": self.misra.by_rule, "by_file": self.misra.by_file,
                 "seconds": round(self.misra.seconds, 1), "cppcheck": self.misra.version,
-                "error": self.misra.error},
+                "error": self.misra.error, "undeviated": self.misra.undeviated,
+                "findings": self.misra.findings, "untriaged": self.misra.untriaged},
         }, indent=2)  # fmt: skip
 
 
@@ -302,7 +314,11 @@ def format_report(report: ProveReport) -> str:
         else:
             rules = ", ".join(f"{r}: {n}" for r, n in m.by_rule.items())
             lines.append(f"MISRA C:2012 ({m.version}, {len(m.files)} files): {m.total} "
-                         f"violations; by rule: {rules or 'none'}")  # fmt: skip
+                         f"violations, each under a deviation record but "
+                         f"{len(m.undeviated)}; by rule: {rules or 'none'}; cppcheck's own "
+                         f"findings: {len(m.findings)}, {len(m.untriaged)} untriaged")  # fmt: skip
+            lines += [f"MISRA: {u}" for u in m.undeviated]
+            lines += [f"cppcheck: {u}" for u in m.untriaged]
     verdict = "PASSED" if report.passed else "FAILED"
     lines.append(f"{verdict}: {_totals(report.entries)['undefined_behaviour']} undefined-behaviour "
                  f"alarms, {_totals(report.entries)['non_finite']} non-finite alarms "

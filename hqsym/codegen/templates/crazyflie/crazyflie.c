@@ -359,12 +359,15 @@ static void rate_loop(hqsym_cf_t *self, const hqsym_real w[3], hqsym_real dt) {
     const hqsym_real Jw[3] = {J[0] * w[0], J[1] * w[1], J[2] * w[2]};
     const hqsym_real gyro[3] = {(w[1] * Jw[2]) - (w[2] * Jw[1]), (w[2] * Jw[0]) - (w[0] * Jw[2]),
                                 (w[0] * Jw[1]) - (w[1] * Jw[0])};
-    const int lead = (p->motor_tau > 0.0f) && (p->lead_ratio < 1.0f);
     const hqsym_real tc = p->lead_ratio * p->motor_tau; /* [s] */
-    const hqsym_real a = lead ? (dt / (tc + dt)) : 1.0f;
-    const hqsym_real boost = lead ? ((1.0f / p->lead_ratio) - 1.0f) : 0.0f;
+    hqsym_real a = 1.0f; /* no lead: lp follows des at once */
+    hqsym_real boost = 0.0f;
     hqsym_real tau[3];
     int i;
+    if ((p->motor_tau > 0.0f) && (p->lead_ratio < 1.0f)) {
+        a = dt / (tc + dt);
+        boost = (1.0f / p->lead_ratio) - 1.0f;
+    }
     for (i = 0; i < 3; ++i) {
         const hqsym_real des =
             clip_torque(self, (J[i] * p->kw[i] * (self->out.omega[i] - w[i])) + gyro[i],
