@@ -423,6 +423,8 @@ def test_design_parameters_reach_the_config(tmp_path: Path) -> None:
 
 
 def test_every_command_takes_a_design() -> None:
+    """Every command takes --design but docs (the docs are the committed paper design's: README,
+    Your own design)."""
     from hqsym.cli import _parser
 
     sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
@@ -432,7 +434,7 @@ def test_every_command_takes_a_design() -> None:
                   else {name: parser})  # fmt: skip
         for leaf, cmd in leaves.items():  # a group (hqsym firmware): each of its commands
             flags = {f for a in cmd._actions for f in a.option_strings}
-            assert "--design" in flags, leaf
+            assert ("--design" in flags) == (leaf != "docs"), leaf
 
 
 def test_bench_measures_a_user_design(tmp_path: Path) -> None:
