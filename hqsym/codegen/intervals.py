@@ -40,6 +40,7 @@ from hqsym.codegen.ir import IR, Const, Input, IRError, Op
 
 __all__ = [
     "Analysis",
+    "FLT_MAX",
     "Interval",
     "TOP",
     "UNIT",
@@ -350,7 +351,7 @@ def _binary(op: str, a: Interval, b: Interval, b_mig: float) -> Interval:
         tb, fb = _truth(b)
         may_true = (ta and tb) if op == "and" else (ta or tb)
         may_false = (fa or fb) if op == "and" else (fa and fb)
-        return _exact(0.0 if may_true else 1.0, 1.0 if may_false else 0.0)
+        return _exact(0.0 if may_false else 1.0, 1.0 if may_true else 0.0)
     if op == "if_else_zero":
         may_true, may_false = _truth(a)
         if not may_true:
@@ -478,12 +479,31 @@ class Analysis:
         return {(o.index, o.nz): self.intervals[o.value] for o in self.ir.outputs}
 
 
+FLT_MAX = 3.4028234663852886e38
+"""The largest float32."""
+
+
+def _overflow32(iv: Interval) -> Interval:
+    """``iv`` in float32: an endpoint beyond :data:`FLT_MAX` is the infinity (overflow)."""
+    lo = -INF if iv.lo < -FLT_MAX else iv.lo
+    hi = INF if iv.hi > FLT_MAX else iv.hi
+    return iv if (lo, hi) == (iv.lo, iv.hi) else Interval(lo, hi, iv.nan)
+
+
 def analyse(ir: IR, boxes: Sequence[Sequence[Interval]],
             assume: Mapping[int, Interval] | None = None,
-            magnitude: Mapping[int, float] | None = None) -> Analysis:  # fmt: skip
+            magnitude: Mapping[int, float] | None = None,
+            real: str = "double") -> Analysis:  # fmt: skip
     """The interval and magnitude bound of every value of ``ir`` (module doc) with input ``i``'s
     nonzero ``k`` in ``boxes[i][k]``; value ``j`` in ``assume[j]`` and ``|value j| >=
-    magnitude[j]`` are taken as given (a guard's accepted side)."""
+    magnitude[j]`` are taken as given (a guard's accepted side).
+
+    The roundings covered are float32's (so the bounds hold in double and float32 alike) but for
+    overflow: with ``real="double"`` a bound beyond the largest float32 stays finite (it holds for
+    the double evaluation), with ``real="float"`` it becomes the infinity, and an infinity's
+    NaNs (``inf - inf``, ``0 * inf``, ``inf / inf``) follow: the bounds of the float32 lowering."""
+    if real not in ("double", "float"):
+        raise IRError(f"{ir.name}: precision {real!r}: 'double' or 'float'")
     if len(boxes) != len(ir.inputs) or any(len(b) != sp.nnz
                                            for b, sp in zip(boxes, ir.inputs, strict=True)):
         raise IRError(f"{ir.name}: boxes of sizes {[len(b) for b in boxes]}, inputs of "
@@ -506,6 +526,8 @@ def analyse(ir: IR, boxes: Sequence[Sequence[Interval]],
                 m = iv.mig
         else:
             iv, m = _op(ir, k, v, ivs, mags)
+        if real == "float":
+            iv = _overflow32(iv)
         if k in assume:
             iv = iv.meet(assume[k])
         if k in given_mag:
@@ -545,7 +567,9 @@ def _op(ir: IR, k: int, v: Op, ivs: list[Interval], mags: list[float]) -> tuple[
 
 
 def _box(lo: float, hi: float) -> Interval:
-    return Interval(lo, hi)
+    """``[lo, hi]`` widened to the float32 roundings of its ends (the float32 runtime compares
+    with ``(float)HQSYM_MIN_PARAM`` and the like)."""
+    return Interval(min(lo, float(np.float32(lo))), max(hi, float(np.float32(hi))))
 
 
 def design_boxes(design: Any, input_names: Sequence[str] = ("ref", "meas", "state", "params"),
