@@ -164,7 +164,7 @@ def _casadi(F: Any, rows: np.ndarray) -> np.ndarray:
     off = np.cumsum([0, *sizes])
     Fm = F.map(rows.shape[0])
     with np.errstate(all="ignore"):
-        res = Fm(*[rows[:, off[i]:off[i + 1]].T for i in range(len(sizes))])
+        res = Fm(*[rows[:, off[i] : off[i + 1]].T for i in range(len(sizes))])
     res = res if isinstance(res, (list, tuple)) else [res]
     n = rows.shape[0]
     cols = []
@@ -211,8 +211,9 @@ def _ops_ir(ops: list[str]) -> IR:
 def test_every_operation_bounds_its_sampled_values(tmp_path: Path,
                                                    rng: np.random.Generator) -> None:  # fmt: skip
     """Every operation of the IR (OPS and EXTRA_OPS), printed by emit_c and compiled, in double
-    and float32 (against the bounds of ``real="float"``, overflow included): for random operand intervals (points, positive, signed, small integers; [0, 0],
-    [-1, 1], [0, 1], [1, 1]), the result at the ends and at sampled points of the intervals
+    and float32 (against the bounds of ``real="float"``, overflow included): for random operand
+    intervals (points, positive, signed, small integers; [0, 0], [-1, 1], [0, 1], [1, 1]), the
+    result at the ends and at sampled points of the intervals
     (float32 points that lie in them, for float32) lies in the operation's bound, NaN only where
     the bound allows it."""
     ops = sorted({**OPS, **EXTRA_OPS})
@@ -374,9 +375,13 @@ def test_guarded_ir_has_no_hazard_left(key: str) -> None:
     cl = _law(key)
     guards = find_guards(cl, boxes)
     assert len(guards) == (3 if key == "approach_pd" else 2)
-    for ir, gs in ((cl, guards),
-                   (jt := _law(key, "jump_test"),
-                    find_guards(jt, boxes, value_thresholds=carry_thresholds(cl, guards, jt)))):
+    for ir, gs in (
+        (cl, guards),
+        (
+            jt := _law(key, "jump_test"),
+            find_guards(jt, boxes, value_thresholds=carry_thresholds(cl, guards, jt)),
+        ),
+    ):
         g_ir = apply_guards(ir, gs)
         assert g_ir.output_names == (*ir.output_names, FLAG_OUTPUT)
         assert find_guards(g_ir, boxes) == []

@@ -15,9 +15,10 @@ What intervals cannot see, a structural refinement adds:
 
 * ``mul(x, x)`` is ``sq(x)`` (>= 0), and a sum of squares is >= 0 (interval addition keeps that);
 * the **magnitude** ``|v| >= m`` is carried beside the interval, so that a value known to be away
-  from 0 with either sign (``copysign(fmax(|d|, t), d)``, what :func:`hqsym.codegen.passes.guards.
-  apply_guards` makes of a signed denominator) still bounds its quotients: ``|n / d| <= max|n| / m``;
-  ``twice``, ``neg``, ``fabs``, ``sq``, ``sqrt``, ``mul`` and ``div`` carry it on;
+  from 0 with either sign (``copysign(fmax(|d|, t), d)``, what
+  :func:`hqsym.codegen.passes.guards.apply_guards` makes of a signed denominator) still bounds its
+  quotients: ``|n / d| <= max|n| / m``; ``twice``, ``neg``, ``fabs``, ``sq``, ``sqrt``, ``mul``
+  and ``div`` carry it on;
 * ``x / sqrt(s)`` with ``s`` a sum of squares one of which is ``x^2`` lies in ``[-1, 1]``;
 * :func:`square_terms`: a sum of squares, or its ``sqrt``, is 0 exactly where every square's
   argument is 0 (its zero set, reported with each guard);
@@ -248,11 +249,24 @@ def _pow(a: Interval, b: Interval) -> Interval:
             return _pow(inv, Interval(-n, -n))
         return TOP
     if a.lo > 0.0 and b.finite:
-        cs = [_call(lambda x: math.pow(x, y), x) for x in (a.lo, a.hi) for y in (b.lo, b.hi)]
+        cs = [_power(x, y) for x in (a.lo, a.hi) for y in (b.lo, b.hi)]
         if any(math.isnan(c) for c in cs):
             return TOP
         return _libm(min(cs), max(cs), a.nan or b.nan)
     return TOP
+
+
+def _atanh(x: float) -> float:
+    """``atanh`` on ``[-1, 1]``, the infinities at the ends."""
+    return -INF if x == -1.0 else (INF if x == 1.0 else math.atanh(x))
+
+
+def _power(x: float, y: float) -> float:
+    """``x ** y`` for ``x > 0`` (overflow: the infinity)."""
+    try:
+        return math.pow(x, y)
+    except OverflowError:
+        return INF
 
 
 def _unary(op: str, a: Interval) -> Interval:
@@ -274,24 +288,24 @@ def _unary(op: str, a: Interval) -> Interval:
         s_hi = 1.0 if hi > 0 else (0.0 if hi == 0 else -1.0)
         return _exact(s_lo, s_hi, nan)
     if op in ("floor", "ceil"):
-        fn = math.floor if op == "floor" else math.ceil
-        return _exact(float(fn(lo)) if math.isfinite(lo) else lo,
-                      float(fn(hi)) if math.isfinite(hi) else hi, nan)  # fmt: skip
+        rnd = math.floor if op == "floor" else math.ceil
+        return _exact(float(rnd(lo)) if math.isfinite(lo) else lo,
+                      float(rnd(hi)) if math.isfinite(hi) else hi, nan)  # fmt: skip
     if op == "sqrt":
         if hi < 0.0:
             return Interval(0.0, 0.0, True)  # NaN only (the 0 keeps the interval non-empty)
         return _libm(math.sqrt(max(lo, 0.0)), math.sqrt(hi), nan or lo < 0.0, (0.0, INF))
     if op in ("exp", "expm1"):
-        fn = math.exp if op == "exp" else math.expm1
+        fn: Callable[[float], float] = math.exp if op == "exp" else math.expm1
         return _monotone(fn, a, (0.0 if op == "exp" else -1.0, INF))
     if op in ("log", "log1p"):
         edge = 0.0 if op == "log" else -1.0
-        fn = math.log if op == "log" else math.log1p
+        lfn: Callable[[float], float] = math.log if op == "log" else math.log1p
         bad = lo < edge
         if hi <= edge:
             return Interval(-INF, -INF, bad or nan) if hi == edge else Interval(0.0, 0.0, True)
-        low = -INF if lo <= edge else _call(fn, lo)
-        return _libm(low, _call(fn, hi), nan or bad)
+        low = -INF if lo <= edge else _call(lfn, lo)
+        return _libm(low, _call(lfn, hi), nan or bad)
     if op in ("sin", "cos"):
         return Interval(-1.0, 1.0, nan or inf_in)
     if op == "tan":
@@ -322,8 +336,7 @@ def _unary(op: str, a: Interval) -> Interval:
         c_lo, c_hi = max(lo, -1.0), min(hi, 1.0)
         if c_lo > c_hi:
             return Interval(0.0, 0.0, True)
-        f = lambda x: -INF if x == -1.0 else (INF if x == 1.0 else math.atanh(x))  # noqa: E731
-        return _libm(f(c_lo), f(c_hi), nan or bad)
+        return _libm(_atanh(c_lo), _atanh(c_hi), nan or bad)
     if op == "not":
         may_true, may_false = _truth(a)
         return _exact(0.0 if may_true else 1.0, 1.0 if may_false else 0.0)
@@ -408,7 +421,7 @@ def _magnitude(op: str, args: tuple[int, ...], iv: Interval, mags: list[float],
         m = max(m, mags[args[0]])
     elif op == "fmax":
         a, b = ivs[args[0]], ivs[args[1]]
-        for x, y in ((a, b), (b, a)):  # fmax(x, y) >= y.lo > 0
+        for y in (a, b):  # fmax(x, y) >= y.lo > 0 (and fmax(NaN, y) = y)
             if y.lo > 0.0 and not y.nan:
                 m = max(m, y.lo)
     return max(m, 0.0)
@@ -504,8 +517,9 @@ def analyse(ir: IR, boxes: Sequence[Sequence[Interval]],
     NaNs (``inf - inf``, ``0 * inf``, ``inf / inf``) follow: the bounds of the float32 lowering."""
     if real not in ("double", "float"):
         raise IRError(f"{ir.name}: precision {real!r}: 'double' or 'float'")
-    if len(boxes) != len(ir.inputs) or any(len(b) != sp.nnz
-                                           for b, sp in zip(boxes, ir.inputs, strict=True)):
+    if len(boxes) != len(ir.inputs) or any(
+        len(b) != sp.nnz for b, sp in zip(boxes, ir.inputs, strict=True)
+    ):
         raise IRError(f"{ir.name}: boxes of sizes {[len(b) for b in boxes]}, inputs of "
                       f"{[sp.nnz for sp in ir.inputs]} nonzeros")  # fmt: skip
     assume = dict(assume or {})
@@ -557,8 +571,13 @@ def _op(ir: IR, k: int, v: Op, ivs: list[Interval], mags: list[float]) -> tuple[
                 iv = iv.meet(Interval(-UNIT, UNIT, True))
     if op == "if_else_zero":  # (0 <= x) ? x : 0 is >= 0
         cond = ir.values[args[0]]
-        if (isinstance(cond, Op) and cond.op == "le" and cond.args[1] == args[1]
-                and isinstance(z := ir.values[cond.args[0]], Const) and z.value == 0.0):
+        if (
+            isinstance(cond, Op)
+            and cond.op == "le"
+            and cond.args[1] == args[1]
+            and isinstance(z := ir.values[cond.args[0]], Const)
+            and z.value == 0.0
+        ):
             iv = Interval(max(iv.lo, 0.0), max(iv.hi, 0.0), False)
     return iv, _magnitude(op, args, iv, mags, ivs)
 

@@ -9,14 +9,14 @@ values need a test is read off the IR with the interval analysis of
 * :func:`find_guards` walks the IR in order; at the first ``div`` / ``inv`` whose denominator may
   come within :data:`NEAR_ZERO` of 0 (or be NaN), or ``sqrt`` whose operand may be negative, it
   puts a :class:`Guard` on that operand (on the quantity it is 0 with: the radicand of a ``sqrt``,
-  ``d`` of ``2 d``, unless the operand has a threshold of its own), assumes the guard's accepted side (``d > t``, ``|d| > t``
-  or ``x >= 0``) and analyses again, until no such operation is left. A value is guarded once,
-  however many operations it protects (``|mu|`` divides 12 times in the paper's law), and what a
-  guard implies downstream (``2 |mu| > 2 t``, ``sqrt(u2) > sqrt(t)``, ``d^2 > t^2``) needs no
-  guard of its own. On the paper's law this finds exactly the two guards of the text pattern of
-  ``hqsym.codegen._singular_guards``: ``|mu|`` (threshold ``HQSYM_MU_MIN``, the runtime's, as the
-  law outputs it as ``mu_norm``) and ``|u_t/|mu||^2 = 2 (1 + c)``, the sum of four squares
-  (threshold :data:`DEFAULT_THRESHOLD`, today's ``U2_MIN``).
+  ``d`` of ``2 d``, unless the operand has a threshold of its own), assumes the guard's accepted
+  side (``d > t``, ``|d| > t`` or ``x >= 0``) and analyses again, until no such operation is left.
+  A value is guarded once, however many operations it protects (``|mu|`` protects 16 in the
+  paper's control law), and what a guard implies downstream (``2 |mu| > 2 t``, ``sqrt(u2) >
+  sqrt(t)``, ``d^2 > t^2``) needs no guard of its own. On the paper's law this finds exactly the
+  two guards of the text pattern of ``hqsym.codegen._singular_guards``: ``|mu|`` (threshold
+  ``HQSYM_MU_MIN``, the runtime's, as the law outputs it as ``mu_norm``) and ``|u_t/|mu||^2 = 2 (1
+  + c)``, the sum of four squares (threshold :data:`DEFAULT_THRESHOLD`, today's ``U2_MIN``).
 * :func:`apply_guards` inserts each guard as IR operations: the test (``t < d``, ``t < |d|`` or
   ``0 <= x``), a safe value that every user of the guarded value reads instead (``fmax(d, t)``,
   ``copysign(fmax(|d|, t), d)``, ``(0 <= x) ? x : 0``: the same bits wherever the test passes,
@@ -248,8 +248,10 @@ def find_guards(ir: IR, boxes: Sequence[Sequence[Interval]], *,
         if kind == "div":
             k = _root(ir, an, k, set(given) | _named(ir, output_thresholds))
         if any(c[0] == k for c in chosen):
-            raise IRError(f"{ir.name}: value %{k} guarded and still hazardous (threshold "
-                          f"{[c[2] for c in chosen if c[0] == k][0]!r} below {near_zero!r}?)")
+            raise IRError(
+                f"{ir.name}: value %{k} guarded and still hazardous (threshold "
+                f"{[c[2] for c in chosen if c[0] == k][0]!r} below {near_zero!r}?)"
+            )
         iv = an.intervals[k]
         if kind == "sqrt":
             t, signed = 0.0, False
@@ -316,8 +318,8 @@ def apply_guards(ir: IR, guards: Sequence[Guard], flag_name: str = FLAG_OUTPUT) 
         remap[k] = safe
     if oks:
         ok_all = oks[0]
-        for o in oks[1:]:
-            ok_all = add(Op("and", (ok_all, o)))
+        for test in oks[1:]:
+            ok_all = add(Op("and", (ok_all, test)))
         flag = add(Op("not", (ok_all,)))
     else:
         ok_all, flag = -1, add(Const(0.0))
