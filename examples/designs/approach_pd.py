@@ -14,9 +14,10 @@ of four squares of quotients by it) does not see this division; the guard pass
 law returns its singular result, which the runtime rejects.
 
 This law is an example for the guard pass, not a recommended controller: ``Vbar0`` is the
-saturated PD's and Assumption 2 is not claimed for the scheduled gain.
+saturated PD's and Assumption 2 does not hold for the scheduled gain (``hqsym verify`` fails its
+``w0_nonnegative`` row, so ``generate`` refuses it without ``--no-verify``):
 
-    hqsym generate --design examples/designs/approach_pd.py --out approach_controller
+    hqsym generate --design examples/designs/approach_pd.py --out approach_controller --no-verify
 """
 
 import math
