@@ -210,6 +210,71 @@ def test_binary_inputs_refuse_types_and_bad_headers(tmp_path: Path, capsys, ext:
     assert capsys.readouterr().out.strip() == ",".join(output_columns())
 
 
+# The output schema as the README states it (section ``hqsym eval``, OUTPUT), written out here
+# rather than taken from the code: ``T omega_* zdot_* b1dot_* eta1 jump`` then the diagnostics
+# ``q0_*``, ``mu_*``, ``omega01_*``, ``DvR_i_j``, ``omega1_star_*``, ``mu_norm``, ``one_plus_c``.
+_XYZ = ("x", "y", "z")
+README_OUTPUT = (["T", *(f"omega_{a}" for a in _XYZ), *(f"zdot_{a}" for a in _XYZ),
+                  *(f"b1dot_{a}" for a in _XYZ), "eta1", "jump",
+                  *(f"q0_{a}" for a in "wxyz"), *(f"mu_{a}" for a in _XYZ),
+                  *(f"omega01_{a}" for a in _XYZ),
+                  *(f"DvR_{i}_{a}" for i in range(1, 10) for a in _XYZ),
+                  *(f"omega1_star_{a}" for a in _XYZ), "mu_norm", "one_plus_c"])  # fmt: skip
+
+
+def _empty_input(path: Path, kind: str) -> Path:
+    """An input of the full input schema and no row: a header-only CSV, a 0-row Parquet file, an
+    Arrow IPC file of no record batch and one of a single empty batch, an IPC stream of no batch."""
+    schema = pa.schema([(c, pa.int64() if c == "h" else pa.float64()) for c in INPUT_COLUMNS])
+    if kind == "csv":
+        path.write_text(HEADER + "\n")
+    elif kind == "parquet":
+        pq.write_table(schema.empty_table(), path)
+    elif kind in ("arrow-no-batch", "arrow-empty-batch"):
+        with pa.OSFile(str(path), "wb") as sink, pa.ipc.new_file(sink, schema) as w:
+            if kind == "arrow-empty-batch":
+                w.write_batch(pa.RecordBatch.from_pylist([], schema=schema))
+    else:  # an IPC stream of no batch
+        with pa.OSFile(str(path), "wb") as sink, pa.ipc.new_stream(sink, schema):
+            pass
+    return path
+
+
+@pytest.mark.parametrize("kind", ["csv", "parquet", "arrow-no-batch", "arrow-empty-batch",
+                                  "stream-no-batch"])  # fmt: skip
+def test_an_input_of_no_row_gives_an_empty_table_in_every_format(tmp_path: Path, capsys,
+                                                                 kind: str) -> None:  # fmt: skip
+    """Zero rows in, any format out: exit 0 and the whole output schema, no row (before: a
+    Parquet output was exit 3, "Row group size cannot be 0"). CSV: the header line alone;
+    Parquet and Arrow: the README's 54 columns, float64 except ``jump`` (int64)."""
+    ext = {"csv": ".csv", "parquet": ".parquet"}.get(kind, ".arrow")
+    src = _empty_input(tmp_path / f"in{ext}", kind)
+    assert len(README_OUTPUT) == 54
+    for out_ext in (".csv", ".parquet", ".arrow"):
+        for diag in (True, False):
+            names = README_OUTPUT if diag else README_OUTPUT[:12]
+            dst = tmp_path / f"out{out_ext}"
+            argv = ["eval", "--backend", "c", str(src), "-o", str(dst)]
+            assert main(argv + ([] if diag else ["--no-diagnostics"])) == 0, capsys.readouterr()
+            if out_ext == ".csv":
+                assert dst.read_text() == ",".join(names) + "\n"
+                continue
+            if out_ext == ".parquet":
+                pf = pq.ParquetFile(dst)
+                schema, rows = pf.schema_arrow, pf.metadata.num_rows
+            else:
+                with pa.ipc.open_file(dst) as reader:
+                    table = reader.read_all()
+                schema, rows = table.schema, table.num_rows
+            assert rows == 0 and schema.names == names, (kind, out_ext)
+            types = {n: str(t) for n, t in zip(schema.names, schema.types, strict=True)}
+            assert types == {n: "int64" if n == "jump" else "double" for n in names}
+            assert _read(dst).height == 0  # polars reads it too
+    assert main(["eval", str(src)]) == 0  # stdout: the header alone
+    assert capsys.readouterr().out == ",".join(README_OUTPUT) + "\n"
+    assert not list(tmp_path.glob(".*.part"))
+
+
 def test_unknown_extensions_and_arguments_before_any_work(
     tmp_path: Path, capsys, rng: np.random.Generator
 ) -> None:

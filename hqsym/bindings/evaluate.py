@@ -996,7 +996,9 @@ class _Writer:
 
             table = pa.concat_tables(self._pending)
             self._pending = []
-            self._table_writer(table.schema).write_table(table, row_group_size=table.num_rows)
+            writer = self._table_writer(table.schema)
+            if table.num_rows:  # (no rows: the schema alone, a file of no row group)
+                writer.write_table(table, row_group_size=table.num_rows)
 
     def _table_writer(self, schema: Any) -> Any:
         if self._arrow is None:
