@@ -1516,10 +1516,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         os.close(devnull)
         return 0
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # SIGINT; SIGTERM, SIGHUP in eval (tableio.Interrupted)
         _progress_done()
         print(f"hqsym {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return 128 + int(getattr(exc, "signum", 2))
     except OSError as exc:
         if exc.errno not in _USER_ERRNOS:
             raise

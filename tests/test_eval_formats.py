@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from decimal import Decimal
 from pathlib import Path
 
@@ -376,6 +378,56 @@ def test_a_failed_write_is_an_error_naming_the_output(
     assert ("<stdout>" if ext == "stdout" else str(out)) in lines[0] and "cannot write" in lines[0]
     assert ext == "stdout" or not out.exists()
     assert not list(tmp_path.glob(".*.part"))
+
+
+_SLOW = """
+import sys, time
+from hqsym import evaluate
+law = evaluate.evaluate_batch
+def slow(*args, **kwargs):  # 0.2 s a chunk: the run lasts seconds, its output part-written
+    time.sleep(0.2)
+    return law(*args, **kwargs)
+evaluate.evaluate_batch = slow
+evaluate.CHUNK_BYTES = 100_000
+evaluate.PARQUET_ROW_GROUP = 200
+from hqsym.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+@pytest.mark.parametrize("ext", [".csv", ".parquet"])
+def test_a_signal_leaves_no_temporary_file_and_the_previous_output(
+    tmp_path: Path, rng: np.random.Generator, sig: signal.Signals, ext: str
+) -> None:
+    """SIGTERM, SIGHUP (and SIGINT) while eval is writing: the process ends with ``128 + sig``
+    and one line, the ``.FILE.*.part`` it was writing is gone, and the previous FILE is
+    byte-identical (before: SIGTERM and SIGHUP killed it with the multi-MB part left behind)."""
+    src = _write_csv(tmp_path / "in.csv", _inputs(rng, 3_000))  # about 30 chunks
+    out = tmp_path / f"out{ext}"
+    previous = b"the previous output\n" * 1000
+    out.write_bytes(previous)
+    proc = subprocess.Popen([sys.executable, "-c", _SLOW, "eval", "--backend", "c", str(src),
+                             "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        parts: list[Path] = []
+        while time.monotonic() < deadline and proc.poll() is None:
+            parts = list(tmp_path.glob(f".{out.name}.*.part"))
+            if parts and parts[0].stat().st_size > 0:  # rows are being written
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None and parts, "eval ended before the signal"
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + sig, (proc.returncode, err)
+    assert err.strip().splitlines() == ["hqsym eval: interrupted"], err
+    assert not list(tmp_path.glob(".*.part"))
+    assert out.read_bytes() == previous
 
 
 _PEAK = """

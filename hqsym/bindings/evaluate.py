@@ -1282,8 +1282,25 @@ def eval_path(
     (:class:`hqsym.tableio.OutputError` names the file). An ``output`` that is ``input`` itself
     (same device and inode), or a standard output that is, is refused with
     :class:`hqsym.tableio.SameFileError` before anything is read. ``progress`` is called with the
-    bytes of ``input`` read so far after each read (on the reading thread).
+    bytes of ``input`` read so far after each read (on the reading thread). A SIGTERM or SIGHUP
+    raises :class:`hqsym.tableio.Interrupted` (a :class:`KeyboardInterrupt`, as SIGINT does) and
+    the run stops as after an error: no file, or the previous ``output`` untouched.
     """
+    with tableio.interruptible():  # a SIGTERM or SIGHUP cleans up as a SIGINT does
+        return _eval_path(input, output, params, backend, design, diagnostics, stdout, progress)
+
+
+def _eval_path(
+    input: str | Path,
+    output: str | Path | None,
+    params: Params,
+    backend: str,
+    design: Design | None,
+    diagnostics: bool,
+    stdout: ByteSink | None,
+    progress: Callable[[int], None] | None,
+) -> int:
+    """:func:`eval_path`, its signals handled by the caller."""
     in_fmt = tableio.format_of(input)
     out_fmt = tableio.format_of(output) if output is not None else "csv"
     if output is not None and tableio.same_file(input, output):

@@ -4,7 +4,9 @@ file's extension, and every output file written atomically with each write check
 :class:`AtomicFile` writes into a temporary file in the destination's folder and renames it over
 the destination only once everything is written and synced: a failed or interrupted run leaves the
 previous file (or none), never a truncated one. A write that fails (a full disk, a file size limit)
-raises :class:`OutputError`, whose message names the destination.
+raises :class:`OutputError`, whose message names the destination. :func:`interruptible` turns a
+SIGTERM or SIGHUP into :class:`Interrupted` (a :class:`KeyboardInterrupt`, as SIGINT is), so that
+the same clean-up runs for them: a terminated run leaves no temporary file either.
 
 ``hqsym simulate`` and ``hqsym study`` choose their tables' format with :func:`writing` (the
 command line's ``--format``); :func:`hqsym.sim.save_results` and the studies' writers follow it.
@@ -16,7 +18,9 @@ import contextlib
 import contextvars
 import io
 import os
+import signal
 import tempfile
+import threading
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -28,11 +32,13 @@ __all__ = [
     "FORMATS",
     "AtomicFile",
     "FormatError",
+    "Interrupted",
     "OutputError",
     "SameFileError",
     "TableFormat",
     "current_format",
     "format_of",
+    "interruptible",
     "replacing",
     "same_file",
     "same_file_fd",
@@ -66,6 +72,48 @@ class OutputError(Exception):
                  outcome: str = "nothing was written there") -> None:  # fmt: skip
         super().__init__(f"{path}: cannot write it ({reason}); {outcome}")
         self.path = Path(path)
+
+
+class Interrupted(KeyboardInterrupt):
+    """A SIGTERM or SIGHUP received within :func:`interruptible`; ``signum`` is the signal's
+    number (the command line exits with ``128 + signum``, as a shell reports a death by it)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"{signal.Signals(signum).name} received")
+        self.signum = signum
+
+
+INTERRUPTING: tuple[signal.Signals, ...] = (signal.SIGTERM, signal.SIGHUP)
+"""The signals :func:`interruptible` raises :class:`Interrupted` for (SIGINT already raises
+:class:`KeyboardInterrupt`)."""
+
+
+@contextlib.contextmanager
+def interruptible() -> Iterator[None]:
+    """Within the block, a SIGTERM or SIGHUP raises :class:`Interrupted` in the main thread, once
+    (a second one, during the clean-up, is ignored), so that every ``finally`` and ``with`` runs:
+    an :class:`AtomicFile` removes its temporary file, the previous file stays as it was. A signal
+    that is ignored (``nohup``) stays ignored; the previous handlers come back after the block.
+    Outside the main thread (where Python cannot install handlers) the block runs unchanged."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    raised: list[int] = []
+
+    def handler(signum: int, frame: object) -> None:
+        if not raised:
+            raised.append(signum)
+            raise Interrupted(signum)
+
+    previous: dict[signal.Signals, Any] = {}
+    try:
+        for sig in INTERRUPTING:
+            if signal.getsignal(sig) is not signal.SIG_IGN:
+                previous[sig] = signal.signal(sig, handler)
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def format_of(path: str | Path) -> TableFormat:
@@ -188,6 +236,7 @@ class AtomicFile:
         if self._fd is None:
             raise ValueError(f"{self.path}: already committed or aborted")
         fd, self._fd = self._fd, None
+        renamed = False
         try:
             size = os.fstat(fd).st_size
             if size != self.written:
@@ -197,19 +246,23 @@ class AtomicFile:
             os.close(fd)
             fd = -1
             os.replace(self.tmp, self.path)
-        except OSError as exc:
+            renamed = True
+        except BaseException as exc:  # an OSError, or an interrupt: no temporary file is left
             if fd >= 0:
                 os.close(fd)
-            self.tmp.unlink(missing_ok=True)
-            raise OutputError(self.path, _reason(exc)) from None
+            if not renamed:
+                self.tmp.unlink(missing_ok=True)
+            if isinstance(exc, OSError):
+                raise OutputError(self.path, _reason(exc)) from None
+            raise
         return self.path
 
     def abort(self) -> None:
-        """Close and remove the temporary file (nothing is written at :attr:`path`)."""
+        """Remove and close the temporary file (nothing is written at :attr:`path`)."""
+        self.tmp.unlink(missing_ok=True)  # first: an interrupt during the close leaves no file
         if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
-        self.tmp.unlink(missing_ok=True)
+            fd, self._fd = self._fd, None
+            os.close(fd)
 
     def __enter__(self) -> AtomicFile:
         return self
