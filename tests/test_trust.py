@@ -3,6 +3,7 @@ write where it was not asked to, or generate C that its own float32 runtime reje
 
 from __future__ import annotations
 
+import hashlib
 import os
 import subprocess
 import sys
@@ -331,6 +332,65 @@ def test_a_poisoned_cache_is_regenerated_and_rebuilt(tmp_path: Path) -> None:
     Path(lib).write_bytes(Path(lib).read_bytes()[:1000])  # truncated
     assert _poison_run(tmp_path, design)[2] == thrust
     assert Path(lib).stat().st_size > 1000
+
+
+def _eval_c(tmp_path: Path, src: Path) -> subprocess.CompletedProcess[str]:
+    """``hqsym eval --backend c SRC`` in a fresh process, the build cache in ``tmp_path``."""
+    env = dict(os.environ, HQSYM_BUILD_DIR=str(tmp_path / "cache"))
+    return subprocess.run([sys.executable, "-m", "hqsym.cli", "eval", "--backend", "c",
+                           str(src)], capture_output=True, text=True, env=env)  # fmt: skip
+
+
+def _reseal(lib: Path, data: bytes) -> None:
+    """Write ``data`` as the cached library and its seal (its sha256) to match, as a corrupted
+    cache or an attacker would."""
+    lib.write_bytes(data)
+    Path(f"{lib}.sha256").write_text(hashlib.sha256(data).hexdigest() + "\n")
+
+
+def _elf_problem(data: bytes) -> str | None:
+    try:
+        from hqsym.runtime import elf_problem
+    except ImportError:  # (before the check existed: the end-to-end part alone)
+        return None
+    return elf_problem(data)
+
+
+def test_a_truncated_library_whose_seal_matches_is_rebuilt(
+    tmp_path: Path, rng: np.random.Generator
+) -> None:
+    """A cached runtime cut short (half of it; just short of its end) with its seal rewritten to
+    the cut file's sha256, and one whose ELF header names another machine: each is found before
+    the loader maps it, rebuilt, and eval's output is the same bytes (before: the cut library was
+    mapped and the process died of SIGBUS, exit 135, nothing on stderr)."""
+    from hqsym.evaluate import INPUT_COLUMNS
+    from tests.conftest import random_law_inputs
+
+    src = tmp_path / "in.csv"
+    table = np.hstack(random_law_inputs(rng, 20))
+    src.write_text(",".join(INPUT_COLUMNS) + "\n"
+                   + "".join(",".join(map(repr, r)) + "\n" for r in table.tolist()))  # fmt: skip
+    first = _eval_c(tmp_path, src)
+    assert first.returncode == 0 and first.stdout.count("\n") == 21, first.stderr
+    (lib,) = (tmp_path / "cache").glob("libhqsym-*.so")
+    whole = lib.read_bytes()
+    assert _elf_problem(whole) is None
+    other_machine = whole[:18] + (40).to_bytes(2, "little") + whole[20:]  # EM_ARM
+    assert _elf_problem(other_machine) is None  # whole: the loader refuses it, then a rebuild
+    for data in (whole[: len(whole) // 2], whole[:-100], other_machine):
+        _reseal(lib, data)
+        again = _eval_c(tmp_path, src)
+        assert again.returncode == 0, (again.returncode, again.stderr)  # no signal, no error
+        assert again.stdout == first.stdout
+        rebuilt = lib.read_bytes()  # rebuilt and sealed anew
+        assert len(rebuilt) == len(whole) and _elf_problem(rebuilt) is None
+        assert Path(f"{lib}.sha256").read_text().strip() == hashlib.sha256(rebuilt).hexdigest()
+    # every cut of the file is refused by the check (a stride of 61 bytes, and the last bytes)
+    from hqsym.runtime import elf_problem
+
+    cuts = [*range(0, len(whole), 61), *range(len(whole) - 64, len(whole))]
+    assert [n for n in cuts if elf_problem(whole[:n]) is None] == []
+    assert "truncated" in str(elf_problem(whole[:-100]))
 
 
 def test_the_casadi_prefix_is_refused(tmp_path: Path) -> None:

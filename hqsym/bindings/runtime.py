@@ -4,8 +4,12 @@
 paper's design, else a folder generated into the cache, keyed by the design hash) together with
 hqsym's batch simulator and Lee baseline, renamed to the design's prefix, into a shared library
 (double or float32). Builds are cached by a hash of every source, the flags and the compiler, so
-an up-to-date build is reused. It works from a source checkout and from an installed wheel, which
-carries the C sources (``hqsym/_csrc``). :class:`CController` wraps ``<prefix>_init /
+an up-to-date build is reused, once it passes :func:`cached_library_problem`: the library's sha256
+is the one its seal (``lib*.so.sha256``) recorded, and it is a whole ELF shared library
+(:func:`elf_problem`: a truncated file, even with a seal rewritten to match, is rebuilt, never
+mapped: the loader would kill the process with SIGBUS). A library the loader still refuses is
+rebuilt once; then it is an error. It works from a source checkout and from an installed wheel,
+which carries the C sources (``hqsym/_csrc``). :class:`CController` wraps ``<prefix>_init /
 <prefix>_update`` with numpy in and out, mirroring :class:`hqsym.step.ReferenceController`.
 """
 
@@ -18,7 +22,9 @@ import hashlib
 import math
 import os
 import shutil
+import struct
 import subprocess
+import sys
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -51,10 +57,12 @@ __all__ = [
     "Variant",
     "build_library",
     "CacheError",
+    "cached_library_problem",
     "cache_dir",
     "compile_cached",
     "compiler",
     "design_dir",
+    "elf_problem",
     "law_eval",
     "load_library",
     "source_dirs",
@@ -239,12 +247,86 @@ def compile_cached(
     out_dir = cache_dir()
     out = out_dir / f"lib{stem}-{key.hexdigest()[:16]}.so"
     seal = out.with_name(out.name + ".sha256")
-    if out.is_file() and seal.is_file():
-        if hashlib.sha256(out.read_bytes()).hexdigest() == seal.read_text().strip():
-            return out
-    # missing, truncated or corrupt (its sha256 no longer the one recorded at build): rebuild
+    if cached_library_problem(out, seal) is None:
+        return out
+    # missing, truncated or corrupt (its sha256 no longer the one recorded at build, or the
+    # file no longer a whole shared library, whatever its seal says): rebuild
     with _cache_writes(out_dir):
-        return _compile_into(out, seal, cc, staged, flags, args, what)
+        built = _compile_into(out, seal, cc, staged, flags, args, what)
+    problem = cached_library_problem(built, seal)
+    if problem is not None:  # the compiler's own output: never mapped
+        raise RuntimeError(f"hqsym: building {what}: {problem}")
+    return built
+
+
+def cached_library_problem(lib: Path, seal: Path) -> str | None:
+    """Why the cached library ``lib`` must not be loaded (missing, its seal missing or another
+    file's sha256, not a whole shared library: :func:`elf_problem`), or ``None`` when it may be.
+    The library is read once: the seal and the structure are checked on the same bytes."""
+    try:
+        data = lib.read_bytes()
+        recorded = seal.read_text(encoding="ascii", errors="replace").strip()
+    except OSError as exc:
+        return f"{exc.filename}: {exc.strerror or exc}"
+    if hashlib.sha256(data).hexdigest() != recorded:
+        return f"{lib}: its sha256 is not the one its seal recorded"
+    problem = elf_problem(data)
+    return None if problem is None else f"{lib}: {problem}"
+
+
+_ELF_CLASSES = {1: ("I", 52, 32, 40), 2: ("Q", 64, 56, 64)}
+"""ELF class -> (address word, header size, program header size, section header size)."""
+_PT_LOAD, _PT_DYNAMIC, _SHT_NOBITS, _ET_DYN = 1, 2, 8, 3
+
+
+def elf_problem(data: bytes) -> str | None:
+    """Why ``data`` is not a whole ELF shared library (``None`` when it is): the header, the
+    program and section header tables within the file, every segment's and every section's bytes
+    within the file, a loadable segment and a dynamic one. A truncated library (a full disk, an
+    interrupted copy) whose seal was rewritten to match would otherwise be mapped by the dynamic
+    loader and kill the process with SIGBUS on the first page beyond the end. On a platform whose
+    libraries are not ELF (macOS) nothing is checked beyond the seal."""
+    if sys.platform == "darwin" or sys.platform.startswith("win"):
+        return None
+    size = len(data)
+    if size < 16 or data[:4] != b"\x7fELF":
+        return "not an ELF file"
+    cls, order = data[4], data[5]
+    if cls not in _ELF_CLASSES or order not in (1, 2):
+        return f"an ELF file of unknown class {cls} or byte order {order}"
+    word, ehsize, phsize, shsize = _ELF_CLASSES[cls]
+    end = "<" if order == 1 else ">"
+    if size < ehsize:
+        return f"truncated: {size} bytes, shorter than its ELF header"
+    e_type = struct.unpack_from(end + "H", data, 16)[0]
+    phoff, shoff = struct.unpack_from(f"{end}{word}{word}", data, 32 if cls == 2 else 28)
+    ph_ent, ph_num, sh_ent, sh_num = struct.unpack_from(end + "HHHH", data, ehsize - 10)
+    if e_type != _ET_DYN:
+        return f"not a shared library (ELF type {e_type})"
+    if ph_num == 0 or ph_ent != phsize or phoff + ph_num * ph_ent > size:
+        return f"truncated or corrupt: the program headers end beyond its {size} bytes"
+    if sh_num and (sh_ent != shsize or shoff + sh_num * sh_ent > size):
+        return f"truncated or corrupt: the section headers end beyond its {size} bytes"
+    kinds = set()
+    for i in range(ph_num):
+        at = phoff + i * ph_ent
+        p_type = struct.unpack_from(end + "I", data, at)[0]
+        p_offset, p_filesz = (struct.unpack_from(end + word, data, at + k)[0]
+                              for k in ((8, 32) if cls == 2 else (4, 16)))  # fmt: skip
+        if p_offset + p_filesz > size:
+            return (f"truncated: segment {i} (type {p_type}) ends at byte {p_offset + p_filesz}, "
+                    f"beyond its {size} bytes")  # fmt: skip
+        kinds.add(p_type)
+    if not {_PT_LOAD, _PT_DYNAMIC} <= kinds:
+        return "corrupt: no loadable or no dynamic segment"
+    for i in range(sh_num):
+        at = shoff + i * sh_ent
+        sh_type = struct.unpack_from(end + "I", data, at + 4)[0]
+        off, length = struct.unpack_from(end + word + word, data, at + (24 if cls == 2 else 16))
+        if sh_type != _SHT_NOBITS and off + length > size:
+            return (f"truncated: section {i} ends at byte {off + length}, beyond its {size} "
+                    "bytes")  # fmt: skip
+    return None
 
 
 def _compile_into(
@@ -351,7 +433,15 @@ class _Lib:
         self.real: Any = ctypes.c_float if variant == "float32" else ctypes.c_double
         self.np_real = np.float32 if variant == "float32" else np.float64
         self.path = build_library(variant, design=design)
-        self.dll = ctypes.CDLL(str(self.path))
+        try:
+            self.dll = ctypes.CDLL(str(self.path))
+        except OSError:  # a whole, sealed ELF file the loader still refuses: rebuild it once
+            Path(str(self.path) + ".sha256").unlink(missing_ok=True)
+            self.path = build_library(variant, design=design)
+            try:
+                self.dll = ctypes.CDLL(str(self.path))
+            except OSError as exc:
+                raise RuntimeError(f"hqsym: cannot load {self.path} ({exc})") from None
         self.c = _Prefixed(self.dll, design.prefix, variant == "float32")
         self.s = _structs(self.real, design.param_names)
         self.suffix = _SUFFIX[variant]
