@@ -236,6 +236,83 @@ def _checked(data: np.ndarray) -> LawBatch | None:
     return LawBatch(data[:, :19], data[:, 19:29], data[:, 29:36])
 
 
+@dataclass(frozen=True)
+class _Columns:
+    """A chunk's inputs as they come from a table: one contiguous float64 column per input
+    (:data:`INPUT_COLUMNS` order), checked, quaternions normalised. The law reads the columns as
+    they are (no transposition); :attr:`ref`, :attr:`meas`, :attr:`state` give the row layout."""
+
+    cols: tuple[np.ndarray, ...]
+    n: int
+
+    @classmethod
+    def of(cls, batch: LawBatch) -> _Columns:
+        """The columns of a checked ``batch``."""
+        data = np.hstack([batch.ref, batch.meas, batch.state])
+        return cls(tuple(np.ascontiguousarray(data[:, k]) for k in range(data.shape[1])), batch.n)
+
+    def batch(self) -> LawBatch:
+        """The rows, as :class:`LawBatch`."""
+        data = np.column_stack(self.cols) if self.n else np.zeros((0, len(INPUT_COLUMNS)))
+        return LawBatch(data[:, :19], data[:, 19:29], data[:, 29:36])
+
+    @property
+    def ref(self) -> np.ndarray:
+        """``(N, 19)``."""
+        return self.batch().ref
+
+    @property
+    def meas(self) -> np.ndarray:
+        """``(N, 10)``."""
+        return self.batch().meas
+
+    @property
+    def state(self) -> np.ndarray:
+        """``(N, 7)``."""
+        return self.batch().state
+
+
+def _unit_columns(q: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """:func:`_unit_rows` on a quaternion held as four columns, bit for bit: the largest
+    magnitude scales each entry, then the squares are summed in the order numpy sums a row of four
+    (``((s0^2 + s1^2) + s2^2) + s3^2``) and each entry divided by the root."""
+    scale = np.maximum(np.maximum(np.abs(q[0]), np.abs(q[1])),
+                       np.maximum(np.abs(q[2]), np.abs(q[3])))  # fmt: skip
+    s = [c / scale for c in q]
+    total = s[0] * s[0]
+    for c in s[1:]:
+        total += c * c
+    root = np.sqrt(total)
+    return [c / root for c in s]
+
+
+def _checked_columns(cols: Sequence[np.ndarray]) -> _Columns | None:
+    """The 36 input columns ``cols`` (float64, :data:`INPUT_COLUMNS` order, as read) as a chunk,
+    quaternions normalised, when every check of :func:`parse_csv` passes (the checks of
+    :func:`_checked`, column by column: a NaN or an infinity fails a bound, ``h`` or the
+    finiteness of a quaternion); ``None`` otherwise (the caller then finds the failing row)."""
+    n = len(cols[0])
+    if n == 0:
+        return _Columns(tuple(np.zeros(0) for _ in cols), 0)
+    with np.errstate(invalid="ignore"):
+        for k, bound, _ in _BOUND_AT:
+            for c in cols[k : k + 3]:
+                if not (c.max() <= bound and c.min() >= -bound):  # (False for a NaN)
+                    return None
+        h = cols[_H]
+        if not bool(np.all((h == 1.0) | (h == -1.0))):
+            return None
+        out = list(cols)
+        for k in (_QD, _Q):
+            q = cols[k : k + 4]
+            if not all(math.isfinite(c.max()) and math.isfinite(c.min()) for c in q):
+                return None
+            if not bool(np.all((q[0] != 0) | (q[1] != 0) | (q[2] != 0) | (q[3] != 0))):
+                return None
+            out[k : k + 4] = _unit_columns(q)
+    return _Columns(tuple(out), n)
+
+
 _LINE_END = re.compile(r"\r\n|\r|\n")
 """A line end as the csv module reads one."""
 
@@ -428,25 +505,118 @@ def evaluate_batch(
     d = design if design is not None else default_design()
     res = BACKENDS[backend](batch, params, d, diagnostics) if batch.n else {}
     if batch.n:  # the checks on whole arrays; the first failing row is reported
-        with np.errstate(invalid="ignore"):
-            free_fall = ~(res["mu_norm"][:, 0] > MU_MIN)
-            reversal = ~(res["one_plus_c"][:, 0] > ONE_PLUS_C_MIN)
-        bad = {name: ~np.all(np.isfinite(arr), axis=1) for name, arr in res.items()}
-        any_bad = free_fall | reversal | np.logical_or.reduce(list(bad.values()))
-        if np.any(any_bad):
-            r = int(np.argmax(any_bad))
-            if free_fall[r]:
-                raise InputError(r + 1 + row_offset, "ad_*,z_*,p_*,v_*",
-                                 "law undefined: |mu| = 0 (commanded free fall)")  # fmt: skip
-            if reversal[r]:
-                raise InputError(r + 1 + row_offset, "qd_*,ad_*", "law undefined: c = -1 "
-                                 "(thrust reversal, R(qd) e3 = mu/|mu|)")  # fmt: skip
-            name = next(k for k, v in bad.items() if v[r])
-            raise InputError(r + 1 + row_offset, name, "law output is not finite")
+        _check_results(res, row_offset)
     if batch.n:
         h = batch.state[:, 3]
         res["jump"] = (h * res["eta1"][:, 0] <= -params.delta).astype(float)[:, None]
     return res
+
+
+def _check_results(res: dict[str, np.ndarray], row_offset: int) -> None:
+    """The law defined (``|mu| > MU_MIN``, ``1 + c > ONE_PLUS_C_MIN``) and every output of
+    ``res`` (name -> ``(N, size)``) finite on every row; else :class:`InputError` names the
+    first failing row (after ``row_offset``) and what failed."""
+    with np.errstate(invalid="ignore"):
+        free_fall = ~(res["mu_norm"][:, 0] > MU_MIN)
+        reversal = ~(res["one_plus_c"][:, 0] > ONE_PLUS_C_MIN)
+    bad = {name: ~np.all(np.isfinite(arr), axis=1) for name, arr in res.items()}
+    any_bad = free_fall | reversal | np.logical_or.reduce(list(bad.values()))
+    if np.any(any_bad):
+        r = int(np.argmax(any_bad))
+        if free_fall[r]:
+            raise InputError(r + 1 + row_offset, "ad_*,z_*,p_*,v_*",
+                             "law undefined: |mu| = 0 (commanded free fall)")  # fmt: skip
+        if reversal[r]:
+            raise InputError(r + 1 + row_offset, "qd_*,ad_*", "law undefined: c = -1 "
+                             "(thrust reversal, R(qd) e3 = mu/|mu|)")  # fmt: skip
+        name = next(k for k, v in bad.items() if v[r])
+        raise InputError(r + 1 + row_offset, name, "law output is not finite")
+
+
+_LAW_NAMES = (("T", 1), ("omega", 3), ("zdot", 3), ("b1dot", 3), ("eta1", 1), ("mu_norm", 1),
+              ("one_plus_c", 1))  # fmt: skip
+"""The rows of :func:`hqsym.runtime.law_eval_columns`'s block from the law, by output."""
+
+
+def _block_rows(diagnostics: bool) -> list[int | None]:
+    """For each of :func:`output_columns`, its row in a
+    :func:`hqsym.runtime.law_eval_columns` block (``None``: ``jump``, computed here)."""
+    from hqsym.bindings.runtime import N_LAW_OUT
+
+    rows: list[int | None] = [*range(11), None]
+    if diagnostics:
+        d = N_LAW_OUT  # q0, mu, omega01; DvR (column-major 9x3) as DvR_i_j; omega1_star
+        rows += [*range(d, d + 10), *(d + 10 + j * 9 + i for i in range(9) for j in range(3)),
+                 *range(d + 37, d + 40), 11, 12]  # fmt: skip
+    return rows
+
+
+def _results_of_block(block: np.ndarray, diagnostics: bool) -> dict[str, np.ndarray]:
+    """A :func:`hqsym.runtime.law_eval_columns` block as :func:`hqsym.runtime.law_eval`'s
+    results (name -> ``(N, size)``; only to find a failing row)."""
+    groups = list(_LAW_NAMES)
+    if diagnostics:
+        groups += [(name, r * c) for name, (r, c), _ in DIAGNOSTIC_OUTPUTS[:5]]
+    res, at = {}, 0
+    for name, size in groups:
+        res[name] = block[at : at + size].T
+        at += size
+    return res
+
+
+@dataclass(frozen=True)
+class _Out:
+    """The output columns of a chunk (:func:`output_columns`; each a 1-D array, ``jump`` int64),
+    views of the law's block: written as they are (Arrow, Parquet) or formatted (CSV)."""
+
+    names: tuple[str, ...]
+    cols: list[np.ndarray]
+
+    def arrow(self) -> Any:
+        """As a pyarrow table (no copy)."""
+        import pyarrow as pa
+
+        return pa.Table.from_arrays([pa.array(c) for c in self.cols], names=list(self.names))
+
+    def frame(self) -> pl.DataFrame:
+        """As a polars frame (no copy)."""
+        import polars as pl
+
+        return pl.DataFrame([pl.Series(n, c) for n, c in zip(self.names, self.cols, strict=True)])
+
+
+def _evaluate_columns(
+    chunk: _Columns,
+    params: Params,
+    backend: str,
+    design: Design | None,
+    row_offset: int,
+    diagnostics: bool,
+) -> _Out:
+    """:func:`evaluate_batch` on a chunk of columns, its output as columns: for the C backends one
+    C call on the columns as they are (:func:`hqsym.runtime.law_eval_columns`), the checks on the
+    block at once (a failing row is found as :func:`evaluate_batch` finds it); the symbolic
+    backend through :func:`evaluate_batch`."""
+    names = output_columns(diagnostics)
+    if backend == "symbolic":
+        res = evaluate_batch(chunk.batch(), params, backend, design, row_offset, diagnostics)
+        arr = _output_columns_array(res, chunk.n, diagnostics)
+        cols = list(arr)
+        cols[_JUMP] = arr[_JUMP].astype(np.int64)
+        return _Out(names, cols)
+    from hqsym.bindings.runtime import law_eval_columns
+
+    variant = "float32" if backend == "c-f32" else "double"
+    d = design if design is not None else default_design()
+    block = law_eval_columns(chunk.cols, params, variant, d, diagnostics)  # type: ignore[arg-type]
+    with np.errstate(invalid="ignore"):
+        ok = (math.isfinite(block.max()) and math.isfinite(block.min())
+              and block[11].min() > MU_MIN and block[12].min() > ONE_PLUS_C_MIN)  # fmt: skip
+    if not ok:
+        _check_results(_results_of_block(block, diagnostics), row_offset)
+        raise AssertionError("a chunk failed a check, but no row does")  # pragma: no cover
+    jump = (chunk.cols[_H] * block[10] <= -params.delta).astype(np.int64)
+    return _Out(names, [jump if r is None else block[r] for r in _block_rows(diagnostics)])
 
 
 def output_columns(diagnostics: bool = True) -> tuple[str, ...]:
@@ -619,9 +789,9 @@ _BLANK_LINE = re.compile(rb"(?m)^\r?\n")
 """An empty line (the exact parser skips it without a row number)."""
 
 
-def _fast_csv(data: bytes, at: int, layout: _CsvLayout) -> LawBatch | None:
+def _fast_csv(data: bytes, at: int, layout: _CsvLayout) -> _Columns | None:
     """The data lines ``data`` (whole lines; found at offset ``at`` of the file) read by polars
-    and checked on whole arrays (:func:`_checked`); ``None`` when anything is unusual or wrong
+    and checked on whole columns (:func:`_checked_columns`); ``None`` when anything is unusual or wrong
     (:func:`parse_csv` then reads the same text). Raises :class:`EncodingError` for bytes that
     are not UTF-8, as the exact path would.
 
@@ -644,10 +814,29 @@ def _fast_csv(data: bytes, at: int, layout: _CsvLayout) -> LawBatch | None:
     return batch
 
 
-def _polars_batch(data: bytes, layout: _CsvLayout) -> LawBatch | None:
+def _polars_batch(data: bytes, layout: _CsvLayout) -> _Columns | None:
     """``data`` read by polars and checked (:func:`_fast_csv`), or ``None``."""
-    values = _polars_values(data, layout)
-    return _checked(values) if values is not None else None
+    cols = _polars_columns(data, layout)
+    return _checked_columns(cols) if cols is not None else None
+
+
+def _polars_columns(data: bytes, layout: _CsvLayout) -> list[np.ndarray] | None:
+    """The numbers of the lines ``data`` (no header; ``layout``'s columns, in its order) read by
+    polars, one float64 column each (NaN for an empty or missing cell), or ``None`` when polars
+    cannot read them (a cell that is not a number, an extra cell, ...)."""
+    import polars as pl
+
+    if not data:
+        return [np.zeros(0) for _ in layout.order]
+    try:
+        # every column, the ignored ones as text: with a projection polars would not notice an
+        # extra cell after the last column it reads
+        frame = pl.read_csv(data, has_header=False, schema=layout.schema, quote_char=None,
+                            raise_if_empty=False)  # fmt: skip
+    except pl.exceptions.PolarsError:
+        return None
+    cols = [frame.get_column(c).to_numpy() for c in layout.order]
+    return cols if all(c.dtype == np.float64 for c in cols) else None
 
 
 def _polars_values(data: bytes, layout: _CsvLayout) -> np.ndarray | None:
@@ -738,7 +927,7 @@ def _read_header(src: BinaryIO, block: int) -> tuple[bytes, bytes]:
             raise InputError(0, "-", f"header line longer than {MAX_LINE_BYTES:,} bytes")
 
 
-_Chunk = tuple[int, LawBatch]
+_Chunk = tuple[int, _Columns]
 """The rows before a batch in the file, and the batch."""
 
 
@@ -769,7 +958,7 @@ def _csv_chunks(
         if data:
             batch = _fast_csv(data, at, layout)
             if batch is None:
-                batch = parse_csv(header + _decode(data, at), row_offset=offset)
+                batch = _Columns.of(parse_csv(header + _decode(data, at), row_offset=offset))
             yield offset, batch
             offset += batch.n
             at += len(data)
@@ -831,16 +1020,15 @@ def _array_error(data: np.ndarray, columns: list[Any], r: int, row: int) -> Inpu
     raise AssertionError(f"row {row}: flagged, but every check passes")  # pragma: no cover
 
 
-def _table_batch(batch: Any, offset: int) -> LawBatch:
-    """The input columns of a pyarrow record batch as a checked batch; :class:`InputError` names
-    the first bad row (``offset`` rows before it) and column."""
+def _table_batch(batch: Any, offset: int) -> _Columns:
+    """The input columns of a pyarrow record batch (or table) as a checked chunk of columns;
+    :class:`InputError` names the first bad row (``offset`` rows before it) and column."""
     columns = [batch.column(name) for name in INPUT_COLUMNS]
-    data = np.empty((batch.num_rows, len(INPUT_COLUMNS)))
-    for k, column in enumerate(columns):
-        data[:, k] = _column_values(column)
-    checked = _checked(data.copy())
+    values = [_column_values(column) for column in columns]  # (float64 without nulls: no copy)
+    checked = _checked_columns(values)
     if checked is not None:
         return checked
+    data = np.column_stack(values)
     with np.errstate(invalid="ignore"):
         bad = ~np.all(np.isfinite(data), axis=1)
         for k, bound, _ in _BOUND_AT:
@@ -971,9 +1159,12 @@ class _Writer:
         self._gate = _Gate(sink)
         self._pending: list[Any] = []
 
-    def prepare(self, frame: pl.DataFrame) -> Any:
-        """The rows of ``frame`` ready to write: CSV lines, or an Arrow table."""
-        return _csv_bytes(frame) if self.fmt == "csv" else frame.to_arrow()
+    def prepare(self, out: _Out | pl.DataFrame) -> Any:
+        """The rows of ``out`` (or of a frame of :func:`output_frame`) ready to write: CSV lines,
+        or an Arrow table."""
+        if isinstance(out, _Out):
+            return _csv_bytes(out.frame()) if self.fmt == "csv" else out.arrow()
+        return _csv_bytes(out) if self.fmt == "csv" else out.to_arrow()
 
     def emit(self, prepared: Any) -> None:
         """Write what :meth:`prepare` made (the header or schema before the first)."""
@@ -1008,7 +1199,9 @@ class _Writer:
             if self.fmt == "parquet":
                 import pyarrow.parquet as pq
 
-                self._arrow = pq.ParquetWriter(out, schema)
+                # no dictionary for the floats (outputs of the law rarely repeat: it costs more
+                # than the rest of the write and is dropped), run-length for jump's 0 and 1
+                self._arrow = pq.ParquetWriter(out, schema, use_dictionary=["jump"])
             else:
                 self._arrow = pa.ipc.new_file(out, schema)
         return self._arrow
@@ -1045,7 +1238,7 @@ FORMAT_THREADS = max(1, min(4, os.cpu_count() or 1))
 
 def _pipeline(
     chunks: Iterator[_Chunk],
-    law: Callable[[int, LawBatch], pl.DataFrame],
+    law: Callable[[int, _Columns], _Out],
     writer: _Writer,
     depth: int = 2,
 ) -> int:
@@ -1189,10 +1382,8 @@ def eval_file(
     else:
         chunks = _table_chunks(src, input_format)
 
-    def law(offset: int, batch: LawBatch) -> pl.DataFrame:
-        res = evaluate_batch(batch, params, backend=backend, design=design, row_offset=offset,
-                             diagnostics=diagnostics)  # fmt: skip
-        return output_frame(res, batch.n, diagnostics)
+    def law(offset: int, chunk: _Columns) -> _Out:
+        return _evaluate_columns(chunk, params, backend, design, offset, diagnostics)
 
     return _pipeline(chunks, law, _Writer(dst, output_format, diagnostics))
 

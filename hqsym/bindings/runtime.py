@@ -26,7 +26,7 @@ import struct
 import subprocess
 import sys
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -64,6 +64,7 @@ __all__ = [
     "design_dir",
     "elf_problem",
     "law_eval",
+    "law_eval_columns",
     "load_library",
     "source_dirs",
 ]
@@ -515,6 +516,9 @@ class _Lib:
         self.c.lee_update_torque.argtypes = [
             P(self.lee_params), P(self.s["setpoint"]), P(self.s["measurement"]),
             P(self.real), P(self.lee_output)]  # fmt: skip
+        self.c.eval_columns.argtypes = [ctypes.c_uint32, ctypes.c_void_p, ctypes.c_void_p,
+                                        ctypes.c_void_p, ctypes.c_int]  # fmt: skip
+        self.c.eval_columns.restype = ctypes.c_int
         for name in GENERATED_FUNCTIONS:  # (arg, res): two pointer tables, filled by address
             fn = getattr(self.c, name + self.suffix)
             fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
@@ -592,6 +596,45 @@ def law_eval(
             res[k] = diag[:, at : at + size].astype(float)
             at += size
     return res
+
+
+N_LAW_OUT = sum(_LAW_SIZES)
+"""Rows of :func:`law_eval_columns`'s block from the law: ``T, omega[3], zdot[3], b1dot[3], eta1,
+mu_norm, one_plus_c``; the diagnostics follow (``q0[4], mu[3], omega01[3], DvR[27]`` column-major,
+``omega1_star[3], mu_norm, one_plus_c``)."""
+
+
+def law_eval_columns(
+    columns: Sequence[np.ndarray],
+    params: Params,
+    variant: Variant,
+    design: Design | None = None,
+    diagnostics: bool = True,
+) -> np.ndarray:
+    """The law entry and, with ``diagnostics``, the generated diagnostics of ``N`` rows held as
+    36 columns (``ref[19], meas[10], state[7]``, each a 1-D array of ``N``), in one C call
+    (``<prefix>_eval_columns``) that reads the columns in place and writes column by column:
+    returns a float64 block ``(K, N)``, one row per output (:data:`N_LAW_OUT` from the law, then
+    the diagnostics' 42). For ``hqsym eval``, whose inputs are checked already: the columns must
+    hold values within the runtime's bounds, ``h = +-1`` and unit quaternions (:func:`law_eval`
+    checks them; this does not)."""
+    lib = load_library(variant, design)
+    if len(columns) != 36:
+        raise ValueError(f"columns: expected 36 (ref, meas, state), got {len(columns)}")
+    n = len(columns[0])
+    cols = [np.ascontiguousarray(c, dtype=lib.np_real) for c in columns]
+    if any(c.shape != (n,) for c in cols):
+        raise ValueError(f"columns: expected 36 columns of {n} rows")
+    k = N_LAW_OUT + (sum(_DIAG_SIZES) if diagnostics else 0)
+    out = np.empty((k, n), dtype=lib.np_real)
+    if n:
+        table = (ctypes.c_void_p * 36)(*(c.ctypes.data for c in cols))
+        pv = np.ascontiguousarray(lib.design.vector(params), dtype=lib.np_real)
+        st = lib.c.eval_columns(ctypes.c_uint32(n), ctypes.cast(table, ctypes.c_void_p),
+                                pv.ctypes.data, out.ctypes.data, int(diagnostics))  # fmt: skip
+        if st != 0:
+            raise RuntimeError(f"{lib.design.prefix}_eval_columns returned {st}")
+    return out if out.dtype == np.float64 else out.astype(np.float64)
 
 
 _BOUNDS: tuple[tuple[str, int, int, float], ...] = (

@@ -43,3 +43,47 @@ hqsym_status_t hqsym_diagnostics_batch(uint32_t n, const hqsym_real *ref, const 
     }
     return HQSYM_OK;
 }
+
+hqsym_status_t hqsym_eval_columns(uint32_t n, const hqsym_real *const *in,
+                                  const hqsym_real params[HQSYM_N_LAW_PARAMS], hqsym_real *out,
+                                  int diagnostics) {
+    uint32_t i;
+    unsigned j;
+    if (in == NULL || params == NULL || out == NULL) {
+        return HQSYM_ERR_NULL;
+    }
+    for (j = 0; j < HQSYM_N_EVAL_IN; ++j) {
+        if (in[j] == NULL) {
+            return HQSYM_ERR_NULL;
+        }
+    }
+    for (i = 0; i < n; ++i) {
+        hqsym_real row[HQSYM_N_EVAL_IN];
+        hqsym_real law[HQSYM_N_LAW_OUT];
+        for (j = 0; j < HQSYM_N_EVAL_IN; ++j) {
+            row[j] = in[j][i];
+        }
+        (void)hqsym_law_eval(row, row + HQSYM_N_REF, row + HQSYM_N_REF + HQSYM_N_MEAS, params,
+                             law);
+        for (j = 0; j < HQSYM_N_LAW_OUT; ++j) {
+            out[(size_t)j * n + i] = law[j];
+        }
+        if (diagnostics) {
+            const hqsym_real *arg[4];
+            hqsym_real *res[7];
+            hqsym_real diag[HQSYM_N_DIAG_OUT];
+            arg[0] = row;
+            arg[1] = row + HQSYM_N_REF;
+            arg[2] = row + HQSYM_N_REF + HQSYM_N_MEAS;
+            arg[3] = params;
+            for (j = 0; j < 7; ++j) {
+                res[j] = diag + diag_at[j];
+            }
+            (void)EVAL_DIAGNOSTICS(arg, res);
+            for (j = 0; j < HQSYM_N_DIAG_OUT; ++j) {
+                out[(size_t)(HQSYM_N_LAW_OUT + j) * n + i] = diag[j];
+            }
+        }
+    }
+    return HQSYM_OK;
+}

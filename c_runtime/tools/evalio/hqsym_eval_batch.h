@@ -17,4 +17,18 @@ hqsym_status_t hqsym_diagnostics_batch(uint32_t n, const hqsym_real *ref, const 
                                        const hqsym_real params[HQSYM_N_LAW_PARAMS],
                                        hqsym_real *out);
 
+/** Columns in and out of hqsym_eval_columns: the 36 inputs (ref 19, meas 10, state 7, in the
+ * generated layouts), the 13 outputs of hqsym_law_eval then the HQSYM_N_DIAG_OUT diagnostics. */
+#define HQSYM_N_EVAL_IN (HQSYM_N_REF + HQSYM_N_MEAS + HQSYM_N_STATE)
+#define HQSYM_N_EVAL_OUT (HQSYM_N_LAW_OUT + HQSYM_N_DIAG_OUT)
+
+/** hqsym_law_eval and, when diagnostics is non-zero, the generated diagnostics of each of n
+ * independent rows held as columns (as a table file holds them: no transposition on either
+ * side): row i's inputs are in[k][i], k < HQSYM_N_EVAL_IN (quaternions already unit); its
+ * outputs go to out[j * n + i], j < HQSYM_N_LAW_OUT (then, with diagnostics, j <
+ * HQSYM_N_EVAL_OUT). Returns HQSYM_ERR_NULL for a NULL pointer, else HQSYM_OK. Host tool. */
+hqsym_status_t hqsym_eval_columns(uint32_t n, const hqsym_real *const *in,
+                                  const hqsym_real params[HQSYM_N_LAW_PARAMS], hqsym_real *out,
+                                  int diagnostics);
+
 #endif
