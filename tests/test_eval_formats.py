@@ -390,6 +390,7 @@ def slow(*args, **kwargs):  # 0.2 s a chunk: the run lasts seconds, its output p
 evaluate.evaluate_batch = slow
 evaluate.CHUNK_BYTES = 100_000
 evaluate.PARQUET_ROW_GROUP = 200
+evaluate.WRITE_BUFFER = 4096
 from hqsym.cli import main
 sys.exit(main(sys.argv[1:]))
 """

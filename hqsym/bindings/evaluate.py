@@ -716,8 +716,10 @@ CHUNK_BYTES = 4 << 20
 """[bytes] CSV input :func:`eval_file` reads, parses, evaluates and writes at a time (about
 5,600 rows of full-precision numbers): a file of any length runs in bounded memory."""
 
-BATCH_ROWS = 4096
-"""Rows of a Parquet or Arrow input evaluated at a time (larger record batches are sliced)."""
+BATCH_ROWS = 16_384
+"""Rows of a Parquet or Arrow input evaluated at a time (larger record batches are sliced): one
+row group of a Parquet output (:data:`PARQUET_ROW_GROUP`), few enough calls per row that their
+overhead is small against the rows' own work."""
 
 MAX_LINE_BYTES = 32 << 20
 """[bytes] The longest line :func:`eval_file` reads (the exact parser's cells are at most 131,072
@@ -945,11 +947,18 @@ def _csv_chunks(
     offset = 0
     while True:
         block = src.read(size)
-        data = carry + block
-        if block:  # cut after the last record's end; the rest waits for the next read
+        if block and b'"' not in block and b'"' not in carry:  # the common case: one copy
+            cut = max(block.rfind(b"\n"), block.rfind(b"\r")) + 1  # the last line end
+            if cut > 0:
+                data, carry = b"".join((carry, memoryview(block)[:cut])), block[cut:]
+            else:
+                data, carry = b"", carry + block
+        elif block:  # cut after the last record's end; the rest waits for the next read
+            data = carry + block
             cut = _last_record_end(data)
             data, carry = data[:cut], data[cut:]
         else:  # the end: the last line needs no line end, unless it is beyond the bound
+            data = carry
             cut = _last_record_end(data)
             if len(data) - cut > MAX_LINE_BYTES:
                 data, carry = data[:cut], data[cut:]
@@ -1112,6 +1121,10 @@ PARQUET_ROW_GROUP = 16_384
 row groups keep the footer, which the writer holds until the end, small."""
 
 
+WRITE_BUFFER = 4 << 20
+"""[bytes] What pyarrow's Parquet and Arrow writers gather before a write to the output."""
+
+
 class _Gate:
     """A sink for pyarrow's writers that drops every write once :meth:`shut` (after an error:
     no footer is added to what was written)."""
@@ -1156,6 +1169,7 @@ class _Writer:
         self.sink, self.fmt, self.diagnostics = sink, fmt, diagnostics
         self.started = False
         self._arrow: Any = None
+        self._stream: Any = None
         self._gate = _Gate(sink)
         self._pending: list[Any] = []
 
@@ -1195,7 +1209,9 @@ class _Writer:
         if self._arrow is None:
             import pyarrow as pa
 
-            out = pa.PythonFile(self._gate, mode="w")
+            # pyarrow writes each column's buffers apart: gathered into large writes
+            out = pa.BufferedOutputStream(pa.PythonFile(self._gate, mode="w"), WRITE_BUFFER)
+            self._stream = out
             if self.fmt == "parquet":
                 import pyarrow.parquet as pq
 
@@ -1214,6 +1230,7 @@ class _Writer:
         if self._arrow is not None:
             self._arrow.close()
             self._arrow = None
+            self._stream.close()  # (the writer leaves its stream open) the last bytes written
 
     def abort(self) -> None:
         """After an error: write nothing more (a Parquet or Arrow output gets no footer)."""
@@ -1222,6 +1239,7 @@ class _Writer:
         if self._arrow is not None:
             try:
                 self._arrow.close()  # into the shut gate: releases pyarrow's writer
+                self._stream.close()
             except Exception:  # nothing more is written either way
                 pass
             self._arrow = None
