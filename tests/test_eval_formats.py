@@ -491,7 +491,24 @@ def test_bench_json_carries_eval_rows_per_second(tmp_path: Path, capsys) -> None
     assert set(rates) == {"symbolic", "symbolic, no diagnostics", "c", "c, no diagnostics"}
     assert all(r["median"] > 0 and r["rounds"] == 3 for r in rates.values())
     assert set(data["eval_stages_rows_per_s"]) == {"read", "law", "write"}
-    assert "rows / s" in capsys.readouterr().out
+    # CPU time against the floor, per format, measured in the same rounds: each per-round ratio
+    # lies between the extremes of eval / floor, the rate is the inverse of eval's CPU time
+    cpu = data["eval_cpu"]
+    assert set(cpu) == {"csv", "parquet", "arrow", "law"} and cpu["law"]["cpu_s"]["median"] > 0
+    for fmt in ("csv", "parquet", "arrow"):
+        e, f, ratio = cpu[fmt]["eval_cpu_s"], cpu[fmt]["floor_cpu_s"], cpu[fmt]["ratio"]
+        assert all(x["rounds"] == 3 and x["low"] > 0 for x in (e, f, ratio)), fmt
+        assert e["low"] / f["high"] * 0.999 <= ratio["low"] <= ratio["high"]
+        assert ratio["high"] <= e["high"] / f["low"] * 1.001
+        rate = cpu[fmt]["rows_per_cpu_s"]
+        assert rate["high"] == pytest.approx(1e6 / e["low"])
+        assert rate["low"] == pytest.approx(1e6 / e["high"])
+        assert cpu[fmt]["bound_ratio"]["low"] > 1
+    targets = {"csv_ratio": 1.3, "parquet_ratio": 1.5, "arrow_ratio": 1.5,
+               "csv_rows_per_cpu_s": 150_000}  # fmt: skip
+    assert data["eval_cpu_targets"] == targets
+    out = capsys.readouterr().out
+    assert "rows / s" in out and "eval / floor" in out and "rows per CPU-second" in out
     one_line_exit_2(capsys, ["bench", "--only", "eval", "--docs", str(tmp_path / "b.md")],
                      "--docs")  # fmt: skip
     one_line_exit_2(capsys, ["bench", "--eval-rows", "0"], "--eval-rows")

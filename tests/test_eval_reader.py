@@ -383,3 +383,48 @@ def test_rows_before_a_later_bad_chunk_are_written(rng: np.random.Generator,
     with pytest.raises(InputError, match="row 51"):
         evaluate.eval_file(io.BytesIO(data), out, params, backend="c")
     assert out.getvalue() == b""
+
+
+# ---- the column path: the law and the checks on the columns as a table holds them
+
+
+def test_unit_columns_are_unit_rows_bit_for_bit(rng: np.random.Generator) -> None:
+    """The quaternions normalised column by column hold the bits of the row path's
+    ``_unit_rows`` (the exact parser's), from subnormal to near-overflow magnitudes, with zeros
+    and signed zeros among the entries."""
+    n = 60_000
+    q = rng.normal(size=(n, 4)) * 10.0 ** rng.uniform(-300, 300, size=(n, 1))
+    q *= 10.0 ** rng.uniform(-4, 4, size=(n, 4))
+    q[:500] *= 1e-18  # subnormal entries (some flush to zero)
+    q[rng.random((n, 4)) < 0.2] = 0.0
+    q[rng.random((n, 4)) < 0.05] = -0.0
+    q[np.all(q == 0, axis=1), 0] = 1.0
+    want = evaluate._unit_rows(q)
+    got = np.column_stack(evaluate._unit_columns([np.ascontiguousarray(q[:, k]) for k in range(4)]))
+    assert np.array_equal(want.view(np.int64), got.view(np.int64))
+    norms = np.sqrt(np.sum(got * got, axis=1))
+    assert np.all(np.abs(norms - 1.0) <= 4 * np.finfo(float).eps)
+
+
+@pytest.mark.parametrize("variant", ["double", "float32"])
+@pytest.mark.parametrize("diagnostics", [True, False])
+def test_the_law_on_columns_is_the_law_on_rows(
+    rng: np.random.Generator, params: Params, variant: str, diagnostics: bool
+) -> None:
+    """``runtime.law_eval_columns`` (one C call reading the 36 input columns in place, writing
+    each output as a column) gives the bits ``runtime.law_eval`` (rows in, rows out) gives, every
+    output of every row."""
+    from hqsym import runtime
+
+    refs, meas, states = random_law_inputs(rng, 700)
+    refs[:, 12:16] = evaluate._unit_rows(refs[:, 12:16])
+    meas[:, 6:10] = evaluate._unit_rows(meas[:, 6:10])
+    columns = [np.ascontiguousarray(c) for c in np.hstack([refs, meas, states]).T]
+    block = runtime.law_eval_columns(columns, params, variant, diagnostics=diagnostics)  # type: ignore[arg-type]
+    rows = runtime.law_eval(refs, meas, states, params, variant, diagnostics=diagnostics)  # type: ignore[arg-type]
+    names = ["T", "omega", "zdot", "b1dot", "eta1", "mu_norm", "one_plus_c"]
+    if diagnostics:
+        names += ["q0", "mu", "omega01", "DvR", "omega1_star"]
+    want = np.hstack([rows[k] for k in names]).T  # (the diagnostics' own |mu|, 1 + c: not used)
+    assert block.shape == ((55 if diagnostics else 13), 700) and want.shape[0] <= block.shape[0]
+    assert np.array_equal(block[: len(want)].view(np.int64), want.view(np.int64))

@@ -793,8 +793,8 @@ _BLANK_LINE = re.compile(rb"(?m)^\r?\n")
 
 def _fast_csv(data: bytes, at: int, layout: _CsvLayout) -> _Columns | None:
     """The data lines ``data`` (whole lines; found at offset ``at`` of the file) read by polars
-    and checked on whole columns (:func:`_checked_columns`); ``None`` when anything is unusual or wrong
-    (:func:`parse_csv` then reads the same text). Raises :class:`EncodingError` for bytes that
+    and checked on whole columns (:func:`_checked_columns`); ``None`` when anything is unusual or
+    wrong (:func:`parse_csv` then reads the same text). Raises :class:`EncodingError` for bytes that
     are not UTF-8, as the exact path would.
 
     Only plain cells reach polars: no quote (the csv module's quoting rules differ), no NUL byte,

@@ -110,6 +110,17 @@ class BenchResult:
     """The stages of ``hqsym eval --backend c`` with the diagnostics, each alone in one thread of
     Python (polars may use more): ``read`` (parse and check), ``law`` (the C law and diagnostics,
     the output table), ``write`` (format and write)"""
+    eval_cpu: dict[str, dict[str, Spread]] = field(default_factory=dict)
+    """``hqsym eval --backend c`` (diagnostics) file to file, the same format in and out, against
+    its floor, in CPU seconds (all threads) per million rows, per format (``csv``, ``parquet``,
+    ``arrow``): ``eval_cpu_s``; ``floor_cpu_s`` (polars reading the same file and writing the same
+    output, already in memory: no computation, measured in the same rounds); ``ratio`` (eval to
+    floor, per round); ``rows_per_cpu_s`` (eval's); ``bound_ratio`` (per round, floor plus the
+    law alone over the floor: the least the ratio can be without a cheaper law); and under
+    ``law`` the law and diagnostics alone (``cpu_s``: the C call on columns in memory)"""
+    eval_cpu_targets: dict[str, float] = field(default_factory=dict)
+    """The targets of :attr:`eval_cpu`: ``<format>_ratio`` (at most), ``csv_rows_per_cpu_s`` (at
+    least)"""
     flags: dict[str, str] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
@@ -363,9 +374,20 @@ def run(
     return res
 
 
+EVAL_CPU_TARGETS: dict[str, float] = {
+    "csv_ratio": 1.3,
+    "parquet_ratio": 1.5,
+    "arrow_ratio": 1.5,
+    "csv_rows_per_cpu_s": 150_000,
+}
+"""``hqsym eval``'s CPU targets against its floor (issue "Every path a user takes"): at most 1.3
+times the floor for CSV, 1.5 for Parquet and Arrow; at least 150,000 CSV rows per CPU-second."""
+
+
 def _eval_bench(res: BenchResult, des: Design, params: Any, rounds: int, rows: int,
                 say: Callable[[str], None]) -> None:  # fmt: skip
-    """``hqsym eval``'s figures into ``res``: end to end per backend, then its stages."""
+    """``hqsym eval``'s figures into ``res``: end to end per backend, then its stages, then its
+    CPU time per format against the floor."""
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="hqsym-bench-") as tmp:
@@ -375,6 +397,86 @@ def _eval_bench(res: BenchResult, des: Design, params: Any, rounds: int, rows: i
         if "double" in des.precisions:
             say("timing hqsym eval's stages alone (c, diagnostics)")
             res.eval_stages_rows_per_s = _eval_stages(des, params, max(3, rounds // 10), src)
+            say("measuring hqsym eval's CPU time per format against its floor")
+            res.eval_cpu = _eval_cpu(des, params, max(3, rounds // 10), src)
+            res.eval_cpu_targets = dict(EVAL_CPU_TARGETS)
+
+
+def _eval_cpu(des: Design, params: Any, rounds: int, src: Path) -> dict[str, dict[str, Spread]]:
+    """CPU seconds (``time.process_time``: every thread of the process) per million rows of
+    ``hqsym eval --backend c`` with the diagnostics, from ``src`` written as CSV, Parquet and
+    Arrow IPC to an output of the same format (``--output``: atomic, synced), against the floor:
+    polars reading the same file (``read_csv``, ``read_parquet``, ``read_ipc`` of the file's
+    bytes, not memory-mapped: every value read) and writing eval's output, held in memory (the same
+    rows and columns: CSV as eval writes it, Parquet with snappy as eval does, Arrow
+    uncompressed), with no computation. Interleaved rounds (eval and floor of each format, then
+    the next), after a warm-up; and the law alone (the C law and diagnostics on the columns in
+    memory, :data:`hqsym.evaluate.BATCH_ROWS` rows a call), for the bound: floor plus law."""
+    import polars as pl
+
+    from hqsym.bindings import evaluate
+    from hqsym.bindings.runtime import law_eval_columns
+
+    frame = pl.read_csv(src)
+    n = frame.height
+    inputs = {"csv": src, "parquet": src.with_name("in.parquet"),
+              "arrow": src.with_name("in.arrow")}  # fmt: skip
+    frame.write_parquet(inputs["parquet"], compression="snappy")
+    frame.write_ipc(inputs["arrow"])
+    outputs = {fmt: src.with_name(f"eval_out.{fmt}") for fmt in inputs}
+    floors = {fmt: src.with_name(f"floor_out.{fmt}") for fmt in inputs}
+    readers: dict[str, Callable[[Path], pl.DataFrame]] = {
+        "csv": pl.read_csv, "parquet": pl.read_parquet,
+        "arrow": lambda p: pl.read_ipc(p.read_bytes())}  # fmt: skip
+    writers: dict[str, Callable[[pl.DataFrame, Path], Any]] = {
+        "csv": lambda f, p: f.write_csv(p),
+        "parquet": lambda f, p: f.write_parquet(p, compression="snappy"),
+        "arrow": lambda f, p: f.write_ipc(p)}  # fmt: skip
+
+    def cpu(fn: Callable[[], Any]) -> float:
+        t0 = time.process_time()
+        fn()
+        return (time.process_time() - t0) * 1e6 / n
+
+    def run_eval(fmt: str) -> float:
+        return cpu(lambda: evaluate.eval_path(inputs[fmt], outputs[fmt], params, backend="c",
+                                              design=des))  # fmt: skip
+
+    for fmt in inputs:  # warm-up, and eval's own output: what the floor writes
+        run_eval(fmt)
+    produced = {fmt: readers[fmt](outputs[fmt]) for fmt in inputs}
+    chunk = evaluate._checked_columns([frame[c].to_numpy() for c in evaluate.INPUT_COLUMNS])
+    assert chunk is not None
+
+    def law() -> None:
+        step = evaluate.BATCH_ROWS
+        for at in range(0, n, step):
+            law_eval_columns([c[at : at + step] for c in chunk.cols], params, "double", des)
+
+    def floor(fmt: str) -> float:
+        def run() -> None:
+            read = readers[fmt](inputs[fmt])
+            writers[fmt](produced[fmt], floors[fmt])
+            del read
+
+        return cpu(run)
+
+    per: dict[str, dict[str, list[float]]] = {fmt: {} for fmt in inputs}
+    laws: list[float] = []
+    for _ in range(rounds):
+        law_s = cpu(law)
+        laws.append(law_s)
+        for fmt in inputs:
+            e = run_eval(fmt)
+            f = floor(fmt)
+            got = per[fmt]
+            for key, value in (("eval_cpu_s", e), ("floor_cpu_s", f), ("ratio", e / f),
+                               ("rows_per_cpu_s", 1e6 / e),
+                               ("bound_ratio", (f + law_s) / f)):  # fmt: skip
+                got.setdefault(key, []).append(value)
+    out = {fmt: {k: Spread.of(v) for k, v in got.items()} for fmt, got in per.items()}
+    out["law"] = {"cpu_s": Spread.of(laws)}
+    return out
 
 
 def _eval_input(des: Design, params: Any, n: int, folder: Path) -> Path:
@@ -435,16 +537,14 @@ def _eval_stages(des: Design, params: Any, rounds: int, src: Path) -> dict[str, 
     n = sum(b.n for _, b in chunks)
 
     def law() -> list[Any]:
-        return [evaluate.output_frame(evaluate.evaluate_batch(b, params, backend="c", design=des,
-                                                              row_offset=off), b.n)
-                for off, b in chunks]  # fmt: skip
+        return [evaluate._evaluate_columns(b, params, "c", des, off, True) for off, b in chunks]
 
-    frames = law()
+    outs = law()
 
     def write() -> None:
         with open(src.with_name("stages.csv"), "wb") as fh:
             out = evaluate._Writer(fh, "csv", True)
-            for frame in frames:
+            for frame in outs:
                 out.emit(out.prepare(frame))
             out.close()
 
@@ -472,6 +572,10 @@ _FLAG_LABELS = {v: k for k, v in _TAGS.items()}
 
 def _fmt(s: Spread, digits: int = 0) -> str:
     return f"{s.median:,.{digits}f} ({s.low:,.{digits}f} - {s.high:,.{digits}f})"
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "not met"
 
 
 def format_table(r: BenchResult) -> str:
@@ -519,6 +623,30 @@ def format_table(r: BenchResult) -> str:
         for key, s in r.eval_rows_per_s.items():
             target = "200,000" if key.startswith("c") else "20,000"
             lines.append(f"| {key} | {_fmt(s)} | {target} |")
+    if r.eval_cpu:
+        t = r.eval_cpu_targets
+        lines += ["", "| `hqsym eval --backend c`, CPU-s per million rows (all threads), same "
+                  "format in and out | eval | floor (polars: read, write) | eval / floor | target "
+                  "| floor + law alone, / floor |", "|---|---|---|---|---|---|"]  # fmt: skip
+        for fmt in ("csv", "parquet", "arrow"):
+            c = r.eval_cpu.get(fmt)
+            if c is None:
+                continue
+            mark = ""
+            limit = t.get(f"{fmt}_ratio")
+            if limit is not None:
+                mark = f"<= {limit} ({_met(c['ratio'].median <= limit)})"
+            cells = [_fmt(c[k], 2) for k in ("eval_cpu_s", "floor_cpu_s", "ratio")]
+            lines.append(f"| {fmt} | {' | '.join(cells)} | {mark} | "
+                         f"{_fmt(c['bound_ratio'], 2)} |")  # fmt: skip
+        if "csv" in r.eval_cpu:
+            rate = r.eval_cpu["csv"]["rows_per_cpu_s"]
+            want = t.get("csv_rows_per_cpu_s", 0.0)
+            law = r.eval_cpu.get("law", {}).get("cpu_s")
+            lines += ["", f"CSV, diagnostics: {_fmt(rate)} rows per CPU-second (target >= "
+                      f"{want:,.0f}: {_met(rate.median >= want)})"
+                      + (f"; the law and diagnostics alone (C, on columns in memory) "
+                         f"{_fmt(law, 2)} CPU-s per million rows." if law else ".")]  # fmt: skip
     if r.eval_stages_rows_per_s:
         parts = ", ".join(f"{k} {_fmt(s)}" for k, s in r.eval_stages_rows_per_s.items())
         lines += ["", f"`hqsym eval --backend c` (diagnostics), each stage alone [rows / s]: "

@@ -349,6 +349,8 @@ def _block_host(sources: Mapping[str, Any]) -> str:
                "eval_stages_rows_per_s")  # fmt: skip
     for key in spreads:
         r[key] = {k: Spread(**v) for k, v in r.get(key, {}).items()}
+    r["eval_cpu"] = {fmt: {k: Spread(**v) for k, v in figures.items()}
+                     for fmt, figures in r.get("eval_cpu", {}).items()}  # fmt: skip
     return format_table(BenchResult(**r))
 
 
