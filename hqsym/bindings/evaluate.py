@@ -1121,7 +1121,7 @@ PARQUET_ROW_GROUP = 16_384
 row groups keep the footer, which the writer holds until the end, small."""
 
 
-WRITE_BUFFER = 4 << 20
+WRITE_BUFFER = 1 << 20
 """[bytes] What pyarrow's Parquet and Arrow writers gather before a write to the output."""
 
 

@@ -266,6 +266,12 @@ def _bench_derived(r: dict[str, Any]) -> dict[str, Any]:
             out[key + "_met"] = _met(v["value"], v["target"])
     if "update" in r.get("ir", {}) and "law" in r.get("ir_breakdown", {}):
         out["runtime_ir"] = r["ir"]["update"] - r["ir_breakdown"]["law"]
+    cpu = r.get("eval_cpu", {})
+    if "law" in cpu:  # eval's CPU beyond its floor and the law alone (per million rows)
+        law = cpu["law"]["cpu_s"]["median"]
+        out["eval_overhead_cpu_s"] = {
+            fmt: cpu[fmt]["eval_cpu_s"]["median"] - cpu[fmt]["floor_cpu_s"]["median"] - law
+            for fmt in ("csv", "parquet", "arrow") if fmt in cpu}  # fmt: skip
     if "update" in r.get("ir_O3", {}):
         target = r["ratios"]["update_vs_lee_ir_O3"]["target"]
         out["O3_update_for_target"] = target * r["ir_O3"]["lee_rate"]
