@@ -420,7 +420,8 @@ def test_the_law_on_columns_is_the_law_on_rows(
     refs[:, 12:16] = evaluate._unit_rows(refs[:, 12:16])
     meas[:, 6:10] = evaluate._unit_rows(meas[:, 6:10])
     columns = [np.ascontiguousarray(c) for c in np.hstack([refs, meas, states]).T]
-    block = runtime.law_eval_columns(columns, params, variant, diagnostics=diagnostics)  # type: ignore[arg-type]
+    block, bad = runtime.law_eval_columns(columns, params, variant, diagnostics=diagnostics)  # type: ignore[arg-type]
+    assert bad == 700  # every row defined and finite
     rows = runtime.law_eval(refs, meas, states, params, variant, diagnostics=diagnostics)  # type: ignore[arg-type]
     names = ["T", "omega", "zdot", "b1dot", "eta1", "mu_norm", "one_plus_c"]
     if diagnostics:
@@ -428,3 +429,34 @@ def test_the_law_on_columns_is_the_law_on_rows(
     want = np.hstack([rows[k] for k in names]).T  # (the diagnostics' own |mu|, 1 + c: not used)
     assert block.shape == ((55 if diagnostics else 13), 700) and want.shape[0] <= block.shape[0]
     assert np.array_equal(block[: len(want)].view(np.int64), want.view(np.int64))
+
+
+def test_the_first_undefined_row_is_named_as_the_row_path_names_it(
+    rng: np.random.Generator, params: Params
+) -> None:
+    """Commanded free fall in row 211 and thrust reversal in row 250 of 300: the C column call
+    reports row 211 (index 210) as the first bad one, and eval names it in the words of the row
+    path (``evaluate_batch`` on the exact parser's batch), whatever the chunking."""
+    from hqsym import runtime
+
+    rows = _rows_text(rng, 300).splitlines()
+    hover = dict.fromkeys(INPUT_COLUMNS, "0")
+    hover.update(qd_w="1", q_w="1", h="1", ad_z=repr(9.81))  # mu = 0: free fall
+    rows[210] = ",".join(hover[c] for c in INPUT_COLUMNS)
+    hover["ad_z"] = repr(2 * 9.81)  # mu = +g e3: c = -1
+    rows[249] = ",".join(hover[c] for c in INPUT_COLUMNS)
+    text = HEADER + "\n".join(rows) + "\n"
+    batch = evaluate.parse_csv(text)
+    columns = [np.ascontiguousarray(c) for c in np.hstack([batch.ref, batch.meas, batch.state]).T]
+    _, bad = runtime.law_eval_columns(columns, params, "double", mu_min=evaluate.MU_MIN,
+                                      one_plus_c_min=evaluate.ONE_PLUS_C_MIN)  # fmt: skip
+    assert bad == 210
+    with pytest.raises(InputError) as want:
+        evaluate.evaluate_batch(batch, params, backend="c")
+    assert str(want.value).startswith("row 211, column ad_*,z_*,p_*,v_*: law undefined")
+    for chunk in (None, 5_000, 700):
+        assert _eval_error(text.encode(), params, chunk_bytes=chunk) == str(want.value)
+    rows[210] = rows[0]  # then the reversal is the first
+    text = HEADER + "\n".join(rows) + "\n"
+    got = str(_eval_error(text.encode(), params))
+    assert "row 250, column qd_*,ad_*: law undefined: c = -1" in got

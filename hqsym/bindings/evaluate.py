@@ -594,8 +594,9 @@ def _evaluate_columns(
     diagnostics: bool,
 ) -> _Out:
     """:func:`evaluate_batch` on a chunk of columns, its output as columns: for the C backends one
-    C call on the columns as they are (:func:`hqsym.runtime.law_eval_columns`), the checks on the
-    block at once (a failing row is found as :func:`evaluate_batch` finds it); the symbolic
+    C call on the columns as they are (:func:`hqsym.runtime.law_eval_columns`), which checks the
+    outputs as it writes them (a failing row is then named as :func:`evaluate_batch` names it,
+    in its words); the symbolic
     backend through :func:`evaluate_batch`."""
     names = output_columns(diagnostics)
     if backend == "symbolic":
@@ -608,11 +609,9 @@ def _evaluate_columns(
 
     variant = "float32" if backend == "c-f32" else "double"
     d = design if design is not None else default_design()
-    block = law_eval_columns(chunk.cols, params, variant, d, diagnostics)  # type: ignore[arg-type]
-    with np.errstate(invalid="ignore"):
-        ok = (math.isfinite(block.max()) and math.isfinite(block.min())
-              and block[11].min() > MU_MIN and block[12].min() > ONE_PLUS_C_MIN)  # fmt: skip
-    if not ok:
+    block, first_bad = law_eval_columns(chunk.cols, params, variant, d,  # type: ignore[arg-type]
+                                        diagnostics, MU_MIN, ONE_PLUS_C_MIN)  # fmt: skip
+    if first_bad < chunk.n:  # the row and the words as evaluate_batch finds them
         _check_results(_results_of_block(block, diagnostics), row_offset)
         raise AssertionError("a chunk failed a check, but no row does")  # pragma: no cover
     jump = (chunk.cols[_H] * block[10] <= -params.delta).astype(np.int64)

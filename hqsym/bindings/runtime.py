@@ -517,7 +517,8 @@ class _Lib:
             P(self.lee_params), P(self.s["setpoint"]), P(self.s["measurement"]),
             P(self.real), P(self.lee_output)]  # fmt: skip
         self.c.eval_columns.argtypes = [ctypes.c_uint32, ctypes.c_void_p, ctypes.c_void_p,
-                                        ctypes.c_void_p, ctypes.c_int]  # fmt: skip
+                                        ctypes.c_void_p, ctypes.c_int, self.real, self.real,
+                                        ctypes.POINTER(ctypes.c_uint32)]  # fmt: skip
         self.c.eval_columns.restype = ctypes.c_int
         for name in GENERATED_FUNCTIONS:  # (arg, res): two pointer tables, filled by address
             fn = getattr(self.c, name + self.suffix)
@@ -610,14 +611,19 @@ def law_eval_columns(
     variant: Variant,
     design: Design | None = None,
     diagnostics: bool = True,
-) -> np.ndarray:
+    mu_min: float = 0.0,
+    one_plus_c_min: float = 0.0,
+) -> tuple[np.ndarray, int]:
     """The law entry and, with ``diagnostics``, the generated diagnostics of ``N`` rows held as
     36 columns (``ref[19], meas[10], state[7]``, each a 1-D array of ``N``), in one C call
     (``<prefix>_eval_columns``) that reads the columns in place and writes column by column:
     returns a float64 block ``(K, N)``, one row per output (:data:`N_LAW_OUT` from the law, then
-    the diagnostics' 42). For ``hqsym eval``, whose inputs are checked already: the columns must
-    hold values within the runtime's bounds, ``h = +-1`` and unit quaternions (:func:`law_eval`
-    checks them; this does not)."""
+    the diagnostics' 42), and the first row where the law is undefined (``|mu| <= mu_min`` or
+    ``1 + c <= one_plus_c_min``) or an output (the law's, the diagnostics' first 40) is not
+    finite, ``N`` when none is: found as the C writes them, so that a good block is not read
+    again. For ``hqsym eval``, whose inputs are checked already: the columns must hold values
+    within the runtime's bounds, ``h = +-1`` and unit quaternions (:func:`law_eval` checks them;
+    this does not)."""
     lib = load_library(variant, design)
     if len(columns) != 36:
         raise ValueError(f"columns: expected 36 (ref, meas, state), got {len(columns)}")
@@ -627,14 +633,17 @@ def law_eval_columns(
         raise ValueError(f"columns: expected 36 columns of {n} rows")
     k = N_LAW_OUT + (sum(_DIAG_SIZES) if diagnostics else 0)
     out = np.empty((k, n), dtype=lib.np_real)
+    first_bad = ctypes.c_uint32(n)
     if n:
         table = (ctypes.c_void_p * 36)(*(c.ctypes.data for c in cols))
         pv = np.ascontiguousarray(lib.design.vector(params), dtype=lib.np_real)
         st = lib.c.eval_columns(ctypes.c_uint32(n), ctypes.cast(table, ctypes.c_void_p),
-                                pv.ctypes.data, out.ctypes.data, int(diagnostics))  # fmt: skip
+                                pv.ctypes.data, out.ctypes.data, int(diagnostics), mu_min,
+                                one_plus_c_min, ctypes.byref(first_bad))  # fmt: skip
         if st != 0:
             raise RuntimeError(f"{lib.design.prefix}_eval_columns returned {st}")
-    return out if out.dtype == np.float64 else out.astype(np.float64)
+    block = out if out.dtype == np.float64 else out.astype(np.float64)
+    return block, int(first_bad.value)
 
 
 _BOUNDS: tuple[tuple[str, int, int, float], ...] = (

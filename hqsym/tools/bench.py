@@ -449,9 +449,10 @@ def _eval_cpu(des: Design, params: Any, rounds: int, src: Path) -> dict[str, dic
     assert chunk is not None
 
     def law() -> None:
-        step = evaluate.BATCH_ROWS
+        step, lo, hi = evaluate.BATCH_ROWS, evaluate.MU_MIN, evaluate.ONE_PLUS_C_MIN
         for at in range(0, n, step):
-            law_eval_columns([c[at : at + step] for c in chunk.cols], params, "double", des)
+            cols = [c[at : at + step] for c in chunk.cols]
+            law_eval_columns(cols, params, "double", des, mu_min=lo, one_plus_c_min=hi)
 
     def floor(fmt: str) -> float:
         def run() -> None:

@@ -44,14 +44,19 @@ hqsym_status_t hqsym_diagnostics_batch(uint32_t n, const hqsym_real *ref, const 
     return HQSYM_OK;
 }
 
+/* x - x is 0 for a finite x, NaN for an infinity or a NaN (IEEE arithmetic: no fast-math) */
+#define EVAL_FINITE(x) ((x) - (x) == (hqsym_real)0)
+
 hqsym_status_t hqsym_eval_columns(uint32_t n, const hqsym_real *const *in,
                                   const hqsym_real params[HQSYM_N_LAW_PARAMS], hqsym_real *out,
-                                  int diagnostics) {
+                                  int diagnostics, hqsym_real mu_min, hqsym_real one_plus_c_min,
+                                  uint32_t *first_bad) {
     uint32_t i;
     unsigned j;
-    if (in == NULL || params == NULL || out == NULL) {
+    if (in == NULL || params == NULL || out == NULL || first_bad == NULL) {
         return HQSYM_ERR_NULL;
     }
+    *first_bad = n;
     for (j = 0; j < HQSYM_N_EVAL_IN; ++j) {
         if (in[j] == NULL) {
             return HQSYM_ERR_NULL;
@@ -60,13 +65,17 @@ hqsym_status_t hqsym_eval_columns(uint32_t n, const hqsym_real *const *in,
     for (i = 0; i < n; ++i) {
         hqsym_real row[HQSYM_N_EVAL_IN];
         hqsym_real law[HQSYM_N_LAW_OUT];
+        int ok;
         for (j = 0; j < HQSYM_N_EVAL_IN; ++j) {
             row[j] = in[j][i];
         }
         (void)hqsym_law_eval(row, row + HQSYM_N_REF, row + HQSYM_N_REF + HQSYM_N_MEAS, params,
                              law);
+        /* law[11] = |mu|, law[12] = 1 + c (hqsym_law_eval's layout); a NaN fails both */
+        ok = (law[11] > mu_min) && (law[12] > one_plus_c_min);
         for (j = 0; j < HQSYM_N_LAW_OUT; ++j) {
             out[(size_t)j * n + i] = law[j];
+            ok = ok && EVAL_FINITE(law[j]);
         }
         if (diagnostics) {
             const hqsym_real *arg[4];
@@ -82,7 +91,11 @@ hqsym_status_t hqsym_eval_columns(uint32_t n, const hqsym_real *const *in,
             (void)EVAL_DIAGNOSTICS(arg, res);
             for (j = 0; j < HQSYM_N_DIAG_OUT; ++j) {
                 out[(size_t)(HQSYM_N_LAW_OUT + j) * n + i] = diag[j];
+                ok = ok && (j >= HQSYM_N_DIAG_OUT - 2u || EVAL_FINITE(diag[j]));
             }
+        }
+        if (!ok && *first_bad == n) {
+            *first_bad = i;
         }
     }
     return HQSYM_OK;

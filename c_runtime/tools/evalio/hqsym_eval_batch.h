@@ -26,9 +26,12 @@ hqsym_status_t hqsym_diagnostics_batch(uint32_t n, const hqsym_real *ref, const 
  * independent rows held as columns (as a table file holds them: no transposition on either
  * side): row i's inputs are in[k][i], k < HQSYM_N_EVAL_IN (quaternions already unit); its
  * outputs go to out[j * n + i], j < HQSYM_N_LAW_OUT (then, with diagnostics, j <
- * HQSYM_N_EVAL_OUT). Returns HQSYM_ERR_NULL for a NULL pointer, else HQSYM_OK. Host tool. */
+ * HQSYM_N_EVAL_OUT). *first_bad is the first row where the law is undefined (|mu| <= mu_min or
+ * 1 + c <= one_plus_c_min) or an output is not finite (the law's 13, the diagnostics' first 40),
+ * n when there is none. Returns HQSYM_ERR_NULL for a NULL pointer, else HQSYM_OK. Host tool. */
 hqsym_status_t hqsym_eval_columns(uint32_t n, const hqsym_real *const *in,
                                   const hqsym_real params[HQSYM_N_LAW_PARAMS], hqsym_real *out,
-                                  int diagnostics);
+                                  int diagnostics, hqsym_real mu_min, hqsym_real one_plus_c_min,
+                                  uint32_t *first_bad);
 
 #endif
