@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from decimal import Decimal
 from pathlib import Path
 
@@ -210,6 +212,71 @@ def test_binary_inputs_refuse_types_and_bad_headers(tmp_path: Path, capsys, ext:
     assert capsys.readouterr().out.strip() == ",".join(output_columns())
 
 
+# The output schema as the README states it (section ``hqsym eval``, OUTPUT), written out here
+# rather than taken from the code: ``T omega_* zdot_* b1dot_* eta1 jump`` then the diagnostics
+# ``q0_*``, ``mu_*``, ``omega01_*``, ``DvR_i_j``, ``omega1_star_*``, ``mu_norm``, ``one_plus_c``.
+_XYZ = ("x", "y", "z")
+README_OUTPUT = (["T", *(f"omega_{a}" for a in _XYZ), *(f"zdot_{a}" for a in _XYZ),
+                  *(f"b1dot_{a}" for a in _XYZ), "eta1", "jump",
+                  *(f"q0_{a}" for a in "wxyz"), *(f"mu_{a}" for a in _XYZ),
+                  *(f"omega01_{a}" for a in _XYZ),
+                  *(f"DvR_{i}_{a}" for i in range(1, 10) for a in _XYZ),
+                  *(f"omega1_star_{a}" for a in _XYZ), "mu_norm", "one_plus_c"])  # fmt: skip
+
+
+def _empty_input(path: Path, kind: str) -> Path:
+    """An input of the full input schema and no row: a header-only CSV, a 0-row Parquet file, an
+    Arrow IPC file of no record batch and one of a single empty batch, an IPC stream of no batch."""
+    schema = pa.schema([(c, pa.int64() if c == "h" else pa.float64()) for c in INPUT_COLUMNS])
+    if kind == "csv":
+        path.write_text(HEADER + "\n")
+    elif kind == "parquet":
+        pq.write_table(schema.empty_table(), path)
+    elif kind in ("arrow-no-batch", "arrow-empty-batch"):
+        with pa.OSFile(str(path), "wb") as sink, pa.ipc.new_file(sink, schema) as w:
+            if kind == "arrow-empty-batch":
+                w.write_batch(pa.RecordBatch.from_pylist([], schema=schema))
+    else:  # an IPC stream of no batch
+        with pa.OSFile(str(path), "wb") as sink, pa.ipc.new_stream(sink, schema):
+            pass
+    return path
+
+
+@pytest.mark.parametrize("kind", ["csv", "parquet", "arrow-no-batch", "arrow-empty-batch",
+                                  "stream-no-batch"])  # fmt: skip
+def test_an_input_of_no_row_gives_an_empty_table_in_every_format(tmp_path: Path, capsys,
+                                                                 kind: str) -> None:  # fmt: skip
+    """Zero rows in, any format out: exit 0 and the whole output schema, no row (before: a
+    Parquet output was exit 3, "Row group size cannot be 0"). CSV: the header line alone;
+    Parquet and Arrow: the README's 54 columns, float64 except ``jump`` (int64)."""
+    ext = {"csv": ".csv", "parquet": ".parquet"}.get(kind, ".arrow")
+    src = _empty_input(tmp_path / f"in{ext}", kind)
+    assert len(README_OUTPUT) == 54
+    for out_ext in (".csv", ".parquet", ".arrow"):
+        for diag in (True, False):
+            names = README_OUTPUT if diag else README_OUTPUT[:12]
+            dst = tmp_path / f"out{out_ext}"
+            argv = ["eval", "--backend", "c", str(src), "-o", str(dst)]
+            assert main(argv + ([] if diag else ["--no-diagnostics"])) == 0, capsys.readouterr()
+            if out_ext == ".csv":
+                assert dst.read_text() == ",".join(names) + "\n"
+                continue
+            if out_ext == ".parquet":
+                pf = pq.ParquetFile(dst)
+                schema, rows = pf.schema_arrow, pf.metadata.num_rows
+            else:
+                with pa.ipc.open_file(dst) as reader:
+                    table = reader.read_all()
+                schema, rows = table.schema, table.num_rows
+            assert rows == 0 and schema.names == names, (kind, out_ext)
+            types = {n: str(t) for n, t in zip(schema.names, schema.types, strict=True)}
+            assert types == {n: "int64" if n == "jump" else "double" for n in names}
+            assert _read(dst).height == 0  # polars reads it too
+    assert main(["eval", str(src)]) == 0  # stdout: the header alone
+    assert capsys.readouterr().out == ",".join(README_OUTPUT) + "\n"
+    assert not list(tmp_path.glob(".*.part"))
+
+
 def test_unknown_extensions_and_arguments_before_any_work(
     tmp_path: Path, capsys, rng: np.random.Generator
 ) -> None:
@@ -313,6 +380,57 @@ def test_a_failed_write_is_an_error_naming_the_output(
     assert not list(tmp_path.glob(".*.part"))
 
 
+_SLOW = """
+import sys, time
+from hqsym import evaluate
+law = evaluate.evaluate_batch
+def slow(*args, **kwargs):  # 0.2 s a chunk: the run lasts seconds, its output part-written
+    time.sleep(0.2)
+    return law(*args, **kwargs)
+evaluate.evaluate_batch = slow
+evaluate.CHUNK_BYTES = 100_000
+evaluate.PARQUET_ROW_GROUP = 200
+evaluate.WRITE_BUFFER = 4096
+from hqsym.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+@pytest.mark.parametrize("ext", [".csv", ".parquet"])
+def test_a_signal_leaves_no_temporary_file_and_the_previous_output(
+    tmp_path: Path, rng: np.random.Generator, sig: signal.Signals, ext: str
+) -> None:
+    """SIGTERM, SIGHUP (and SIGINT) while eval is writing: the process ends with ``128 + sig``
+    and one line, the ``.FILE.*.part`` it was writing is gone, and the previous FILE is
+    byte-identical (before: SIGTERM and SIGHUP killed it with the multi-MB part left behind)."""
+    src = _write_csv(tmp_path / "in.csv", _inputs(rng, 3_000))  # about 30 chunks
+    out = tmp_path / f"out{ext}"
+    previous = b"the previous output\n" * 1000
+    out.write_bytes(previous)
+    proc = subprocess.Popen([sys.executable, "-c", _SLOW, "eval", "--backend", "c", str(src),
+                             "-o", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        parts: list[Path] = []
+        while time.monotonic() < deadline and proc.poll() is None:
+            parts = list(tmp_path.glob(f".{out.name}.*.part"))
+            if parts and parts[0].stat().st_size > 0:  # rows are being written
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None and parts, "eval ended before the signal"
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + sig, (proc.returncode, err)
+    assert err.strip().splitlines() == ["hqsym eval: interrupted"], err
+    assert not list(tmp_path.glob(".*.part"))
+    assert out.read_bytes() == previous
+
+
 _PEAK = """
 import resource, sys
 from hqsym.cli import main
@@ -373,7 +491,24 @@ def test_bench_json_carries_eval_rows_per_second(tmp_path: Path, capsys) -> None
     assert set(rates) == {"symbolic", "symbolic, no diagnostics", "c", "c, no diagnostics"}
     assert all(r["median"] > 0 and r["rounds"] == 3 for r in rates.values())
     assert set(data["eval_stages_rows_per_s"]) == {"read", "law", "write"}
-    assert "rows / s" in capsys.readouterr().out
+    # CPU time against the floor, per format, measured in the same rounds: each per-round ratio
+    # lies between the extremes of eval / floor, the rate is the inverse of eval's CPU time
+    cpu = data["eval_cpu"]
+    assert set(cpu) == {"csv", "parquet", "arrow", "law"} and cpu["law"]["cpu_s"]["median"] > 0
+    for fmt in ("csv", "parquet", "arrow"):
+        e, f, ratio = cpu[fmt]["eval_cpu_s"], cpu[fmt]["floor_cpu_s"], cpu[fmt]["ratio"]
+        assert all(x["rounds"] == 3 and x["low"] > 0 for x in (e, f, ratio)), fmt
+        assert e["low"] / f["high"] * 0.999 <= ratio["low"] <= ratio["high"]
+        assert ratio["high"] <= e["high"] / f["low"] * 1.001
+        rate = cpu[fmt]["rows_per_cpu_s"]
+        assert rate["high"] == pytest.approx(1e6 / e["low"])
+        assert rate["low"] == pytest.approx(1e6 / e["high"])
+        assert cpu[fmt]["bound_ratio"]["low"] > 1
+    targets = {"csv_ratio": 1.3, "parquet_ratio": 1.5, "arrow_ratio": 1.5,
+               "csv_rows_per_cpu_s": 150_000}  # fmt: skip
+    assert data["eval_cpu_targets"] == targets
+    out = capsys.readouterr().out
+    assert "rows / s" in out and "eval / floor" in out and "rows per CPU-second" in out
     one_line_exit_2(capsys, ["bench", "--only", "eval", "--docs", str(tmp_path / "b.md")],
                      "--docs")  # fmt: skip
     one_line_exit_2(capsys, ["bench", "--eval-rows", "0"], "--eval-rows")

@@ -383,3 +383,80 @@ def test_rows_before_a_later_bad_chunk_are_written(rng: np.random.Generator,
     with pytest.raises(InputError, match="row 51"):
         evaluate.eval_file(io.BytesIO(data), out, params, backend="c")
     assert out.getvalue() == b""
+
+
+# ---- the column path: the law and the checks on the columns as a table holds them
+
+
+def test_unit_columns_are_unit_rows_bit_for_bit(rng: np.random.Generator) -> None:
+    """The quaternions normalised column by column hold the bits of the row path's
+    ``_unit_rows`` (the exact parser's), from subnormal to near-overflow magnitudes, with zeros
+    and signed zeros among the entries."""
+    n = 60_000
+    q = rng.normal(size=(n, 4)) * 10.0 ** rng.uniform(-300, 300, size=(n, 1))
+    q *= 10.0 ** rng.uniform(-4, 4, size=(n, 4))
+    q[:500] *= 1e-18  # subnormal entries (some flush to zero)
+    q[rng.random((n, 4)) < 0.2] = 0.0
+    q[rng.random((n, 4)) < 0.05] = -0.0
+    q[np.all(q == 0, axis=1), 0] = 1.0
+    want = evaluate._unit_rows(q)
+    got = np.column_stack(evaluate._unit_columns([np.ascontiguousarray(q[:, k]) for k in range(4)]))
+    assert np.array_equal(want.view(np.int64), got.view(np.int64))
+    norms = np.sqrt(np.sum(got * got, axis=1))
+    assert np.all(np.abs(norms - 1.0) <= 4 * np.finfo(float).eps)
+
+
+@pytest.mark.parametrize("variant", ["double", "float32"])
+@pytest.mark.parametrize("diagnostics", [True, False])
+def test_the_law_on_columns_is_the_law_on_rows(
+    rng: np.random.Generator, params: Params, variant: str, diagnostics: bool
+) -> None:
+    """``runtime.law_eval_columns`` (one C call reading the 36 input columns in place, writing
+    each output as a column) gives the bits ``runtime.law_eval`` (rows in, rows out) gives, every
+    output of every row."""
+    from hqsym import runtime
+
+    refs, meas, states = random_law_inputs(rng, 700)
+    refs[:, 12:16] = evaluate._unit_rows(refs[:, 12:16])
+    meas[:, 6:10] = evaluate._unit_rows(meas[:, 6:10])
+    columns = [np.ascontiguousarray(c) for c in np.hstack([refs, meas, states]).T]
+    block, bad = runtime.law_eval_columns(columns, params, variant, diagnostics=diagnostics)  # type: ignore[arg-type]
+    assert bad == 700  # every row defined and finite
+    rows = runtime.law_eval(refs, meas, states, params, variant, diagnostics=diagnostics)  # type: ignore[arg-type]
+    names = ["T", "omega", "zdot", "b1dot", "eta1", "mu_norm", "one_plus_c"]
+    if diagnostics:
+        names += ["q0", "mu", "omega01", "DvR", "omega1_star"]
+    want = np.hstack([rows[k] for k in names]).T  # (the diagnostics' own |mu|, 1 + c: not used)
+    assert block.shape == ((55 if diagnostics else 13), 700) and want.shape[0] <= block.shape[0]
+    assert np.array_equal(block[: len(want)].view(np.int64), want.view(np.int64))
+
+
+def test_the_first_undefined_row_is_named_as_the_row_path_names_it(
+    rng: np.random.Generator, params: Params
+) -> None:
+    """Commanded free fall in row 211 and thrust reversal in row 250 of 300: the C column call
+    reports row 211 (index 210) as the first bad one, and eval names it in the words of the row
+    path (``evaluate_batch`` on the exact parser's batch), whatever the chunking."""
+    from hqsym import runtime
+
+    rows = _rows_text(rng, 300).splitlines()
+    hover = dict.fromkeys(INPUT_COLUMNS, "0")
+    hover.update(qd_w="1", q_w="1", h="1", ad_z=repr(9.81))  # mu = 0: free fall
+    rows[210] = ",".join(hover[c] for c in INPUT_COLUMNS)
+    hover["ad_z"] = repr(2 * 9.81)  # mu = +g e3: c = -1
+    rows[249] = ",".join(hover[c] for c in INPUT_COLUMNS)
+    text = HEADER + "\n".join(rows) + "\n"
+    batch = evaluate.parse_csv(text)
+    columns = [np.ascontiguousarray(c) for c in np.hstack([batch.ref, batch.meas, batch.state]).T]
+    _, bad = runtime.law_eval_columns(columns, params, "double", mu_min=evaluate.MU_MIN,
+                                      one_plus_c_min=evaluate.ONE_PLUS_C_MIN)  # fmt: skip
+    assert bad == 210
+    with pytest.raises(InputError) as want:
+        evaluate.evaluate_batch(batch, params, backend="c")
+    assert str(want.value).startswith("row 211, column ad_*,z_*,p_*,v_*: law undefined")
+    for chunk in (None, 5_000, 700):
+        assert _eval_error(text.encode(), params, chunk_bytes=chunk) == str(want.value)
+    rows[210] = rows[0]  # then the reversal is the first
+    text = HEADER + "\n".join(rows) + "\n"
+    got = str(_eval_error(text.encode(), params))
+    assert "row 250, column qd_*,ad_*: law undefined: c = -1" in got

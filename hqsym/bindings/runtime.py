@@ -4,8 +4,12 @@
 paper's design, else a folder generated into the cache, keyed by the design hash) together with
 hqsym's batch simulator and Lee baseline, renamed to the design's prefix, into a shared library
 (double or float32). Builds are cached by a hash of every source, the flags and the compiler, so
-an up-to-date build is reused. It works from a source checkout and from an installed wheel, which
-carries the C sources (``hqsym/_csrc``). :class:`CController` wraps ``<prefix>_init /
+an up-to-date build is reused, once it passes :func:`cached_library_problem`: the library's sha256
+is the one its seal (``lib*.so.sha256``) recorded, and it is a whole ELF shared library
+(:func:`elf_problem`: a truncated file, even with a seal rewritten to match, is rebuilt, never
+mapped: the loader would kill the process with SIGBUS). A library the loader still refuses is
+rebuilt once; then it is an error. It works from a source checkout and from an installed wheel,
+which carries the C sources (``hqsym/_csrc``). :class:`CController` wraps ``<prefix>_init /
 <prefix>_update`` with numpy in and out, mirroring :class:`hqsym.step.ReferenceController`.
 """
 
@@ -18,9 +22,11 @@ import hashlib
 import math
 import os
 import shutil
+import struct
 import subprocess
+import sys
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -51,12 +57,15 @@ __all__ = [
     "Variant",
     "build_library",
     "CacheError",
+    "cached_library_problem",
     "cache_dir",
     "committed_generated",
     "compile_cached",
     "compiler",
     "design_dir",
+    "elf_problem",
     "law_eval",
+    "law_eval_columns",
     "load_library",
     "source_dirs",
 ]
@@ -267,12 +276,86 @@ def compile_cached(
     out_dir = cache_dir()
     out = out_dir / f"lib{stem}-{key.hexdigest()[:16]}.so"
     seal = out.with_name(out.name + ".sha256")
-    if out.is_file() and seal.is_file():
-        if hashlib.sha256(out.read_bytes()).hexdigest() == seal.read_text().strip():
-            return out
-    # missing, truncated or corrupt (its sha256 no longer the one recorded at build): rebuild
+    if cached_library_problem(out, seal) is None:
+        return out
+    # missing, truncated or corrupt (its sha256 no longer the one recorded at build, or the
+    # file no longer a whole shared library, whatever its seal says): rebuild
     with _cache_writes(out_dir):
-        return _compile_into(out, seal, cc, staged, flags, args, what)
+        built = _compile_into(out, seal, cc, staged, flags, args, what)
+    problem = cached_library_problem(built, seal)
+    if problem is not None:  # the compiler's own output: never mapped
+        raise RuntimeError(f"hqsym: building {what}: {problem}")
+    return built
+
+
+def cached_library_problem(lib: Path, seal: Path) -> str | None:
+    """Why the cached library ``lib`` must not be loaded (missing, its seal missing or another
+    file's sha256, not a whole shared library: :func:`elf_problem`), or ``None`` when it may be.
+    The library is read once: the seal and the structure are checked on the same bytes."""
+    try:
+        data = lib.read_bytes()
+        recorded = seal.read_text(encoding="ascii", errors="replace").strip()
+    except OSError as exc:
+        return f"{exc.filename}: {exc.strerror or exc}"
+    if hashlib.sha256(data).hexdigest() != recorded:
+        return f"{lib}: its sha256 is not the one its seal recorded"
+    problem = elf_problem(data)
+    return None if problem is None else f"{lib}: {problem}"
+
+
+_ELF_CLASSES = {1: ("I", 52, 32, 40), 2: ("Q", 64, 56, 64)}
+"""ELF class -> (address word, header size, program header size, section header size)."""
+_PT_LOAD, _PT_DYNAMIC, _SHT_NOBITS, _ET_DYN = 1, 2, 8, 3
+
+
+def elf_problem(data: bytes) -> str | None:
+    """Why ``data`` is not a whole ELF shared library (``None`` when it is): the header, the
+    program and section header tables within the file, every segment's and every section's bytes
+    within the file, a loadable segment and a dynamic one. A truncated library (a full disk, an
+    interrupted copy) whose seal was rewritten to match would otherwise be mapped by the dynamic
+    loader and kill the process with SIGBUS on the first page beyond the end. On a platform whose
+    libraries are not ELF (macOS) nothing is checked beyond the seal."""
+    if sys.platform == "darwin" or sys.platform.startswith("win"):
+        return None
+    size = len(data)
+    if size < 16 or data[:4] != b"\x7fELF":
+        return "not an ELF file"
+    cls, order = data[4], data[5]
+    if cls not in _ELF_CLASSES or order not in (1, 2):
+        return f"an ELF file of unknown class {cls} or byte order {order}"
+    word, ehsize, phsize, shsize = _ELF_CLASSES[cls]
+    end = "<" if order == 1 else ">"
+    if size < ehsize:
+        return f"truncated: {size} bytes, shorter than its ELF header"
+    e_type = struct.unpack_from(end + "H", data, 16)[0]
+    phoff, shoff = struct.unpack_from(f"{end}{word}{word}", data, 32 if cls == 2 else 28)
+    ph_ent, ph_num, sh_ent, sh_num = struct.unpack_from(end + "HHHH", data, ehsize - 10)
+    if e_type != _ET_DYN:
+        return f"not a shared library (ELF type {e_type})"
+    if ph_num == 0 or ph_ent != phsize or phoff + ph_num * ph_ent > size:
+        return f"truncated or corrupt: the program headers end beyond its {size} bytes"
+    if sh_num and (sh_ent != shsize or shoff + sh_num * sh_ent > size):
+        return f"truncated or corrupt: the section headers end beyond its {size} bytes"
+    kinds = set()
+    for i in range(ph_num):
+        at = phoff + i * ph_ent
+        p_type = struct.unpack_from(end + "I", data, at)[0]
+        p_offset, p_filesz = (struct.unpack_from(end + word, data, at + k)[0]
+                              for k in ((8, 32) if cls == 2 else (4, 16)))  # fmt: skip
+        if p_offset + p_filesz > size:
+            return (f"truncated: segment {i} (type {p_type}) ends at byte {p_offset + p_filesz}, "
+                    f"beyond its {size} bytes")  # fmt: skip
+        kinds.add(p_type)
+    if not {_PT_LOAD, _PT_DYNAMIC} <= kinds:
+        return "corrupt: no loadable or no dynamic segment"
+    for i in range(sh_num):
+        at = shoff + i * sh_ent
+        sh_type = struct.unpack_from(end + "I", data, at + 4)[0]
+        off, length = struct.unpack_from(end + word + word, data, at + (24 if cls == 2 else 16))
+        if sh_type != _SHT_NOBITS and off + length > size:
+            return (f"truncated: section {i} ends at byte {off + length}, beyond its {size} "
+                    "bytes")  # fmt: skip
+    return None
 
 
 def _compile_into(
@@ -379,7 +462,15 @@ class _Lib:
         self.real: Any = ctypes.c_float if variant == "float32" else ctypes.c_double
         self.np_real = np.float32 if variant == "float32" else np.float64
         self.path = build_library(variant, design=design)
-        self.dll = ctypes.CDLL(str(self.path))
+        try:
+            self.dll = ctypes.CDLL(str(self.path))
+        except OSError:  # a whole, sealed ELF file the loader still refuses: rebuild it once
+            Path(str(self.path) + ".sha256").unlink(missing_ok=True)
+            self.path = build_library(variant, design=design)
+            try:
+                self.dll = ctypes.CDLL(str(self.path))
+            except OSError as exc:
+                raise RuntimeError(f"hqsym: cannot load {self.path} ({exc})") from None
         self.c = _Prefixed(self.dll, design.prefix, variant == "float32")
         self.s = _structs(self.real, design.param_names)
         self.suffix = _SUFFIX[variant]
@@ -453,6 +544,10 @@ class _Lib:
         self.c.lee_update_torque.argtypes = [
             P(self.lee_params), P(self.s["setpoint"]), P(self.s["measurement"]),
             P(self.real), P(self.lee_output)]  # fmt: skip
+        self.c.eval_columns.argtypes = [ctypes.c_uint32, ctypes.c_void_p, ctypes.c_void_p,
+                                        ctypes.c_void_p, ctypes.c_int, self.real, self.real,
+                                        ctypes.POINTER(ctypes.c_uint32)]  # fmt: skip
+        self.c.eval_columns.restype = ctypes.c_int
         for name in GENERATED_FUNCTIONS:  # (arg, res): two pointer tables, filled by address
             fn = getattr(self.c, name + self.suffix)
             fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
@@ -530,6 +625,53 @@ def law_eval(
             res[k] = diag[:, at : at + size].astype(float)
             at += size
     return res
+
+
+N_LAW_OUT = sum(_LAW_SIZES)
+"""Rows of :func:`law_eval_columns`'s block from the law: ``T, omega[3], zdot[3], b1dot[3], eta1,
+mu_norm, one_plus_c``; the diagnostics follow (``q0[4], mu[3], omega01[3], DvR[27]`` column-major,
+``omega1_star[3], mu_norm, one_plus_c``)."""
+
+
+def law_eval_columns(
+    columns: Sequence[np.ndarray],
+    params: Params,
+    variant: Variant,
+    design: Design | None = None,
+    diagnostics: bool = True,
+    mu_min: float = 0.0,
+    one_plus_c_min: float = 0.0,
+) -> tuple[np.ndarray, int]:
+    """The law entry and, with ``diagnostics``, the generated diagnostics of ``N`` rows held as
+    36 columns (``ref[19], meas[10], state[7]``, each a 1-D array of ``N``), in one C call
+    (``<prefix>_eval_columns``) that reads the columns in place and writes column by column:
+    returns a float64 block ``(K, N)``, one row per output (:data:`N_LAW_OUT` from the law, then
+    the diagnostics' 42), and the first row where the law is undefined (``|mu| <= mu_min`` or
+    ``1 + c <= one_plus_c_min``) or an output (the law's, the diagnostics' first 40) is not
+    finite, ``N`` when none is: found as the C writes them, so that a good block is not read
+    again. For ``hqsym eval``, whose inputs are checked already: the columns must hold values
+    within the runtime's bounds, ``h = +-1`` and unit quaternions (:func:`law_eval` checks them;
+    this does not)."""
+    lib = load_library(variant, design)
+    if len(columns) != 36:
+        raise ValueError(f"columns: expected 36 (ref, meas, state), got {len(columns)}")
+    n = len(columns[0])
+    cols = [np.ascontiguousarray(c, dtype=lib.np_real) for c in columns]
+    if any(c.shape != (n,) for c in cols):
+        raise ValueError(f"columns: expected 36 columns of {n} rows")
+    k = N_LAW_OUT + (sum(_DIAG_SIZES) if diagnostics else 0)
+    out = np.empty((k, n), dtype=lib.np_real)
+    first_bad = ctypes.c_uint32(n)
+    if n:
+        table = (ctypes.c_void_p * 36)(*(c.ctypes.data for c in cols))
+        pv = np.ascontiguousarray(lib.design.vector(params), dtype=lib.np_real)
+        st = lib.c.eval_columns(ctypes.c_uint32(n), ctypes.cast(table, ctypes.c_void_p),
+                                pv.ctypes.data, out.ctypes.data, int(diagnostics), mu_min,
+                                one_plus_c_min, ctypes.byref(first_bad))  # fmt: skip
+        if st != 0:
+            raise RuntimeError(f"{lib.design.prefix}_eval_columns returned {st}")
+    block = out if out.dtype == np.float64 else out.astype(np.float64)
+    return block, int(first_bad.value)
 
 
 _BOUNDS: tuple[tuple[str, int, int, float], ...] = (
