@@ -105,7 +105,7 @@ def test_wheel_carries_sources_and_builds_the_c_backend(tmp_path: Path) -> None:
         assert "hqsym/_csrc/generated/hqsym_runtime.c" in names
         assert "hqsym/_csrc/c_runtime/CMakePresets.json" in names
         assert "hqsym/_csrc/c_runtime/cmake/hqsymConfig.cmake.in" in names
-        for module in ("codegen/__init__.py", "codegen/lowering.py", "adapters/rotorpy.py",
+        for module in ("codegen/__init__.py", "codegen/passes/schedule.py", "adapters/rotorpy.py",
                        "simulation/studies.py", "tools/embedded.py",
                        "bindings/tableio.py"):  # fmt: skip
             assert f"hqsym/{module}" in names, module

@@ -181,54 +181,34 @@ def test_jump_tick_equals_the_two_evaluation_path(
 # ---- Performance, second step: the statement schedule and the inline tanh ----
 
 
-def _canonical(body) -> tuple[set[tuple], dict[str, tuple]]:
-    """Every value of a parsed body as a hash-consed key (its statement with the loads and
-    constants it reads written in, and the keys of the values it reads), and each store's key:
-    two bodies with the same keys compute the same operations on the same operands."""
-    import re
-
-    from hqsym.codegen.schedule import is_leaf
+def _keys(ir) -> tuple[set[tuple], list[tuple]]:
+    """Every operation of an IR as a hash-consed key (its name and its operands' keys: a load
+    or a constant by what it is), and each output's key in order: two IRs with the same keys
+    compute the same operations on the same operands and store the same values."""
+    from hqsym.codegen.ir import Op
 
     keys: list[tuple] = []
-    for expr, deps in zip(body.exprs, body.deps, strict=True):
-        parts, rest = [], []
-        for d in deps:
-            if not is_leaf(body, d):  # an operation: by its key
-                rest.append(keys[d])
-                parts.append("{" + str(len(rest) - 1) + "}")
-            else:  # a load or a constant: by its text
-                parts.append(body.exprs[d])
-        pieces = re.split(r"\{(\d+)\}", expr)  # text, operand, text, ...
-        text = "".join(t if i % 2 == 0 else parts[int(t)] for i, t in enumerate(pieces))
-        keys.append((text, tuple(rest)))
-    ops = {k for v, k in enumerate(keys) if not is_leaf(body, v)}
-    return ops, {t: keys[v] for t, v in body.stores}
+    for v in ir.values:
+        keys.append((v.op, tuple(keys[a] for a in v.args)) if isinstance(v, Op) else (v,))
+    ops = {k for k, v in zip(keys, ir.values, strict=True) if isinstance(v, Op)}
+    return ops, [(o.index, o.nz, keys[o.value]) for o in ir.outputs]
 
 
-def _casadi_bodies():
+def test_scheduled_bodies_are_the_same_operations() -> None:
+    """hqsym.codegen.passes.schedule reorders the values of an IR: every body computes exactly
+    the operations of the canonical IR, on the same operands, and stores the same values; and
+    every operand comes before its reader (IR.validate)."""
     from hqsym import codegen
+    from hqsym.codegen.passes.schedule import schedule
     from hqsym.designs.design import default_design
 
     d = default_design()
     for fs in codegen.function_specs(d):
-        F = fs.build(d)
-        body = codegen._BODY_SIGNATURE.sub(
-            "static int f(const casadi_real* const* arg, casadi_real* const* res) {",
-            codegen._casadi_body(F),
-        )
-        yield fs.name, codegen._NULL_WRITE.sub("", codegen._NULL_READ.sub(r"arg[\1][\2]", body))
-
-
-def test_scheduled_bodies_are_the_same_statements() -> None:
-    """hqsym.codegen.schedule reorders CasADi's statements and writes loads and constants into
-    their users: every generated body computes exactly the operations CasADi's does, on the
-    same operands, and stores the same values (hash-consed, so shared values count once)."""
-    from hqsym.codegen.schedule import parse_body, schedule_body
-
-    for name, body in _casadi_bodies():
-        before = _canonical(parse_body(body))
-        after = _canonical(parse_body(schedule_body(body)))
-        assert before == after, name
+        ir = codegen.function_ir(fs.build(d))
+        after = schedule(ir)
+        after.validate()
+        assert after.values != ir.values, fs.name  # it does reorder
+        assert _keys(ir) == _keys(after), fs.name
 
 
 def _compiled_law(tmp: Path, real: str, schedule: bool) -> object:
@@ -241,13 +221,14 @@ def _compiled_law(tmp: Path, real: str, schedule: bool) -> object:
         pytest.skip("no C compiler")
     d = default_design()
     fs = codegen.function_specs(d)[0]
-    F = fs.build(d)
+    ir = codegen.function_ir(fs.build(d))
     ctx = codegen._context(d, None)
     sfx = "_f32" if real == "float" else ""
     saved = codegen.SCHEDULE
     try:
         codegen.SCHEDULE = schedule
-        src = codegen._c_source(fs, F, real, sfx, codegen._stamp(fs, ctx, real, F), "hqsym")
+        stamp = codegen._stamp(fs, ctx, real, ir)
+        src = codegen._c_source(fs, ir, real, sfx, stamp, "hqsym").text
     finally:
         codegen.SCHEDULE = saved
     return compile_shared(tmp, f"law_{real}_{int(schedule)}", src)

@@ -55,11 +55,14 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         if not any(out.glob(f"{design.prefix}_*")):
             raise UsageError(f"--check: {args.out} holds no files of design {design.prefix!r} "
                              "(wrong --design or --out, or run outside a checkout?)")  # fmt: skip
+        notes: list[str] = []
         try:
             diff = codegen.check(out, design, crazyflie=True if args.crazyflie else None,
-                                 crazyflie_config=args.crazyflie_config)  # fmt: skip
+                                 crazyflie_config=args.crazyflie_config, notes=notes)  # fmt: skip
         except CrazyflieError as exc:
             raise UsageError(f"--crazyflie: {exc}") from None
+        for note in notes:
+            print(f"hqsym generate: note: {note}", file=sys.stderr)
         if diff:
             sys.stdout.write(diff)
             print(

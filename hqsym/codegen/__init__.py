@@ -1,21 +1,26 @@
 """Code generation: a design's controller as stamped, reproducible C in the user's folder.
 
-One :class:`FunctionSpec` per generated function (SymForce style). Each is emitted in the design's
-precisions, ``double`` and a really-single-precision ``float`` variant
-(:mod:`hqsym.codegen.lowering`), with the design's names (``<prefix>_control_law`` /
-``<prefix>_control_law_f32``), and a "do not edit" stamp carrying the hqsym and CasADi versions,
-the design hash, the design file (relative to the output folder, with its content hash), the
-input/output and parameter layout with units and the operation count. CasADi's runtime
-boilerplate is not emitted: each file has exactly one entry point. Each body is CasADi's statements,
-reordered with the loads and constants written in (:mod:`hqsym.codegen.schedule`: the same
-operations, bit for bit); the law's flat entry, which the runtime's update calls, evaluates ``tanh``
-with hqsym's own inline function (:mod:`hqsym.codegen.tanh`, within 1 ulp; see
+One :class:`FunctionSpec` per generated function (SymForce style). Each function is read into
+hqsym's IR (:mod:`hqsym.codegen.ir`: CasADi's instruction list in single assignment), put in
+canonical form (:mod:`hqsym.codegen.passes.canonical`: the same graph under every CasADi 3.6-3.8
+where the versions' graphs are the same computation), passed through the IR passes
+(:func:`body_ir`: the law's guards on the singular set, float32, hqsym's inline tanh, the
+schedule for short live ranges) and printed by :mod:`hqsym.codegen.emit_c`: every value computed
+by the same IEEE operations on the same operands as CasADi's own C, bit for bit. Each is emitted
+in the design's precisions, ``double`` and a really-single-precision ``float`` variant, with the
+design's names (``<prefix>_control_law`` / ``<prefix>_control_law_f32``), and a "do not edit"
+stamp carrying the hqsym version, the design hash, the design file (relative to the output
+folder, with its content hash), the input/output and parameter layout with units and the
+operation count (of the canonical IR). CasADi's runtime boilerplate is not emitted: each file has
+exactly one entry point. The law's flat entry, which the runtime's update calls, evaluates
+``tanh`` with hqsym's own inline function (:mod:`hqsym.codegen.tanh`, within 1 ulp; see
 :func:`_uses_hq_tanh` for which functions keep libm's).
 
 Beside the generated functions the folder receives the runtime rendered with the design's names
 and parameters (``<prefix>_runtime.h`` / ``.c``, from :mod:`hqsym.codegen.templates`), the
-generated parameter rule ``<prefix>_params_valid`` and a CMake manifest
-(``<prefix>_sources.cmake``), so the folder builds on its own.
+generated parameter rule ``<prefix>_params_valid``, a CMake manifest (``<prefix>_sources.cmake``)
+and the folder's manifest (:data:`MANIFEST`: the CasADi version, each function's canonical-IR
+fingerprint, each file's sha256), so the folder builds on its own.
 
 ``generate(out_dir, design)`` writes the files; ``check(out_dir, design)`` regenerates in memory
 and returns a unified diff of anything stale (``hqsym generate --check``).
@@ -37,11 +42,14 @@ from pathlib import Path
 from typing import Any
 
 import casadi as ca
-import numpy as np
 
 from hqsym import __version__
-from hqsym.codegen.lowering import HELPERS, lower_to_float32
-from hqsym.codegen.schedule import schedule_body
+from hqsym.codegen.emit_c import Convention, emit_function, literal
+from hqsym.codegen.ir import IR, Op, dump, from_function, op_counts
+from hqsym.codegen.passes import inline_tanh, lower_float32
+from hqsym.codegen.passes.canonical import canonicalize
+from hqsym.codegen.passes.law_guards import MU_MIN, U2_MIN, UT_BOUND, law_guards
+from hqsym.codegen.passes.schedule import schedule
 from hqsym.codegen.tanh import TANH_NAME, tanh_source
 from hqsym.designs.design import Design, DesignError, default_design
 from hqsym.symbolic.controller import (
@@ -60,6 +68,12 @@ __all__ = [
     "GenerateError",
     "GeneratedFile",
     "MANIFEST",
+    "MU_MIN",
+    "MU_MIN_LITERAL",
+    "U2_MIN",
+    "UT_BOUND",
+    "body_ir",
+    "function_ir",
     "as_design",
     "check",
     "folder_lock",
@@ -75,7 +89,9 @@ __all__ = [
 Layout = tuple[tuple[str, int, str], ...]
 
 CASADI_VERSION: str = str(ca.CasadiMeta.version())
-"""The CasADi version the code is generated with (pinned in pyproject.toml)."""
+"""The CasADi version the code is generated with (any of pyproject.toml's range): the manifest
+records it; the C does not depend on it where the canonical IR does not
+(:mod:`hqsym.codegen.passes.canonical`)."""
 
 VARIANTS: dict[str, tuple[str, str]] = {"double": ("double", ""), "float32": ("float", "_f32")}
 """precision -> (C real type, symbol suffix)."""
@@ -185,22 +201,6 @@ def function_specs(design: Design | None = None) -> tuple[FunctionSpec, ...]:
     return specs
 
 
-_OP_NAMES: dict[int, str] = {
-    getattr(ca, a): a[3:].lower() for a in dir(ca) if a.startswith("OP_") and a.isupper()
-}
-
-
-def operation_counts(F: ca.Function) -> Counter[str]:
-    """Arithmetic operations of an SX function by kind (inputs, outputs, constants excluded)."""
-    skip = {ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST, ca.OP_PARAMETER}
-    ops: Counter[str] = Counter()
-    for k in range(F.n_instructions()):
-        op = F.instruction_id(k)
-        if op not in skip:
-            ops[_OP_NAMES.get(op, str(op))] += 1
-    return ops
-
-
 @dataclass(frozen=True)
 class GeneratedFile:
     """A file of ``generated/``: relative name and text."""
@@ -227,7 +227,7 @@ class _Context:
 
     def head(self) -> list[str]:
         return [
-            f"generated by hqsym {__version__} with CasADi {CASADI_VERSION} -- DO NOT EDIT.",
+            f"generated by hqsym {__version__} -- DO NOT EDIT.",
             self.regenerate,
             f"design: {self.design.describe()}",
             f"design hash: {self.design.digest()}",
@@ -257,8 +257,8 @@ def _context(design: Design, out_dir: Path | None, folder: str = "") -> _Context
     return _Context(design, line, regen)
 
 
-def _stamp(fs: FunctionSpec, ctx: _Context, real: str, F: ca.Function) -> str:
-    ops = operation_counts(F)
+def _stamp(fs: FunctionSpec, ctx: _Context, real: str, ir: IR) -> str:
+    ops = op_counts(ir)
     total = sum(ops.values())
     detail = ", ".join(f"{k} {v}" for k, v in sorted(ops.items(), key=lambda kv: (-kv[1], kv[0])))
     lines = [
@@ -268,10 +268,10 @@ def _stamp(fs: FunctionSpec, ctx: _Context, real: str, F: ca.Function) -> str:
         "inputs (every arg[i] must point to its full vector):",
     ]
     for i, (name, layout) in enumerate(fs.inputs):
-        lines.append(f"  arg[{i}] {name}[{F.numel_in(i)}]: {_layout_text(layout)}")
+        lines.append(f"  arg[{i}] {name}[{ir.inputs[i].nnz}]: {_layout_text(layout)}")
     lines.append("outputs (every res[i] must point to its full vector):")
     for i, (name, layout) in enumerate(fs.outputs):
-        lines.append(f"  res[{i}] {name}[{F.numel_out(i)}]: {_layout_text(layout)}")
+        lines.append(f"  res[{i}] {name}[{ir.output_sparsity[i].nnz}]: {_layout_text(layout)}")
     if any(name == "params" for name, _ in fs.inputs):
         units = ctx.design.units()
         lines.append(
@@ -292,177 +292,34 @@ def _comment(lines: list[str]) -> str:
     return "\n".join(out) + "\n */\n"
 
 
-def _casadi_body(F: ca.Function) -> str:
-    cg = ca.CodeGenerator("hqsym_tmp", {"casadi_int": "int32_t", "with_header": False})
-    cg.add(F)
-    src = cg.dump()
-    start = src.index("static int casadi_f0(")
-    end = src.index("\n}\n", start) + 3
-    return src[start:end]
-
-
-_NULL_READ = re.compile(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0")
-"""CasADi's read of an input that may be NULL (then 0); hqsym's entries require every input."""
-_NULL_WRITE = re.compile(r"if \(res\[(\d+)\]!=0\) ")
-"""CasADi's test before writing an output that may be NULL; hqsym's entries require every one."""
-
-_BODY_SIGNATURE = re.compile(
-    r"static int casadi_f0\(const casadi_real\*\* arg, casadi_real\*\* res, "
-    r"casadi_int\* iw, casadi_real\* w, int mem\) \{"
-)
-
-
 MU_MIN_LITERAL = re.search(
     r"^#define HQSYM_MU_MIN (\S+)$",
     (Path(__file__).parent / "templates" / "runtime.h").read_text(encoding="utf-8"),
     re.MULTILINE,
 )
-"""``HQSYM_MU_MIN`` of the runtime template: the law's own early return uses the same literal."""
-U2_MIN = "1.0e-4"
-"""The early return of the flat law below ``|u_t/|mu||^2 = 2 (1 + c)`` = this (hqsym.controller's
-``u2``): implied by the runtime's rejection (docs/runtime.md, "the singular set first"): ``1 + c <=
-U2_MIN / 2 = 5e-5`` (plus the rounding, below 1e-6), below ``HQSYM_ONE_PLUS_C_MIN``."""
-UT_BOUND = "4."
-"""The bound each component of ``u_t/|mu| = [1 + c, a x b]`` is clamped to: the law guarantees
-``|.| <= 2`` (``|a| = |b| = 1``, plus the rounding), so the clamp is never active where the law is
-evaluated on unit quaternions; it makes the bound visible to an interval analysis."""
-_SQRT_STMT = re.compile(r"^  (a\d+)=sqrt\((a\d+)\);$")
-_ASSIGN = re.compile(r"^  (a\d+)=(.+);$")
+"""``HQSYM_MU_MIN`` of the runtime template: the law's own early return uses the same number
+(:data:`hqsym.codegen.passes.law_guards.MU_MIN`)."""
+if MU_MIN_LITERAL is None or float(MU_MIN_LITERAL.group(1)) != MU_MIN:
+    raise RuntimeError("templates/runtime.h: HQSYM_MU_MIN is not law_guards.MU_MIN")
 
 
-def _reads(line: str, var: str) -> bool:
-    """Whether the statement ``line`` reads ``var`` on its right-hand side."""
-    lhs, eq, rhs = line.partition("=")
-    return bool(eq) and re.search(rf"\b{var}\b", rhs) is not None
+def function_ir(F: ca.Function) -> IR:
+    """The canonical IR of a generated function (:func:`hqsym.codegen.passes.canonical.
+    canonicalize`): what every body is printed from, what the stamps count and hash."""
+    return canonicalize(from_function(F))
 
 
-def _first_reader(lines: list[str], var: str, after: int = 0) -> int:
-    """The first statement at or after ``after`` that reads ``var``."""
-    for i in range(after, len(lines)):
-        if _reads(lines[i], var):
-            return i
-    raise RuntimeError(f"{var} is never read")
+def _fingerprint(ir: IR) -> str:
+    """The sha256 of a canonical IR's text without its notes (what the manifest records)."""
+    bare = ir.copy()
+    bare.notes = []
+    return hashlib.sha256(dump(bare).encode()).hexdigest()[:16]
 
 
-def _definition(lines: list[str], var: str, before: int) -> int:
-    """The last statement before line ``before`` that assigns ``var`` (-1 if none)."""
-    for i in range(before - 1, -1, -1):
-        if lines[i].startswith(f"  {var}="):
-            return i
-    return -1
-
-
-def _square_terms(lines: list[str], var: str, before: int) -> list[tuple[str, int]] | None:
-    """``(x, line)`` of each term ``casadi_sq(x)`` (``x`` a local) when the value of ``var`` at
-    line ``before`` is a sum of such squares (a tree of ``+``), else ``None``."""
-    i = _definition(lines, var, before)
-    m = _ASSIGN.match(lines[i]) if i >= 0 else None
-    if m is None:
-        return None
-    rhs = m.group(2)
-    if sq := re.fullmatch(r"casadi_sq\((a\d+)\)", rhs):
-        return [(sq.group(1), i)]
-    if add := re.fullmatch(r"\((a\d+)\+(a\d+)\)", rhs):
-        left, right = (_square_terms(lines, v, i) for v in add.groups())
-        return None if left is None or right is None else left + right
-    return None
-
-
-def _singular_guards(body: str, name: str, singular: str, mu_store: str | None = None) -> str:
-    """The law returns (``singular``: the statements that set its outputs and return) before it
-    divides on the singular set, when it has the paper's form (hqsym.controller):
-
-    * ``|mu| <= HQSYM_MU_MIN`` before the first use of ``|mu|`` (the local stored by the statement
-      ``mu_store``, the law's ``mu_norm``; without it, the one ``sqrt`` of three squares that
-      divides);
-    * ``|u_t/|mu||^2 = 2 (1 + c) <= U2_MIN`` before the first use of that sum (the one ``sqrt``
-      of four squares, each of a quotient by ``|mu|``);
-
-    and each component of ``u_t/|mu|`` is clamped to ``[-UT_BOUND, UT_BOUND]`` where it is
-    computed (never active: docs/runtime.md, lever C). Each guard is one compare, on a value the
-    law computes anyway. The runtime's update rejects every step these return on (law_guards:
-    ``HQSYM_ERR_SINGULAR``), so no status changes (tests/test_singular_guards.py)."""
-    if MU_MIN_LITERAL is None:
-        raise RuntimeError("templates/runtime.h: no HQSYM_MU_MIN")
-    lines = body.split("\n")
-    sqrts = [(i, m.group(1), m.group(2)) for i, ln in enumerate(lines)
-             if (m := _SQRT_STMT.match(ln))]  # fmt: skip
-    terms = {i: _square_terms(lines, arg, i) for i, _, arg in sqrts}
-    mu_at: int | None = None
-    mu: str | None = None
-    if mu_store is not None:
-        i_store = lines.index(mu_store)
-        mu = mu_store.split("=")[1].rstrip(";")
-        mu_at = _definition(lines, mu, i_store)
-        if not _SQRT_STMT.match(lines[mu_at]):
-            raise RuntimeError(f"{name}: mu_norm is not a sqrt")
-    else:
-        norms = [(i, lhs) for i, lhs, _ in sqrts if (t := terms[i]) is not None and len(t) == 3
-                 and any(re.search(rf"/{lhs}\);$", ln) for ln in lines[i:])]  # fmt: skip
-        if len(norms) == 1:
-            mu_at, mu = norms[0]
-    ret = singular + "\n  }"
-    before: dict[int, str] = {}
-    after: dict[int, str] = {}
-    if mu is not None and mu_at is not None:
-        first = _first_reader(lines, mu, mu_at + 1)
-        before[first] = (f"  if (!({mu} > {MU_MIN_LITERAL.group(1)})) {{ "
-                         "/* |mu| <= HQSYM_MU_MIN */\n" + ret)  # fmt: skip
-    # |u_t/|mu||^2: the one sum of four squares under a sqrt, each of a quotient by |mu|
-    fours = [(i, arg) for i, _, arg in sqrts if (t := terms[i]) is not None and len(t) == 4
-             and mu is not None and all(re.match(rf"^  {x}=\(a\d+/{mu}\);$",
-                                                 lines[_definition(lines, x, at)])
-                                        for x, at in t)]  # fmt: skip
-    if mu is not None and len(fours) == 1:
-        i_sqrt, u2 = fours[0]
-        at_u2 = _first_reader(lines, u2, _definition(lines, u2, i_sqrt) + 1)
-        before[at_u2] = (
-            f"  if (!({u2} > {U2_MIN})) {{ /* |u_t/|mu||^2 = 2 (1 + c): the runtime rejects "
-            "(1 + c < HQSYM_ONE_PLUS_C_MIN) */\n" + ret
-        )
-        for x, at_sq in terms[i_sqrt] or []:
-            d = _definition(lines, x, at_sq)
-            after[d] = (f"  if ({x} > {UT_BOUND}) {{ /* never: u_t/|mu| is within [-2, 2] */\n"
-                        f"    {x} = {UT_BOUND};\n  }}\n"
-                        f"  if ({x} < -{UT_BOUND}) {{\n    {x} = -{UT_BOUND};\n  }}")  # fmt: skip
-    out = []
-    for i, ln in enumerate(lines):
-        if i in before:
-            out.append(before[i])
-        out.append(ln)
-        if i in after:
-            out.append(after[i])
-    return "\n".join(out)
-
-
-_SINGULAR_HELPER = (
-    "\n/* the singular set (docs/runtime.md): every output 0, so that update's law_guards "
-    "rejects\n * with HQSYM_ERR_SINGULAR (1 + c = 0) */\n"
-    "static int hq_singular(casadi_real* out) {{\n  int i;\n"
-    "  for (i = 0; i < {n_out}; ++i) {{\n    out[i] = 0.;\n  }}\n  return 1;\n}}\n"
-)
-
-
-_DECLARATIONS = re.compile(r"^(\s*)casadi_real (a\d+(?:, a\d+)+);\n", re.MULTILINE)
-_STATEMENT = re.compile(r"^(\s*a\d+=)\((.*)\);$", re.MULTILINE)
-_INT_BRANCH = re.compile(r"(?<=[?:])(-?\d+)(?=:|$)")
-_BOOLEAN_OP = re.compile(r"<=|>=|==|!=|&&|\|\||<|>|^!")
-
-
-def _boolean_values(body: str) -> str:
-    """MISRA C:2012 rule 10.3 in CasADi's statements, the same values: a comparison or a
-    logical operation stored in a floating temporary is written ``((c) ? 1. : 0.)`` (C gives
-    the int 0 or 1, converted), and an integer branch of ``c?x:0`` a floating literal."""
-
-    def fix(m: re.Match[str]) -> str:
-        lhs, expr = m.group(1), m.group(2)
-        if "?" in expr:
-            return f"{lhs}({_INT_BRANCH.sub(lambda b: b.group(1) + '.', expr)});"
-        if _BOOLEAN_OP.search(expr):
-            return f"{lhs}(({expr}) ? 1. : 0.);"
-        return m.group(0)
-
-    return _STATEMENT.sub(fix, body)
+def operation_counts(F: ca.Function) -> Counter[str]:
+    """Arithmetic operations of a function's canonical IR by kind (loads, constants and stores
+    not counted): the same under every CasADi the generator supports."""
+    return op_counts(function_ir(F))
 
 
 def _uses_hq_tanh(name: str, real: str, flat_body: bool) -> bool:
@@ -476,111 +333,91 @@ def _uses_hq_tanh(name: str, real: str, flat_body: bool) -> bool:
     return real == "float" or flat_body
 
 
-def _c_source(
-    fs: FunctionSpec, F: ca.Function, real: str, suffix: str, stamp: str, prefix: str
-) -> str:
-    body = _casadi_body(F)
-    if re.search(r"\b(w|iw)\[", body) or F.sz_iw() > 0:
-        raise RuntimeError(f"{fs.name}: generated body uses a work vector; not supported")
-    sym = f"{prefix}_{fs.name}{suffix}"
-    body, n = _BODY_SIGNATURE.subn(
-        f"static int {sym}_body(const casadi_real* const* arg, casadi_real* const* res) {{", body
-    )
-    if n != 1:
-        raise RuntimeError(f"{fs.name}: unexpected CasADi body signature")
-    # one test and branch less per input read and per output write
-    body = _NULL_WRITE.sub("", _NULL_READ.sub(r"arg[\1][\2]", body))
-    if SCHEDULE:  # the same statements, in an order with short live ranges (schedule.py)
-        body = schedule_body(body)
-    body = _DECLARATIONS.sub(  # one declaration a line (MISRA C:2012 rule 12.3)
-        lambda m: "".join(f"{m.group(1)}casadi_real {v};\n" for v in m.group(2).split(", ")), body
-    )
-    has_tanh = re.search(r"\btanh\(", body) is not None
-    flat = fs.name in FLAT_FUNCTIONS
-    bodies: list[tuple[str, bool]] = []  # (text, calls hq_tanh)
-    # the pointer-table entry always has a body of its own (the evaluation entries: libm's tanh in
-    # double, where the flat one has hqsym's, and no early return on the singular set)
-    if fs.name == "jump_test":  # on the singular set, where update rejects the step: no jump
-        no_jump = "    res[0][0]=0.;\n    res[1][0]=0.;\n    return 1;"
-        body = _singular_guards(body, fs.name, no_jump)
-    # MISRA 10.3 (_boolean_values) but in update's flat law: +1 % instructions there
-    bodies.append((_boolean_values(body), has_tanh and _uses_hq_tanh(fs.name, real, False)))
-    if flat:  # one body, with a pointer per input and one output array: fewer live pointers
-        offsets = np.cumsum([0] + [F.numel_out(i) for i in range(F.n_out())]).tolist()
-        names = [n for n, _ in fs.inputs]
-        fb = body.replace(
-            f"static int {sym}_body(const casadi_real* const* arg, casadi_real* const* res) {{",
-            f"static int {sym}_flat_body("
-            + ", ".join(f"const casadi_real* {n}" for n in names)
-            + ", casadi_real* out) {",
-        )
-        fb = re.sub(r"\barg\[(\d+)\]\[", lambda m: f"{names[int(m.group(1))]}[", fb)
-        fb = re.sub(r"\bres\[(\d+)\]\[(\d+)\]",
-                    lambda m: f"out[{offsets[int(m.group(1))] + int(m.group(2))}]",
-                    fb)  # fmt: skip
-        if re.search(r"\b(arg|res)\[", fb):
-            raise RuntimeError(f"{fs.name}: a pointer-table access left in the flat body")
-        names_out = [F.name_out(i) for i in range(F.n_out())]
-        if "mu_norm" in names_out:
-            store = re.findall(rf"^  out\[{offsets[names_out.index('mu_norm')]}\]=a\d+;$", fb,
-                               re.MULTILINE)  # fmt: skip
-            if len(store) != 1:
-                raise RuntimeError(f"{fs.name}: mu_norm is not stored once in the flat body")
-            guarded = _singular_guards(fb, fs.name, "    return hq_singular(out);", store[0])
-            if guarded != fb:
-                fb = _SINGULAR_HELPER.format(n_out=offsets[-1]) + guarded
-        bodies.append((fb, has_tanh and _uses_hq_tanh(fs.name, real, True)))
-    text = "".join(b for b, _ in bodies)
-    helpers = sorted(set(re.findall(r"\bcasadi_(sq|sign|fabs|fmin|fmax)\(", text)))
-    unknown = set(re.findall(r"\bcasadi_(\w+)\(", text)) - set(helpers)
-    if unknown:
-        raise RuntimeError(f"{fs.name}: CasADi helpers without a lowering: {sorted(unknown)}")
-    helper_src = "".join(HELPERS[real][h] for h in helpers)
-    out_bodies = []
-    for b, fast in bodies:
-        if fast:  # hqsym's tanh: no libm call (and no spills around one) in the law
-            b = re.sub(r"\btanh\(", f"{TANH_NAME}(", b)
-        if real == "float":
-            b = lower_to_float32(b)
-        out_bodies.append(b.replace("casadi_real", real))
+def body_ir(name: str, ir: IR, real: str, flat: bool) -> IR:
+    """The IR a body is printed from: ``ir`` (canonical) with the law's guards where the body
+    has them (:mod:`~hqsym.codegen.passes.law_guards`: the jump test; the flat law, at its
+    ``mu_norm``), lowered to float32 for ``real == "float"``, with hqsym's tanh where
+    :func:`_uses_hq_tanh` says, and scheduled (:mod:`~hqsym.codegen.passes.schedule`)."""
+    if flat and "mu_norm" in ir.output_names:
+        ir = law_guards(ir, "mu_norm")
+    elif name == "jump_test":
+        ir = law_guards(ir)
     if real == "float":
-        helper_src = lower_to_float32(helper_src)
-    helper_src = helper_src.replace("casadi_real", real)
-    if any(fast for _, fast in bodies):
-        helper_src += tanh_source(real)
-    if flat:
+        ir = lower_float32(ir)
+    if _uses_hq_tanh(name, real, flat):
+        ir = inline_tanh(ir)
+    return schedule(ir) if SCHEDULE else ir
+
+
+_SINGULAR_HELPER = (
+    "/* the singular set (docs/runtime.md): every output 0, so that update's law_guards "
+    "rejects\n * with HQSYM_ERR_SINGULAR (1 + c = 0) */\n"
+    "static int hq_singular({real}* out) {{\n  int i;\n"
+    "  for (i = 0; i < {n_out}; ++i) {{\n    out[i] = {zero};\n  }}\n  return 1;\n}}\n"
+)
+
+
+@dataclass(frozen=True)
+class _Source:
+    """A generated function's file text and the number of locals of its pointer-table body."""
+
+    text: str
+    n_locals: int
+
+
+def _c_source(fs: FunctionSpec, ir: IR, real: str, suffix: str, stamp: str,
+              prefix: str) -> _Source:  # fmt: skip
+    """The ``.c`` file of one generated function in one precision: the stamp, the pointer-table
+    body (MISRA C:2012 rule 10.3 forms of comparisons), for :data:`FLAT_FUNCTIONS` the flat body
+    (C's own forms: +1 % instructions otherwise, in update's law) and the entries."""
+    sym = f"{prefix}_{fs.name}{suffix}"
+    table = body_ir(fs.name, ir, real, flat=False)
+    parts: list[str] = []
+    bodies: list[IR] = [table]
+    text, n_locals = emit_function(table, f"{sym}_body", storage="static ")
+    parts.append(text)
+    entries = (f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"
+               f"  return {sym}_body(arg, res);\n}}\n")  # fmt: skip
+    if fs.name in FLAT_FUNCTIONS:
+        names = tuple(n for n, _ in fs.inputs)
+        flat = body_ir(fs.name, ir, real, flat=True)
+        bodies.append(flat)
+        if any(isinstance(v, Op) and v.op == "guard_gt" for v in flat.values):
+            n_out = sum(sp.nnz for sp in flat.output_sparsity)
+            parts.append(_SINGULAR_HELPER.format(real=real, n_out=n_out,
+                                                 zero=literal(0.0, flat.real)))  # fmt: skip
+        parts.append(emit_function(flat, f"{sym}_flat_body", Convention(names), misra=False,
+                                   singular=["return hq_singular(out);"],
+                                   storage="static ")[0])  # fmt: skip
         fsym = f"{prefix}_{fs.name}_flat{suffix}"
         params = ", ".join(f"const {real}* {n}" for n in names)
-        entries = (f"\nint {fsym}({params}, {real}* out) {{\n"
-                   f"  return {sym}_flat_body({', '.join(names)}, out);\n}}\n")  # fmt: skip
-        entries += (f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"
-                    f"  return {sym}_body(arg, res);\n}}\n")  # fmt: skip
-        includes = "\n#include <math.h>\n#include <string.h>\n\n"
-    else:
-        entries = (f"\nint {sym}(const {real}* const* arg, {real}* const* res) {{\n"
-                   f"  return {sym}_body(arg, res);\n}}\n")  # fmt: skip
-        includes = "\n#include <math.h>\n\n"
-    return (
+        entries = (
+            f"\nint {fsym}({params}, {real}* out) {{\n"
+            f"  return {sym}_flat_body({', '.join(names)}, out);\n}}\n"
+        ) + entries
+    helpers = ""
+    if any(isinstance(v, Op) and v.op == TANH_NAME for b in bodies for v in b.values):
+        helpers = tanh_source(real) + "\n"
+    return _Source(
         stamp
-        + f'\n#include "{_header_name(prefix, suffix)}"\n'
-        + includes
-        + helper_src
-        + ("\n" if helper_src else "")
-        + "\n".join(out_bodies)
-        + entries
+        + f'\n#include "{_header_name(prefix, suffix)}"\n\n#include <math.h>\n\n'
+        + helpers
+        + "\n".join(parts)
+        + entries,
+        n_locals,
     )
 
 
 FLAT_FUNCTIONS: tuple[str, ...] = ("control_law",)
 """Generated functions that also get ``<prefix>_<name>_flat[_f32](in..., out)``: one pointer per
 input and the outputs concatenated (what the runtime calls: no pointer tables to fill, and fewer
-live pointers in the body); ``<prefix>_<name>`` copies from it into ``res`` (in double it has a
-body of its own, with libm's tanh: see :func:`_uses_hq_tanh`)."""
+live pointers in the body), with the law's guards on the singular set; ``<prefix>_<name>`` has a
+body of its own (in double with libm's tanh: see :func:`_uses_hq_tanh`; no early return)."""
 
 
 SCHEDULE = True
-"""Reorder every generated body for short live ranges (:mod:`hqsym.codegen.schedule`); the tests
-turn it off to compare against CasADi's order."""
+"""Reorder every generated body for short live ranges (:mod:`hqsym.codegen.passes.schedule`); the
+tests turn it off to compare against CasADi's order."""
 
 LIBM_TANH_FUNCTIONS: tuple[str, ...] = ("params_valid",)
 """Generated functions that always keep libm's ``tanh``: the parameter rules, which Python's
@@ -592,7 +429,7 @@ def _header_name(prefix: str, suffix: str) -> str:
     return f"{prefix}_generated{suffix}.h"
 
 
-def _header(fns: list[tuple[FunctionSpec, ca.Function]], ctx: _Context, real: str,
+def _header(fns: list[tuple[FunctionSpec, IR]], n_locals: list[int], ctx: _Context, real: str,
             suffix: str) -> str:  # fmt: skip
     up_prefix = ctx.prefix.upper()
     guard = f"{up_prefix}_GENERATED{suffix.upper()}_H"
@@ -615,22 +452,22 @@ def _header(fns: list[tuple[FunctionSpec, ca.Function]], ctx: _Context, real: st
         "#endif",
         "",
     ]
-    for fs, F in fns:
+    for (fs, ir), locals_ in zip(fns, n_locals, strict=True):
         name = f"{ctx.prefix}_{fs.name}{suffix}"
         up = name.upper()
         out.append(_comment([f"{name}: {fs.summary}"]).rstrip("\n"))
-        out.append(f"#define {up}_N_IN {F.n_in()}")
-        out.append(f"#define {up}_N_OUT {F.n_out()}")
-        for i in range(F.n_in()):
-            out.append(f"#define {up}_IN_{fs.inputs[i][0].upper()}_SIZE {F.numel_in(i)}")
-        for i in range(F.n_out()):
-            out.append(f"#define {up}_OUT_{fs.outputs[i][0].upper()}_SIZE {F.numel_out(i)}")
-        out.append(f"#define {up}_SZ_W 0 /* no work vector: the body uses {F.sz_w()} locals */")
-        out.append(f"#define {up}_OPERATIONS {sum(operation_counts(F).values())}")
+        out.append(f"#define {up}_N_IN {len(ir.inputs)}")
+        out.append(f"#define {up}_N_OUT {len(ir.output_sparsity)}")
+        for i, sp in enumerate(ir.inputs):
+            out.append(f"#define {up}_IN_{fs.inputs[i][0].upper()}_SIZE {sp.nnz}")
+        for i, sp in enumerate(ir.output_sparsity):
+            out.append(f"#define {up}_OUT_{fs.outputs[i][0].upper()}_SIZE {sp.nnz}")
+        out.append(f"#define {up}_SZ_W 0 /* no work vector: the body uses {locals_} locals */")
+        out.append(f"#define {up}_OPERATIONS {sum(op_counts(ir).values())}")
         out.append(f"int {name}(const {real}* const* arg, {real}* const* res);")
         if fs.name in FLAT_FUNCTIONS:
             flat = f"{ctx.prefix}_{fs.name}_flat{suffix}"
-            n_out = sum(F.numel_out(i) for i in range(F.n_out()))
+            n_out = sum(sp.nnz for sp in ir.output_sparsity)
             args = ", ".join(f"const {real}* {n}" for n, _ in fs.inputs)
             tanh_note = (" with hqsym's inline tanh (within 1 ulp; the entry above calls "
                          "libm's, as CasADi)" if real == "double" else "")  # fmt: skip
@@ -659,7 +496,6 @@ def _layout_header(ctx: _Context) -> str:
         f'#define {up}_DESIGN_HASH "{d.digest()}"',
         f'#define {up}_SPEC_HASH "{d.spec.digest()}"',
         f'#define {up}_GENERATOR_VERSION "{__version__}"',
-        f'#define {up}_CASADI_VERSION "{CASADI_VERSION}"',
         "",
     ]
     groups: list[tuple[str, Layout]] = [
@@ -783,10 +619,12 @@ def read_options(out_dir: str | Path) -> dict[str, Any]:
     return opts
 
 
-def _manifest(ctx: _Context, files: list[GeneratedFile], options: dict[str, Any]) -> str:
+def _manifest(ctx: _Context, files: list[GeneratedFile], options: dict[str, Any],
+              fingerprints: dict[str, str]) -> str:  # fmt: skip
     data = {
         "generator": f"hqsym {__version__}",
         "casadi": CASADI_VERSION,
+        "functions": fingerprints,
         "note": "written by hqsym generate -- DO NOT EDIT",
         "prefix": ctx.prefix,
         "design_hash": ctx.design.digest(),
@@ -822,19 +660,16 @@ def render(
         from hqsym.codegen.crazyflie import render_crazyflie
 
         render_crazyflie(d, "", rename)  # raises CrazyflieError with the reason
-    built = [(fs, fs.build(d)) for fs in function_specs(d)]
+    built = [(fs, function_ir(fs.build(d))) for fs in function_specs(d)]
     p = d.prefix
     files = [GeneratedFile(f"{p}_layout.h", _layout_header(ctx))]
     for precision in d.precisions:
         real, suffix = VARIANTS[precision]
-        files.append(GeneratedFile(_header_name(p, suffix), _header(built, ctx, real, suffix)))
-        for fs, F in built:
-            stamp = _stamp(fs, ctx, real, F)
-            files.append(
-                GeneratedFile(
-                    f"{p}_{fs.name}{suffix}.c", _c_source(fs, F, real, suffix, stamp, p)
-                )  # fmt: skip
-            )
+        sources = [(fs, _c_source(fs, ir, real, suffix, _stamp(fs, ctx, real, ir), p))
+                   for fs, ir in built]  # fmt: skip
+        header = _header(built, [src.n_locals for _, src in sources], ctx, real, suffix)
+        files.append(GeneratedFile(_header_name(p, suffix), header))
+        files += [GeneratedFile(f"{p}_{fs.name}{suffix}.c", src.text) for fs, src in sources]
     files += _runtime_files(ctx)
     files.append(
         GeneratedFile(f"{p}_sources.cmake", _cmake_manifest(ctx, [f.name for f, _ in built]))
@@ -867,7 +702,8 @@ def render(
 
         files += [GeneratedFile(n, t) for n, t in render_crazyflie(d, adapter_stamp, rename, cfg)]
     options = {"crazyflie": crazyflie, "crazyflie_config": cfg_rel}
-    files.append(GeneratedFile(MANIFEST, _manifest(ctx, files, options)))
+    fingerprints = {fs.name: _fingerprint(ir) for fs, ir in built}
+    files.append(GeneratedFile(MANIFEST, _manifest(ctx, files, options, fingerprints)))
     return files
 
 
@@ -1089,6 +925,7 @@ def check(
     design: Design | ControllerSpec | None = None,
     crazyflie: bool | None = None,
     crazyflie_config: str | Path | None = None,
+    notes: list[str] | None = None,
 ) -> str:
     """Regenerate in memory; return a unified diff against ``out_dir`` ('' when fresh).
 
@@ -1096,12 +933,20 @@ def check(
     (and its ``crazyflie/`` folder) that hqsym generated (stamped) but would not write now are
     reported as stale too, and so are ``.c``/``.h`` files carrying the design's prefix. Raises
     :class:`FileNotFoundError` when ``out_dir`` does not exist.
+
+    Under another CasADi than the one the manifest records, a function whose canonical IR that
+    CasADi builds otherwise (the manifest keeps each function's fingerprint) cannot be
+    reproduced: its files, and the manifest's entries for them and for the version, are checked
+    against the manifest's sha256 only, and ``notes`` (when given) receives the explanation:
+    which functions, both fingerprints, and that their graphs differ
+    (:mod:`hqsym.codegen.passes.canonical`).
     """
     out = Path(out_dir)
     if not out.is_dir():
         raise FileNotFoundError(f"{out_dir}: no such folder (nothing generated there yet)")
     with folder_lock(out, shared=True):  # never against a generate half-way through
-        return _check(out, str(out_dir), as_design(design), crazyflie, crazyflie_config)
+        return _check(out, str(out_dir), as_design(design), crazyflie, crazyflie_config,
+                      notes if notes is not None else [])  # fmt: skip
 
 
 def _check(
@@ -1110,10 +955,12 @@ def _check(
     d: Design,
     crazyflie: bool | None,
     crazyflie_config: str | Path | None,
+    notes: list[str],
 ) -> str:
     """:func:`check`'s work, under the folder's lock (``shown``: the folder as the caller named
-    it, for the diff's headers)."""
+    it, for the diff's headers; ``notes``: :func:`check`'s)."""
     fresh = {f.name: f.text for f in render(d, out, **_options(out, crazyflie, crazyflie_config))}
+    exempt = _other_casadi(out, fresh, d, notes)
     names = set(fresh)
     for p in [*out.iterdir(), *((out / "crazyflie").rglob("*") if (out / "crazyflie").is_dir()
                                 else [])]:  # fmt: skip
@@ -1126,7 +973,7 @@ def _check(
             names.add(p.relative_to(out).as_posix())
     names |= set(_recorded_files(out))
     diff: list[str] = []
-    for name in sorted(names):
+    for name in sorted(names - exempt):
         path = out / name
         if path.is_symlink() or (path.exists() and not path.is_file()):
             raise GenerateError(f"{path}: not a regular file (a folder or a link where hqsym "
@@ -1141,6 +988,70 @@ def _check(
                 tofile=f"{shown}/{name} (regenerated)",
             )
     return "".join(diff)
+
+
+def _other_casadi(out: Path, fresh: dict[str, str], d: Design, notes: list[str]) -> set[str]:
+    """The files :func:`check` cannot reproduce under this CasADi (its doc), which are unchanged
+    since they were generated; the explanation appended to ``notes``."""
+    try:
+        recorded = json.loads((out / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return set()
+    if not isinstance(recorded, dict) or recorded.get("casadi") in (None, CASADI_VERSION):
+        return set()
+    new = json.loads(fresh[MANIFEST])
+    found = recorded.get("functions")
+    old_fps: dict[str, Any] = found if isinstance(found, dict) else {}
+    differing = sorted(n for n, fp in new["functions"].items() if old_fps.get(n) not in (None, fp))
+    if not differing:
+        return set()
+    digests = _recorded_files(out)
+    exempt = set()
+    for n in differing:
+        for precision in d.precisions:
+            name = f"{d.prefix}_{n}{VARIANTS[precision][1]}.c"
+            path = out / name
+            if (
+                path.is_file()
+                and not path.is_symlink()
+                and hashlib.sha256(path.read_bytes()).hexdigest() == digests.get(name)
+            ):
+                exempt.add(name)  # fmt: skip
+    marks = [m for n in differing for m in (n, n.upper())]
+    for name, text in fresh.items():  # the headers: only the lines of those functions differ
+        path = out / name
+        if (
+            name.endswith(".h")
+            and path.is_file()
+            and not path.is_symlink()
+            and (hashlib.sha256(path.read_bytes()).hexdigest() == digests.get(name))
+        ):
+            old = path.read_text(encoding="utf-8").split("\n")
+            lines = text.split("\n")
+            changed = [a for a, b in zip(old, lines, strict=False) if a != b]
+            if (
+                len(old) == len(lines)
+                and changed
+                and all(any(m in a for m in marks) for a in changed)
+            ):
+                exempt.add(name)  # fmt: skip
+    masked = dict(new)
+    masked["casadi"] = recorded["casadi"]
+    masked["functions"] = {**new["functions"], **{n: old_fps[n] for n in differing}}
+    masked["files"] = {**new["files"], **{n: digests[n] for n in exempt if n in digests}}
+    if json.dumps(masked, indent=1) + "\n" == (out / MANIFEST).read_text(encoding="utf-8"):
+        exempt.add(MANIFEST)
+    shown = ", ".join(f"{n} (canonical IR {new['functions'][n]} here, {old_fps[n]} recorded)"
+                      for n in differing)  # fmt: skip
+    notes.append(
+        f"{out} was generated with CasADi {recorded['casadi']}; this is CasADi {CASADI_VERSION}, "
+        f"which builds another graph for {shown}: not an exact rewrite of the recorded one "
+        "(hqsym.codegen.passes.canonical), so their files cannot be reproduced here and are "
+        "checked against the manifest's sha256 only (the headers but for those functions' "
+        f"lines): {', '.join(sorted(exempt)) or 'none'} unchanged since generated. Every other "
+        "file is regenerated and compared."
+    )
+    return exempt
 
 
 def _copied_by_make_sources(out: Path, path: Path) -> bool:

@@ -27,13 +27,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
 from hqsym.codegen.ir import IR, Const, Input, IRError, Op, op_counts
 from hqsym.codegen.tanh import TANH_NAME, tanh_source
 
-__all__ = ["C_TYPES", "emit_c", "literal"]
+__all__ = [
+    "C_TYPES",
+    "POINTER_TABLES",
+    "Convention",
+    "comment_lines",
+    "emit_c",
+    "emit_function",
+    "literal",
+    "singular_stores",
+]
 
 C_TYPES: dict[str, str] = {"double": "double", "float": "float"}
 """IR precision -> C type."""
@@ -71,8 +81,8 @@ Form = Callable[[list[str]], str]
 """An operation's C text from its operands' texts."""
 
 
-def _forms(real: str) -> dict[str, Form]:
-    """Operation -> its C text from its operands' texts."""
+def _forms(real: str, misra: bool = True) -> dict[str, Form]:
+    """Operation -> its C text from its operands' texts (``misra``: :func:`emit_function`)."""
     suffix = "f" if real == "float" else ""
 
     def lit(x: float) -> str:
@@ -82,6 +92,8 @@ def _forms(real: str) -> dict[str, Form]:
         return lambda a: f"({a[0]}{sym}{a[1]})"
 
     def boolean(sym: str) -> Form:
+        if not misra:
+            return lambda a: f"({a[0]}{sym}{a[1]})"
         return lambda a: f"(({a[0]}{sym}{a[1]}) ? {lit(1)} : {lit(0)})"
 
     def call(fn: str, n: int) -> Form:
@@ -104,16 +116,25 @@ def _forms(real: str) -> dict[str, Form]:
     forms["sign"] = lambda a: (
         f"(({a[0]}<{lit(0)}) ? {lit(-1)} : (({a[0]}>{lit(0)}) ? {lit(1)} : {a[0]}))"
     )
-    forms["not"] = lambda a: f"((!{a[0]}) ? {lit(1)} : {lit(0)})"
-    forms["if_else_zero"] = lambda a: f"({a[0]}?{a[1]}:{lit(0)})"
+    if misra:
+        forms["not"] = lambda a: f"((!{a[0]}) ? {lit(1)} : {lit(0)})"
+        forms["if_else_zero"] = lambda a: f"({a[0]}?{a[1]}:{lit(0)})"
+    else:
+        forms["not"] = lambda a: f"(!{a[0]})"
+        forms["if_else_zero"] = lambda a: f"({a[0]}?{a[1]}:0)"
     forms[TANH_NAME] = lambda a: f"{TANH_NAME}({a[0]})"
     return forms
 
 
+_IN_PLACE = ("guard_gt", "clamp")
+"""Operations printed on their operand's local when it dies there (``if`` statements)."""
+
+
 def _locals(ir: IR) -> tuple[dict[int, int], int]:
     """Value -> local number for every operation (loads and constants are written in), a local
-    reused once its value is dead (after its last reader, or its store right after it); and the
-    number of locals."""
+    reused once its value is dead (after its last reader, or its store right after it); a
+    ``guard_gt`` or ``clamp`` takes its operand's local when it is the operand's last reader.
+    And the number of locals."""
     last = list(range(len(ir.values)))  # a value's stores follow it at once
     for k, v in enumerate(ir.values):
         if isinstance(v, Op):
@@ -125,15 +146,129 @@ def _locals(ir: IR) -> tuple[dict[int, int], int]:
     for k, v in enumerate(ir.values):
         if not isinstance(v, Op):
             continue
-        free += [name[a] for a in set(v.args) if a in name and last[a] == k]
-        free.sort(reverse=True)
-        if free:
-            name[k] = free.pop()
+        x = v.args[0]
+        if v.op in _IN_PLACE and x in name and last[x] == k:
+            name[k] = name[x]
         else:
-            name[k], n = n, n + 1
+            free += [name[a] for a in set(v.args) if a in name and last[a] == k]
+            free.sort(reverse=True)
+            if free:
+                name[k] = free.pop()
+            else:
+                name[k], n = n, n + 1
         if last[k] == k:  # stored only, or never read
             free.append(name[k])
     return name, n
+
+
+@dataclass(frozen=True)
+class Convention:
+    """How a printed function reads its inputs and writes its outputs: through the pointer
+    tables ``arg[i][k]`` / ``res[i][k]`` (``inputs`` empty), or flat: one pointer per input,
+    named ``inputs[i]``, and every output nonzero in ``out[k]``, the outputs concatenated."""
+
+    inputs: tuple[str, ...] = ()
+
+    @property
+    def flat(self) -> bool:
+        """One pointer per input and one output array."""
+        return bool(self.inputs)
+
+    def load(self, i: int, k: int) -> str:
+        """The C text of nonzero ``k`` of input ``i``."""
+        return f"{self.inputs[i]}[{k}]" if self.flat else f"arg[{i}][{k}]"
+
+    def store(self, ir: IR, i: int, k: int) -> str:
+        """The C lvalue of nonzero ``k`` of output ``i``."""
+        if not self.flat:
+            return f"res[{i}][{k}]"
+        return f"out[{sum(sp.nnz for sp in ir.output_sparsity[:i]) + k}]"
+
+    def parameters(self, real: str) -> str:
+        """The parameter list of a function of this convention."""
+        if not self.flat:
+            return f"const {real}* const* arg, {real}* const* res"
+        return ", ".join(f"const {real}* {n}" for n in self.inputs) + f", {real}* out"
+
+
+POINTER_TABLES = Convention()
+"""``int f(const real* const* arg, real* const* res)``."""
+
+
+def singular_stores(ir: IR, convention: Convention = POINTER_TABLES) -> list[str]:
+    """What a ``guard_gt`` does by default when it fails: every output nonzero 0, return 1."""
+    zero = literal(0.0, ir.real)
+    return [
+        f"{convention.store(ir, o.index, o.nz)}={zero};"
+        for o in sorted(ir.outputs, key=lambda o: (o.index, o.nz))
+    ] + ["return 1;"]
+
+
+def emit_function(
+    ir: IR,
+    symbol: str,
+    convention: Convention = POINTER_TABLES,
+    misra: bool = True,
+    singular: list[str] | None = None,
+    storage: str = "",
+) -> tuple[str, int]:
+    """The C definition of ``int symbol(...)`` computing ``ir`` (module doc) in ``convention``,
+    with ``storage`` (``"static "``) before it; and its number of locals. ``misra=False`` writes
+    comparisons and logic as C's ``int`` results (``(x<y)``, ``(c?x:0)``) instead of MISRA C:2012
+    rule 10.3's ``((x<y) ? 1. : 0.)``. ``singular``: the statements a failing ``guard_gt`` runs
+    (default :func:`singular_stores`)."""
+    ir.validate()
+    if ir.real not in C_TYPES:
+        raise IRError(f"{ir.name}: unknown precision {ir.real!r}")
+    real = C_TYPES[ir.real]
+    forms = _forms(ir.real, misra)
+    name, n_locals = _locals(ir)
+    width = max(2, len(str(max(n_locals - 1, 0))))
+    fail = singular if singular is not None else singular_stores(ir, convention)
+    stores: dict[int, list[str]] = {}
+    for o in ir.outputs:
+        stores.setdefault(o.value, []).append(convention.store(ir, o.index, o.nz))
+    text: dict[int, str] = {}
+    body: list[str] = []
+    read: set[int] = set()
+    for k, v in enumerate(ir.values):
+        if isinstance(v, Input):
+            text[k] = convention.load(v.index, v.nz)
+            read.add(v.index)
+        elif isinstance(v, Const):
+            text[k] = literal(v.value, ir.real)
+        else:
+            if v.op not in forms and v.op not in _IN_PLACE:
+                raise IRError(f"{ir.name}: no C form for operation {v.op!r}")
+            text[k] = f"a{name[k]:0{width}d}"
+            body += _statement(ir, v, text, text[k], forms, fail)
+        body += [f"  {target}={text[k]};" for target in stores.get(k, [])]
+    decls = [f"  {real} a{i:0{width}d};" for i in range(n_locals)]
+    if convention.flat:
+        unused = [f"  (void){n};" for i, n in enumerate(convention.inputs) if i not in read]
+        unused += [] if ir.outputs else ["  (void)out;"]
+    else:
+        unused = ([] if read else ["  (void)arg;"]) + ([] if ir.outputs else ["  (void)res;"])
+    signature = f"{storage}int {symbol}({convention.parameters(real)})"
+    lines = [signature + " {", *decls, *unused, *body, "  return 0;", "}", ""]
+    return "\n".join(lines), n_locals
+
+
+def _statement(ir: IR, v: Op, text: dict[int, str], lhs: str, forms: dict[str, Form],
+               fail: list[str]) -> list[str]:  # fmt: skip
+    """The C statements of operation ``v`` into the local ``lhs``."""
+    a = [text[x] for x in v.args]
+    if v.op not in _IN_PLACE:
+        return [f"  {lhs}={forms[v.op](a)};"]
+    out = [] if a[0] == lhs else [f"  {lhs}={a[0]};"]
+    bound = a[1]
+    if v.op == "guard_gt":
+        return out + [f"  if (!({lhs} > {bound})) {{ /* {lhs} <= {bound}: the singular set */",
+                      *(f"    {s}" for s in fail), "  }"]  # fmt: skip
+    neg = f"-{bound}"  # law_guards' bounds are positive
+    return out + [f"  if ({lhs} > {bound}) {{ /* never active on the function's domain */",
+                  f"    {lhs} = {bound};", "  }", f"  if ({lhs} < {neg}) {{",
+                  f"    {lhs} = {neg};", "  }"]  # fmt: skip
 
 
 def emit_c(ir: IR, symbol: str | None = None, comment: bool = True) -> str:
@@ -142,51 +277,24 @@ def emit_c(ir: IR, symbol: str | None = None, comment: bool = True) -> str:
     ``res[i][k]`` from the inputs' nonzeros ``arg[i][k]`` and returns 0 (module doc). Every
     ``arg[i]`` and ``res[i]`` must point to its full vector and no output may overlap an
     input."""
-    ir.validate()
-    if ir.real not in C_TYPES:
-        raise IRError(f"{ir.name}: unknown precision {ir.real!r}")
-    real = C_TYPES[ir.real]
     sym = symbol or ir.name
-    forms = _forms(ir.real)
-    name, n_locals = _locals(ir)
-    width = max(2, len(str(max(n_locals - 1, 0))))
-    stores: dict[int, list[str]] = {}
-    for o in ir.outputs:
-        stores.setdefault(o.value, []).append(f"res[{o.index}][{o.nz}]")
-    text: dict[int, str] = {}
-    body: list[str] = []
-    reads_arg = False
-    for k, v in enumerate(ir.values):
-        if isinstance(v, Input):
-            text[k] = f"arg[{v.index}][{v.nz}]"
-            reads_arg = True
-        elif isinstance(v, Const):
-            text[k] = literal(v.value, ir.real)
-        else:
-            if v.op not in forms:
-                raise IRError(f"{ir.name}: no C form for operation {v.op!r}")
-            rhs = forms[v.op]([text[a] for a in v.args])
-            text[k] = f"a{name[k]:0{width}d}"
-            body.append(f"  {text[k]}={rhs};")
-        body += [f"  {target}={text[k]};" for target in stores.get(k, [])]
-    signature = f"int {sym}(const {real}* const* arg, {real}* const* res)"
-    decls = [f"  {real} a{i:0{width}d};" for i in range(n_locals)]
-    unused = ([] if reads_arg else ["  (void)arg;"]) + ([] if ir.outputs else ["  (void)res;"])
+    definition, _ = emit_function(ir, sym)
+    real = C_TYPES[ir.real]
     out: list[str] = []
     if comment:
-        counts = op_counts(ir)
-        ranked = sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
-        detail = ", ".join(f"{op} {n}" for op, n in ranked)
-        out += [
-            f"/* {sym} ({real}): printed by hqsym.codegen.emit_c from the IR of {ir.name}",
-            f" * operations: {sum(counts.values())} ({detail})",
-            *(f" * {note}" for note in ir.notes),
-            " */",
-            "",
-        ]
+        out += [*comment_lines(ir, f"{sym} ({real}): printed by hqsym.codegen.emit_c from the "
+                               f"IR of {ir.name}"), ""]  # fmt: skip
     out += ["#include <math.h>", ""]
     if any(isinstance(v, Op) and v.op == TANH_NAME for v in ir.values):
         out += [tanh_source(real).rstrip("\n"), ""]
-    out += [f"{signature};", "", signature + " {", *decls, *unused, *body,
-            "  return 0;", "}", ""]  # fmt: skip
+    out += [f"int {sym}({POINTER_TABLES.parameters(real)});", "", definition]
     return "\n".join(out)
+
+
+def comment_lines(ir: IR, title: str) -> list[str]:
+    """A block comment: ``title``, the operation counts and the IR's notes."""
+    counts = op_counts(ir)
+    ranked = sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+    detail = ", ".join(f"{op} {n}" for op, n in ranked)
+    return [f"/* {title}", f" * operations: {sum(counts.values())} ({detail})",
+            *(f" * {note}" for note in ir.notes), " */"]  # fmt: skip

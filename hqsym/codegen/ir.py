@@ -75,9 +75,11 @@ OPS: dict[str, int] = {
 """Operation name -> number of operands: CasADi's elementwise operations the IR represents. Passes
 may add operations of their own (:data:`EXTRA_OPS`)."""
 
-EXTRA_OPS: dict[str, int] = {"hq_tanh": 1}
+EXTRA_OPS: dict[str, int] = {"hq_tanh": 1, "guard_gt": 2, "clamp": 2}
 """Operations only passes create: ``hq_tanh`` is hqsym's inline tanh (:mod:`hqsym.codegen.tanh`,
-:func:`hqsym.codegen.passes.inline_tanh`)."""
+:func:`hqsym.codegen.passes.inline_tanh`); ``guard_gt(x, c)`` is ``x``, and makes the function
+return early (every output 0, return code 1) unless ``x > c``; ``clamp(x, c)`` is ``x`` limited to
+``[-c, c]`` (NaN stays NaN) (:mod:`hqsym.codegen.passes.law_guards`)."""
 
 _STRUCTURAL = ("input", "output", "const")
 

@@ -5,9 +5,10 @@ saturation, form, gradient), a symbol prefix, the precisions to emit and the par
 the law's own parameters (:attr:`hqsym.position_law.PositionLaw.parameters`) extend the runtime
 vector. Three rules hold for every design:
 
-* its identity is what it computes: :meth:`Design.digest` hashes the C that CasADi generates for
-  every function of the design, the parameter table and the names, so caches, stamps and build
-  folders never confuse two designs;
+* its identity is what it computes: :meth:`Design.digest` hashes the canonical IR
+  (:mod:`hqsym.codegen.passes.canonical`: the same under every supported CasADi) of the design's
+  law, integral saturation and parameter rules, the parameter table and the names, so caches,
+  stamps and build folders never confuse two designs;
 * one naming scheme, ``<prefix>_<name>[_f32]``, for every generated and runtime symbol, type,
   macro, include guard and file;
 * its parameter rules reach C: every bound and Assumption 4 with the law's own ``ubar0_sup`` are
@@ -38,7 +39,12 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
-from hqsym.symbolic.controller import ControllerFunctions, ControllerSpec, _c_text, build_controller
+from hqsym.symbolic.controller import (
+    ControllerFunctions,
+    ControllerSpec,
+    _ir_text,
+    build_controller,
+)
 from hqsym.symbolic.params import (
     PARAM_NAMES,
     PARAM_UNITS,
@@ -314,7 +320,7 @@ class Design:
                 f"prefix={self.prefix}",
                 f"precisions={','.join(self.precisions)}",
                 self.spec.identity,
-                _c_text(self.rules_function()),
+                _ir_text(self.rules_function()),
                 *table,
             ]
         )

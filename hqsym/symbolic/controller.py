@@ -150,8 +150,8 @@ class ControllerSpec:
 
     @cached_property
     def identity(self) -> str:
-        """What the specification computes: :meth:`describe` plus the C code CasADi generates
-        for the position law (with its gradient option) and the integral saturation. Two laws
+        """What the specification computes: :meth:`describe` plus the canonical IR of
+        the position law (with its gradient option) and the integral saturation. Two laws
         that keep the same ``name`` but compute different things differ here."""
         law = self.law.function(self.gradient_used)
         z = ca.SX.sym("z", 3)
@@ -160,7 +160,7 @@ class ControllerSpec:
         isat = ca.Function(
             "integral_saturation", [z, K], [sat.sat(z, K), sat.integral(z, K), sat.inverse(z, K)]
         )
-        return "\n".join([self.describe(), _c_text(law), _c_text(isat)])
+        return "\n".join([self.describe(), _ir_text(law), _ir_text(isat)])
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, ControllerSpec) and other.identity == self.identity
@@ -173,11 +173,13 @@ class ControllerSpec:
         return hashlib.sha256(self.identity.encode()).hexdigest()[:16]
 
 
-def _c_text(F: ca.Function) -> str:
-    """The C that CasADi generates for ``F`` (deterministic: no dates, paths or addresses)."""
-    cg = ca.CodeGenerator("identity", {"with_header": False})
-    cg.add(F)
-    return str(cg.dump())
+def _ir_text(F: ca.Function) -> str:
+    """``F``'s canonical IR as text (:func:`hqsym.codegen.passes.canonical.canonical_text`): what
+    ``F`` computes, the same under every CasADi the generator supports (CasADi's own C, or its
+    serialisation, differs between versions for the same expressions)."""
+    from hqsym.codegen.passes.canonical import canonical_text  # codegen imports this module
+
+    return canonical_text(F)
 
 
 def project_box(x: ca.SX, xdot: ca.SX, box: ca.SX) -> ca.SX:

@@ -3,7 +3,7 @@
 * :func:`lower_float32`: the IR computed in float32 (what ``generated/*_f32.c`` computes): every
   constant rounded to the nearest float32, the precision set to ``"float"`` so that
   :func:`hqsym.codegen.emit_c.emit_c` prints ``float``, ``f`` literals and ``f`` libm functions
-  (the regular-expression lowering of :mod:`hqsym.codegen.lowering`, on the graph);
+  (what every generated float32 file computes);
 * :func:`inline_tanh`: every ``tanh`` replaced by ``hq_tanh``, hqsym's inline tanh
   (:mod:`hqsym.codegen.tanh`), which the printer emits into the file.
 
