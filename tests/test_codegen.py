@@ -20,6 +20,19 @@ CC = shutil.which("cc") or shutil.which("gcc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler on PATH")
 
 
+def _other_casadi_files() -> set[str]:
+    """The committed files this CasADi cannot reproduce: none under the CasADi the manifest
+    records, else those of the functions whose canonical IR it records otherwise, the headers
+    and the manifest (hqsym.codegen.check's doc)."""
+    import json
+
+    manifest = json.loads((GEN / codegen.MANIFEST).read_text())
+    if manifest["casadi"] == codegen.CASADI_VERSION:
+        return set()
+    fresh = {f.name: f.text for f in codegen.render(None, GEN, crazyflie=True)}
+    return codegen._other_casadi(GEN, fresh, default_design(), [])
+
+
 def test_committed_files_are_fresh_and_check_detects_staleness(tmp_path: Path) -> None:
     assert codegen.check(GEN) == ""
     proc = subprocess.run([sys.executable, "-m", "hqsym.cli", "generate", "--check", "--out",
@@ -57,7 +70,13 @@ def test_output_is_byte_for_byte_reproducible(tmp_path: Path) -> None:
     names = tree(GEN)
     assert names == tree(out)
     assert "crazyflie/hqsym_crazyflie.c" in names and codegen.MANIFEST in names
-    for name in names:
+    # under an older CasADi, the files of a function whose graph it builds otherwise (plant_step
+    # under 3.6.0: tests/test_ir_versions.py) are the newest CasADi's; check() names them
+    notes: list[str] = []
+    assert codegen.check(GEN, notes=notes) == ""
+    other = _other_casadi_files()
+    assert bool(notes) == bool(other)
+    for name in sorted(set(names) - other):
         assert (out / name).read_bytes() == (GEN / name).read_bytes(), name
 
 
@@ -104,6 +123,8 @@ def test_stamps_name_versions_hash_layout_and_operation_counts() -> None:
         shared = int(re.search(r"(\d+) shared", note[0]).group(1)) if note else 0  # type: ignore[union-attr]
         assert ops == raw - shared
         for suffix in ("", "_f32"):
+            if f"hqsym_{fs.name}{suffix}.c" in _other_casadi_files():
+                continue  # generated with the newest CasADi, whose graph this one is not
             text = (GEN / f"hqsym_{fs.name}{suffix}.c").read_text()
             head = text[: text.index("*/")]
             assert "DO NOT EDIT" in head
