@@ -102,7 +102,7 @@ DEVIATIONS: tuple[Deviation, ...] = (
             "{p}_diagnostics*.c",
             "{p}_plant_step*.c",
         ),
-        "each generated file has its own static casadi_sq and hq_tanh (self-contained "
+        "each generated file that calls tanh has its own static hq_tanh (self-contained "
         "files, compiled separately)",
         "the functions are static and identical in every file (the generator writes one "
         "source); tests/test_tanh.py checks hq_tanh",
