@@ -102,18 +102,37 @@ def _cmd_prove(args: argparse.Namespace) -> int:
                 f"--generated {args.generated}: no {design.prefix}_runtime.h there "
                 "(the folder `hqsym generate --out` wrote for this design)"
             )
+    if args.justified is not None:
+        out_file("--justified", args.justified)
+    if args.record and (entries is not None or args.precision != "both" or args.skip_adapter):
+        raise UsageError("--record: records a full run (every entry, both precisions, the "
+                         "adapter): drop --entries, --precision and --skip-adapter")  # fmt: skip
     missing = prove.missing_tools(misra=args.misra)
     if missing:
         raise UsageError(f"{', '.join(missing)} not found; on Debian: apt-get install "
                          "frama-c-base cppcheck")  # fmt: skip
+    from hqsym.simulation import firmware_tree
+
+    adapter = (entries is None or "cf_update" in entries) and "float32" in precisions
+    if adapter and not args.skip_adapter and firmware_tree.firmware_dir() is None:
+        print("hqsym prove: FAILED: CRAZYFLIE_FIRMWARE_DIR does not name the Crazyflie firmware, "
+              "so cf_update (the adapter's tick) cannot be analysed: set it to the firmware's "
+              "checkout, or pass --skip-adapter (reported as NOT PROVEN)",
+              file=sys.stderr)  # fmt: skip
+        return 1
     try:
         report = prove.prove(design, precisions, entries, misra=args.misra, jobs=args.jobs,
                              work=Path(args.work) if args.work else None, folder=folder,
+                             skip_adapter=args.skip_adapter, record=args.record,
+                             justified_file=Path(args.justified) if args.justified else None,
                              progress=start_progress("prove", args))  # fmt: skip
     except prove.ProveError as exc:
         raise UsageError(str(exc)) from None
     progress_done()
     sys.stdout.write(prove.format_report(report))
+    if args.record:
+        print("recorded: hqsym/tools/prove/record.py" if report.passed else
+              "not recorded: the run failed")  # fmt: skip
     if args.json:
         tableio.write_atomic(args.json, report.to_json() + "\n")
     return 0 if report.passed else 1
@@ -183,6 +202,19 @@ def add_parsers(sub: Any) -> None:
                      "when it was generated with --crazyflie (default: the design's default "
                      "folder: generated/ for the paper's, <design's folder>/<prefix>_generated/ "
                      "for a user's)")  # fmt: skip
+    prv.add_argument("--skip-adapter", action="store_true",
+                     help="without the firmware (CRAZYFLIE_FIRMWARE_DIR) or the design's adapter, "
+                     "skip cf_update instead of failing; the report says NOT PROVEN")  # fmt: skip
+    prv.add_argument("--justified", metavar="FILE", default=None,
+                     help="the design's justified list (a markdown file with a prove-justified "
+                     "block), and where the template of the unjustified groups is written "
+                     "(default: docs/runtime.md's list for the paper's design, the template in "
+                     "./<prefix>.justified.md; <design's folder>/<stem>.justified.md for a "
+                     "user's)")  # fmt: skip
+    prv.add_argument("--record", action="store_true",
+                     help="after a full passing run of the paper's design, write its coverage, "
+                     "scope and entries and the generator's admits into "
+                     "hqsym/tools/prove/record.py (the floors move)")  # fmt: skip
     prv.set_defaults(func=_cmd_prove)
     bn = sub.add_parser("bench", help="host benchmarks: ns per update, C vs CasADi vs Python "
                         "vs the Lee baseline, in one run")  # fmt: skip

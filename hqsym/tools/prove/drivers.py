@@ -39,6 +39,8 @@ _DRIVER = r"""/* hqsym prove: the Frama-C EVA drivers of one design (prove/drive
 #define FIN_MAX 0x1p62f
 #define JUMP_TEST hqsym_jump_test_f32
 #define PARAMS_VALID hqsym_params_valid_f32
+#define CONTROL_LAW hqsym_control_law_f32
+#define CONTROL_LAW_N_OUT HQSYM_CONTROL_LAW_F32_N_OUT
 #else
 #include "hqsym_generated.h"
 #define RANGE(lo, hi) Frama_C_double_interval((double)(lo), (double)(hi))
@@ -48,6 +50,8 @@ _DRIVER = r"""/* hqsym prove: the Frama-C EVA drivers of one design (prove/drive
 #define FIN_MAX 0x1p510
 #define JUMP_TEST hqsym_jump_test
 #define PARAMS_VALID hqsym_params_valid
+#define CONTROL_LAW hqsym_control_law
+#define CONTROL_LAW_N_OUT HQSYM_CONTROL_LAW_N_OUT
 #endif
 
 typedef hqsym_real real;
@@ -365,6 +369,23 @@ void prove_set_logic(void) {
     (void)hqsym_reset(Frama_C_nondet_ptr(&ctl, NULL));
 }
 
+/* the generated law's CasADi entry (libm's tanh, as CasADi calls it), any input bits */
+static void prv_control_law(const real *ref, const real *meas, const real *state,
+                            const real *params) {
+    real outs[CONTROL_LAW_N_OUT][3];
+    const real *arg[4];
+    real *res[CONTROL_LAW_N_OUT];
+    int i;
+    arg[0] = ref;
+    arg[1] = meas;
+    arg[2] = state;
+    arg[3] = params;
+    for (i = 0; i < CONTROL_LAW_N_OUT; ++i) {
+        res[i] = outs[i];
+    }
+    (void)CONTROL_LAW(arg, res);
+}
+
 void prove_law_eval(void) {
     real ref[3 * HQSYM_N_REF], meas[3 * HQSYM_N_MEAS], state[3 * HQSYM_N_STATE];
     real params[HQSYM_N_LAW_PARAMS], out[3 * HQSYM_N_LAW_OUT];
@@ -378,6 +399,95 @@ void prove_law_eval(void) {
     (void)hqsym_law_eval_batch(Frama_C_unsigned_int_interval(0u, 3u), ref, meas, state, params,
                                out);
     (void)hqsym_law_eval_batch(3u, ref, meas, Frama_C_nondet_ptr(state, NULL), params, out);
+    prv_control_law(ref, meas, state, params);
+}
+
+/* the small public functions: every status value and any other int, the sizes, the defaults */
+void prove_api(void) {
+    uint32_t sizes[7];
+    hqsym_params_t prm;
+    const char *text = hqsym_status_str((hqsym_status_t)Frama_C_interval(0, HQSYM_N_STATUS));
+    volatile char first = text[0]; /* the string is readable */
+    text = hqsym_status_str((hqsym_status_t)Frama_C_interval(-2147483647 - 1, 2147483647));
+    first = text[0];
+    (void)first;
+    (void)hqsym_abi_version();
+    (void)hqsym_real_size();
+    hqsym_struct_sizes(sizes);
+    hqsym_struct_sizes(NULL);
+    hqsym_params_default(&prm);
+}
+"""
+
+_EXTRA_DRIVER = r"""/* hqsym prove: the EVA drivers of the generated functions outside the
+ * controller (the diagnostics, the plant step; written by hqsym/tools/prove/drivers.py).
+ * Build with -DHQSYM_FLOAT32 for float32. */
+#include <__fc_builtin.h>
+#include <stddef.h>
+
+#ifdef HQSYM_FLOAT32
+#include "hqsym_generated_f32.h"
+typedef float real;
+#define DIAGNOSTICS hqsym_diagnostics_f32
+#define DG(n) HQSYM_DIAGNOSTICS_F32_##n
+#define PS(n) HQSYM_PLANT_STEP_F32_##n
+#define PLANT_STEP hqsym_plant_step_f32
+#else
+#include "hqsym_generated.h"
+typedef double real;
+#define DIAGNOSTICS hqsym_diagnostics
+#define DG(n) HQSYM_DIAGNOSTICS_##n
+#define PS(n) HQSYM_PLANT_STEP_##n
+#define PLANT_STEP hqsym_plant_step
+#endif
+
+static void prv_any_bytes(void *p, size_t n) { Frama_C_make_unknown((char *)p, n); }
+
+void prove_diagnostics(void) {
+    real ref[DG(IN_REF_SIZE)], meas[DG(IN_MEAS_SIZE)];
+    real state[DG(IN_STATE_SIZE)], params[DG(IN_PARAMS_SIZE)];
+    real q0[DG(OUT_Q0_SIZE)], mu[DG(OUT_MU_SIZE)];
+    real w01[DG(OUT_OMEGA01_SIZE)], dvr[DG(OUT_DVR_SIZE)];
+    real w1[DG(OUT_OMEGA1_STAR_SIZE)], mun[DG(OUT_MU_NORM_SIZE)];
+    real opc[DG(OUT_ONE_PLUS_C_SIZE)];
+    const real *arg[DG(N_IN)];
+    real *res[DG(N_OUT)];
+    prv_any_bytes(ref, sizeof(ref));
+    prv_any_bytes(meas, sizeof(meas));
+    prv_any_bytes(state, sizeof(state));
+    prv_any_bytes(params, sizeof(params));
+    arg[0] = ref;
+    arg[1] = meas;
+    arg[2] = state;
+    arg[3] = params;
+    res[0] = q0;
+    res[1] = mu;
+    res[2] = w01;
+    res[3] = dvr;
+    res[4] = w1;
+    res[5] = mun;
+    res[6] = opc;
+    (void)DIAGNOSTICS(arg, res);
+}
+
+void prove_plant_step(void) {
+    real x[PS(IN_X_SIZE)], u[PS(IN_U_SIZE)];
+    real b[PS(IN_B_SIZE)], params[PS(IN_PARAMS_SIZE)];
+    real dt[PS(IN_DT_SIZE)], next[PS(OUT_X_NEXT_SIZE)];
+    const real *arg[PS(N_IN)];
+    real *res[PS(N_OUT)];
+    prv_any_bytes(x, sizeof(x));
+    prv_any_bytes(u, sizeof(u));
+    prv_any_bytes(b, sizeof(b));
+    prv_any_bytes(params, sizeof(params));
+    prv_any_bytes(dt, sizeof(dt));
+    arg[0] = x;
+    arg[1] = u;
+    arg[2] = b;
+    arg[3] = params;
+    arg[4] = dt;
+    res[0] = next;
+    (void)PLANT_STEP(arg, res);
 }
 """
 
@@ -435,6 +545,22 @@ void prove_cf_update(void) {
     (void)hqsym_cf_init(&cf);
     (void)hqsym_cf_check(Frama_C_nondet_ptr(&cf.staged, NULL));
     (void)hqsym_cf_test(Frama_C_nondet_ptr(&cf, NULL));
+    /* the PARAM table: every index (and beyond), every name, an unknown one, NULL */
+    {
+        const char *name = hqsym_cf_param_name(Frama_C_unsigned_int_interval(0u, 0xffffffffu));
+        float *slot = hqsym_cf_param(Frama_C_nondet_ptr(&cf, NULL), name);
+        if (slot != NULL) {
+            *slot = 0.0f;
+        }
+        (void)hqsym_cf_param(&cf, "noSuchParameter");
+        (void)hqsym_cf_param_count();
+    }
+    /* the staging and apply callbacks, then the tick that decides them */
+    cf.staging = (uint8_t)Frama_C_interval(0, 255);
+    cf.apply = (uint8_t)Frama_C_interval(0, 255);
+    hqsym_cf_staging_written(Frama_C_nondet_ptr(&cf, NULL));
+    hqsym_cf_apply_written(Frama_C_nondet_ptr(&cf, NULL));
+    (void)hqsym_cf_apply_staged(Frama_C_nondet_ptr(&cf, NULL));
 }
 """
 
@@ -555,6 +681,12 @@ def driver_bounds(source: str) -> dict[str, float]:
 def libm_model_source() -> str:
     """The C models of the libm functions EVA has no builtin for (the libm assumption)."""
     return _LIBM_MODEL
+
+
+def extra_driver_source(design: Design) -> str:
+    """The C of the diagnostics' and the plant step's drivers (``diagnostics``, ``plant_step``),
+    renamed to ``design``'s prefix."""
+    return rename(_EXTRA_DRIVER, design.prefix)
 
 
 def cf_driver_source(design: Design) -> str:

@@ -99,6 +99,9 @@ class Entry:
     """What it covers, in one sentence."""
     adapter: bool = False
     """The Crazyflie adapter's entry (float32 only; needs the firmware's headers)."""
+    extra: bool = False
+    """An entry of the generated functions outside the controller (the diagnostics, the plant
+    step): its driver and files are its own (``prove_extra_driver.c``)."""
 
 
 ENTRIES: tuple[Entry, ...] = (
@@ -137,10 +140,19 @@ ENTRIES: tuple[Entry, ...] = (
           "rejected"),
     Entry("law_eval", "prove_law_eval", "ub",
           "law_eval and law_eval_batch (n <= 3 rows) with any input bits, NULL pointers"),
+    Entry("api", "prove_api", "ub",
+          "the runtime's small public functions: status_str with every status value and any "
+          "other int, abi_version, real_size, struct_sizes (and NULL), params_default"),
+    Entry("diagnostics", "prove_diagnostics", "ub",
+          "the generated diagnostics function with any bits in every input entry", extra=True),
+    Entry("plant_step", "prove_plant_step", "ub",
+          "the generated plant step (the SITL plant) with any bits in every input entry",
+          extra=True),
     Entry("cf_update", "prove_cf_update", "ub",
           "the Crazyflie adapter's tick, two ticks in a row, over any setpoint_t, state_t and "
           "sensorData_t bits the firmware can pass (valid enum and bool fields), any tick, any "
-          "PARAM write (staged values any bits)", adapter=True),
+          "PARAM write (staged values any bits); the PARAM table's lookups (every index, every "
+          "name, an unknown one, NULL), the staging and apply callbacks", adapter=True),
 )  # fmt: skip
 """Every entry point, in report order."""
 

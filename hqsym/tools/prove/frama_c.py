@@ -20,7 +20,12 @@ from typing import Any
 
 from hqsym.codegen import rename
 from hqsym.designs.design import Design
-from hqsym.tools.prove.drivers import cf_driver_source, driver_source, libm_model_source
+from hqsym.tools.prove.drivers import (
+    cf_driver_source,
+    driver_source,
+    extra_driver_source,
+    libm_model_source,
+)
 from hqsym.tools.prove.entries import Bounds, Entry, Mode, Precision, ProveError, eva_options
 from hqsym.tools.prove.report import Alarm, EntryResult, Unreached
 
@@ -38,11 +43,6 @@ CHECK_KINDS = frozenset({"user check", "check", "assertion", "user assertion"})
 """The driver's own annotations."""
 HYPOTHESIS_KIND = "user hypothesis"
 """The report plugin's kind of an ACSL ``admit``: a property EVA assumes without proving it."""
-ADMITTED_FUNCTIONS = re.compile(r"hq_tanh(_[0-9]+)?|unit_quaternion")
-"""The functions where the code generator states an ``admit`` (docs/runtime.md, "the generator's
-hypotheses": in the inline tanh, ``a = |x|`` bounds ``x`` and is not NaN in its branches, and the
-cell bound ``|y| <= 1/16``; in the runtime's ``unit_quaternion``, ``|n - 1| <= tol`` bounds
-``n``); an ``admit`` anywhere else fails the run (it would be an unchecked assumption)."""
 _PROVE_PREFIX = "prv_"
 """The driver's helper functions (excluded from coverage)."""
 _MODEL_FUNCTIONS = frozenset({"fabs", "fabsf", "tanh", "tanhf", "expm1", "expm1f"})
@@ -61,13 +61,32 @@ class _Setup:
     work: Path
     bounds: Bounds
     firmware: Path | None
+    skip_adapter: bool = False
+    accepted_at: frozenset[tuple[str, int]] = frozenset()
+    """``(file, line)`` of every accepted admit (gate.judge_hypotheses)."""
 
 
-def _sources(s: _Setup, precision: Precision) -> list[Path]:
+def _group(entry: Entry) -> str:
+    return "adapter" if entry.adapter else "extra" if entry.extra else "runtime"
+
+
+def _driver(s: _Setup, precision: Precision, group: str) -> Path:
+    name = {"adapter": "prove_cf_driver.c", "extra": "prove_extra_driver.c"}.get(
+        group, "prove_driver.c"
+    )
+    return s.work / precision / name
+
+
+def _sources(s: _Setup, precision: Precision, group: str = "runtime") -> list[Path]:
+    """The design's generated files an entry of ``group`` analyses (with the adapter's for
+    ``adapter``, added by the caller)."""
     suffix = "_f32" if precision == "float32" else ""
     p = s.design.prefix
-    names = [f"{p}_runtime.c", f"{p}_control_law{suffix}.c", f"{p}_jump_test{suffix}.c",
-             f"{p}_params_valid{suffix}.c"]  # fmt: skip
+    if group == "extra":
+        names = [f"{p}_diagnostics{suffix}.c", f"{p}_plant_step{suffix}.c"]
+    else:
+        names = [f"{p}_runtime.c", f"{p}_control_law{suffix}.c", f"{p}_jump_test{suffix}.c",
+                 f"{p}_params_valid{suffix}.c"]  # fmt: skip
     paths = [s.folder / n for n in names]
     missing = [q for q in paths if not q.is_file()]
     if missing:
@@ -189,10 +208,12 @@ def _parse_metrics(log_text: str) -> tuple[set[str], set[str]]:
     return reached, unreached
 
 
-def _csv_alarms(path: Path, driver: str, mode: Mode) -> tuple[list[Alarm], int, list[Alarm]]:
-    """``(alarms, checks proven, hypotheses)`` from the report plugin's CSV: an ``admit`` of
-    the generator (:data:`ADMITTED_FUNCTIONS`) is a hypothesis, any other is an unproven
-    check."""
+def _csv_alarms(path: Path, driver: str, mode: Mode,
+                accepted_at: frozenset[tuple[str, int]] = frozenset()
+                ) -> tuple[list[Alarm], int, list[Alarm]]:  # fmt: skip
+    """``(alarms, checks proven, hypotheses)`` from the report plugin's CSV: a hypothesis at
+    the ``(file, line)`` of an accepted admit (``accepted_at``, the text gate's) is a
+    hypothesis, any other is an unproven check."""
     alarms: list[Alarm] = []
     hypotheses: list[Alarm] = []
     proven = 0
@@ -212,7 +233,7 @@ def _csv_alarms(path: Path, driver: str, mode: Mode) -> tuple[list[Alarm], int, 
         if kind == HYPOTHESIS_KIND:
             if status.startswith("Dead"):
                 continue
-            if ADMITTED_FUNCTIONS.fullmatch(function):
+            if (base, int(line or 0)) in accepted_at:
                 hypotheses.append(Alarm(base, int(line or 0), function, kind, "hypothesis",
                                         status, prop))  # fmt: skip
             else:
@@ -230,36 +251,38 @@ def _csv_alarms(path: Path, driver: str, mode: Mode) -> tuple[list[Alarm], int, 
 
 
 def _run_entry(s: _Setup, entry: Entry, precision: Precision,
-               functions: dict[tuple[str, bool], list[str]]) -> EntryResult:  # fmt: skip
+               functions: dict[tuple[str, str], list[str]]) -> EntryResult:  # fmt: skip
     result = EntryResult(entry.name, precision, entry.mode, entry.inputs,
                          eva_options=eva_options(entry.mode))  # fmt: skip
     if entry.adapter:
         if precision != "float32":
-            result.status, result.reason = "skipped", "the adapter is float32 only"
+            result.status, result.reason = "n/a", "the adapter is float32 only"
             return result
+        why = ""
         if s.firmware is None:
-            result.status = "skipped"
-            result.reason = ("CRAZYFLIE_FIRMWARE_DIR does not name the firmware: the adapter's "
-                             "tick is not analysed")  # fmt: skip
-            return result
-        if not _cf_source(s).is_file():
-            result.status = "skipped"
-            result.reason = (
-                f"{_cf_source(s)}: no adapter (generate the design with "
-                "--crazyflie, or point --generated at the folder that has it)"
-            )
+            why = ("CRAZYFLIE_FIRMWARE_DIR does not name the firmware: the adapter's tick is not "
+                   "analysed (set it, or pass --skip-adapter)")  # fmt: skip
+        elif not _cf_source(s).is_file():
+            why = (f"{_cf_source(s)}: no adapter (generate the design with --crazyflie, point "
+                   "--generated at the folder that has it, or pass --skip-adapter)")  # fmt: skip
+        if why:
+            result.status = "skipped" if s.skip_adapter else "error"
+            result.reason = f"skipped by --skip-adapter: {why}" if s.skip_adapter else why
             return result
     start = time.perf_counter()
     work = s.work / precision / entry.name
     work.mkdir(parents=True, exist_ok=True)
-    driver = s.work / precision / ("prove_cf_driver.c" if entry.adapter else "prove_driver.c")
-    files = [driver, s.work / "prove_libm_model.c", *_sources(s, precision)]
+    driver = _driver(s, precision, _group(entry))
+    files = [driver, s.work / "prove_libm_model.c", *_sources(s, precision, _group(entry))]
     if entry.adapter:
         files.append(_cf_source(s))
     cpp = _cpp_args(s, precision, entry.adapter)
-    key = (precision, entry.adapter)
+    key = (precision, _group(entry))
     if key not in functions:
-        functions[key] = _defined_functions(s, files, cpp, s.work / precision, _machdep(entry))
+        (s.work / precision / _group(entry)).mkdir(parents=True, exist_ok=True)
+        functions[key] = _defined_functions(
+            s, files, cpp, s.work / precision / _group(entry), _machdep(entry)
+        )
     ours = [f for f in functions[key] if not f.startswith((_PROVE_PREFIX, "prove_"))
             and f not in _MODEL_FUNCTIONS]  # fmt: skip
     batch = work / "batch.json"
@@ -292,7 +315,7 @@ def _run_entry(s: _Setup, entry: Entry, precision: Precision,
                          f"(log: {log})")  # fmt: skip
         return result
     result.alarms, result.checks_proven, result.hypotheses = _csv_alarms(
-        csv, driver.name, entry.mode
+        csv, driver.name, entry.mode, s.accepted_at
     )
     _coverage(result, entry, json.loads(out_json.read_text(encoding="utf-8")), log_text,
               {p.name for p in files[2:]})  # fmt: skip
@@ -302,6 +325,7 @@ def _run_entry(s: _Setup, entry: Entry, precision: Precision,
 def _coverage(result: EntryResult, entry: Entry, answers: list[dict[str, Any]], log_text: str,
               analysed: set[str]) -> None:  # fmt: skip
     reached_fns, unreached_fns = _parse_metrics(log_text)
+    result.functions_reached = sorted(reached_fns)
     info: dict[str, dict[str, Any]] = {}
     dead: dict[str, list[str]] = {}
     printed: dict[str, list[str]] = {}
@@ -326,6 +350,14 @@ def _coverage(result: EntryResult, entry: Entry, answers: list[dict[str, Any]], 
         if not files & analysed:
             continue
         gone = set(dead.get(fn, stmts if fn in unreached_fns else []))
+        keys: list[str] = []
+        for m in stmts:
+            row = info.get(m, {})
+            sloc = row.get("sloc", {})
+            base = f"{Path(str(sloc.get('file', ''))).name}:{sloc.get('line', 0)}:{fn}"
+            keys.append(f"{base}#{sum(k.startswith(base + '#') for k in keys)}")
+        result.statement_keys[fn] = (keys, {k for k, m in zip(keys, stmts, strict=True)
+                                            if m not in gone})  # fmt: skip
         total += len(stmts)
         reached += len(stmts) - len(gone & set(stmts))
         if fn in unreached_fns:
@@ -354,39 +386,45 @@ def _write_inputs(s: _Setup, precisions: Sequence[Precision]) -> None:
     for p in precisions:
         (s.work / p).mkdir(parents=True, exist_ok=True)
         (s.work / p / "prove_driver.c").write_text(text, encoding="utf-8")
+        (s.work / p / "prove_extra_driver.c").write_text(extra_driver_source(s.design),
+                                                         encoding="utf-8")  # fmt: skip
         (s.work / p / "prove_cf_driver.c").write_text(cf_driver_source(s.design),
                                                       encoding="utf-8")  # fmt: skip
 
 
 def prepass(s: _Setup, precisions: Sequence[Precision], todo: Sequence[tuple[Entry, Precision]],
-            say: Callable[[str], None]) -> dict[tuple[str, bool], list[str]]:  # fmt: skip
-    """The functions Frama-C finds in the files of each precision (and of the adapter's entry),
-    by ``(precision, adapter)``: one parse each, before the parallel runs that share them;
-    ``say`` hears each before its Frama-C process starts."""
-    functions: dict[tuple[str, bool], list[str]] = {}
+            say: Callable[[str], None]) -> dict[tuple[str, str], list[str]]:  # fmt: skip
+    """The functions Frama-C finds in the files of each precision and group of entries (the
+    runtime's, the adapter's, the extra ones), by ``(precision, group)``: one parse each, before
+    the parallel runs that share them; ``say`` hears each before its Frama-C process starts."""
+    functions: dict[tuple[str, str], list[str]] = {}
+    names = {"runtime": "", "adapter": ", the Crazyflie adapter",
+             "extra": ", the diagnostics and the plant step"}  # fmt: skip
     for p in precisions:
-        for adapter in (False, True):
-            sample = next((e for e, q in todo if q == p and e.adapter == adapter), None)
+        for group in ("runtime", "adapter", "extra"):
+            sample = next((e for e, q in todo if q == p and _group(e) == group), None)
+            adapter = group == "adapter"
             if sample is None or (adapter and (p != "float32" or s.firmware is None
                                                or not _cf_source(s).is_file())):  # fmt: skip
                 continue
-            say(f"preprocessing {p}{', the Crazyflie adapter' if adapter else ''}")
-            files = [s.work / p / ("prove_cf_driver.c" if adapter else "prove_driver.c"),
-                     s.work / "prove_libm_model.c", *_sources(s, p)]  # fmt: skip
+            say(f"preprocessing {p}{names[group]}")
+            files = [_driver(s, p, group), s.work / "prove_libm_model.c",
+                     *_sources(s, p, group)]  # fmt: skip
             if adapter:
                 files.append(_cf_source(s))
             cpp = _cpp_args(s, p, adapter)
-            functions[(p, adapter)] = _defined_functions(s, files, cpp, s.work / p,
-                                                         _machdep(sample))  # fmt: skip
+            (s.work / p / group).mkdir(parents=True, exist_ok=True)
+            functions[(p, group)] = _defined_functions(s, files, cpp, s.work / p / group,
+                                                       _machdep(sample))  # fmt: skip
     return functions
 
 
-LONG_RUNS = ("update", "update_params", "update_retuned", "update_any", "cf_update")
+LONG_RUNS = ("cf_update", "update", "update_params", "update_retuned", "update_any")
 """The entries that take longest: started first, so that the pool ends together."""
 
 
 def run_entries(s: _Setup, todo: Sequence[tuple[Entry, Precision]],
-                functions: dict[tuple[str, bool], list[str]], jobs: int | None,
+                functions: dict[tuple[str, str], list[str]], jobs: int | None,
                 say: Callable[[str], None]) -> dict[tuple[str, str], EntryResult]:  # fmt: skip
     """EVA on every ``(entry, precision)`` of ``todo``, ``jobs`` runs at a time (default: the
     cores), the longest first; by ``(entry name, precision)``. ``say`` hears the start and each

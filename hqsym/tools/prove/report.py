@@ -70,8 +70,14 @@ class EntryResult:
     unreached: list[Unreached] = field(default_factory=list)
     unreached_functions: list[str] = field(default_factory=list)
     hypotheses: list[Alarm] = field(default_factory=list)
-    """The generator's ACSL ``admit``s in the analysed files (class ``hypothesis``): EVA assumes
-    each where it reaches it."""
+    """The accepted ACSL ``admit``s EVA met (class ``hypothesis``; gate.judge_hypotheses
+    accepted their text): EVA assumes each where it reaches it."""
+    functions_reached: list[str] = field(default_factory=list)
+    """The functions EVA reached from this entry (the metrics' list)."""
+    statement_keys: dict[str, tuple[list[str], set[str]]] = field(default_factory=dict,
+                                                                  repr=False)  # fmt: skip
+    """Per function counted in :attr:`statements`: its statements' keys (``file:line:function#n``)
+    and those reached; what the design's total coverage joins over the entries."""
 
     @property
     def undefined_behaviour(self) -> int:
@@ -112,6 +118,7 @@ class EntryResult:
             "coverage": {"statements": self.statements, "reached": self.statements_reached,
                          "percent": round(self.coverage, 1),
                          "unreached_functions": self.unreached_functions,
+                         "functions_reached": self.functions_reached,
                          "unreached": [asdict(u) for u in self.unreached]},
         }  # fmt: skip
 
@@ -162,15 +169,33 @@ class ProveReport:
     """Listed groups that now have fewer alarms than listed (the list can shrink)."""
     misra: MisraReport | None = None
     seconds: float = 0.0
+    hypotheses: list[Any] = field(default_factory=list)
+    """Every ACSL hypothesis of the analysed files (gate.Hypothesis), accepted or not."""
+    gate: list[Any] = field(default_factory=list)
+    """The gate's failures (gate.GateFailure): an admit not recorded, a public function no entry
+    analyses, a removed entry point, a coverage below its floor."""
+    not_proven: list[str] = field(default_factory=list)
+    """What this run did not analyse and does not claim (an entry skipped by --skip-adapter,
+    entries not run, public functions they would have analysed)."""
+    excluded: dict[str, str] = field(default_factory=dict)
+    """The public functions excluded from the scope (gate.EXCLUDED) defined here, with why."""
+    floors: str = ""
+    """How the coverage floors applied (the record's design, or why none)."""
+    total_coverage: dict[str, tuple[int, int]] = field(default_factory=dict)
+    """Per precision: ``(reached, statements)`` over every function of the files analysed at
+    that precision, each statement counted once and reached when some entry reached it (a
+    function no entry calls counts all its statements unreached)."""
+    justified_template: str = ""
+    """Where the justification template of the unjustified groups was written, ``""`` if none."""
 
     @property
     def passed(self) -> bool:
         """No undefined behaviour, every check proven, every non-finite alarm justified, no
-        entry failed."""
+        entry failed, no gate failure (hypotheses, scope, removed entries, coverage floors)."""
         ok = all(e.status != "error" for e in self.entries)
         ok = ok and all(e.undefined_behaviour == 0 and e.checks_unproven == 0
                         for e in self.entries)  # fmt: skip
-        return ok and not self.unjustified
+        return ok and not self.unjustified and not self.gate
 
     def to_json(self) -> str:
         """The report as JSON."""
@@ -180,7 +205,15 @@ class ProveReport:
             "entries": [e.to_dict() for e in self.entries],
             "totals": _totals(self.entries),
             "justified": {"source": self.justified_source, "rows": len(self.justified),
-                          "unjustified": self.unjustified, "stale": self.stale},
+                          "unjustified": self.unjustified, "stale": self.stale,
+                          "template": self.justified_template},
+            "gate": {"failures": [asdict(g) for g in self.gate],
+                     "hypotheses": [asdict(h) for h in self.hypotheses],
+                     "not_proven": self.not_proven, "excluded": self.excluded,
+                     "floors": self.floors,
+                     "total_coverage": {p: {"reached": r, "statements": n,
+                                            "percent": round(100.0 * r / n, 1) if n else 0.0}
+                                        for p, (r, n) in self.total_coverage.items()}},
             "misra": None if self.misra is None else {
                 "files": self.misra.files, "total": self.misra.total,
                 "by_rule": self.misra.by_rule, "by_file": self.misra.by_file,
@@ -248,6 +281,8 @@ def _judge(entries: Sequence[EntryResult], rows: Sequence[Justified],
     unjustified = []
     for key, n in sorted(measured.items()):
         row = allowed.get(key)
+        if row is not None and row.cause.upper() == "TODO":
+            row = None  # a template's row: no cause given yet
         if row is None or n > row.count:
             unjustified.append({"entry": key[0], "precision": key[1], "file": key[2],
                                 "function": key[3], "alarms": n,
@@ -282,7 +317,22 @@ def format_report(report: ProveReport) -> str:
         cov = f"{e.coverage:5.1f}% of {e.statements}"
         lines.append(f"{e.entry:<14} {e.precision:<9} {e.mode:<6} {e.undefined_behaviour:>4} "
                      f"{e.non_finite:>7} {checks:>9} {cov:>16} {e.seconds:>6.0f}s")  # fmt: skip
+    for p, (r, n) in report.total_coverage.items():
+        pct = 100.0 * r / n if n else 0.0
+        lines.append(f"total coverage ({p}): {r}/{n} statements ({pct:.1f} %) of every function "
+                     "of the files analysed, each counted once")  # fmt: skip
     lines.append("")
+    accepted = [h for h in report.hypotheses if h.accepted]
+    if accepted:
+        ids = sorted({h.accepted for h in accepted})
+        lines.append(f"hypotheses: {len(accepted)} admits, each a recorded text "
+                     f"({', '.join(ids)}; docs/runtime.md)")  # fmt: skip
+    for name, why in sorted(report.excluded.items()):
+        lines.append(f"excluded: {name}: {why}")
+    if report.floors:
+        lines.append(f"coverage floors: {report.floors}")
+    for g in report.gate:
+        lines.append(f"gate ({g.kind}): {g.text}")
     for e in report.entries:
         for a in e.alarms:
             if a.klass != "non-finite":
@@ -303,12 +353,89 @@ def format_report(report: ProveReport) -> str:
             rules = ", ".join(f"{r}: {n}" for r, n in m.by_rule.items())
             lines.append(f"MISRA C:2012 ({m.version}, {len(m.files)} files): {m.total} "
                          f"violations; by rule: {rules or 'none'}")  # fmt: skip
+    for text in report.not_proven:
+        lines.append(f"NOT PROVEN: {text}")
+    if report.justified_template:
+        lines.append(f"justification template: {report.justified_template} lists the "
+                     f"{len(report.unjustified)} unjustified groups, each with its cause and what "
+                     "to change (give each row a cause, or change the design)")  # fmt: skip
     verdict = "PASSED" if report.passed else "FAILED"
+    if report.passed and report.not_proven:
+        verdict = "PASSED (partial: see NOT PROVEN)"
     lines.append(f"{verdict}: {_totals(report.entries)['undefined_behaviour']} undefined-behaviour "
                  f"alarms, {_totals(report.entries)['non_finite']} non-finite alarms "
                  f"({len(report.unjustified)} groups unjustified), "
                  f"{_totals(report.entries)['checks_unproven']} unproven checks, "
                  f"{_totals(report.entries)['hypotheses']} hypotheses of the generator "
-                 "(docs/runtime.md); "
+                 f"(docs/runtime.md), {len(report.gate)} gate failures; "
                  f"{report.seconds:.0f} s")  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------------------------
+# the justification template of a design (hqsym prove --justified)
+
+_OPERATIONS: tuple[tuple[str, str, str], ...] = (
+    (r" / ", "a division", "guard the divisor where it is computed (return, or a documented "
+     "threshold, when |d| is small) or bound what is divided, so the quotient stays finite"),
+    (r" \* ", "a product", "clamp a factor to its physical bound where it is computed: EVA "
+     "multiplies the factors' bounds, which pass the largest finite value"),
+    (r" [+-] ", "a sum", "bound the terms (clamp them) before the sum: their bounds add beyond "
+     "the largest finite value"),
+    (r"sqrt", "a square root", "keep its argument within a finite bound"),
+)  # fmt: skip
+"""``(pattern of the alarm's expression, operation, what to change)``, the first match."""
+
+
+def alarm_cause(prop: str) -> tuple[str, str]:
+    """``(operation, what to change)`` of a non-finite alarm's property (EVA's
+    ``\\is_finite((float)(a / b))``): the top operation of its expression."""
+    for pattern, what, fix in _OPERATIONS:
+        if re.search(pattern, prop):
+            return what, fix
+    return "a value", "bound the inputs it is computed from"
+
+
+def justification_template(report: ProveReport, design: str, prefix: str) -> str:
+    """A markdown file with one ``prove-justified`` block: a row for every group of non-finite
+    alarms of ``report`` (a row of the justified list keeps its cause; an unjustified group gets
+    cause ``TODO``, which :func:`_judge` never accepts), then per ``TODO`` group its operations
+    (:func:`alarm_cause`), the first alarm's line and property, and what to change."""
+    causes = {(r.entry, r.precision, rename(r.file, prefix), rename(r.function, prefix)): r.cause
+              for r in report.justified if r.cause.upper() != "TODO"}  # fmt: skip
+    groups: dict[tuple[str, str, str, str], list[Alarm]] = {}
+    for e in report.entries:
+        if e.status != "ok":
+            continue
+        for a in e.alarms:
+            if a.klass == "non-finite":
+                groups.setdefault((e.entry, e.precision, a.file, a.function), []).append(a)
+    head = (f"# The justified non-finite alarms of {design}\n\n"
+            "Written by `hqsym prove` (hqsym/tools/prove/report.py, `justification_template`): "
+            "one row per group of non-finite alarms (entry, precision, file, function) with the "
+            "number measured. A row whose cause is `TODO` is not a justification: `hqsym prove` "
+            "still fails on it. Give each its cause (a word, explained below it as "
+            "docs/runtime.md explains the paper's) once you have shown the alarms false or "
+            "accepted them, or change the design (each group says what would remove it) and "
+            "rerun `hqsym prove --justified` on this file.\n\n")  # fmt: skip
+    rows = ["```" + JUSTIFIED_FENCE,
+            "# entry  precision  file  function  count  cause"]  # fmt: skip
+    notes: list[str] = []
+    for key in sorted(groups):
+        alarms = groups[key]
+        cause = causes.get(key, "TODO")
+        rows.append(f"{key[0]}  {key[1]}  {key[2]}  {key[3]}  {len(alarms)}  {cause}")
+        if cause != "TODO":
+            continue
+        ops = Counter(alarm_cause(a.property)[0] for a in alarms)
+        first = min(alarms, key=lambda a: a.line)
+        fixes = sorted({alarm_cause(a.property)[1] for a in alarms})
+        notes.append(f"- `{key[0]}` ({key[1]}) `{key[2]}` `{key[3]}`: {len(alarms)} alarms ("
+                     + ", ".join(f"{n} at {op}" for op, n in ops.most_common())
+                     + f"); the first at line {first.line}: `{first.property[:120]}`. "
+                     "What to change: " + "; ".join(fixes) + ".")  # fmt: skip
+    rows.append("```")
+    body = head + "\n".join(rows) + "\n"
+    if notes:
+        body += "\n## The groups without a cause (TODO)\n\n" + "\n".join(notes) + "\n"
+    return body
