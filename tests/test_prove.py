@@ -121,7 +121,8 @@ def test_progress_starts_before_the_first_frama_c_process(
             assert before == []
         else:  # one plain line: the pre-pass of the one precision asked for, with its time
             assert [re.sub(r" \[\d+\.\d s\]$", "", ln) for ln in before] == [
-                "hqsym prove: preprocessing double"
+                "hqsym prove: public functions (cc, nm)",
+                "hqsym prove: preprocessing double",
             ]
 
 
@@ -192,8 +193,9 @@ def test_a_broken_runtime_is_caught(tmp_path: Path) -> None:
 
 
 def test_the_generators_admits_are_hypotheses_and_no_other(tmp_path: Path) -> None:
-    """An ACSL admit of the generator (hq_tanh's) is reported as a hypothesis; an admit anywhere
-    else is an unproven check (the run fails): no assumption enters the proof unannounced."""
+    """A hypothesis EVA met at the place of an accepted admit (the text gate's, by file and
+    line) is reported as a hypothesis; one anywhere else, even in hq_tanh, is an unproven check
+    (the run fails): no assumption enters the proof unannounced."""
     csv = tmp_path / "alarms.csv"
     rows = [
         "directory\tfile\tline\tfunction\tproperty kind\tstatus\tproperty",
@@ -202,11 +204,14 @@ def test_the_generators_admits_are_hypotheses_and_no_other(tmp_path: Path) -> No
         ".\thqsym_runtime.c\t126\tunit_quaternion\tuser hypothesis\tConsidered valid\tn <= 1.1",
         ".\thqsym_runtime.c\t180\tproject\tuser hypothesis\tConsidered valid\tx > 0",
         ".\thqsym_control_law.c\t300\thq_tanh\tuser hypothesis\tDead\tx < 1",
+        ".\thqsym_control_law.c\t214\thq_tanh\tuser hypothesis\tConsidered valid\t\\false",
     ]
     csv.write_text("\n".join(rows) + "\n")
-    alarms, proven, hypotheses = prove._csv_alarms(csv, "prove_driver.c", "finite")
+    accepted = frozenset({("hqsym_control_law.c", 212), ("hqsym_jump_test_f32.c", 90),
+                          ("hqsym_runtime.c", 126)})  # fmt: skip
+    alarms, proven, hypotheses = prove._csv_alarms(csv, "prove_driver.c", "finite", accepted)
     assert [h.function for h in hypotheses] == ["hq_tanh", "hq_tanh_0", "unit_quaternion"]
-    assert [(a.function, a.klass) for a in alarms] == [("project", "check")]
+    assert [(a.function, a.klass) for a in alarms] == [("project", "check"), ("hq_tanh", "check")]
     assert proven == 0
 
 
@@ -283,33 +288,68 @@ def test_a_users_generated_folder_and_its_adapter_are_found(tmp_path: Path) -> N
     assert main(["generate", "--design", str(design), "--out", str(out), "--no-verify",
                  "-q"]) == 0  # fmt: skip
     js = tmp_path / "prove.json"
-    rc = main(
-        [
-            "prove",
-            "--design",
-            str(design),
-            "--generated",
-            str(out),
-            "--precision",
-            "float32",
-            "--entries",
-            "params_valid,cf_update",
-            "--quiet",
-            "--json",
-            str(js),
-        ]
-    )
-    report = json.loads(js.read_text())
-    cf = next(e for e in report["entries"] if e["entry"] == "cf_update")
+    args = ["prove", "--design", str(design), "--generated", str(out), "--precision", "float32",
+            "--entries", "params_valid,cf_update", "--quiet", "--json", str(js)]  # fmt: skip
     from hqsym.tools import firmware
 
-    # no adapter there: the reason says how to point at one (without the firmware, that first)
+    if firmware.firmware_dir() is not None:  # no adapter there: the run fails and says how
+        assert main(args) == 1
+        cf = next(e for e in json.loads(js.read_text())["entries"] if e["entry"] == "cf_update")
+        assert cf["status"] == "error" and "--generated" in cf["reason"], cf
+    # with --skip-adapter: skipped, the reason says how to point at one (without the firmware,
+    # that first), and the report's NOT PROVEN says so
+    rc = main([*args, "--skip-adapter"])
+    report = json.loads(js.read_text())
+    cf = next(e for e in report["entries"] if e["entry"] == "cf_update")
     want = "--generated" if firmware.firmware_dir() is not None else "CRAZYFLIE_FIRMWARE_DIR"
     assert cf["status"] == "skipped" and want in cf["reason"], cf
+    assert cf["reason"].startswith("skipped by --skip-adapter")
+    assert any(t.startswith("cf_update (float32) skipped") for t in report["gate"]["not_proven"])
     assert report["entries"][0]["status"] == "ok"
-    assert rc in (0, 1)  # the verdict of the analysed entries; the skip is reported
+    assert rc == 0 and report["passed"]
     proc = subprocess.run([sys.executable, "-m", "hqsym.cli", "prove", "--design", str(design),
                            "--generated", str(tmp_path / "nowhere")],
                           capture_output=True, text=True)  # fmt: skip
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     assert "blend_runtime.h" in proc.stderr
+
+
+@needs_frama_c
+def test_a_users_design_gets_its_justification_template(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """blended_pd's law has no guards: its float32 update has non-finite alarms no list
+    justifies. prove fails, writes the template where --justified says, with a TODO row for
+    each unjustified group (the JSON's, counted independently from the alarm list), and says so
+    in its last lines; a TODO row justifies nothing, a row with a cause does."""
+    design = Path(__file__).resolve().parents[1] / "examples" / "designs" / "blended_pd.py"
+    tpl = tmp_path / "blend.justified.md"
+    js = tmp_path / "prove.json"
+    rc = main(["prove", "--design", str(design), "--precision", "float32", "--entries", "update",
+               "--justified", str(tpl), "--quiet", "--json", str(js)])  # fmt: skip
+    out = capsys.readouterr().out
+    report = json.loads(js.read_text())
+    assert rc == 1 and not report["passed"]
+    assert report["justified"]["template"] == str(tpl) and tpl.is_file()
+    assert f"justification template: {tpl}" in "\n".join(out.splitlines()[-2:])
+    groups: dict[tuple[str, str, str, str], int] = {}
+    for e in report["entries"]:
+        for a in e["alarms"]["list"]:
+            if a["klass"] == "non-finite":
+                key = (e["entry"], e["precision"], a["file"], a["function"])
+                groups[key] = groups.get(key, 0) + 1
+    assert groups, "blended_pd's update has no non-finite alarm any more"
+    unjust = {(u["entry"], u["precision"], u["file"], u["function"]): u["alarms"]
+              for u in report["justified"]["unjustified"]}  # fmt: skip
+    assert unjust == groups
+    rows = prove.parse_justified(tpl.read_text())
+    assert {(r.entry, r.precision, r.file, r.function): r.count for r in rows} == groups
+    assert all(r.cause == "TODO" for r in rows)
+    text = tpl.read_text()
+    assert all(f"`{k[3]}`" in text for k in groups) and "What to change" in text
+    results = [prove.EntryResult(e["entry"], e["precision"], e["mode"], e["inputs"],
+                                 alarms=[prove.Alarm(**a) for a in e["alarms"]["list"]])
+               for e in report["entries"]]  # fmt: skip
+    assert len(prove._judge(results, rows, "blend")[0]) == len(groups)
+    given = [prove.Justified(r.entry, r.precision, r.file, r.function, r.count, "G") for r in rows]
+    assert prove._judge(results, given, "blend")[0] == []

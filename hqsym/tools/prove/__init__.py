@@ -232,9 +232,9 @@ def prove(
     list: ``justified`` when given, else ``justified_file`` (default: docs/runtime.md for the
     paper's design, :func:`default_justified_file` for a user's) when it exists; with
     unjustified groups left, their template is written to ``justified_file`` (default:
-    :func:`default_justified_file`). ``skip_adapter``: the adapter's entry, without the firmware
-    or the adapter, is skipped (NOT PROVEN in the report) instead of failing. ``record``: write
-    the run's coverage, scope and entries, and the generator's admits, into
+    :func:`default_justified_file`), or beside it as ``<name>.template.md`` when it exists.
+    ``skip_adapter``: the adapter's entry, without the firmware or the adapter, is skipped
+    (NOT PROVEN in the report) instead of failing. ``record``: write the run's coverage, scope and entries, and the generator's admits, into
     hqsym/tools/prove/record.py (the paper's design only; the floors and the recorded scope are
     not applied). With ``misra``, cppcheck's MISRA addon too. ``jobs`` Frama-C runs in parallel
     (default: the cores). ``progress`` hears one line per phase, the first before any Frama-C
@@ -298,6 +298,8 @@ def prove(
     report.unjustified, report.stale = _judge(report.entries, rows, d.prefix)
     if report.unjustified and justified is None:
         out = justified_file if justified_file is not None else default_justified_file(d)
+        if out.exists():  # never over a list someone wrote: the template beside it
+            out = out.with_name(f"{out.name.removesuffix('.md')}.template.md")
         out.write_text(justification_template(report, str(d.describe()), d.prefix),
                        encoding="utf-8")  # fmt: skip
         report.justified_template = str(out)
