@@ -234,7 +234,8 @@ def prove(
     unjustified groups left, their template is written to ``justified_file`` (default:
     :func:`default_justified_file`), or beside it as ``<name>.template.md`` when it exists.
     ``skip_adapter``: the adapter's entry, without the firmware or the adapter, is skipped
-    (NOT PROVEN in the report) instead of failing. ``record``: write the run's coverage, scope and entries, and the generator's admits, into
+    (NOT PROVEN in the report) instead of failing. ``record``: write the run's coverage,
+    scope and entries, and the generator's admits, into
     hqsym/tools/prove/record.py (the paper's design only; the floors and the recorded scope are
     not applied). With ``misra``, cppcheck's MISRA addon too. ``jobs`` Frama-C runs in parallel
     (default: the cores). ``progress`` hears one line per phase, the first before any Frama-C
@@ -357,7 +358,7 @@ def _judge_gate(report: ProveReport, d: Design, public: dict[str, str],
     measured = {f"{e.entry}/{e.precision}": round(e.coverage, 1) for e in ok}
     if record:
         report.floors = "not applied (--record records them)"
-    elif str(d.describe()) == recorded.DESIGN:
+    elif gate.digest(str(d.describe())) == recorded.DESIGN:
         report.gate += gate.judge_floors(dict(recorded.COVERAGE), measured)
         report.floors = (f"each entry at least its recorded coverage minus {gate.FLOOR_MARGIN:g} "
                          "point (hqsym/tools/prove/record.py)")  # fmt: skip
@@ -396,6 +397,6 @@ def _write_record(report: ProveReport, d: Design, public: dict[str, str], record
     scope = {k: sorted(set(v)) for k, v in scope.items() if v}
     files = {k: v for k, v in files.items() if k in scope}
     gate.record_path().write_text(gate.record_source({
-        "design": str(d.describe()), "admits": gate.generator_admits(), "coverage": coverage,
-        "scope": scope, "files": files, "entries": list(entry_names())}),
+        "design": gate.digest(str(d.describe())), "admits": gate.generator_admits(),
+        "coverage": coverage, "scope": scope, "files": files, "entries": list(entry_names())}),
         encoding="utf-8")  # fmt: skip

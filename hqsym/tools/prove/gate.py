@@ -272,7 +272,8 @@ def record_source(record: dict[str, Any]) -> str:
         '"""What ``hqsym prove`` checks a run against, written by ``hqsym prove --record``\n'
         "(hqsym.tools.prove.gate.record_source): do not edit by hand. ADMITS: sha256 of each\n"
         "accepted admit's normalised text -> its id (gate.generator_admits); COVERAGE:\n"
-        "entry/precision -> the statement coverage [%] recorded for DESIGN; SCOPE: each\n"
+        "entry/precision -> the statement coverage [%] recorded for DESIGN (the sha256 of its\n"
+        "describe()); SCOPE: each\n"
         "externally visible function (hqsym's names) -> the entries that reached it, FILES its\n"
         'file; ENTRIES: the recorded entry points."""\n\n'
         "from __future__ import annotations\n\n"

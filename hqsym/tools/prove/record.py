@@ -1,7 +1,8 @@
 """What ``hqsym prove`` checks a run against, written by ``hqsym prove --record``
 (hqsym.tools.prove.gate.record_source): do not edit by hand. ADMITS: sha256 of each
 accepted admit's normalised text -> its id (gate.generator_admits); COVERAGE:
-entry/precision -> the statement coverage [%] recorded for DESIGN; SCOPE: each
+entry/precision -> the statement coverage [%] recorded for DESIGN (the sha256 of its
+describe()); SCOPE: each
 externally visible function (hqsym's names) -> the entries that reached it, FILES its
 file; ENTRIES: the recorded entry points."""
 
@@ -21,11 +22,326 @@ RECORD: dict[str, Any] = json.loads("""
   "b00738e97de32c710c5530263bf3cdb95d023bbb702b540160887bed3bff4005": "tanh-cell-double",
   "d1bf11e94336fce58ce7ab506c74756798fd29d41bcd941dc3059c970af2b834": "tanh-large-float32"
  },
- "coverage": {},
- "design": "",
- "entries": [],
- "files": {},
- "scope": {}
+ "coverage": {
+  "api/double": 81.9,
+  "api/float32": 81.9,
+  "cf_update/float32": 98.2,
+  "diagnostics/double": 100.0,
+  "diagnostics/float32": 100.0,
+  "init/double": 98.9,
+  "init/float32": 98.9,
+  "jump_test/double": 78.3,
+  "jump_test/float32": 79.3,
+  "law_eval/double": 99.2,
+  "law_eval/float32": 99.3,
+  "params_valid/double": 100.0,
+  "params_valid/float32": 100.0,
+  "plant_step/double": 100.0,
+  "plant_step/float32": 100.0,
+  "set_logic/double": 73.9,
+  "set_logic/float32": 73.9,
+  "set_params/double": 97.4,
+  "set_params/float32": 97.4,
+  "update/double": 87.1,
+  "update/float32": 87.1,
+  "update_any/double": 89.0,
+  "update_any/float32": 89.0,
+  "update_params/double": 90.8,
+  "update_params/float32": 90.8,
+  "update_retuned/double": 90.1,
+  "update_retuned/float32": 90.1
+ },
+ "design": "6f7c45581569bdd3cd6229717c147ee2c6da018c0ad5363e98ef36c3e24a7c65",
+ "entries": [
+  "update",
+  "update_params",
+  "update_retuned",
+  "jump_test",
+  "init",
+  "set_params",
+  "params_valid",
+  "update_any",
+  "set_logic",
+  "law_eval",
+  "api",
+  "diagnostics",
+  "plant_step",
+  "cf_update"
+ ],
+ "files": {
+  "hqsym_abi_version": "hqsym_runtime.c",
+  "hqsym_abi_version_f32": "hqsym_runtime.c",
+  "hqsym_cf_apply_staged": "hqsym_crazyflie.c",
+  "hqsym_cf_apply_written": "hqsym_crazyflie.c",
+  "hqsym_cf_check": "hqsym_crazyflie.c",
+  "hqsym_cf_defaults": "hqsym_crazyflie.c",
+  "hqsym_cf_init": "hqsym_crazyflie.c",
+  "hqsym_cf_param": "hqsym_crazyflie.c",
+  "hqsym_cf_param_count": "hqsym_crazyflie.c",
+  "hqsym_cf_param_name": "hqsym_crazyflie.c",
+  "hqsym_cf_params_written": "hqsym_crazyflie.c",
+  "hqsym_cf_staging_written": "hqsym_crazyflie.c",
+  "hqsym_cf_test": "hqsym_crazyflie.c",
+  "hqsym_cf_update": "hqsym_crazyflie.c",
+  "hqsym_control_law": "hqsym_control_law.c",
+  "hqsym_control_law_f32": "hqsym_control_law_f32.c",
+  "hqsym_control_law_flat": "hqsym_control_law.c",
+  "hqsym_control_law_flat_f32": "hqsym_control_law_f32.c",
+  "hqsym_diagnostics": "hqsym_diagnostics.c",
+  "hqsym_diagnostics_f32": "hqsym_diagnostics_f32.c",
+  "hqsym_init": "hqsym_runtime.c",
+  "hqsym_init_f32": "hqsym_runtime.c",
+  "hqsym_jump_test": "hqsym_jump_test.c",
+  "hqsym_jump_test_f32": "hqsym_jump_test_f32.c",
+  "hqsym_law_eval": "hqsym_runtime.c",
+  "hqsym_law_eval_batch": "hqsym_runtime.c",
+  "hqsym_law_eval_batch_f32": "hqsym_runtime.c",
+  "hqsym_law_eval_f32": "hqsym_runtime.c",
+  "hqsym_params_default": "hqsym_runtime.c",
+  "hqsym_params_default_f32": "hqsym_runtime.c",
+  "hqsym_params_valid": "hqsym_params_valid.c",
+  "hqsym_params_valid_f32": "hqsym_params_valid_f32.c",
+  "hqsym_plant_step": "hqsym_plant_step.c",
+  "hqsym_plant_step_f32": "hqsym_plant_step_f32.c",
+  "hqsym_real_size": "hqsym_runtime.c",
+  "hqsym_real_size_f32": "hqsym_runtime.c",
+  "hqsym_reset": "hqsym_runtime.c",
+  "hqsym_reset_f32": "hqsym_runtime.c",
+  "hqsym_set_logic": "hqsym_runtime.c",
+  "hqsym_set_logic_f32": "hqsym_runtime.c",
+  "hqsym_set_params": "hqsym_runtime.c",
+  "hqsym_set_params_f32": "hqsym_runtime.c",
+  "hqsym_status_str": "hqsym_runtime.c",
+  "hqsym_status_str_f32": "hqsym_runtime.c",
+  "hqsym_struct_sizes": "hqsym_runtime.c",
+  "hqsym_struct_sizes_f32": "hqsym_runtime.c",
+  "hqsym_update": "hqsym_runtime.c",
+  "hqsym_update_f32": "hqsym_runtime.c"
+ },
+ "scope": {
+  "hqsym_abi_version": [
+   "api/double"
+  ],
+  "hqsym_abi_version_f32": [
+   "api/float32"
+  ],
+  "hqsym_cf_apply_staged": [
+   "cf_update/float32"
+  ],
+  "hqsym_cf_apply_written": [
+   "cf_update/float32"
+  ],
+  "hqsym_cf_check": [
+   "cf_update/float32"
+  ],
+  "hqsym_cf_defaults": [
+   "cf_update/float32"
+  ],
+  "hqsym_cf_init": [
+   "cf_update/float32"
+  ],
+  "hqsym_cf_param": [
+   "cf_update/float32"
+  ],
+  "hqsym_cf_param_count": [
+   "cf_update/float32"
+  ],
+  "hqsym_cf_param_name": [
+   "cf_update/float32"
+  ],
+  "hqsym_cf_params_written": [
+   "cf_update/float32"
+  ],
+  "hqsym_cf_staging_written": [
+   "cf_update/float32"
+  ],
+  "hqsym_cf_test": [
+   "cf_update/float32"
+  ],
+  "hqsym_cf_update": [
+   "cf_update/float32"
+  ],
+  "hqsym_control_law": [
+   "law_eval/double"
+  ],
+  "hqsym_control_law_f32": [
+   "law_eval/float32"
+  ],
+  "hqsym_control_law_flat": [
+   "update/double",
+   "update_any/double",
+   "update_params/double",
+   "update_retuned/double"
+  ],
+  "hqsym_control_law_flat_f32": [
+   "cf_update/float32",
+   "update/float32",
+   "update_any/float32",
+   "update_params/float32",
+   "update_retuned/float32"
+  ],
+  "hqsym_diagnostics": [
+   "diagnostics/double"
+  ],
+  "hqsym_diagnostics_f32": [
+   "diagnostics/float32"
+  ],
+  "hqsym_init": [
+   "init/double",
+   "jump_test/double",
+   "set_logic/double",
+   "set_params/double",
+   "update/double",
+   "update_any/double",
+   "update_params/double",
+   "update_retuned/double"
+  ],
+  "hqsym_init_f32": [
+   "cf_update/float32",
+   "init/float32",
+   "jump_test/float32",
+   "set_logic/float32",
+   "set_params/float32",
+   "update/float32",
+   "update_any/float32",
+   "update_params/float32",
+   "update_retuned/float32"
+  ],
+  "hqsym_jump_test": [
+   "jump_test/double"
+  ],
+  "hqsym_jump_test_f32": [
+   "jump_test/float32"
+  ],
+  "hqsym_law_eval": [
+   "law_eval/double"
+  ],
+  "hqsym_law_eval_batch": [
+   "law_eval/double"
+  ],
+  "hqsym_law_eval_batch_f32": [
+   "law_eval/float32"
+  ],
+  "hqsym_law_eval_f32": [
+   "law_eval/float32"
+  ],
+  "hqsym_params_default": [
+   "api/double",
+   "jump_test/double",
+   "set_logic/double",
+   "set_params/double",
+   "update/double",
+   "update_any/double",
+   "update_params/double",
+   "update_retuned/double"
+  ],
+  "hqsym_params_default_f32": [
+   "api/float32",
+   "cf_update/float32",
+   "jump_test/float32",
+   "set_logic/float32",
+   "set_params/float32",
+   "update/float32",
+   "update_any/float32",
+   "update_params/float32",
+   "update_retuned/float32"
+  ],
+  "hqsym_params_valid": [
+   "init/double",
+   "jump_test/double",
+   "params_valid/double",
+   "set_logic/double",
+   "set_params/double",
+   "update/double",
+   "update_any/double",
+   "update_params/double",
+   "update_retuned/double"
+  ],
+  "hqsym_params_valid_f32": [
+   "cf_update/float32",
+   "init/float32",
+   "jump_test/float32",
+   "params_valid/float32",
+   "set_logic/float32",
+   "set_params/float32",
+   "update/float32",
+   "update_any/float32",
+   "update_params/float32",
+   "update_retuned/float32"
+  ],
+  "hqsym_plant_step": [
+   "plant_step/double"
+  ],
+  "hqsym_plant_step_f32": [
+   "plant_step/float32"
+  ],
+  "hqsym_real_size": [
+   "api/double"
+  ],
+  "hqsym_real_size_f32": [
+   "api/float32"
+  ],
+  "hqsym_reset": [
+   "init/double",
+   "jump_test/double",
+   "set_logic/double",
+   "set_params/double",
+   "update/double",
+   "update_any/double",
+   "update_params/double",
+   "update_retuned/double"
+  ],
+  "hqsym_reset_f32": [
+   "cf_update/float32",
+   "init/float32",
+   "jump_test/float32",
+   "set_logic/float32",
+   "set_params/float32",
+   "update/float32",
+   "update_any/float32",
+   "update_params/float32",
+   "update_retuned/float32"
+  ],
+  "hqsym_set_logic": [
+   "set_logic/double"
+  ],
+  "hqsym_set_logic_f32": [
+   "cf_update/float32",
+   "set_logic/float32"
+  ],
+  "hqsym_set_params": [
+   "set_params/double"
+  ],
+  "hqsym_set_params_f32": [
+   "cf_update/float32",
+   "set_params/float32"
+  ],
+  "hqsym_status_str": [
+   "api/double"
+  ],
+  "hqsym_status_str_f32": [
+   "api/float32"
+  ],
+  "hqsym_struct_sizes": [
+   "api/double"
+  ],
+  "hqsym_struct_sizes_f32": [
+   "api/float32"
+  ],
+  "hqsym_update": [
+   "update/double",
+   "update_any/double",
+   "update_params/double",
+   "update_retuned/double"
+  ],
+  "hqsym_update_f32": [
+   "cf_update/float32",
+   "update/float32",
+   "update_any/float32",
+   "update_params/float32",
+   "update_retuned/float32"
+  ]
+ }
 }
 """)
 DESIGN: str = RECORD["design"]
