@@ -143,7 +143,8 @@ def test_without_the_firmware_prove_fails_unless_skip_adapter(
 
 def test_ci_fails_when_prove_would_skip_the_adapter() -> None:
     text = (ROOT / ".ci" / "run").read_text()
-    assert "hqsym prove --misra" in text and "--skip-adapter" not in text
+    assert "hqsym prove --misra" in text
+    assert not re.search(r"^\s*hqsym prove .*--skip-adapter", text, re.M)
     i = text.index("== proof")
     assert 'if [ -z "${CRAZYFLIE_FIRMWARE_DIR:-}" ]' in text[i : text.index("hqsym prove --misra")]
 

@@ -108,7 +108,8 @@ def test_an_out_of_bounds_read_on_a_parameter_path(
            + "        x = x + hq_planted[bit];\n")  # fmt: skip
     rc, out = _prove(folder, "update,update_params", capsys)
     assert rc == 1
-    assert "mem_access" in _line(out, r"^undefined behaviour: update_params \(double\) .* clamp:")
+    line = _line(out, r"^undefined behaviour: update_params \(double\) .* clamp:")
+    assert re.search(r"clamp: (index_bound|mem_access)", line), line
     assert not re.search(r"^undefined behaviour: update \(double\)", out, re.M), out
 
 

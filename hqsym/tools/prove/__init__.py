@@ -333,9 +333,10 @@ def _judge_gate(report: ProveReport, d: Design, public: dict[str, str],
     reasons = {f"{e.entry}/{e.precision}": f"{e.status} ({e.reason})" for e in report.entries
                if e.status != "ok"}  # fmt: skip
     scope_record: dict[str, list[str]] = {} if record else dict(recorded.SCOPE)
-    if not adapter:  # the adapter's functions are not listed: their entries did not run
-        scope_record = {k: v for k, v in scope_record.items()
-                        if not any(x.startswith("cf_update/") for x in v)}  # fmt: skip
+    if not adapter:  # the adapter's entry did not run: its share of the recorded scope is moot
+        scope_record = {k: [x for x in v if not x.startswith("cf_update/")]
+                        for k, v in scope_record.items()}  # fmt: skip
+        scope_record = {k: v for k, v in scope_record.items() if v}
         if "float32" in precisions:
             report.not_proven.append("the adapter's functions (hqsym_crazyflie.c): "
                                      "cf_update did not run")  # fmt: skip
@@ -349,7 +350,9 @@ def _judge_gate(report: ProveReport, d: Design, public: dict[str, str],
     }
     if not record:
         checked = set(public.values())
-        report.gate += gate.judge_removed(set(public), d.prefix, scope_record, checked,
+        compiled = {k: v for k, v in scope_record.items()
+                    if any(x.endswith(f"/{q}") for x in v for q in precisions)}  # fmt: skip
+        report.gate += gate.judge_removed(set(public), d.prefix, compiled, checked,
                                           dict(recorded.FILES))  # fmt: skip
         report.gate += gate.judge_entries(list(recorded.ENTRIES))
     for e in report.entries:
