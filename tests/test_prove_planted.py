@@ -26,6 +26,13 @@ pytestmark = pytest.mark.skipif(
 )
 
 
+@pytest.fixture(autouse=True)
+def _in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each run in its own folder: the paper design's justification template, written where
+    groups are unjustified (./hqsym.justified.md), never lands in the checkout."""
+    monkeypatch.chdir(tmp_path)
+
+
 def _copy(tmp_path: Path) -> Path:
     folder = tmp_path / "generated"
     shutil.copytree(design_dir(), folder)
@@ -93,6 +100,7 @@ def test_an_unguarded_float_division(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert rc == 1
     line = _line(out, r"^unjustified: update \(double\) hqsym_runtime.c unit_quaternion:")
     assert "0 justified" in line
+    assert "unit_quaternion" in (tmp_path / "hqsym.justified.md").read_text()  # the template
 
 
 def test_an_out_of_bounds_read_on_a_parameter_path(
