@@ -68,6 +68,10 @@ typedef hqsym_real real;
 #define B_PARAM @max_param@
 #define B_HOLD @max_hold_time@
 #define B_UNIT (1.0 + 1e-6) /* a normalised quaternion's components, with rounding */
+/* the bound an interval analysis proves for a normalised component q_i / |q| of an accepted q
+ * (|q_i| <= B_QUAT, |q| >= 1 - tol: it does not relate q_i to |q|), with rounding: what update
+ * stores in the lifting memory, so the invariant below is one EVA can check */
+#define B_QPREV (B_QUAT / (1.0 - @quat_norm_tol@) + 1e-6)
 
 #define N_PARAM_FIELDS @n_param_fields@
 #define PARAM_FIELDS(p) @param_fields@
@@ -133,8 +137,8 @@ static void prv_reachable_state(hqsym_controller_t *c) {
     }
     c->state.h = Frama_C_nondet(0, 1) ? (real)1.0 : (real)-1.0;
     c->state.has_prev = Frama_C_nondet(0, 1);
-    prv_within4(c->state.q_prev, B_UNIT);
-    prv_within4(c->state.qd_prev, B_UNIT);
+    prv_within4(c->state.q_prev, B_QPREV);
+    prv_within4(c->state.qd_prev, B_QPREV);
     c->monitor.n_updates = Frama_C_unsigned_int_interval(0u, 0xffffffffu);
     c->monitor.n_accepted = Frama_C_unsigned_int_interval(0u, 0xffffffffu);
     c->monitor.n_rejected = Frama_C_unsigned_int_interval(0u, 0xffffffffu);
@@ -145,6 +149,31 @@ static void prv_reachable_state(hqsym_controller_t *c) {
     c->monitor.last_T = prv_within(1e30); /* a finite command, only copied */
     prv_within3(c->monitor.last_omega, 1e30);
     c->monitor.last_dt = RANGE(0, B_DT);
+}
+
+/* the boxes prv_reachable_state assumes for z and b1 (and h within [-1, 1]), checked after
+ * update: the inductive step (from any state inside the boxes, with any accepted input, update
+ * lands inside them again). h = +-1 itself is not an interval fact (EVA joins {-1, 1} into
+ * [-1, 1]): update only negates it or keeps it, set_logic validates it (docs/runtime.md) */
+static void prv_check_boxes(const hqsym_controller_t *c) {
+    const real zb = c->params.z_max > 0 ? c->params.z_max : (real)B_STATE;
+    const real bb = c->params.b1_max > 0 ? c->params.b1_max : (real)B_STATE;
+    int i;
+    for (i = 0; i < 3; ++i) {
+        /*@ check inductive_z: -zb <= c->state.z[i] <= zb; */
+        /*@ check inductive_b1: -bb <= c->state.b1[i] <= bb; */
+    }
+    /*@ check inductive_h: -1.0 <= c->state.h <= 1.0; */
+}
+
+/* all of prv_reachable_state's state: the boxes and the lifting memory */
+static void prv_check_reachable(const hqsym_controller_t *c) {
+    int i;
+    prv_check_boxes(c);
+    for (i = 0; i < 4; ++i) {
+        /*@ check inductive_q_prev: -B_QPREV <= c->state.q_prev[i] <= B_QPREV; */
+        /*@ check inductive_qd_prev: -B_QPREV <= c->state.qd_prev[i] <= B_QPREV; */
+    }
 }
 
 /* ---- finite entries: -warn-special-float non-finite ---- */
@@ -163,6 +192,29 @@ void prove_update(void) {
     prv_reachable_state(&ctl);
     prv_accepted_inputs(&sp, &ms, &dt);
     (void)hqsym_update(&ctl, &sp, &ms, dt, &out);
+    prv_check_boxes(&ctl);
+}
+
+/* two real consecutive updates from init, with the defaults and any accepted inputs: no state is
+ * assumed (the base case of the invariant, and its step checked twice) */
+void prove_update_two_steps(void) {
+    hqsym_controller_t ctl;
+    hqsym_params_t prm;
+    hqsym_setpoint_t sp;
+    hqsym_measurement_t ms;
+    hqsym_output_t out;
+    real dt;
+    hqsym_params_default(&prm);
+    if (hqsym_init(&ctl, &prm) != HQSYM_OK) {
+        return;
+    }
+    prv_check_reachable(&ctl);
+    prv_accepted_inputs(&sp, &ms, &dt);
+    (void)hqsym_update(&ctl, &sp, &ms, dt, &out);
+    prv_check_reachable(&ctl);
+    prv_accepted_inputs(&sp, &ms, &dt);
+    (void)hqsym_update(&ctl, &sp, &ms, dt, &out);
+    prv_check_reachable(&ctl);
 }
 
 /* update with the parameters prm holds (their law box set by the caller), every option over its
@@ -184,6 +236,8 @@ static void prv_update_with(hqsym_params_t *prm) {
     prv_reachable_state(&ctl);
     prv_accepted_inputs(&sp, &ms, &dt);
     (void)hqsym_update(&ctl, &sp, &ms, dt, &out);
+    /* no box check here: with the parameters intervals, z <= z_max relates two intervals,
+     * which a non-relational domain cannot show; prove_update checks it at the defaults */
 }
 
 void prove_update_params(void) {

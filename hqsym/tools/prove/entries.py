@@ -111,6 +111,11 @@ ENTRIES: tuple[Entry, ...] = (
           "MAX_RATE, quaternion components within 1 + QUAT_NORM_TOL, 0 < dt <= DT_MAX), every "
           "state update can reach (z, b1 in their boxes, h = +-1, either lifting memory), the "
           "default parameters"),
+    Entry("update_two_steps", "prove_update_two_steps", "finite",
+          "two consecutive updates from init (the defaults), each over every accepted input: "
+          "no state assumed; after init and after each update the state is checked inside the "
+          "boxes (the invariant the other update entries assume, and which they check after "
+          "their step: the inductive step)"),
     Entry("update_params", "prove_update_params", "finite",
           "update as above with every parameter an interval: each law parameter over its "
           "rule's interval, thrust_max, rate_max in [0, MAX_PARAM], stale_time, hold_time in "
