@@ -5,54 +5,7 @@ them from there or from here)."""
 
 from __future__ import annotations
 
-from hqsym.simulation.firmware_tree import (
-    AUTOCONF,
-    ENV_VAR,
-    ESTIMATOR_INCLUDE_DIRS,
-    ESTIMATOR_SOURCES,
-    HOST_FLAGS,
-    INCLUDE_DIRS,
-    M4F_FLAGS,
-    MARKER,
-    PEER_SOURCES,
-    SUPERVISOR_DEFINES,
-    SUPERVISOR_INCLUDE_DIRS,
-    SUPERVISOR_SOURCES,
-    FirmwareError,
-    Target,
-    compile_objects,
-    firmware_commit,
-    firmware_dir,
-    firmware_flags,
-    include_flags,
-    link_executable,
-    require_firmware_dir,
-    sources_present,
-    target_compiler,
-)
+from hqsym.simulation import firmware_tree as _tree
+from hqsym.simulation.firmware_tree import *  # noqa: F403  (every name, the same objects)
 
-__all__ = [
-    "AUTOCONF",
-    "ENV_VAR",
-    "ESTIMATOR_INCLUDE_DIRS",
-    "ESTIMATOR_SOURCES",
-    "HOST_FLAGS",
-    "INCLUDE_DIRS",
-    "M4F_FLAGS",
-    "MARKER",
-    "PEER_SOURCES",
-    "SUPERVISOR_DEFINES",
-    "SUPERVISOR_INCLUDE_DIRS",
-    "SUPERVISOR_SOURCES",
-    "FirmwareError",
-    "Target",
-    "compile_objects",
-    "firmware_commit",
-    "firmware_dir",
-    "firmware_flags",
-    "include_flags",
-    "link_executable",
-    "require_firmware_dir",
-    "sources_present",
-    "target_compiler",
-]
+__all__ = list(_tree.__all__)
