@@ -10,10 +10,13 @@ Every claim is held to an independent truth:
   ``2 one_plus_c`` at random inputs, with today's thresholds, in control_law and jump_test;
 * a design that divides by ``d = 1 + |p0|^2/r^2 - |v0|^2/w^2`` (examples/designs/approach_pd.py)
   gets a guard on a value equal to ``d``; the guarded law, printed and compiled, gives the
-  singular result (every output 0, the flag 1) where CasADi's evaluation is not finite, and
+  singular result (every output 0, return code 1) where CasADi's evaluation is not finite, and
   elsewhere CasADi's outputs bit for bit; brute force near ``d = 0``, ``|mu| = 0`` and ``c = -1``
   shows no non-finite output, in double and float32;
-* the guarded IR has no hazard left.
+* the guarded IR has no hazard left;
+* plan_guards: which entry has which guard (the values the symbolic model's
+  ``singular_quantities`` names, against CasADi's evaluation of them), and the generated files of
+  approach_pd (rendered, compiled) return the singular result at ``d = 0`` in every entry.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from hqsym.codegen import MU_MIN_LITERAL, U2_MIN
+from hqsym.codegen import MU_MIN_LITERAL, U2_MIN, function_ir, guard_plans, render
 from hqsym.codegen.emit_c import emit_c
 from hqsym.codegen.intervals import (
     UNIT,
@@ -37,12 +40,22 @@ from hqsym.codegen.intervals import (
     design_boxes,
     square_terms,
 )
-from hqsym.codegen.ir import EXTRA_OPS, IR, OPS, Input, Op, Output, Sparsity, from_function
+from hqsym.codegen.ir import (
+    EARLY_RETURN_OPS,
+    EXTRA_OPS,
+    IR,
+    OPS,
+    Input,
+    Op,
+    Output,
+    Sparsity,
+    from_function,
+)
 from hqsym.codegen.passes import lower_float32
 from hqsym.codegen.passes.guards import (
     DEFAULT_THRESHOLD,
-    FLAG_OUTPUT,
     MU_MIN,
+    UT_BOUND,
     Guard,
     apply_guards,
     carry_thresholds,
@@ -73,45 +86,74 @@ def _law(key: str, name: str = "control_law") -> IR:
 
 
 def _harness(sym: str, real: str, n_in: list[int], n_out: list[int]) -> str:
-    """``hq_batch(n, in, out)``: ``sym`` on ``n`` rows (the inputs, the outputs concatenated)."""
+    """``hq_batch(n, in, out, rc)``: ``sym`` on ``n`` rows (the inputs, the outputs
+    concatenated; ``rc``: each row's return code)."""
     i_off = np.cumsum([0, *n_in]).tolist()
     o_off = np.cumsum([0, *n_out]).tolist()
     lines = [
         f"int {sym}(const {real}* const* arg, {real}* const* res);",
-        f"void hq_batch(int n, const {real}* in, {real}* out);",
-        f"void hq_batch(int n, const {real}* in, {real}* out) {{",
+        f"void hq_batch(int n, const {real}* in, {real}* out, int* rc);",
+        f"void hq_batch(int n, const {real}* in, {real}* out, int* rc) {{",
         f"  const {real}* arg[{len(n_in)}];",
         f"  {real}* res[{len(n_out)}];",
         "  int i;",
         "  for (i = 0; i < n; ++i) {",
         *[f"    arg[{j}] = in + (long)i * {i_off[-1]} + {i_off[j]};" for j in range(len(n_in))],
         *[f"    res[{j}] = out + (long)i * {o_off[-1]} + {o_off[j]};" for j in range(len(n_out))],
-        f"    (void){sym}(arg, res);",
+        f"    rc[i] = {sym}(arg, res);",
         "  }",
         "}",
     ]
     return "\n".join(lines) + "\n"
 
 
-class Compiled:
-    """An IR printed by emit_c and compiled; :meth:`run` evaluates it on rows of inputs."""
+def _flat_harness(sym: str, real: str, n_in: list[int], n_out: list[int]) -> str:
+    """:func:`_harness` over a flat entry ``sym(in_0, ..., out)``."""
+    i_off = np.cumsum([0, *n_in]).tolist()
+    n = sum(n_out)
+    args = ", ".join(f"in + (long)i * {i_off[-1]} + {i_off[j]}" for j in range(len(n_in)))
+    return "\n".join([
+        f"int {sym}({', '.join(f'const {real}*' for _ in n_in)}, {real}* out);",
+        f"void hq_batch(int n, const {real}* in, {real}* out, int* rc);",
+        f"void hq_batch(int n, const {real}* in, {real}* out, int* rc) {{",
+        "  int i;",
+        "  for (i = 0; i < n; ++i) {",
+        f"    rc[i] = {sym}({args}, out + (long)i * {n});",
+        "  }",
+        "}",
+        "",
+    ])  # fmt: skip
 
-    def __init__(self, tmp: Path, stem: str, ir: IR) -> None:
+
+class Compiled:
+    """An IR printed by emit_c and compiled (or, with ``source``, that C file's entry ``sym``
+    for ``ir``'s inputs and outputs; ``flat``: its flat entry); :meth:`run` evaluates it on rows
+    of inputs."""
+
+    def __init__(self, tmp: Path, stem: str, ir: IR, source: str | None = None,
+                 sym: str | None = None, flat: bool = False) -> None:  # fmt: skip
         self.real = ir.real
         self.n_in = [sp.nnz for sp in ir.inputs]
         self.n_out = [sp.nnz for sp in ir.output_sparsity]
-        sym = f"g_{stem}"
-        src = emit_c(ir, sym) + _harness(sym, ir.real, self.n_in, self.n_out)
+        sym = sym or f"g_{stem}"
+        harness = (_flat_harness if flat else _harness)(sym, ir.real, self.n_in, self.n_out)
+        src = (emit_c(ir, sym) if source is None else source) + "\n" + harness
         self.lib = compile_shared(tmp, stem, src)
 
     def run(self, rows: np.ndarray) -> np.ndarray:
         """The outputs (rows x all output nonzeros); unwritten entries would show as a NaN."""
+        return self.run_rc(rows)[0]
+
+    def run_rc(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The outputs (:meth:`run`) and each row's return code (1: a guard returned)."""
         dtype = np.float32 if self.real == "float" else np.float64
         x = np.ascontiguousarray(rows, dtype=dtype)
         out = np.full((x.shape[0], sum(self.n_out)), np.nan, dtype=dtype)
+        rc = np.full(x.shape[0], -1, dtype=np.intc)
         P = ctypes.POINTER(ctypes.c_float if self.real == "float" else ctypes.c_double)
-        self.lib.hq_batch(ctypes.c_int(x.shape[0]), x.ctypes.data_as(P), out.ctypes.data_as(P))
-        return out
+        self.lib.hq_batch(ctypes.c_int(x.shape[0]), x.ctypes.data_as(P), out.ctypes.data_as(P),
+                          rc.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))  # fmt: skip
+        return out, rc
 
 
 def _all_values(ir: IR) -> IR:
@@ -215,8 +257,9 @@ def test_every_operation_bounds_its_sampled_values(tmp_path: Path,
     intervals (points, positive, signed, small integers; [0, 0], [-1, 1], [0, 1], [1, 1]), the
     result at the ends and at sampled points of the intervals
     (float32 points that lie in them, for float32) lies in the operation's bound, NaN only where
-    the bound allows it."""
-    ops = sorted({**OPS, **EXTRA_OPS})
+    the bound allows it. The early returns apart (they zero every output of the function):
+    :func:`test_early_returns_bound_their_value`."""
+    ops = sorted(set({**OPS, **EXTRA_OPS}) - set(EARLY_RETURN_OPS))
     ir = _ops_ir(ops)
     libs = {real: Compiled(tmp_path, f"ops_{real}", ir if real == "double" else lower_float32(ir))
             for real in ("double", "float")}  # fmt: skip
@@ -243,6 +286,40 @@ def test_every_operation_bounds_its_sampled_values(tmp_path: Path,
                 assert not bad.any(), (op, ivs, str(b), xy[bad][:2], v[bad][:2], real)
                 checked += int((~nan).sum())
     assert checked > 100000
+
+
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_early_returns_bound_their_value(tmp_path: Path, rng: np.random.Generator,
+                                         real: str) -> None:  # fmt: skip
+    """guard_gt, guard_abs_gt, guard_ge printed and compiled: the function returns 1 (every
+    output 0) exactly where C's comparison of the operand with the bound fails (NaN included),
+    else 0 with the operand's value, which lies in the operation's bound."""
+    checked = 0
+    dtype = np.float32 if real == "float" else np.float64
+    for op in EARLY_RETURN_OPS:
+        ir = _unary_ir(op, 2)
+        lib = Compiled(tmp_path, f"early_{op}_{real}", ir if real == "double"
+                       else lower_float32(ir))  # fmt: skip
+        passes = {"guard_gt": lambda x, c: x > c, "guard_abs_gt": lambda x, c: np.abs(x) > c,
+                  "guard_ge": lambda x, c: x >= c}[op]  # fmt: skip
+        for _ in range(60):
+            (a, b), c = _random_interval(rng), abs(float(rng.normal())) * 10.0 ** rng.uniform(-4, 1)
+            x = np.r_[a, b, rng.uniform(a, b, 30), c, -c, 0.0, np.nan].astype(dtype)
+            rows = np.c_[x, np.full(len(x), c, dtype=dtype)]
+            out, rc = lib.run_rc(rows)
+            ok = passes(x.astype(float), float(dtype(c)))
+            np.testing.assert_array_equal(rc == 0, ok)
+            assert (out[~ok] == 0).all()
+            assert (out[ok, 0].astype(float) == x[ok].astype(float)).all()
+            cr = float(dtype(c))  # the bound as the function reads it
+            bound = analyse(ir, [[Interval(min(a, b), max(a, b))], [Interval(cr, cr)]],
+                            real=real).intervals[-1]  # fmt: skip
+            xf = x.astype(float)
+            inside = ok & ~np.isnan(xf) & (xf >= min(a, b)) & (xf <= max(a, b))
+            v = out[inside, 0].astype(float)
+            assert not bound.nan and ((v >= bound.lo) & (v <= bound.hi)).all(), (op, a, b, c)
+            checked += int(inside.sum())
+    assert checked > 1000
 
 
 def _unary_ir(op: str, n_args: int) -> IR:
@@ -369,7 +446,7 @@ def test_paper_guards_are_todays(tmp_path: Path, rng: np.random.Generator) -> No
 @pytest.mark.parametrize("key", DESIGNS)
 def test_guarded_ir_has_no_hazard_left(key: str) -> None:
     """apply_guards: the guarded law and jump test have no hazard (find_guards of them is
-    empty), validate, and have one more output, the flag."""
+    empty), validate, and keep their outputs."""
     d = _design(key)
     boxes = design_boxes(d)
     cl = _law(key)
@@ -383,7 +460,8 @@ def test_guarded_ir_has_no_hazard_left(key: str) -> None:
         ),
     ):
         g_ir = apply_guards(ir, gs)
-        assert g_ir.output_names == (*ir.output_names, FLAG_OUTPUT)
+        assert g_ir.output_names == ir.output_names
+        assert sum(isinstance(v, Op) and v.op in EARLY_RETURN_OPS for v in g_ir.values) == len(gs)
         assert find_guards(g_ir, boxes) == []
         assert hazards(analyse(g_ir, boxes)) == []
         assert hazards(analyse(ir, boxes))  # the unguarded one had some
@@ -438,8 +516,9 @@ def test_approach_guard_is_the_margin(tmp_path: Path, rng: np.random.Generator) 
 def test_approach_guarded_c(tmp_path: Path, rng: np.random.Generator, real: str) -> None:
     """The guarded law printed and compiled: on the singular set (d = 0 exactly, and brute force
     within 1e-12 .. 1e-2 of it, both sides) every output is finite, and either the singular
-    result (all 0, flag 1) or, with the flag 0, CasADi's evaluation bit for bit (double; float32:
-    within 1e-4 relative of the double law where that is finite and away from the guards)."""
+    result (all 0, return code 1) or, returning 0, CasADi's evaluation bit for bit (double;
+    float32: within 1e-3 of each output's scale where the double law is finite and away from
+    the guards)."""
     d, cl, guards = _approach()
     g_ir = apply_guards(cl, guards)
     lib = Compiled(tmp_path, f"approach_{real}", g_ir if real == "double"
@@ -455,10 +534,10 @@ def test_approach_guarded_c(tmp_path: Path, rng: np.random.Generator, real: str)
     rows = np.vstack([exact, near, far])
     if real == "float":
         rows = rows.astype(np.float32).astype(float)
-    out = lib.run(rows).astype(float)
-    flag = out[:, -1]
-    law = out[:, :-1]
-    assert np.isfinite(out).all()
+    law, rc = lib.run_rc(rows)
+    law = law.astype(float)
+    flag = rc.astype(float)
+    assert np.isfinite(law).all()
     assert set(np.unique(flag)) <= {0.0, 1.0}
     assert (law[flag == 1] == 0).all()
     F = d.functions().control_law
@@ -485,8 +564,8 @@ def test_guarded_law_near_the_singular_set_is_finite(tmp_path: Path, rng: np.ran
                                                        key: str, real: str) -> None:  # fmt: skip
     """Brute force near free fall (|mu| from 1e-9 to 1e-1 about HQSYM_MU_MIN, exactly 0 too)
     and thrust reversal (1 + c from 0 to 1e-2) at random attitudes and both h: the guarded law
-    never gives a non-finite output; its flag is 1 exactly where a guard's test fails (the guard
-    values, compiled, against the thresholds); with flag 0, double equals CasADi bit for bit."""
+    never gives a non-finite output; it returns 1 exactly where a guard's test fails (the guard
+    values, compiled, against the thresholds); returning 0, double equals CasADi bit for bit."""
     d = _design(key)
     cl = _law(key)
     guards = find_guards(cl, design_boxes(d))
@@ -512,9 +591,10 @@ def test_guarded_law_near_the_singular_set_is_finite(tmp_path: Path, rng: np.ran
         x = x.astype(np.float32).astype(float)
     lib = Compiled(tmp_path, f"near_{key}_{real}", g_ir if real == "double"
                    else lower_float32(g_ir))  # fmt: skip
-    out = lib.run(x).astype(float)
+    out, rc = lib.run_rc(x)
+    out = out.astype(float)
     assert np.isfinite(out).all()
-    flag = out[:, -1]
+    flag = rc.astype(float)
     assert 0 < flag.sum() < n
     probe_ir = cl if real == "double" else lower_float32(cl)
     gv = _value_of(tmp_path, f"gv_{key}_{real}", probe_ir, [g_.value for g_ in guards], x)
@@ -525,16 +605,110 @@ def test_guarded_law_near_the_singular_set_is_finite(tmp_path: Path, rng: np.ran
         v = np.abs(gv[:, j]) if g_.signed else gv[:, j]
         passes &= v > t  # NaN fails
     np.testing.assert_array_equal(flag == 0, passes)
-    assert (out[flag == 1, :-1] == 0).all()
+    assert (out[flag == 1] == 0).all()
     if real == "double":
         ref = _casadi(d.functions().control_law, x)
-        assert out[flag == 0, :-1].tobytes() == ref[flag == 0].tobytes()
+        assert out[flag == 0].tobytes() == ref[flag == 0].tobytes()
 
 
 def test_guards_reject_a_value_guarded_twice() -> None:
-    """apply_guards refuses two guards on one value, and a flag name already taken."""
+    """apply_guards refuses two guards on one value, and a value both guarded and clamped."""
     _, cl, guards = _approach()
     with pytest.raises(ValueError, match="two guards"):
         apply_guards(cl, [guards[0], guards[0]])
-    with pytest.raises(ValueError, match="already named"):
-        apply_guards(cl, guards, flag_name="T")
+    with pytest.raises(ValueError, match="both guarded and clamped"):
+        apply_guards(cl, guards, clamps=[guards[0].value])
+
+
+# ---- which entry has which guard, and the generated files ----
+
+
+def _built(key: str) -> dict[str, IR]:
+    F = _design(key).functions()
+    return {n: function_ir(getattr(F, n)) for n in ("control_law", "jump_test", "diagnostics")}
+
+
+@pytest.mark.parametrize("key", DESIGNS)
+def test_plan_guards_per_entry(tmp_path: Path, rng: np.random.Generator, key: str) -> None:
+    """guard_plans: the flat law and the jump test have every guard (the paper's two, |mu| at
+    HQSYM_MU_MIN, and approach_pd's margin d besides); the pointer-table entries of control_law
+    and diagnostics all but |mu| and u2, which their outputs mu_norm and one_plus_c report; the
+    clamps (4, in the entries that guard u2) are the components of u_t/|mu|. Against CasADi's
+    evaluation of the symbolic model's singular_quantities (mu_norm, u2, ut) at physical rows:
+    the reported values and the clamped ones, compiled, are those quantities, and the clamped
+    ones lie within [-2, 2] (plus a rounding) there, so no clamp acts."""
+    d = _design(key)
+    built = _built(key)
+    plans = guard_plans(d, built)
+    n_extra = 1 if key == "approach_pd" else 0
+    rows = _physical_rows(rng, d, 300)
+    want = _casadi(d.functions().singular_quantities, rows)  # mu_norm, u2, ut[4]
+    for name, plan in plans.items():
+        flat_g, flat_c = plan.entry(evaluation=False)
+        table_g, table_c = plan.entry(evaluation=True)
+        assert len(flat_g) == 2 + n_extra and len(flat_c) == 4
+        assert [g.threshold for g in flat_g if not g.signed] == [MU_MIN, U2_MIN]
+        if name == "jump_test":
+            assert table_g == flat_g and table_c == flat_c
+        else:
+            assert len(table_g) == n_extra and table_c == ()
+            assert all(g.signed for g in table_g)
+        reported = [g for g in flat_g if g.value in plan.reported]
+        assert len(reported) == (0 if name == "jump_test" else 2)
+        mu, u2 = (g for g in flat_g if not g.signed)
+        got = _value_of(tmp_path, f"plan_{key}_{name}", built[name],
+                        [mu.value, u2.value, *plan.clamps], rows)  # fmt: skip
+        np.testing.assert_allclose(got[:, 0], want[:, 0], rtol=1e-12)
+        np.testing.assert_allclose(got[:, 1:], want[:, 1:], rtol=1e-9, atol=1e-12)
+        assert np.abs(got[:, 2:]).max() <= 2.0 + 1e-9 < UT_BOUND
+
+
+def _approach_generated(tmp: Path) -> Path:
+    folder = tmp / "approach"
+    folder.mkdir()
+    for f in render(_design("approach_pd"), folder):
+        if "/" not in f.name and f.name.endswith((".c", ".h")):
+            (folder / f.name).write_text(f.text)
+    return folder
+
+
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_generated_approach_entries_return_the_singular_result(
+    tmp_path: Path, rng: np.random.Generator, real: str
+) -> None:
+    """examples/designs/approach_pd.py rendered by generate: its control law's flat and
+    pointer-table entries, its jump test and its diagnostics, compiled, return 1 with every output
+    0 at d = 0 (exactly) and within |d| < 0.9e-4, and 0 with finite outputs for |d| > 1.1e-4 on
+    hover-like rows; there the pointer-table law and the diagnostics (libm's tanh, as CasADi) are
+    CasADi's evaluation bit for bit in double."""
+    d = _design("approach_pd")
+    folder = _approach_generated(tmp_path)
+    sfx = "_f32" if real == "float" else ""
+    exact = _approach_rows(rng, d, 10, np.zeros(10))
+    exact[:, 19:22] = 0.0
+    w_app = exact[0, 36 + d.param_names.index("w_app")]
+    exact[:, 22:25] = np.array([w_app, 0.0, 0.0])
+    rel = np.r_[np.geomspace(1e-7, 1e-1, 150), -np.geomspace(1e-7, 1e-1, 150)]
+    rows = np.vstack([exact, _approach_rows(rng, d, len(rel), rel)])
+    if real == "float":
+        rows = rows.astype(np.float32).astype(float)
+    vec = rows[:, 36:]
+    r_app, w = (vec[:, d.param_names.index(n_)] for n_ in ("r_app", "w_app"))
+    margin = 1 + np.sum(rows[:, 19:22] ** 2, 1) / r_app**2 - np.sum(rows[:, 22:25] ** 2, 1) / w**2
+    singular = np.abs(margin) < 0.9e-4
+    regular = np.abs(margin) > 1.1e-4
+    assert singular.sum() > len(exact) and regular.sum() > 150
+    F = d.functions()
+    for name, flat in (("control_law", True), ("control_law", False), ("jump_test", False),
+                       ("diagnostics", False)):  # fmt: skip
+        ir = from_function(getattr(F, name))
+        ir = ir if real == "double" else lower_float32(ir)
+        entry = f"approach_{name}{'_flat' if flat else ''}{sfx}"
+        src = (folder / f"approach_{name}{sfx}.c").read_text()
+        out, rc = Compiled(folder, f"t_{entry}", ir, src, entry, flat).run_rc(rows)
+        out = out.astype(float)
+        assert (rc[singular] == 1).all() and (out[singular] == 0).all(), entry
+        assert (rc[regular] == 0).all() and np.isfinite(out[regular]).all(), entry
+        if real == "double" and not flat and name != "jump_test":
+            ref = _casadi(getattr(F, name), rows[regular])
+            assert out[regular].tobytes() == ref.tobytes(), entry

@@ -3,18 +3,18 @@
 One :class:`FunctionSpec` per generated function (SymForce style). Each function is read into
 hqsym's IR (:mod:`hqsym.codegen.ir`: CasADi's instruction list in single assignment), put in
 canonical form (:mod:`hqsym.codegen.passes.canonical`: the same graph under every CasADi 3.6-3.8
-where the versions' graphs are the same computation), passed through the IR passes
-(:func:`body_ir`: the law's guards on the singular set, float32, hqsym's inline tanh, the
-schedule for short live ranges) and printed by :mod:`hqsym.codegen.emit_c`: every value computed
-by the same IEEE operations on the same operands as CasADi's own C, bit for bit. Each is emitted
-in the design's precisions, ``double`` and a really-single-precision ``float`` variant, with the
-design's names (``<prefix>_control_law`` / ``<prefix>_control_law_f32``), and a "do not edit"
-stamp carrying the hqsym version, the design hash, the design file (relative to the output
-folder, with its content hash), the input/output and parameter layout with units and the
-operation count (of the canonical IR). CasADi's runtime boilerplate is not emitted: each file has
-exactly one entry point. The law's flat entry, which the runtime's update calls, evaluates
-``tanh`` with hqsym's own inline function (:mod:`hqsym.codegen.tanh`, within 1 ulp; see
-:func:`_uses_hq_tanh` for which functions keep libm's).
+where the versions' graphs are the same computation), passed through the IR passes (:func:`body_ir`:
+the guards on the singular set derived from the graph, float32, hqsym's inline tanh, the schedule
+for short live ranges) and printed by :mod:`hqsym.codegen.emit_c`: every value computed by the same
+IEEE operations on the same operands as CasADi's own C, bit for bit. Each is emitted in the design's
+precisions, ``double`` and a really-single-precision ``float`` variant, with the design's names
+(``<prefix>_control_law`` / ``<prefix>_control_law_f32``), and a "do not edit" stamp carrying the
+hqsym version, the design hash, the design file (relative to the output folder, with its content
+hash), the input/output and parameter layout with units and the operation count (of the canonical
+IR). CasADi's runtime boilerplate is not emitted: each file has exactly one entry point. The law's
+flat entry, which the runtime's update calls, evaluates ``tanh`` with hqsym's own inline function
+(:mod:`hqsym.codegen.tanh`, within 1 ulp; see :func:`_uses_hq_tanh` for which functions keep
+libm's).
 
 Beside the generated functions the folder receives the runtime rendered with the design's names
 and parameters (``<prefix>_runtime.h`` / ``.c``, from :mod:`hqsym.codegen.templates`), the
@@ -45,10 +45,18 @@ import casadi as ca
 
 from hqsym import __version__
 from hqsym.codegen.emit_c import Convention, emit_function, literal
-from hqsym.codegen.ir import IR, Op, dump, from_function, op_counts
+from hqsym.codegen.intervals import design_boxes
+from hqsym.codegen.ir import EARLY_RETURN_OPS, IR, Op, dump, from_function, op_counts
 from hqsym.codegen.passes import inline_tanh, lower_float32
 from hqsym.codegen.passes.canonical import canonicalize
-from hqsym.codegen.passes.law_guards import MU_MIN, U2_MIN, UT_BOUND, law_guards
+from hqsym.codegen.passes.guards import (
+    MU_MIN,
+    U2_MIN,
+    UT_BOUND,
+    GuardPlan,
+    apply_guards,
+    plan_guards,
+)
 from hqsym.codegen.passes.schedule import schedule
 from hqsym.codegen.tanh import TANH_NAME, tanh_source
 from hqsym.designs.design import Design, DesignError, default_design
@@ -74,6 +82,7 @@ __all__ = [
     "UT_BOUND",
     "body_ir",
     "function_ir",
+    "guard_plans",
     "as_design",
     "check",
     "folder_lock",
@@ -298,9 +307,9 @@ MU_MIN_LITERAL = re.search(
     re.MULTILINE,
 )
 """``HQSYM_MU_MIN`` of the runtime template: the law's own early return uses the same number
-(:data:`hqsym.codegen.passes.law_guards.MU_MIN`)."""
+(:data:`hqsym.codegen.passes.guards.MU_MIN`)."""
 if MU_MIN_LITERAL is None or float(MU_MIN_LITERAL.group(1)) != MU_MIN:
-    raise RuntimeError("templates/runtime.h: HQSYM_MU_MIN is not law_guards.MU_MIN")
+    raise RuntimeError("templates/runtime.h: HQSYM_MU_MIN is not guards.MU_MIN")
 
 
 def function_ir(F: ca.Function) -> IR:
@@ -333,15 +342,16 @@ def _uses_hq_tanh(name: str, real: str, flat_body: bool) -> bool:
     return real == "float" or flat_body
 
 
-def body_ir(name: str, ir: IR, real: str, flat: bool) -> IR:
-    """The IR a body is printed from: ``ir`` (canonical) with the law's guards where the body
-    has them (:mod:`~hqsym.codegen.passes.law_guards`: the jump test; the flat law, at its
-    ``mu_norm``), lowered to float32 for ``real == "float"``, with hqsym's tanh where
+def body_ir(name: str, ir: IR, real: str, flat: bool, guards: GuardPlan | None = None) -> IR:
+    """The IR a body is printed from: ``ir`` (canonical) with the guards and clamps of
+    ``guards`` this entry has (:meth:`~hqsym.codegen.passes.guards.GuardPlan.entry`: the flat
+    law and the jump test every guard, a pointer-table entry with the guard outputs all but
+    the ones they report), lowered to float32 for ``real == "float"``, with hqsym's tanh where
     :func:`_uses_hq_tanh` says, and scheduled (:mod:`~hqsym.codegen.passes.schedule`)."""
-    if flat and "mu_norm" in ir.output_names:
-        ir = law_guards(ir, "mu_norm")
-    elif name == "jump_test":
-        ir = law_guards(ir)
+    if guards is not None:
+        entry_guards, clamps = guards.entry(evaluation=not flat)
+        if entry_guards or clamps:
+            ir = apply_guards(ir, entry_guards, clamps)
     if real == "float":
         ir = lower_float32(ir)
     if _uses_hq_tanh(name, real, flat):
@@ -366,12 +376,13 @@ class _Source:
 
 
 def _c_source(fs: FunctionSpec, ir: IR, real: str, suffix: str, stamp: str,
-              prefix: str) -> _Source:  # fmt: skip
+              prefix: str, guards: GuardPlan | None = None) -> _Source:  # fmt: skip
     """The ``.c`` file of one generated function in one precision: the stamp, the pointer-table
     body (MISRA C:2012 rule 10.3 forms of comparisons), for :data:`FLAT_FUNCTIONS` the flat body
-    (C's own forms: +1 % instructions otherwise, in update's law) and the entries."""
+    (C's own forms: +1 % instructions otherwise, in update's law) and the entries; ``guards``:
+    the function's guards on the singular set (:func:`guard_plans`), ``None`` for none."""
     sym = f"{prefix}_{fs.name}{suffix}"
-    table = body_ir(fs.name, ir, real, flat=False)
+    table = body_ir(fs.name, ir, real, flat=False, guards=guards)
     parts: list[str] = []
     bodies: list[IR] = [table]
     text, n_locals = emit_function(table, f"{sym}_body", storage="static ")
@@ -380,9 +391,9 @@ def _c_source(fs: FunctionSpec, ir: IR, real: str, suffix: str, stamp: str,
                f"  return {sym}_body(arg, res);\n}}\n")  # fmt: skip
     if fs.name in FLAT_FUNCTIONS:
         names = tuple(n for n, _ in fs.inputs)
-        flat = body_ir(fs.name, ir, real, flat=True)
+        flat = body_ir(fs.name, ir, real, flat=True, guards=guards)
         bodies.append(flat)
-        if any(isinstance(v, Op) and v.op == "guard_gt" for v in flat.values):
+        if any(isinstance(v, Op) and v.op in EARLY_RETURN_OPS for v in flat.values):
             n_out = sum(sp.nnz for sp in flat.output_sparsity)
             parts.append(_SINGULAR_HELPER.format(real=real, n_out=n_out,
                                                  zero=literal(0.0, flat.real)))  # fmt: skip
@@ -406,6 +417,20 @@ def _c_source(fs: FunctionSpec, ir: IR, real: str, suffix: str, stamp: str,
         + entries,
         n_locals,
     )
+
+
+GUARDED_FUNCTIONS: tuple[str, ...] = ("control_law", "jump_test", "diagnostics")
+"""The generated functions of the controller's inputs, which get guards on the singular set
+(:func:`guard_plans`)."""
+
+
+def guard_plans(design: Design, built: dict[str, IR]) -> dict[str, GuardPlan]:
+    """The guards and clamps of each of :data:`GUARDED_FUNCTIONS` (``built``: name -> canonical
+    IR), derived from the graph (:func:`hqsym.codegen.passes.guards.plan_guards`) over the
+    runtime's accepted inputs (:func:`hqsym.codegen.intervals.design_boxes`)."""
+    quantities = function_ir(design.functions().singular_quantities)
+    irs = {n: built[n] for n in GUARDED_FUNCTIONS}
+    return plan_guards(irs, quantities, design_boxes(design))
 
 
 FLAT_FUNCTIONS: tuple[str, ...] = ("control_law",)
@@ -661,11 +686,13 @@ def render(
 
         render_crazyflie(d, "", rename)  # raises CrazyflieError with the reason
     built = [(fs, function_ir(fs.build(d))) for fs in function_specs(d)]
+    plans = guard_plans(d, {fs.name: ir for fs, ir in built})
     p = d.prefix
     files = [GeneratedFile(f"{p}_layout.h", _layout_header(ctx))]
     for precision in d.precisions:
         real, suffix = VARIANTS[precision]
-        sources = [(fs, _c_source(fs, ir, real, suffix, _stamp(fs, ctx, real, ir), p))
+        sources = [(fs, _c_source(fs, ir, real, suffix, _stamp(fs, ctx, real, ir), p,
+                                  plans.get(fs.name)))
                    for fs, ir in built]  # fmt: skip
         header = _header(built, [src.n_locals for _, src in sources], ctx, real, suffix)
         files.append(GeneratedFile(_header_name(p, suffix), header))

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hqsym.codegen.ir import IR, Const, Input, IRError, Op, op_counts
+from hqsym.codegen.ir import EARLY_RETURN_OPS, IR, Const, Input, IRError, Op, op_counts
 from hqsym.codegen.tanh import TANH_NAME, tanh_source
 
 __all__ = [
@@ -126,7 +126,7 @@ def _forms(real: str, misra: bool = True) -> dict[str, Form]:
     return forms
 
 
-_IN_PLACE = ("guard_gt", "clamp")
+_IN_PLACE = (*EARLY_RETURN_OPS, "clamp")
 """Operations printed on their operand's local when it dies there (``if`` statements)."""
 
 
@@ -196,7 +196,8 @@ POINTER_TABLES = Convention()
 
 
 def singular_stores(ir: IR, convention: Convention = POINTER_TABLES) -> list[str]:
-    """What a ``guard_gt`` does by default when it fails: every output nonzero 0, return 1."""
+    """What a guard (``guard_gt``, ...) does by default when it fails: every output nonzero 0,
+    return 1."""
     zero = literal(0.0, ir.real)
     return [
         f"{convention.store(ir, o.index, o.nz)}={zero};"
@@ -215,8 +216,8 @@ def emit_function(
     """The C definition of ``int symbol(...)`` computing ``ir`` (module doc) in ``convention``,
     with ``storage`` (``"static "``) before it; and its number of locals. ``misra=False`` writes
     comparisons and logic as C's ``int`` results (``(x<y)``, ``(c?x:0)``) instead of MISRA C:2012
-    rule 10.3's ``((x<y) ? 1. : 0.)``. ``singular``: the statements a failing ``guard_gt`` runs
-    (default :func:`singular_stores`)."""
+    rule 10.3's ``((x<y) ? 1. : 0.)``. ``singular``: the statements a failing guard
+    (``guard_gt``, ...) runs (default :func:`singular_stores`)."""
     ir.validate()
     if ir.real not in C_TYPES:
         raise IRError(f"{ir.name}: unknown precision {ir.real!r}")
@@ -262,10 +263,14 @@ def _statement(ir: IR, v: Op, text: dict[int, str], lhs: str, forms: dict[str, F
         return [f"  {lhs}={forms[v.op](a)};"]
     out = [] if a[0] == lhs else [f"  {lhs}={a[0]};"]
     bound = a[1]
-    if v.op == "guard_gt":
-        return out + [f"  if (!({lhs} > {bound})) {{ /* {lhs} <= {bound}: the singular set */",
+    if v.op in EARLY_RETURN_OPS:
+        fabs = "fabsf" if ir.real == "float" else "fabs"
+        test, fails = {"guard_gt": (f"{lhs} > {bound}", f"{lhs} <= {bound}"),
+                       "guard_abs_gt": (f"{fabs}({lhs}) > {bound}", f"|{lhs}| <= {bound}"),
+                       "guard_ge": (f"{lhs} >= {bound}", f"{lhs} < {bound}")}[v.op]  # fmt: skip
+        return out + [f"  if (!({test})) {{ /* {fails}: the singular set */",
                       *(f"    {s}" for s in fail), "  }"]  # fmt: skip
-    neg = f"-{bound}"  # law_guards' bounds are positive
+    neg = f"-{bound}"  # the clamps' bounds are positive
     return out + [f"  if ({lhs} > {bound}) {{ /* never active on the function's domain */",
                   f"    {lhs} = {bound};", "  }", f"  if ({lhs} < {neg}) {{",
                   f"    {lhs} = {neg};", "  }"]  # fmt: skip

@@ -36,6 +36,7 @@ import numpy as np
 
 __all__ = [
     "CASADI_OPS",
+    "EARLY_RETURN_OPS",
     "EXTRA_OPS",
     "IR",
     "OPS",
@@ -75,11 +76,15 @@ OPS: dict[str, int] = {
 """Operation name -> number of operands: CasADi's elementwise operations the IR represents. Passes
 may add operations of their own (:data:`EXTRA_OPS`)."""
 
-EXTRA_OPS: dict[str, int] = {"hq_tanh": 1, "guard_gt": 2, "clamp": 2}
+EXTRA_OPS: dict[str, int] = {
+    "hq_tanh": 1, "guard_gt": 2, "guard_abs_gt": 2, "guard_ge": 2, "clamp": 2}  # fmt: skip
 """Operations only passes create: ``hq_tanh`` is hqsym's inline tanh (:mod:`hqsym.codegen.tanh`,
 :func:`hqsym.codegen.passes.inline_tanh`); ``guard_gt(x, c)`` is ``x``, and makes the function
-return early (every output 0, return code 1) unless ``x > c``; ``clamp(x, c)`` is ``x`` limited to
-``[-c, c]`` (NaN stays NaN) (:mod:`hqsym.codegen.passes.law_guards`)."""
+return early (every output 0, return code 1) unless ``x > c`` (NaN returns), ``guard_abs_gt(x, c)``
+likewise unless ``|x| > c``, ``guard_ge(x, c)`` unless ``x >= c``; ``clamp(x, c)`` is ``x`` limited
+to ``[-c, c]`` (NaN stays NaN) (:mod:`hqsym.codegen.passes.guards`)."""
+EARLY_RETURN_OPS: tuple[str, ...] = ("guard_gt", "guard_abs_gt", "guard_ge")
+"""The operations of :data:`EXTRA_OPS` that may return early."""
 
 _STRUCTURAL = ("input", "output", "const")
 

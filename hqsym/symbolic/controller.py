@@ -44,6 +44,7 @@ __all__ = [
     "LAW_OUTPUTS",
     "MEAS_LAYOUT",
     "RUNTIME_LAW_OUTPUTS",
+    "SINGULAR_QUANTITIES",
     "STATE_LAYOUT",
     "ControllerFunctions",
     "ControllerSpec",
@@ -101,6 +102,13 @@ and the guards do not depend on ``h``)."""
 
 GUARD_OUTPUTS: tuple[str, ...] = ("mu_norm", "one_plus_c")
 """Outputs that tell whether the law was evaluated inside its domain (``|mu| > 0``, ``c > -1``)."""
+
+SINGULAR_QUANTITIES: tuple[str, ...] = ("mu_norm", "u2", "ut")
+"""Outputs of ``ControllerFunctions.singular_quantities``: the quantities of the attitude
+extraction (8) that every design shares, which the guard outputs report: ``|mu|`` (``mu_norm``
+itself) and ``u2 = |u_t/|mu||^2 = 2 (1 + c)`` (``one_plus_c``), and ``ut = u_t/|mu| = [1 + c, a x
+b]``, whose components lie in ``[-2, 2]`` (``|a| = |b| = 1``). The code generator matches them
+with the values of the generated functions' graphs (hqsym.codegen.passes.guards)."""
 
 Form = Literal["quaternion", "rotation"]
 
@@ -336,6 +344,8 @@ def law_expressions(
         "b1dot_h": b1dot_h,
         "mu_norm": mu_norm,
         "one_plus_c": 1 + c,
+        "u2": u2,
+        "ut": ut,
         "eps1": eps1,
         "R0": R0,
         "Vbar0": Vbar0,
@@ -358,6 +368,7 @@ class ControllerFunctions:
     * ``flow_set`` / ``jump_set``: indicator of (10b) / (10d)
     * ``jump_map``: ``(state) -> state`` with ``h <- -h`` (10c)
     * ``lyapunov``: ``(ref, meas, state, params, b) -> V`` of docs/equations.md (``b``: true bias)
+    * ``singular_quantities``: ``-> (mu_norm, u2, ut)`` (:data:`SINGULAR_QUANTITIES`)
     """
 
     spec: ControllerSpec
@@ -370,6 +381,7 @@ class ControllerFunctions:
     jump_set: ca.Function
     jump_map: ca.Function
     lyapunov: ca.Function
+    singular_quantities: ca.Function
 
 
 def _inputs(n_params: int = len(PARAM_NAMES)) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
@@ -431,6 +443,8 @@ def build_controller(spec: ControllerSpec | None = None) -> ControllerFunctions:
         + ca.dot(b_err, b_err) / (2 * P.kb1)
     )
     lyapunov = ca.Function("hqsym_lyapunov", [*ins, b], [V], [*IN_NAMES, "b"], ["V"])
+    singular_quantities = function("hqsym_singular_quantities", list(SINGULAR_QUANTITIES))
     return ControllerFunctions(
-        spec, law, diagnostics, full, control_law, jump_test, flow_set, jump_set, jump_map, lyapunov
-    )
+        spec, law, diagnostics, full, control_law, jump_test, flow_set, jump_set, jump_map,
+        lyapunov, singular_quantities,
+    )  # fmt: skip

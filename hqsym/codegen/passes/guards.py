@@ -1,4 +1,4 @@
-"""Guards on the singular set, derived from the graph: :func:`find_guards` and :func:`apply_guards`.
+"""Guards on the singular set, derived from the graph for any design: :func:`plan_guards`.
 
 A law is undefined where it divides by 0 or takes the square root of a negative number; the
 runtime rejects a step there (``law_guards``: ``HQSYM_ERR_SINGULAR``, state unchanged). Which
@@ -13,17 +13,27 @@ values need a test is read off the IR with the interval analysis of
   side (``d > t``, ``|d| > t`` or ``x >= 0``) and analyses again, until no such operation is left.
   A value is guarded once, however many operations it protects (``|mu|`` protects 16 in the
   paper's control law), and what a guard implies downstream (``2 |mu| > 2 t``, ``sqrt(u2) >
-  sqrt(t)``, ``d^2 > t^2``) needs no guard of its own. On the paper's law this finds exactly the
-  two guards of the text pattern of ``hqsym.codegen._singular_guards``: ``|mu|`` (threshold
-  ``HQSYM_MU_MIN``, the runtime's, as the law outputs it as ``mu_norm``) and ``|u_t/|mu||^2 = 2 (1
-  + c)``, the sum of four squares (threshold :data:`DEFAULT_THRESHOLD`, today's ``U2_MIN``).
-* :func:`apply_guards` inserts each guard as IR operations: the test (``t < d``, ``t < |d|`` or
-  ``0 <= x``), a safe value that every user of the guarded value reads instead (``fmax(d, t)``,
-  ``copysign(fmax(|d|, t), d)``, ``(0 <= x) ? x : 0``: the same bits wherever the test passes,
-  away from 0 everywhere), every output ``ok ? out : 0`` and one more output, the flag (1 on the
-  singular set). So the law's outputs are all 0 there, as ``hq_singular`` makes them today, and
-  the runtime's ``law_guards`` rejects the step (``one_plus_c = 0``); elsewhere every output is the
-  unguarded law's, bit for bit.
+  sqrt(t)``, ``d^2 > t^2``) needs no guard of its own. The threshold: ``HQSYM_MU_MIN`` (the
+  runtime's) for a value the law outputs as ``mu_norm``, and the same value in the other functions
+  (:func:`carry_thresholds`); :data:`DEFAULT_THRESHOLD` (``1e-4``) for every other denominator,
+  of either sign (``|d| > 1e-4`` when its bound contains negative values); ``0`` for the operand of
+  a square root. On the paper's law this finds exactly two guards: ``|mu| > HQSYM_MU_MIN`` and
+  ``|u_t/|mu||^2 = 2 (1 + c) > 1e-4`` (:data:`U2_MIN`), the sum of four squares.
+* :func:`apply_guards` inserts each guard as an early return right after its value
+  (``guard_gt(d, t)``, ``guard_abs_gt(d, t)``, ``guard_ge(x, 0)``: the printer's ``if (!(d > t))
+  { every output 0; return 1; }``, NaN failing), read by every operation that read the value,
+  and the clamps of ``u_t/|mu|``'s components at :data:`UT_BOUND` (never active on unit
+  quaternions; they make the bound visible to an interval analysis, docs/runtime.md lever C).
+  Where no guard returns the outputs are the unguarded law's bit for bit; where one does they are
+  all 0 (so ``one_plus_c = 0``, which the runtime rejects) and the return code is 1.
+* :func:`plan_guards` decides which entry has which guards: the flat law (update's) and the jump
+  test have every guard; the pointer-table entries of the functions that output ``mu_norm`` and
+  ``one_plus_c`` (the law's evaluation entry, the diagnostics) leave out the two guards those
+  outputs report (``|mu|`` and ``u2 = 2 (1 + c)``: the runtime's rules on them reject there), so
+  they stay CasADi's evaluation on the paper's singular set, and keep every other guard (the
+  guard outputs do not show ``d = 0`` of examples/designs/approach_pd.py). Which values are
+  ``|mu|``, ``u2`` and ``u_t/|mu|`` the symbolic model says
+  (``ControllerFunctions.singular_quantities``), matched by expression (:func:`structural_keys`).
 
 The guarded IR has no hazard left (``find_guards`` of it is empty), which the tests check.
 """
@@ -40,19 +50,23 @@ from typing import Literal
 import numpy as np
 
 from hqsym.codegen.intervals import Analysis, Interval, analyse, square_terms
-from hqsym.codegen.ir import IR, Const, IRError, Op, Output, Sparsity, Value
+from hqsym.codegen.ir import IR, Const, IRError, Op, Output, Value
 
 __all__ = [
     "DEFAULT_THRESHOLD",
-    "FLAG_OUTPUT",
+    "GUARD_OPS",
     "Guard",
+    "GuardPlan",
     "MU_MIN",
     "NEAR_ZERO",
     "OUTPUT_THRESHOLDS",
+    "U2_MIN",
+    "UT_BOUND",
     "apply_guards",
     "carry_thresholds",
     "find_guards",
     "hazards",
+    "plan_guards",
     "structural_keys",
 ]
 
@@ -70,16 +84,21 @@ MU_MIN: float = _runtime_define("HQSYM_MU_MIN")
 """``HQSYM_MU_MIN`` of the runtime template: the threshold of a guard on the ``mu_norm`` output."""
 DEFAULT_THRESHOLD: float = 1.0e-4
 """The threshold of every other guard on a denominator: ``d <= 1e-4`` (``|d|`` for one of either
-sign) is singular. Today's ``U2_MIN`` (``|u_t/|mu||^2 = 2 (1 + c) <= 1e-4``, so ``1 + c <= 5e-5``,
-below ``HQSYM_ONE_PLUS_C_MIN``: the runtime rejects there anyway)."""
+sign) is singular."""
+U2_MIN: float = DEFAULT_THRESHOLD
+"""The threshold of the guard on ``|u_t/|mu||^2 = 2 (1 + c)``: implied by the runtime's rejection
+(docs/runtime.md, "the singular set first"): ``1 + c <= U2_MIN / 2 = 5e-5`` (plus the rounding,
+below 1e-6), below ``HQSYM_ONE_PLUS_C_MIN``."""
+UT_BOUND: float = 4.0
+"""The bound each component of ``u_t/|mu| = [1 + c, a x b]`` is clamped to: the law guarantees
+``|.| <= 2`` (``|a| = |b| = 1``, plus the rounding), so the clamp is never active where the law
+is evaluated on unit quaternions."""
 OUTPUT_THRESHOLDS: Mapping[str, float] = {"mu_norm": MU_MIN}
 """Output name -> threshold of a guard on the value stored there: the runtime's own threshold for
 that output (``law_guards`` rejects ``mu_norm <= HQSYM_MU_MIN``)."""
 NEAR_ZERO: float = 2.0**-126
 """A denominator whose bound comes within this of 0 (the smallest normal float32) is guarded:
 above it, a quotient of a numerator of magnitude below 4 cannot overflow float32."""
-FLAG_OUTPUT = "singular"
-"""The name of the output :func:`apply_guards` adds: 1 on the singular set, else 0."""
 
 Kind = Literal["div", "sqrt"]
 
@@ -276,70 +295,116 @@ def find_guards(ir: IR, boxes: Sequence[Sequence[Interval]], *,
     return guards
 
 
-def apply_guards(ir: IR, guards: Sequence[Guard], flag_name: str = FLAG_OUTPUT) -> IR:
-    """``ir`` with the ``guards`` as operations (module doc): each guarded value's test and safe
-    value right after it (its users read the safe value), every output ``ok ? out : 0`` with
-    ``ok`` every test passing, and a last output ``flag_name`` (1x1): ``1`` when a test fails
-    (NaN included), else ``0``. Wherever ``ok`` the outputs are ``ir``'s bit for bit."""
-    by_value = {g.value: g for g in guards}
-    if len(by_value) != len(guards):
-        raise IRError(f"{ir.name}: two guards on one value")
-    if flag_name in ir.output_names:
-        raise IRError(f"{ir.name}: an output is already named {flag_name!r}")
+GUARD_OPS: Mapping[Kind | Literal["signed"], str] = {
+    "div": "guard_gt", "signed": "guard_abs_gt", "sqrt": "guard_ge"}  # fmt: skip
+"""The early-return operation of each kind of guard (:data:`hqsym.codegen.ir.EXTRA_OPS`)."""
+
+
+def _guard_op(g: Guard) -> str:
+    return GUARD_OPS["signed" if g.signed else g.kind]
+
+
+def apply_guards(ir: IR, guards: Sequence[Guard], clamps: Sequence[int] = ()) -> IR:
+    """``ir`` with each guard as an early return right after its value (module doc):
+    ``guard_gt(d, t)``, ``guard_abs_gt(d, t)`` (a signed denominator) or ``guard_ge(x, 0)`` (the
+    operand of a square root), read by every operation that read the value (the outputs keep
+    storing the value itself), and ``clamp(x, UT_BOUND)`` after each value of ``clamps``, read
+    likewise. Where no guard returns and no clamp acts, every output is ``ir``'s bit for bit;
+    where a guard returns, the printed function stores every output 0 and returns 1."""
+    redirect: dict[int, tuple[str, float]] = {}
+    for g in guards:
+        if g.value in redirect:
+            raise IRError(f"{ir.name}: two guards on value %{g.value}")
+        redirect[g.value] = (_guard_op(g), g.threshold)
+    for k in clamps:
+        if k in redirect:
+            raise IRError(f"{ir.name}: value %{k} both guarded and clamped")
+        redirect[k] = ("clamp", UT_BOUND)
     values: list[Value] = []
-    remap: dict[int, int] = {}
-    oks: list[int] = []
-
-    def add(v: Value) -> int:
-        values.append(v)
-        return len(values) - 1
-
+    new_id: dict[int, int] = {}  # old value -> the value its readers read now
+    stored: dict[int, int] = {}  # old value -> the value itself
+    consts: dict[bytes, int] = {}
     for k, v in enumerate(ir.values):
-        if isinstance(v, Op):
-            v = Op(v.op, tuple(remap[a] for a in v.args))
-        nk = add(v)
-        remap[k] = nk
-        g = by_value.get(k)
-        if g is None:
-            continue
-        if g.kind == "sqrt":
-            ok = add(Op("le", (add(Const(0.0)), nk)))
-            safe = add(Op("if_else_zero", (ok, nk)))
-        elif g.signed:
-            t = add(Const(g.threshold))
-            mag = add(Op("fabs", (nk,)))
-            ok = add(Op("lt", (t, mag)))
-            safe = add(Op("copysign", (add(Op("fmax", (mag, t))), nk)))
-        else:
-            t = add(Const(g.threshold))
-            ok = add(Op("lt", (t, nk)))
-            safe = add(Op("fmax", (nk, t)))
-        oks.append(ok)
-        remap[k] = safe
-    if oks:
-        ok_all = oks[0]
-        for test in oks[1:]:
-            ok_all = add(Op("and", (ok_all, test)))
-        flag = add(Op("not", (ok_all,)))
-    else:
-        ok_all, flag = -1, add(Const(0.0))
-    masked: dict[int, int] = {}
-    outputs: list[Output] = []
-    for o in ir.outputs:
-        src = remap[o.value]
-        if ok_all >= 0:
-            if src not in masked:
-                masked[src] = add(Op("if_else_zero", (ok_all, src)))
-            src = masked[src]
-        outputs.append(Output(o.index, o.nz, src))
-    outputs.append(Output(len(ir.output_sparsity), 0, flag))
+        if isinstance(v, Const):
+            consts.setdefault(v.key(), len(values))
+        values.append(Op(v.op, tuple(new_id[a] for a in v.args)) if isinstance(v, Op) else v)
+        new_id[k] = stored[k] = len(values) - 1
+        if k in redirect:
+            op, bound = redirect[k]
+            c = Const(bound)
+            if c.key() not in consts:
+                consts[c.key()] = len(values)
+                values.append(c)
+            values.append(Op(op, (stored[k], consts[c.key()])))
+            new_id[k] = len(values) - 1
     out = ir.copy()
     out.values = values
-    out.outputs = outputs
-    out.output_sparsity = (*ir.output_sparsity, Sparsity(1, 1, (0, 1), (0,)))
-    out.output_names = (*ir.output_names, flag_name)
+    out.outputs = [Output(o.index, o.nz, stored[o.value]) for o in ir.outputs]
     tests = "; ".join(g.condition for g in guards) or "none"
-    out.notes.append(f"guards: {len(guards)} on the singular set ({tests}); outputs 0 and "
-                     f"{flag_name} = 1 there")  # fmt: skip
+    out.notes.append(f"guards: {len(guards)} early return(s) on the singular set ({tests}), "
+                     f"{len(clamps)} clamp(s) at {UT_BOUND!r}")  # fmt: skip
     out.validate()
     return out
+
+
+@dataclass(frozen=True)
+class GuardPlan:
+    """The guards and clamps of one generated function (:func:`plan_guards`).
+
+    ``guards``: every guard :func:`find_guards` derives, in the IR's order; ``reported``: the
+    values of those the function's guard outputs report (``mu_norm``, ``one_plus_c``: the
+    runtime's rules on them reject the singular set themselves); ``clamps``: the values of the
+    components of ``ut = u_t/|mu|`` (each within ``[-2, 2]``), clamped at :data:`UT_BOUND` in an
+    entry that guards ``u2 = |ut|^2``."""
+
+    guards: tuple[Guard, ...]
+    reported: frozenset[int]
+    clamps: tuple[int, ...]
+    u2: int | None
+
+    def entry(self, evaluation: bool) -> tuple[tuple[Guard, ...], tuple[int, ...]]:
+        """The guards and clamps of one entry: an evaluation entry (``evaluation``: the
+        pointer-table entry of a function with the guard outputs) leaves out the reported
+        guards, every other entry has them all; the clamps go with the guard on ``u2``."""
+        guards = tuple(g for g in self.guards if not (evaluation and g.value in self.reported))
+        on_u2 = any(g.value == self.u2 for g in guards)
+        return guards, (self.clamps if on_u2 else ())
+
+
+def plan_guards(irs: Mapping[str, IR], quantities: IR, boxes: Sequence[Sequence[Interval]],
+                law: str = "control_law", guard_outputs: Sequence[str] = ("mu_norm", "one_plus_c"),
+                ) -> dict[str, GuardPlan]:  # fmt: skip
+    """The :class:`GuardPlan` of each function of ``irs`` (canonical IRs of the controller's
+    functions, all of the inputs ``boxes`` bounds; ``irs[law]`` the control law). ``quantities``
+    is the IR of ``ControllerFunctions.singular_quantities`` (outputs ``mu_norm``, ``u2``,
+    ``ut``): a value of a function that is the same expression (:func:`structural_keys`) as one
+    of them is that quantity. The law's guards come from :func:`find_guards` (``|mu|`` at
+    ``HQSYM_MU_MIN`` since the law outputs it as ``mu_norm``), every other function's with the
+    law's thresholds carried over (:func:`carry_thresholds`: one quantity, one threshold). A guard
+    is reported in a function that has every one of ``guard_outputs`` when its value is ``|mu|``
+    or ``u2`` (``u2 <= U2_MIN`` means ``1 + c <= U2_MIN / 2``, below ``HQSYM_ONE_PLUS_C_MIN``)."""
+    table: dict[tuple[object, ...], int] = {}
+    q_keys = structural_keys(quantities, table)
+    named: dict[str, list[int]] = {}
+    for o in sorted(quantities.outputs, key=lambda o: (o.index, o.nz)):
+        named.setdefault(quantities.output_names[o.index], []).append(q_keys[o.value])
+    cl_guards = find_guards(irs[law], boxes)
+    plans: dict[str, GuardPlan] = {}
+    for name, ir in irs.items():
+        keys = structural_keys(ir, table)
+        guards = cl_guards if name == law else find_guards(
+            ir, boxes, value_thresholds=carry_thresholds(irs[law], cl_guards, ir))  # fmt: skip
+
+        first: dict[int, int] = {}
+        for k, key in enumerate(keys):
+            first.setdefault(key, k)
+
+        def values_of(quantity: str, first: dict[int, int] = first) -> list[int]:
+            return [first[key] for key in named.get(quantity, []) if key in first]
+
+        u2 = values_of("u2")
+        reports = all(n in ir.output_names for n in guard_outputs)
+        reported = {g.value for g in guards if g.value in {*values_of("mu_norm"), *u2}}
+        plans[name] = GuardPlan(tuple(guards), frozenset(reported if reports else ()),
+                                tuple(values_of("ut")), u2[0] if u2 else None)  # fmt: skip
+    return plans
