@@ -384,7 +384,7 @@ _CLAMPS = re.compile(
     r"  if \(\1 < -4\.f\) \{\n    \1 = -4\.f;\n  \}\n"
 )
 """The committed jump test's clamps of u_t/|mu| to [-4, 4] (hqsym.codegen.UT_BOUND: never active
-on unit quaternions; hqsym.codegen.passes.law_guards, which the plain IR here has not had)."""
+on unit quaternions; hqsym.codegen.passes.guards, which the plain IR here has not had)."""
 
 
 @pytest.mark.parametrize("name", [n for n, _ in functions("paper")])

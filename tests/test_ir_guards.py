@@ -410,8 +410,8 @@ def _value_of(tmp: Path, stem: str, ir: IR, ks: list[int], rows: np.ndarray) -> 
 
 def test_paper_guards_are_todays(tmp_path: Path, rng: np.random.Generator) -> None:
     """control_law: exactly two guards, on |mu| (= CasADi's mu_norm, threshold HQSYM_MU_MIN)
-    and on 2 (1 + c) (= 2 one_plus_c, a sum of four squares, threshold U2_MIN), the two of the
-    text pattern; the generated flat law has exactly two early returns. jump_test, with the
+    and on 2 (1 + c) (= 2 one_plus_c, a sum of four squares, threshold U2_MIN), the two the
+    generated law has had; the generated flat law has exactly two early returns. jump_test, with the
     thresholds carried from control_law: the same two quantities at the same thresholds."""
     d = default_design()
     boxes = design_boxes(d)
@@ -499,7 +499,7 @@ def _approach_rows(rng: np.random.Generator, d: Design, n: int, rel: np.ndarray)
 
 def test_approach_guard_is_the_margin(tmp_path: Path, rng: np.random.Generator) -> None:
     """The pass finds a signed guard on a value that equals d = 1 + |p0|^2/r^2 - |v0|^2/w^2
-    (numpy at random rows), besides |mu| and 2 (1 + c); the paper's pattern has no such guard."""
+    (numpy at random rows), besides |mu| and 2 (1 + c)."""
     d, cl, guards = _approach()
     margin = [g for g in guards if g.signed]
     assert len(margin) == 1 and margin[0].threshold == DEFAULT_THRESHOLD

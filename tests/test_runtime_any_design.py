@@ -68,12 +68,13 @@ def _symbolic(d: Design, sp: np.ndarray, ms: np.ndarray) -> dict[str, np.ndarray
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_a_step_on_the_singular_set_is_rejected_with_the_fallback(design: Design,
-                                                                  variant: str) -> None:  # fmt: skip
+def test_a_step_on_the_singular_set_is_rejected_with_the_fallback(
+    design: Design, variant: str
+) -> None:
     """d = 0 exactly, and |d| = 1e-5, 5e-5 (inside the guard): ERR_SINGULAR, the state bit for bit
     as before, the LEVEL fallback before any accepted step and HOLD (the last accepted command)
     after one; CasADi's law is not finite at d = 0."""
-    w = float(design.default_params().w_app)  # type: ignore[attr-defined]
+    w = float(design.default_params().w_app)
     sp = _setpoint()
     params = design.default_params()
     opts = RuntimeOptions()
@@ -111,7 +112,7 @@ def test_a_step_near_the_singular_set_is_the_symbolic_law(design: Design, varian
     OK, and T, omega = omega_a + omega_h (h = +1), zdot and b1dot equal CasADi's evaluation of
     the design's law within TOL; the state's z after the step is dt zdot."""
     rng = np.random.default_rng(7)
-    w = float(design.default_params().w_app)  # type: ignore[attr-defined]
+    w = float(design.default_params().w_app)
     params = design.default_params()
     sp = _setpoint()
     dds = np.r_[np.geomspace(2e-4, 0.2, 12), -np.geomspace(2e-4, 0.2, 12)]
@@ -120,7 +121,7 @@ def test_a_step_near_the_singular_set_is_the_symbolic_law(design: Design, varian
         direction = rng.normal(size=3)
         direction /= np.linalg.norm(direction)
         p0 = rng.normal(size=3) * 0.3
-        r = float(params.r_app)  # type: ignore[attr-defined]
+        r = float(params.r_app)
         speed = w * np.sqrt(1 + p0 @ p0 / r**2 - dd)
         ms = _measurement(p0, direction * speed)
         margin = _margin(design, p0, ms[3:6])
@@ -144,7 +145,7 @@ def test_law_eval_gives_the_singular_result_on_the_set(design: Design, variant: 
     """The runtime's stateless law_eval (the pointer-table entry): at d = 0 every output is 0
     (mu_norm = one_plus_c = 0, which the runtime's rules reject); off the set (|d| >= 1e-3) the
     outputs are CasADi's evaluation (bit for bit in double, libm's tanh; float32 within TOL)."""
-    w = float(design.default_params().w_app)  # type: ignore[attr-defined]
+    w = float(design.default_params().w_app)
     params = design.default_params()
     sp = _setpoint()
     rows = [_measurement(np.zeros(3), np.array([w, 0.0, 0.0]))]

@@ -1,4 +1,4 @@
-"""The flat law's early returns on the singular set (hqsym.codegen.passes.law_guards, the
+"""The flat law's early returns on the singular set (hqsym.codegen.passes.guards, the
 proof's lever S, docs/runtime.md) change no status of update: near free fall (``|mu|`` about
 ``HQSYM_MU_MIN``) and near thrust reversal (``1 + c`` from 1e-9 to 1e-2), the compiled update's
 status is the one its rules give on the law's own values (the evaluation entry, which has no

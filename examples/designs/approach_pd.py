@@ -8,10 +8,10 @@ The velocity gain of a saturated PD is scheduled by the approach margin
 
 so the damping grows as the vehicle closes in fast. ``d`` takes either sign and is 0 on the
 hypersurface ``|v0|^2 / w^2 = 1 + |p0|^2 / r^2`` (too fast for the distance left), which the
-runtime's accepted inputs reach. The paper's text pattern (a square root of three squares, a sum
-of four squares of quotients by it) does not see this division; the guard pass
-(``hqsym.codegen.passes.guards``) derives a guard ``|d| > 1e-4`` from the graph, and there the
-law returns its singular result, which the runtime rejects.
+runtime's accepted inputs reach. The paper's law has no such division; the guard pass
+(``hqsym.codegen.passes.guards``) derives a guard ``|d| > 1e-4`` from the graph, and there every
+entry of the law, the jump test and the diagnostics returns its singular result (every output 0),
+which the runtime rejects with ``HQSYM_ERR_SINGULAR`` (tests/test_runtime_any_design.py).
 
 This law is an example for the guard pass, not a recommended controller: ``Vbar0`` is the
 saturated PD's and Assumption 2 does not hold for the scheduled gain (``hqsym verify`` fails its
