@@ -309,8 +309,12 @@ def apply_guards(ir: IR, guards: Sequence[Guard], clamps: Sequence[int] = ()) ->
     ``guard_gt(d, t)``, ``guard_abs_gt(d, t)`` (a signed denominator) or ``guard_ge(x, 0)`` (the
     operand of a square root), read by every operation that read the value (the outputs keep
     storing the value itself), and ``clamp(x, UT_BOUND)`` after each value of ``clamps``, read
-    likewise. Where no guard returns and no clamp acts, every output is ``ir``'s bit for bit;
-    where a guard returns, the printed function stores every output 0 and returns 1."""
+    likewise. A quotient by a signed guarded value, ``x / d`` or ``1 / d``, is computed as
+    ``(x / fmax(|d|, t)) * copysign(1, d)``: the same bits where ``|d| > t`` (``fmax`` is ``|d|``
+    there, IEEE division is symmetric in the sign, and the product by 1 or -1 is exact), with a
+    divisor whose bound excludes 0, which a non-relational analysis (EVA's) cannot see of ``d``
+    itself after ``|d| > t``. Where no guard returns and no clamp acts, every output is ``ir``'s
+    bit for bit; where a guard returns, the printed function stores every output 0 and returns 1."""
     redirect: dict[int, tuple[str, float]] = {}
     for g in guards:
         if g.value in redirect:
@@ -324,19 +328,40 @@ def apply_guards(ir: IR, guards: Sequence[Guard], clamps: Sequence[int] = ()) ->
     new_id: dict[int, int] = {}  # old value -> the value its readers read now
     stored: dict[int, int] = {}  # old value -> the value itself
     consts: dict[bytes, int] = {}
+    signed = {g.value for g in guards if g.kind == "div" and g.signed}
+    split: dict[int, tuple[int, int]] = {}  # signed guard -> (fmax(|d|, t), copysign(1, d))
+
+    def const(x: float) -> int:
+        c = Const(x)
+        if c.key() not in consts:
+            consts[c.key()] = len(values)
+            values.append(c)
+        return consts[c.key()]
+
     for k, v in enumerate(ir.values):
         if isinstance(v, Const):
             consts.setdefault(v.key(), len(values))
-        values.append(Op(v.op, tuple(new_id[a] for a in v.args)) if isinstance(v, Op) else v)
+        if isinstance(v, Op) and v.op in ("div", "inv") and v.args[-1] in split:
+            # x / d as (x / fmax(|d|, t)) * copysign(1, d): the same bits where |d| > t (the
+            # guard returned otherwise), and a divisor whose interval excludes 0
+            mag, sign = split[v.args[-1]]
+            num = new_id[v.args[0]] if v.op == "div" else const(1.0)
+            values.append(Op("div", (num, mag)))
+            values.append(Op("mul", (len(values) - 1, sign)))
+        else:
+            values.append(Op(v.op, tuple(new_id[a] for a in v.args)) if isinstance(v, Op) else v)
         new_id[k] = stored[k] = len(values) - 1
         if k in redirect:
             op, bound = redirect[k]
-            c = Const(bound)
-            if c.key() not in consts:
-                consts[c.key()] = len(values)
-                values.append(c)
-            values.append(Op(op, (stored[k], consts[c.key()])))
+            t = const(bound)
+            values.append(Op(op, (stored[k], t)))
             new_id[k] = len(values) - 1
+            if k in signed:
+                values.append(Op("fabs", (new_id[k],)))
+                values.append(Op("fmax", (len(values) - 1, t)))
+                mag = len(values) - 1
+                values.append(Op("copysign", (const(1.0), new_id[k])))
+                split[k] = (mag, len(values) - 1)
     out = ir.copy()
     out.values = values
     out.outputs = [Output(o.index, o.nz, stored[o.value]) for o in ir.outputs]
