@@ -291,7 +291,7 @@ def test_every_operation_bounds_its_sampled_values(tmp_path: Path,
 @pytest.mark.parametrize("real", ["double", "float"])
 def test_early_returns_bound_their_value(tmp_path: Path, rng: np.random.Generator,
                                          real: str) -> None:  # fmt: skip
-    """guard_gt, guard_abs_gt, guard_ge printed and compiled: the function returns 1 (every
+    """guard_gt, guard_ge printed and compiled: the function returns 1 (every
     output 0) exactly where C's comparison of the operand with the bound fails (NaN included),
     else 0 with the operand's value, which lies in the operation's bound."""
     checked = 0
@@ -300,8 +300,7 @@ def test_early_returns_bound_their_value(tmp_path: Path, rng: np.random.Generato
         ir = _unary_ir(op, 2)
         lib = Compiled(tmp_path, f"early_{op}_{real}", ir if real == "double"
                        else lower_float32(ir))  # fmt: skip
-        passes = {"guard_gt": lambda x, c: x > c, "guard_abs_gt": lambda x, c: np.abs(x) > c,
-                  "guard_ge": lambda x, c: x >= c}[op]  # fmt: skip
+        passes = {"guard_gt": lambda x, c: x > c, "guard_ge": lambda x, c: x >= c}[op]
         for _ in range(60):
             (a, b), c = _random_interval(rng), abs(float(rng.normal())) * 10.0 ** rng.uniform(-4, 1)
             x = np.r_[a, b, rng.uniform(a, b, 30), c, -c, 0.0, np.nan].astype(dtype)

@@ -264,9 +264,7 @@ def _statement(ir: IR, v: Op, text: dict[int, str], lhs: str, forms: dict[str, F
     out = [] if a[0] == lhs else [f"  {lhs}={a[0]};"]
     bound = a[1]
     if v.op in EARLY_RETURN_OPS:
-        fabs = "fabsf" if ir.real == "float" else "fabs"
         test, fails = {"guard_gt": (f"{lhs} > {bound}", f"{lhs} <= {bound}"),
-                       "guard_abs_gt": (f"{fabs}({lhs}) > {bound}", f"|{lhs}| <= {bound}"),
                        "guard_ge": (f"{lhs} >= {bound}", f"{lhs} < {bound}")}[v.op]  # fmt: skip
         return out + [f"  if (!({test})) {{ /* {fails}: the singular set */",
                       *(f"    {s}" for s in fail), "  }"]  # fmt: skip

@@ -399,8 +399,6 @@ def _binary(op: str, a: Interval, b: Interval, b_mig: float) -> Interval:
     if op in ("guard_gt", "guard_ge"):  # past the test: x > c (x >= c), never NaN
         lo = max(a.lo, b.lo)
         return Interval(lo, max(a.hi, lo))
-    if op == "guard_abs_gt":  # past the test: |x| > c (the magnitude, _magnitude), never NaN
-        return Interval(a.lo, a.hi)
     if op == "clamp":  # max(min(x, c), -c) (the printer's two ifs), NaN stays NaN
         y_lo, y_hi = min(a.lo, b.lo), min(a.hi, b.hi)
         return _exact(max(y_lo, -b.hi), max(y_hi, -b.lo), a.nan)
@@ -427,8 +425,6 @@ def _magnitude(op: str, args: tuple[int, ...], iv: Interval, mags: list[float],
             m = max(m, _down(mags[args[0]] / d))
     elif op == "copysign":
         m = max(m, mags[args[0]])
-    elif op == "guard_abs_gt":  # past the test: |x| > c
-        m = max(m, mags[args[0]], ivs[args[1]].lo)
     elif op == "fmax":
         a, b = ivs[args[0]], ivs[args[1]]
         for y in (a, b):  # fmax(x, y) >= y.lo > 0 (and fmax(NaN, y) = y)

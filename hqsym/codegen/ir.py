@@ -77,13 +77,13 @@ OPS: dict[str, int] = {
 may add operations of their own (:data:`EXTRA_OPS`)."""
 
 EXTRA_OPS: dict[str, int] = {
-    "hq_tanh": 1, "guard_gt": 2, "guard_abs_gt": 2, "guard_ge": 2, "clamp": 2}  # fmt: skip
+    "hq_tanh": 1, "guard_gt": 2, "guard_ge": 2, "clamp": 2}  # fmt: skip
 """Operations only passes create: ``hq_tanh`` is hqsym's inline tanh (:mod:`hqsym.codegen.tanh`,
 :func:`hqsym.codegen.passes.inline_tanh`); ``guard_gt(x, c)`` is ``x``, and makes the function
-return early (every output 0, return code 1) unless ``x > c`` (NaN returns), ``guard_abs_gt(x, c)``
-likewise unless ``|x| > c``, ``guard_ge(x, c)`` unless ``x >= c``; ``clamp(x, c)`` is ``x`` limited
+return early (every output 0, return code 1) unless ``x > c`` (NaN returns), ``guard_ge(x, c)``
+likewise unless ``x >= c``; ``clamp(x, c)`` is ``x`` limited
 to ``[-c, c]`` (NaN stays NaN) (:mod:`hqsym.codegen.passes.guards`)."""
-EARLY_RETURN_OPS: tuple[str, ...] = ("guard_gt", "guard_abs_gt", "guard_ge")
+EARLY_RETURN_OPS: tuple[str, ...] = ("guard_gt", "guard_ge")
 """The operations of :data:`EXTRA_OPS` that may return early."""
 
 _STRUCTURAL = ("input", "output", "const")

@@ -20,7 +20,7 @@ values need a test is read off the IR with the interval analysis of
   a square root. On the paper's law this finds exactly two guards: ``|mu| > HQSYM_MU_MIN`` and
   ``|u_t/|mu||^2 = 2 (1 + c) > 1e-4`` (:data:`U2_MIN`), the sum of four squares.
 * :func:`apply_guards` inserts each guard as an early return right after its value
-  (``guard_gt(d, t)``, ``guard_abs_gt(d, t)``, ``guard_ge(x, 0)``: the printer's ``if (!(d > t))
+  (``guard_gt(d, t)``, ``guard_gt(|d|, t)``, ``guard_ge(x, 0)``: the printer's ``if (!(d > t))
   { every output 0; return 1; }``, NaN failing), read by every operation that read the value,
   and the clamps of ``u_t/|mu|``'s components at :data:`UT_BOUND` (never active on unit
   quaternions; they make the bound visible to an interval analysis, docs/runtime.md lever C).
@@ -295,31 +295,28 @@ def find_guards(ir: IR, boxes: Sequence[Sequence[Interval]], *,
     return guards
 
 
-GUARD_OPS: Mapping[Kind | Literal["signed"], str] = {
-    "div": "guard_gt", "signed": "guard_abs_gt", "sqrt": "guard_ge"}  # fmt: skip
-"""The early-return operation of each kind of guard (:data:`hqsym.codegen.ir.EXTRA_OPS`)."""
-
-
-def _guard_op(g: Guard) -> str:
-    return GUARD_OPS["signed" if g.signed else g.kind]
+GUARD_OPS: Mapping[Kind, str] = {"div": "guard_gt", "sqrt": "guard_ge"}
+"""The early-return operation of each kind of guard (:data:`hqsym.codegen.ir.EXTRA_OPS`); a signed
+denominator's is ``guard_gt`` of its ``fabs``."""
 
 
 def apply_guards(ir: IR, guards: Sequence[Guard], clamps: Sequence[int] = ()) -> IR:
     """``ir`` with each guard as an early return right after its value (module doc):
-    ``guard_gt(d, t)``, ``guard_abs_gt(d, t)`` (a signed denominator) or ``guard_ge(x, 0)`` (the
+    ``guard_gt(d, t)``, ``guard_gt(|d|, t)`` (a signed denominator) or ``guard_ge(x, 0)`` (the
     operand of a square root), read by every operation that read the value (the outputs keep
     storing the value itself), and ``clamp(x, UT_BOUND)`` after each value of ``clamps``, read
-    likewise. A quotient by a signed guarded value, ``x / d`` or ``1 / d``, is computed as
-    ``(x / fmax(|d|, t)) * copysign(1, d)``: the same bits where ``|d| > t`` (``fmax`` is ``|d|``
-    there, IEEE division is symmetric in the sign, and the product by 1 or -1 is exact), with a
-    divisor whose bound excludes 0, which a non-relational analysis (EVA's) cannot see of ``d``
-    itself after ``|d| > t``. Where no guard returns and no clamp acts, every output is ``ir``'s
-    bit for bit; where a guard returns, the printed function stores every output 0 and returns 1."""
+    likewise. A signed guarded value ``d`` is tested as ``guard_gt(|d|, t)``, a quotient by it,
+    ``x / d`` or ``1 / d``, computed as ``(x / |d|) * sign(d)`` and its other readers read ``|d|
+    sign(d)``: the same bits where ``|d| > t`` (IEEE division is symmetric in the sign, a product
+    by 1 or -1 is exact), with a divisor whose bound excludes 0, which a non-relational analysis
+    (EVA's) cannot see of ``d`` itself after ``|d| > t`` (an interval with a hole). Where no
+    guard returns and no clamp acts, every output is ``ir``'s bit for bit; where a guard
+    returns, the printed function stores every output 0 and returns 1."""
     redirect: dict[int, tuple[str, float]] = {}
     for g in guards:
         if g.value in redirect:
             raise IRError(f"{ir.name}: two guards on value %{g.value}")
-        redirect[g.value] = (_guard_op(g), g.threshold)
+        redirect[g.value] = (GUARD_OPS[g.kind], g.threshold)
     for k in clamps:
         if k in redirect:
             raise IRError(f"{ir.name}: value %{k} both guarded and clamped")
@@ -329,7 +326,7 @@ def apply_guards(ir: IR, guards: Sequence[Guard], clamps: Sequence[int] = ()) ->
     stored: dict[int, int] = {}  # old value -> the value itself
     consts: dict[bytes, int] = {}
     signed = {g.value for g in guards if g.kind == "div" and g.signed}
-    split: dict[int, tuple[int, int]] = {}  # signed guard -> (fmax(|d|, t), copysign(1, d))
+    split: dict[int, tuple[int, int]] = {}  # signed guard -> (guard_gt(|d|, t), sign(d))
 
     def const(x: float) -> int:
         c = Const(x)
@@ -342,7 +339,7 @@ def apply_guards(ir: IR, guards: Sequence[Guard], clamps: Sequence[int] = ()) ->
         if isinstance(v, Const):
             consts.setdefault(v.key(), len(values))
         if isinstance(v, Op) and v.op in ("div", "inv") and v.args[-1] in split:
-            # x / d as (x / fmax(|d|, t)) * copysign(1, d): the same bits where |d| > t (the
+            # x / d as (x / |d|) * sign(d), |d| past its test: the same bits where |d| > t (the
             # guard returned otherwise), and a divisor whose interval excludes 0
             mag, sign = split[v.args[-1]]
             num = new_id[v.args[0]] if v.op == "div" else const(1.0)
@@ -354,14 +351,16 @@ def apply_guards(ir: IR, guards: Sequence[Guard], clamps: Sequence[int] = ()) ->
         if k in redirect:
             op, bound = redirect[k]
             t = const(bound)
-            values.append(Op(op, (stored[k], t)))
-            new_id[k] = len(values) - 1
-            if k in signed:
-                values.append(Op("fabs", (new_id[k],)))
-                values.append(Op("fmax", (len(values) - 1, t)))
+            if k in signed:  # the test on |d|, and d = |d| sign(d) (exact) for the other readers
+                values.append(Op("fabs", (stored[k],)))
+                values.append(Op(op, (len(values) - 1, t)))
                 mag = len(values) - 1
-                values.append(Op("copysign", (const(1.0), new_id[k])))
+                values.append(Op("sign", (stored[k],)))
                 split[k] = (mag, len(values) - 1)
+                values.append(Op("mul", split[k]))
+            else:
+                values.append(Op(op, (stored[k], t)))
+            new_id[k] = len(values) - 1
     out = ir.copy()
     out.values = values
     out.outputs = [Output(o.index, o.nz, stored[o.value]) for o in ir.outputs]
