@@ -396,6 +396,12 @@ def _binary(op: str, a: Interval, b: Interval, b_mig: float) -> Interval:
         return _libm(math.hypot(a.mig, b.mig), math.hypot(a.mag, b.mag), nan, (0.0, INF))
     if op == "atan2":
         return Interval(-3.2, 3.2, nan)
+    if op in ("guard_gt", "guard_ge"):  # past the test: x > c (x >= c), never NaN
+        lo = max(a.lo, b.lo)
+        return Interval(lo, max(a.hi, lo))
+    if op == "clamp":  # max(min(x, c), -c) (the printer's two ifs), NaN stays NaN
+        y_lo, y_hi = min(a.lo, b.lo), min(a.hi, b.hi)
+        return _exact(max(y_lo, -b.hi), max(y_hi, -b.lo), a.nan)
     raise IRError(f"interval analysis: no rule for operation {op!r}")
 
 
