@@ -20,8 +20,8 @@ from typing import Any
 import casadi as ca
 
 from hqsym.codegen import VARIANTS, function_ir, function_specs, render
-from hqsym.codegen.ir import op_counts
-from hqsym.codegen.passes.canonical import canonical_text
+from hqsym.symbolic.canonical import canonical_text
+from hqsym.symbolic.ir import op_counts
 from tests.test_ir import DESIGNS, _design
 
 RECORD = Path(__file__).resolve().parent / "data" / "ir_versions.json"

@@ -110,7 +110,7 @@ def test_regenerating_removes_what_the_design_no_longer_emits(tmp_path: Path) ->
 
 def test_stamps_name_versions_hash_layout_and_operation_counts() -> None:
     import hqsym
-    from hqsym.codegen.ir import Op, from_function
+    from hqsym.symbolic.ir import Op, from_function
 
     design = default_design()
     for fs in codegen.function_specs(design):

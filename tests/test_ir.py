@@ -1,4 +1,4 @@
-"""The IR round trip (hqsym.codegen.ir -> hqsym.codegen.emit_c), bit for bit.
+"""The IR round trip (hqsym.symbolic.ir -> hqsym.codegen.emit_c), bit for bit.
 
 For every generated function of three designs (the paper's, examples/designs/blended_pd.py,
 examples/designs/lean_embedded.toml), in double: CasADi's own C for the same casadi.Function
@@ -32,7 +32,9 @@ import pytest
 
 from hqsym.codegen import function_specs
 from hqsym.codegen.emit_c import emit_c, literal
-from hqsym.codegen.ir import (
+from hqsym.codegen.passes import inline_tanh, lower_float32
+from hqsym.designs.design import Design, default_design, load_design
+from hqsym.symbolic.ir import (
     IR,
     OPS,
     Const,
@@ -44,8 +46,6 @@ from hqsym.codegen.ir import (
     from_function,
     op_counts,
 )
-from hqsym.codegen.passes import inline_tanh, lower_float32
-from hqsym.designs.design import Design, default_design, load_design
 from tests.conftest import edge_law_inputs, random_law_inputs, random_unit_quaternions
 
 ROOT = Path(__file__).resolve().parents[1]

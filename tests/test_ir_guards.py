@@ -40,17 +40,6 @@ from hqsym.codegen.intervals import (
     design_boxes,
     square_terms,
 )
-from hqsym.codegen.ir import (
-    EARLY_RETURN_OPS,
-    EXTRA_OPS,
-    IR,
-    OPS,
-    Input,
-    Op,
-    Output,
-    Sparsity,
-    from_function,
-)
 from hqsym.codegen.passes import lower_float32
 from hqsym.codegen.passes.guards import (
     DEFAULT_THRESHOLD,
@@ -63,6 +52,17 @@ from hqsym.codegen.passes.guards import (
     hazards,
 )
 from hqsym.designs.design import Design, default_design, load_design
+from hqsym.symbolic.ir import (
+    EARLY_RETURN_OPS,
+    EXTRA_OPS,
+    IR,
+    OPS,
+    Input,
+    Op,
+    Output,
+    Sparsity,
+    from_function,
+)
 from tests.conftest import edge_law_inputs, random_law_inputs, random_unit_quaternions
 from tests.helpers import compile_shared
 

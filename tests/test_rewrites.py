@@ -185,7 +185,7 @@ def _keys(ir) -> tuple[set[tuple], list[tuple]]:
     """Every operation of an IR as a hash-consed key (its name and its operands' keys: a load
     or a constant by what it is), and each output's key in order: two IRs with the same keys
     compute the same operations on the same operands and store the same values."""
-    from hqsym.codegen.ir import Op
+    from hqsym.symbolic.ir import Op
 
     keys: list[tuple] = []
     for v in ir.values:

@@ -1,8 +1,8 @@
 """Code generation: a design's controller as stamped, reproducible C in the user's folder.
 
 One :class:`FunctionSpec` per generated function (SymForce style). Each function is read into
-hqsym's IR (:mod:`hqsym.codegen.ir`: CasADi's instruction list in single assignment), put in
-canonical form (:mod:`hqsym.codegen.passes.canonical`: the same graph under every CasADi 3.6-3.8
+hqsym's IR (:mod:`hqsym.symbolic.ir`: CasADi's instruction list in single assignment), put in
+canonical form (:mod:`hqsym.symbolic.canonical`: the same graph under every CasADi 3.6-3.8
 where the versions' graphs are the same computation), passed through the IR passes (:func:`body_ir`:
 the guards on the singular set derived from the graph, float32, hqsym's inline tanh, the schedule
 for short live ranges) and printed by :mod:`hqsym.codegen.emit_c`: every value computed by the same
@@ -46,9 +46,7 @@ import casadi as ca
 from hqsym import __version__
 from hqsym.codegen.emit_c import Convention, emit_function, literal
 from hqsym.codegen.intervals import design_boxes
-from hqsym.codegen.ir import EARLY_RETURN_OPS, IR, Op, dump, from_function, op_counts
 from hqsym.codegen.passes import inline_tanh, lower_float32
-from hqsym.codegen.passes.canonical import canonicalize
 from hqsym.codegen.passes.guards import (
     MU_MIN,
     U2_MIN,
@@ -60,12 +58,14 @@ from hqsym.codegen.passes.guards import (
 from hqsym.codegen.passes.schedule import schedule
 from hqsym.codegen.tanh import TANH_NAME, tanh_source
 from hqsym.designs.design import Design, DesignError, default_design
+from hqsym.symbolic.canonical import canonicalize
 from hqsym.symbolic.controller import (
     MEAS_LAYOUT,
     RUNTIME_LAW_OUTPUTS,
     STATE_LAYOUT,
     ControllerSpec,
 )
+from hqsym.symbolic.ir import EARLY_RETURN_OPS, IR, Op, dump, from_function, op_counts
 from hqsym.symbolic.params import PARAM_DOCS
 from hqsym.symbolic.plant import PLANT_LAYOUT, plant_step_function
 from hqsym.symbolic.reference import REF_LAYOUT
@@ -100,7 +100,7 @@ Layout = tuple[tuple[str, int, str], ...]
 CASADI_VERSION: str = str(ca.CasadiMeta.version())
 """The CasADi version the code is generated with (any of pyproject.toml's range): the manifest
 records it; the C does not depend on it where the canonical IR does not
-(:mod:`hqsym.codegen.passes.canonical`)."""
+(:mod:`hqsym.symbolic.canonical`)."""
 
 VARIANTS: dict[str, tuple[str, str]] = {"double": ("double", ""), "float32": ("float", "_f32")}
 """precision -> (C real type, symbol suffix)."""
@@ -313,7 +313,7 @@ if MU_MIN_LITERAL is None or float(MU_MIN_LITERAL.group(1)) != MU_MIN:
 
 
 def function_ir(F: ca.Function) -> IR:
-    """The canonical IR of a generated function (:func:`hqsym.codegen.passes.canonical.
+    """The canonical IR of a generated function (:func:`hqsym.symbolic.canonical.
     canonicalize`): what every body is printed from, what the stamps count and hash."""
     return canonicalize(from_function(F))
 
@@ -966,7 +966,7 @@ def check(
     reproduced: its files, and the manifest's entries for them and for the version, are checked
     against the manifest's sha256 only, and ``notes`` (when given) receives the explanation:
     which functions, both fingerprints, and that their graphs differ
-    (:mod:`hqsym.codegen.passes.canonical`).
+    (:mod:`hqsym.symbolic.canonical`).
     """
     out = Path(out_dir)
     if not out.is_dir():
@@ -1073,7 +1073,7 @@ def _other_casadi(out: Path, fresh: dict[str, str], d: Design, notes: list[str])
     notes.append(
         f"{out} was generated with CasADi {recorded['casadi']}; this is CasADi {CASADI_VERSION}, "
         f"which builds another graph for {shown}: not an exact rewrite of the recorded one "
-        "(hqsym.codegen.passes.canonical), so their files cannot be reproduced here and are "
+        "(hqsym.symbolic.canonical), so their files cannot be reproduced here and are "
         "checked against the manifest's sha256 only (the headers but for those functions' "
         f"lines): {', '.join(sorted(exempt)) or 'none'} unchanged since generated. Every other "
         "file is regenerated and compared."

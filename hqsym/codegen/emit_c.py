@@ -1,4 +1,4 @@
-"""C from the IR (:mod:`hqsym.codegen.ir`): one function, C99, no work vector, no heap.
+"""C from the IR (:mod:`hqsym.symbolic.ir`): one function, C99, no work vector, no heap.
 
 :func:`emit_c` prints ``int NAME(const real* const* arg, real* const* res)`` (the signature of
 the generated files' pointer-table entries) computing every value of the IR in its order with the
@@ -31,8 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hqsym.codegen.ir import EARLY_RETURN_OPS, IR, Const, Input, IRError, Op, op_counts
 from hqsym.codegen.tanh import TANH_NAME, tanh_source
+from hqsym.symbolic.ir import EARLY_RETURN_OPS, IR, Const, Input, IRError, Op, op_counts
 
 __all__ = [
     "C_TYPES",

@@ -1,4 +1,4 @@
-"""Forward interval bounds over the IR (:mod:`hqsym.codegen.ir`), sound in double and float32.
+"""Forward interval bounds over the IR (:mod:`hqsym.symbolic.ir`), sound in double and float32.
 
 :func:`analyse` gives every value of an IR an :class:`Interval` (a closed range that may touch the
 infinities, and whether the value may be NaN) and a lower bound on its magnitude, from boxes on the
@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from hqsym.codegen.ir import IR, Const, Input, IRError, Op
+from hqsym.symbolic.ir import IR, Const, Input, IRError, Op
 
 __all__ = [
     "Analysis",

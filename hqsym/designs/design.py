@@ -6,7 +6,7 @@ the law's own parameters (:attr:`hqsym.position_law.PositionLaw.parameters`) ext
 vector. Three rules hold for every design:
 
 * its identity is what it computes: :meth:`Design.digest` hashes the canonical IR
-  (:mod:`hqsym.codegen.passes.canonical`: the same under every supported CasADi) of the design's
+  (:mod:`hqsym.symbolic.canonical`: the same under every supported CasADi) of the design's
   law, integral saturation and parameter rules, the parameter table and the names, so caches,
   stamps and build folders never confuse two designs;
 * one naming scheme, ``<prefix>_<name>[_f32]``, for every generated and runtime symbol, type,

@@ -182,10 +182,10 @@ class ControllerSpec:
 
 
 def _ir_text(F: ca.Function) -> str:
-    """``F``'s canonical IR as text (:func:`hqsym.codegen.passes.canonical.canonical_text`): what
+    """``F``'s canonical IR as text (:func:`hqsym.symbolic.canonical.canonical_text`): what
     ``F`` computes, the same under every CasADi the generator supports (CasADi's own C, or its
     serialisation, differs between versions for the same expressions)."""
-    from hqsym.codegen.passes.canonical import canonical_text  # codegen imports this module
+    from hqsym.symbolic.canonical import canonical_text  # codegen imports this module
 
     return canonical_text(F)
 

@@ -1,4 +1,4 @@
-"""Passes on the IR (:mod:`hqsym.codegen.ir`): each takes an IR and returns a new one.
+"""Passes on the IR (:mod:`hqsym.symbolic.ir`): each takes an IR and returns a new one.
 
 * :func:`lower_float32`: the IR computed in float32 (what ``generated/*_f32.c`` computes): every
   constant rounded to the nearest float32, the precision set to ``"float"`` so that
@@ -16,15 +16,15 @@ import math
 
 import numpy as np
 
-from hqsym.codegen.ir import IR, Const, IRError, Op
 from hqsym.codegen.tanh import TANH_NAME
+from hqsym.symbolic.ir import IR, Const, IRError, Op
 
 __all__ = ["inline_tanh", "lower_float32"]
 
 
 def lower_float32(ir: IR) -> IR:
     """``ir`` computed in float32: each constant the float32 nearest to it (round to nearest
-    even, as C converts a double to a float). Raises :class:`~hqsym.codegen.ir.IRError` for a
+    even, as C converts a double to a float). Raises :class:`~hqsym.symbolic.ir.IRError` for a
     finite constant beyond float32's range (it would become an infinity)."""
     if ir.real == "float":
         return ir.copy()

@@ -50,7 +50,7 @@ from typing import Literal
 import numpy as np
 
 from hqsym.codegen.intervals import Analysis, Interval, analyse, square_terms
-from hqsym.codegen.ir import IR, Const, IRError, Op, Output, Value
+from hqsym.symbolic.ir import IR, Const, IRError, Op, Output, Value
 
 __all__ = [
     "DEFAULT_THRESHOLD",
@@ -249,7 +249,7 @@ def find_guards(ir: IR, boxes: Sequence[Sequence[Interval]], *,
     """The guards ``ir`` needs with input ``i``'s nonzero ``k`` in ``boxes[i][k]`` (module doc), in
     the IR's order. A guard on a denominator gets ``value_thresholds[value]`` if given, else the
     threshold of an output of ``output_thresholds`` that stores it, else ``threshold``; a square
-    root's operand is tested against 0. Raises :class:`~hqsym.codegen.ir.IRError` past
+    root's operand is tested against 0. Raises :class:`~hqsym.symbolic.ir.IRError` past
     ``max_guards`` (an analysis that cannot converge)."""
     given = dict(value_thresholds or {})
     assume: dict[int, Interval] = {}
@@ -296,7 +296,7 @@ def find_guards(ir: IR, boxes: Sequence[Sequence[Interval]], *,
 
 
 GUARD_OPS: Mapping[Kind, str] = {"div": "guard_gt", "sqrt": "guard_ge"}
-"""The early-return operation of each kind of guard (:data:`hqsym.codegen.ir.EXTRA_OPS`); a signed
+"""The early-return operation of each kind of guard (:data:`hqsym.symbolic.ir.EXTRA_OPS`); a signed
 denominator's is ``guard_gt`` of its ``fabs``."""
 
 

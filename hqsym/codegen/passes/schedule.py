@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from hqsym.codegen.ir import IR, Op
+from hqsym.symbolic.ir import IR, Op
 
 __all__ = ["schedule", "sethi_ullman"]
 

@@ -25,12 +25,12 @@ RECORD: dict[str, Any] = json.loads("""
  "coverage": {
   "api/double": 81.9,
   "api/float32": 81.9,
-  "cf_update/float32": 98.2,
+  "cf_update/float32": 98.1,
   "diagnostics/double": 100.0,
   "diagnostics/float32": 100.0,
   "init/double": 98.9,
   "init/float32": 98.9,
-  "jump_test/double": 78.3,
+  "jump_test/double": 78.4,
   "jump_test/float32": 79.3,
   "law_eval/double": 99.2,
   "law_eval/float32": 99.3,
@@ -38,22 +38,25 @@ RECORD: dict[str, Any] = json.loads("""
   "params_valid/float32": 100.0,
   "plant_step/double": 100.0,
   "plant_step/float32": 100.0,
-  "set_logic/double": 73.9,
-  "set_logic/float32": 73.9,
-  "set_params/double": 97.4,
-  "set_params/float32": 97.4,
+  "set_logic/double": 74.0,
+  "set_logic/float32": 74.0,
+  "set_params/double": 97.3,
+  "set_params/float32": 97.3,
   "update/double": 87.1,
   "update/float32": 87.1,
   "update_any/double": 89.0,
   "update_any/float32": 89.0,
-  "update_params/double": 90.8,
-  "update_params/float32": 90.8,
+  "update_params/double": 90.9,
+  "update_params/float32": 90.9,
   "update_retuned/double": 90.1,
-  "update_retuned/float32": 90.1
+  "update_retuned/float32": 90.1,
+  "update_two_steps/double": 87.1,
+  "update_two_steps/float32": 87.1
  },
  "design": "6f7c45581569bdd3cd6229717c147ee2c6da018c0ad5363e98ef36c3e24a7c65",
  "entries": [
   "update",
+  "update_two_steps",
   "update_params",
   "update_retuned",
   "jump_test",
@@ -171,14 +174,16 @@ RECORD: dict[str, Any] = json.loads("""
    "update/double",
    "update_any/double",
    "update_params/double",
-   "update_retuned/double"
+   "update_retuned/double",
+   "update_two_steps/double"
   ],
   "hqsym_control_law_flat_f32": [
    "cf_update/float32",
    "update/float32",
    "update_any/float32",
    "update_params/float32",
-   "update_retuned/float32"
+   "update_retuned/float32",
+   "update_two_steps/float32"
   ],
   "hqsym_diagnostics": [
    "diagnostics/double"
@@ -194,7 +199,8 @@ RECORD: dict[str, Any] = json.loads("""
    "update/double",
    "update_any/double",
    "update_params/double",
-   "update_retuned/double"
+   "update_retuned/double",
+   "update_two_steps/double"
   ],
   "hqsym_init_f32": [
    "cf_update/float32",
@@ -205,7 +211,8 @@ RECORD: dict[str, Any] = json.loads("""
    "update/float32",
    "update_any/float32",
    "update_params/float32",
-   "update_retuned/float32"
+   "update_retuned/float32",
+   "update_two_steps/float32"
   ],
   "hqsym_jump_test": [
    "jump_test/double"
@@ -233,7 +240,8 @@ RECORD: dict[str, Any] = json.loads("""
    "update/double",
    "update_any/double",
    "update_params/double",
-   "update_retuned/double"
+   "update_retuned/double",
+   "update_two_steps/double"
   ],
   "hqsym_params_default_f32": [
    "api/float32",
@@ -244,7 +252,8 @@ RECORD: dict[str, Any] = json.loads("""
    "update/float32",
    "update_any/float32",
    "update_params/float32",
-   "update_retuned/float32"
+   "update_retuned/float32",
+   "update_two_steps/float32"
   ],
   "hqsym_params_valid": [
    "init/double",
@@ -255,7 +264,8 @@ RECORD: dict[str, Any] = json.loads("""
    "update/double",
    "update_any/double",
    "update_params/double",
-   "update_retuned/double"
+   "update_retuned/double",
+   "update_two_steps/double"
   ],
   "hqsym_params_valid_f32": [
    "cf_update/float32",
@@ -267,7 +277,8 @@ RECORD: dict[str, Any] = json.loads("""
    "update/float32",
    "update_any/float32",
    "update_params/float32",
-   "update_retuned/float32"
+   "update_retuned/float32",
+   "update_two_steps/float32"
   ],
   "hqsym_plant_step": [
    "plant_step/double"
@@ -289,7 +300,8 @@ RECORD: dict[str, Any] = json.loads("""
    "update/double",
    "update_any/double",
    "update_params/double",
-   "update_retuned/double"
+   "update_retuned/double",
+   "update_two_steps/double"
   ],
   "hqsym_reset_f32": [
    "cf_update/float32",
@@ -300,7 +312,8 @@ RECORD: dict[str, Any] = json.loads("""
    "update/float32",
    "update_any/float32",
    "update_params/float32",
-   "update_retuned/float32"
+   "update_retuned/float32",
+   "update_two_steps/float32"
   ],
   "hqsym_set_logic": [
    "set_logic/double"
@@ -332,14 +345,16 @@ RECORD: dict[str, Any] = json.loads("""
    "update/double",
    "update_any/double",
    "update_params/double",
-   "update_retuned/double"
+   "update_retuned/double",
+   "update_two_steps/double"
   ],
   "hqsym_update_f32": [
    "cf_update/float32",
    "update/float32",
    "update_any/float32",
    "update_params/float32",
-   "update_retuned/float32"
+   "update_retuned/float32",
+   "update_two_steps/float32"
   ]
  }
 }

@@ -1,5 +1,9 @@
 """A small SSA intermediate representation of a CasADi function, built from its instruction list.
 
+It lives in the symbolic layer because both sides need it: the specification's identity and the
+design hash are its canonical text (:mod:`hqsym.symbolic.canonical`), and the code generator's
+passes (:mod:`hqsym.codegen.passes`) and C printer (:mod:`hqsym.codegen.emit_c`) work on it.
+
 CasADi's C printer (``casadi.CodeGenerator``) is one view of an SX function; its algorithm, read
 through the public instruction API (``n_instructions``, ``instruction_id``, ``instruction_input``,
 ``instruction_output``, ``instruction_constant``), is another that does not depend on how a

@@ -9,7 +9,7 @@ so that the canonical IR computes every value bit for bit as the IR it came from
   ``twice`` are one IEEE operation with one rounding of the same exact value; NaN stays NaN);
 * equal operations on equal operands are one value (common subexpressions: the same IEEE
   operation on the same operands gives the same result);
-* what no output reads is dropped (:func:`hqsym.codegen.ir.eliminate_dead_code`);
+* what no output reads is dropped (:func:`hqsym.symbolic.ir.eliminate_dead_code`);
 * the values are renumbered in one order: the operations in their order, every load and
   constant right before its first reader (the outputs stored directly from a load or a constant
   last).
@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
-from hqsym.codegen.ir import IR, Const, Op, Value, dump, eliminate_dead_code, from_function
+from hqsym.symbolic.ir import IR, Const, Op, Value, dump, eliminate_dead_code, from_function
 
 __all__ = ["canonical_text", "canonicalize"]
 
@@ -109,7 +109,7 @@ def _leaves_before_first_reader(ir: IR) -> IR:
 
 
 def canonical_text(F: Any) -> str:
-    """The canonical IR of the ``casadi.Function`` ``F`` as text (:func:`hqsym.codegen.ir.dump`
+    """The canonical IR of the ``casadi.Function`` ``F`` as text (:func:`hqsym.symbolic.ir.dump`
     without the passes' notes, which say what each version's graph needed): equal texts, equal
     computations. Design hashes and the generated folder's manifest are made of it."""
     ir = canonicalize(from_function(F))
