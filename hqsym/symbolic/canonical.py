@@ -25,7 +25,16 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
-from hqsym.symbolic.ir import IR, Const, Op, Value, dump, eliminate_dead_code, from_function
+from hqsym.symbolic.ir import (
+    IR,
+    Const,
+    Op,
+    Value,
+    dump,
+    eliminate_dead_code,
+    from_function,
+    reordered,
+)
 
 __all__ = ["canonical_text", "canonicalize"]
 
@@ -98,14 +107,7 @@ def _leaves_before_first_reader(ir: IR) -> IR:
             place(k)
     for o in ir.outputs:
         place(o.value)
-    new_id = {old: new for new, old in enumerate(order)}
-    out = ir.copy()
-    out.values = [
-        Op(v.op, tuple(new_id[a] for a in v.args)) if isinstance(v, Op) else v
-        for v in (ir.values[k] for k in order)
-    ]
-    out.outputs = [replace(o, value=new_id[o.value]) for o in ir.outputs]
-    return out
+    return reordered(ir, order)
 
 
 def canonical_text(F: Any) -> str:

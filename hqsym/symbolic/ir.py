@@ -55,6 +55,7 @@ __all__ = [
     "eliminate_dead_code",
     "from_function",
     "op_counts",
+    "reordered",
 ]
 
 
@@ -318,6 +319,19 @@ def from_function(F: Any) -> IR:
     return ir
 
 
+def reordered(ir: IR, order: list[int]) -> IR:
+    """A copy of ``ir`` holding the values ``order`` names (old ids, every operand before its
+    users), renumbered in that order; the outputs follow their values."""
+    new_id = {old: new for new, old in enumerate(order)}
+    out = ir.copy()
+    out.values = [
+        Op(v.op, tuple(new_id[a] for a in v.args)) if isinstance(v, Op) else v
+        for v in (ir.values[k] for k in order)
+    ]
+    out.outputs = [replace(o, value=new_id[o.value]) for o in ir.outputs]
+    return out
+
+
 def eliminate_dead_code(ir: IR) -> IR:
     """``ir`` without the values no output depends on (order kept, ids renumbered)."""
     live = [False] * len(ir.values)
@@ -328,16 +342,8 @@ def eliminate_dead_code(ir: IR) -> IR:
         if live[k] and isinstance(v, Op):
             for a in v.args:
                 live[a] = True
-    new_id: dict[int, int] = {}
-    values: list[Value] = []
-    for k, v in enumerate(ir.values):
-        if live[k]:
-            new_id[k] = len(values)
-            values.append(Op(v.op, tuple(new_id[a] for a in v.args)) if isinstance(v, Op) else v)
-    out = ir.copy()
-    out.values = values
-    out.outputs = [replace(o, value=new_id[o.value]) for o in ir.outputs]
-    removed = len(ir.values) - len(values)
+    out = reordered(ir, [k for k in range(len(ir.values)) if live[k]])
+    removed = len(ir.values) - len(out.values)
     if removed:
         out.notes.append(f"dead code: {removed} value(s) removed")
     return out

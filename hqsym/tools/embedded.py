@@ -1154,22 +1154,18 @@ def missed_targets(r: EmbeddedReport) -> list[Target]:
     return [t for t in targets(r) if not t.met]
 
 
-def _met(r: EmbeddedReport, name: str) -> str:
-    """The table's ``met`` cell of the target ``name``."""
-    for t in targets(r):
-        if t.name == name:
-            return "yes" if t.met else "**MISSED**"
-    raise KeyError(name)
-
-
 def format_report(r: EmbeddedReport) -> str:
     """A markdown table of the figures, each target beside its figure with whether it is met
     (:func:`targets`)."""
     kb = 1024
     top = ", ".join(f"{k} {v}" for k, v in list(r.breakdown_typical.items())[:6])
 
+    checked = targets(r)
+    met = {t.name: t.met for t in checked}
+
     def m(name: str) -> str:
-        return _met(r, name)
+        """The table's ``met`` cell of the target ``name``."""
+        return "yes" if met[name] else "**MISSED**"
 
     rows = [
         ("flash (.text + .rodata), controller + runtime, no libc/libm",
@@ -1213,10 +1209,10 @@ def format_report(r: EmbeddedReport) -> str:
         if name not in r.options:
             continue
         o = r.options[name]
-        met = all(t.met for t in targets(r) if t.name.startswith(f"{name}: "))
+        ok = all(t.met for t in checked if t.name.startswith(f"{name}: "))
         rows.append((f"{label}: instructions typical / worst",
                      f"{o.get('instructions_typical')} / {o.get('instructions_worst')}",
-                     "<= 5,000", "yes" if met else "**MISSED**"))  # fmt: skip
+                     "<= 5,000", "yes" if ok else "**MISSED**"))  # fmt: skip
         rows.append((f"{label}: generated law flash", f"{o.get('control_law_flash_bytes')} B",
                      "-", "-"))  # fmt: skip
     idle = 100.0 * (1 - r.cycles_jump * 500 / 168e6)

@@ -22,9 +22,7 @@ value numbers, so the order depends on the graph and the outputs' order alone.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
-from hqsym.symbolic.ir import IR, Op
+from hqsym.symbolic.ir import IR, Op, reordered
 
 __all__ = ["schedule", "sethi_ullman"]
 
@@ -68,12 +66,6 @@ def schedule(ir: IR) -> IR:
         visit(o.value)
     for k in range(len(ir.values)):  # values no output reads (none after dead-code removal)
         visit(k)
-    new_id = {old: new for new, old in enumerate(order)}
-    out = ir.copy()
-    out.values = [
-        Op(v.op, tuple(new_id[a] for a in v.args)) if isinstance(v, Op) else v
-        for v in (ir.values[k] for k in order)
-    ]
-    out.outputs = [replace(o, value=new_id[o.value]) for o in ir.outputs]
+    out = reordered(ir, order)
     out.notes.append("scheduled: depth first from the outputs, Sethi-Ullman order of operands")
     return out
