@@ -381,7 +381,8 @@ def test_a_failed_write_is_an_error_naming_the_output(
 
 
 _SLOW = """
-import sys, time
+import faulthandler, signal, sys, time
+faulthandler.register(signal.SIGUSR1, all_threads=True)  # the test's view of a hang
 from hqsym import evaluate
 law = evaluate.evaluate_batch
 def slow(*args, **kwargs):  # 0.2 s a chunk: the run lasts seconds, its output part-written
@@ -421,7 +422,14 @@ def test_a_signal_leaves_no_temporary_file_and_the_previous_output(
             time.sleep(0.02)
         assert proc.poll() is None and parts, "eval ended before the signal"
         proc.send_signal(sig)
-        _, err = proc.communicate(timeout=60)
+        try:
+            _, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:  # say where every thread waits, then fail
+            proc.send_signal(signal.SIGUSR1)
+            time.sleep(1)
+            proc.kill()
+            _, err = proc.communicate()
+            pytest.fail(f"eval did not end within 60 s of {sig.name}; its threads:\n{err}")
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -429,6 +437,74 @@ def test_a_signal_leaves_no_temporary_file_and_the_previous_output(
     assert err.strip().splitlines() == ["hqsym eval: interrupted"], err
     assert not list(tmp_path.glob(".*.part"))
     assert out.read_bytes() == previous
+
+
+def test_a_signal_within_the_pipeline_waits_for_the_next_chunk(
+    tmp_path: Path, rng: np.random.Generator, params, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A signal while the pipeline's loop runs (it holds the queues' and the pool's locks) is not
+    raised where it lands but at the loop's next check: the law's chunk completes, no further
+    chunk starts, the run raises :class:`tableio.Interrupted` with the signal's number, the
+    previous output is byte-identical, no part is left and the handlers are restored. (Raised
+    where it landed, inside a lock's ``with``, it could leave that lock held: the clean-up then
+    waited on it forever, which CI saw once in several hundred signalled runs.)"""
+    from hqsym.bindings import evaluate as module
+
+    src = _write_csv(tmp_path / "in.csv", _inputs(rng, 3_000))
+    out = tmp_path / "out.csv"
+    previous = b"the previous output\n" * 100
+    out.write_bytes(previous)
+    real = module._evaluate_columns
+    seen: list[str] = []
+
+    def law(*args, **kwargs):
+        seen.append("start")
+        if seen.count("start") == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(100):  # bytecodes and calls: a raising handler would have run here
+                time.sleep(0.001)
+            seen.append("finished after the signal")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, "_evaluate_columns", law)
+    monkeypatch.setattr(module, "CHUNK_BYTES", 20_000)
+    before = {sig: signal.getsignal(sig) for sig in tableio.INTERRUPTING}
+    with pytest.raises(tableio.Interrupted) as info:
+        evaluate.eval_path(src, out, params, backend="c")
+    assert info.value.signum == signal.SIGTERM
+    assert seen == ["start"] * 3 + ["finished after the signal"]
+    assert out.read_bytes() == previous
+    assert not list(tmp_path.glob(".*.part"))
+    assert {sig: signal.getsignal(sig) for sig in tableio.INTERRUPTING} == before
+
+
+def test_interruptible_raises_at_once_outside_deferring_and_keeps_ignored_signals() -> None:
+    """Outside :func:`tableio.deferring` the signal is raised where it lands (a blocked read
+    stops); SIGINT is turned into :class:`tableio.Interrupted` (exit 130) only where Python's own
+    handler is installed, an ignored SIGTERM stays ignored, and a second signal is not raised."""
+    with pytest.raises(tableio.Interrupted) as info, tableio.interruptible():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(5)  # interrupted, not slept through
+    assert info.value.signum == signal.SIGINT
+    old = signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        with tableio.interruptible():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.01)
+            assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    with pytest.raises(tableio.Interrupted), tableio.interruptible():
+        with tableio.deferring():
+            os.kill(os.getpid(), signal.SIGHUP)
+            os.kill(os.getpid(), signal.SIGTERM)  # the second one, ignored
+            time.sleep(0.01)
+        try:
+            tableio.check_interrupt()
+        except tableio.Interrupted as exc:
+            assert exc.signum == signal.SIGHUP
+            tableio.check_interrupt()  # raised once: nothing now
+            raise
 
 
 _PEAK = """

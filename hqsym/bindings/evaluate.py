@@ -1307,27 +1307,10 @@ def _pipeline(
     pool = ThreadPoolExecutor(FORMAT_THREADS, thread_name_prefix="hqsym-eval-format")
     reader = threading.Thread(target=read, name="hqsym-eval-read", daemon=True)
     out = threading.Thread(target=write, name="hqsym-eval-write", daemon=True)
-    reader.start()
-    out.start()
-    rows = 0
-    error: BaseException | None = None
-    try:
-        while not failed:
-            item = to_law.get()
-            if item is _END:
-                break
-            if isinstance(item, tuple) and len(item) == 2 and item[0] == "error":
-                error = item[1]
-                break
-            offset, batch = item
-            if batch.n:
-                frame = law(offset, batch)
-                if not put(to_write, pool.submit(writer.prepare, frame)):
-                    break
-            rows = offset + batch.n
-    except BaseException as exc:
-        error = exc
-    finally:
+    with tableio.deferring():  # a signal waits for the loop's next check, not inside a lock
+        reader.start()
+        out.start()
+        rows, error = _drive(to_law, to_write, failed, put, pool, law, writer)
         stop.set()
         while reader.is_alive():  # unblock the reader, then let it finish its chunk
             try:
@@ -1340,6 +1323,11 @@ def _pipeline(
         pool.shutdown()
     if failed:
         error = failed[0]
+    if error is None:
+        try:
+            tableio.check_interrupt()  # one received during the clean-up
+        except tableio.Interrupted as exc:
+            error = exc
     if error is not None:
         writer.abort()
         raise error
@@ -1349,6 +1337,42 @@ def _pipeline(
         writer.abort()
         raise
     return rows
+
+
+def _drive(
+    to_law: queue.Queue[Any],
+    to_write: queue.Queue[Any],
+    failed: list[BaseException],
+    put: Callable[[queue.Queue[Any], Any], bool],
+    pool: ThreadPoolExecutor,
+    law: Callable[[int, _Columns], _Out],
+    writer: _Writer,
+) -> tuple[int, BaseException | None]:
+    """:func:`_pipeline`'s loop in the caller's thread: the law on each chunk from ``to_law``, its
+    formatting submitted to ``pool`` and queued on ``to_write``, until the end, an error or a
+    signal (:func:`hqsym.tableio.check_interrupt` between chunks and while waiting); returns the
+    rows done and the error (``None``: none)."""
+    rows = 0
+    try:
+        while not failed:
+            tableio.check_interrupt()
+            try:
+                item = to_law.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            if item is _END:
+                break
+            if isinstance(item, tuple) and len(item) == 2 and item[0] == "error":
+                return rows, item[1]
+            offset, batch = item
+            if batch.n:
+                frame = law(offset, batch)
+                if not put(to_write, pool.submit(writer.prepare, frame)):
+                    break
+            rows = offset + batch.n
+    except BaseException as exc:  # a law's error, or the signal check_interrupt raised
+        return rows, exc
+    return rows, None
 
 
 def eval_file(

@@ -5,8 +5,11 @@ file's extension, and every output file written atomically with each write check
 the destination only once everything is written and synced: a failed or interrupted run leaves the
 previous file (or none), never a truncated one. A write that fails (a full disk, a file size limit)
 raises :class:`OutputError`, whose message names the destination. :func:`interruptible` turns a
-SIGTERM or SIGHUP into :class:`Interrupted` (a :class:`KeyboardInterrupt`, as SIGINT is), so that
-the same clean-up runs for them: a terminated run leaves no temporary file either.
+SIGINT, SIGTERM or SIGHUP into :class:`Interrupted` (a :class:`KeyboardInterrupt`), so that the
+same clean-up runs for each: an interrupted or terminated run leaves no temporary file either.
+Code that holds other threads' locks and queues runs in :func:`deferring`, where the signal waits
+for the next :func:`check_interrupt` (an exception raised inside a lock's handling can leave the
+lock held, and the clean-up would wait on it forever).
 
 ``hqsym simulate`` and ``hqsym study`` choose their tables' format with :func:`writing` (the
 command line's ``--format``); :func:`hqsym.sim.save_results` and the studies' writers follow it.
@@ -36,7 +39,9 @@ __all__ = [
     "OutputError",
     "SameFileError",
     "TableFormat",
+    "check_interrupt",
     "current_format",
+    "deferring",
     "format_of",
     "interruptible",
     "replacing",
@@ -83,37 +88,90 @@ class Interrupted(KeyboardInterrupt):
         self.signum = signum
 
 
-INTERRUPTING: tuple[signal.Signals, ...] = (signal.SIGTERM, signal.SIGHUP)
-"""The signals :func:`interruptible` raises :class:`Interrupted` for (SIGINT already raises
-:class:`KeyboardInterrupt`)."""
+INTERRUPTING: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""The signals :func:`interruptible` raises :class:`Interrupted` for (SIGINT only where Python's
+own handler is installed: one a caller set, or ``SIG_IGN``, stays)."""
+
+
+class _Interrupts:
+    """The process's signal state within :func:`interruptible` (signals are per process): the
+    signal received (``None``: none yet), whether it was raised, and how deep the current
+    :func:`deferring` blocks nest (while > 0, a signal is recorded, not raised)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.raised = False
+        self.defer = 0
+
+    def reset(self) -> None:
+        """No signal received, none deferred."""
+        self.__init__()  # type: ignore[misc]
+
+
+_STATE = _Interrupts()
+
+
+def _handler(signum: int, frame: object) -> None:
+    """Record the first signal; raise it as :class:`Interrupted` unless within :func:`deferring`
+    (a second signal, during the clean-up, is ignored)."""
+    if _STATE.signum is not None:
+        return
+    _STATE.signum = signum
+    if _STATE.defer == 0:
+        _STATE.raised = True
+        raise Interrupted(signum)
+
+
+def check_interrupt() -> None:
+    """Raise :class:`Interrupted` if a signal was received (and not yet raised) within
+    :func:`interruptible`: the polling point of a :func:`deferring` block."""
+    if _STATE.signum is not None and not _STATE.raised:
+        _STATE.raised = True
+        raise Interrupted(_STATE.signum)
+
+
+@contextlib.contextmanager
+def deferring() -> Iterator[None]:
+    """Within the block a signal is recorded, not raised, until :func:`check_interrupt` raises it
+    (the block, or the code after it, polls it; :func:`interruptible`'s end does too): for code
+    that holds locks and queues of other threads (a ``KeyboardInterrupt`` raised inside
+    ``queue.get`` or ``ThreadPoolExecutor.submit`` can leave their lock held or released by the
+    wrong thread, and the clean-up then waits on it forever). The block polls
+    :func:`check_interrupt` often enough to stop soon."""
+    _STATE.defer += 1
+    try:
+        yield
+    finally:
+        _STATE.defer -= 1
 
 
 @contextlib.contextmanager
 def interruptible() -> Iterator[None]:
-    """Within the block, a SIGTERM or SIGHUP raises :class:`Interrupted` in the main thread, once
-    (a second one, during the clean-up, is ignored), so that every ``finally`` and ``with`` runs:
-    an :class:`AtomicFile` removes its temporary file, the previous file stays as it was. A signal
-    that is ignored (``nohup``) stays ignored; the previous handlers come back after the block.
-    Outside the main thread (where Python cannot install handlers) the block runs unchanged."""
+    """Within the block, a SIGINT, SIGTERM or SIGHUP raises :class:`Interrupted` (a
+    :class:`KeyboardInterrupt`) in the main thread, once (a second one, during the clean-up, is
+    ignored), so that every ``finally`` and ``with`` runs: an :class:`AtomicFile` removes its
+    temporary file, the previous file stays as it was. Within a :func:`deferring` block it is
+    raised at the block's next :func:`check_interrupt` instead. A signal that is ignored
+    (``nohup``) stays ignored; the previous handlers come back after the block. Outside the main
+    thread (where Python cannot install handlers) the block runs unchanged."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    raised: list[int] = []
-
-    def handler(signum: int, frame: object) -> None:
-        if not raised:
-            raised.append(signum)
-            raise Interrupted(signum)
-
     previous: dict[signal.Signals, Any] = {}
+    _STATE.reset()  # a fresh state for this block
     try:
         for sig in INTERRUPTING:
-            if signal.getsignal(sig) is not signal.SIG_IGN:
-                previous[sig] = signal.signal(sig, handler)
+            current = signal.getsignal(sig)
+            if sig == signal.SIGINT and current is not signal.default_int_handler:
+                continue  # the caller's own SIGINT handling (or SIG_IGN) stays
+            if current is not signal.SIG_IGN:
+                previous[sig] = signal.signal(sig, _handler)
         yield
+        check_interrupt()  # one received while deferred and not yet polled
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
+        _STATE.reset()
 
 
 def format_of(path: str | Path) -> TableFormat:
