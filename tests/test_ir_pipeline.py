@@ -11,7 +11,9 @@ rows): the return codes must be equal, and the outputs too, bit for bit but for 
 (test_ir.mismatch: GCC may swap the operands of a commutative operation). That covers the guards
 (the singular set is in the corpus: return code 1, every output 0) and the clamps (raw rows make
 them act). The same operations on the same operands, in another order: nothing to round
-otherwise.
+otherwise. The flat law is rendered without the shared reciprocals
+(hqsym.codegen.passes.reciprocal, which the text pipeline did not have and which changes the
+rounding; tests/test_reciprocal.py bounds it): everything else of the pipeline is compared.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hqsym import codegen
 from hqsym.codegen import FLAT_FUNCTIONS, VARIANTS, render
 from tests.test_ir import DESIGNS, _design, _harness, compile_lib, corpus, functions, mismatch
 
@@ -59,13 +62,18 @@ def folders(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, P
     with tarfile.open(fileobj=io.BytesIO(ARCHIVE.read_bytes()), mode="r:xz") as tar:
         tar.extractall(root / "old", filter="data")
     out = {}
-    for key in DESIGNS:
-        new = root / "new" / key
-        new.mkdir(parents=True)
-        for f in render(_design(key), new):
-            if "/" not in f.name and f.name.endswith((".c", ".h")):
-                (new / f.name).write_text(f.text)
-        out[key] = (root / "old" / key, new)
+    saved = codegen.SHARE_RECIPROCALS
+    try:
+        codegen.SHARE_RECIPROCALS = False
+        for key in DESIGNS:
+            new = root / "new" / key
+            new.mkdir(parents=True)
+            for f in render(_design(key), new):
+                if "/" not in f.name and f.name.endswith((".c", ".h")):
+                    (new / f.name).write_text(f.text)
+            out[key] = (root / "old" / key, new)
+    finally:
+        codegen.SHARE_RECIPROCALS = saved
     return out
 
 

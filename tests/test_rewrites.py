@@ -211,7 +211,9 @@ def test_scheduled_bodies_are_the_same_operations() -> None:
         assert _keys(ir) == _keys(after), fs.name
 
 
-def _compiled_law(tmp: Path, real: str, schedule: bool) -> object:
+def _compiled_law(tmp: Path, real: str, schedule: bool, reciprocals: bool = True) -> object:
+    """The paper's law file compiled, with or without the schedule and the flat law's shared
+    reciprocals (hqsym.codegen.passes.reciprocal)."""
     import shutil
 
     from hqsym import codegen
@@ -224,14 +226,14 @@ def _compiled_law(tmp: Path, real: str, schedule: bool) -> object:
     ir = codegen.function_ir(fs.build(d))
     ctx = codegen._context(d, None)
     sfx = "_f32" if real == "float" else ""
-    saved = codegen.SCHEDULE
+    saved = codegen.SCHEDULE, codegen.SHARE_RECIPROCALS
     try:
-        codegen.SCHEDULE = schedule
+        codegen.SCHEDULE, codegen.SHARE_RECIPROCALS = schedule, reciprocals
         stamp = codegen._stamp(fs, ctx, real, ir)
         src = codegen._c_source(fs, ir, real, sfx, stamp, "hqsym").text
     finally:
-        codegen.SCHEDULE = saved
-    return compile_shared(tmp, f"law_{real}_{int(schedule)}", src)
+        codegen.SCHEDULE, codegen.SHARE_RECIPROCALS = saved
+    return compile_shared(tmp, f"law_{real}_{int(schedule)}_{int(reciprocals)}", src)
 
 
 @pytest.mark.parametrize("real", ["double", "float"])
@@ -253,11 +255,12 @@ def test_inline_tanh_law_equals_the_symbolic_law(tmp_path: Path, rng: np.random.
     the symbolic law, and against the pointer-table entry (libm's tanh, as CasADi): values to
     1e-12 normwise; the pointer-table entry is CasADi's bit for bit. The symbolic law itself is
     unchanged (its Jacobians are CasADi's, untouched); only the C evaluation of tanh differs,
-    within 1 ulp (tests/test_tanh.py)."""
+    within 1 ulp (tests/test_tanh.py). The flat law is built without its shared reciprocals
+    here, so that only the tanh differs (tests/test_reciprocal.py bounds the reciprocals)."""
     refs, meas, states = random_law_inputs(rng, 1000)
     pv = params.to_vector()
     rows = (refs, meas, states, np.tile(pv, (len(refs), 1)))
-    lib = _compiled_law(tmp_path, "double", True)
+    lib = _compiled_law(tmp_path, "double", True, reciprocals=False)
     flat, table = run_law(lib, "double", "flat", rows), run_law(lib, "double", "table", rows)
     F = build_controller().control_law
     sym = np.array([np.concatenate([np.ravel(np.array(o)) for o in F(refs[i], meas[i], states[i],

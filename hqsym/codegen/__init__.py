@@ -55,6 +55,7 @@ from hqsym.codegen.passes.guards import (
     apply_guards,
     plan_guards,
 )
+from hqsym.codegen.passes.reciprocal import share_reciprocals
 from hqsym.codegen.passes.schedule import schedule
 from hqsym.codegen.tanh import TANH_NAME, tanh_source
 from hqsym.designs.design import Design, DesignError, default_design
@@ -347,7 +348,10 @@ def body_ir(name: str, ir: IR, real: str, flat: bool, guards: GuardPlan | None =
     ``guards`` this entry has (:meth:`~hqsym.codegen.passes.guards.GuardPlan.entry`: the flat
     law and the jump test every guard, a pointer-table entry with the guard outputs all but
     the ones they report), lowered to float32 for ``real == "float"``, with hqsym's tanh where
-    :func:`_uses_hq_tanh` says, and scheduled (:mod:`~hqsym.codegen.passes.schedule`)."""
+    :func:`_uses_hq_tanh` says, for the flat law (``flat``) with shared reciprocals
+    (:mod:`~hqsym.codegen.passes.reciprocal`, :data:`SHARE_RECIPROCALS`: the one pass that
+    changes the rounding, within 1 ulp per quotient) and scheduled
+    (:mod:`~hqsym.codegen.passes.schedule`)."""
     if guards is not None:
         entry_guards, clamps = guards.entry(evaluation=not flat)
         if entry_guards or clamps:
@@ -356,6 +360,8 @@ def body_ir(name: str, ir: IR, real: str, flat: bool, guards: GuardPlan | None =
         ir = lower_float32(ir)
     if _uses_hq_tanh(name, real, flat):
         ir = inline_tanh(ir)
+    if flat and SHARE_RECIPROCALS:
+        ir = share_reciprocals(ir)
     return schedule(ir) if SCHEDULE else ir
 
 
@@ -443,6 +449,11 @@ body of its own (in double with libm's tanh: see :func:`_uses_hq_tanh`; no early
 SCHEDULE = True
 """Reorder every generated body for short live ranges (:mod:`hqsym.codegen.passes.schedule`); the
 tests turn it off to compare against CasADi's order."""
+
+SHARE_RECIPROCALS = True
+"""Divide the flat law (what the runtime's update calls) by shared reciprocals
+(:mod:`hqsym.codegen.passes.reciprocal`); the tests turn it off to measure the rewrite against the
+law without it."""
 
 LIBM_TANH_FUNCTIONS: tuple[str, ...] = ("params_valid",)
 """Generated functions that always keep libm's ``tanh``: the parameter rules, which Python's
