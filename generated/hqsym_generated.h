@@ -41,7 +41,7 @@ extern "C" {
 #define HQSYM_CONTROL_LAW_SZ_W 0 /* no work vector: the body uses 54 locals */
 #define HQSYM_CONTROL_LAW_OPERATIONS 628
 int hqsym_control_law(const double* const* arg, double* const* res);
-/* the same with one pointer per input and the outputs concatenated in out[16] (what the runtime's update calls) with hqsym's inline tanh (within 1 ulp; the entry above calls libm's, as CasADi) */
+/* the same with one pointer per input and the outputs concatenated in out[16] (what the runtime's update calls) with hqsym's inline tanh (within 1 ulp; the entry above calls libm's, as CasADi), dividing by shared reciprocals (each quotient within 1 ulp: docs/runtime.md) */
 #define HQSYM_CONTROL_LAW_FLAT_N_OUT 16
 int hqsym_control_law_flat(const double* ref, const double* meas, const double* state, const double* params, double* out);
 

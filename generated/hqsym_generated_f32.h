@@ -41,7 +41,7 @@ extern "C" {
 #define HQSYM_CONTROL_LAW_F32_SZ_W 0 /* no work vector: the body uses 54 locals */
 #define HQSYM_CONTROL_LAW_F32_OPERATIONS 628
 int hqsym_control_law_f32(const float* const* arg, float* const* res);
-/* the same with one pointer per input and the outputs concatenated in out[16] (what the runtime's update calls) */
+/* the same with one pointer per input and the outputs concatenated in out[16] (what the runtime's update calls), dividing by shared reciprocals (each quotient within 1 ulp: docs/runtime.md) */
 #define HQSYM_CONTROL_LAW_F32_FLAT_N_OUT 16
 int hqsym_control_law_flat_f32(const float* ref, const float* meas, const float* state, const float* params, float* out);
 

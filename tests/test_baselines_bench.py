@@ -78,6 +78,19 @@ def test_bench_reports_every_implementation() -> None:
         assert res.ratios["law_vs_lee_ir"]["value"] == pytest.approx(
             res.ir["law"] / res.ir["lee_rate"]
         )
+        # the issue's speed targets, per compiler: information (met or not), never a failure
+        from hqsym.tools.bench import COMPILERS, SPEED_TARGETS
+
+        for cc in COMPILERS:
+            if shutil.which(cc) is None:
+                continue
+            for opt in ("O2", "O3"):
+                t = res.speed_targets[f"update_vs_lee_ir_{cc}_{opt}"]
+                c = res.ir_compilers[f"{cc} -{opt}"]
+                assert t["value"] == pytest.approx(c["update"] / c["lee_rate"])
+                assert t["target"] == SPEED_TARGETS[f"update_vs_lee_ir_{cc}_{opt}"]
+                assert t["met"] == (t["value"] <= t["target"])
+        assert res.ir_compilers["gcc -O2"]["update"] == pytest.approx(res.ir["update"], rel=0.05)
         # the update calls no libm any more (the saturation's tanh is generated inline)
         assert res.ir_breakdown["law"] > 0 and res.ir_breakdown["libm"] == 0
     else:
@@ -90,3 +103,23 @@ def test_bench_reports_every_implementation() -> None:
     )
     table = format_table(res)
     assert "vs Lee (same build)" in table and "hqsym_update" in table
+
+
+def test_speed_targets_table() -> None:
+    """The speed-target rows of the table: each compiler's update and Lee counts, the ratio and
+    whether it meets its target (information: "not met" is printed, nothing fails)."""
+    from hqsym.tools.bench import BenchResult
+
+    res = BenchResult(design="d", rounds=3)
+    res.ir = {"update": 1900.0, "lee_rate": 1300.0}
+    res.ir_compilers = {"gcc -O2": {"update": 1900.0, "lee_rate": 1300.0, "compiler": "gcc 12"},
+                        "clang -O3": {"update": 1400.0, "lee_rate": 755.0,
+                                      "compiler": "clang 14"}}  # fmt: skip
+    res.speed_targets = {
+        "update_vs_lee_ir_gcc_O2": {"value": 1900 / 1300, "target": 1.25, "met": False},
+        "update_vs_lee_ir_clang_O3": {"value": 1400 / 755, "target": 2.0, "met": True},
+    }
+    table = format_table(res)
+    gcc = "| `update_vs_lee_ir_gcc_O2` (gcc 12) | 1,900 | 1,300 | 1.462 | <= 1.25 (not met) |"
+    clang = "| `update_vs_lee_ir_clang_O3` (clang 14) | 1,400 | 755 | 1.854 | <= 2.0 (met) |"
+    assert gcc in table and clang in table

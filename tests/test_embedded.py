@@ -97,6 +97,51 @@ def test_lee_on_the_m4f_and_the_ratio_fields(report: embedded.EmbeddedReport) ->
     assert data["m4f_typical_vs_lee"]["target"] == 1.25
 
 
+def test_divisions_and_roots_per_tick(report: embedded.EmbeddedReport) -> None:
+    """VDIV + VSQRT per tick, from the trace. The typical accepted tick executes the flat law's
+    divisions and square roots (its float32 IR's: straight-line code, the guards pass), one
+    division in each hq_tanh that takes a rational branch (0 to 6 of them) and a square root
+    and a division per unit quaternion in validation (2): so between law + 2 * 2 and law + 6 +
+    2 * 2. The speed targets of the issue are information: met is value <= target."""
+    from hqsym import codegen
+    from hqsym.symbolic.ir import op_counts
+    from hqsym.designs.design import default_design
+
+    r = report
+    d = default_design()
+    fs = codegen.function_specs(d)[0]
+    flat = codegen.body_ir(fs.name, codegen.function_ir(fs.build(d)), "float", flat=True)
+    law = op_counts(flat)["div"] + op_counts(flat)["sqrt"]
+    assert law == 8  # 6 divisions (4 shared reciprocals), 2 square roots
+    assert law + 4 <= r.divisions_typical <= law + 6 + 4
+    assert r.divisions_typical <= r.divisions_worst <= law + 6 + 4
+    assert 0 < r.lee_divisions < 100
+    assert r.m4f_typical_vs_lee_cycles == pytest.approx(r.cycles_typical / r.lee_cycles)
+    st = r.speed_targets
+    assert st["divisions_typical"]["value"] == r.divisions_typical
+    assert st["m4f_typical_vs_lee"]["target"] == 0.9
+    assert all(t["met"] == (t["value"] <= t["target"]) for t in st.values())
+    assert set(st) <= set(embedded.SPEED_TARGETS)
+    table = embedded.format_report(r)
+    assert f"| {r.divisions_typical} / {r.divisions_worst}; {r.lee_divisions} |" in table
+    if r.adapter_cycles_per_tick is not None:
+        assert r.firmware_lee_cycles_per_tick and r.adapter_divisions_per_tick
+        assert r.m4f_adapter_vs_firmware_lee_cycles == pytest.approx(
+            r.adapter_cycles_per_tick / r.firmware_lee_cycles_per_tick
+        )
+        assert r.adapter_cycles_per_tick >= r.adapter_instructions_per_tick * 0.9
+        assert "m4f_adapter_vs_firmware_lee_cycles" in st
+
+
+@pytest.mark.parametrize(
+    ("mnemonic", "n"),
+    [("vdiv.f32", 1), ("vsqrt.f32", 1), ("vmul.f32", 0), ("sdiv", 0), ("udiv", 0), ("vldr", 0)],
+)
+def test_divisions_and_roots_are_the_fpu_ones(mnemonic: str, n: int) -> None:
+    """Only the FPv4-SP's VDIV and VSQRT count (the integer dividers are other units)."""
+    assert embedded.divisions_and_roots(mnemonic) == n
+
+
 def test_targets_are_checks(report: embedded.EmbeddedReport, monkeypatch, capsys) -> None:
     """Every target is a check: the table's met column is ``measured <= target`` recomputed
     from the report's own fields, and a missed one (the user design's 1.35 > 1.25 of the

@@ -220,13 +220,17 @@ def test_the_float32_flat_law_is_within_the_runtimes_float32_bound(
 
 def test_the_pointer_table_entry_is_casadis_bit_for_bit(laws: dict[tuple[str, bool], Any]) -> None:
     """The pointer-table entry of the file the pass ran on (``hqsym eval --backend c``, libm's
-    tanh, every division) equals CasADi's evaluation bit for bit."""
+    tanh, every division) equals CasADi's evaluation bit for bit; the flat entry (hq_tanh and
+    the shared reciprocals) is within 1e-12 of it normwise (docs/runtime.md; measured 2.3e-16)."""
     rows = _rows(300)
     table = run_law(laws[("double", True)], "double", "table", rows)
+    flat = run_law(laws[("double", True)], "double", "flat", rows)
     F = build_controller().control_law
     sym = np.array([np.concatenate([np.ravel(np.array(o)) for o in F(*(r[i] for r in rows))])
                     for i in range(len(rows[0]))])  # fmt: skip
     assert table.tobytes() == sym.tobytes()
+    err = np.linalg.norm(flat - sym, axis=1) / np.linalg.norm(sym, axis=1)
+    assert err.max() <= 1e-12, err.max()
 
 
 def test_committed_law_has_the_pass() -> None:

@@ -507,6 +507,9 @@ def _header(fns: list[tuple[FunctionSpec, IR]], n_locals: list[int], ctx: _Conte
             args = ", ".join(f"const {real}* {n}" for n, _ in fs.inputs)
             tanh_note = (" with hqsym's inline tanh (within 1 ulp; the entry above calls "
                          "libm's, as CasADi)" if real == "double" else "")  # fmt: skip
+            if SHARE_RECIPROCALS:
+                tanh_note += (", dividing by shared reciprocals (each quotient within 1 ulp: "
+                              "docs/runtime.md)")  # fmt: skip
             out.append(f"/* the same with one pointer per input and the outputs concatenated in "
                        f"out[{n_out}] (what the runtime's update calls){tanh_note} */")  # fmt: skip
             out.append(f"#define {up}_FLAT_N_OUT {n_out}")

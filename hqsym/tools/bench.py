@@ -45,7 +45,17 @@ from hqsym.symbolic.controller import ControllerSpec, build_controller
 from hqsym.symbolic.fastcall import FastFunction
 from hqsym.symbolic.reference import Circle
 
-__all__ = ["FLAG_SETS", "IMPLS", "TARGETS", "BenchResult", "Spread", "format_table", "run"]
+__all__ = [
+    "COMPILERS",
+    "FLAG_SETS",
+    "IMPLS",
+    "SPEED_TARGETS",
+    "TARGETS",
+    "BenchResult",
+    "Spread",
+    "format_table",
+    "run",
+]
 
 FLAG_SETS: dict[str, list[str]] = {"-O2": ["-O2"], "-O3 -march=native": ["-O3", "-march=native"]}
 IMPLS: tuple[str, ...] = ("update", "law", "lee_rate", "lee_torque", "rejected")
@@ -58,6 +68,19 @@ TARGETS: dict[str, float] = {
 }
 """Targets for the x86-64 instruction ratios (double; ``-O2`` unless the name says ``O3``, plain
 ``-O3``): issue 11's, and Performance, second step's for the update."""
+SPEED_TARGETS: dict[str, float] = {
+    "update_vs_lee_ir_gcc_O2": 1.25,
+    "update_vs_lee_ir_gcc_O3": 1.8,
+    "update_vs_lee_ir_clang_O2": 1.5,
+    "update_vs_lee_ir_clang_O3": 2.0,
+}
+"""The x86-64 speed targets of the issue "Code generation on an IR" (item 4): ``hqsym_update``
+against the Lee rate step, callgrind instructions, double, both built with the same compiler and
+plain ``-O2`` / ``-O3``. Reported in :attr:`BenchResult.speed_targets`, met or not, as
+information: instruction counts on x86-64 depend on the compiler's version, so ``hqsym bench``
+never fails on them."""
+COMPILERS: tuple[str, ...] = ("gcc", "clang")
+"""The compilers of :data:`SPEED_TARGETS` (each skipped, with a note, when not installed)."""
 O3_FLAGS: list[str] = ["-O3"]
 """The flags of ``update_vs_lee_ir_O3`` (both sides): CMake's Release default."""
 _FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", *REQUIRED_CFLAGS]
@@ -99,6 +122,12 @@ class BenchResult:
     ``lean_update_vs_lee_ir``: value and target"""
     ir_O3: dict[str, float] = field(default_factory=dict)
     """callgrind instructions per call of ``update`` and ``lee_rate`` built with plain ``-O3``"""
+    ir_compilers: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """callgrind instructions per call of ``update`` and ``lee_rate`` (double) per compiler and
+    flags: ``gcc -O2``, ``gcc -O3``, ``clang -O2``, ``clang -O3`` (with the compiler's version)"""
+    speed_targets: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """:data:`SPEED_TARGETS` with their figures: ``{"value", "target", "met"}`` each
+    (information, never a failure)"""
     python_ns: dict[str, Spread] = field(default_factory=dict)
     sim_ms_per_s: dict[str, Spread] = field(default_factory=dict)
     """milliseconds of wall time per simulated second"""
@@ -130,10 +159,17 @@ class BenchResult:
 
 
 def _build(
-    work: Path, flags: list[str], float32: bool, design: Design, tag: str, split: bool = False
+    work: Path,
+    flags: list[str],
+    float32: bool,
+    design: Design,
+    tag: str,
+    split: bool = False,
+    cc: str | None = None,
 ) -> Path:
     """The harness for ``design``; ``split`` compiles the runtime with its helpers not inlined
-    (``-fno-inline``), so that callgrind can attribute its instructions to them."""
+    (``-fno-inline``), so that callgrind can attribute its instructions to them; ``cc``: the
+    compiler (default: the runtime's, :func:`hqsym.bindings.runtime.compiler`)."""
     _, rt = source_dirs()
     gen, p = design_dir(design), design.prefix
     sfx = "_f32" if float32 else ""
@@ -142,7 +178,7 @@ def _build(
     for name in _BENCH_SOURCES + _BENCH_HEADERS:  # the harness and Lee, renamed to the design
         (stage / Path(name).name).write_text(rename((rt / name).read_text(encoding="utf-8"), p))
     exe = work / f"bench_{tag}{sfx}"
-    cmd = [compiler(), *_FLAGS, *flags, f"-I{stage}", f"-I{gen}",
+    cmd = [cc or compiler(), *_FLAGS, *flags, f"-I{stage}", f"-I{gen}",
            *(str(stage / Path(n).name) for n in _BENCH_SOURCES),
            str(gen / f"{p}_runtime.c"), str(gen / f"{p}_control_law{sfx}.c"),
            str(gen / f"{p}_params_valid{sfx}.c"), "-lm", "-o", str(exe)]  # fmt: skip
@@ -206,6 +242,32 @@ _PARTS: dict[str, str] = {
     "lifting": r"^lift$",
     "guards and h": r"^(law_guards|at_h|project)$",
 }
+
+
+def _compiler_version(cc: str) -> str:
+    """The first line of ``cc --version``."""
+    out = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout
+    return out.splitlines()[0] if out else cc
+
+
+def _compilers(res: BenchResult, work: Path, des: Design, say: Callable[[str], None]) -> None:
+    """:attr:`BenchResult.ir_compilers` and :attr:`BenchResult.speed_targets`: update and Lee
+    (double) under each compiler of :data:`COMPILERS` at plain ``-O2`` and ``-O3``."""
+    for cc in COMPILERS:
+        path = shutil.which(cc)
+        if path is None:
+            res.notes.append(f"{cc} not installed: no {cc} instruction counts")
+            continue
+        for opt in ("-O2", "-O3"):
+            key = f"{cc} {opt}"
+            say(f"counting instructions with {key} (callgrind)")
+            exe = _build(work, [opt], False, des, f"{cc}{opt}", cc=path)
+            counts = {impl: round(_callgrind(exe, impl)[0], 1) for impl in ("update", "lee_rate")}
+            res.ir_compilers[key] = {**counts, "compiler": _compiler_version(path)}
+            name = f"update_vs_lee_ir_{cc}_{opt[1:]}"
+            value = counts["update"] / counts["lee_rate"]
+            res.speed_targets[name] = {"value": value, "target": SPEED_TARGETS[name],
+                                       "met": value <= SPEED_TARGETS[name]}  # fmt: skip
 
 
 def _breakdown(by_fn: dict[str, float]) -> dict[str, float]:
@@ -311,6 +373,7 @@ def run(
             res.notes.append(f"built with plain {' '.join(O3_FLAGS)} (both sides): hqsym_update "
                              f"{res.ir_O3['update']:,.0f} instructions, Lee "
                              f"{res.ir_O3['lee_rate']:,.0f}")  # fmt: skip
+            _compilers(res, work, des, say)
             res.ratios["law_vs_lee_ir"] = {"value": res.ir["law"] / lee,
                                            "target": TARGETS["law_vs_lee_ir"]}  # fmt: skip
             if des.is_default:
@@ -595,6 +658,17 @@ def format_table(r: BenchResult) -> str:
         for key, v in r.ratios.items():
             mark = "met" if v["value"] <= v["target"] else "not met"
             lines.append(f"| `{key}` | {v['value']:.2f} | <= {v['target']} ({mark}) |")
+        if r.speed_targets:
+            lines += ["", "| speed target (issue: code generation on an IR; information, the "
+                      "counts depend on the compiler's version) | update | Lee | measured | "
+                      "target |", "|---|---|---|---|---|"]  # fmt: skip
+            for key, v in r.speed_targets.items():
+                cc, opt = key.rsplit("_", 2)[-2:]
+                cnt = r.ir_compilers[f"{cc} -{opt}"]
+                mark = "met" if v["met"] else "not met"
+                lines.append(f"| `{key}` ({cnt['compiler']}) | {cnt['update']:,.0f} | "
+                             f"{cnt['lee_rate']:,.0f} | {v['value']:.3f} | <= {v['target']} "
+                             f"({mark}) |")  # fmt: skip
         total = sum(r.ir_breakdown.values())
         parts = ", ".join(f"{k} {v:,.0f}" for k, v in r.ir_breakdown.items())
         lines += ["", f"Where the instructions of one update go ({total:,.0f}): {parts}.", ""]

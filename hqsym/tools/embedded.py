@@ -42,6 +42,8 @@ __all__ = [
     "FIRMWARE_LEE_TARGET",
     "LEE_SOURCES",
     "M4F_TARGETS",
+    "SPEED_TARGETS",
+    "DIVIDE_AND_ROOT",
     "Target",
     "M4_FLAGS",
     "REPLAY_TICKS",
@@ -58,6 +60,8 @@ __all__ = [
     "firmware_report_fields",
     "format_report",
     "instruction_cycles",
+    "divisions_and_roots",
+    "speed_targets",
     "update_benchmarks_doc",
     "make_vectors",
     "measure",
@@ -85,6 +89,18 @@ M4F_TARGETS: dict[str, float] = {
 """Targets of the M4F instruction ratios (Performance, second step): the typical update against
 the project's Lee rate step, the worst jump tick against the typical update, the median rejected
 call against the typical update; each is reported with its target beside it."""
+SPEED_TARGETS: dict[str, float] = {
+    "m4f_typical_vs_lee": 0.9,
+    "m4f_adapter_vs_firmware_lee": 0.55,
+    "m4f_adapter_vs_firmware_lee_cycles": 0.55,
+    "divisions_typical": 24,
+}
+"""The speed targets of the issue "Code generation on an IR" (item 4) for the M4F: the typical
+update against the project's Lee rate step (instructions), the Crazyflie adapter against the
+firmware's controller_lee.c with the firmware's flags (instructions and estimated cycles), and
+the VDIV + VSQRT of the typical accepted update (the firmware's Lee: 19). Reported, met or not,
+in :attr:`EmbeddedReport.speed_targets`; the checks ``hqsym embedded`` exits 1 on are
+:func:`targets`'."""
 TOOLS = ("arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm", "qemu-system-arm")
 DOUBLE_LIBM = {"sqrt", "tanh", "exp", "log", "log1p", "fabs", "sin", "cos", "atan2", "pow",
                "expm1", "atanh", "floor", "ceil"}  # fmt: skip
@@ -267,6 +283,16 @@ def instruction_cycles(mnemonic: str, operands: str, taken: bool) -> int:
     return 1
 
 
+DIVIDE_AND_ROOT = ("vdiv", "vsqrt")
+"""The single-precision divide and square root of the FPv4-SP: 14 cycles each, not pipelined
+(Cortex-M4 TRM, table 7-1): what ``hqsym embedded`` counts per tick."""
+
+
+def divisions_and_roots(mnemonic: str) -> int:
+    """1 for a VDIV or a VSQRT (any condition or size suffix), else 0."""
+    return int(mnemonic.split(".")[0] in DIVIDE_AND_ROOT)
+
+
 def _disassemble(elf: Path) -> dict[int, tuple[str, str, int]]:
     """``pc -> (mnemonic, operands, size in bytes)`` of every instruction in ``elf``."""
     out = subprocess.run(["arm-none-eabi-objdump", "-d", str(elf)], capture_output=True,
@@ -302,6 +328,10 @@ class ImageRun:
     """status of the Lee rate step on each update vector (the image runs it after hqsym)"""
     lee_instructions: list[int] = field(default_factory=list)
     lee_cycles: list[int] = field(default_factory=list)
+    divisions: list[int] = field(default_factory=list)
+    """VDIV + VSQRT executed in each update (:func:`divisions_and_roots`)"""
+    lee_divisions: list[int] = field(default_factory=list)
+    """the same for each Lee rate step"""
 
 
 def _qemu(elf: Path, extra: list[str]) -> subprocess.CompletedProcess[str]:
@@ -350,10 +380,11 @@ def run_image(image: Image, count_instructions: bool = False) -> ImageRun:
         begin, end = _marker_addresses(image.elf, image.prefix)
         table = _disassemble(image.elf)
         pat = re.compile(r"\[[0-9a-f]+/([0-9a-f]+)/[0-9a-f]+/[0-9a-f]+\]\s*(\S*)")
-        counting, n, cyc, prev = False, 0, 0, -1
+        counting, n, cyc, prev, nd = False, 0, 0, -1, 0
         funcs: dict[str, int] = {}
         counts: list[int] = []
         cycles: list[int] = []
+        divs: list[int] = []
         by_function: list[dict[str, int]] = []
 
         def close(pc: int) -> int:
@@ -370,23 +401,26 @@ def run_image(image: Image, count_instructions: bool = False) -> ImageRun:
                     continue
                 pc = int(m.group(1), 16)
                 if pc == begin:
-                    counting, n, cyc, prev, funcs = True, 0, 0, -1, {}
+                    counting, n, cyc, prev, nd, funcs = True, 0, 0, -1, 0, {}
                 elif pc == end and counting:
                     cyc += close(pc)
                     counts.append(n)
                     cycles.append(cyc)
+                    divs.append(nd)
                     by_function.append(funcs)
                     counting = False
                 elif counting:
                     cyc += close(pc)
                     prev = pc
                     n += 1
+                    nd += divisions_and_roots(table.get(pc, ("?", "", 2))[0])
                     name = m.group(2) or "?"
                     funcs[name] = funcs.get(name, 0) + 1
         log.unlink(missing_ok=True)
         nv = len(v_rows)
         run.instructions, run.cycles, run.by_function = counts[:nv], cycles[:nv], by_function[:nv]
         run.lee_instructions, run.lee_cycles = counts[nv:], cycles[nv:]
+        run.divisions, run.lee_divisions = divs[:nv], divs[nv:]
     return run
 
 
@@ -431,6 +465,14 @@ class EmbeddedReport:
     """instructions of the median Lee rate step (float32, same flags), on the same vectors"""
     lee_cycles: int = 0
     """estimated cycles of the median Lee rate step"""
+    divisions_typical: int = 0
+    """VDIV + VSQRT executed in the median accepted update without a jump (the typical tick)"""
+    divisions_worst: int = 0
+    """the most VDIV + VSQRT of any accepted update"""
+    lee_divisions: int = 0
+    """VDIV + VSQRT of the median Lee rate step"""
+    m4f_typical_vs_lee_cycles: float = 0.0
+    """typical update / Lee rate step, estimated cycles"""
     m4f_typical_vs_lee: dict[str, float] = field(default_factory=dict)
     """typical update / Lee rate step, instructions: ``{"value", "target"}`` (target 1.25)"""
     m4f_jump_vs_typical: dict[str, float] = field(default_factory=dict)
@@ -466,6 +508,20 @@ class EmbeddedReport:
     -fno-fast-math``): instructions per computing tick, median"""
     firmware_comparison: dict[str, Any] = field(default_factory=dict)
     """the comparison's details: ticks, spreads, flash by object, host agreement, flags"""
+    adapter_cycles_per_tick: int | None = None
+    """estimated cycles (:func:`instruction_cycles`) of the adapter's median computing tick, from
+    the instruction trace of the comparison's first ticks"""
+    firmware_lee_cycles_per_tick: int | None = None
+    """the same for the firmware's Lee"""
+    m4f_adapter_vs_firmware_lee_cycles: float | None = None
+    """adapter / firmware Lee, estimated cycles per computing tick (the traced ticks)"""
+    adapter_divisions_per_tick: int | None = None
+    """VDIV + VSQRT of the adapter's median computing tick (the traced ticks)"""
+    firmware_lee_divisions_per_tick: int | None = None
+    """VDIV + VSQRT of the firmware Lee's median computing tick (the traced ticks)"""
+    speed_targets: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """the speed targets of the issue "Code generation on an IR" (item 4), each ``{"value",
+    "target", "met"}``: information beside the figures, not checks (:data:`SPEED_TARGETS`)"""
 
     def to_json(self) -> str:
         """As JSON."""
@@ -578,6 +634,8 @@ def measure(
     lee_ok = [i for i, st in enumerate(run.lee_status) if st == 0]
     lee_n = int(statistics.median(run.lee_instructions[i] for i in lee_ok))
     lee_c = int(statistics.median(run.lee_cycles[i] for i in lee_ok))
+    lee_d = int(statistics.median(run.lee_divisions[i] for i in lee_ok))
+    accepted_i = [i for i, st in enumerate(run.status) if st == 0]
     breakdown = dict(sorted(run.by_function[median_i].items(), key=lambda kv: -kv[1]))
     from hqsym.symbolic.controller import ControllerSpec
     from hqsym.symbolic.position_law import ALGEBRAIC, SaturatedPD
@@ -592,7 +650,7 @@ def measure(
                if d.is_default else {})  # fmt: skip
     say("the adapter against the firmware's own Lee on the recorded ticks")
     fw_fields = firmware_report_fields(work_dir / "firmware", d)
-    return EmbeddedReport(
+    report = EmbeddedReport(
         flash_bytes=sum(s["text"] + s["rodata"] for s in sizes.values()),
         static_ram_bytes=sum(s["data"] + s["bss"] for s in sizes.values()),
         stack_usage_bytes=stack,
@@ -619,6 +677,10 @@ def measure(
         instructions_jump=jump_n,
         lee_instructions=lee_n,
         lee_cycles=lee_c,
+        divisions_typical=run.divisions[median_i],
+        divisions_worst=max(run.divisions[i] for i in accepted_i),
+        lee_divisions=lee_d,
+        m4f_typical_vs_lee_cycles=run.cycles[median_i] / lee_c,
         m4f_typical_vs_lee={"value": typical / lee_n, "target": M4F_TARGETS["typical_vs_lee"]},
         m4f_jump_vs_typical={"value": jump_n / typical, "target": M4F_TARGETS["jump_vs_typical"]},
         m4f_rejected_vs_typical={
@@ -627,6 +689,21 @@ def measure(
         },
         **fw_fields,
     )
+    report.speed_targets = speed_targets(report)
+    return report
+
+
+def speed_targets(r: EmbeddedReport) -> dict[str, dict[str, Any]]:
+    """:data:`SPEED_TARGETS` with the report's figures (those measured): ``{"value", "target",
+    "met"}`` each."""
+    values: dict[str, float | None] = {
+        "m4f_typical_vs_lee": r.m4f_typical_vs_lee.get("value"),
+        "m4f_adapter_vs_firmware_lee": r.m4f_adapter_vs_firmware_lee,
+        "m4f_adapter_vs_firmware_lee_cycles": r.m4f_adapter_vs_firmware_lee_cycles,
+        "divisions_typical": float(r.divisions_typical),
+    }
+    return {k: {"value": v, "target": SPEED_TARGETS[k], "met": v <= SPEED_TARGETS[k]}
+            for k, v in values.items() if v is not None}  # fmt: skip
 
 
 def _median_plain_tick(run: ImageRun) -> int:
@@ -846,6 +923,11 @@ class CfReplay:
     breakdown: dict[str, dict[str, int]] = field(default_factory=dict)
     """per controller (traced runs only): instructions per function in its median computing
     tick"""
+    cycles: dict[str, list[int]] = field(default_factory=dict)
+    """per controller (traced runs only): estimated cycles of each computing tick's call
+    (:func:`instruction_cycles`), less those of the empty pair of markers"""
+    divisions: dict[str, list[int]] = field(default_factory=dict)
+    """per controller (traced runs only): VDIV + VSQRT of each computing tick's call"""
 
 
 def _marked_spans(mm: Any, begin: int, end: int) -> list[tuple[int, int]]:
@@ -869,6 +951,23 @@ def _span_count(mm: Any, span: tuple[int, int]) -> int:
     each one "\\nTrace " (every line ends with a newline), without parsing them."""
     n: int = mm[span[0] : span[1]].count(b"\nTrace ")
     return n
+
+
+def _span_costs(mm: Any, span: tuple[int, int], table: dict[int, tuple[str, str, int]],
+                end: int) -> tuple[int, int]:  # fmt: skip
+    """Estimated cycles and VDIV + VSQRT of a span's instructions (after begin's line), as
+    :func:`run_image` weighs them: each instruction closed by the next pc (``end``'s after the
+    last)."""
+    pat = re.compile(r"\[[0-9a-f]+/([0-9a-f]+)/")
+    pcs = [int(m.group(1), 16) for line in
+           mm[span[0] : span[1]].decode("ascii", "replace").splitlines()[1:]
+           if (m := pat.search(line))]  # fmt: skip
+    cycles = divs = 0
+    for pc, nxt in zip(pcs, [*pcs[1:], end], strict=True):
+        mnem, ops, size = table.get(pc, ("?", "", 2))
+        cycles += instruction_cycles(mnem, ops, nxt != pc + size)
+        divs += divisions_and_roots(mnem)
+    return cycles, divs
 
 
 def _span_functions(mm: Any, span: tuple[int, int]) -> dict[str, int]:
@@ -937,6 +1036,12 @@ def run_cf_replay(
                     comp = [i for i in range(n) if image.ticks[i, 0] % _RATE_DIVIDER == 0]
                     median_i = sorted(comp, key=lambda i: counts[1 + k * n + i])[len(comp) // 2]
                     run.breakdown[name] = _span_functions(mm, spans[1 + k * n + median_i])
+                table = _disassemble(image.elf)
+                costs = [_span_costs(mm, s, table, end) for s in spans]
+                for k, name in enumerate(list(run.instructions)):
+                    comp = [i for i in range(n) if image.ticks[i, 0] % _RATE_DIVIDER == 0]
+                    run.cycles[name] = [costs[1 + k * n + i][0] - costs[0][0] for i in comp]
+                    run.divisions[name] = [costs[1 + k * n + i][1] - costs[0][1] for i in comp]
         finally:
             log.unlink(missing_ok=True)
     return run
@@ -1050,6 +1155,12 @@ def compare_firmware_lee(
         "m4f_adapter_vs_firmware_lee": ad_n / lee_n,
         "m4f_adapter_vs_firmware_lee_target": FIRMWARE_LEE_TARGET,
         "adapter_instructions_per_tick_default_fp": plain_n,
+        "adapter_cycles_per_tick": _median(traced.cycles["adapter"]),
+        "firmware_lee_cycles_per_tick": _median(traced.cycles["lee"]),
+        "m4f_adapter_vs_firmware_lee_cycles": _median(traced.cycles["adapter"])
+        / _median(traced.cycles["lee"]),
+        "adapter_divisions_per_tick": _median(traced.divisions["adapter"]),
+        "firmware_lee_divisions_per_tick": _median(traced.divisions["lee"]),
     }
     details: dict[str, Any] = {
         "firmware_dir": str(base),
@@ -1189,8 +1300,17 @@ def format_report(r: EmbeddedReport) -> str:
          f"{r.cycles_typical} / {r.cycles_jump} / {r.cycles_rejected}", "-", "-"),
         ("Lee rate step, float32, same target and flags: instructions / est. cycles",
          f"{r.lee_instructions} / {r.lee_cycles}", "-", "-"),
+        ("VDIV + VSQRT per update: typical / worst accepted; Lee rate step",
+         f"{r.divisions_typical} / {r.divisions_worst}; {r.lee_divisions}",
+         f"typical <= {SPEED_TARGETS['divisions_typical']:g} (issue, information)",
+         _speed_met(r, "divisions_typical")),
+        ("typical update / Lee rate step, estimated cycles", f"{r.m4f_typical_vs_lee_cycles:.2f}",
+         "-", "-"),
         ("m4f_typical_vs_lee (instructions)", f"{r.m4f_typical_vs_lee['value']:.2f}",
          f"<= {r.m4f_typical_vs_lee['target']}", m("m4f_typical_vs_lee")),
+        ("m4f_typical_vs_lee against the issue's speed target (information)",
+         f"{r.m4f_typical_vs_lee['value']:.2f}",
+         f"<= {SPEED_TARGETS['m4f_typical_vs_lee']:g}", _speed_met(r, "m4f_typical_vs_lee")),
         ("m4f_jump_vs_typical (instructions)", f"{r.m4f_jump_vs_typical['value']:.2f}",
          f"<= {r.m4f_jump_vs_typical['target']}", m("m4f_jump_vs_typical")),
         ("m4f_rejected_vs_typical (instructions)", f"{r.m4f_rejected_vs_typical['value']:.2f}",
@@ -1233,6 +1353,21 @@ def format_report(r: EmbeddedReport) -> str:
         *_format_firmware_lee(r),
     ]
     return "\n".join(lines)
+
+
+def _speed_met(r: EmbeddedReport, name: str) -> str:
+    """The ``met`` cell of a speed target (information, not a check): ``yes``, ``no`` or ``-``
+    when not measured."""
+    t = r.speed_targets.get(name)
+    return "-" if t is None else ("yes" if t["met"] else "no")
+
+
+def _speed_cell(r: EmbeddedReport, name: str) -> str:
+    """``value (target <= t: met|not met)`` of a speed target, or ``-`` when not measured."""
+    t = r.speed_targets.get(name)
+    if t is None:
+        return "-"
+    return f"{t['value']:.2f} (target <= {t['target']:g}: {'met' if t['met'] else 'not met'})"
 
 
 def _targets_line(r: EmbeddedReport) -> str:
@@ -1282,6 +1417,14 @@ def _format_firmware_lee(r: EmbeddedReport) -> list[str]:
          (f"{ratio:.2f} (target <= {target}: "
           f"{'met' if ratio <= target else '**MISSED**'})") if ratio is not None else "-",
          "-"),
+        ("m4f_adapter_vs_firmware_lee against the issue's speed target (information)",
+         _speed_cell(r, "m4f_adapter_vs_firmware_lee"), "-"),
+        ("estimated cycles per computing tick, median of the traced ticks",
+         str(r.adapter_cycles_per_tick), str(r.firmware_lee_cycles_per_tick)),
+        ("adapter / firmware Lee, estimated cycles (information)",
+         _speed_cell(r, "m4f_adapter_vs_firmware_lee_cycles"), "-"),
+        ("VDIV + VSQRT per computing tick, median of the traced ticks",
+         str(r.adapter_divisions_per_tick), str(r.firmware_lee_divisions_per_tick)),
         ("adapter without -ffp-contract=off -fno-fast-math (the firmware's defaults)",
          f"{plain} ({same})", "-"),
         ("replay outputs on the M4F vs the host build, computing ticks",
