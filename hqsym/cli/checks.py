@@ -104,9 +104,12 @@ def _cmd_prove(args: argparse.Namespace) -> int:
             )
     if args.justified is not None:
         out_file("--justified", args.justified)
-    if args.record and (entries is not None or args.precision != "both" or args.skip_adapter):
+    paper = design.source is None
+    if args.record and (entries is not None or args.precision != "both"
+                        or (paper and args.skip_adapter)):  # fmt: skip
         raise UsageError("--record: records a full run (every entry, both precisions, the "
-                         "adapter): drop --entries, --precision and --skip-adapter")  # fmt: skip
+                         "paper's adapter): drop --entries, --precision and "
+                         "--skip-adapter")  # fmt: skip
     missing = prove.missing_tools(misra=args.misra)
     if missing:
         raise UsageError(f"{', '.join(missing)} not found; on Debian: apt-get install "
@@ -131,7 +134,7 @@ def _cmd_prove(args: argparse.Namespace) -> int:
     progress_done()
     sys.stdout.write(prove.format_report(report))
     if args.record:
-        print("recorded: hqsym/tools/prove/record.py" if report.passed else
+        print(f"recorded: {report.recorded_to}" if report.recorded_to else
               "not recorded: the run failed")  # fmt: skip
     if args.json:
         tableio.write_atomic(args.json, report.to_json() + "\n")
@@ -212,9 +215,11 @@ def add_parsers(sub: Any) -> None:
                      "./<prefix>.justified.md; <design's folder>/<stem>.justified.md for a "
                      "user's)")  # fmt: skip
     prv.add_argument("--record", action="store_true",
-                     help="after a full passing run of the paper's design, write its coverage, "
-                     "scope and entries and the generator's admits into "
-                     "hqsym/tools/prove/record.py (the floors move)")  # fmt: skip
+                     help="after a full passing run, record its coverage floors: the paper's "
+                     "design writes its coverage, scope and entries and the generator's admits "
+                     "into hqsym/tools/prove/record.py; a user's design writes "
+                     "<design's folder>/<stem>.prove-floors.json, which later runs of the same "
+                     "design are judged against")  # fmt: skip
     prv.set_defaults(func=_cmd_prove)
     bn = sub.add_parser("bench", help="host benchmarks: ns per update, C vs CasADi vs Python "
                         "vs the Lee baseline, in one run")  # fmt: skip

@@ -49,6 +49,7 @@ results, the justified list, the text report); :func:`prove` here runs them in o
 
 from __future__ import annotations
 
+import json
 import shutil
 import tempfile
 import time
@@ -57,6 +58,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from hqsym.bindings import tableio
 from hqsym.designs.design import Design, default_design
 from hqsym.tools.prove import gate
 from hqsym.tools.prove.drivers import (
@@ -175,6 +177,32 @@ def default_justified_file(design: Design) -> Path:
     return Path.cwd() / f"{design.prefix}.justified.md"
 
 
+def floors_file(design: Design) -> Path | None:
+    """Where ``hqsym prove --record`` keeps a user's design's coverage floors: beside the
+    design's file, ``<stem>.prove-floors.json`` (the design's digest and each entry's
+    coverage); ``None`` for the paper's design, whose record is hqsym/tools/prove/record.py."""
+    if design.source is None:
+        return None
+    src = Path(design.source.path)
+    return src.with_name(f"{src.stem}.prove-floors.json")
+
+
+def read_floors(path: Path) -> tuple[str, dict[str, float]] | None:
+    """``(design digest, entry/precision -> coverage [%])`` from a floors file, ``None`` when it
+    does not exist; :class:`ProveError` (one line) when it is not one."""
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        coverage = {str(k): float(v) for k, v in data["coverage"].items()}
+        return str(data["design"]), coverage
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise ProveError(
+            f"{path}: not a floors file written by `hqsym prove --record` "
+            f"({type(exc).__name__}: {exc}); delete it and record again"
+        ) from None
+
+
 def _scope_units(s: _Setup, precisions: Sequence[Precision],
                  adapter: bool) -> list[tuple[Path, list[str]]]:  # fmt: skip
     """``(source, compiler flags)`` of every file whose public functions the scope covers: the
@@ -255,15 +283,16 @@ def prove(
     for name in chosen:
         if name not in names:
             raise ProveError(f"entry {name!r}: one of {', '.join(names)}")
-    if record and d.prefix != "hqsym":
-        raise ProveError("--record: only the paper's design is recorded (the floors are its)")
+    paper_record = record and d.source is None  # the package's record; a user's: its floors
+    if record and d.source is None and d.prefix != "hqsym":
+        raise ProveError("--record: a design without a file has no place for its floors")
     gen = folder if folder is not None else design_dir(d)
     header = gen / f"{d.prefix}_runtime.h"
     if not header.is_file():
         raise ProveError(f"{header}: missing (generate the design with `hqsym generate`)")
     bounds = runtime_bounds(header, d.prefix)
     say = progress or (lambda _text: None)
-    accepted = gate.generator_admits() if record else dict(recorded.ADMITS)
+    accepted = gate.generator_admits() if paper_record else dict(recorded.ADMITS)
     with tempfile.TemporaryDirectory(prefix="hqsym-prove-") as tmp:
         s = _Setup(d, gen, work if work is not None else Path(tmp), bounds,
                    firmware_tree.firmware_dir(), skip_adapter)  # fmt: skip
@@ -284,7 +313,7 @@ def prove(
             say("MISRA C:2012 (cppcheck)")
             report.misra = run_misra(d, gen, s.firmware)
     report.hypotheses = hypotheses
-    _judge_gate(report, d, public, precisions, adapter, record, recorded)
+    _judge_gate(report, d, public, precisions, adapter, paper_record, recorded, record)
     if justified is None:
         path = justified_file
         if path is None:
@@ -304,16 +333,19 @@ def prove(
         out.write_text(justification_template(report, str(d.describe()), d.prefix),
                        encoding="utf-8")  # fmt: skip
         report.justified_template = str(out)
-    if record and report.passed:
+    if paper_record and report.passed:
         _write_record(report, d, public, recorded)
+    elif record and report.passed:
+        _write_floors(report, d)
     report.seconds = time.perf_counter() - started
     return report
 
 
 def _judge_gate(report: ProveReport, d: Design, public: dict[str, str],
                 precisions: Sequence[Precision], adapter: bool, record: bool,
-                recorded: Any) -> None:  # fmt: skip
-    """The gate's verdicts into ``report``: hypotheses, scope, removed entry points, floors."""
+                recorded: Any, floors_record: bool = False) -> None:  # fmt: skip
+    """The gate's verdicts into ``report``: hypotheses, scope, removed entry points, floors
+    (``record``: the paper's record is being written; ``floors_record``: a design's floors)."""
     for h in report.hypotheses:
         if not h.accepted:
             report.gate.append(
@@ -359,14 +391,28 @@ def _judge_gate(report: ProveReport, d: Design, public: dict[str, str],
         if e.status == "skipped":
             report.not_proven.insert(0, f"{e.entry} ({e.precision}) {e.reason}")
     measured = {f"{e.entry}/{e.precision}": round(e.coverage, 1) for e in ok}
-    if record:
+    design = gate.digest(str(d.describe()))
+    path = floors_file(d)
+    users = read_floors(path) if path is not None and not floors_record else None
+    if record or floors_record:
         report.floors = "not applied (--record records them)"
-    elif gate.digest(str(d.describe())) == recorded.DESIGN:
+    elif design == recorded.DESIGN:
         report.gate += gate.judge_floors(dict(recorded.COVERAGE), measured)
         report.floors = (f"each entry at least its recorded coverage minus {gate.FLOOR_MARGIN:g} "
                          "point (hqsym/tools/prove/record.py)")  # fmt: skip
+    elif users is not None and users[0] == design:
+        report.gate += gate.judge_floors(users[1], measured)
+        report.floors = (f"each entry at least its recorded coverage minus {gate.FLOOR_MARGIN:g} "
+                         f"point ({path})")  # fmt: skip
+    elif users is not None:
+        report.floors = (f"{path} was recorded for another version of the design; after a "
+                         "passing run, record again: "
+                         "hqsym prove --design FILE --record")  # fmt: skip
+        report.not_proven.append(f"coverage floors: {report.floors}")
     else:
-        report.floors = f"none recorded for {d.describe()} (the record's design is the paper's)"
+        where = f" (they go to {path})" if path is not None else ""
+        report.floors = (f"none recorded for {d.describe()}: after a passing run, record them "
+                         f"with hqsym prove --design FILE --record{where}")  # fmt: skip
         report.not_proven.append(f"coverage floors: {report.floors}")
     for prec in precisions:
         keys: dict[str, bool] = {}
@@ -378,6 +424,19 @@ def _judge_gate(report: ProveReport, d: Design, public: dict[str, str],
                     keys[k] = keys.get(k, False) or k in hit
         if keys:
             report.total_coverage[prec] = (sum(keys.values()), len(keys))
+
+
+def _write_floors(report: ProveReport, d: Design) -> None:
+    """A user's design's floors file (:func:`floors_file`): its digest and the coverage of each
+    entry that ran; the next runs of the same design judge their coverage against it."""
+    path = floors_file(d)
+    assert path is not None
+    coverage = {f"{e.entry}/{e.precision}": round(e.coverage, 1) for e in report.entries
+                if e.status == "ok"}  # fmt: skip
+    tableio.write_atomic(path, json.dumps({"design": gate.digest(str(d.describe())),
+                                           "coverage": dict(sorted(coverage.items()))},
+                                          indent=1) + "\n")  # fmt: skip
+    report.recorded_to = str(path)
 
 
 def _write_record(report: ProveReport, d: Design, public: dict[str, str], recorded: Any) -> None:
@@ -403,3 +462,4 @@ def _write_record(report: ProveReport, d: Design, public: dict[str, str], record
         "design": gate.digest(str(d.describe())), "admits": gate.generator_admits(),
         "coverage": coverage, "scope": scope, "files": files, "entries": list(entry_names())}),
         encoding="utf-8")  # fmt: skip
+    report.recorded_to = str(gate.record_path())

@@ -197,6 +197,8 @@ class ProveReport:
     that precision, each statement counted once and reached when some entry reached it (a
     function no entry calls counts all its statements unreached)."""
     justified_template: str = ""
+    recorded_to: str = ""
+    """where ``--record`` wrote the record (the package's record.py, or a design's floors)"""
     """Where the justification template of the unjustified groups was written, ``""`` if none."""
 
     @property
