@@ -353,3 +353,45 @@ def test_a_users_design_gets_its_justification_template(
     assert len(prove._judge(results, rows, "blend")[0]) == len(groups)
     given = [prove.Justified(r.entry, r.precision, r.file, r.function, r.count, "G") for r in rows]
     assert prove._judge(results, given, "blend")[0] == []
+
+
+@needs_frama_c
+def test_a_users_design_records_its_floors_and_is_judged_against_them(tmp_path: Path) -> None:
+    """`prove --record` for a user's design writes ``<stem>.prove-floors.json`` beside it (its
+    digest, each entry's coverage); the next run of the same design applies the floors (no NOT
+    PROVEN for them), fails when an entry's coverage falls below its floor, and says to record
+    again when the file is another version's; a file that is not one is a one-line error."""
+    src = Path(__file__).resolve().parents[1] / "examples" / "designs" / "blended_pd.py"
+    design_file = tmp_path / "blended_pd.py"
+    shutil.copy(src, design_file)
+    from hqsym.designs.design import load_design
+
+    design = load_design(design_file)
+    gen = tmp_path / "gen"
+    assert main(["generate", "--design", str(design_file), "--out", str(gen), "--no-verify",
+                 "-q"]) == 0  # fmt: skip
+    run = dict(precisions=["float32"], entries=["params_valid", "set_logic"], misra=False,
+               folder=gen, skip_adapter=True)  # fmt: skip
+    before = prove.prove(design, **run)  # type: ignore[arg-type]
+    assert before.passed and any(t.startswith("coverage floors: none recorded")
+                                 for t in before.not_proven)  # fmt: skip
+    recorded = prove.prove(design, record=True, **run)  # type: ignore[arg-type]
+    floors = tmp_path / "blended_pd.prove-floors.json"
+    assert recorded.passed and recorded.recorded_to == str(floors) and floors.is_file()
+    data = json.loads(floors.read_text())
+    assert data["coverage"] == {f"{e.entry}/{e.precision}": round(e.coverage, 1)
+                                for e in recorded.entries}  # fmt: skip
+    after = prove.prove(design, **run)  # type: ignore[arg-type]
+    assert after.passed and str(floors) in after.floors
+    assert not any(t.startswith("coverage floors") for t in after.not_proven)
+    data["coverage"]["set_logic/float32"] += 5.0  # a drop of 5 points against the record
+    floors.write_text(json.dumps(data))
+    low = prove.prove(design, **run)  # type: ignore[arg-type]
+    assert not low.passed and [f.text.split(":")[0] for f in low.gate] == ["set_logic/float32"]
+    data["design"] = "0" * 64  # another version of the design
+    floors.write_text(json.dumps(data))
+    other = prove.prove(design, **run)  # type: ignore[arg-type]
+    assert any("another version of the design" in t for t in other.not_proven)
+    floors.write_text("{not json")
+    with pytest.raises(prove.ProveError, match="not a floors file"):
+        prove.prove(design, **run)  # type: ignore[arg-type]
