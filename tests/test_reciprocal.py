@@ -29,10 +29,10 @@ import numpy as np
 import pytest
 
 from hqsym import codegen
-from hqsym.symbolic.ir import IR, Const, Input, Op, op_counts
 from hqsym.codegen.passes.reciprocal import share_reciprocals
 from hqsym.designs.design import default_design
 from hqsym.symbolic.controller import build_controller
+from hqsym.symbolic.ir import IR, Const, Input, Op, op_counts
 from tests.conftest import edge_law_inputs, random_law_inputs
 from tests.helpers import compile_shared, run_law
 
