@@ -204,3 +204,14 @@ def test_required_flags_are_one_list() -> None:
             "hqsym_design.cmake").read_text()  # fmt: skip
     m = re.search(r"set\(HQSYM_REQUIRED_FLAGS ([^)]*)\)", text)
     assert m is not None and tuple(m.group(1).split()) == REQUIRED_CFLAGS
+
+
+def test_a_switch_is_set_in_the_module_that_reads_it() -> None:
+    """hqsym.codegen only re-exports its stages' names; a switch is read in its own module, so
+    assigning the package's copy (which would change nothing) is refused, naming that module."""
+    assert set(codegen.__all__) <= set(vars(codegen))
+    for name, home in (("SCHEDULE", codegen.functions), ("SHARE_RECIPROCALS", codegen.functions),
+                       ("TEMPLATES", codegen.runtime_files)):  # fmt: skip
+        assert getattr(codegen, name) == getattr(home, name)
+        with pytest.raises(AttributeError, match=rf"set {home.__name__}\.{name}$"):
+            setattr(codegen, name, getattr(home, name))

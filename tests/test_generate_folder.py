@@ -83,7 +83,7 @@ def test_generate_holds_the_lock_for_the_whole_write(tmp_path: Path, monkeypatch
         seen.append(_try_lock(out))
         write(path, data)
 
-    monkeypatch.setattr(codegen, "_write_atomic", probing)
+    monkeypatch.setattr(codegen.files, "_write_atomic", probing)
     unlink = Path.unlink
 
     def probing_unlink(self: Path, missing_ok: bool = False) -> None:

@@ -342,7 +342,7 @@ def lib_of(build_dir: Path, key: str, name: str, kind: str) -> Any:
 
 def float32_ir(name: str, F: ca.Function) -> IR:
     """The float32 IR the committed file computes: lowered, and with hqsym's tanh in every
-    function but the parameter rules (hqsym.codegen._uses_hq_tanh)."""
+    function but the parameter rules (hqsym.codegen.functions._uses_hq_tanh)."""
     ir = lower_float32(from_function(F))
     return ir if name == "params_valid" else inline_tanh(ir)
 

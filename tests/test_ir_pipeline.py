@@ -62,9 +62,9 @@ def folders(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, P
     with tarfile.open(fileobj=io.BytesIO(ARCHIVE.read_bytes()), mode="r:xz") as tar:
         tar.extractall(root / "old", filter="data")
     out = {}
-    saved = codegen.SHARE_RECIPROCALS
+    saved = codegen.functions.SHARE_RECIPROCALS
     try:
-        codegen.SHARE_RECIPROCALS = False
+        codegen.functions.SHARE_RECIPROCALS = False
         for key in DESIGNS:
             new = root / "new" / key
             new.mkdir(parents=True)
@@ -73,7 +73,7 @@ def folders(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, P
                     (new / f.name).write_text(f.text)
             out[key] = (root / "old" / key, new)
     finally:
-        codegen.SHARE_RECIPROCALS = saved
+        codegen.functions.SHARE_RECIPROCALS = saved
     return out
 
 

@@ -48,12 +48,12 @@ TANH_ULPS = 1.03
 def _flat_ir(real: str, reciprocals: bool) -> IR:
     d = default_design()
     fs = codegen.function_specs(d)[0]
-    saved = codegen.SHARE_RECIPROCALS
+    saved = codegen.functions.SHARE_RECIPROCALS
     try:
-        codegen.SHARE_RECIPROCALS = reciprocals
+        codegen.functions.SHARE_RECIPROCALS = reciprocals
         return codegen.body_ir(fs.name, codegen.function_ir(fs.build(d)), real, flat=True)
     finally:
-        codegen.SHARE_RECIPROCALS = saved
+        codegen.functions.SHARE_RECIPROCALS = saved
 
 
 def _law_source(real: str, reciprocals: bool) -> str:
@@ -61,13 +61,13 @@ def _law_source(real: str, reciprocals: bool) -> str:
     fs = codegen.function_specs(d)[0]
     ir = codegen.function_ir(fs.build(d))
     sfx = "_f32" if real == "float" else ""
-    saved = codegen.SHARE_RECIPROCALS
+    saved = codegen.functions.SHARE_RECIPROCALS
     try:
-        codegen.SHARE_RECIPROCALS = reciprocals
+        codegen.functions.SHARE_RECIPROCALS = reciprocals
         stamp = codegen._stamp(fs, codegen._context(d, None), real, ir)
         return codegen._c_source(fs, ir, real, sfx, stamp, "hqsym").text
     finally:
-        codegen.SHARE_RECIPROCALS = saved
+        codegen.functions.SHARE_RECIPROCALS = saved
 
 
 @pytest.fixture(scope="module")
@@ -138,12 +138,12 @@ def test_the_pass_shares_the_flat_laws_divisions_only() -> None:
         assert "4 division(s) by a power of two" in after.notes[-2], after.notes
         for fs in codegen.function_specs(d):
             ir = codegen.function_ir(fs.build(d))
-            saved = codegen.SHARE_RECIPROCALS
+            saved = codegen.functions.SHARE_RECIPROCALS
             try:
-                codegen.SHARE_RECIPROCALS = False
+                codegen.functions.SHARE_RECIPROCALS = False
                 off = codegen.body_ir(fs.name, ir, real, flat=False)
             finally:
-                codegen.SHARE_RECIPROCALS = saved
+                codegen.functions.SHARE_RECIPROCALS = saved
             assert codegen.body_ir(fs.name, ir, real, flat=False) == off, (fs.name, real)
 
 
@@ -243,3 +243,16 @@ def test_committed_law_has_the_pass() -> None:
         table = text[: text.index("_flat_body(")]
         assert flat.count(one) >= 4, sfx
         assert table.count("/") - table.count("/*") - table.count("*/") >= 33, sfx
+
+
+def test_the_header_says_whether_the_flat_law_shares_reciprocals(monkeypatch) -> None:
+    """The flat law's declaration names the shared reciprocals exactly when the pass is on:
+    hqsym.codegen.headers reads hqsym.codegen.functions' switch at each rendering."""
+    note = "dividing by shared reciprocals"
+
+    def header() -> str:
+        return next(f.text for f in codegen.render() if f.name == "hqsym_generated.h")
+
+    assert note in header()
+    monkeypatch.setattr(codegen.functions, "SHARE_RECIPROCALS", False)
+    assert note not in header()

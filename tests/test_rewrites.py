@@ -212,28 +212,34 @@ def test_scheduled_bodies_are_the_same_operations() -> None:
 
 
 def _compiled_law(tmp: Path, real: str, schedule: bool, reciprocals: bool = True) -> object:
-    """The paper's law file compiled, with or without the schedule and the flat law's shared
-    reciprocals (hqsym.codegen.passes.reciprocal)."""
+    """The paper's law file compiled (:func:`_law_source`)."""
     import shutil
-
-    from hqsym import codegen
-    from hqsym.designs.design import default_design
 
     if (shutil.which("cc") or shutil.which("gcc")) is None:
         pytest.skip("no C compiler")
+    src = _law_source(real, schedule, reciprocals)
+    return compile_shared(tmp, f"law_{real}_{int(schedule)}_{int(reciprocals)}", src)
+
+
+def _law_source(real: str, schedule: bool, reciprocals: bool = True) -> str:
+    """The paper's law file, with or without the schedule and the flat law's shared reciprocals
+    (hqsym.codegen.passes.reciprocal): the switches of hqsym.codegen.functions, which reads
+    them."""
+    from hqsym import codegen
+    from hqsym.designs.design import default_design
+
     d = default_design()
     fs = codegen.function_specs(d)[0]
     ir = codegen.function_ir(fs.build(d))
     ctx = codegen._context(d, None)
     sfx = "_f32" if real == "float" else ""
-    saved = codegen.SCHEDULE, codegen.SHARE_RECIPROCALS
+    saved = codegen.functions.SCHEDULE, codegen.functions.SHARE_RECIPROCALS
     try:
-        codegen.SCHEDULE, codegen.SHARE_RECIPROCALS = schedule, reciprocals
+        codegen.functions.SCHEDULE, codegen.functions.SHARE_RECIPROCALS = schedule, reciprocals
         stamp = codegen._stamp(fs, ctx, real, ir)
-        src = codegen._c_source(fs, ir, real, sfx, stamp, "hqsym").text
+        return codegen._c_source(fs, ir, real, sfx, stamp, "hqsym").text
     finally:
-        codegen.SCHEDULE, codegen.SHARE_RECIPROCALS = saved
-    return compile_shared(tmp, f"law_{real}_{int(schedule)}_{int(reciprocals)}", src)
+        codegen.functions.SCHEDULE, codegen.functions.SHARE_RECIPROCALS = saved
 
 
 @pytest.mark.parametrize("real", ["double", "float"])
@@ -241,6 +247,7 @@ def test_scheduled_law_is_bit_identical(tmp_path: Path, rng: np.random.Generator
                                         params: Params, real: str) -> None:  # fmt: skip
     """The law compiled from the scheduled body equals the one compiled in CasADi's order, bit
     for bit, through both entries (the same IEEE operations on the same operands)."""
+    assert _law_source(real, False) != _law_source(real, True)  # the switch does reorder
     refs, meas, states = _inside(rng, params, 300)
     rows = (refs, meas, states, np.tile(params.to_vector(), (len(refs), 1)))
     libs = {s: _compiled_law(tmp_path, real, s) for s in (False, True)}

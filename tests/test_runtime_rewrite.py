@@ -107,17 +107,17 @@ BOUNDS = (
 
 def _render(template: Path, out_dir: Path) -> Path:
     """``template`` rendered with the paper's design as ``hqsym generate`` renders runtime.c."""
-    saved = codegen.TEMPLATES
+    saved = codegen.runtime_files.TEMPLATES
     stage = out_dir / "templates"
     stage.mkdir(parents=True, exist_ok=True)
     shutil.copy(template, stage / "runtime.c")
     shutil.copy(saved / "runtime.h", stage / "runtime.h")
     try:
-        codegen.TEMPLATES = stage
+        codegen.runtime_files.TEMPLATES = stage
         d = default_design()
         files = codegen._runtime_files(codegen._context(d, GEN))
     finally:
-        codegen.TEMPLATES = saved
+        codegen.runtime_files.TEMPLATES = saved
     path = out_dir / "hqsym_runtime.c"
     path.write_text(next(f.text for f in files if f.name == "hqsym_runtime.c"))
     return path
@@ -212,9 +212,11 @@ def test_leaner_runtime_is_the_runtime_it_replaced(tmp_path: Path, variant: str)
     cases = np.vstack([_cases(s) for s in range(8)])
     data = tmp_path / "cases.bin"
     data.write_bytes(cases.astype("<f8").tobytes())
-    dumps = {}
-    for name, template in (("before", OLD), ("now", codegen.TEMPLATES / "runtime.c")):
+    dumps, rendered = {}, {}
+    current = codegen.runtime_files.TEMPLATES / "runtime.c"
+    for name, template in (("before", OLD), ("now", current)):
         rt = _render(template, tmp_path / name)
+        rendered[name] = rt.read_text()
         exe = tmp_path / f"run_{name}"
         assert CC is not None
         proc = subprocess.run([CC, *FLAGS, *define, f"-I{GEN}", str(harness), str(rt),
@@ -224,6 +226,7 @@ def test_leaner_runtime_is_the_runtime_it_replaced(tmp_path: Path, variant: str)
         assert proc.returncode == 0, proc.stderr
         run = subprocess.run([str(exe), str(data)], capture_output=True, check=True, timeout=300)
         dumps[name] = run.stdout
+    assert rendered["before"] != rendered["now"]  # each rendered from its own template
     before, now = dumps["before"], dumps["now"]
     assert len(before) == len(now) and len(before) % len(cases) == 0
     size = len(before) // len(cases)

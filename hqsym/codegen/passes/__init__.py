@@ -47,7 +47,7 @@ def lower_float32(ir: IR) -> IR:
 def inline_tanh(ir: IR) -> IR:
     """``ir`` with every ``tanh`` computed by ``hq_tanh`` (within 1 ulp of the correctly rounded
     value, not libm's bit for bit; the generated files use it in every function but the
-    parameter rules: ``hqsym.codegen._uses_hq_tanh``)."""
+    parameter rules: ``hqsym.codegen.functions._uses_hq_tanh``)."""
     out = ir.copy()
     n = 0
     for k, v in enumerate(out.values):
