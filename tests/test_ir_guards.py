@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import re
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -711,3 +712,61 @@ def test_generated_approach_entries_return_the_singular_result(
         if real == "double" and not flat and name != "jump_test":
             ref = _casadi(getattr(F, name), rows[regular])
             assert out[regular].tobytes() == ref.tobytes(), entry
+
+
+def _unwrapped(comment: str) -> str:
+    """A generated C block comment's text, its wrapped lines joined again."""
+    return " ".join(ln.strip().lstrip("*").strip() for ln in comment.splitlines()[1:-1])
+
+
+@pytest.mark.parametrize("key", DESIGNS)
+def test_jump_test_stamp_names_its_own_guards(key: str) -> None:
+    """The jump test's stamp and its declaration in the header say where its guards return: one
+    test per guard of the C, in its order and with its threshold (approach_pd's margin d before
+    |mu| and u2 = 2 (1 + c)), with the design's macros; the law's singular helper names the
+    design's status."""
+    d = _design(key)
+    up = d.prefix.upper()
+    files = {f.name: f.text for f in render(d)}
+    tests = f"|mu| <= {up}_MU_MIN, or 2 (1 + c) <= 0.0001"
+    thresholds = [MU_MIN, U2_MIN]
+    if key == "approach_pd":
+        tests = f"|d| <= 0.0001 for a denominator d of the design's law, |mu| <= {up}_MU_MIN, " \
+                "or 2 (1 + c) <= 0.0001"  # fmt: skip
+        thresholds = [DEFAULT_THRESHOLD, *thresholds]
+    said = f"On the singular set, where update rejects the step ({tests}), it returns 1 with"
+    for sfx in ("", "_f32"):
+        text = files[f"{d.prefix}_jump_test{sfx}.c"]
+        stamp, body = text.split("*/", 1)
+        assert said in _unwrapped(stamp + "*/"), _unwrapped(stamp + "*/")
+        assert "HQSYM" not in stamp or up == "HQSYM"
+        guards = re.findall(r"if \(!\(\w+ > ([0-9.e+-]+)f?\)\) \{ /\* .*: the singular set", body)
+        assert [float(t) for t in guards] == thresholds
+        assert body.count("return 1;") == len(thresholds)
+        header = files[f"{d.prefix}_generated{sfx}.h"]
+        decl = next(c for c in re.findall(r"/\*.*?\*/", header, re.S) if "_jump_test" in c)
+        assert said in _unwrapped(decl)
+        law = files[f"{d.prefix}_control_law{sfx}.c"]
+        assert f"with {up}_ERR_SINGULAR (1 + c = 0)" in law
+
+
+def test_singular_set_names_every_kind_of_guard() -> None:
+    """singular_set on a made-up plan: several denominators are numbered (signed or not), the
+    operand of a square root is x, |mu| and u2 by their names, in the plan's order."""
+    from hqsym.codegen.functions import singular_set
+    from hqsym.codegen.passes.guards import GuardPlan, Kind
+
+    def guard(value: int, kind: Kind, threshold: float, signed: bool = False) -> Guard:
+        return Guard(value, kind, threshold, signed, (), Interval(-1.0, 1.0), None, ())
+
+    guards = (guard(3, "div", 1e-4, True), guard(5, "div", MU_MIN), guard(7, "sqrt", 0.0),
+              guard(9, "div", 0.5), guard(11, "div", U2_MIN))  # fmt: skip
+    plan = GuardPlan(guards, frozenset(), (), 11, 5)
+    assert singular_set(plan, "my") == (
+        "|d1| <= 0.0001 for a denominator d1 of the design's law, |mu| <= MY_MU_MIN, x < 0 for "
+        "the operand x of a square root, d2 <= 0.5 for a denominator d2 of the design's law, or "
+        "2 (1 + c) <= 0.0001"
+    )
+    assert singular_set(GuardPlan((), frozenset(), (), None), "my") == ""
+    only_mu = GuardPlan(guards[1:2], frozenset(), (), None, 5)
+    assert singular_set(only_mu, "my") == "|mu| <= MY_MU_MIN"

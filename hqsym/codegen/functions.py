@@ -8,7 +8,8 @@ and hash that IR), its guards on the singular set are derived from the graph
 the guards, float32, hqsym's inline tanh where :func:`_uses_hq_tanh` says, the flat law's shared
 reciprocals, the schedule; :data:`SCHEDULE` and :data:`SHARE_RECIPROCALS` switch the last two, and
 are read here, at each call) printed by :mod:`hqsym.codegen.emit_c` into the function's ``.c``
-file (:func:`_c_source`).
+file (:func:`_c_source`). The jump test's summary says where its guards return
+(:func:`singular_set`), so a user design's stamp names its own guards.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from __future__ import annotations
 import hashlib
 import re
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +26,7 @@ import casadi as ca
 from hqsym.codegen.emit_c import Convention, emit_function, literal
 from hqsym.codegen.intervals import design_boxes
 from hqsym.codegen.passes import inline_tanh, lower_float32
-from hqsym.codegen.passes.guards import MU_MIN, U2_MIN, GuardPlan, apply_guards, plan_guards
+from hqsym.codegen.passes.guards import MU_MIN, GuardPlan, apply_guards, plan_guards
 from hqsym.codegen.passes.reciprocal import share_reciprocals
 from hqsym.codegen.passes.schedule import schedule
 from hqsym.codegen.tanh import TANH_NAME, tanh_source
@@ -81,8 +82,12 @@ def _scalar(name: str, unit: str) -> tuple[str, Layout]:
     return name, ((name, 1, unit),)
 
 
-def function_specs(design: Design | None = None) -> tuple[FunctionSpec, ...]:
-    """The generated functions of ``design``, in file order (names without the prefix)."""
+def function_specs(
+    design: Design | None = None, guards: Mapping[str, GuardPlan] | None = None
+) -> tuple[FunctionSpec, ...]:
+    """The generated functions of ``design``, in file order (names without the prefix).
+    ``guards`` (:func:`guard_plans`) names the jump test's guards in its summary
+    (:func:`singular_set`); without them the summary says only that it has guards."""
     d = as_design(design)
     params = ("params", _params_layout(d))
     ctl_in = (("ref", REF_LAYOUT), ("meas", MEAS_LAYOUT), ("state", STATE_LAYOUT), params)
@@ -101,10 +106,7 @@ def function_specs(design: Design | None = None) -> tuple[FunctionSpec, ...]:
         ),
         FunctionSpec(
             "jump_test",
-            "the jump test (10b)/(10d): h eta1 and jump = (h eta1 <= -delta). On the singular "
-            f"set, where update rejects the step (|mu| <= HQSYM_MU_MIN, or 2 (1 + c) <= "
-            f"{float(U2_MIN):g}), "
-            "it returns 1 with h_eta1 = 0 and jump = 0 (no jump); else 0.",
+            _jump_test_summary(None if guards is None else guards.get("jump_test"), d.prefix),
             lambda x: x.functions().jump_test,
             ctl_in,
             (_scalar("h_eta1", "-"), _scalar("jump", "-")),
@@ -215,9 +217,50 @@ def body_ir(name: str, ir: IR, real: str, flat: bool, guards: GuardPlan | None =
     return schedule(ir) if SCHEDULE else ir
 
 
+def singular_set(plan: GuardPlan, prefix: str) -> str:
+    """Where the guards of ``plan`` return (all of them, as in the jump test), in the IR's order,
+    as the stamps write it ('' for none): ``|mu| <= <PREFIX>_MU_MIN`` for ``|mu|``, ``2 (1 + c)
+    <= t`` for ``u2 = |u_t/|mu||^2``, and any other guard by its test on the value: ``|d| <= t``
+    for a denominator ``d`` (``d <= t`` when it cannot be negative), ``x < 0`` for the operand
+    ``x`` of a square root (``d1``, ``d2``, ... when there are several)."""
+    others = {"div": [g.value for g in plan.guards if g.kind == "div"
+                      and g.value not in (plan.mu_norm, plan.u2)],
+              "sqrt": [g.value for g in plan.guards if g.kind == "sqrt"]}  # fmt: skip
+    tests = []
+    for g in plan.guards:
+        if g.value == plan.mu_norm and g.kind == "div":
+            bound = f"{prefix.upper()}_MU_MIN" if g.threshold == MU_MIN else f"{g.threshold:g}"
+            tests.append(f"|mu| <= {bound}")
+        elif g.value == plan.u2 and g.kind == "div":
+            tests.append(f"2 (1 + c) <= {g.threshold:g}")
+        else:
+            same = others[g.kind]
+            n = ("d" if g.kind == "div" else "x") + (str(same.index(g.value) + 1)
+                                                      if len(same) > 1 else "")  # fmt: skip
+            if g.kind == "sqrt":
+                tests.append(f"{n} < 0 for the operand {n} of a square root")
+            else:
+                test = f"|{n}| <= {g.threshold:g}" if g.signed else f"{n} <= {g.threshold:g}"
+                tests.append(f"{test} for a denominator {n} of the design's law")
+    return ", or ".join(tests) if len(tests) <= 2 else ", ".join(tests[:-1]) + ", or " + tests[-1]
+
+
+def _jump_test_summary(plan: GuardPlan | None, prefix: str) -> str:
+    """The jump test's summary: what it computes and where its guards return
+    (:func:`singular_set`; ``plan`` ``None``: not known yet)."""
+    text = "the jump test (10b)/(10d): h eta1 and jump = (h eta1 <= -delta)."
+    if plan is None:
+        where = "the singular set of its guards, where update rejects the step,"
+    elif not plan.guards:
+        return text + " It has no guard: it returns 0."
+    else:
+        where = f"the singular set, where update rejects the step ({singular_set(plan, prefix)}),"
+    return f"{text} On {where} it returns 1 with h_eta1 = 0 and jump = 0 (no jump); else 0."
+
+
 _SINGULAR_HELPER = (
     "/* the singular set (docs/runtime.md): every output 0, so that update's law_guards "
-    "rejects\n * with HQSYM_ERR_SINGULAR (1 + c = 0) */\n"
+    "rejects\n * with {up}_ERR_SINGULAR (1 + c = 0) */\n"
     "static int hq_singular({real}* out) {{\n  int i;\n"
     "  for (i = 0; i < {n_out}; ++i) {{\n    out[i] = {zero};\n  }}\n  return 1;\n}}\n"
 )
@@ -251,7 +294,7 @@ def _c_source(fs: FunctionSpec, ir: IR, real: str, suffix: str, stamp: str,
         bodies.append(flat)
         if any(isinstance(v, Op) and v.op in EARLY_RETURN_OPS for v in flat.values):
             n_out = sum(sp.nnz for sp in flat.output_sparsity)
-            parts.append(_SINGULAR_HELPER.format(real=real, n_out=n_out,
+            parts.append(_SINGULAR_HELPER.format(real=real, n_out=n_out, up=prefix.upper(),
                                                  zero=literal(0.0, flat.real)))  # fmt: skip
         parts.append(emit_function(flat, f"{sym}_flat_body", Convention(names), misra=False,
                                    singular=["return hq_singular(out);"],

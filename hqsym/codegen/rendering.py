@@ -56,8 +56,9 @@ def render(
         from hqsym.codegen.crazyflie import render_crazyflie
 
         render_crazyflie(d, "", rename)  # raises CrazyflieError with the reason
-    built = [(fs, function_ir(fs.build(d))) for fs in function_specs(d)]
-    plans = guard_plans(d, {fs.name: ir for fs, ir in built})
+    irs = {fs.name: function_ir(fs.build(d)) for fs in function_specs(d)}
+    plans = guard_plans(d, irs)
+    built = [(fs, irs[fs.name]) for fs in function_specs(d, plans)]  # summaries with the guards
     p = d.prefix
     files = [GeneratedFile(f"{p}_layout.h", _layout_header(ctx))]
     for precision in d.precisions:

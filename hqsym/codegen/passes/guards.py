@@ -379,12 +379,14 @@ class GuardPlan:
     values of those the function's guard outputs report (``mu_norm``, ``one_plus_c``: the
     runtime's rules on them reject the singular set themselves); ``clamps``: the values of the
     components of ``ut = u_t/|mu|`` (each within ``[-2, 2]``), clamped at :data:`UT_BOUND` in an
-    entry that guards ``u2 = |ut|^2``."""
+    entry that guards ``u2 = |ut|^2``; ``u2`` and ``mu_norm``: the values of ``u2`` and ``|mu|``
+    in the function (``None`` where it has none), which name those guards in the stamps."""
 
     guards: tuple[Guard, ...]
     reported: frozenset[int]
     clamps: tuple[int, ...]
     u2: int | None
+    mu_norm: int | None = None
 
     def entry(self, evaluation: bool) -> tuple[tuple[Guard, ...], tuple[int, ...]]:
         """The guards and clamps of one entry: an evaluation entry (``evaluation``: the
@@ -426,9 +428,10 @@ def plan_guards(irs: Mapping[str, IR], quantities: IR, boxes: Sequence[Sequence[
         def values_of(quantity: str, first: dict[int, int] = first) -> list[int]:
             return [first[key] for key in named.get(quantity, []) if key in first]
 
-        u2 = values_of("u2")
+        u2, mu = values_of("u2"), values_of("mu_norm")
         reports = all(n in ir.output_names for n in guard_outputs)
-        reported = {g.value for g in guards if g.value in {*values_of("mu_norm"), *u2}}
+        reported = {g.value for g in guards if g.value in {*mu, *u2}}
         plans[name] = GuardPlan(tuple(guards), frozenset(reported if reports else ()),
-                                tuple(values_of("ut")), u2[0] if u2 else None)  # fmt: skip
+                                tuple(values_of("ut")), u2[0] if u2 else None,
+                                mu[0] if mu else None)  # fmt: skip
     return plans
