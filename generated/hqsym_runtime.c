@@ -103,6 +103,16 @@ static HQ_INLINE int bounded3(real *dst, const real *x, bits_t b2) {
     return (abs_bits(x[0]) <= b2) && (abs_bits(x[1]) <= b2) && (abs_bits(x[2]) <= b2);
 }
 
+/* |q| within HQSYM_QUAT_NORM_TOL of 1 <=> HQ_QUAT_LO <= |q| <= HQ_QUAT_HI: the smallest and
+ * largest `real` in [1 - tol, 1 + tol], tol = (real)HQSYM_QUAT_NORM_TOL (generated) */
+#ifdef HQSYM_FLOAT32
+#define HQ_QUAT_LO 0.90000004f
+#define HQ_QUAT_HI 1.0999999f
+#else
+#define HQ_QUAT_LO 0.9
+#define HQ_QUAT_HI 1.0999999999999999
+#endif
+
 /* finite sum of squares: NaN or Inf in q makes it NaN or Inf (a square is never -Inf) */
 static HQ_INLINE real norm2_4(const real *q) {
     return (q[0] * q[0]) + (q[1] * q[1]) + (q[2] * q[2]) + (q[3] * q[3]);
@@ -118,12 +128,14 @@ static HQ_INLINE int unit_quaternion(const real *q, real *out) {
         return 0;
     }
     n = HQ_SQRT(n2);
-    if (!(HQ_FABS(n - HQ_R(1.0)) <= (real)HQSYM_QUAT_NORM_TOL)) {
+    /* |n - 1| <= tol as two compares, so an analyser narrows n (1 / n below cannot overflow).
+     * Equal to the fabs form for every n: n - 1 is exact for n in [0.5, 2] (Sterbenz), where
+     * the bounds are the smallest real >= 1 - tol and the largest <= 1 + tol (computed exactly
+     * by the generator, tol as the real it is compared as); outside, both reject; NaN fails
+     * both compares */
+    if (!((n >= HQ_QUAT_LO) && (n <= HQ_QUAT_HI))) {
         return 0;
     }
-    /* n - 1 is exact here (Sterbenz), so 1 - tol <= n <= 1 + tol: stated for an analyser, which
-     * does not narrow n through fabs (1 / n below cannot overflow) */
-    /*@ admit HQ_R(1.0) - (real)HQSYM_QUAT_NORM_TOL <= n <= HQ_R(1.0) + (real)HQSYM_QUAT_NORM_TOL; */
     inv = HQ_R(1.0) / n;
     out[0] = q[0] * inv; /* unrolled: compilers at -O2 keep this loop */
     out[1] = q[1] * inv;

@@ -217,12 +217,13 @@ def test_the_generators_admits_are_hypotheses_and_no_other(tmp_path: Path) -> No
 
 def test_the_generated_law_states_only_its_documented_admits() -> None:
     """The admits in the generated C are hq_tanh's three (docs/runtime.md, lever T), in every
-    file that holds hq_tanh, unit_quaternion's one in the runtime (lever Q), and no other."""
+    file that holds hq_tanh, and no other: the runtime states none (its unit-norm test is two
+    compares with exact bounds, tests/test_quat_band.py)."""
     for path in sorted(design_dir().glob("*.c")):
         text = path.read_text()
         admits = re.findall(r"/\*@ admit ([^;]*); \*/", text)
         if path.name == "hqsym_runtime.c":
-            assert len(admits) == 1 and "HQSYM_QUAT_NORM_TOL" in admits[0], admits
+            assert admits == [] and "HQ_QUAT_LO" in text, admits
         elif "static inline" in text and "hq_tanh(" in text:
             assert len(admits) == 3, path.name
         else:

@@ -12,6 +12,8 @@ import re
 import textwrap
 from pathlib import Path
 
+from hqsym.codegen.emit_c import literal
+from hqsym.codegen.exact import unit_band
 from hqsym.codegen.functions import VARIANTS
 from hqsym.codegen.stamps import GeneratedFile, _comment, _Context
 from hqsym.symbolic.params import PARAM_DOCS
@@ -68,6 +70,7 @@ def _runtime_files(ctx: _Context) -> list[GeneratedFile]:
     header = header.replace("@PRECISION_DEFINES@", defines)
     source = (TEMPLATES / "runtime.c").read_text(encoding="utf-8")
     source = source.replace("@PARAM_DEFAULTS@", assigns).replace("@LAW_PARAMS_COPY@", copy)
+    source = source.replace("@QUAT_BOUNDS@", _quat_bounds())
     leftover = re.findall(r"@[A-Z_]+@", header + source)
     if leftover:
         raise RuntimeError(f"runtime template markers left unfilled: {leftover}")
@@ -76,6 +79,24 @@ def _runtime_files(ctx: _Context) -> list[GeneratedFile]:
         GeneratedFile(f"{p}_runtime.h", stamp + rename(header, p)),
         GeneratedFile(f"{p}_runtime.c", stamp + rename(source, p)),
     ]
+
+
+def _quat_bounds() -> str:
+    """``HQ_QUAT_LO`` / ``HQ_QUAT_HI`` for each precision: :func:`hqsym.codegen.exact.unit_band`
+    of ``QUAT_NORM_TOL``, as literals that read back exactly."""
+    from hqsym.symbolic.params import QUAT_NORM_TOL
+
+    lo32, hi32 = unit_band(QUAT_NORM_TOL, "float")
+    lo, hi = unit_band(QUAT_NORM_TOL, "double")
+    return "\n".join([
+        "#ifdef HQSYM_FLOAT32",
+        f"#define HQ_QUAT_LO {literal(lo32, 'float')}",
+        f"#define HQ_QUAT_HI {literal(hi32, 'float')}",
+        "#else",
+        f"#define HQ_QUAT_LO {literal(lo, 'double')}",
+        f"#define HQ_QUAT_HI {literal(hi, 'double')}",
+        "#endif",
+    ])  # fmt: skip
 
 
 def _cmake_manifest(ctx: _Context, names: list[str]) -> str:

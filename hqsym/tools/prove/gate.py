@@ -7,8 +7,8 @@ must be analysed, and how much coverage each entry must keep.
   form: an assertion, ``admit requires``, ``admit lemma``, ...; ``axiom``; ``assume``) is accepted
   only when its text, whitespace normalised and the design's prefix mapped back to ``hqsym``,
   hashes (sha256) to a value of :data:`hqsym.tools.prove.record.ADMITS`. That table is written
-  by code (:func:`generator_admits`, from ``hq_tanh``'s source in :mod:`hqsym.codegen.tanh` and
-  the runtime template's ``unit_quaternion``; ``hqsym prove --record``), never by hand, and
+  by code (:func:`generator_admits`, from ``hq_tanh``'s source in :mod:`hqsym.codegen.tanh`;
+  ``hqsym prove --record``), never by hand, and
   ``tests/test_prove_gate.py`` checks it is the generator's current text.
 * **Scope** (:func:`public_functions`, :func:`judge_scope`): every externally visible function
   (a global text symbol of the object the C compiler builds) of the generated C, the runtime and
@@ -106,8 +106,9 @@ def scan_hypotheses(text: str) -> list[tuple[int, str]]:
 def generator_admits() -> dict[str, str]:
     """``{sha256: id}`` of every admit the code generator writes, computed from its sources now:
     ``hq_tanh``'s three per precision (:func:`hqsym.codegen.tanh.tanh_source`; ids
-    ``tanh-small``, ``tanh-large``, ``tanh-cell`` with ``-double`` or ``-float32``) and the
-    runtime template's ``unit_quaternion`` (``unit-quaternion``). What ``hqsym prove --record``
+    ``tanh-small``, ``tanh-large``, ``tanh-cell`` with ``-double`` or ``-float32``); the runtime
+    template states none (its former ``unit-quaternion``: the unit-norm test is now two compares
+    with exact bounds, :mod:`hqsym.codegen.exact`). What ``hqsym prove --record``
     writes into :data:`hqsym.tools.prove.record.ADMITS`."""
     from hqsym.codegen.tanh import tanh_source
 
@@ -120,9 +121,8 @@ def generator_admits() -> dict[str, str]:
             out[digest(text)] = f"tanh-{name}-{tag}"
     template = Path(__file__).resolve().parents[2] / "codegen" / "templates" / "runtime.c"
     found = scan_hypotheses(template.read_text(encoding="utf-8"))
-    if len(found) != 1:
-        raise AssertionError(f"{template}: {len(found)} admits, expected 1 (unit_quaternion)")
-    out[digest(found[0][1])] = "unit-quaternion"
+    if found:  # its unit-norm test is two compares with exact bounds: EVA needs no hypothesis
+        raise AssertionError(f"{template}: {len(found)} admits, expected none")
     return out
 
 
