@@ -296,7 +296,7 @@ def _c_source(fs: FunctionSpec, ir: IR, real: str, suffix: str, stamp: str,
             n_out = sum(sp.nnz for sp in flat.output_sparsity)
             parts.append(_SINGULAR_HELPER.format(real=real, n_out=n_out, up=prefix.upper(),
                                                  zero=literal(0.0, flat.real)))  # fmt: skip
-        parts.append(emit_function(flat, f"{sym}_flat_body", Convention(names), misra=False,
+        parts.append(emit_function(flat, f"{sym}_flat_body", Convention(names),
                                    singular=["return hq_singular(out);"],
                                    storage="static ")[0])  # fmt: skip
         fsym = f"{prefix}_{fs.name}_flat{suffix}"

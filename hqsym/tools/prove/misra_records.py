@@ -115,18 +115,6 @@ DEVIATIONS: tuple[Deviation, ...] = (
         "they are the documented API (hqsym_runtime.h, the adapter's header)",
     ),
     Deviation(
-        "10.3",
-        "required",
-        ("{p}_control_law.c", "{p}_control_law_f32.c"),
-        "CasADi's graph stores comparisons and && results (exactly 0 or 1) in floating "
-        "temporaries (a16=(a17&&a16)); the value assigned is 0 or 1, which every floating "
-        "type represents exactly, so the narrowing the rule guards against cannot lose "
-        "information",
-        "the law equals the symbolic model bit for bit on the test corpus "
-        "(tests/test_law_vs_numpy.py, tests/test_codegen.py) and hqsym prove finds no "
-        "undefined behaviour in it",
-    ),
-    Deviation(
         "10.4",
         "required",
         ("{p}_crazyflie.c",),
