@@ -206,6 +206,25 @@ def test_required_flags_are_one_list() -> None:
     assert m is not None and tuple(m.group(1).split()) == REQUIRED_CFLAGS
 
 
+def test_the_crazyflie_app_builds_with_the_required_flags_in_their_order() -> None:
+    """The app's src/Kbuild gives hqsym's files the same required flags, in the same order
+    (``-fno-math-errno`` after ``-fno-fast-math``, which resets it: with it before, gcc calls
+    libm's sqrtf, for its errno, where one vsqrt.f32 does), and embedded measures with them."""
+    import re
+
+    from hqsym.runtime import REQUIRED_CFLAGS
+    from hqsym.tools.embedded import ADAPTER_FP_FLAGS
+
+    kbuild = (Path(__file__).resolve().parents[1] / "generated" / "crazyflie" / "app_hqsym" /
+              "src" / "Kbuild").read_text()  # fmt: skip
+    m = re.search(r"subdir-ccflags-y \+= ((?:[^\n]*\\\n)*[^\n]*)", kbuild)
+    assert m is not None
+    flags = tuple(f for f in m.group(1).replace("\\\n", " ").split() if f != "\\")
+    assert flags[-len(REQUIRED_CFLAGS) :] == REQUIRED_CFLAGS, flags
+    assert ADAPTER_FP_FLAGS == REQUIRED_CFLAGS
+    assert REQUIRED_CFLAGS.index("-fno-math-errno") > REQUIRED_CFLAGS.index("-fno-fast-math")
+
+
 def test_a_switch_is_set_in_the_module_that_reads_it() -> None:
     """hqsym.codegen only re-exports its stages' names; a switch is read in its own module, so
     assigning the package's copy (which would change nothing) is refused, naming that module."""

@@ -43,6 +43,7 @@ from hqsym.bindings.step import (
     _real_scalar,
 )
 from hqsym.codegen import GENERATED_FUNCTIONS, RUNTIME_API, rename
+from hqsym.codegen.runtime_files import REQUIRED_CFLAGS
 from hqsym.designs.design import Design, DesignError, default_design
 from hqsym.designs.vehicle import Vehicle
 from hqsym.symbolic.controller import DIAGNOSTIC_OUTPUTS
@@ -74,9 +75,6 @@ Variant = Literal["double", "float32"]
 GENERATED_NAMES = tuple(f"hqsym_{n}" for n in GENERATED_FUNCTIONS)
 """The paper design's generated entry points (a design's are ``<prefix>_<name>``)."""
 _SUFFIX: dict[str, str] = {"double": "", "float32": "_f32"}
-REQUIRED_CFLAGS: tuple[str, ...] = ("-ffp-contract=off", "-fno-fast-math", "-fno-math-errno")
-"""The flags the runtime's promises rest on, set on every hqsym build (as on the CMake targets,
-``HQSYM_REQUIRED_FLAGS`` in ``c_runtime/cmake/hqsym_design.cmake``; a test holds them equal)."""
 COMPILE_FLAGS: tuple[str, ...] = (
     "-std=c99",
     "-O2",

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from hqsym.codegen.runtime_files import REQUIRED_CFLAGS
 from hqsym.designs.design import Design
 
 if TYPE_CHECKING:
@@ -317,7 +318,8 @@ def render_crazyflie(
                   f"    c->cf.lead_ratio = {_float_literal(ratio)};")  # fmt: skip
     values = {"PREFIX": p, "UPPER": p.upper(), "CF_DEFINES": defines, "PARAM_TABLE": table,
               "PARAM_ENTRIES": params, "LAW_DEFAULTS": law, "KW_DEFAULTS": kw_lines,
-              "LEAD_DEFAULTS": lead_lines}  # fmt: skip
+              "LEAD_DEFAULTS": lead_lines,
+              "REQUIRED_CFLAGS": " ".join(REQUIRED_CFLAGS)}  # fmt: skip
     c_files = {
         "crazyflie.h": f"crazyflie/{p}_crazyflie.h",
         "crazyflie.c": f"crazyflie/{p}_crazyflie.c",

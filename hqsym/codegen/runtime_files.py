@@ -20,6 +20,13 @@ from hqsym.symbolic.params import PARAM_DOCS
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 
+REQUIRED_CFLAGS: tuple[str, ...] = ("-ffp-contract=off", "-fno-fast-math", "-fno-math-errno")
+"""The flags the runtime's promises rest on, set on every hqsym build: the CMake targets
+(``HQSYM_REQUIRED_FLAGS`` in ``c_runtime/cmake/hqsym_design.cmake``; a test holds them equal), the
+Python bindings' builds, and the Crazyflie app's Kbuild (rendered from this tuple). The order
+matters: ``-fno-fast-math`` resets ``-fno-math-errno`` (gcc then calls libm's ``sqrtf`` for its
+errno instead of one ``vsqrt.f32``), so ``-fno-math-errno`` comes after it."""
+
 
 def rename(text: str, prefix: str) -> str:
     """C text written with hqsym's names (``hqsym_*``, ``HQSYM_*``), with ``prefix`` instead."""

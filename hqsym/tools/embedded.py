@@ -743,7 +743,7 @@ build, so not counted in Lee's flash)."""
 ADAPTER_DEFINES: tuple[str, ...] = ("-DHQSYM_FLOAT32", "-DCONFIG_CONTROLLER_OOT")
 """What the adapter's app build defines (``generated/crazyflie/app_hqsym``: the float32 runtime;
 the firmware's out-of-tree controller entry points)."""
-ADAPTER_FP_FLAGS: tuple[str, ...] = ("-ffp-contract=off", "-fno-fast-math")
+ADAPTER_FP_FLAGS: tuple[str, ...] = REQUIRED_CFLAGS
 """What the adapter's app adds to the firmware's flags for its own files (its src/Kbuild), so the
 law runs as generated."""
 OUR_WARNINGS: tuple[str, ...] = ("-Wall", "-Wextra", "-Werror")

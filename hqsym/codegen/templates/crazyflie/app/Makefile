@@ -58,8 +58,8 @@ endif
 # this folder, wherever make was started (make -C works too)
 OOT := $(THIS_DIR)
 OOT_CONFIG := $(THIS_DIR)/app-config
-# (the design's flags, -D@UPPER@_FLOAT32 and the law's -fno-fast-math -ffp-contract=off, are in
-# src/Kbuild: they apply to hqsym's files only, not to the firmware's)
+# (the design's flags, -D@UPPER@_FLOAT32 and hqsym's required flags, are in src/Kbuild: they
+# apply to hqsym's files only, not to the firmware's)
 include $(CRAZYFLIE_BASE)/tools/make/oot.mk
 
 .PHONY: build-info
