@@ -168,6 +168,12 @@ static int hqsym_jump_test_body(const double* const* arg, double* const* res) {
   a05=(a01*arg[0][14]);
   a04=(a04-a05);
   a04=(a04/a03);
+  if (a04 > 2.) { /* never active on the function's domain */
+    a04 = 2.;
+  }
+  if (a04 < -2.) {
+    a04 = -2.;
+  }
   a04=(arg[1][7]*a04);
   a05=(a02*arg[0][13]);
   a06=(a08*arg[0][12]);
@@ -177,6 +183,12 @@ static int hqsym_jump_test_body(const double* const* arg, double* const* res) {
   a06=(a01*arg[0][15]);
   a05=(a05-a06);
   a05=(a05/a03);
+  if (a05 > 2.) { /* never active on the function's domain */
+    a05 = 2.;
+  }
+  if (a05 < -2.) {
+    a05 = -2.;
+  }
   a05=(arg[1][6]*a05);
   a04=(a05+a04);
   a05=(arg[0][12]*a00);
@@ -187,6 +199,12 @@ static int hqsym_jump_test_body(const double* const* arg, double* const* res) {
   a06=(a02*arg[0][15]);
   a05=(a05-a06);
   a05=(a05/a03);
+  if (a05 > 2.) { /* never active on the function's domain */
+    a05 = 2.;
+  }
+  if (a05 < -2.) {
+    a05 = -2.;
+  }
   a05=(arg[1][8]*a05);
   a04=(a04+a05);
   a01=(arg[0][12]*a01);
@@ -197,6 +215,12 @@ static int hqsym_jump_test_body(const double* const* arg, double* const* res) {
   a00=(a00*arg[0][13]);
   a00=(a01-a00);
   a00=(a00/a03);
+  if (a00 > 2.) { /* never active on the function's domain */
+    a00 = 2.;
+  }
+  if (a00 < -2.) {
+    a00 = -2.;
+  }
   a00=(arg[1][9]*a00);
   a00=(a04+a00);
   a00=(arg[2][3]*a00);

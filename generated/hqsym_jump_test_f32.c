@@ -269,6 +269,12 @@ static int hqsym_jump_test_f32_body(const float* const* arg, float* const* res) 
   a05=(a01*arg[0][14]);
   a04=(a04-a05);
   a04=(a04/a03);
+  if (a04 > 2.f) { /* never active on the function's domain */
+    a04 = 2.f;
+  }
+  if (a04 < -2.f) {
+    a04 = -2.f;
+  }
   a04=(arg[1][7]*a04);
   a05=(a02*arg[0][13]);
   a06=(a08*arg[0][12]);
@@ -278,6 +284,12 @@ static int hqsym_jump_test_f32_body(const float* const* arg, float* const* res) 
   a06=(a01*arg[0][15]);
   a05=(a05-a06);
   a05=(a05/a03);
+  if (a05 > 2.f) { /* never active on the function's domain */
+    a05 = 2.f;
+  }
+  if (a05 < -2.f) {
+    a05 = -2.f;
+  }
   a05=(arg[1][6]*a05);
   a04=(a05+a04);
   a05=(arg[0][12]*a00);
@@ -288,6 +300,12 @@ static int hqsym_jump_test_f32_body(const float* const* arg, float* const* res) 
   a06=(a02*arg[0][15]);
   a05=(a05-a06);
   a05=(a05/a03);
+  if (a05 > 2.f) { /* never active on the function's domain */
+    a05 = 2.f;
+  }
+  if (a05 < -2.f) {
+    a05 = -2.f;
+  }
   a05=(arg[1][8]*a05);
   a04=(a04+a05);
   a01=(arg[0][12]*a01);
@@ -298,6 +316,12 @@ static int hqsym_jump_test_f32_body(const float* const* arg, float* const* res) 
   a00=(a00*arg[0][13]);
   a00=(a01-a00);
   a00=(a00/a03);
+  if (a00 > 2.f) { /* never active on the function's domain */
+    a00 = 2.f;
+  }
+  if (a00 < -2.f) {
+    a00 = -2.f;
+  }
   a00=(arg[1][9]*a00);
   a00=(a04+a00);
   a00=(arg[2][3]*a00);

@@ -104,8 +104,8 @@ def test_divisions_and_roots_per_tick(report: embedded.EmbeddedReport) -> None:
     and a division per unit quaternion in validation (2): so between law + 2 * 2 and law + 6 +
     2 * 2. The speed targets of the issue are information: met is value <= target."""
     from hqsym import codegen
-    from hqsym.symbolic.ir import op_counts
     from hqsym.designs.design import default_design
+    from hqsym.symbolic.ir import op_counts
 
     r = report
     d = default_design()

@@ -333,7 +333,7 @@ def lib_of(build_dir: Path, key: str, name: str, kind: str) -> Any:
             src = (GENERATED / f"{sym}.c").read_text()
             if kind == "committed_f32_unclamped":
                 src, n = _CLAMPS.subn("", src)
-                assert n == 4, n
+                assert n == 8, n
             harness = _harness(sym, "float", n_in, n_out, casadi=False)
             _LIBS[k] = compile_lib(build_dir, stem, {"gen.c": src, "harness.c": harness}, (),
                                    "float", n_in, n_out, include=GENERATED)  # fmt: skip
@@ -380,11 +380,12 @@ def test_ir_c_compiles_clean_and_small(build_dir: Path, key: str, name: str) -> 
 
 
 _CLAMPS = re.compile(
-    r"  if \((a\d+) > 4\.f\) \{[^\n]*\n    \1 = 4\.f;\n  \}\n"
-    r"  if \(\1 < -4\.f\) \{\n    \1 = -4\.f;\n  \}\n"
+    r"  if \((a\d+) > ([24])\.f\) \{[^\n]*\n    \1 = \2\.f;\n  \}\n"
+    r"  if \(\1 < -\2\.f\) \{\n    \1 = -\2\.f;\n  \}\n"
 )
-"""The committed jump test's clamps of u_t/|mu| to [-4, 4] (hqsym.codegen.UT_BOUND: never active
-on unit quaternions; hqsym.codegen.passes.guards, which the plain IR here has not had)."""
+"""The committed jump test's clamps of u_t/|mu| to [-4, 4] (hqsym.codegen.UT_BOUND) and of q0 to
+[-2, 2] (hqsym.codegen.Q0_BOUND), never active on unit quaternions
+(hqsym.codegen.passes.guards, which the plain IR here has not had)."""
 
 
 @pytest.mark.parametrize("name", [n for n, _ in functions("paper")])
@@ -393,7 +394,7 @@ def test_ir_float32_matches_committed_f32_bit_for_bit(build_dir: Path, name: str
     does not return early: the jump test returns 1 with its outputs 0 on the singular set, and
     clamps u_t/|mu| where a quaternion is not a unit one, which the IR does not (yet). The jump
     test is compared as committed on the physical rows (unit quaternions: the clamps never act)
-    and with its four clamps taken out on every row."""
+    and with its eight clamps taken out on every row."""
     F = dict(functions("paper"))[name]
     with np.errstate(over="ignore"):  # 1e300 -> inf
         rows = corpus("paper", name, F).astype(np.float32)

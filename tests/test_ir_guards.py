@@ -44,6 +44,7 @@ from hqsym.codegen.passes import lower_float32
 from hqsym.codegen.passes.guards import (
     DEFAULT_THRESHOLD,
     MU_MIN,
+    Q0_BOUND,
     UT_BOUND,
     Guard,
     apply_guards,
@@ -632,20 +633,23 @@ def test_plan_guards_per_entry(tmp_path: Path, rng: np.random.Generator, key: st
     """guard_plans: the flat law and the jump test have every guard (the paper's two, |mu| at
     HQSYM_MU_MIN, and approach_pd's margin d besides); the pointer-table entries of control_law
     and diagnostics all but |mu| and u2, which their outputs mu_norm and one_plus_c report; the
-    clamps (4, in the entries that guard u2) are the components of u_t/|mu|. Against CasADi's
-    evaluation of the symbolic model's singular_quantities (mu_norm, u2, ut) at physical rows:
-    the reported values and the clamped ones, compiled, are those quantities, and the clamped
-    ones lie within [-2, 2] (plus a rounding) there, so no clamp acts."""
+    clamps (8, in the entries that guard u2) are the components of u_t/|mu| (at UT_BOUND) and of
+    q0 (at Q0_BOUND). Against CasADi's evaluation of the symbolic model's singular_quantities
+    (mu_norm, u2, ut, q0) at physical rows: the reported values and the clamped ones, compiled,
+    are those quantities, and the clamped ones lie within [-2, 2] (u_t/|mu|) and [-1, 1] (q0),
+    plus a rounding, there, so no clamp acts."""
     d = _design(key)
     built = _built(key)
     plans = guard_plans(d, built)
     n_extra = 1 if key == "approach_pd" else 0
     rows = _physical_rows(rng, d, 300)
-    want = _casadi(d.functions().singular_quantities, rows)  # mu_norm, u2, ut[4]
+    want = _casadi(d.functions().singular_quantities, rows)  # mu_norm, u2, ut[4], q0[4]
     for name, plan in plans.items():
         flat_g, flat_c = plan.entry(evaluation=False)
         table_g, table_c = plan.entry(evaluation=True)
-        assert len(flat_g) == 2 + n_extra and len(flat_c) == 4
+        assert len(flat_g) == 2 + n_extra and len(flat_c) == 8
+        assert [b for _, b in flat_c] == [UT_BOUND] * 4 + [Q0_BOUND] * 4
+        assert [k for k, _ in flat_c] == [*plan.clamps, *plan.unit]
         assert [g.threshold for g in flat_g if not g.signed] == [MU_MIN, U2_MIN]
         if name == "jump_test":
             assert table_g == flat_g and table_c == flat_c
@@ -656,10 +660,11 @@ def test_plan_guards_per_entry(tmp_path: Path, rng: np.random.Generator, key: st
         assert len(reported) == (0 if name == "jump_test" else 2)
         mu, u2 = (g for g in flat_g if not g.signed)
         got = _value_of(tmp_path, f"plan_{key}_{name}", built[name],
-                        [mu.value, u2.value, *plan.clamps], rows)  # fmt: skip
+                        [mu.value, u2.value, *plan.clamps, *plan.unit], rows)  # fmt: skip
         np.testing.assert_allclose(got[:, 0], want[:, 0], rtol=1e-12)
         np.testing.assert_allclose(got[:, 1:], want[:, 1:], rtol=1e-9, atol=1e-12)
-        assert np.abs(got[:, 2:]).max() <= 2.0 + 1e-9 < UT_BOUND
+        assert np.abs(got[:, 2:6]).max() <= 2.0 + 1e-9 < UT_BOUND
+        assert np.abs(got[:, 6:10]).max() <= 1.0 + 1e-9 < Q0_BOUND
 
 
 def _approach_generated(tmp: Path) -> Path:

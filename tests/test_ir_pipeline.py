@@ -11,9 +11,12 @@ rows): the return codes must be equal, and the outputs too, bit for bit but for 
 (test_ir.mismatch: GCC may swap the operands of a commutative operation). That covers the guards
 (the singular set is in the corpus: return code 1, every output 0) and the clamps (raw rows make
 them act). The same operations on the same operands, in another order: nothing to round
-otherwise. The flat law is rendered without the shared reciprocals
-(hqsym.codegen.passes.reciprocal, which the text pipeline did not have and which changes the
-rounding; tests/test_reciprocal.py bounds it): everything else of the pipeline is compared.
+otherwise. The flat law is rendered without the shared reciprocals and the cancelled factors
+(hqsym.codegen.passes.reciprocal and .cancel, which the text pipeline did not have and which change
+the rounding; tests/test_reciprocal.py and tests/test_cancel.py bound them), and the flat law and
+the jump test without the clamps of q0 (hqsym.codegen.CLAMP_Q0: never active on unit quaternions,
+tests/test_singular_guards.py; the raw rows here make them act): everything else of the pipeline is
+compared.
 """
 
 from __future__ import annotations
@@ -62,9 +65,9 @@ def folders(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, P
     with tarfile.open(fileobj=io.BytesIO(ARCHIVE.read_bytes()), mode="r:xz") as tar:
         tar.extractall(root / "old", filter="data")
     out = {}
-    saved = codegen.SHARE_RECIPROCALS
+    saved = (codegen.SHARE_RECIPROCALS, codegen.CANCEL_FACTORS, codegen.CLAMP_Q0)
     try:
-        codegen.SHARE_RECIPROCALS = False
+        codegen.SHARE_RECIPROCALS = codegen.CANCEL_FACTORS = codegen.CLAMP_Q0 = False
         for key in DESIGNS:
             new = root / "new" / key
             new.mkdir(parents=True)
@@ -73,7 +76,7 @@ def folders(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, P
                     (new / f.name).write_text(f.text)
             out[key] = (root / "old" / key, new)
     finally:
-        codegen.SHARE_RECIPROCALS = saved
+        codegen.SHARE_RECIPROCALS, codegen.CANCEL_FACTORS, codegen.CLAMP_Q0 = saved
     return out
 
 

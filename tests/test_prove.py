@@ -69,11 +69,11 @@ def test_a_missing_bound_is_an_error(tmp_path: Path) -> None:
 
 
 def test_the_justified_list_parses() -> None:
-    """docs/runtime.md's list is machine-readable: known entries, positive counts, a cause each
-    explained in the causes table."""
+    """docs/runtime.md's list is machine-readable (empty for the paper's design since levers K
+    and U): known entries, positive counts, a cause each explained in the causes table."""
     text = DOCS.read_text()
+    assert "```prove-justified\n" in text, "docs/runtime.md has no prove-justified block"
     rows = prove.parse_justified(text)
-    assert rows, "docs/runtime.md has no prove-justified block"
     for r in rows:
         assert r.entry in prove.entry_names() and r.count > 0, r
         for cause in r.cause.split(","):
@@ -318,15 +318,17 @@ def test_a_users_generated_folder_and_its_adapter_are_found(tmp_path: Path) -> N
 def test_a_users_design_gets_its_justification_template(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """blended_pd's law has no guards: its float32 update has non-finite alarms no list
-    justifies. prove fails, writes the template where --justified says, with a TODO row for
+    """blended_pd's float32 update_retuned (its gains within a factor 30 of its defaults) has
+    non-finite alarms no list justifies (its update has none since levers K and U of
+    docs/runtime.md). prove fails, writes the template where --justified says, with a TODO row for
     each unjustified group (the JSON's, counted independently from the alarm list), and says so
     in its last lines; a TODO row justifies nothing, a row with a cause does."""
     design = Path(__file__).resolve().parents[1] / "examples" / "designs" / "blended_pd.py"
     tpl = tmp_path / "blend.justified.md"
     js = tmp_path / "prove.json"
-    rc = main(["prove", "--design", str(design), "--precision", "float32", "--entries", "update",
-               "--justified", str(tpl), "--quiet", "--json", str(js)])  # fmt: skip
+    rc = main(["prove", "--design", str(design), "--precision", "float32",
+               "--entries", "update_retuned", "--justified", str(tpl), "--quiet",
+               "--json", str(js)])  # fmt: skip
     out = capsys.readouterr().out
     report = json.loads(js.read_text())
     assert rc == 1 and not report["passed"]
@@ -338,7 +340,7 @@ def test_a_users_design_gets_its_justification_template(
             if a["klass"] == "non-finite":
                 key = (e["entry"], e["precision"], a["file"], a["function"])
                 groups[key] = groups.get(key, 0) + 1
-    assert groups, "blended_pd's update has no non-finite alarm any more"
+    assert groups, "blended_pd's update_retuned has no non-finite alarm any more"
     unjust = {(u["entry"], u["precision"], u["file"], u["function"]): u["alarms"]
               for u in report["justified"]["unjustified"]}  # fmt: skip
     assert unjust == groups

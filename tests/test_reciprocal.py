@@ -1,4 +1,4 @@
-"""The flat law's shared reciprocals (hqsym.codegen.passes.reciprocal): the one rewrite that changes
+"""The flat law's shared reciprocals (hqsym.codegen.passes.reciprocal): a rewrite that changes
 the rounding, in update's law only, and its error bound (docs/runtime.md, "Shared reciprocals").
 
 * Locally, argued in the pass's doc: ``fl(x fl(1/d))`` is within 1 ulp of ``fl(x/d)``; checked
@@ -29,10 +29,10 @@ import numpy as np
 import pytest
 
 from hqsym import codegen
-from hqsym.symbolic.ir import IR, Const, Input, Op, op_counts
 from hqsym.codegen.passes.reciprocal import share_reciprocals
 from hqsym.designs.design import default_design
 from hqsym.symbolic.controller import build_controller
+from hqsym.symbolic.ir import IR, Const, Input, Op, op_counts
 from tests.conftest import edge_law_inputs, random_law_inputs
 from tests.helpers import compile_shared, run_law
 

@@ -1,10 +1,10 @@
-"""The flat law's early returns on the singular set (hqsym.codegen.passes.guards, the
-proof's lever S, docs/runtime.md) change no status of update: near free fall (``|mu|`` about
+"""The flat law's early returns on the singular set (hqsym.codegen.passes.guards, the proof's
+lever S, docs/runtime.md) change no status of update: near free fall (``|mu|`` about
 ``HQSYM_MU_MIN``) and near thrust reversal (``1 + c`` from 1e-9 to 1e-2), the compiled update's
-status is the one its rules give on the law's own values (the evaluation entry, which has no
-early return), in double and float32; and the guards use the runtime's thresholds. The clamps
-of ``u_t/|mu|`` (lever C) are never active, and the generated jump test is the symbolic one
-off the singular set and "no jump" on it."""
+status is the one its rules give on the law's own values (the evaluation entry, which has no early
+return), in double and float32; and the guards use the runtime's thresholds. The clamps of
+``u_t/|mu|`` (lever C) and of ``q0`` (lever U) are never active, and the generated jump test is the
+symbolic one off the singular set and "no jump" on it."""
 
 from __future__ import annotations
 
@@ -85,9 +85,10 @@ def test_the_guards_use_the_runtimes_thresholds() -> None:
 # ---- the clamps of u_t/|mu| (lever C) and the jump test's singular set ----
 
 _CLAMP = re.compile(
-    r"  if \((a\d+) > (4\.f?)\) \{ /\* never[^\n]*\n    \1 = \2;\n  \}\n"
+    r"  if \((a\d+) > ([24]\.f?)\) \{ /\* never[^\n]*\n    \1 = \2;\n  \}\n"
     r"  if \(\1 < -\2\) \{\n    \1 = -\2;\n  \}\n"
 )
+"""A clamp of the flat law: of u_t/|mu| at 4 (UT_BOUND), of q0 at 2 (Q0_BOUND)."""
 
 
 def _rows(rng: np.random.Generator, params) -> tuple[np.ndarray, ...]:
@@ -105,13 +106,15 @@ def _rows(rng: np.random.Generator, params) -> tuple[np.ndarray, ...]:
 
 @pytest.mark.parametrize("real", ["double", "float"])
 def test_the_clamps_are_never_active(tmp_path: Path, rng: np.random.Generator, real: str) -> None:
-    """The clamps of u_t/|mu| at +-4 (each component is within [-2, 2] on unit quaternions):
-    update's law with them is bit for bit the law without them, on random inputs, the edge
-    cases (c = 1 exactly: u_t/|mu| = [2, 0, 0, 0]) and both sides of the singular guards."""
+    """The clamps of u_t/|mu| at +-4 (each component is within [-2, 2] on unit quaternions) and
+    of q0 at +-2 (a unit quaternion): update's law with them is bit for bit the law without
+    them, on random inputs, the edge cases (c = 1 exactly: u_t/|mu| = [2, 0, 0, 0]) and both
+    sides of the singular guards."""
     sfx = "_f32" if real == "float" else ""
     text = (design_dir() / f"hqsym_control_law{sfx}.c").read_text()
     stripped, n = _CLAMP.subn("", text)
-    assert n == 4 and "never" not in stripped
+    assert n == 8 and "never" not in stripped
+    assert len(re.findall(r"> 2\.f?\) \{ /\* never", text)) == 4
     rows = _rows(rng, default_design().default_params())
     a = run_law(compile_shared(tmp_path, "with", text), real, "flat", rows)
     b = run_law(compile_shared(tmp_path, "without", stripped), real, "flat", rows)

@@ -6,7 +6,8 @@ canonical form (:mod:`hqsym.symbolic.canonical`: the same graph under every CasA
 where the versions' graphs are the same computation), passed through the IR passes (:func:`body_ir`:
 the guards on the singular set derived from the graph, float32, hqsym's inline tanh, the schedule
 for short live ranges) and printed by :mod:`hqsym.codegen.emit_c`: every value computed by the same
-IEEE operations on the same operands as CasADi's own C, bit for bit. Each is emitted in the design's
+IEEE operations on the same operands as CasADi's own C, bit for bit (but in update's flat law,
+which also shares reciprocals and cancels factors: docs/runtime.md). Each is emitted in the design's
 precisions, ``double`` and a really-single-precision ``float`` variant, with the design's names
 (``<prefix>_control_law`` / ``<prefix>_control_law_f32``), and a "do not edit" stamp carrying the
 hqsym version, the design hash, the design file (relative to the output folder, with its content
@@ -36,7 +37,7 @@ import os
 import re
 import textwrap
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,8 +48,10 @@ from hqsym import __version__
 from hqsym.codegen.emit_c import Convention, emit_function, literal
 from hqsym.codegen.intervals import design_boxes
 from hqsym.codegen.passes import inline_tanh, lower_float32
+from hqsym.codegen.passes.cancel import cancel_factors
 from hqsym.codegen.passes.guards import (
     MU_MIN,
+    Q0_BOUND,
     U2_MIN,
     UT_BOUND,
     GuardPlan,
@@ -79,9 +82,11 @@ __all__ = [
     "MANIFEST",
     "MU_MIN",
     "MU_MIN_LITERAL",
+    "Q0_BOUND",
     "U2_MIN",
     "UT_BOUND",
     "body_ir",
+    "nonzero_inputs",
     "function_ir",
     "guard_plans",
     "as_design",
@@ -343,17 +348,20 @@ def _uses_hq_tanh(name: str, real: str, flat_body: bool) -> bool:
     return real == "float" or flat_body
 
 
-def body_ir(name: str, ir: IR, real: str, flat: bool, guards: GuardPlan | None = None) -> IR:
+def body_ir(name: str, ir: IR, real: str, flat: bool, guards: GuardPlan | None = None,
+            nonzero: Collection[tuple[int, int]] = ()) -> IR:  # fmt: skip
     """The IR a body is printed from: ``ir`` (canonical) with the guards and clamps of
     ``guards`` this entry has (:meth:`~hqsym.codegen.passes.guards.GuardPlan.entry`: the flat
     law and the jump test every guard, a pointer-table entry with the guard outputs all but
     the ones they report), lowered to float32 for ``real == "float"``, with hqsym's tanh where
     :func:`_uses_hq_tanh` says, for the flat law (``flat``) with shared reciprocals
-    (:mod:`~hqsym.codegen.passes.reciprocal`, :data:`SHARE_RECIPROCALS`: the one pass that
-    changes the rounding, within 1 ulp per quotient) and scheduled
-    (:mod:`~hqsym.codegen.passes.schedule`)."""
+    (:mod:`~hqsym.codegen.passes.reciprocal`, :data:`SHARE_RECIPROCALS`: within 1 ulp per
+    quotient) and the factors of ``nonzero`` cancelled against their reciprocals
+    (:mod:`~hqsym.codegen.passes.cancel`, :data:`CANCEL_FACTORS`; ``nonzero``: the inputs the
+    runtime keeps away from 0, :func:`nonzero_inputs`): the two passes that change the
+    rounding; and scheduled (:mod:`~hqsym.codegen.passes.schedule`)."""
     if guards is not None:
-        entry_guards, clamps = guards.entry(evaluation=not flat)
+        entry_guards, clamps = guards.entry(evaluation=not flat, unit=CLAMP_Q0)
         if entry_guards or clamps:
             ir = apply_guards(ir, entry_guards, clamps)
     if real == "float":
@@ -362,7 +370,27 @@ def body_ir(name: str, ir: IR, real: str, flat: bool, guards: GuardPlan | None =
         ir = inline_tanh(ir)
     if flat and SHARE_RECIPROCALS:
         ir = share_reciprocals(ir)
+    if flat and CANCEL_FACTORS and nonzero:
+        ir = cancel_factors(ir, nonzero)
     return schedule(ir) if SCHEDULE else ir
+
+
+def _flat_nonzero(design: Design, fs: FunctionSpec, ir: IR) -> frozenset[tuple[int, int]]:
+    """:func:`nonzero_inputs` of a function of :data:`FLAT_FUNCTIONS` (the controller's inputs),
+    empty for every other (no flat body, no pass)."""
+    return nonzero_inputs(design, ir.input_names) if fs.name in FLAT_FUNCTIONS else frozenset()
+
+
+def nonzero_inputs(
+    design: Design, input_names: Sequence[str] = ("ref", "meas", "state", "params")
+) -> frozenset[tuple[int, int]]:
+    """The inputs ``(input, nonzero)`` of a function of ``input_names`` that the runtime keeps
+    finite and away from 0 on every call it accepts: the parameters whose rule interval
+    (:func:`~hqsym.codegen.intervals.design_boxes`, validated by init and set_params) excludes
+    0 (the paper's gains, ``m``, ``g``, ``L``, ``K``, ...; not the boxes, which may be 0)."""
+    boxes = design_boxes(design, input_names)
+    return frozenset((i, nz) for i, box in enumerate(boxes) for nz, iv in enumerate(box)
+                     if iv.finite and (iv.lo > 0.0 or iv.hi < 0.0))  # fmt: skip
 
 
 _SINGULAR_HELPER = (
@@ -382,11 +410,13 @@ class _Source:
 
 
 def _c_source(fs: FunctionSpec, ir: IR, real: str, suffix: str, stamp: str,
-              prefix: str, guards: GuardPlan | None = None) -> _Source:  # fmt: skip
+              prefix: str, guards: GuardPlan | None = None,
+              nonzero: Collection[tuple[int, int]] = ()) -> _Source:  # fmt: skip
     """The ``.c`` file of one generated function in one precision: the stamp, the pointer-table
     body (MISRA C:2012 rule 10.3 forms of comparisons), for :data:`FLAT_FUNCTIONS` the flat body
     (C's own forms: +1 % instructions otherwise, in update's law) and the entries; ``guards``:
-    the function's guards on the singular set (:func:`guard_plans`), ``None`` for none."""
+    the function's guards on the singular set (:func:`guard_plans`), ``None`` for none;
+    ``nonzero``: the flat body's factors to cancel (:func:`nonzero_inputs`)."""
     sym = f"{prefix}_{fs.name}{suffix}"
     table = body_ir(fs.name, ir, real, flat=False, guards=guards)
     parts: list[str] = []
@@ -397,7 +427,7 @@ def _c_source(fs: FunctionSpec, ir: IR, real: str, suffix: str, stamp: str,
                f"  return {sym}_body(arg, res);\n}}\n")  # fmt: skip
     if fs.name in FLAT_FUNCTIONS:
         names = tuple(n for n, _ in fs.inputs)
-        flat = body_ir(fs.name, ir, real, flat=True, guards=guards)
+        flat = body_ir(fs.name, ir, real, flat=True, guards=guards, nonzero=nonzero)
         bodies.append(flat)
         if any(isinstance(v, Op) and v.op in EARLY_RETURN_OPS for v in flat.values):
             n_out = sum(sp.nnz for sp in flat.output_sparsity)
@@ -449,6 +479,16 @@ body of its own (in double with libm's tanh: see :func:`_uses_hq_tanh`; no early
 SCHEDULE = True
 """Reorder every generated body for short live ranges (:mod:`hqsym.codegen.passes.schedule`); the
 tests turn it off to compare against CasADi's order."""
+
+CLAMP_Q0 = True
+"""Clamp the components of ``q0`` at :data:`~hqsym.codegen.passes.guards.Q0_BOUND` where
+``u_t/|mu|``'s are clamped (the flat law, the jump test; never active on unit quaternions); the
+tests turn it off to compare against the pipeline without them."""
+
+CANCEL_FACTORS = True
+"""Cancel each parameter against its reciprocal in the flat law's products
+(:mod:`hqsym.codegen.passes.cancel`: ``L (t' (x (1/L))) -> t' x``); the tests turn it off to
+measure the rewrite against the law without it."""
 
 SHARE_RECIPROCALS = True
 """Divide the flat law (what the runtime's update calls) by shared reciprocals
@@ -706,7 +746,7 @@ def render(
     for precision in d.precisions:
         real, suffix = VARIANTS[precision]
         sources = [(fs, _c_source(fs, ir, real, suffix, _stamp(fs, ctx, real, ir), p,
-                                  plans.get(fs.name)))
+                                  plans.get(fs.name), _flat_nonzero(d, fs, ir)))
                    for fs, ir in built]  # fmt: skip
         header = _header(built, [src.n_locals for _, src in sources], ctx, real, suffix)
         files.append(GeneratedFile(_header_name(p, suffix), header))

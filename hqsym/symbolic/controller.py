@@ -103,12 +103,13 @@ and the guards do not depend on ``h``)."""
 GUARD_OUTPUTS: tuple[str, ...] = ("mu_norm", "one_plus_c")
 """Outputs that tell whether the law was evaluated inside its domain (``|mu| > 0``, ``c > -1``)."""
 
-SINGULAR_QUANTITIES: tuple[str, ...] = ("mu_norm", "u2", "ut")
+SINGULAR_QUANTITIES: tuple[str, ...] = ("mu_norm", "u2", "ut", "q0")
 """Outputs of ``ControllerFunctions.singular_quantities``: the quantities of the attitude
 extraction (8) that every design shares, which the guard outputs report: ``|mu|`` (``mu_norm``
 itself) and ``u2 = |u_t/|mu||^2 = 2 (1 + c)`` (``one_plus_c``), and ``ut = u_t/|mu| = [1 + c, a x
-b]``, whose components lie in ``[-2, 2]`` (``|a| = |b| = 1``). The code generator matches them
-with the values of the generated functions' graphs (hqsym.codegen.passes.guards)."""
+b]``, whose components lie in ``[-2, 2]`` (``|a| = |b| = 1``), and ``q0 = u/sqrt(u2)``, a unit
+quaternion (``|u| = |ut| |qd|``). The code generator matches them with the values of the
+generated functions' graphs (hqsym.codegen.passes.guards)."""
 
 Form = Literal["quaternion", "rotation"]
 
@@ -368,7 +369,7 @@ class ControllerFunctions:
     * ``flow_set`` / ``jump_set``: indicator of (10b) / (10d)
     * ``jump_map``: ``(state) -> state`` with ``h <- -h`` (10c)
     * ``lyapunov``: ``(ref, meas, state, params, b) -> V`` of docs/equations.md (``b``: true bias)
-    * ``singular_quantities``: ``-> (mu_norm, u2, ut)`` (:data:`SINGULAR_QUANTITIES`)
+    * ``singular_quantities``: ``-> (mu_norm, u2, ut, q0)`` (:data:`SINGULAR_QUANTITIES`)
     """
 
     spec: ControllerSpec

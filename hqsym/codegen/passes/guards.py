@@ -22,8 +22,9 @@ values need a test is read off the IR with the interval analysis of
 * :func:`apply_guards` inserts each guard as an early return right after its value
   (``guard_gt(d, t)``, ``guard_gt(|d|, t)``, ``guard_ge(x, 0)``: the printer's ``if (!(d > t))
   { every output 0; return 1; }``, NaN failing), read by every operation that read the value,
-  and the clamps of ``u_t/|mu|``'s components at :data:`UT_BOUND` (never active on unit
-  quaternions; they make the bound visible to an interval analysis, docs/runtime.md lever C).
+  and the clamps of ``u_t/|mu|``'s components at :data:`UT_BOUND` and of ``q0``'s at
+  :data:`Q0_BOUND` (never active on unit quaternions; they make the bounds visible to an interval
+  analysis, docs/runtime.md levers C and U).
   Where no guard returns the outputs are the unguarded law's bit for bit; where one does they are
   all 0 (so ``one_plus_c = 0``, which the runtime rejects) and the return code is 1.
 * :func:`plan_guards` decides which entry has which guards: the flat law (update's) and the jump
@@ -32,7 +33,7 @@ values need a test is read off the IR with the interval analysis of
   outputs report (``|mu|`` and ``u2 = 2 (1 + c)``: the runtime's rules on them reject there), so
   they stay CasADi's evaluation on the paper's singular set, and keep every other guard (the
   guard outputs do not show ``d = 0`` of examples/designs/approach_pd.py). Which values are
-  ``|mu|``, ``u2`` and ``u_t/|mu|`` the symbolic model says
+  ``|mu|``, ``u2``, ``u_t/|mu|`` and ``q0`` the symbolic model says
   (``ControllerFunctions.singular_quantities``), matched by expression (:func:`structural_keys`).
 
 The guarded IR has no hazard left (``find_guards`` of it is empty), which the tests check.
@@ -42,6 +43,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,6 +62,7 @@ __all__ = [
     "MU_MIN",
     "NEAR_ZERO",
     "OUTPUT_THRESHOLDS",
+    "Q0_BOUND",
     "U2_MIN",
     "UT_BOUND",
     "apply_guards",
@@ -93,6 +96,13 @@ UT_BOUND: float = 4.0
 """The bound each component of ``u_t/|mu| = [1 + c, a x b]`` is clamped to: the law guarantees
 ``|.| <= 2`` (``|a| = |b| = 1``, plus the rounding), so the clamp is never active where the law
 is evaluated on unit quaternions."""
+Q0_BOUND: float = 2.0
+"""The bound each component of ``q0 = u/|u|`` (the attitude extraction's unit quaternion, ``u =
+(u_t/|mu|) qd``) is clamped to: ``|q0| = |qd| = 1`` (a quaternion product's norm is the product
+of the norms; the runtime normalises ``qd``), so ``|q0_i| <= 1`` plus a few roundings and the
+clamp is never active where the law is evaluated on unit quaternions. An interval analysis sees
+``|u_i| / sqrt(u2)`` only, with ``sqrt(u2) > sqrt(U2_MIN) = 1e-2``: about 1.6e3 in the paper's law
+(docs/runtime.md, lever U)."""
 OUTPUT_THRESHOLDS: Mapping[str, float] = {"mu_norm": MU_MIN}
 """Output name -> threshold of a guard on the value stored there: the runtime's own threshold for
 that output (``law_guards`` rejects ``mu_norm <= HQSYM_MU_MIN``)."""
@@ -300,27 +310,31 @@ GUARD_OPS: Mapping[Kind, str] = {"div": "guard_gt", "sqrt": "guard_ge"}
 denominator's is ``guard_gt`` of its ``fabs``."""
 
 
-def apply_guards(ir: IR, guards: Sequence[Guard], clamps: Sequence[int] = ()) -> IR:
-    """``ir`` with each guard as an early return right after its value (module doc):
-    ``guard_gt(d, t)``, ``guard_gt(|d|, t)`` (a signed denominator) or ``guard_ge(x, 0)`` (the
-    operand of a square root), read by every operation that read the value (the outputs keep
-    storing the value itself), and ``clamp(x, UT_BOUND)`` after each value of ``clamps``, read
-    likewise. A signed guarded value ``d`` is tested as ``guard_gt(|d|, t)``, a quotient by it,
-    ``x / d`` or ``1 / d``, computed as ``(x / |d|) * sign(d)`` and its other readers read ``|d|
-    sign(d)``: the same bits where ``|d| > t`` (IEEE division is symmetric in the sign, a product
-    by 1 or -1 is exact), with a divisor whose bound excludes 0, which a non-relational analysis
-    (EVA's) cannot see of ``d`` itself after ``|d| > t`` (an interval with a hole). Where no
-    guard returns and no clamp acts, every output is ``ir``'s bit for bit; where a guard
-    returns, the printed function stores every output 0 and returns 1."""
+def apply_guards(ir: IR, guards: Sequence[Guard], clamps: Sequence[int | tuple[int, float]] = ()
+                 ) -> IR:  # fmt: skip
+    """``ir`` with each guard as an early return right after its value (module doc): ``guard_gt(d,
+    t)``, ``guard_gt(|d|, t)`` (a signed denominator) or ``guard_ge(x, 0)`` (the operand of a square
+    root), read by every operation that read the value (the outputs keep storing the value itself),
+    and ``clamp(x, c)`` after each value of ``clamps`` (a value ``x``, clamped at ``c = UT_BOUND``,
+    or a pair ``(x, c)``), read likewise. A signed guarded value ``d`` is tested as ``guard_gt(|d|,
+    t)``, a quotient by it, ``x / d`` or ``1 / d``, computed as ``(x / |d|) * sign(d)`` and its
+    other readers read ``|d| sign(d)``: the same bits where ``|d| > t`` (IEEE division is symmetric
+    in the sign, a product by 1 or -1 is exact), with a divisor whose bound excludes 0, which a
+    non-relational analysis (EVA's) cannot see of ``d`` itself after ``|d| > t`` (an interval with a
+    hole). Where no guard returns and no clamp acts, every output is ``ir``'s bit for bit; where a
+    guard returns, the printed function stores every output 0 and returns 1."""
     redirect: dict[int, tuple[str, float]] = {}
     for g in guards:
         if g.value in redirect:
             raise IRError(f"{ir.name}: two guards on value %{g.value}")
         redirect[g.value] = (GUARD_OPS[g.kind], g.threshold)
-    for k in clamps:
+    bounds: list[float] = []
+    for c in clamps:
+        k, bound = (c, UT_BOUND) if isinstance(c, int) else c
         if k in redirect:
             raise IRError(f"{ir.name}: value %{k} both guarded and clamped")
-        redirect[k] = ("clamp", UT_BOUND)
+        redirect[k] = ("clamp", bound)
+        bounds.append(bound)
     values: list[Value] = []
     new_id: dict[int, int] = {}  # old value -> the value its readers read now
     stored: dict[int, int] = {}  # old value -> the value itself
@@ -365,8 +379,9 @@ def apply_guards(ir: IR, guards: Sequence[Guard], clamps: Sequence[int] = ()) ->
     out.values = values
     out.outputs = [Output(o.index, o.nz, stored[o.value]) for o in ir.outputs]
     tests = "; ".join(g.condition for g in guards) or "none"
+    at = ", ".join(f"{n} at {b!r}" for b, n in sorted(Counter(bounds).items(), reverse=True))
     out.notes.append(f"guards: {len(guards)} early return(s) on the singular set ({tests}), "
-                     f"{len(clamps)} clamp(s) at {UT_BOUND!r}")  # fmt: skip
+                     f"{len(clamps)} clamp(s){' (' + at + ')' if at else ''}")  # fmt: skip
     out.validate()
     return out
 
@@ -378,21 +393,27 @@ class GuardPlan:
     ``guards``: every guard :func:`find_guards` derives, in the IR's order; ``reported``: the
     values of those the function's guard outputs report (``mu_norm``, ``one_plus_c``: the
     runtime's rules on them reject the singular set themselves); ``clamps``: the values of the
-    components of ``ut = u_t/|mu|`` (each within ``[-2, 2]``), clamped at :data:`UT_BOUND` in an
+    components of ``ut = u_t/|mu|`` (each within ``[-2, 2]``), clamped at :data:`UT_BOUND`, and
+    ``unit``: those of ``q0 = u/|u|`` (a unit quaternion), clamped at :data:`Q0_BOUND`, in an
     entry that guards ``u2 = |ut|^2``."""
 
     guards: tuple[Guard, ...]
     reported: frozenset[int]
     clamps: tuple[int, ...]
     u2: int | None
+    unit: tuple[int, ...] = ()
 
-    def entry(self, evaluation: bool) -> tuple[tuple[Guard, ...], tuple[int, ...]]:
-        """The guards and clamps of one entry: an evaluation entry (``evaluation``: the
-        pointer-table entry of a function with the guard outputs) leaves out the reported
-        guards, every other entry has them all; the clamps go with the guard on ``u2``."""
+    def entry(self, evaluation: bool, unit: bool = True
+              ) -> tuple[tuple[Guard, ...], tuple[tuple[int, float], ...]]:  # fmt: skip
+        """The guards and clamps ``(value, bound)`` of one entry: an evaluation entry
+        (``evaluation``: the pointer-table entry of a function with the guard outputs) leaves out
+        the reported guards, every other entry has them all; the clamps go with the guard on
+        ``u2`` (those of ``q0`` only with ``unit``)."""
         guards = tuple(g for g in self.guards if not (evaluation and g.value in self.reported))
         on_u2 = any(g.value == self.u2 for g in guards)
-        return guards, (self.clamps if on_u2 else ())
+        q0 = self.unit if unit else ()
+        clamps = (*((k, UT_BOUND) for k in self.clamps), *((k, Q0_BOUND) for k in q0))
+        return guards, (clamps if on_u2 else ())
 
 
 def plan_guards(irs: Mapping[str, IR], quantities: IR, boxes: Sequence[Sequence[Interval]],
@@ -430,5 +451,6 @@ def plan_guards(irs: Mapping[str, IR], quantities: IR, boxes: Sequence[Sequence[
         reports = all(n in ir.output_names for n in guard_outputs)
         reported = {g.value for g in guards if g.value in {*values_of("mu_norm"), *u2}}
         plans[name] = GuardPlan(tuple(guards), frozenset(reported if reports else ()),
-                                tuple(values_of("ut")), u2[0] if u2 else None)  # fmt: skip
+                                tuple(values_of("ut")), u2[0] if u2 else None,
+                                tuple(values_of("q0")))  # fmt: skip
     return plans

@@ -36,9 +36,8 @@
  * documented at hqsym_fallback_t. Outputs and state are never NaN/Inf: a non-finite law output
  * rejects the step (HQSYM_ERR_NUMERIC), checked at run time for every input and parameter. What
  * `hqsym prove` shows on top (docs/runtime.md, Proof): no intermediate value of update is
- * NaN/Inf for any accepted input, in double for every parameter set the rules accept, in float32
- * for every law parameter within a factor 30 of the design's default; float32 over the rules'
- * whole intervals is not decided (the run-time check still holds there).
+ * NaN/Inf for any accepted input and every parameter set the rules accept (each law parameter
+ * over its rule's whole interval), in double and in float32.
  *
  * Thrust and rate limits (off by default) clip the command AFTER the law: a clipped command is not
  * the paper's law and voids its stability certificate; out->limited reports when it happened.
