@@ -1,4 +1,4 @@
-"""The flat law's shared reciprocals (hqsym.codegen.passes.reciprocal): the one rewrite that changes
+"""The flat law's shared reciprocals (hqsym.codegen.passes.reciprocal): a rewrite that changes
 the rounding, in update's law only, and its error bound (docs/runtime.md, "Shared reciprocals").
 
 * Locally, argued in the pass's doc: ``fl(x fl(1/d))`` is within 1 ulp of ``fl(x/d)``; checked

@@ -61,6 +61,8 @@ from hqsym.codegen.files import _copied_by_make_sources as _copied_by_make_sourc
 from hqsym.codegen.files import _write_atomic as _write_atomic
 from hqsym.codegen.files import folder_lock, generate
 from hqsym.codegen.files import is_generated_file as is_generated_file
+from hqsym.codegen.functions import CANCEL_FACTORS as CANCEL_FACTORS
+from hqsym.codegen.functions import CLAMP_Q0 as CLAMP_Q0
 from hqsym.codegen.functions import FLAT_FUNCTIONS as FLAT_FUNCTIONS
 from hqsym.codegen.functions import (
     GENERATED_FUNCTIONS,
@@ -71,6 +73,7 @@ from hqsym.codegen.functions import (
     function_ir,
     function_specs,
     guard_plans,
+    nonzero_inputs,
     operation_counts,
 )
 from hqsym.codegen.functions import GUARDED_FUNCTIONS as GUARDED_FUNCTIONS
@@ -85,7 +88,7 @@ from hqsym.codegen.manifest import CASADI_VERSION as CASADI_VERSION
 from hqsym.codegen.manifest import MANIFEST, read_options
 from hqsym.codegen.manifest import OPTIONS as OPTIONS
 from hqsym.codegen.manifest import _options as _options
-from hqsym.codegen.passes.guards import MU_MIN, U2_MIN, UT_BOUND
+from hqsym.codegen.passes.guards import MU_MIN, Q0_BOUND, U2_MIN, UT_BOUND
 from hqsym.codegen.rendering import GenerateError, render
 from hqsym.codegen.runtime_files import RUNTIME_API as RUNTIME_API
 from hqsym.codegen.runtime_files import TEMPLATES as TEMPLATES
@@ -103,11 +106,13 @@ __all__ = [
     "MANIFEST",
     "MU_MIN",
     "MU_MIN_LITERAL",
+    "Q0_BOUND",
     "U2_MIN",
     "UT_BOUND",
     "body_ir",
     "function_ir",
     "guard_plans",
+    "nonzero_inputs",
     "as_design",
     "check",
     "folder_lock",
@@ -121,6 +126,8 @@ __all__ = [
 ]
 
 _READ_ELSEWHERE: dict[str, str] = {
+    "CANCEL_FACTORS": "hqsym.codegen.functions",
+    "CLAMP_Q0": "hqsym.codegen.functions",
     "SCHEDULE": "hqsym.codegen.functions",
     "SHARE_RECIPROCALS": "hqsym.codegen.functions",
     "TEMPLATES": "hqsym.codegen.runtime_files",

@@ -17,6 +17,7 @@ from hqsym.codegen.functions import (
     VARIANTS,
     _c_source,
     _fingerprint,
+    _flat_nonzero,
     _header_name,
     as_design,
     function_ir,
@@ -64,7 +65,7 @@ def render(
     for precision in d.precisions:
         real, suffix = VARIANTS[precision]
         sources = [(fs, _c_source(fs, ir, real, suffix, _stamp(fs, ctx, real, ir), p,
-                                  plans.get(fs.name)))
+                                  plans.get(fs.name), _flat_nonzero(d, fs, ir)))
                    for fs, ir in built]  # fmt: skip
         header = _header(built, [src.n_locals for _, src in sources], ctx, real, suffix)
         files.append(GeneratedFile(_header_name(p, suffix), header))
