@@ -39,8 +39,7 @@ def test_the_record_is_the_generators_current_text() -> None:
     assert found == set(record.ADMITS), "an admit of the generated C is not recorded"
     assert sorted(record.ADMITS.values()) == sorted(
         [f"tanh-{k}-{p}" for k in ("small", "large", "cell") for p in ("double", "float32")]
-        + ["unit-quaternion"]
-    )
+    )  # (unit_quaternion's is gone: its norm test is two compares with exact bounds)
 
 
 def test_every_admit_of_the_committed_c_is_accepted_and_no_other() -> None:
@@ -50,10 +49,9 @@ def test_every_admit_of_the_committed_c_is_accepted_and_no_other() -> None:
     for h in found:
         assert h.accepted, h
         by_file[h.file] = by_file.get(h.file, 0) + 1
-    # hq_tanh's three in each file that holds it, unit_quaternion's one in the runtime
+    # hq_tanh's three in each file that holds it; none in the runtime
     assert by_file == {"hqsym_control_law.c": 3, "hqsym_control_law_f32.c": 3,
-                       "hqsym_diagnostics_f32.c": 3, "hqsym_jump_test_f32.c": 3,
-                       "hqsym_runtime.c": 1}  # fmt: skip
+                       "hqsym_diagnostics_f32.c": 3, "hqsym_jump_test_f32.c": 3}  # fmt: skip
 
 
 def test_a_hypothesis_is_found_in_every_form(tmp_path: Path) -> None:
@@ -66,10 +64,15 @@ def test_a_hypothesis_is_found_in_every_form(tmp_path: Path) -> None:
                  "/*@ admit   -0x1p-4 <= y\n  <= 0x1p-4; */\n/*@ admit -0x1p-4 <= y <= 0x1p-3; */\n"
                  "/*@ admit HQ_R(1.0) - (real)BLEND_QUAT_NORM_TOL <= n <= HQ_R(1.0) + "
                  "(real)BLEND_QUAT_NORM_TOL; */\n")  # fmt: skip
-    found = gate.judge_hypotheses([c], "blend", record.ADMITS)
+    accepted = {  # a table of two accepted texts, as record.ADMITS holds them (hqsym's names)
+        gate.digest("admit -0x1p-4 <= y <= 0x1p-4;"): "cell",
+        gate.digest("admit HQ_R(1.0) - (real)HQSYM_QUAT_NORM_TOL <= n <= HQ_R(1.0) + "
+                    "(real)HQSYM_QUAT_NORM_TOL;"): "quat",
+    }  # fmt: skip
+    found = gate.judge_hypotheses([c], "blend", accepted)
     assert [h.line for h in found] == [1, 2, 3, 4, 7, 9, 10]
     assert [bool(h.accepted) for h in found] == [False, False, False, False, True, False, True]
-    assert found[4].accepted == "tanh-cell-double" and found[6].accepted == "unit-quaternion"
+    assert found[4].accepted == "cell" and found[6].accepted == "quat"
 
 
 def test_the_scope_judgement() -> None:
