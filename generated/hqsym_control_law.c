@@ -190,32 +190,42 @@ static inline double hq_tanh(double x) {
       {0x1.fffffffffffffp-1, 0x1.1876552559ecap-55, 0x1.73c4d56d5309bp-53},
       {0x1.fffffffffffffp-1, 0x1.bceea52a399fap-55, 0x1.2188ad6ae3303p-53}
   };
-  const double a = fabs(x);
-  if (a < 0x1.2p-1) {
-    /* a = |x| exactly, and not NaN here; an interval analysis relates neither a to x nor
-     * a NaN to a false comparison: stated */
-    /*@ admit \is_finite(a) && 0.0 <= a < 0x1.2p-1 && -0x1.2p-1 < x < 0x1.2p-1; */
+  if ((x > -0x1.2p-1) && (x < 0x1.2p-1)) {
+    /* |x| < 9/16 (NaN fails both compares): tested on x itself, so that an interval
+     * analysis bounds x (and x * x) here */
     const double s = x * x;
-    if (a < 0x1p-27) {
+    if ((x > -0x1p-27) && (x < 0x1p-27)) {
       return x; /* tanh x rounds to x; and -0 stays -0 */
     }
     return x + ((x * s) * ((-0x1.5555555555555p-2 + (s * (-0x1.5f15f15f15f16p-6 + (s * (-0x1.001001001001p-12 + (s * (-0x1.2eb177e905d76p-26))))))) / (0x1p+0 + (s * (0x1.db6db6db6db6ep-2 + (s * (0x1.9219219219219p-6 + (s * (0x1.0bb3a3f46dd28p-12)))))))));
   }
-  if (a < 0x1.31p+4) {
-    /*@ admit \is_finite(a) && 0.0 <= a < 0x1.31p+4 && -0x1.31p+4 < x < 0x1.31p+4; */
+  if (x >= 0x1.31p+4) {
+    return 0x1p+0; /* tanh x rounds to 1 */
+  }
+  if (x <= -0x1.31p+4) {
+    return -0x1p+0;
+  }
+  if (x == x) {
+    /* here 9/16 <= |x| < 305/16; x == x holds for every x but NaN, and it tells an
+     * interval analysis that x is not NaN, which it does not infer from the compares
+     * above. The two clamps below never act: a >= 9/16 (the first test failed) and
+     * |y| <= 1/16 (j is the nearest cell) for every x that reaches them (docs/runtime.md,
+     * the tanh bound; tanh_check runs every float32 through both); they state in C what
+     * an interval analysis cannot relate (the failed test to a, j to a) */
+    const double a0 = fabs(x);
+    const double a = (a0 < 0x1.2p-1) ? 0x1.2p-1 : a0;
     const double u = (a * 0x1p+3) + 0x1p-1;
     const int j = (int)u;
-    const double y = a - ((double)j * 0x1p-3);
-    /* j is the nearest cell: y is exact and |y| <= 1/16 (docs/runtime.md, the tanh bound; an
-     * interval analysis does not relate j to a, so the generator states it) */
-    /*@ admit -0x1p-4 <= y <= 0x1p-4; */
+    const double y0 = a - ((double)j * 0x1p-3);
+    const double y = (y0 < -0x1p-4) ? -0x1p-4 : ((y0 > 0x1p-4) ? 0x1p-4 : y0);
     const double y2 = y * y;
     const double t = y + ((y * y2) * (-0x1.5555555555555p-2 + (y2 * (0x1.1111111111111p-3 + (y2 * (-0x1.ba1ba1ba1ba1cp-5 + (y2 * (0x1.664f4882c10fap-6 + (y2 * (-0x1.226e355e6c23dp-7))))))))));
     const double* e = hq_tanh_tab[j - 5];
     const double r = e[0] + (e[1] + ((e[2] * t) / (0x1p+0 + (e[0] * t))));
     return (x < 0.0) ? -r : r;
   }
-  return (a >= 0x1.31p+4) ? ((x < 0.0) ? -0x1p+0 : 0x1p+0) : (x + x); /* +-1; NaN */
+  return x * 0.0; /* NaN, the only x left: stays NaN (x + x's bits: x quietened); a
+   * bounded value to an interval analysis, which does not see that x == x failed */
 }
 
 static int hqsym_control_law_body(const double* const* arg, double* const* res) {

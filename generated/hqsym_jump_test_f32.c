@@ -101,32 +101,42 @@ static inline float hq_tanh(float x) {
       {0x1.fffffep-1f, 0x1.60126ap-26f, 0x1.4ff6cap-24f},
       {0x1.fffffep-1f, 0x1.f4b3aep-26f, 0x1.05a628p-24f}
   };
-  const float a = fabsf(x);
-  if (a < 0x1.2p-1f) {
-    /* a = |x| exactly, and not NaN here; an interval analysis relates neither a to x nor
-     * a NaN to a false comparison: stated */
-    /*@ admit \is_finite(a) && 0.0f <= a < 0x1.2p-1f && -0x1.2p-1f < x < 0x1.2p-1f; */
+  if ((x > -0x1.2p-1f) && (x < 0x1.2p-1f)) {
+    /* |x| < 9/16 (NaN fails both compares): tested on x itself, so that an interval
+     * analysis bounds x (and x * x) here */
     const float s = x * x;
-    if (a < 0x1p-12f) {
+    if ((x > -0x1p-12f) && (x < 0x1p-12f)) {
       return x; /* tanh x rounds to x; and -0 stays -0 */
     }
     return x + ((x * s) * ((-0x1.555556p-2f + (s * (-0x1.e573acp-7f))) / (0x1p+0f + (s * (0x1.c71c72p-2f + (s * (0x1.041042p-6f)))))));
   }
-  if (a < 0x1.22p+3f) {
-    /*@ admit \is_finite(a) && 0.0f <= a < 0x1.22p+3f && -0x1.22p+3f < x < 0x1.22p+3f; */
+  if (x >= 0x1.22p+3f) {
+    return 0x1p+0f; /* tanh x rounds to 1 */
+  }
+  if (x <= -0x1.22p+3f) {
+    return -0x1p+0f;
+  }
+  if (x == x) {
+    /* here 9/16 <= |x| < 145/16; x == x holds for every x but NaN, and it tells an
+     * interval analysis that x is not NaN, which it does not infer from the compares
+     * above. The two clamps below never act: a >= 9/16 (the first test failed) and
+     * |y| <= 1/16 (j is the nearest cell) for every x that reaches them (docs/runtime.md,
+     * the tanh bound; tanh_check runs every float32 through both); they state in C what
+     * an interval analysis cannot relate (the failed test to a, j to a) */
+    const float a0 = fabsf(x);
+    const float a = (a0 < 0x1.2p-1f) ? 0x1.2p-1f : a0;
     const float u = (a * 0x1p+3f) + 0x1p-1f;
     const int j = (int)u;
-    const float y = a - ((float)j * 0x1p-3f);
-    /* j is the nearest cell: y is exact and |y| <= 1/16 (docs/runtime.md, the tanh bound; an
-     * interval analysis does not relate j to a, so the generator states it) */
-    /*@ admit -0x1p-4f <= y <= 0x1p-4f; */
+    const float y0 = a - ((float)j * 0x1p-3f);
+    const float y = (y0 < -0x1p-4f) ? -0x1p-4f : ((y0 > 0x1p-4f) ? 0x1p-4f : y0);
     const float y2 = y * y;
     const float t = y + ((y * y2) * (-0x1.555556p-2f + (y2 * (0x1.111112p-3f))));
     const float* e = hq_tanh_tab[j - 5];
     const float r = e[0] + (e[1] + ((e[2] * t) / (0x1p+0f + (e[0] * t))));
     return (x < 0.0f) ? -r : r;
   }
-  return (a >= 0x1.22p+3f) ? ((x < 0.0f) ? -0x1p+0f : 0x1p+0f) : (x + x); /* +-1; NaN */
+  return x * 0.0f; /* NaN, the only x left: stays NaN (x + x's bits: x quietened); a
+   * bounded value to an interval analysis, which does not see that x == x failed */
 }
 
 static int hqsym_jump_test_f32_body(const float* const* arg, float* const* res) {

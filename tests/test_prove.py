@@ -215,19 +215,17 @@ def test_the_generators_admits_are_hypotheses_and_no_other(tmp_path: Path) -> No
     assert proven == 0
 
 
-def test_the_generated_law_states_only_its_documented_admits() -> None:
-    """The admits in the generated C are hq_tanh's three (docs/runtime.md, lever T), in every
-    file that holds hq_tanh, and no other: the runtime states none (its unit-norm test is two
-    compares with exact bounds, tests/test_quat_band.py)."""
-    for path in sorted(design_dir().glob("*.c")):
+def test_the_generated_c_states_no_admit() -> None:
+    """No file of generated/ states an ACSL admit: hq_tanh's bounds are C (tests on x, two clamps
+    that never act: tanh_check), and the runtime's unit-norm test is two compares with exact
+    bounds (tests/test_quat_band.py); hq_tanh's files hold the clamps."""
+    for path in sorted(design_dir().glob("*.c")) + sorted(design_dir().glob("crazyflie/*.c")):
         text = path.read_text()
-        admits = re.findall(r"/\*@ admit ([^;]*); \*/", text)
+        assert re.findall(r"/\*@ admit ([^;]*); \*/", text) == [], path.name
         if path.name == "hqsym_runtime.c":
-            assert admits == [] and "HQ_QUAT_LO" in text, admits
-        elif "static inline" in text and "hq_tanh(" in text:
-            assert len(admits) == 3, path.name
-        else:
-            assert admits == [], path.name
+            assert "HQ_QUAT_LO" in text
+        if "static inline" in text and "hq_tanh(" in text:
+            assert "? 0x1.2p-1" in text and "(y0 < -0x1p-4" in text, path.name
 
 
 def test_the_retuned_box_is_inside_the_rules_and_holds_the_tuned_gains() -> None:

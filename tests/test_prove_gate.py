@@ -28,30 +28,23 @@ def _sha(text: str) -> str:
 
 def test_the_record_is_the_generators_current_text() -> None:
     """record.ADMITS (written by hqsym prove --record) equals the admits the generator's sources
-    give now, and each is the sha256 of an admit text found independently (by a plain regex over
-    the generator's templates and the committed generated C)."""
-    assert record.ADMITS == gate.generator_admits()
+    give now, and the texts found independently (by a plain regex over the generator's templates
+    and the committed generated C) are exactly those: none. hq_tanh states its bounds as C (its
+    tests on x and two clamps that never act) and the runtime's unit-norm test is two compares
+    with exact bounds, so the proof rests on no hypothesis of the generator."""
+    assert record.ADMITS == gate.generator_admits() == {}
     template = (ROOT / "hqsym" / "codegen" / "templates" / "runtime.c").read_text()
     texts = re.findall(r"/\*@ (admit [^;]*;) \*/", template)
     for path in design_dir().glob("*.c"):
         texts += re.findall(r"/\*@ (admit [^;]*;) \*/", path.read_text())
-    found = {_sha(t) for t in texts}
-    assert found == set(record.ADMITS), "an admit of the generated C is not recorded"
-    assert sorted(record.ADMITS.values()) == sorted(
-        [f"tanh-{k}-{p}" for k in ("small", "large", "cell") for p in ("double", "float32")]
-    )  # (unit_quaternion's is gone: its norm test is two compares with exact bounds)
+    assert texts == [], "an admit in the generated C"
+    assert {_sha(t) for t in texts} == set(record.ADMITS)
 
 
-def test_every_admit_of_the_committed_c_is_accepted_and_no_other() -> None:
+def test_the_committed_c_states_no_hypothesis() -> None:
     files = sorted(design_dir().glob("*.c")) + sorted(design_dir().glob("*.h"))
-    found = gate.judge_hypotheses(files, "hqsym", record.ADMITS)
-    by_file: dict[str, int] = {}
-    for h in found:
-        assert h.accepted, h
-        by_file[h.file] = by_file.get(h.file, 0) + 1
-    # hq_tanh's three in each file that holds it; none in the runtime
-    assert by_file == {"hqsym_control_law.c": 3, "hqsym_control_law_f32.c": 3,
-                       "hqsym_diagnostics_f32.c": 3, "hqsym_jump_test_f32.c": 3}  # fmt: skip
+    files += sorted((design_dir() / "crazyflie").glob("*.[ch]"))
+    assert gate.judge_hypotheses(files, "hqsym", record.ADMITS) == []
 
 
 def test_a_hypothesis_is_found_in_every_form(tmp_path: Path) -> None:
@@ -152,18 +145,29 @@ def test_ci_fails_when_prove_would_skip_the_adapter() -> None:
     assert 'if [ -z "${CRAZYFLIE_FIRMWARE_DIR:-}" ]' in text[i : text.index("hqsym prove --misra")]
 
 
-def test_the_tanh_admit_translation() -> None:
-    assert tanh_check.admit_to_c("\\is_finite(a) && 0.0f <= a < 0x1.2p-1f") == (
-        "isfinite(a) && ((0.0f <= a) && (a < 0x1.2p-1f))"
-    )
+def test_the_tanh_check_counts_each_clamp_and_the_table_index() -> None:
+    """tanh_check adds one counter after each never-acting clamp of hq_tanh and one for the table
+    index; a file without the clamp is refused."""
     src = (design_dir() / "hqsym_control_law_f32.c").read_text()
-    program, texts = tanh_check.instrumented_source(src)
-    assert len(texts) == 3 and program.count("++hq_fail[") == 3 and "admit" not in program
+    program, labels = tanh_check.instrumented_source(src)
+    assert len(labels) == 3 and program.count("++hq_fail[") == 3
+    assert "if (a != a0) { ++hq_fail[0]; }" in program
+    assert "if (y != y0) { ++hq_fail[1]; }" in program
+    with pytest.raises(ValueError, match="no clamp of y0"):
+        tanh_check.instrumented_source(src.replace("const float y = ", "const float yy = "))
 
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="cc not installed")
-def test_hq_tanh_admits_hold_on_every_float32_pattern() -> None:
-    """All 2^32 float32 inputs through the generated hq_tanh (about 10 s of CPU): each of its
-    three admits holds for every one."""
+def test_hq_tanh_clamps_never_act_on_any_float32_pattern(tmp_path: Path) -> None:
+    """All 2^32 float32 inputs through the generated hq_tanh (about 8 s of CPU): neither clamp
+    acts and the table index stays in the table, for every one; the same check on a copy whose
+    cell clamp is narrowed to 1/32 counts the inputs where it then acts (the check can fail)."""
     rows = tanh_check.run(design_dir() / "hqsym_control_law_f32.c")
     assert [n for _t, n in rows] == [0, 0, 0], rows
+    narrowed = tmp_path / "narrowed_f32.c"
+    text = (design_dir() / "hqsym_control_law_f32.c").read_text()
+    clamp = "(y0 < -0x1p-4f) ? -0x1p-4f : ((y0 > 0x1p-4f) ? 0x1p-4f : y0)"
+    assert clamp in text
+    narrowed.write_text(text.replace(clamp, clamp.replace("0x1p-4f", "0x1p-5f")))
+    counts = [n for _t, n in tanh_check.run(narrowed)]
+    assert counts[0] == 0 and counts[1] > 10**7 and counts[2] == 0, counts  # measured 33,619,832

@@ -149,14 +149,15 @@ def test_an_admit_false(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     )
 
 
-def test_an_altered_accepted_admit(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """hq_tanh's cell bound widened from 1/16 to 1/8: a text the record does not have."""
+def test_a_former_admit_planted_back(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """hq_tanh's cell bound as the ACSL admit it once was (its text then accepted): the record
+    accepts no admit now, so the gate names it."""
     folder = _copy(tmp_path)
-    _patch(folder / "hqsym_control_law.c", r"/\*@ admit -0x1p-4 <= y <= 0x1p-4; \*/",
-           lambda m: "/*@ admit -0x1p-3 <= y <= 0x1p-3; */")  # fmt: skip
+    _patch(folder / "hqsym_control_law.c", r"^    const double y2 = y \* y;\n",
+           lambda m: "    /*@ admit -0x1p-4 <= y <= 0x1p-4; */\n" + m.group(0))  # fmt: skip
     rc, out = _prove(folder, "set_logic", capsys)
     assert rc == 1
-    assert "admit -0x1p-3 <= y <= 0x1p-3;" in _line(
+    assert "admit -0x1p-4 <= y <= 0x1p-4;" in _line(
         out, r"^gate \(hypothesis\): hqsym_control_law.c:"
     )
 

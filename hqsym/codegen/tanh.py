@@ -17,6 +17,14 @@ file's precision. For ``a = |x|``:
   Taylor series (through ``y^11`` in double, ``y^5`` in float32);
 * beyond: ``+-1`` (``tanh`` rounds to 1 there: ``2 exp(-2a) < u / 2``); NaN stays NaN.
 
+The branches test ``x`` itself (``-9/16 < x < 9/16``, ``x >= A``, ``x <= -A``, then ``x == x``),
+not ``a``, so that an interval analysis (Frama-C's EVA, ``hqsym prove``) bounds ``x`` in each; what
+it cannot relate (that ``a >= 9/16`` once the first test failed, and ``|y| <= 1/16``) the table
+branch states as two clamps that never act (:data:`CLAMPS`). The proof rests on no hypothesis
+about ``hq_tanh``, where it took three ACSL ``admit`` per precision before; the result is the
+same for every input, bit for bit (every float32, and 4.8e9 doubles, were compared with the
+former function).
+
 Everything is computed here exactly (``fractions``, ``decimal``): the Taylor coefficients from
 ``tanh' = 1 - tanh^2``, the Pade approximants from them, the table to 60 digits, then rounded
 once to the precision (written as hexadecimal literals, so the C compiler reads them exactly).
@@ -31,10 +39,20 @@ from fractions import Fraction
 from functools import lru_cache
 from typing import Any
 
-__all__ = ["TANH_NAME", "tanh_source", "tanh_parameters"]
+__all__ = ["CLAMPS", "TANH_NAME", "tanh_source", "tanh_parameters"]
 
 TANH_NAME = "hq_tanh"
 """The static function the generated functions call instead of libm's ``tanh``."""
+
+CLAMPS: tuple[tuple[str, str, str], ...] = (
+    ("a", "a0", "a >= 9/16"),
+    ("y", "y0", "|y| <= 1/16"),
+)
+"""The clamps of the table branch that never act: ``(clamped value, value before, the bound it
+states)``. For every ``x`` that reaches them the value already lies within the bound (``|x| >=
+9/16`` there, and ``j`` is the nearest cell: the module's docstring), so the function equals the
+unclamped one bit for bit (``hqsym.tools.prove.tanh_check`` runs every float32 through it); the
+clamp states the bound in C, where an interval analysis sees it, instead of an ACSL ``admit``."""
 
 _SMALL = Fraction(9, 16)  # the Pade branch below it
 _TINY = {"double": Fraction(1, 2**27), "float": Fraction(1, 2**12)}  # x itself below it
@@ -184,6 +202,7 @@ def tanh_source(real: str) -> str:
     c = [L(v) for v in prm["c"]]
     table: list[tuple[float, float, float]] = prm["table"]
     fabs = "fabsf" if real == "float" else "fabs"
+    small, tiny = L(prm["small"]), L(prm["tiny"])
     rows = ",\n".join(f"      {{{L(hi)}, {L(lo)}, {L(s)}}}" for hi, lo, s in table)
     n = len(table)
     big = L(prm["large"])
@@ -202,33 +221,44 @@ def tanh_source(real: str) -> str:
         f"static inline {real} {TANH_NAME}({real} x) {{\n"
         f"  static const {real} hq_tanh_tab[{n}][3] = {{ /* T_hi, T_lo, 1 - T^2 at c = j/8, "
         f"j >= {prm['j0']} */\n{rows}\n  }};\n"
-        f"  const {real} a = {fabs}(x);\n"
-        f"  if (a < {L(prm['small'])}) {{\n"
-        "    /* a = |x| exactly, and not NaN here; an interval analysis relates neither a to x "
-        "nor\n     * a NaN to a false comparison: stated */\n"
-        f"    /*@ admit \\is_finite(a) && {L(0.0)} <= a < {L(prm['small'])} && "
-        f"-{L(prm['small'])} < x < {L(prm['small'])}; */\n"
+        f"  if ((x > -{small}) && (x < {small})) {{\n"
+        "    /* |x| < 9/16 (NaN fails both compares): tested on x itself, so that an interval\n"
+        "     * analysis bounds x (and x * x) here */\n"
         f"    const {real} s = x * x;\n"
-        f"    if (a < {L(prm['tiny'])}) {{\n"
+        f"    if ((x > -{tiny}) && (x < {tiny})) {{\n"
         "      return x; /* tanh x rounds to x; and -0 stays -0 */\n"
         "    }\n"
         f"    return x + ((x * s) * ({pade}));\n"
         "  }\n"
-        f"  if (a < {big}) {{\n"
-        f"    /*@ admit \\is_finite(a) && {L(0.0)} <= a < {big} && -{big} < x < {big}; */\n"
+        f"  if (x >= {big}) {{\n"
+        f"    return {one}; /* tanh x rounds to 1 */\n"
+        "  }\n"
+        f"  if (x <= -{big}) {{\n"
+        f"    return -{one};\n"
+        "  }\n"
+        "  if (x == x) {\n"
+        f"    /* here 9/16 <= |x| < {large.numerator}/{large.denominator}; x == x holds for every "
+        "x but NaN, and it tells an\n"
+        "     * interval analysis that x is not NaN, which it does not infer from the compares\n"
+        "     * above. The two clamps below never act: a >= 9/16 (the first test failed) and\n"
+        "     * |y| <= 1/16 (j is the nearest cell) for every x that reaches them "
+        "(docs/runtime.md,\n"
+        "     * the tanh bound; tanh_check runs every float32 through both); they state in C what\n"
+        "     * an interval analysis cannot relate (the failed test to a, j to a) */\n"
+        f"    const {real} a0 = {fabs}(x);\n"
+        f"    const {real} a = (a0 < {small}) ? {small} : a0;\n"
         f"    const {real} u = (a * {L(8.0)}) + {half};\n"
         "    const int j = (int)u;\n"
-        f"    const {real} y = a - (({real})j * {L(0.125)});\n"
-        "    /* j is the nearest cell: y is exact and |y| <= 1/16 (docs/runtime.md, the tanh "
-        "bound; an\n     * interval analysis does not relate j to a, so the generator states "
-        "it) */\n"
-        f"    /*@ admit {L(-0.0625)} <= y <= {L(0.0625)}; */\n"
+        f"    const {real} y0 = a - (({real})j * {L(0.125)});\n"
+        f"    const {real} y = (y0 < {L(-0.0625)}) ? {L(-0.0625)} : ((y0 > {L(0.0625)}) ? "
+        f"{L(0.0625)} : y0);\n"
         f"    const {real} y2 = y * y;\n"
         f"    const {real} t = y + ((y * y2) * ({series}));\n"
         f"    const {real}* e = hq_tanh_tab[j - {prm['j0']}];\n"
         f"    const {real} r = e[0] + (e[1] + ((e[2] * t) / ({one} + (e[0] * t))));\n"
         f"    return (x < {L(0.0)}) ? -r : r;\n"
         "  }\n"
-        f"  return (a >= {big}) ? ((x < {L(0.0)}) ? -{one} : {one}) : (x + x); /* +-1; NaN */\n"
+        f"  return x * {L(0.0)}; /* NaN, the only x left: stays NaN (x + x's bits: x quietened); "
+        "a\n   * bounded value to an interval analysis, which does not see that x == x failed */\n"
         "}\n"
     )

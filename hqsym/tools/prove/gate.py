@@ -7,9 +7,10 @@ must be analysed, and how much coverage each entry must keep.
   form: an assertion, ``admit requires``, ``admit lemma``, ...; ``axiom``; ``assume``) is accepted
   only when its text, whitespace normalised and the design's prefix mapped back to ``hqsym``,
   hashes (sha256) to a value of :data:`hqsym.tools.prove.record.ADMITS`. That table is written
-  by code (:func:`generator_admits`, from ``hq_tanh``'s source in :mod:`hqsym.codegen.tanh`;
-  ``hqsym prove --record``), never by hand, and
-  ``tests/test_prove_gate.py`` checks it is the generator's current text.
+  by code (:func:`generator_admits`, from the generator's sources; ``hqsym prove --record``),
+  never by hand, and is empty: the generator states no hypothesis (``hq_tanh``'s bounds are C,
+  :data:`hqsym.codegen.tanh.CLAMPS`). ``tests/test_prove_gate.py`` checks it is the generator's
+  current text.
 * **Scope** (:func:`public_functions`, :func:`judge_scope`): every externally visible function
   (a global text symbol of the object the C compiler builds) of the generated C, the runtime and
   the adapter is reached by some entry, or listed in :data:`EXCLUDED` with its reason; a function
@@ -105,20 +106,19 @@ def scan_hypotheses(text: str) -> list[tuple[int, str]]:
 
 def generator_admits() -> dict[str, str]:
     """``{sha256: id}`` of every admit the code generator writes, computed from its sources now:
-    ``hq_tanh``'s three per precision (:func:`hqsym.codegen.tanh.tanh_source`; ids
-    ``tanh-small``, ``tanh-large``, ``tanh-cell`` with ``-double`` or ``-float32``); the runtime
-    template states none (its former ``unit-quaternion``: the unit-norm test is now two compares
-    with exact bounds, :mod:`hqsym.codegen.exact`). What ``hqsym prove --record``
-    writes into :data:`hqsym.tools.prove.record.ADMITS`."""
+    none. ``hq_tanh`` (:func:`hqsym.codegen.tanh.tanh_source`) states its bounds in C (its tests
+    on ``x`` itself and two clamps that never act, ``tanh_check`` tests every float32), where its
+    three admits per precision were; the runtime template states none either (its former
+    ``unit-quaternion``: the unit-norm test is two compares with exact bounds,
+    :mod:`hqsym.codegen.exact`). Raises :class:`AssertionError` if either source has one. What
+    ``hqsym prove --record`` writes into :data:`hqsym.tools.prove.record.ADMITS`."""
     from hqsym.codegen.tanh import tanh_source
 
     out: dict[str, str] = {}
-    for real, tag in (("double", "double"), ("float", "float32")):
+    for real in ("double", "float"):
         found = scan_hypotheses(tanh_source(real))
-        if len(found) != 3:
-            raise AssertionError(f"hq_tanh ({real}): {len(found)} admits, expected 3")
-        for name, (_line, text) in zip(("small", "large", "cell"), found, strict=True):
-            out[digest(text)] = f"tanh-{name}-{tag}"
+        if found:
+            raise AssertionError(f"hq_tanh ({real}): {len(found)} admits, expected none")
     template = Path(__file__).resolve().parents[2] / "codegen" / "templates" / "runtime.c"
     found = scan_hypotheses(template.read_text(encoding="utf-8"))
     if found:  # its unit-norm test is two compares with exact bounds: EVA needs no hypothesis

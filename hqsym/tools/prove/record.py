@@ -13,26 +13,19 @@ from typing import Any
 
 RECORD: dict[str, Any] = json.loads("""
 {
- "admits": {
-  "587eef4084dca4605312f324a5c7ac361de74f8aa8dbb343ea8f54e1f63b7bfa": "tanh-large-double",
-  "8988072e0cd07b3ccf0f11040f13e88e970077533e6d935e0e030b46e9a795ed": "tanh-small-float32",
-  "971f82f427c1ef7b4d286ff64a8dc6c481ac555f30546d5918b171cae155d465": "tanh-cell-float32",
-  "ade5b38d620a4da92b53a125c071e1af73be7e03636a9995b3cc14f9c8f60350": "tanh-small-double",
-  "b00738e97de32c710c5530263bf3cdb95d023bbb702b540160887bed3bff4005": "tanh-cell-double",
-  "d1bf11e94336fce58ce7ab506c74756798fd29d41bcd941dc3059c970af2b834": "tanh-large-float32"
- },
+ "admits": {},
  "coverage": {
   "api/double": 81.9,
   "api/float32": 81.9,
   "cf_update/float32": 98.1,
   "diagnostics/double": 100.0,
-  "diagnostics/float32": 100.0,
+  "diagnostics/float32": 99.9,
   "init/double": 98.9,
   "init/float32": 98.9,
   "jump_test/double": 78.9,
-  "jump_test/float32": 79.7,
+  "jump_test/float32": 80.1,
   "law_eval/double": 99.2,
-  "law_eval/float32": 99.3,
+  "law_eval/float32": 99.2,
   "params_valid/double": 100.0,
   "params_valid/float32": 100.0,
   "plant_step/double": 100.0,
@@ -45,10 +38,10 @@ RECORD: dict[str, Any] = json.loads("""
   "update/float32": 87.2,
   "update_any/double": 89.0,
   "update_any/float32": 89.0,
-  "update_params/double": 90.9,
-  "update_params/float32": 90.9,
-  "update_retuned/double": 90.1,
-  "update_retuned/float32": 90.1,
+  "update_params/double": 91.0,
+  "update_params/float32": 91.0,
+  "update_retuned/double": 90.2,
+  "update_retuned/float32": 90.2,
   "update_two_steps/double": 87.2,
   "update_two_steps/float32": 87.2
  },
