@@ -113,7 +113,7 @@ def test_the_clamps_are_never_active(tmp_path: Path, rng: np.random.Generator, r
     sfx = "_f32" if real == "float" else ""
     text = (design_dir() / f"hqsym_control_law{sfx}.c").read_text()
     stripped, n = _CLAMP.subn("", text)
-    assert n == 8 and "never" not in stripped
+    assert n == 8 and "{ /* never" not in stripped  # (hq_tanh's own clamps are another form)
     assert len(re.findall(r"> 2\.f?\) \{ /\* never", text)) == 4
     rows = _rows(rng, default_design().default_params())
     a = run_law(compile_shared(tmp_path, "with", text), real, "flat", rows)
