@@ -5,8 +5,11 @@ reported, and the operation counts come from the stamps of ``generated/``."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -282,3 +285,23 @@ def test_refresh_records_the_command_and_the_result(tmp_path: Path) -> None:
     assert 7.0 < rows[0]["time_to_1cm"] < 7.7 and 0.1e-3 < rows[0]["error_final"] < 0.2e-3
     assert rows == committed["result"]["rows"]  # the same bits as the committed snapshot
     assert docs.check(root) == []
+
+
+def test_a_recording_run_imports_the_package_that_records(tmp_path: Path) -> None:
+    """docs --refresh runs its commands in a child Python: with another hqsym first on
+    PYTHONPATH (as an editable install shared by two checkouts puts one on the path), the child
+    still imports this package, the folder that holds it first on its PYTHONPATH."""
+    import hqsym
+
+    decoy = tmp_path / "other" / "hqsym"
+    decoy.mkdir(parents=True)
+    (decoy / "__init__.py").write_text("raise SystemExit('the other checkout')\n")
+    env = docs.child_env({**os.environ, "PYTHONPATH": str(decoy.parent)})
+    here = str(Path(hqsym.__file__).resolve().parents[1])
+    assert env["PYTHONPATH"].split(os.pathsep) == [here, str(decoy.parent)]
+    cwd = tmp_path / "scratch"
+    cwd.mkdir()
+    out = subprocess.run([sys.executable, "-c", "import hqsym; print(hqsym.__file__)"],
+                         cwd=cwd, env=env, capture_output=True, text=True, check=True)  # fmt: skip
+    assert Path(out.stdout.strip()).resolve() == Path(hqsym.__file__).resolve()
+    assert docs.child_env({"PYTHONPATH": here})["PYTHONPATH"] == here  # (not twice)

@@ -104,7 +104,7 @@ def _check_envelope(args: argparse.Namespace, design: Design, out: Path) -> None
     from hqsym import codegen
     from hqsym.codegen.crazyflie import CrazyflieError, check_envelope
 
-    opts = codegen._options(out, True if args.crazyflie else None, args.crazyflie_config)
+    opts = codegen.resolve_options(out, True if args.crazyflie else None, args.crazyflie_config)
     if not opts["crazyflie"]:
         return
     cfg = opts["crazyflie_config"]

@@ -85,9 +85,8 @@ from hqsym.codegen.functions import Layout as Layout
 from hqsym.codegen.functions import _c_source as _c_source
 from hqsym.codegen.functions import _uses_hq_tanh as _uses_hq_tanh
 from hqsym.codegen.manifest import CASADI_VERSION as CASADI_VERSION
-from hqsym.codegen.manifest import MANIFEST, read_options
+from hqsym.codegen.manifest import MANIFEST, read_options, resolve_options
 from hqsym.codegen.manifest import OPTIONS as OPTIONS
-from hqsym.codegen.manifest import _options as _options
 from hqsym.codegen.passes.guards import MU_MIN, Q0_BOUND, U2_MIN, UT_BOUND
 from hqsym.codegen.rendering import GenerateError, render
 from hqsym.codegen.runtime_files import RUNTIME_API as RUNTIME_API
@@ -121,6 +120,7 @@ __all__ = [
     "generate",
     "operation_counts",
     "read_options",
+    "resolve_options",
     "rename",
     "render",
 ]

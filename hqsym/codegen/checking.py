@@ -16,7 +16,7 @@ from typing import Any
 
 from hqsym.codegen.files import _copied_by_make_sources, folder_lock, is_generated_file
 from hqsym.codegen.functions import VARIANTS, as_design
-from hqsym.codegen.manifest import CASADI_VERSION, MANIFEST, _options, _recorded_files
+from hqsym.codegen.manifest import CASADI_VERSION, MANIFEST, _recorded_files, resolve_options
 from hqsym.codegen.rendering import GenerateError, render
 from hqsym.designs.design import Design
 from hqsym.symbolic.controller import ControllerSpec
@@ -88,7 +88,8 @@ def _check(
 ) -> str:
     """:func:`check`'s work, under the folder's lock (``shown``: the folder as the caller named
     it, for the diff's headers; ``notes``: :func:`check`'s)."""
-    fresh = {f.name: f.text for f in render(d, out, **_options(out, crazyflie, crazyflie_config))}
+    options = resolve_options(out, crazyflie, crazyflie_config)
+    fresh = {f.name: f.text for f in render(d, out, **options)}
     exempt = _other_casadi(out, fresh, d, notes)
     names = set(fresh)
     for p in [*out.iterdir(), *((out / "crazyflie").rglob("*") if (out / "crazyflie").is_dir()

@@ -17,7 +17,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from hqsym.codegen.functions import as_design
-from hqsym.codegen.manifest import MANIFEST, _options, _recorded_files
+from hqsym.codegen.manifest import MANIFEST, _recorded_files, resolve_options
 from hqsym.codegen.rendering import GenerateError, render
 from hqsym.designs.design import Design
 from hqsym.symbolic.controller import ControllerSpec
@@ -102,7 +102,7 @@ def generate(
     _safe_target(out, MANIFEST)  # out itself: no link, no file where the folder belongs
     out.mkdir(parents=True, exist_ok=True)
     with folder_lock(out):
-        files = render(design, out, **_options(out, crazyflie, crazyflie_config))
+        files = render(design, out, **resolve_options(out, crazyflie, crazyflie_config))
         targets = [_safe_target(out, f.name) for f in files]  # every check before any write
         old = _recorded_files(out)
         paths = []

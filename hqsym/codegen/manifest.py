@@ -2,8 +2,8 @@
 
 :func:`_manifest` writes it (the generator, :data:`CASADI_VERSION`, each function's canonical-IR
 fingerprint, the design hash, the options of :data:`OPTIONS`, each file's sha256);
-:func:`read_options` and :func:`_recorded_files` read a folder's back, and :func:`_options` says
-which options to render with (those given, else those recorded).
+:func:`read_options` and :func:`_recorded_files` read a folder's back, and
+:func:`resolve_options` says which options to render with (those given, else those recorded).
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def _manifest(ctx: _Context, files: list[GeneratedFile], options: dict[str, Any]
     return json.dumps(data, indent=1, sort_keys=False) + "\n"
 
 
-def _options(
+def resolve_options(
     out_dir: Path, crazyflie: bool | None, crazyflie_config: str | Path | None
 ) -> dict[str, Any]:
     """The options to render with: those given, else those the folder's manifest records (a

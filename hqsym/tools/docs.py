@@ -700,11 +700,22 @@ class Refresh:
     folder beside the snapshots')"""
 
 
+def child_env(env: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The environment of a recording run (``env``, default this process's) with the folder that
+    holds this ``hqsym`` package first on ``PYTHONPATH``: the child imports the package that
+    records, never another checkout's that the interpreter's own path would find first (an
+    editable install shared by two checkouts)."""
+    out = dict(os.environ if env is None else env)
+    here = str(Path(__file__).resolve().parents[2])
+    rest = [p for p in out.get("PYTHONPATH", "").split(os.pathsep) if p and p != here]
+    out["PYTHONPATH"] = os.pathsep.join([here, *rest])
+    return out
+
+
 def _hqsym(args: Sequence[str], cwd: Path, env: Mapping[str, str] | None = None
            ) -> subprocess.CompletedProcess[str]:  # fmt: skip
     proc = subprocess.run([sys.executable, "-m", "hqsym.cli", *args], cwd=cwd, text=True,
-                          capture_output=True, env=dict(env) if env is not None else None,
-                          check=False)  # fmt: skip
+                          capture_output=True, env=child_env(env), check=False)  # fmt: skip
     if proc.returncode != 0:
         tail = (proc.stderr.strip().splitlines() or ["(no message)"])[-1]
         raise DocsError(f"hqsym {' '.join(args)} exited {proc.returncode}: {tail}")
