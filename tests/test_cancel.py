@@ -34,7 +34,7 @@ from hqsym.designs.design import default_design
 from hqsym.symbolic.controller import build_controller
 from hqsym.symbolic.ir import IR, Const, Input, Op, Output, Sparsity, op_counts
 from tests.helpers import compile_shared, run_law
-from tests.test_reciprocal import DTYPE, U, _first_order_bound
+from tests.test_reciprocal import DTYPE, U, check_within_first_order_bound
 from tests.test_reciprocal import _rows as _rows_around_defaults
 
 GENERATED = Path(__file__).resolve().parents[1] / "generated"
@@ -221,17 +221,7 @@ def test_the_flat_law_stays_within_its_first_order_bound(laws: dict[tuple[str, b
     edge cases and 500 rows with K and L over four decades, for the C compiled with and without
     the pass. Measured: at most 0.08 of the bound in both precisions (docs/runtime.md, with the
     ulps per output)."""
-    dt = DTYPE[real]
-    rows = tuple(np.asarray(a, dtype=dt) for a in _rows_wide(500))
-    old = run_law(laws[(real, False)], real, "flat", rows).astype(float)
-    new = run_law(laws[(real, True)], real, "flat", rows).astype(float)
-    assert np.all(np.isfinite(old)) and np.all(np.isfinite(new))
-    x = np.hstack([r.astype(float) for r in rows])
-    bound = sum(_first_order_bound(_flat_ir(real, on), x, U[real]) for on in (False, True))
-    diff = np.abs(new - old)
-    assert np.all(diff <= bound), (diff / np.maximum(bound, 1e-300)).max(axis=0)
-    assert (diff > 0).any()  # the pass does change the rounding
-    assert (diff / np.where(diff > 0, bound, 1.0)).max() <= 0.25  # measured 0.08
+    check_within_first_order_bound(laws, real, _rows_wide(500), _flat_ir, 0.25)  # measured 0.08
 
 
 def test_the_committed_float32_flat_law_is_within_the_runtimes_float32_bound(

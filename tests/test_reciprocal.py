@@ -21,6 +21,7 @@ the rounding, in update's law only, and its error bound (docs/runtime.md, "Share
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -177,23 +178,33 @@ def test_exact_forms_of_a_small_function() -> None:
     assert out.notes[-1].startswith("reciprocals: 1 division(s) by a power of two")
 
 
+def check_within_first_order_bound(laws: dict[tuple[str, bool], Any], real: str,
+                                   rows: tuple[np.ndarray, ...], flat_ir: Callable[[str, bool], IR],
+                                   most: float) -> None:  # fmt: skip
+    """The flat law compiled without and with a rounding-changing pass (``laws[(real, on)]``)
+    on ``rows``: both finite, ``|f_new - f_old| <= C_old + C_new`` per output and row (the
+    first-order bounds of ``flat_ir(real, on)``), the pass changes some rounding, and the
+    largest difference is at most ``most`` of its bound."""
+    dt = DTYPE[real]
+    rows = tuple(np.asarray(a, dtype=dt) for a in rows)
+    old = run_law(laws[(real, False)], real, "flat", rows).astype(float)
+    new = run_law(laws[(real, True)], real, "flat", rows).astype(float)
+    assert np.all(np.isfinite(old)) and np.all(np.isfinite(new))
+    x = np.hstack([r.astype(float) for r in rows])
+    bound = sum(_first_order_bound(flat_ir(real, on), x, U[real]) for on in (False, True))
+    diff = np.abs(new - old)
+    assert np.all(diff <= bound), (diff / np.maximum(bound, 1e-300)).max(axis=0)
+    assert (diff > 0).any()  # the pass does change the rounding
+    assert (diff / np.where(diff > 0, bound, 1.0)).max() <= most
+
+
 @pytest.mark.parametrize("real", ["double", "float"])
 def test_the_flat_law_stays_within_its_first_order_bound(laws: dict[tuple[str, bool], Any],
                                                           real: str) -> None:  # fmt: skip
     """|f_new - f_old| <= C_old + C_new per output and row (module doc) on 1000 random rows and
     the edge cases, for the C compiled with and without the pass. Measured: at most 0.21 of the
     bound in double, 0.14 in float32 (docs/runtime.md, with the ulps per output)."""
-    dt = DTYPE[real]
-    rows = tuple(np.asarray(a, dtype=dt) for a in _rows(1000))
-    old = run_law(laws[(real, False)], real, "flat", rows).astype(float)
-    new = run_law(laws[(real, True)], real, "flat", rows).astype(float)
-    assert np.all(np.isfinite(old)) and np.all(np.isfinite(new))
-    x = np.hstack([r.astype(float) for r in rows])
-    bound = sum(_first_order_bound(_flat_ir(real, on), x, U[real]) for on in (False, True))
-    diff = np.abs(new - old)
-    assert np.all(diff <= bound), (diff / np.maximum(bound, 1e-300)).max(axis=0)
-    assert (diff > 0).any()  # the pass does change the rounding
-    assert (diff / np.where(diff > 0, bound, 1.0)).max() <= 0.5  # measured 0.21
+    check_within_first_order_bound(laws, real, _rows(1000), _flat_ir, 0.5)  # measured 0.21
 
 
 def test_the_float32_flat_law_is_within_the_runtimes_float32_bound(

@@ -187,6 +187,18 @@ def floors_file(design: Design) -> Path | None:
     return src.with_name(f"{src.stem}.prove-floors.json")
 
 
+def _coverage_by_entry(report: ProveReport) -> dict[str, float]:
+    """``entry/precision -> coverage [%]`` (one decimal) of the entries that ran: what the gate
+    judges against the floors and what ``--record`` writes."""
+    return {f"{e.entry}/{e.precision}": round(e.coverage, 1) for e in report.entries
+            if e.status == "ok"}  # fmt: skip
+
+
+def _design_digest(d: Design) -> str:
+    """The design's id in the record and in a floors file: the sha256 of its ``describe()``."""
+    return gate.digest(str(d.describe()))
+
+
 def read_floors(path: Path) -> tuple[str, dict[str, float]] | None:
     """``(design digest, entry/precision -> coverage [%])`` from a floors file, ``None`` when it
     does not exist; :class:`ProveError` (one line) when it is not one."""
@@ -390,8 +402,8 @@ def _judge_gate(report: ProveReport, d: Design, public: dict[str, str],
     for e in report.entries:
         if e.status == "skipped":
             report.not_proven.insert(0, f"{e.entry} ({e.precision}) {e.reason}")
-    measured = {f"{e.entry}/{e.precision}": round(e.coverage, 1) for e in ok}
-    design = gate.digest(str(d.describe()))
+    measured = _coverage_by_entry(report)
+    design = _design_digest(d)
     path = floors_file(d)
     users = read_floors(path) if path is not None and not floors_record else None
     if record or floors_record:
@@ -431,9 +443,8 @@ def _write_floors(report: ProveReport, d: Design) -> None:
     entry that ran; the next runs of the same design judge their coverage against it."""
     path = floors_file(d)
     assert path is not None
-    coverage = {f"{e.entry}/{e.precision}": round(e.coverage, 1) for e in report.entries
-                if e.status == "ok"}  # fmt: skip
-    tableio.write_atomic(path, json.dumps({"design": gate.digest(str(d.describe())),
+    coverage = _coverage_by_entry(report)
+    tableio.write_atomic(path, json.dumps({"design": _design_digest(d),
                                            "coverage": dict(sorted(coverage.items()))},
                                           indent=1) + "\n")  # fmt: skip
     report.recorded_to = str(path)
@@ -445,8 +456,7 @@ def _write_record(report: ProveReport, d: Design, public: dict[str, str], record
     ran = {f"{e.entry}/{e.precision}" for e in report.entries if e.status == "ok"}
     coverage = {k: v for k, v in recorded.COVERAGE.items() if k in ran or k.split("/")[0]
                 in entry_names()}  # fmt: skip
-    coverage.update({f"{e.entry}/{e.precision}": round(e.coverage, 1) for e in report.entries
-                     if e.status == "ok"})  # fmt: skip
+    coverage.update(_coverage_by_entry(report))
     scope = {k: [x for x in v if x not in ran] for k, v in recorded.SCOPE.items()}
     files = dict(recorded.FILES)
     for e in report.entries:
@@ -459,7 +469,7 @@ def _write_record(report: ProveReport, d: Design, public: dict[str, str], record
     scope = {k: sorted(set(v)) for k, v in scope.items() if v}
     files = {k: v for k, v in files.items() if k in scope}
     gate.record_path().write_text(gate.record_source({
-        "design": gate.digest(str(d.describe())), "admits": gate.generator_admits(),
+        "design": _design_digest(d), "admits": gate.generator_admits(),
         "coverage": coverage, "scope": scope, "files": files, "entries": list(entry_names())}),
         encoding="utf-8")  # fmt: skip
     report.recorded_to = str(gate.record_path())
